@@ -1,0 +1,194 @@
+"""Scenario augmentation (Wang, Tan et al., Eq. 10-12) as pure array functions.
+
+The simulated robot MR_s lives in the real map; the policy believes it is a
+full-size robot MR_i in a copy of the map scaled by rho. Per step t:
+
+    s_i[t]  = [min(rho * r_s[t], r_max), min(rho * d_s[t], d_max), phi_s[t],
+               min(rho * v_s[t], v_max), w_s[t]]                          (Eq. 10)
+    a_i[t]  = pi(s_i[t]) = (v_i, w_i)
+    a_s[t]  = (v_i / rho, w_i)                                           (Eq. 11)
+    radius_s = radius / rho
+
+Reward and terminal flag are computed from imagined quantities (rho * d_s),
+so with rho = 1 every function here is the identity of the plain env.
+
+Observation layout (length ``pooled_beams + 4``, 34 by default)::
+
+    [r_0 … r_{N-1}, d_goal, phi_goal, v, w]
+
+No pymunk and no torch here: actors, learner and evaluation all agree on this.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+from scenaug.common.config import AugmentConfig, EnvConfig
+
+FloatArray = npt.NDArray[np.floating]
+
+
+class Outcome(str, Enum):
+    """How a step ended. Only REACHED and COLLIDED are terminal; TIMEOUT truncates."""
+
+    RUNNING = "running"
+    REACHED = "reached"
+    COLLIDED = "collided"
+    TIMEOUT = "timeout"
+
+    @property
+    def terminal(self) -> bool:
+        return self in (Outcome.REACHED, Outcome.COLLIDED)
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """Index map and per-entry upper limits of the observation vector."""
+
+    pooled_beams: int
+    range_max: float
+    goal_dist_max: float
+    v_max: float
+    w_max: float
+
+    @classmethod
+    def from_env(cls, env: EnvConfig) -> ObsLayout:
+        return cls(env.pooled_beams, env.lidar_range_m, env.goal_dist_max_m, env.v_max, env.w_max)
+
+    @property
+    def dim(self) -> int:
+        return self.pooled_beams + 4
+
+    @property
+    def goal_dist(self) -> int:
+        return self.pooled_beams
+
+    @property
+    def goal_angle(self) -> int:
+        return self.pooled_beams + 1
+
+    @property
+    def v(self) -> int:
+        return self.pooled_beams + 2
+
+    @property
+    def w(self) -> int:
+        return self.pooled_beams + 3
+
+    def upper_limits(self) -> np.ndarray:
+        """Magnitude limit of each entry: used for clipping (distance-dependent
+        entries) and for input normalisation in the networks (all entries)."""
+        lim = np.full(self.dim, self.range_max, dtype=np.float32)
+        lim[self.goal_dist] = self.goal_dist_max
+        lim[self.goal_angle] = math.pi
+        lim[self.v] = self.v_max
+        lim[self.w] = self.w_max
+        return lim
+
+    def distance_mask(self) -> np.ndarray:
+        """True for the distance-dependent entries s^dd that Eq. 10 scales."""
+        mask = np.zeros(self.dim, dtype=bool)
+        mask[: self.pooled_beams] = True
+        mask[self.goal_dist] = True
+        mask[self.v] = True
+        return mask
+
+    def lower_limits(self) -> np.ndarray:
+        lim = -self.upper_limits()
+        lim[: self.pooled_beams] = 0.0
+        lim[self.goal_dist] = 0.0
+        lim[self.v] = 0.0
+        return lim
+
+
+def sample_rho(rng: np.random.Generator, cfg: AugmentConfig) -> float:
+    """Eq. 12: rho = 1 with probability 1 - P, else rho ~ U[1, M].
+
+    Always draws two numbers so that the generator advances identically whether
+    or not augmentation is on, keeping other streams aligned across configs.
+    """
+    eps, u = rng.random(2)
+    if not cfg.enabled or eps >= cfg.probability:
+        return 1.0
+    return float(1.0 + u * (cfg.max_scale - 1.0))
+
+
+def imagined_observation(real_obs: FloatArray, rho: float, layout: ObsLayout) -> np.ndarray:
+    """Eq. 10: scale the distance-dependent entries by rho and clip at their limits.
+
+    Works on a single observation (dim,) or a batch (..., dim).
+    """
+    if rho < 1.0 or not math.isfinite(rho):
+        raise ValueError(f"rho must be a finite number >= 1, got {rho!r}")
+    obs = np.asarray(real_obs, dtype=np.float32)
+    if obs.shape[-1] != layout.dim:
+        raise ValueError(f"observation has {obs.shape[-1]} entries, expected {layout.dim}")
+    mask = layout.distance_mask()
+    out = obs.copy()
+    out[..., mask] = np.minimum(obs[..., mask] * np.float32(rho), layout.upper_limits()[mask])
+    return out
+
+
+def real_velocity(v_imagined: float, w_imagined: float, rho: float) -> tuple[float, float]:
+    """Eq. 11: the simulated robot executes (v / rho, w)."""
+    return v_imagined / rho, w_imagined
+
+
+def simulated_radius(radius_m: float, rho: float) -> float:
+    """The simulated robot shrinks by 1/rho so that contact in the real map is
+    contact of the full-size robot in the rho-scaled imagined map."""
+    return radius_m / rho
+
+
+def action_to_velocity(action: FloatArray, v_max: float, w_max: float) -> tuple[float, float]:
+    """Map a in [-1, 1]^2 to v = (a0 + 1) / 2 * v_max, w = a1 * w_max (imagined)."""
+    a0, a1 = float(action[0]), float(action[1])
+    return (a0 + 1.0) * 0.5 * v_max, a1 * w_max
+
+
+def velocity_to_action(v: float, w: float, v_max: float, w_max: float) -> np.ndarray:
+    """Inverse of action_to_velocity, clipped into [-1, 1]^2."""
+    a = np.array([2.0 * v / v_max - 1.0, w / w_max], dtype=np.float32)
+    return np.clip(a, -1.0, 1.0)
+
+
+def step_reward(
+    outcome: Outcome, d_prev_imagined: float, d_next_imagined: float, env: EnvConfig
+) -> float:
+    """Reward of the imagined transition.
+
+    sparse: +reach_reward on reach, crash_reward on collision, else 0;
+    dense:  the sparse terms, else dense_coef * (d_t - d_{t+1}).
+    Both subtract the optional constant time_penalty on every step.
+    """
+    if outcome is Outcome.REACHED:
+        r = env.reach_reward
+    elif outcome is Outcome.COLLIDED:
+        r = env.crash_reward
+    elif env.reward == "dense":
+        r = env.dense_coef * (d_prev_imagined - d_next_imagined)
+    else:
+        r = 0.0
+    return float(r - env.time_penalty)
+
+
+def step_cap(env: EnvConfig, rho: float, evaluation: bool = False) -> int:
+    """Episode step cap: T_max in evaluation, else max_steps (times rho by default,
+    since the imagined world is rho times larger at unchanged imagined speed)."""
+    if evaluation:
+        return env.eval_max_steps
+    if env.scale_max_steps_with_rho:
+        return int(math.ceil(env.max_steps * rho - 1e-9))
+    return env.max_steps
+
+
+def score(success: bool, steps: int, t_max: int) -> float:
+    """Evaluation score of §V-A: S = 1 - 2 T_s / T_max on success, else -1."""
+    if t_max <= 0:
+        raise ValueError(f"t_max must be > 0, got {t_max}")
+    return 1.0 - 2.0 * steps / t_max if success else -1.0

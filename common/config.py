@@ -1,0 +1,427 @@
+"""Typed configuration for every scenaug component.
+
+One frozen dataclass per component, grouped in :class:`Config`. Values load
+from a TOML file (a preset name or a path) and then from ``--set
+section.key=value`` overrides, so that a run is fully described by one file
+plus a few visible edits. Every field is validated in ``__post_init__`` and
+errors name the offending key, because a typo in a 10-hour run's config should
+fail in the first second, not at the first evaluation.
+
+    >>> cfg = load_config("sac_saug", ["augment.max_scale=2.5"])
+    >>> cfg.augment.max_scale
+    2.5
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+
+from scenaug.common.errors import ConfigError
+
+
+RewardKind = Literal["sparse", "dense"]
+ScheduleMode = Literal["episode_end", "ratio"]
+Device = Literal["cpu", "cuda", "auto"]
+RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"{key}: {msg}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The simulated navigation world (robot, LiDAR, episodes, rewards)."""
+
+    map: str = "env1"
+    """Map name (see `scenaug maps`) or a path to a map JSON file."""
+    robot_radius_m: float = 0.2
+    """Radius of the full-size robot; the simulated one is robot_radius_m / rho."""
+    control_period_s: float = 0.2
+    """Each action is held for this long and integrated as an exact arc."""
+    lidar_range_m: float = 5.0
+    """LiDAR max range; a missing return reads as this value (authors' clip)."""
+    lidar_beams: int = 1080
+    """Number of LiDAR beams over the field of view."""
+    lidar_fov_deg: float = 270.0
+    """LiDAR field of view, centred forward."""
+    pooled_beams: int = 30
+    """Min-pooled sectors in the observation (each covers lidar_beams / pooled_beams beams)."""
+    v_max: float = 0.5
+    """Upper limit of the (imagined) linear velocity, m/s."""
+    w_max: float = math.pi / 2
+    """Upper limit of |angular velocity|, rad/s."""
+    goal_dist_max_m: float = 10.0
+    """Clip for the (imagined) goal distance in the observation (Eq. 10's T(s))."""
+    goal_tolerance_m: float = 0.2
+    """The goal is reached when the imagined distance drops below this."""
+    goal_window_m: float = 8.0
+    """Training goals are sampled in free space within this square window centred on the robot."""
+    max_steps: int = 200
+    """Training step cap for rho = 1."""
+    scale_max_steps_with_rho: bool = True
+    """Use ceil(max_steps * rho) in augmented episodes: the imagined world is rho times larger."""
+    eval_max_steps: int = 800
+    """T_max of the evaluation score S = 1 - 2 T_s / T_max."""
+    reward: RewardKind = "sparse"
+    """'sparse' (+reach, crash) or 'dense' (sparse plus dense_coef * progress)."""
+    reach_reward: float = 10.0
+    crash_reward: float = -10.0
+    dense_coef: float = 2.0
+    """c1 in the dense reward c1 * (d_t - d_{t+1}), on imagined distances."""
+    time_penalty: float = 0.0
+    """Constant subtracted every step (the paper's optional c3)."""
+
+    def __post_init__(self) -> None:
+        p = "env."
+        _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0")
+        _check(self.control_period_s > 0, p + "control_period_s", "must be > 0")
+        _check(self.lidar_range_m > 0, p + "lidar_range_m", "must be > 0")
+        _check(self.lidar_beams > 0, p + "lidar_beams", "must be > 0")
+        _check(0 < self.lidar_fov_deg <= 360, p + "lidar_fov_deg", "must be in (0, 360]")
+        _check(
+            self.pooled_beams > 0 and self.lidar_beams % self.pooled_beams == 0,
+            p + "pooled_beams",
+            f"must divide lidar_beams ({self.lidar_beams})",
+        )
+        _check(self.v_max > 0, p + "v_max", "must be > 0")
+        _check(self.w_max > 0, p + "w_max", "must be > 0")
+        _check(self.goal_dist_max_m > 0, p + "goal_dist_max_m", "must be > 0")
+        _check(self.goal_tolerance_m > 0, p + "goal_tolerance_m", "must be > 0")
+        _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0")
+        _check(self.max_steps > 0, p + "max_steps", "must be > 0")
+        _check(self.eval_max_steps > 0, p + "eval_max_steps", "must be > 0")
+        _check(self.reward in ("sparse", "dense"), p + "reward", "must be 'sparse' or 'dense'")
+        _check(self.time_penalty >= 0, p + "time_penalty", "must be >= 0 (it is subtracted)")
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Scenario augmentation (Eq. 10-12)."""
+
+    enabled: bool = False
+    """Off gives plain SAC (rho = 1 always)."""
+    probability: float = 0.5
+    """P in Eq. 12: an episode is augmented with this probability."""
+    max_scale: float = 3.0
+    """M in Eq. 12: rho ~ U[1, M] for an augmented episode."""
+
+    def __post_init__(self) -> None:
+        _check(0.0 <= self.probability <= 1.0, "augment.probability", "must be in [0, 1]")
+        _check(self.max_scale >= 1.0, "augment.max_scale", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Policy, value and twin-Q networks (three hidden dense layers each)."""
+
+    hidden_units: int = 100
+    hidden_layers: int = 3
+    policy_dropout: float = 0.1
+    """Dropout on the policy's hidden layers; 0 gives the paper's *_v2 variants."""
+    leaky_relu_slope: float = 0.01
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check(self.hidden_units > 0, "network.hidden_units", "must be > 0")
+        _check(self.hidden_layers > 0, "network.hidden_layers", "must be > 0")
+        _check(0.0 <= self.policy_dropout < 1.0, "network.policy_dropout", "must be in [0, 1)")
+        _check(self.log_std_min < self.log_std_max, "network.log_std_min", "must be < log_std_max")
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Delayed SAC hyper-parameters (authors' values as defaults)."""
+
+    alpha: float = 0.01
+    """Entropy temperature; the initial value when auto_alpha is on."""
+    auto_alpha: bool = False
+    """Tune alpha towards target_entropy (Haarnoja et al. 2018b)."""
+    target_entropy: float = -2.0
+    """Target policy entropy for auto_alpha; -|A| by convention."""
+    lr: float = 1e-4
+    batch_size: int = 100
+    gamma: float = 0.99
+    tau: float = 0.005
+    policy_delay: int = 2
+    """The policy updates on every policy_delay-th critic update (TD3-style)."""
+    device: Device = "cpu"
+    """'auto' picks CUDA when available."""
+
+    def __post_init__(self) -> None:
+        _check(self.alpha > 0, "sac.alpha", "must be > 0")
+        _check(self.lr > 0, "sac.lr", "must be > 0")
+        _check(self.batch_size > 0, "sac.batch_size", "must be > 0")
+        _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)")
+        _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]")
+        _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1")
+        _check(self.device in ("cpu", "cuda", "auto"), "sac.device", "must be cpu, cuda or auto")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    capacity: int = 500_000
+    min_size: int = 1_000
+    """No update runs before the buffer holds this many transitions."""
+    save_with_checkpoint: bool = False
+    """Include the replay buffer in checkpoints (large, but a resume then loses nothing)."""
+
+    def __post_init__(self) -> None:
+        _check(self.capacity > 0, "replay.capacity", "must be > 0")
+        _check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]")
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """When updates run: the paper's T updates at episode end, or a fixed ratio."""
+
+    mode: ScheduleMode = "episode_end"
+    updates_per_step: float = 1.0
+    """Updates per env step in 'ratio' mode (and the limiter's target ratio when distributed)."""
+
+    def __post_init__(self) -> None:
+        _check(self.mode in ("episode_end", "ratio"), "schedule.mode", "must be 'episode_end' or 'ratio'")
+        _check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0")
+
+
+@dataclass(frozen=True)
+class WarmupConfig:
+    pid_episodes: int = 100
+    """The PID guide drives this many episodes (fleet-wide) before the policy."""
+    pid_gain_x: float = 1.0
+    pid_gain_y: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(self.pid_episodes >= 0, "warmup.pid_episodes", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    seed: int = 0
+    """The run seed; every random stream derives from it (plus the actor id)."""
+    steps: int = 1_000_000
+    eval_interval: int = 2_000
+    """Evaluate the 8 tasks every this many env steps (learner updates when distributed)."""
+    checkpoint_interval: int = 10_000
+    run_dir: str = "runs"
+    run_id: str = ""
+    """Empty picks a fresh id at start."""
+    pretrain_map: str = ""
+    """SAC_PreT: train first on this map for pretrain_steps, then on env.map."""
+    pretrain_steps: int = 0
+
+    def __post_init__(self) -> None:
+        _check(self.steps >= 0, "train.steps", "must be >= 0")
+        _check(self.eval_interval > 0, "train.eval_interval", "must be > 0")
+        _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0")
+        _check(self.pretrain_steps >= 0, "train.pretrain_steps", "must be >= 0")
+        _check(
+            bool(self.pretrain_map) == (self.pretrain_steps > 0),
+            "train.pretrain_map",
+            "pretrain_map and pretrain_steps go together",
+        )
+
+
+@dataclass(frozen=True)
+class LimiterConfig:
+    """Reverb-style rate limiter on updates per inserted transition."""
+
+    target_ratio: float = 1.0
+    """Target updates per inserted transition (the paper's one update per env step)."""
+    tolerance: float = 500.0
+    """Allowed drift, in updates, before one side waits for the other."""
+    credit_batch: int = 64
+    """Credit is granted to actors in chunks of this many transitions."""
+
+    def __post_init__(self) -> None:
+        _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0")
+        _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0")
+        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0")
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Distributed runtime: transport, batching, publishing, supervision."""
+
+    listen: str = "tcp/127.0.0.1:7447"
+    """The learner's router endpoint."""
+    connect: str = "tcp/127.0.0.1:7447"
+    """Where actors and the evaluator connect."""
+    zenoh_config: str = ""
+    """Optional zenoh JSON5 config file layered under the fields above."""
+    transition_batch: int = 32
+    """Transitions per message from an actor."""
+    publish_every_updates: int = 50
+    """Broadcast policy weights every this many learner updates."""
+    worlds_per_actor: int = 1
+    checkpoint_period_s: float = 120.0
+    max_message_bytes: int = 16 * 1024 * 1024
+
+    def __post_init__(self) -> None:
+        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0")
+        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0")
+        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0")
+        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0")
+        _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0")
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    rerun: RerunSink = "off"
+    rerun_url: str = ""
+    """Viewer or gRPC URL for rerun = 'connect'."""
+    world_view_every_steps: int = 50
+    """Subsample the live world view so logging stays under 5% of actor steps/s."""
+
+    def __post_init__(self) -> None:
+        _check(
+            self.rerun in ("off", "save", "spawn", "connect", "serve"),
+            "monitor.rerun",
+            "must be off, save, spawn, connect or serve",
+        )
+        _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole run. Sections map one-to-one onto TOML tables."""
+
+    name: str = "sac_sr"
+    env: EnvConfig = field(default_factory=EnvConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    warmup: WarmupConfig = field(default_factory=WarmupConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    limiter: LimiterConfig = field(default_factory=LimiterConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    monitor: MonitorConfig = field(default_factory=MonitorConfig)
+
+
+PRESETS = ("sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2")
+
+
+def preset_path(name: str) -> Path:
+    """The packaged TOML file of a preset, for users to copy."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
+    return Path(str(resources.files("scenaug.common") / "presets" / f"{name}.toml"))
+
+
+def _coerce(key: str, value: Any, annotation: Any) -> Any:
+    """Check a TOML/CLI value against a field annotation (no silent casts)."""
+    origin = typing.get_origin(annotation)
+    if origin is Literal:
+        allowed = typing.get_args(annotation)
+        if value not in allowed:
+            raise ConfigError(f"{key}: {value!r} is not one of {', '.join(map(repr, allowed))}")
+        return value
+    if annotation is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        return float(value)
+    if annotation is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported field type {annotation!r}")  # pragma: no cover
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if key not in known:
+            raise ConfigError(f"{dotted}: unknown key; known keys: {', '.join(known)}")
+        hint = hints[key]
+        if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{dotted}: expected a table")
+            kwargs[key] = _build(hint, value, dotted + ".")
+        else:
+            kwargs[key] = _coerce(dotted, value, hint)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # pragma: no cover - dataclass signature mismatch
+        raise ConfigError(f"{prefix or 'config'}: {exc}") from exc
+
+
+def _parse_override(text: str) -> tuple[list[str], Any]:
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    dotted, raw = text.split("=", 1)
+    path = dotted.strip().split(".")
+    if not all(path):
+        raise ConfigError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string: env.map=env2
+    return path, value
+
+
+def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
+    node = data
+    for part in path[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{'.'.join(path)}: {part} is not a section")
+        node = child
+    node[path[-1]] = value
+
+
+def read_toml(source: str | Path) -> dict[str, Any]:
+    """Read a preset by name or a TOML file by path."""
+    text_source = str(source)
+    path = preset_path(text_source) if text_source in PRESETS else Path(text_source)
+    if not path.is_file():
+        raise ConfigError(
+            f"config {text_source!r}: no such file or preset; presets: {', '.join(PRESETS)}"
+        )
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config {path}: invalid TOML: {exc}") from exc
+
+
+def load_config(source: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Load a preset or TOML file, then apply ``section.key=value`` overrides."""
+    data: dict[str, Any] = read_toml(source) if source is not None else {}
+    for text in overrides or []:
+        path, value = _parse_override(text)
+        _merge(data, path, value)
+    return _build(Config, data, "")
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict (for checkpoints, wire stats and display)."""
+    return dataclasses.asdict(cfg)
+
+
+def with_section(cfg: Config, **sections: Any) -> Config:
+    """A copy of cfg with whole sections replaced (frozen dataclasses)."""
+    return replace(cfg, **sections)

@@ -1,0 +1,72 @@
+"""The `scenaug` console script: one entry point, one subcommand per role.
+
+Each subcommand lives in its own module exposing
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None
+    def run(args: argparse.Namespace) -> int
+
+and is imported only when chosen, so that `scenaug maps` never pays for torch
+and an actor never imports the learner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+
+from scenaug.common.errors import ScenaugError
+
+# subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("scenaug.actors.demo", "run one short demo episode and print what happened"),
+    "maps": ("scenaug.actors.maps_cli", "list the maps, or draw one with its tasks"),
+    "train": ("scenaug.deploy.train", "serial trainer: env, replay and learner in one process"),
+    "learner": ("scenaug.learner.service", "the learner service (zenoh router by default)"),
+    "actor": ("scenaug.actors.service", "one actor process streaming transitions"),
+    "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
+    "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="scenaug", description=__doc__.splitlines()[0])
+    parser.add_argument("--log-level", default=os.environ.get("SCENAUG_LOG", "INFO"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module_name)
+        if name in _chosen_commands():
+            importlib.import_module(module_name).add_arguments(p)
+    return parser
+
+
+def _chosen_commands() -> set[str]:
+    # Only the chosen subcommand's module is imported (cheap start-up, no cross imports).
+    return {a for a in sys.argv[1:] if a in SUBCOMMANDS}
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    parser = build_parser()
+    args = parser.parse_args()
+    logging.basicConfig(
+        level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except ScenaugError as exc:
+        # Config, map, checkpoint and input errors carry one line naming the problem.
+        print(f"scenaug {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
