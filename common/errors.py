@@ -29,3 +29,7 @@ class SchemaError(ScenaugError):
 
 class CheckpointError(ScenaugError):
     """A missing, corrupt or incompatible checkpoint."""
+
+
+class WeightsError(ScenaugError):
+    """Policy weights from the wire or a file with a wrong name, shape, dtype or a non-finite value."""

@@ -1,0 +1,131 @@
+"""`scenaug evaluator`: scores the learner's latest weights on the 8 fixed tasks.
+
+It follows the weights like an actor does and runs :func:`evaluate` (the
+deterministic policy tanh(mu), rho = 1, T_max steps) whenever the learner has
+made ``train.eval_interval`` more updates since the last evaluation, plus once
+more on the learner's final weights when the run stops. Each result is
+published on ``eval`` (the learner keeps the best checkpoint by mean score),
+printed as a table, and logged to the monitor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.weights import ControlState, WeightClient
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import Config
+from scenaug.common.errors import ConfigError
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.messages import Codec, EvalResult
+from scenaug.common.monitor import Monitor
+from scenaug.common.networks import build_policy
+from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runs import RunPaths
+from scenaug.common.topics import Topics
+from scenaug.common.transport import Transport
+
+log = logging.getLogger("scenaug.evaluator")
+
+
+def report_message(report: EvalReport, version: int, generation: str, updates: int) -> EvalResult:
+    return EvalResult(
+        policy_version=version,
+        learner_generation=generation or "none",
+        learner_updates=updates,
+        task_names=tuple(r.key for r in report.results),
+        scores=np.array([r.score for r in report.results], dtype=np.float64),
+        mean_score=report.mean_score,
+        success_rate=np.array([1.0 if r.success else 0.0 for r in report.results], dtype=np.float64),
+        mean_steps=np.array([float(r.steps) for r in report.results], dtype=np.float64),
+        trajectories={r.key: r.trajectory.astype(np.float32) for r in report.results},
+    )
+
+
+class EvaluatorService:
+    def __init__(self, cfg: Config, run_id: str, transport: Transport, monitor: Monitor | None = None) -> None:
+        self.cfg, self.transport, self.monitor = cfg, transport, monitor
+        self.topics = Topics(run_id)
+        self.layout = ObsLayout.from_env(cfg.env)
+        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.policy = build_policy(self.layout, cfg.network).eval()
+        self.evaluated: list[EvalResult] = []
+
+    def evaluate_now(self, weights: WeightClient) -> EvalResult:
+        t0 = time.monotonic()
+        report = evaluate(lambda obs: self.policy.act(obs, True), self.cfg.env)
+        msg = report_message(report, weights.version, weights.generation, weights.learner_updates)
+        self.transport.publish(self.topics.eval, self.codec.encode(msg))
+        self.evaluated.append(msg)
+        print(
+            f"eval at {weights.learner_updates} updates (policy v{weights.version}, "
+            f"{time.monotonic() - t0:.1f}s):\n{report.table()}",
+            flush=True,
+        )
+        if self.monitor is not None:
+            self.monitor.eval_report(weights.learner_updates, report)
+        return msg
+
+    def run(self, stop: threading.Event) -> Status:
+        t = self.topics
+        interval = self.cfg.train.eval_interval
+        with (
+            self.transport.liveliness_token(t.alive("evaluator", "evaluator")),
+            ControlState(self.transport, t, self.codec, "evaluator", "-", 0) as control,
+            WeightClient(self.transport, t, self.codec, self.policy) as weights,
+        ):
+            next_at = interval
+            last_version = (None, -1)
+            while not stop.is_set():
+                with control.changed:
+                    control.changed.wait(timeout=0.2)
+                weights.update()
+                if control.control is not None and control.control.policy_version > weights.version:
+                    weights.query_latest(timeout_s=0.5)
+                    weights.update()
+                current = (weights.generation, weights.version)
+                if control.stop:
+                    if weights.version >= 0 and current != last_version:
+                        self.evaluate_now(weights)
+                    break
+                if weights.version >= 0 and weights.learner_updates >= next_at and current != last_version:
+                    self.evaluate_now(weights)
+                    last_version = current
+                    next_at = (weights.learner_updates // interval + 1) * interval
+        return Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--connect", default=None, help="learner/router endpoint (runtime.connect)")
+    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+
+
+def run(args: argparse.Namespace) -> int:
+    extra = []
+    if args.connect:
+        extra.append(f'runtime.connect="{args.connect}"')
+    if args.zenoh_config:
+        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
+    cfg = config_from_args(args, extra)
+    if not cfg.train.run_id:
+        raise ConfigError("the evaluator needs --run-id (the learner's run)")
+    stop = install_stop_handlers()
+    torch.set_num_threads(1)
+    from scenaug.common.transport.zenoh import ZenohTransport
+
+    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
+    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "evaluator", "evaluator")
+    try:
+        with ZenohTransport.from_runtime(cfg.runtime, "client") as transport:
+            return int(EvaluatorService(cfg, paths.run_id, transport, monitor).run(stop))
+    finally:
+        monitor.close()

@@ -1,0 +1,92 @@
+"""`scenaug maps`: list the maps, or draw one with its evaluation tasks.
+
+    scenaug maps                              # name, size, obstacles, tasks
+    scenaug maps show env1 --png env1.png     # picture of the map and its tasks
+    scenaug maps show my_map.json --png my_map.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from scenaug.common.errors import MapError
+from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, map_names
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", nargs="?", choices=("list", "show"), default="list")
+    parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show)")
+    parser.add_argument("--png", type=Path, default=None, help="output picture (default: NAME.png)")
+    parser.add_argument("--px-per-m", type=float, default=60.0, help="picture scale")
+
+
+def describe(spec: MapSpec) -> str:
+    w, h = spec.size
+    return f"{spec.name:<6} {w:g} x {h:g} m, {len(spec.obstacles):>2} obstacles, {len(spec.tasks)} tasks  {spec.description}"
+
+
+def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
+    """Draw the map (obstacles grey, walls black) and each task (start disc of
+    the robot's size with a heading tick, goal cross, dashed start-goal line)."""
+    from PIL import Image, ImageDraw  # local: only this command needs Pillow
+
+    xmin, ymin, xmax, ymax = spec.bounds
+    margin = 30
+    width = int(round((xmax - xmin) * px_per_m)) + 2 * margin
+    height = int(round((ymax - ymin) * px_per_m)) + 2 * margin + 20
+
+    def px(x: float, y: float) -> tuple[float, float]:
+        return margin + (x - xmin) * px_per_m, margin + (ymax - y) * px_per_m
+
+    img = Image.new("RGB", (width, height), "white")
+    g = ImageDraw.Draw(img)
+    # 1 m grid
+    for gx in range(math.ceil(xmin), math.floor(xmax) + 1):
+        g.line([px(gx, ymin), px(gx, ymax)], fill=(232, 232, 232))
+    for gy in range(math.ceil(ymin), math.floor(ymax) + 1):
+        g.line([px(xmin, gy), px(xmax, gy)], fill=(232, 232, 232))
+    for poly in spec.obstacles:
+        g.polygon([px(x, y) for x, y in poly], fill=(150, 150, 150), outline=(60, 60, 60))
+    g.rectangle([px(xmin, ymax), px(xmax, ymin)], outline=(0, 0, 0), width=3)
+    colours = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (148, 103, 189)]
+    r_px = ROBOT_RADIUS_M * px_per_m
+    for i, task in enumerate(spec.tasks):
+        col = colours[i % len(colours)]
+        (sx, sy), (gx_, gy_) = task.start_xy, task.goal_xy
+        a, b = px(sx, sy), px(gx_, gy_)
+        n = max(2, int(math.dist(a, b) / 8))
+        for k in range(0, n, 2):  # dashed straight line: shows the direct route is blocked
+            p0 = (a[0] + (b[0] - a[0]) * k / n, a[1] + (b[1] - a[1]) * k / n)
+            p1 = (a[0] + (b[0] - a[0]) * (k + 1) / n, a[1] + (b[1] - a[1]) * (k + 1) / n)
+            g.line([p0, p1], fill=col, width=1)
+        g.ellipse([a[0] - r_px, a[1] - r_px, a[0] + r_px, a[1] + r_px], outline=col, width=3)
+        hx, hy = px(sx + 2 * ROBOT_RADIUS_M * math.cos(task.start_yaw), sy + 2 * ROBOT_RADIUS_M * math.sin(task.start_yaw))
+        g.line([a, (hx, hy)], fill=col, width=3)
+        c = 0.6 * r_px
+        g.line([(b[0] - c, b[1] - c), (b[0] + c, b[1] + c)], fill=col, width=3)
+        g.line([(b[0] - c, b[1] + c), (b[0] + c, b[1] - c)], fill=col, width=3)
+        label = task.name.split("/")[-1]
+        g.text((a[0] + r_px + 3, a[1] - r_px - 10), f"S{i + 1}", fill=col)
+        g.text((b[0] + c + 3, b[1] - c - 10), f"G{i + 1}", fill=col)
+        g.text((margin + 150 * i, height - margin + 2), f"{label}: S{i + 1} -> G{i + 1}", fill=col)
+    w, h = spec.size
+    g.text((margin, 8), f"{spec.name}  ({w:g} x {h:g} m, grid 1 m)", fill=(0, 0, 0))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img.save(path)
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "list":
+        for name in map_names():
+            print(describe(load_map(name)))
+        return 0
+    if not args.name:
+        raise MapError(f"maps show: give a map name or file; known maps: {', '.join(map_names())}")
+    spec = load_map(args.name)
+    out = args.png if args.png is not None else Path(f"{spec.name}.png")
+    draw(spec, out, args.px_per_m)
+    print(f"wrote {out} ({spec.name}: {len(spec.obstacles)} obstacles, {len(spec.tasks)} tasks)")
+    return 0

@@ -1,0 +1,37 @@
+"""The PID guide that drives the warm-up episodes (authors' code, REFERENCE.md).
+
+From the observation's goal distance d and angle phi (robot frame), the goal
+sits at (x, y) = (d cos phi, d sin phi). The guide commands
+
+    v = clip(K_x * x, 0, v_max),   w = clip(K_y * y, -w_max, w_max)
+
+and returns the normalised action (velocity_to_action). It works on the
+imagined observation like the policy, so under augmentation it acts in the
+imagined world exactly as the policy would.
+
+    >>> import numpy as np
+    >>> from scenaug.common.config import EnvConfig, WarmupConfig
+    >>> layout = ObsLayout.from_env(EnvConfig())
+    >>> obs = np.zeros(layout.dim, np.float32); obs[layout.goal_dist] = 2.0   # goal 2 m ahead
+    >>> pid_action(obs, layout, WarmupConfig())
+    array([1., 0.], dtype=float32)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import WarmupConfig
+
+
+def pid_action(obs: np.ndarray, layout: ObsLayout, cfg: WarmupConfig) -> np.ndarray:
+    """Guide action(s) in [-1, 1]^2 for one observation (dim,) or a batch (N, dim)."""
+    arr = np.asarray(obs, dtype=np.float64)
+    d = arr[..., layout.goal_dist]
+    phi = arr[..., layout.goal_angle]
+    v = np.clip(cfg.pid_gain_x * d * np.cos(phi), 0.0, layout.v_max)
+    w = np.clip(cfg.pid_gain_y * d * np.sin(phi), -layout.w_max, layout.w_max)
+    # velocity_to_action, vectorised (same formula and clip).
+    a = np.stack([2.0 * v / layout.v_max - 1.0, w / layout.w_max], axis=-1)
+    return np.clip(a, -1.0, 1.0).astype(np.float32)

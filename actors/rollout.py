@@ -1,0 +1,131 @@
+"""Acting in K worlds: the one rollout path of the serial trainer and the actors.
+
+Each :meth:`Rollout.step` picks actions for every world (PID guide during the
+warm-up, else the stochastic policy in the imagined space), steps the batched
+env once, and returns the K imagined transitions exactly as they must be
+stored: (s_i, a_i, r_i, s'_i, d_i) with s'_i the true last observation of an
+episode that just ended (not the first one of its successor) and d_i true
+only for reach and crash, so that a timeout bootstraps.
+
+    rollout = Rollout(envs, act=lambda obs: policy.act(obs, False, gen), guide=guide)
+    steps = rollout.step(use_guide=True, policy_version=-1)  # Transitions (K rows)
+    for ep in steps.finished: ...                            # EpisodeSummary
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scenaug.actors.batched import BatchedNavEnv
+
+ActFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    episode_id: int
+    world: int
+    rho: float
+    episode_return: float
+    length: int
+    outcome: str
+
+
+@dataclass
+class Transitions:
+    """Column arrays of N transitions (the fields of a TransitionBatch)."""
+
+    observation: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_observation: np.ndarray
+    terminal: np.ndarray
+    truncated: np.ndarray
+    episode_id: np.ndarray
+    step: np.ndarray
+    rho: np.ndarray
+    policy_version: np.ndarray
+    finished: list[EpisodeSummary] = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        return int(self.reward.shape[0])
+
+    @staticmethod
+    def concat(parts: list[Transitions]) -> Transitions:
+        names = [f for f in Transitions.__dataclass_fields__ if f != "finished"]
+        merged = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+        return Transitions(**merged, finished=[e for p in parts for e in p.finished])
+
+    def take(self, n: int) -> tuple[Transitions, Transitions]:
+        """The first n rows and the rest (episode summaries go with the first part)."""
+        names = [f for f in Transitions.__dataclass_fields__ if f != "finished"]
+        head = Transitions(**{k: getattr(self, k)[:n] for k in names}, finished=self.finished)
+        tail = Transitions(**{k: getattr(self, k)[n:] for k in names})
+        return head, tail
+
+
+class Rollout:
+    """Steps a BatchedNavEnv with the guide or the policy; numbers episodes."""
+
+    def __init__(self, envs: BatchedNavEnv, act: ActFn, guide: ActFn, success_window: int = 100) -> None:
+        self.envs, self.act, self.guide = envs, act, guide
+        self.obs = envs.reset()
+        k = envs.k
+        self.episode_id = np.arange(k, dtype=np.int64)
+        self._next_episode = k
+        self.step_in_episode = np.zeros(k, dtype=np.int32)
+        self.returns = np.zeros(k)
+        self.env_steps = 0
+        self.episodes = 0
+        self.recent: deque[EpisodeSummary] = deque(maxlen=success_window)
+
+    def success_rate(self) -> float:
+        if not self.recent:
+            return 0.0
+        return sum(e.outcome == "reached" for e in self.recent) / len(self.recent)
+
+    def step(self, use_guide: bool, policy_version: int) -> Transitions:
+        obs = self.obs
+        action = (self.guide if use_guide else self.act)(obs).astype(np.float32)
+        action = np.clip(action, -1.0, 1.0)
+        next_obs, reward, terminated, truncated, info = self.envs.step(action)
+        k = self.envs.k
+        out = Transitions(
+            observation=obs,
+            action=action,
+            reward=reward.astype(np.float32),
+            next_observation=info["final_obs"],
+            terminal=terminated,
+            truncated=truncated,
+            episode_id=self.episode_id.copy(),
+            step=self.step_in_episode.copy(),
+            rho=np.asarray(info["rho"], dtype=np.float32),
+            policy_version=np.full(k, -1 if use_guide else policy_version, dtype=np.int64),
+        )
+        self.returns += reward
+        self.step_in_episode += 1
+        self.env_steps += k
+        for i in np.flatnonzero(info["done"]):
+            out.finished.append(
+                EpisodeSummary(
+                    episode_id=int(self.episode_id[i]),
+                    world=int(i),
+                    rho=float(info["rho"][i]),
+                    episode_return=float(self.returns[i]),
+                    length=int(self.step_in_episode[i]),
+                    outcome=str(info["outcome"][i]),
+                )
+            )
+            self.episode_id[i] = self._next_episode
+            self._next_episode += 1
+            self.step_in_episode[i] = 0
+            self.returns[i] = 0.0
+            self.episodes += 1
+        self.recent.extend(out.finished)
+        self.obs = next_obs
+        return out

@@ -1,0 +1,231 @@
+"""`scenaug actor`: K simulated worlds streaming imagined transitions to the learner.
+
+The loop, per step of all K worlds::
+
+    weights.update()                     # newest policy, never blocking
+    rollout.step(guide while warm-up)    # one vectorised LiDAR call
+    buffer += transitions
+    while a full batch is buffered:
+        wait for credit (learner present, rate limiter allows) -> pause, never drop
+        publish TransitionBatch (reliable, BLOCK)
+
+The actor samples its own rho every episode from its (P, M) (``augment.*``, set
+per actor with ``--set``). Its random streams derive from the run seed and the
+actor id, so the same (seed, id) replays the same rho and start/goal streams.
+A learner crash never kills an actor: zenoh reconnects by itself, transitions
+are held while the learner is gone, and credit restarts with the new learner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+
+import torch
+
+from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.pid import pid_action
+from scenaug.actors.rollout import Rollout, Transitions
+from scenaug.actors.weights import ControlState, WeightClient
+from scenaug.common.config import Config
+from scenaug.common.errors import ConfigError
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.messages import Codec, Stats, TransitionBatch
+from scenaug.common.monitor import Monitor
+from scenaug.common.networks import build_policy
+from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runs import RunPaths, new_incarnation
+from scenaug.common.seeding import derive_seed
+from scenaug.common.topics import Topics
+from scenaug.common.transport import Transport
+
+log = logging.getLogger("scenaug.actor")
+STATS_PERIOD_S = 1.0
+
+
+class ActorService:
+    def __init__(
+        self,
+        cfg: Config,
+        run_id: str,
+        actor_id: str,
+        transport: Transport,
+        monitor: Monitor | None = None,
+        summary_dir: Path = Path("."),
+    ) -> None:
+        self.cfg, self.actor_id, self.transport, self.monitor = cfg, actor_id, transport, monitor
+        self.topics = Topics(run_id)
+        self.topics.transitions(actor_id)  # validates the id early, with a clear error
+        self.incarnation = new_incarnation()
+        seed = cfg.train.seed
+        self.envs = BatchedNavEnv(
+            cfg.runtime.worlds_per_actor, cfg.env, cfg.augment, seed=derive_seed(seed, "actor", actor_id)
+        )
+        self.layout = self.envs.layout
+        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.policy = build_policy(self.layout, cfg.network).eval()
+        gen = torch.Generator().manual_seed(derive_seed(seed, "actor", actor_id, "policy"))
+        self.rollout = Rollout(
+            self.envs,
+            act=lambda obs: self.policy.act(obs, False, gen),
+            guide=lambda obs: pid_action(obs, self.layout, cfg.warmup),
+        )
+        self.sent = 0
+        self.batches = 0
+        self.first_seq = 0
+        self.credit_wait_s = 0.0
+        self._pending: list[Transitions] = []
+        self._pending_n = 0
+        self._pending_generation = ""
+        self.rho_by_world: dict[str, list[float]] = {}
+        self.summary_dir = summary_dir
+
+    def _flush(self, control: ControlState, weights: WeightClient, stop: threading.Event, force: bool) -> None:
+        """Send full batches (or everything, when forced) as credit allows."""
+        size = self.cfg.runtime.transition_batch
+        while self._pending_n >= size or (force and self._pending_n > 0):
+            n = min(size, self._pending_n)
+            t0 = time.monotonic()
+            while not control.may_send(n):
+                if stop.is_set() or control.stop:
+                    return
+                control.wait_for_credit(n, timeout_s=0.2)
+            self.credit_wait_s += time.monotonic() - t0
+            merged = Transitions.concat(self._pending)
+            head, tail = merged.take(n)
+            self._pending = [tail] if tail.count else []
+            self._pending_n = tail.count
+            msg = TransitionBatch.build(
+                actor_id=self.actor_id,
+                incarnation=self.incarnation,
+                batch_seq=self.batches,
+                first_seq=self.first_seq,
+                episode_id=head.episode_id,
+                step=head.step,
+                rho=head.rho,
+                policy_version=head.policy_version,
+                observation=head.observation,
+                action=head.action,
+                reward=head.reward,
+                next_observation=head.next_observation,
+                terminal=head.terminal,
+                truncated=head.truncated,
+                policy_generation=self._pending_generation,
+            )
+            self.transport.publish(self.topics.transitions(self.actor_id), self.codec.encode(msg))
+            control.record_sent(n)
+            self.first_seq += n
+            self.sent += n
+            self.batches += 1
+
+    def run(self, stop: threading.Event) -> Status:
+        t = self.topics
+        initial_window = self.cfg.limiter.credit_batch
+        with (
+            self.transport.liveliness_token(t.alive("actor", self.actor_id)),
+            ControlState(self.transport, t, self.codec, self.actor_id, self.incarnation, initial_window) as control,
+            WeightClient(self.transport, t, self.codec, self.policy) as weights,
+        ):
+            log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
+            next_stats = time.monotonic() + STATS_PERIOD_S
+            last_t, last_steps = time.monotonic(), 0
+            while not stop.is_set() and not control.stop:
+                if weights.update() and weights.generation != self._pending_generation:
+                    self._flush(control, weights, stop, force=True)
+                    self._pending_generation = weights.generation
+                if control.control is not None and control.control.policy_version > weights.version:
+                    weights.query_latest(timeout_s=0.5)
+                use_guide = control.warmup or weights.version < 0
+                steps = self.rollout.step(use_guide, weights.version)
+                self._pending.append(steps)
+                self._pending_n += steps.count
+                self._flush(control, weights, stop, force=False)
+                for ep in steps.finished:
+                    self.rho_by_world.setdefault(str(ep.world), []).append(ep.rho)
+                    if self.monitor is not None:
+                        self.monitor.actor_episode(self.actor_id, self.rollout.env_steps, ep, self.rollout.success_rate())
+                if self.monitor is not None:
+                    self.monitor.actor_world_view(self.actor_id, self.rollout.env_steps, self.envs)
+                now = time.monotonic()
+                if now >= next_stats:
+                    rate = (self.rollout.env_steps - last_steps) / max(1e-6, now - last_t)
+                    last_t, last_steps = now, self.rollout.env_steps
+                    self._publish_stats(weights, rate)
+                    next_stats = now + STATS_PERIOD_S
+            self._publish_stats(weights, 0.0)
+        status = Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
+        self._write_summary()
+        log.info(
+            "actor %s done: %d env steps, %d episodes, sent %d transitions in %d batches (incarnation %s)",
+            self.actor_id, self.rollout.env_steps, self.rollout.episodes, self.sent, self.batches, self.incarnation,
+        )
+        return status
+
+    def _write_summary(self) -> None:
+        """runs/<run>/actors/<id>-<incarnation>.json: what this incarnation did,
+        including its rho stream, so that runs can be audited and replayed."""
+        path = self.summary_dir / f"{self.actor_id}-{self.incarnation}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({
+            "actor_id": self.actor_id,
+            "incarnation": self.incarnation,
+            "sent": self.sent,
+            "batches": self.batches,
+            "env_steps": self.rollout.env_steps,
+            "episodes": self.rollout.episodes,
+            "rho_by_world": self.rho_by_world,
+        }))
+
+    def _publish_stats(self, weights: WeightClient, steps_per_s: float) -> None:
+        metrics: dict[str, float | int | str | bool] = {
+            "actor/env_steps": self.rollout.env_steps,
+            "actor/episodes": self.rollout.episodes,
+            "actor/steps_per_s": steps_per_s,
+            "actor/success_rate": self.rollout.success_rate(),
+            "actor/sent": self.sent,
+            "actor/incarnation": self.incarnation,
+            "actor/policy_version": weights.version,
+            "actor/policy_version_seen_at": weights.seen_at,
+            "actor/credit_wait_s": self.credit_wait_s,
+        }
+        stats = Stats(role="actor", sender_id=self.actor_id, metrics=metrics)
+        self.transport.publish(self.topics.stats("actor", self.actor_id), self.codec.encode(stats))
+        if self.monitor is not None:
+            self.monitor.actor_stats(self.actor_id, self.rollout.env_steps, metrics)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--connect", default=None, help="learner/router endpoint (runtime.connect)")
+    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+    parser.add_argument("--actor-id", required=True, help="this actor's id (part of every random stream)")
+    parser.add_argument("--worlds", type=int, default=None, help="worlds stepped in this process (runtime.worlds_per_actor)")
+
+
+def run(args: argparse.Namespace) -> int:
+    extra = []
+    if args.connect:
+        extra.append(f'runtime.connect="{args.connect}"')
+    if args.zenoh_config:
+        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
+    if args.worlds is not None:
+        extra.append(f"runtime.worlds_per_actor={args.worlds}")
+    cfg = config_from_args(args, extra)
+    if not cfg.train.run_id:
+        raise ConfigError("an actor needs --run-id (the learner's run)")
+    stop = install_stop_handlers()
+    torch.set_num_threads(1)
+    from scenaug.common.transport.zenoh import ZenohTransport
+
+    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
+    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "actor", args.actor_id)
+    try:
+        with ZenohTransport.from_runtime(cfg.runtime, "client") as transport:
+            service = ActorService(cfg, paths.run_id, args.actor_id, transport, monitor, paths.root / "actors")
+            return int(service.run(stop))
+    finally:
+        monitor.close()

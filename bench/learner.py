@@ -1,0 +1,207 @@
+"""Updates per second of the delayed-SAC update, against a plain baseline and SB3.
+
+    .venv/bin/python bench/learner.py [--updates 300] [--rounds 5] [--threads 1] [--compile]
+
+Three contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256:
+
+* ``ours``: scenaug.learner.sac.DelayedSAC.update (fused twin Q, one backward,
+  one fused Adam, foreach target update, one sync for metrics).
+* ``plain``: a straightforward delayed SAC written below: separate nn.Sequential
+  nets, one default Adam per net, separate backward passes, per-parameter
+  Polyak loop and one .item() per metric. The speed-up target is >= 2x this.
+* ``sb3``: Stable-Baselines3 SAC ``train(gradient_steps=N)`` (twin Q, no V net,
+  so a slightly different algorithm; a peer figure only), when installed.
+
+Other processes share this machine, so the contenders run interleaved in
+rounds and the median round is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import platform
+import statistics
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import NetworkConfig, SACConfig
+from scenaug.learner.replay import Batch, ReplayBuffer
+from scenaug.learner.sac import DelayedSAC
+
+OBS, ACT, BATCH = 34, 2, 100
+
+
+def _mlp(inp: int, out: int, width: int, dropout: float = 0.0) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(3):
+        layers += [nn.Linear(inp if i == 0 else width, width), nn.LeakyReLU(0.01)]
+        if dropout:
+            layers.append(nn.Dropout(dropout))
+    return nn.Sequential(*layers, nn.Linear(width, out))
+
+
+class PlainDelayedSAC:
+    """The textbook delayed SAC update, written the obvious way (the baseline)."""
+
+    def __init__(self, width: int, lr: float = 1e-4, alpha: float = 0.01) -> None:
+        self.pi = _mlp(OBS, 2 * ACT, width, dropout=0.1)
+        self.v = _mlp(OBS, 1, width)
+        self.v_targ = copy.deepcopy(self.v)
+        self.q1, self.q2 = _mlp(OBS + ACT, 1, width), _mlp(OBS + ACT, 1, width)
+        self.opts = [torch.optim.Adam(m.parameters(), lr=lr) for m in (self.pi, self.v, self.q1, self.q2)]
+        self.alpha, self.gamma, self.tau, self.k = alpha, 0.99, 0.005, 0
+
+    def _sample(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_std = self.pi(s).chunk(2, -1)
+        log_std = log_std.clamp(-20, 2)
+        dist = torch.distributions.Normal(mu, log_std.exp())
+        u = dist.rsample()
+        a = torch.tanh(u)
+        logp = dist.log_prob(u).sum(-1) - torch.log(1 - a.pow(2) + 1e-6).sum(-1)
+        return a, logp
+
+    def update(self, b: Batch) -> dict[str, float]:
+        s, a, r, s2, d = b
+        self.k += 1
+        with torch.no_grad():
+            a_new, logp = self._sample(s)
+            sa_new = torch.cat([s, a_new], -1)
+            v_t = torch.min(self.q1(sa_new), self.q2(sa_new)).squeeze(-1) - self.alpha * logp
+            y = r + self.gamma * (1 - d) * self.v_targ(s2).squeeze(-1)
+        sa = torch.cat([s, a], -1)
+        q1, q2 = self.q1(sa).squeeze(-1), self.q2(sa).squeeze(-1)
+        lq1, lq2 = ((q1 - y) ** 2).mean(), ((q2 - y) ** 2).mean()
+        lv = ((self.v(s).squeeze(-1) - v_t) ** 2).mean()
+        for opt, loss in zip(self.opts[1:], (lv, lq1, lq2)):
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        out = {"loss/q1": lq1.item(), "loss/q2": lq2.item(), "loss/v": lv.item(), "q/mean": q1.mean().item()}
+        if self.k % 2 == 0:
+            a_new, logp = self._sample(s)
+            sa_new = torch.cat([s, a_new], -1)
+            lpi = (self.alpha * logp - torch.min(self.q1(sa_new), self.q2(sa_new)).squeeze(-1)).mean()
+            self.opts[0].zero_grad()
+            lpi.backward()
+            self.opts[0].step()
+            out["loss/policy"] = lpi.item()
+            out["policy/entropy"] = -logp.mean().item()
+        with torch.no_grad():
+            for p, pt in zip(self.v.parameters(), self.v_targ.parameters()):
+                pt.mul_(1 - self.tau).add_(self.tau * p)
+        return out
+
+
+def _sb3_updater(width: int, replay: ReplayBuffer) -> tuple[Callable[[int], None] | None, str]:
+    """SB3 SAC with its buffer filled from ours, or (None, reason)."""
+    try:
+        import gymnasium as gym
+        from stable_baselines3 import SAC
+    except Exception as exc:  # noqa: BLE001 - any import failure means "skip"
+        return None, f"stable-baselines3 unavailable ({type(exc).__name__}: {exc})"
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
+    act_space = gym.spaces.Box(-1.0, 1.0, (ACT,), np.float32)
+
+    class _Env(gym.Env):
+        observation_space, action_space = obs_space, act_space
+
+        def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN202
+            return np.zeros(OBS, np.float32), {}
+
+        def step(self, action):  # noqa: ANN001, ANN202
+            return np.zeros(OBS, np.float32), 0.0, False, False, {}
+
+    kw = dict(net_arch=[width] * 3, activation_fn=nn.LeakyReLU)
+    model = SAC("MlpPolicy", _Env(), batch_size=BATCH, learning_rate=1e-4, ent_coef=0.01,
+                buffer_size=len(replay), policy_kwargs=kw, device="cpu", policy_delay=2, verbose=0)
+    table = replay.state_dict()["table"]
+    n = len(replay)
+    model.replay_buffer.observations[:n, 0] = table[:, :OBS]
+    model.replay_buffer.actions[:n, 0] = table[:, OBS : OBS + ACT]
+    model.replay_buffer.rewards[:n, 0] = table[:, OBS + ACT]
+    model.replay_buffer.next_observations[:n, 0] = table[:, OBS + ACT + 1 : 2 * OBS + ACT + 1]
+    model.replay_buffer.dones[:n, 0] = table[:, -1]
+    model.replay_buffer.full = True
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(None, [""]))
+    model._current_progress_remaining = 1.0
+    return (lambda n_updates: model.train(gradient_steps=n_updates, batch_size=BATCH)), "sb3 " + __import__(
+        "stable_baselines3"
+    ).__version__
+
+
+def _machine() -> str:
+    cpu = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    import os
+
+    return (f"{platform.platform()} | {cpu} | {os.cpu_count()} cores | torch {torch.__version__} "
+            f"| threads {torch.get_num_threads()} | python {platform.python_version()}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--updates", type=int, default=300, help="updates per contender per round")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--widths", type=int, nargs="+", default=[100, 256])
+    ap.add_argument("--compile", action="store_true", help="also time DelayedSAC(compile=True)")
+    ap.add_argument("--no-sb3", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    layout = ObsLayout(30, 5.0, 10.0, 0.5, np.pi / 2)
+    replay = ReplayBuffer(OBS, ACT, 20_000, seed=0)
+    n = 20_000
+    obs = rng.uniform(0, 1, (n, OBS)).astype(np.float32) * layout.upper_limits()
+    replay.add_batch(obs, rng.uniform(-1, 1, (n, ACT)), rng.normal(size=n), np.roll(obs, 1, 0), rng.random(n) < 0.05)
+    print("machine:", _machine())
+    for width in args.widths:
+        net_cfg = NetworkConfig(hidden_units=width)
+        ours = DelayedSAC(layout, net_cfg, SACConfig(), seed=0)
+        plain = PlainDelayedSAC(width)
+        contenders: dict[str, Callable[[int], None]] = {
+            "plain": lambda k, m=plain: [m.update(replay.sample(BATCH)) for _ in range(k)] and None,
+            "ours": lambda k, m=ours: [m.update(replay.sample(BATCH)) for _ in range(k)] and None,
+        }
+        if args.compile:
+            comp = DelayedSAC(layout, net_cfg, SACConfig(), seed=0, compile=True)
+            t0 = time.perf_counter()
+            for _ in range(4):
+                comp.update(replay.sample(BATCH))
+            print(f"  compile warm-up: {time.perf_counter() - t0:.1f} s")
+            contenders["ours+compile"] = lambda k, m=comp: [m.update(replay.sample(BATCH)) for _ in range(k)] and None
+        sb3_note = "skipped (--no-sb3)"
+        if not args.no_sb3:
+            sb3, sb3_note = _sb3_updater(width, replay)
+            if sb3 is not None:
+                contenders["sb3"] = sb3
+        rates: dict[str, list[float]] = {k: [] for k in contenders}
+        for fn in contenders.values():  # warm-up: allocator, lazy init
+            fn(20)
+        for _ in range(args.rounds):
+            for name, fn in contenders.items():
+                t0 = time.perf_counter()
+                fn(args.updates)
+                rates[name].append(args.updates / (time.perf_counter() - t0))
+        med = {k: statistics.median(v) for k, v in rates.items()}
+        print(f"width {width}, batch {BATCH}: " + sb3_note)
+        for name, r in med.items():
+            spread = f"{min(rates[name]):.0f}-{max(rates[name]):.0f}"
+            print(f"  {name:13s} {r:8.0f} updates/s  (rounds {spread})  {r / med['plain']:.2f}x plain")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""The viewer layout of a scenaug run, declared once (STYLE rule 11).
+
+Four tabs over the entity paths listed in :mod:`scenaug.common.monitor`:
+
+- **Learning**: losses, α / mean Q / entropy, throughput, replay and UTD, policy
+  lag histogram, broadcast latency and rejected messages.
+- **Evaluation**: the per-task scores (one line each) and their mean, and one
+  map view per environment with the latest eval trajectories.
+- **Actors**: env steps/s, episode return, success rate, ρ, and health.
+- **Live**: per actor, the simulated world beside what the policy sees.
+
+The time panel starts on ``learner_step``, which every process stamps (actors
+with the version of the weights they act with), so all plots share one x axis.
+
+Call sequence (the learner or serial trainer, once, after :meth:`Monitor.open`)::
+
+    send_blueprint(monitor, map_names=["env1", "env2"], actor_ids=["0", "1"])
+
+View contents are enumerated per actor because rerun's query expressions only
+take a ``/**`` wildcard at the end of a path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import rerun.blueprint as rrb
+
+if TYPE_CHECKING:
+    from scenaug.common.monitor import Monitor
+
+__all__ = ["build_blueprint", "send_blueprint"]
+
+
+def _series(name: str, *paths: str) -> rrb.TimeSeriesView:
+    """A time-series view over exact subtrees (``+ /a/**`` for each path)."""
+    return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ /{p}/**" for p in paths])
+
+
+def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.Blueprint:
+    """The layout for a run over ``map_names`` with actors ``actor_ids``.
+
+    >>> bp = build_blueprint(["env1"], ["0", "1"])
+    >>> isinstance(bp, rrb.Blueprint)
+    True
+    """
+    learning = rrb.Grid(
+        _series("losses", "learner/loss"),
+        _series("alpha, mean Q, entropy", "learner/alpha", "learner/q_mean", "learner/policy_entropy"),
+        _series("learner throughput", "learner/throughput"),
+        _series("replay size", "learner/replay"),
+        _series("UTD: actual vs target; limiter blocked", "learner/utd", "learner/limiter"),
+        rrb.BarChartView(name="policy lag [versions]", origin="/learner/policy_lag"),
+        _series("weight broadcast latency [ms]", "learner/broadcast_latency_ms"),
+        _series("rejected messages", "learner/rejected"),
+        rrb.TextLogView(name="events", origin="/", contents=["+ /learner/log", "+ /evaluator/log"]),
+        name="Learning",
+    )
+    evaluation = rrb.Vertical(
+        _series("eval score per task (and mean)", "evaluator/score"),
+        rrb.Grid(*(rrb.Spatial2DView(name=f"map {m}", origin=f"/maps/{m}") for m in map_names), name="maps"),
+        row_shares=[1, 2],
+        name="Evaluation",
+    )
+    per_actor = [f"actors/{a}" for a in actor_ids]
+    actors = rrb.Grid(
+        _series("env steps/s", *(f"{a}/throughput" for a in per_actor)),
+        _series("episode return", *(f"{a}/episode/return" for a in per_actor)),
+        _series("success rate (window)", *(f"{a}/episode/success_rate" for a in per_actor)),
+        _series("sampled rho", *(f"{a}/episode/rho" for a in per_actor)),
+        _series("episode length", *(f"{a}/episode/length" for a in per_actor)),
+        _series("health", *(f"{a}/health" for a in per_actor)),
+        name="Actors",
+    )
+    live = rrb.Vertical(
+        *(
+            rrb.Horizontal(
+                rrb.Spatial2DView(name=f"actor {a}: simulated world", origin=f"/actors/{a}/world"),
+                rrb.Spatial2DView(name=f"actor {a}: as the policy sees it (x rho)", origin=f"/actors/{a}/imagined"),
+                name=f"actor {a}",
+            )
+            for a in actor_ids
+        ),
+        name="Live",
+    )
+    return rrb.Blueprint(
+        rrb.Tabs(learning, evaluation, actors, live, name="scenaug"),
+        rrb.TimePanel(timeline="learner_step"),
+        collapse_panels=False,
+    )
+
+
+def send_blueprint(monitor: Monitor, map_names: Sequence[str], actor_ids: Sequence[str]) -> None:
+    """Send :func:`build_blueprint` as the active and default layout; a no-op when monitoring is off.
+
+    Send it again (e.g. when an actor joins) only if the layout must change:
+    it replaces whatever the user arranged in the viewer.
+    """
+    rec = monitor.recording
+    if rec is not None and monitor.enabled:
+        rec.send_blueprint(build_blueprint(map_names, actor_ids), make_active=True, make_default=True)

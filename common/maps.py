@@ -1,0 +1,310 @@
+"""Maps and evaluation tasks as data files.
+
+A map is a JSON file: a rectangular boundary (whose sides are walls), convex
+obstacle polygons, and fixed evaluation tasks (start pose and goal). The four
+maps of the paper ship in ``common/maps/*.json``; users load their own file
+by path. Geometry here is pure numpy (no pymunk) so that the evaluator,
+learner and CLI can read maps without building a physics world.
+
+File format (all lengths in metres, angles in degrees)::
+
+    {"name": "env1", "description": "...", "bounds": [xmin, ymin, xmax, ymax],
+     "obstacles": [
+        {"type": "rect", "center": [x, y], "size": [w, h], "angle_deg": 0},
+        {"type": "circle", "center": [x, y], "radius": r, "sides": 20},
+        {"type": "polygon", "points": [[x, y], ...]}],
+     "tasks": [{"name": "task1", "start": [x, y], "yaw_deg": 0, "goal": [x, y]}]}
+
+A circle is stored as the regular polygon inscribed in it (``sides`` vertices):
+the physics world and the LiDAR then hold exactly the same shape.
+
+    >>> spec = load_map("env1")
+    >>> [t.name for t in spec.tasks]
+    ['env1/task1', 'env1/task2']
+    >>> big = spec.scaled(2.0)
+    >>> big.bounds[2] == 2 * spec.bounds[2]
+    True
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scenaug.common.errors import MapError
+
+Point = tuple[float, float]
+Polygon = tuple[Point, ...]
+
+BUILTIN_MAPS = ("env1", "env2", "env3", "env4")
+"""The training map (env1) and the three unseen test maps, in evaluation order."""
+ROBOT_RADIUS_M = 0.2
+"""Tasks must be clear of obstacles by more than this (the full-size robot)."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """A fixed evaluation task: start pose and goal position."""
+
+    name: str
+    start_xy: Point
+    start_yaw: float
+    """Radians, world frame."""
+    goal_xy: Point
+
+    def scaled(self, factor: float) -> Task:
+        sx, sy = self.start_xy
+        gx, gy = self.goal_xy
+        return replace(self, start_xy=(sx * factor, sy * factor), goal_xy=(gx * factor, gy * factor))
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """A loaded map: bounds, convex obstacles (counter-clockwise) and tasks."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    """(xmin, ymin, xmax, ymax); the four sides are walls."""
+    obstacles: tuple[Polygon, ...]
+    tasks: tuple[Task, ...]
+    description: str = ""
+    kinds: tuple[str, ...] = field(default=())
+    """The file's shape type of each obstacle (rect, circle, polygon), for drawing."""
+
+    @property
+    def size(self) -> tuple[float, float]:
+        return self.bounds[2] - self.bounds[0], self.bounds[3] - self.bounds[1]
+
+    def scaled(self, factor: float) -> MapSpec:
+        """The same map enlarged by ``factor`` about the origin.
+
+        This is the imagined world of scenario augmentation: a full-size robot
+        in ``spec.scaled(rho)`` sees what the 1/rho robot sees in ``spec``.
+        """
+        if not (math.isfinite(factor) and factor > 0):
+            raise MapError(f"map {self.name}: scale factor must be finite and > 0, got {factor!r}")
+        b = tuple(v * factor for v in self.bounds)
+        obstacles = tuple(tuple((x * factor, y * factor) for x, y in poly) for poly in self.obstacles)
+        tasks = tuple(t.scaled(factor) for t in self.tasks)
+        return replace(self, bounds=b, obstacles=obstacles, tasks=tasks)  # type: ignore[arg-type]
+
+    def segments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every wall and obstacle edge as arrays A, B of shape (M, 2).
+
+        Edges run so that free space is on their left: the boundary runs
+        counter-clockwise, obstacle edges clockwise (their outside is free).
+        The LiDAR uses this to cull edges that face away from the robot.
+        """
+        xmin, ymin, xmax, ymax = self.bounds
+        corners = [(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)]  # CCW: inside on the left
+        a: list[Point] = []
+        b: list[Point] = []
+        for poly in [tuple(corners), *self.obstacles]:
+            for i, p in enumerate(poly):
+                a.append(p)
+                b.append(poly[(i + 1) % len(poly)])
+        # Obstacles are CCW, so free space (outside) is on the right of A->B;
+        # flip them so that "free space on the left" holds for every edge.
+        n_wall = 4
+        arr_a = np.array(a, dtype=np.float64)
+        arr_b = np.array(b, dtype=np.float64)
+        obs_a = arr_b[n_wall:].copy()
+        arr_b[n_wall:] = arr_a[n_wall:]
+        arr_a[n_wall:] = obs_a
+        return arr_a, arr_b
+
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance from each point (N, 2) to the nearest obstacle or wall:
+        negative inside an obstacle or outside the bounds."""
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        xmin, ymin, xmax, ymax = self.bounds
+        best = np.minimum.reduce(
+            [pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]]
+        )
+        for poly in self.obstacles:
+            best = np.minimum(best, _polygon_signed_distance(np.array(poly), pts))
+        return best
+
+
+def _polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Distance from points to a convex CCW polygon's boundary, negative inside."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    e = b - a  # (V, 2)
+    rel = pts[:, None, :] - a[None, :, :]  # (N, V, 2)
+    t = np.clip(np.einsum("nvk,vk->nv", rel, e) / np.einsum("vk,vk->v", e, e), 0.0, 1.0)
+    nearest = rel - t[..., None] * e[None]
+    dist = np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)).min(axis=1)
+    cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
+    inside = np.all(cross > 0, axis=1)
+    return np.where(inside, -dist, dist)
+
+
+# ---------------------------------------------------------------- parsing
+
+
+def _fail(src: str, where: str, msg: str) -> MapError:
+    return MapError(f"map file {src}: {where}: {msg}")
+
+
+def _number(src: str, where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(src, where, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _xy(src: str, where: str, value: Any) -> Point:
+    if not isinstance(value, list) or len(value) != 2:
+        raise _fail(src, where, f"expected [x, y], got {value!r}")
+    return _number(src, f"{where}[0]", value[0]), _number(src, f"{where}[1]", value[1])
+
+
+def _ccw_convex(src: str, where: str, pts: list[Point]) -> Polygon:
+    if len(pts) < 3:
+        raise _fail(src, where, f"a polygon needs at least 3 points, got {len(pts)}")
+    arr = np.array(pts)
+    area2 = float(np.sum(arr[:, 0] * np.roll(arr[:, 1], -1) - np.roll(arr[:, 0], -1) * arr[:, 1]))
+    if abs(area2) < 1e-9:
+        raise _fail(src, where, "polygon has zero area")
+    if area2 < 0:
+        arr = arr[::-1]
+    e = np.roll(arr, -1, axis=0) - arr
+    turn = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    if np.any(turn <= 1e-12):
+        raise _fail(src, where, "polygon must be convex with distinct vertices (split it into convex parts)")
+    return tuple((float(x), float(y)) for x, y in arr)
+
+
+def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
+    where = f"obstacles[{i}]"
+    if not isinstance(item, dict):
+        raise _fail(src, where, "expected an object")
+    kind = item.get("type")
+    if kind == "rect":
+        cx, cy = _xy(src, f"{where}.center", item.get("center"))
+        w, h = _xy(src, f"{where}.size", item.get("size"))
+        if w <= 0 or h <= 0:
+            raise _fail(src, f"{where}.size", "width and height must be > 0")
+        ang = math.radians(_number(src, f"{where}.angle_deg", item.get("angle_deg", 0.0)))
+        c, s = math.cos(ang), math.sin(ang)
+        corners = [(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)]
+        pts = [(cx + c * x - s * y, cy + s * x + c * y) for x, y in corners]
+    elif kind == "circle":
+        cx, cy = _xy(src, f"{where}.center", item.get("center"))
+        r = _number(src, f"{where}.radius", item.get("radius"))
+        sides = item.get("sides", 20)
+        if r <= 0:
+            raise _fail(src, f"{where}.radius", "must be > 0")
+        if isinstance(sides, bool) or not isinstance(sides, int) or sides < 3:
+            raise _fail(src, f"{where}.sides", f"expected an integer >= 3, got {sides!r}")
+        pts = [
+            (cx + r * math.cos(2 * math.pi * k / sides), cy + r * math.sin(2 * math.pi * k / sides))
+            for k in range(sides)
+        ]
+    elif kind == "polygon":
+        raw = item.get("points")
+        if not isinstance(raw, list):
+            raise _fail(src, f"{where}.points", "expected a list of [x, y]")
+        pts = [_xy(src, f"{where}.points[{k}]", p) for k, p in enumerate(raw)]
+    else:
+        raise _fail(src, f"{where}.type", f"expected 'rect', 'circle' or 'polygon', got {kind!r}")
+    return str(kind), _ccw_convex(src, where, pts)
+
+
+def _task(src: str, map_name: str, i: int, item: Any) -> Task:
+    where = f"tasks[{i}]"
+    if not isinstance(item, dict):
+        raise _fail(src, where, "expected an object")
+    name = item.get("name", f"task{i + 1}")
+    if not isinstance(name, str) or not name:
+        raise _fail(src, f"{where}.name", "expected a non-empty string")
+    start = _xy(src, f"{where}.start", item.get("start"))
+    goal = _xy(src, f"{where}.goal", item.get("goal"))
+    yaw = math.radians(_number(src, f"{where}.yaw_deg", item.get("yaw_deg", 0.0)))
+    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+    return Task(f"{map_name}/{name}", start, yaw, goal)
+
+
+def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> MapSpec:
+    """Validate a decoded map file; ``src`` names the file in error messages."""
+    if not isinstance(data, dict):
+        raise _fail(src, "top level", "expected a JSON object")
+    name = data.get("name", Path(src).stem)
+    if not isinstance(name, str) or not name:
+        raise _fail(src, "name", "expected a non-empty string")
+    raw_bounds = data.get("bounds")
+    if not isinstance(raw_bounds, list) or len(raw_bounds) != 4:
+        raise _fail(src, "bounds", f"expected [xmin, ymin, xmax, ymax], got {raw_bounds!r}")
+    bounds = tuple(_number(src, f"bounds[{k}]", v) for k, v in enumerate(raw_bounds))
+    if bounds[2] <= bounds[0] or bounds[3] <= bounds[1]:
+        raise _fail(src, "bounds", "need xmin < xmax and ymin < ymax")
+    raw_obs = data.get("obstacles", [])
+    if not isinstance(raw_obs, list):
+        raise _fail(src, "obstacles", "expected a list")
+    parsed = [_obstacle(src, i, item) for i, item in enumerate(raw_obs)]
+    raw_tasks = data.get("tasks", [])
+    if not isinstance(raw_tasks, list):
+        raise _fail(src, "tasks", "expected a list")
+    tasks = tuple(_task(src, name, i, t) for i, t in enumerate(raw_tasks))
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise _fail(src, "description", "expected a string")
+    spec = MapSpec(
+        name=name,
+        bounds=bounds,  # type: ignore[arg-type]
+        obstacles=tuple(p for _, p in parsed),
+        tasks=tasks,
+        description=description,
+        kinds=tuple(k for k, _ in parsed),
+    )
+    for i, task in enumerate(tasks):
+        for label, xy in (("start", task.start_xy), ("goal", task.goal_xy)):
+            gap = float(spec.clearance(np.array([xy]))[0])
+            if gap <= robot_radius_m:
+                raise _fail(
+                    src,
+                    f"tasks[{i}].{label}",
+                    f"{xy} is {gap:.3f} m from an obstacle or wall; it must be more than "
+                    f"the robot radius {robot_radius_m} m",
+                )
+    return spec
+
+
+def _builtin_path(name: str) -> Path:
+    return Path(str(resources.files("scenaug.common") / "maps" / f"{name}.json"))
+
+
+def map_names() -> list[str]:
+    """Names of the maps shipped with scenaug (a user file is loaded by path)."""
+    folder = Path(str(resources.files("scenaug.common") / "maps"))
+    found = sorted(p.stem for p in folder.glob("*.json"))
+    return [n for n in BUILTIN_MAPS if n in found] + [n for n in found if n not in BUILTIN_MAPS]
+
+
+def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -> MapSpec:
+    """Load a shipped map by name or a user's map file by path."""
+    text = str(name_or_path)
+    looks_like_path = text.endswith(".json") or "/" in text or "\\" in text
+    path = Path(text) if looks_like_path else _builtin_path(text)
+    if not path.is_file():
+        if looks_like_path:
+            raise MapError(f"map file {text}: no such file")
+        raise MapError(f"unknown map {text!r}; known maps: {', '.join(map_names())} (or a path to a .json file)")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"map file {path}: cannot read: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise MapError(f"map file {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
+    return parse_map(data, str(path), robot_radius_m)
+
+
+def eval_tasks() -> list[tuple[str, Task]]:
+    """The 8 fixed evaluation tasks: (map name, task), 2 in each of env1..env4, in order."""
+    return [(name, task) for name in BUILTIN_MAPS for task in load_map(name).tasks]

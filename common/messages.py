@@ -1,0 +1,618 @@
+"""The wire schema: typed messages and a validating msgpack codec.
+
+Every message is a frozen dataclass with a ``schema_version``. On the wire it
+is one msgpack map ``{"schema_version": 1, "type": "<ClassName>", <fields>}``;
+arrays travel as ``[dtype, shape, raw little-endian bytes]`` and come back as
+read-only ``np.frombuffer`` views, so decoding costs a few C calls per array
+and no Python loop per element. Nothing is pickled, so a hostile payload can
+at worst be rejected, never executed.
+
+Every received payload is validated whole before anything is returned: wrong
+version, type, field set, dtype, shape, a NaN or infinity, an oversized or a
+garbage payload raise :class:`MessageError` (a
+:class:`~scenaug.common.errors.SchemaError`) whose ``reason`` says which rule
+failed and whose message names the field, e.g.::
+
+    >>> codec = Codec(obs_dim=34, act_dim=2)
+    >>> msg = Stats(role="actor", sender_id="a0", metrics={"actor/steps": 10})
+    >>> codec.decode(codec.encode(msg), Stats).metrics["actor/steps"]
+    10
+    >>> codec.decode(b"\\x93garbage")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    scenaug.common.messages.MessageError: garbage: not a msgpack message (...)
+
+The learner counts rejections per sender with :class:`RejectionCounter`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from typing import Any, ClassVar, TypeVar, overload
+
+import msgpack
+import numpy as np
+import numpy.typing as npt
+
+from scenaug.common.errors import SchemaError
+
+SCHEMA_VERSION = 1
+"""Bump on any incompatible change; receivers reject every other version."""
+
+
+class Reason(str, Enum):
+    """Why a payload was rejected (the RejectionCounter's second key)."""
+
+    GARBAGE = "garbage"
+    TRUNCATED = "truncated"
+    OVERSIZED = "oversized"
+    VERSION = "version"
+    TYPE = "type"
+    FIELD = "field"
+    SHAPE = "shape"
+    DTYPE = "dtype"
+    NONFINITE = "nonfinite"
+    VALUE = "value"
+
+
+class MessageError(SchemaError):
+    """A message that fails validation; ``reason`` is machine-readable, the text names the field."""
+
+    def __init__(self, reason: Reason, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+F32 = np.dtype("<f4")
+F64 = np.dtype("<f8")
+I32 = np.dtype("<i4")
+I64 = np.dtype("<i8")
+BOOL = np.dtype("|b1")
+FloatArray = npt.NDArray[np.float32]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+MetricValue = float | int | str | bool
+MAX_ID_CHARS = 128
+
+
+def check_array(
+    name: str, arr: Any, dtype: np.dtype[Any], shape: tuple[int | None, ...], finite: bool = False
+) -> None:
+    """Raise MessageError unless ``arr`` has exactly this dtype and shape (None: any size)."""
+    if not isinstance(arr, np.ndarray):
+        raise MessageError(Reason.FIELD, f"{name}: expected a numpy array, got {type(arr).__name__}")
+    if arr.dtype != dtype:
+        raise MessageError(Reason.DTYPE, f"{name}: dtype {arr.dtype.str}, expected {dtype.str}")
+    if arr.ndim != len(shape) or any(w is not None and w != d for w, d in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ")"
+        raise MessageError(Reason.SHAPE, f"{name}: shape {arr.shape}, expected {want}")
+    if finite and not np.isfinite(arr).all():
+        raise MessageError(Reason.NONFINITE, f"{name}: contains NaN or infinity")
+    if dtype == BOOL and arr.size and arr.view(np.uint8).max() > 1:
+        raise MessageError(Reason.VALUE, f"{name}: bool bytes must be 0 or 1")
+
+
+def _check_int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError(Reason.FIELD, f"{name}: expected an int, got {type(value).__name__}")
+    if value < minimum:
+        raise MessageError(Reason.VALUE, f"{name}: {value} is below {minimum}")
+
+
+def _check_str(name: str, value: Any, allow_empty: bool = False) -> None:
+    if not isinstance(value, str):
+        raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
+    if (not value and not allow_empty) or len(value) > MAX_ID_CHARS:
+        raise MessageError(Reason.VALUE, f"{name}: must be 1..{MAX_ID_CHARS} characters")
+
+
+def _check_bool(name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise MessageError(Reason.FIELD, f"{name}: expected a bool, got {type(value).__name__}")
+
+
+def _check_float(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(Reason.FIELD, f"{name}: expected a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise MessageError(Reason.NONFINITE, f"{name}: {value} is not finite")
+
+
+def _check_tensors(name: str, tensors: Any, dtype: np.dtype[Any]) -> None:
+    if not isinstance(tensors, dict):
+        raise MessageError(Reason.FIELD, f"{name}: expected a dict of arrays")
+    for key, arr in tensors.items():
+        _check_str(f"{name} key", key)
+        ndim = arr.ndim if isinstance(arr, np.ndarray) else 0
+        check_array(f"{name}[{key!r}]", arr, dtype, (None,) * ndim, finite=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Message:
+    """Base of the wire messages; ``WIRE_KINDS`` maps each field to its wire encoding."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {}
+    schema_version: int = SCHEMA_VERSION
+
+    def _check_version(self) -> None:
+        if self.schema_version != SCHEMA_VERSION:
+            raise MessageError(Reason.VERSION, f"schema_version: {self.schema_version!r}")
+
+    def check_dims(self, obs_dim: int, act_dim: int) -> None:
+        """Receiver-side checks against the receiver's own dimensions (no-op by default)."""
+
+
+_TB_ARRAYS: dict[str, tuple[np.dtype[Any], bool]] = {
+    # name: (dtype, must be finite); shapes are checked in __post_init__
+    "episode_id": (I64, False),
+    "step": (I32, False),
+    "rho": (F32, True),
+    "policy_version": (I64, False),
+    "observation": (F32, True),
+    "action": (F32, True),
+    "reward": (F32, True),
+    "next_observation": (F32, True),
+    "terminal": (BOOL, False),
+    "truncated": (BOOL, False),
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TransitionBatch(Message):
+    """N imagined transitions (s_i, a_i, r_i, s'_i, d_i) from one actor incarnation.
+
+    Transition k is identified by (actor_id, incarnation, first_seq + k); the
+    learner's exactly-once accounting keys on that triple. ``policy_version``
+    is the version that chose ``action`` (-1: the PID guide drove), and
+    ``policy_generation`` the learner generation of those weights ("" when the
+    PID guide drove every step). An actor flushes its batch when the generation
+    of its weights changes, so one generation per batch is exact.
+    """
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {
+        "actor_id": "scalar", "incarnation": "scalar", "batch_seq": "scalar",
+        "first_seq": "scalar", "policy_generation": "scalar",
+        **{name: "array" for name in _TB_ARRAYS},
+    }  # fmt: skip
+    actor_id: str
+    incarnation: str
+    batch_seq: int
+    first_seq: int
+    episode_id: IntArray
+    step: npt.NDArray[np.int32]
+    rho: FloatArray
+    policy_version: IntArray
+    observation: FloatArray
+    action: FloatArray
+    reward: FloatArray
+    next_observation: FloatArray
+    terminal: BoolArray
+    truncated: BoolArray
+    policy_generation: str = ""
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        _check_str("actor_id", self.actor_id)
+        _check_str("incarnation", self.incarnation)
+        _check_int("batch_seq", self.batch_seq, 0)
+        _check_int("first_seq", self.first_seq, 0)
+        _check_str("policy_generation", self.policy_generation, allow_empty=True)
+        check_array("observation", self.observation, F32, (None, None), finite=True)
+        n, obs_dim = self.observation.shape
+        if n == 0:
+            raise MessageError(Reason.SHAPE, "observation: empty batch")
+        for name, (dtype, finite) in _TB_ARRAYS.items():
+            shape: tuple[int | None, ...] = (n,)
+            if name in ("observation", "next_observation"):
+                shape = (n, obs_dim)
+            elif name == "action":
+                shape = (n, None)
+            check_array(name, getattr(self, name), dtype, shape, finite)
+        if self.step.min() < 0:
+            raise MessageError(Reason.VALUE, "step: negative step index")
+        if self.policy_version.min() < -1:
+            raise MessageError(Reason.VALUE, "policy_version: below -1")
+        if not (self.rho > 0).all():
+            raise MessageError(Reason.VALUE, "rho: must be > 0")
+        if (self.terminal & self.truncated).any():
+            raise MessageError(Reason.VALUE, "terminal/truncated: a step cannot be both")
+
+    def check_dims(self, obs_dim: int, act_dim: int) -> None:
+        if self.observation.shape[1] != obs_dim:
+            raise MessageError(
+                Reason.SHAPE, f"observation: shape {self.observation.shape}, expected (N, {obs_dim})"
+            )
+        if self.action.shape[1] != act_dim:
+            raise MessageError(Reason.SHAPE, f"action: shape {self.action.shape}, expected (N, {act_dim})")
+
+    @property
+    def count(self) -> int:
+        return int(self.observation.shape[0])
+
+    @property
+    def seq(self) -> IntArray:
+        """Per-transition sequence numbers first_seq, first_seq + 1, ..."""
+        return np.arange(self.first_seq, self.first_seq + self.count, dtype=np.int64)
+
+    @classmethod
+    def build(cls, **kwargs: Any) -> TransitionBatch:
+        """Construct from array-likes, casting each array to its wire dtype (sender side)."""
+        for name, (dtype, _) in _TB_ARRAYS.items():
+            if name in kwargs:
+                kwargs[name] = np.ascontiguousarray(kwargs[name], dtype=dtype)
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PolicyWeights(Message):
+    """Policy tensors at ``version`` (monotone within ``learner_generation``)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {
+        "version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar",
+        "tensors": "array_dict",
+    }  # fmt: skip
+    version: int
+    learner_generation: str
+    learner_updates: int
+    """Learner updates made when these weights were taken (the evaluator's clock)."""
+    tensors: dict[str, FloatArray]
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        _check_int("version", self.version, 0)
+        _check_int("learner_updates", self.learner_updates, 0)
+        _check_str("learner_generation", self.learner_generation)
+        _check_tensors("tensors", self.tensors, F32)
+        if not self.tensors:
+            raise MessageError(Reason.VALUE, "tensors: no tensors")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Control(Message):
+    """The learner's fleet state, sent periodically and idempotent to apply.
+
+    ``credit[actor_id] = (incarnation, granted)``: the total number of
+    transitions that incarnation may have sent since it started. A cumulative
+    count survives lost or repeated messages, and the incarnation keeps a
+    restarted actor from inheriting its predecessor's grant.
+    """
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {
+        "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
+        "warmup": "scalar", "stop": "scalar", "credit": "credit",
+    }  # fmt: skip
+    learner_generation: str
+    learner_session: str
+    """New at every learner process start (a resumed learner keeps its generation):
+    credit counts what this session received, so actors restart their count on a change."""
+    policy_version: int
+    """The newest published version (-1: none yet); an actor behind it asks policy/latest."""
+    warmup: bool
+    """True while the PID guide should drive (fleet-wide warm-up not done)."""
+    stop: bool
+    credit: dict[str, tuple[str, int]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        _check_str("learner_generation", self.learner_generation)
+        _check_str("learner_session", self.learner_session)
+        _check_int("policy_version", self.policy_version, -1)
+        _check_bool("warmup", self.warmup)
+        _check_bool("stop", self.stop)
+        if not isinstance(self.credit, dict):
+            raise MessageError(Reason.FIELD, "credit: expected a dict")
+        for actor, grant in self.credit.items():
+            _check_str("credit key", actor)
+            if not (isinstance(grant, tuple) and len(grant) == 2):
+                raise MessageError(Reason.FIELD, f"credit[{actor!r}]: expected (incarnation, granted)")
+            _check_str(f"credit[{actor!r}] incarnation", grant[0])
+            _check_int(f"credit[{actor!r}] granted", grant[1], 0)
+
+
+ROLES = ("actor", "learner", "evaluator", "launcher")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stats(Message):
+    """Flat metrics of one process (``metrics`` names use slash namespaces)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"role": "scalar", "sender_id": "scalar", "metrics": "scalar"}
+    role: str
+    sender_id: str
+    metrics: dict[str, MetricValue] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        if self.role not in ROLES:
+            raise MessageError(Reason.VALUE, f"role: {self.role!r} is not one of {', '.join(ROLES)}")
+        _check_str("sender_id", self.sender_id)
+        if not isinstance(self.metrics, dict):
+            raise MessageError(Reason.FIELD, "metrics: expected a dict")
+        for name, value in self.metrics.items():
+            _check_str("metrics key", name)
+            if isinstance(value, str):
+                continue
+            _check_float(f"metrics[{name!r}]", value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalResult(Message):
+    """Scores of the deterministic policy at ``policy_version`` on each evaluation task."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {
+        "policy_version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar",
+        "task_names": "str_tuple",
+        "scores": "array", "mean_score": "scalar", "success_rate": "array", "mean_steps": "array",
+        "trajectories": "array_dict",
+    }  # fmt: skip
+    policy_version: int
+    learner_generation: str
+    learner_updates: int
+    task_names: tuple[str, ...]
+    scores: npt.NDArray[np.float64]
+    """S per task, in task_names order."""
+    mean_score: float
+    success_rate: npt.NDArray[np.float64]
+    mean_steps: npt.NDArray[np.float64]
+    trajectories: dict[str, FloatArray] = field(default_factory=dict)
+    """Optional monitoring data, e.g. ``"env1_0/xy"`` -> (T, 2) float32."""
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        _check_int("policy_version", self.policy_version, -1)
+        _check_str("learner_generation", self.learner_generation, allow_empty=True)
+        _check_int("learner_updates", self.learner_updates, 0)
+        if not isinstance(self.task_names, tuple) or not self.task_names:
+            raise MessageError(Reason.FIELD, "task_names: expected a non-empty tuple")
+        for name in self.task_names:
+            _check_str("task_names item", name)
+        n = len(self.task_names)
+        for name in ("scores", "success_rate", "mean_steps"):
+            check_array(name, getattr(self, name), F64, (n,), finite=True)
+        _check_float("mean_score", self.mean_score)
+        _check_tensors("trajectories", self.trajectories, F32)
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "Codec",
+    "Control",
+    "EvalResult",
+    "Message",
+    "MessageError",
+    "PolicyWeights",
+    "Reason",
+    "RejectionCounter",
+    "Stats",
+    "TransitionBatch",
+    "decode",
+    "encode",
+]
+
+log = logging.getLogger(__name__)
+
+M = TypeVar("M", bound=Message)
+
+DEFAULT_MAX_BYTES = 16 * 1024 * 1024
+"""Same default as RuntimeConfig.max_message_bytes."""
+
+_TYPES: dict[str, type[Message]] = {
+    cls.__name__: cls for cls in (TransitionBatch, PolicyWeights, Control, Stats, EvalResult)
+}
+
+
+def _pack_array(arr: np.ndarray) -> list[Any]:
+    little = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
+    return [little.dtype.str, list(little.shape), little.tobytes()]
+
+
+def _to_wire(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return _pack_array(value)
+    if isinstance(value, dict):
+        return {k: _to_wire(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return [_to_wire(v) for v in value]
+    return value
+
+
+def _unpack_array(name: str, raw: Any) -> np.ndarray:
+    """Rebuild one array from ``[dtype, shape, bytes]``, checking the byte count."""
+    if not (isinstance(raw, list) and len(raw) == 3):
+        raise MessageError(Reason.FIELD, f"{name}: expected [dtype, shape, bytes]")
+    dtype_str, shape, data = raw
+    if not isinstance(dtype_str, str) or not isinstance(data, bytes):
+        raise MessageError(Reason.FIELD, f"{name}: expected [dtype, shape, bytes]")
+    if not isinstance(shape, list) or not all(
+        isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape
+    ):
+        raise MessageError(Reason.SHAPE, f"{name}: shape must be a list of ints >= 0, got {shape!r}")
+    if len(shape) > 8:
+        raise MessageError(Reason.SHAPE, f"{name}: {len(shape)} dimensions is too many")
+    try:
+        dtype = np.dtype(dtype_str)
+    except TypeError as exc:
+        raise MessageError(Reason.DTYPE, f"{name}: unknown dtype {dtype_str!r}") from exc
+    if dtype.str != dtype_str or dtype.hasobject or dtype.byteorder == ">" or dtype.names:
+        raise MessageError(Reason.DTYPE, f"{name}: dtype {dtype_str!r} is not allowed on the wire")
+    count = 1
+    for d in shape:
+        count *= d
+    if count * dtype.itemsize != len(data):
+        raise MessageError(
+            Reason.SHAPE,
+            f"{name}: shape {tuple(shape)} of {dtype_str} needs {count * dtype.itemsize} bytes, "
+            f"got {len(data)}",
+        )
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
+
+
+def _decode_field(cls: type[Message], name: str, raw: Any) -> Any:
+    kind = cls.WIRE_KINDS[name]
+    if kind == "array":
+        return _unpack_array(name, raw)
+    if kind == "array_dict":
+        if not isinstance(raw, dict):
+            raise MessageError(Reason.FIELD, f"{name}: expected a map of arrays")
+        return {k: _unpack_array(f"{name}[{k!r}]", v) for k, v in raw.items()}
+    if kind == "str_tuple":
+        if not isinstance(raw, list):
+            raise MessageError(Reason.FIELD, f"{name}: expected a list")
+        return tuple(raw)
+    if kind == "credit":
+        if not isinstance(raw, dict):
+            raise MessageError(Reason.FIELD, f"{name}: expected a map")
+        out: dict[Any, Any] = {}
+        for k, v in raw.items():
+            if not (isinstance(v, list) and len(v) == 2):
+                raise MessageError(Reason.FIELD, f"{name}[{k!r}]: expected [incarnation, granted]")
+            out[k] = (v[0], v[1])
+        return out
+    return raw
+
+
+class Codec:
+    """Encode messages and decode + validate received payloads.
+
+    Configure it once with what this receiver expects; the dimensions are the
+    receiver's, never the sender's, so a mis-configured actor is rejected
+    instead of silently corrupting replay::
+
+        codec = Codec(obs_dim=layout.dim, act_dim=2, max_bytes=cfg.runtime.max_message_bytes)
+        payload = codec.encode(batch)                  # actor side
+        batch = codec.decode(payload, TransitionBatch)  # learner side; raises MessageError
+    """
+
+    def __init__(self, obs_dim: int = 34, act_dim: int = 2, max_bytes: int = DEFAULT_MAX_BYTES):
+        if obs_dim <= 0 or act_dim <= 0 or max_bytes <= 0:
+            raise ValueError("obs_dim, act_dim and max_bytes must be > 0")
+        self.obs_dim = obs_dim
+        self.act_dim = act_dim
+        self.max_bytes = max_bytes
+
+    def encode(self, msg: Message) -> bytes:
+        """Serialise a message (already validated by its constructor)."""
+        if type(msg).__name__ not in _TYPES:
+            raise MessageError(Reason.TYPE, f"type: {type(msg).__name__} is not a wire message")
+        body: dict[str, Any] = {"schema_version": msg.schema_version, "type": type(msg).__name__}
+        for f in fields(msg):
+            if f.name != "schema_version":
+                body[f.name] = _to_wire(getattr(msg, f.name))
+        data: bytes = msgpack.packb(body, use_bin_type=True)
+        if len(data) > self.max_bytes:
+            raise MessageError(
+                Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
+            )
+        return data
+
+    @overload
+    def decode(self, data: bytes, expected: type[M]) -> M: ...
+
+    @overload
+    def decode(self, data: bytes, expected: None = None) -> Message: ...
+
+    def decode(self, data: bytes, expected: type[Message] | None = None) -> Message:
+        """Decode and validate a payload; raise MessageError on any problem."""
+        if len(data) > self.max_bytes:
+            raise MessageError(
+                Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
+            )
+        try:
+            body = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True)
+        except ValueError as exc:  # msgpack's errors (FormatError, ExtraData, ...) are ValueErrors
+            if "incomplete input" in str(exc):
+                raise MessageError(Reason.TRUNCATED, f"truncated: {len(data)} bytes end mid-message") from exc
+            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
+        except (TypeError, UnicodeDecodeError, RecursionError) as exc:
+            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
+        if not isinstance(body, dict):
+            raise MessageError(
+                Reason.GARBAGE, f"garbage: expected a msgpack map, got {type(body).__name__}"
+            )
+        version = body.pop("schema_version", None)
+        if version != SCHEMA_VERSION:
+            raise MessageError(
+                Reason.VERSION, f"schema_version: got {version!r}, this build speaks {SCHEMA_VERSION}"
+            )
+        type_name = body.pop("type", None)
+        cls = _TYPES.get(type_name) if isinstance(type_name, str) else None
+        if cls is None:
+            raise MessageError(Reason.TYPE, f"type: unknown message type {type_name!r}")
+        if expected is not None and cls is not expected:
+            raise MessageError(Reason.TYPE, f"type: expected {expected.__name__}, got {type_name}")
+        wanted = set(cls.WIRE_KINDS)
+        missing, extra = wanted - body.keys(), body.keys() - wanted
+        if missing or extra:
+            raise MessageError(
+                Reason.FIELD,
+                f"{cls.__name__}: missing fields {sorted(missing)}, unknown fields {sorted(map(str, extra))}",
+            )
+        kwargs = {name: _decode_field(cls, name, raw) for name, raw in body.items()}
+        try:
+            msg = cls(**kwargs)
+        except MessageError:
+            raise
+        except SchemaError as exc:  # pragma: no cover - every check raises MessageError
+            raise MessageError(Reason.VALUE, str(exc)) from exc
+        msg.check_dims(self.obs_dim, self.act_dim)
+        return msg
+
+
+_DEFAULT = Codec()
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise with default limits (see :class:`Codec`)."""
+    return _DEFAULT.encode(msg)
+
+
+def decode(
+    data: bytes,
+    expected: type[Message] | None = None,
+    *,
+    obs_dim: int = 34,
+    act_dim: int = 2,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> Message:
+    """One-shot decode; prefer a long-lived :class:`Codec` on hot paths."""
+    return Codec(obs_dim, act_dim, max_bytes).decode(data, expected)
+
+
+class RejectionCounter:
+    """Counts rejected payloads per (sender, reason) and logs each pair once.
+
+    One warning per pair keeps a misbehaving actor visible without letting it
+    flood the learner's log; the counts go into learner stats::
+
+        rejections = RejectionCounter()
+        try:
+            batch = codec.decode(payload, TransitionBatch)
+        except SchemaError as err:
+            rejections.record(topics.sender(key), err)   # sender: "transitions/<actor>"
+    """
+
+    def __init__(self, logger: logging.Logger | None = None):
+        self._log = logger or log
+        self.counts: Counter[tuple[str, str]] = Counter()
+
+    def record(self, sender: str, error: SchemaError) -> None:
+        reason = error.reason.value if isinstance(error, MessageError) else Reason.VALUE.value
+        key = (sender, reason)
+        self.counts[key] += 1
+        if self.counts[key] == 1:
+            self._log.warning("rejected message from %s (%s): %s", sender, reason, error)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def by_reason(self) -> dict[str, int]:
+        """Totals per reason, for flat stats such as ``learner/rejected/shape``."""
+        out: Counter[str] = Counter()
+        for (_, reason), n in self.counts.items():
+            out[reason] += n
+        return dict(out)
+

@@ -1,0 +1,436 @@
+"""Live monitoring in rerun: one recording per run, written by every process.
+
+Each process (learner, every actor, the evaluator, the serial trainer) opens one
+:class:`Monitor`. All of them log into the same recording (application id
+``scenaug``, recording id = the run id) through an explicit
+``rr.RecordingStream``, so the viewer shows one run however many processes and
+machines it spans. This module, :mod:`scenaug.common.monitor_sinks` and
+:mod:`scenaug.common.blueprint` are the only code that imports ``rerun``.
+
+Call sequence (an actor)::
+
+    mon = Monitor.open(cfg.monitor, run_id, run_dir, role="actor", ident="3")
+    mon.log_map(spec.name, spec.obstacles, bounds=spec.bounds,      # a maps.MapSpec; once, static
+                tasks={t.name: (t.start_xy, t.goal_xy) for t in spec.tasks})
+    ...
+    mon.scalars({"throughput/env_steps_per_s": 812.0}, env_step=t, learner_step=policy_version)
+    mon.episode(outcome="reached", episode_return=9.1, length=57, rho=2.3)
+    if mon.world_view_due(t):
+        mon.world_view(map_name="env1", pose=(x, y, yaw), trajectory=xy, goal=g,
+                       angles=beam_angles, ranges=raw, imagined_ranges=pooled * rho, rho=rho)
+    mon.close()                     # flush; idempotent
+
+The launcher (or the serial trainer) calls :func:`merge_recordings` when a
+``save`` run ends. The learner sends the layout with
+:func:`scenaug.common.blueprint.send_blueprint`. Periodic metrics can also go
+through :class:`scenaug.common.console.RerunMetrics`, a ``MetricsSink``.
+
+Sinks (``--rerun``: off, save, spawn, connect, serve) and the fallback to ``save``
+are described in :mod:`scenaug.common.monitor_sinks`.
+
+Timelines: ``learner_step`` (the learner's update count; actors pass the
+version of the weights they act with, so every plot shares it), ``env_step``
+(an actor's own step count), ``wall_time`` (on every row).
+
+Entity paths (``<a>`` = actor id, ``<m>`` = map, ``<t>`` = task)::
+
+    learner/loss/{q,v,policy}  learner/alpha  learner/q_mean  learner/policy_entropy
+    learner/throughput/{updates_per_s,ingested_per_s}
+    learner/replay/size  learner/utd/{actual,target}  learner/limiter/blocked_s
+    learner/policy_lag                      (BarChart: count per lag in versions)
+    learner/broadcast_latency_ms  learner/rejected/<reason>
+    actors/<a>/throughput/env_steps_per_s   actors/<a>/health/{policy_version,queue_depth,blocked_s}
+    actors/<a>/episode/{return,length,rho,success_rate}
+    actors/<a>/episode/outcome/{reached,collided,timeout}   (1 on the episode's end row)
+    actors/<a>/world/{map,trajectory,robot,heading,goal,scan,pedestrians}   (world frame)
+    actors/<a>/imagined/{robot,goal,scan,rays}              (robot frame, as the policy sees it)
+    evaluator/score/<t>  evaluator/score/mean  evaluator/{success,collision}/<t>
+    maps/<m>/{obstacles,bounds}  maps/<m>/tasks/{starts,goals}   (static)
+    maps/<m>/eval/<t>                       (latest eval trajectory, on learner_step)
+    <root>/log                              (TextLog; root = learner, actors/<a>, evaluator)
+
+The ``learner/*`` names and ``actors/<a>/{throughput,health}/*`` are a contract
+for what the processes pass to :meth:`Monitor.scalars` (the keys without the
+root); the helper methods write everything else.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from scenaug.common.config import MonitorConfig
+from scenaug.common.monitor_sinks import (
+    DEFAULT_GRPC_PORT,
+    DEFAULT_WEB_PORT,
+    SERVING_ROLES,
+    MonitorError,
+    SinkChoice,
+    attach_sink,
+    merge_recordings,
+    probe_grpc_url,
+)
+
+__all__ = [
+    "APP_ID",
+    "DEFAULT_GRPC_PORT",
+    "DEFAULT_WEB_PORT",
+    "Monitor",
+    "MonitorError",
+    "SinkChoice",
+    "merge_recordings",
+    "probe_grpc_url",
+]
+
+APP_ID = "scenaug"
+Role = Literal["learner", "actor", "evaluator", "trainer"]
+Scope = Literal["learner", "actor", "evaluator"]
+Outcome = Literal["reached", "collided", "timeout"]
+Points2D = npt.NDArray[np.float32]  # (N, 2)
+
+_ROLE_SCOPE: dict[str, Scope] = {"learner": "learner", "trainer": "learner", "actor": "actor", "evaluator": "evaluator"}
+_LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR"}
+_REAL = (230, 120, 40, 255)
+_IMAGINED = (60, 140, 230, 255)
+_ROBOT = (40, 170, 90, 255)
+_GOAL = (220, 40, 40, 255)
+_WALL = (200, 200, 200, 255)
+
+
+class Monitor:
+    """One process's handle on the run's rerun recording; see the module docstring for paths.
+
+    Open with :meth:`open`. Every method is a no-op when the sink is ``off``.
+    Calls are cheap enough for an actor loop, but log on intervals: use
+    :meth:`world_view_due` to subsample the world view.
+    """
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream | None,
+        sink: SinkChoice,
+        *,
+        role: Role,
+        ident: str,
+        world_view_every_steps: int = 50,
+        success_window: int = 100,
+    ) -> None:
+        self._rec = rec
+        self.sink = sink
+        self.role = role
+        self.ident = ident
+        self._every = world_view_every_steps
+        self._learner_step: int | None = None
+        self._env_step: int | None = None
+        self._outcomes: deque[bool] = deque(maxlen=success_window)
+        self._map_strips: dict[str, list[Points2D]] = {}
+        self._drawn_map: str | None = None
+        self._drawn_goal_rho: tuple[float, float, float] | None = None  # skip re-sending unchanged parts
+        self._static_done = False
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls,
+        cfg: MonitorConfig,
+        run_id: str,
+        run_dir: Path,
+        role: Role,
+        ident: str = "0",
+        *,
+        grpc_port: int = DEFAULT_GRPC_PORT,
+        web_port: int = DEFAULT_WEB_PORT,
+        connect_wait_s: float = 1.0,
+        serve_wait_s: float = 10.0,
+    ) -> Monitor:
+        """Choose the sink from ``cfg.rerun``, falling back to ``save`` with one printed line.
+
+        :param run_dir: ``runs/<run>``; ``save`` writes under ``run_dir/rerun/``.
+        :param role: ``learner``, ``actor``, ``evaluator`` or ``trainer``; the
+            learner and trainer serve under ``serve``, the rest connect to them.
+        :param ident: the process id within its role (actor id); part of the file name.
+        :param grpc_port: the port the ``serve`` role listens on (``rerun_url``'s port wins when set).
+        :param web_port: the web viewer's port under ``serve``.
+        :param connect_wait_s: how long ``connect`` waits for the URL to answer.
+        :param serve_wait_s: how long a non-serving role under ``serve`` waits for the learner's server.
+        """
+        if role not in _ROLE_SCOPE:
+            raise ValueError(f"unknown monitor role {role!r}")
+        rec: rr.RecordingStream | None = None
+        sink = SinkChoice("off", "")
+        if cfg.rerun != "off":
+            rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=role in SERVING_ROLES)
+            sink = attach_sink(rec, cfg, Path(run_dir), role, str(ident), grpc_port, web_port, connect_wait_s, serve_wait_s)
+        return cls(rec, sink, role=role, ident=str(ident), world_view_every_steps=cfg.world_view_every_steps)
+
+    # --- clocks -----------------------------------------------------------------------------
+    @property
+    def enabled(self) -> bool:
+        """False when the sink is ``off`` or the monitor is closed: callers may skip work."""
+        return self._rec is not None and not self._closed
+
+    @property
+    def recording(self) -> rr.RecordingStream | None:
+        """The underlying stream, for :func:`scenaug.common.blueprint.send_blueprint`."""
+        return self._rec
+
+    def _stamp(self, learner_step: int | None, env_step: int | None) -> rr.RecordingStream | None:
+        """Set this thread's time: wall time plus the last known step counters.
+
+        The counters are sticky so that, e.g., an actor's world view carries the
+        ``learner_step`` of its weights and shows on the shared timeline.
+        """
+        rec = self._rec
+        if rec is None or self._closed:
+            return None
+        if learner_step is not None:
+            self._learner_step = int(learner_step)
+        if env_step is not None:
+            self._env_step = int(env_step)
+        rec.reset_time()
+        rec.set_time("wall_time", timestamp=time.time())
+        if self._learner_step is not None:
+            rec.set_time("learner_step", sequence=self._learner_step)
+        if self._env_step is not None:
+            rec.set_time("env_step", sequence=self._env_step)
+        return rec
+
+    def root(self, scope: Scope | None = None) -> str:
+        """The entity root of this process, or of ``scope`` (the serial trainer logs all three)."""
+        scope = scope or _ROLE_SCOPE[self.role]
+        return f"actors/{self.ident}" if scope == "actor" else scope
+
+    # --- plots ------------------------------------------------------------------------------
+    def scalars(
+        self,
+        values: Mapping[str, float],
+        *,
+        learner_step: int | None = None,
+        env_step: int | None = None,
+        scope: Scope | None = None,
+    ) -> None:
+        """Log each value as one point at ``<root>/<key>``; keys are slash paths like ``loss/q``."""
+        rec = self._stamp(learner_step, env_step)
+        if rec is None:
+            return
+        root = self.root(scope)
+        for key, value in values.items():
+            rec.log(f"{root}/{key}", rr.Scalars(float(value)))
+
+    def episode(
+        self,
+        *,
+        outcome: Outcome,
+        episode_return: float,
+        length: int,
+        rho: float,
+        env_step: int | None = None,
+        learner_step: int | None = None,
+        scope: Scope | None = None,
+    ) -> None:
+        """Log one finished episode, and the success rate over the last ``success_window`` episodes."""
+        if not self.enabled:
+            return
+        self._outcomes.append(outcome == "reached")
+        values = {
+            "episode/return": episode_return,
+            "episode/length": float(length),
+            "episode/rho": rho,
+            "episode/success_rate": sum(self._outcomes) / len(self._outcomes),
+            f"episode/outcome/{outcome}": 1.0,
+        }
+        self.scalars(values, learner_step=learner_step, env_step=env_step, scope=scope or "actor")
+
+    def histogram(
+        self,
+        name: str,
+        counts: npt.ArrayLike,
+        *,
+        learner_step: int | None = None,
+        env_step: int | None = None,
+        scope: Scope | None = None,
+    ) -> None:
+        """Log ``counts`` (bin i = value i, e.g. ``np.bincount(policy_lags)``) as a bar chart."""
+        rec = self._stamp(learner_step, env_step)
+        if rec is None:
+            return
+        rec.log(f"{self.root(scope)}/{name}", rr.BarChart(np.asarray(counts, dtype=np.float64)))
+
+    def text(self, msg: str, level: str = "info", *, scope: Scope | None = None) -> None:
+        """Log one event line at ``<root>/log`` (level: debug, info, warning, error)."""
+        rec = self._stamp(None, None)
+        if rec is None:
+            return
+        rec.log(f"{self.root(scope)}/log", rr.TextLog(msg, level=_LEVELS.get(level.lower(), level.upper())))
+
+    # --- maps and evaluation ------------------------------------------------------------------
+    def log_map(
+        self,
+        map_name: str,
+        obstacles: Sequence[npt.ArrayLike],
+        *,
+        bounds: tuple[float, float, float, float] | None = None,
+        tasks: Mapping[str, tuple[npt.ArrayLike, npt.ArrayLike]] | None = None,
+        closed: bool = True,
+    ) -> None:
+        """Log a map once, static, at ``maps/<map>/``, and remember it for the world view.
+
+        :param obstacles: one (K, 2) outline per obstacle, in metres.
+        :param bounds: (x_min, y_min, x_max, y_max) of the arena.
+        :param tasks: ``{task: (start_xy, goal_xy)}``, drawn as labelled points.
+        :param closed: outlines are polygons: the last point joins the first.
+        """
+        strips = [np.asarray(o, dtype=np.float32).reshape(-1, 2) for o in obstacles]
+        if closed:
+            strips = [np.vstack([s, s[:1]]) if len(s) > 2 else s for s in strips]
+        self._map_strips[map_name] = strips
+        rec = self._rec
+        if rec is None or self._closed:
+            return
+        base = f"maps/{map_name}"
+        rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=_WALL, radii=0.03), static=True)
+        if bounds is not None:
+            x0, y0, x1, y1 = bounds
+            rec.log(f"{base}/bounds", rr.Boxes2D(mins=[x0, y0], sizes=[x1 - x0, y1 - y0], colors=_WALL), static=True)
+        if tasks:
+            names = list(tasks)
+            starts = [np.asarray(tasks[n][0], dtype=np.float32)[:2] for n in names]
+            goals = [np.asarray(tasks[n][1], dtype=np.float32)[:2] for n in names]
+            rec.log(f"{base}/tasks/starts", rr.Points2D(starts, labels=names, colors=_ROBOT, radii=0.12), static=True)
+            rec.log(f"{base}/tasks/goals", rr.Points2D(goals, labels=names, colors=_GOAL, radii=0.12), static=True)
+
+    def eval_result(
+        self,
+        learner_step: int,
+        per_task_scores: Mapping[str, float],
+        mean: float,
+        trajectories: Mapping[str, tuple[str, npt.ArrayLike]] | None = None,
+        *,
+        success: Mapping[str, float] | None = None,
+        collision: Mapping[str, float] | None = None,
+    ) -> None:
+        """Log one evaluation: a score line per task plus the mean, and each task's trajectory on its map.
+
+        :param trajectories: ``{task: (map_name, (N, 2) xy)}``, drawn at ``maps/<map>/eval/<task>``.
+        :param success: optional per-task success rates; ``collision`` likewise.
+        """
+        values = {f"score/{t}": s for t, s in per_task_scores.items()} | {"score/mean": mean}
+        values |= {f"success/{t}": s for t, s in (success or {}).items()}
+        values |= {f"collision/{t}": s for t, s in (collision or {}).items()}
+        self.scalars(values, learner_step=learner_step, scope="evaluator")
+        rec = self._rec
+        if rec is None or self._closed:
+            return
+        for task, (map_name, xy) in (trajectories or {}).items():
+            strip = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+            rec.log(f"maps/{map_name}/eval/{task}", rr.LineStrips2D([strip], labels=[task], radii=0.04))
+
+    # --- the live actor view ----------------------------------------------------------------------
+    def world_view_due(self, env_step: int) -> bool:
+        """True on every ``world_view_every_steps``-th step while logging is on."""
+        return self.enabled and env_step % self._every == 0
+
+    def world_view(
+        self,
+        *,
+        map_name: str,
+        pose: tuple[float, float, float],
+        trajectory: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        angles: npt.ArrayLike,
+        ranges: npt.ArrayLike,
+        imagined_ranges: npt.ArrayLike,
+        rho: float,
+        imagined_angles: npt.ArrayLike | None = None,
+        robot_radius_m: float = 0.2,
+        pedestrians_xy: npt.ArrayLike | None = None,
+        env_step: int | None = None,
+        learner_step: int | None = None,
+    ) -> None:
+        """Draw what the simulated robot sees (world frame) beside what the policy sees (robot frame).
+
+        :param pose: the simulated robot's (x, y, yaw) in the map.
+        :param angles: beam angles in the robot frame (rad); ``ranges`` are the raw returns.
+        :param imagined_ranges: what the policy is given, already scaled by ``rho``
+            (e.g. the pooled sectors); their angles default to ``angles`` when the
+            lengths match, else to sector centres spread over ``angles``' span.
+        :param robot_radius_m: the simulated robot's radius; the imagined one is ``rho`` times larger.
+        """
+        rec = self._stamp(learner_step, env_step)
+        if rec is None:
+            return
+        base = f"actors/{self.ident}"
+        if not self._static_done:
+            self._log_view_styles(rec, base)
+        if map_name != self._drawn_map and map_name in self._map_strips:
+            rec.log(f"{base}/world/map", rr.LineStrips2D(self._map_strips[map_name], colors=_WALL, radii=0.03))
+            self._drawn_map = map_name
+        x, y, yaw = (float(v) for v in pose)
+        a = np.asarray(angles, dtype=np.float32)
+        r = np.asarray(ranges, dtype=np.float32)
+        c, s = np.cos(a + yaw), np.sin(a + yaw)
+        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(positions=np.column_stack([x + r * c, y + r * s])))
+        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(strips=[np.asarray(trajectory, np.float32)]))
+        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(positions=[[x, y]], radii=[robot_radius_m]))
+        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(origins=[[x, y]], vectors=[[np.cos(yaw) * 0.4, np.sin(yaw) * 0.4]]))
+        g = np.asarray(goal, dtype=np.float32)[:2]
+        if self._drawn_goal_rho != (float(g[0]), float(g[1]), float(rho)):  # changes once per episode
+            self._drawn_goal_rho = (float(g[0]), float(g[1]), float(rho))
+            rec.log(f"{base}/world/goal", rr.Points2D.from_fields(positions=[g]))
+            rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(positions=[[0.0, 0.0]], radii=[robot_radius_m * rho]))
+        if pedestrians_xy is not None:
+            rec.log(f"{base}/world/pedestrians", rr.Points2D(np.asarray(pedestrians_xy, np.float32).reshape(-1, 2), radii=0.2))
+
+        ri = np.asarray(imagined_ranges, dtype=np.float32)
+        if imagined_angles is not None:
+            ai = np.asarray(imagined_angles, dtype=np.float32)
+        elif len(ri) == len(a):
+            ai = a
+        else:  # sector centres, e.g. 30 pooled sectors over the 270 degree field of view
+            edges = np.linspace(a[0], a[-1], len(ri) + 1, dtype=np.float32)
+            ai = (edges[:-1] + edges[1:]) / 2
+        hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
+        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
+        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
+        dx, dy = g[0] - x, g[1] - y  # the goal in the robot frame, stretched by rho as in Eq. 10
+        gx, gy = np.cos(-yaw) * dx - np.sin(-yaw) * dy, np.sin(-yaw) * dx + np.cos(-yaw) * dy
+        rec.log(f"{base}/imagined/goal", rr.Points2D.from_fields(positions=[[gx * rho, gy * rho]]))
+
+    def _log_view_styles(self, rec: rr.RecordingStream, base: str) -> None:
+        """Colours and sizes once, static, so each world view sends only positions."""
+        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(colors=[_REAL], radii=[0.03]), static=True)
+        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(colors=[_ROBOT], radii=[0.03]), static=True)
+        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(colors=[_ROBOT]), static=True)
+        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(colors=[_ROBOT]), static=True)
+        for frame in ("world", "imagined"):
+            rec.log(f"{base}/{frame}/goal", rr.Points2D.from_fields(colors=[_GOAL], radii=[0.15]), static=True)
+        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(colors=[_IMAGINED], radii=[0.06]), static=True)
+        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(colors=[(60, 140, 230, 90)], radii=[0.01]), static=True)
+        rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(colors=[_ROBOT]), static=True)
+        self._static_done = True
+
+    def close(self) -> None:
+        """Flush everything and finish the sink (the ``.rrd`` footer); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._rec is not None:
+            try:
+                self._rec.flush(timeout_sec=10.0)
+            except RuntimeError as exc:  # e.g. the viewer went away; monitoring never stops a run
+                print(f"scenaug monitor: could not flush rerun data ({exc})", file=sys.stderr, flush=True)
+            self._rec.disconnect()
+
+    def __enter__(self) -> Monitor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,224 @@
+"""Where a :class:`scenaug.common.monitor.Monitor` sends its data: sink choice, fallback and merging.
+
+Kept apart from the Monitor because this half talks to the outside world
+(ports, viewer processes, the ``rerun`` CLI) and the other half only logs.
+Every sink the user asks for either works or degrades to ``save`` with one
+printed line, because a run must never stop for want of a viewer:
+
+===========  ==================================================================
+``save``     ``runs/<run>/rerun/<role>-<id>.rrd`` (``.1``, ``.2``... for restarts)
+``connect``  ``monitor.rerun_url``, probed with a TCP connect first
+``spawn``    a native viewer on port 9876 (needs a display and the binary)
+``serve``    learner/trainer: gRPC on 9876 + web viewer on 9090, URL printed;
+             other roles connect to ``rerun_url`` or ``rerun+http://127.0.0.1:9876/proxy``
+===========  ==================================================================
+
+:func:`merge_recordings` joins a ``save`` run's files into ``runs/<run>/<run>.rrd``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+from urllib.parse import urlsplit
+
+import rerun as rr
+
+from scenaug.common.config import MonitorConfig
+from scenaug.common.errors import ScenaugError
+
+__all__ = ["DEFAULT_GRPC_PORT", "DEFAULT_WEB_PORT", "MonitorError", "SinkChoice", "attach_sink", "merge_recordings", "probe_grpc_url"]
+
+DEFAULT_GRPC_PORT = 9876
+DEFAULT_WEB_PORT = 9090
+SERVING_ROLES = ("learner", "trainer")
+
+
+class MonitorError(ScenaugError):
+    """A monitoring step that cannot go on, e.g. ``rerun rrd merge`` failing."""
+
+
+@dataclass(frozen=True)
+class SinkChoice:
+    """Where a Monitor's data ends up, and why (``fallback_reason`` is set after a fallback)."""
+
+    kind: Literal["off", "save", "spawn", "connect", "serve"]
+    target: str
+    """The ``.rrd`` path, the gRPC URL connected to, or the served gRPC URL."""
+    fallback_reason: str | None = None
+    web_url: str | None = None
+    """Only for ``serve``: the page to open in a browser."""
+
+
+def probe_grpc_url(url: str, timeout_s: float = 1.0) -> str | None:
+    """Return None when a TCP connection to the URL's host:port opens, else why not.
+
+    ``connect_grpc`` is lazy: against a dead URL it returns at once and drops the
+    data minutes later at shutdown. A plain TCP connect is the cheap and reliable
+    "is anyone listening" check before choosing the sink.
+    """
+    parts = urlsplit(url)
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
+        return f"not a rerun gRPC URL (want rerun+http://host:port/proxy): {url!r}"
+    port = parts.port or (443 if parts.scheme == "rerun+https" else DEFAULT_GRPC_PORT)
+    try:
+        with socket.create_connection((parts.hostname, port), timeout=timeout_s):
+            return None
+    except OSError as exc:
+        return f"{type(exc).__name__}: {exc.strerror or exc}"
+
+
+def _wait_for_grpc(url: str, wait_s: float) -> str | None:
+    """Probe until the URL answers or ``wait_s`` passes; the learner may still be starting."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        reason = probe_grpc_url(url, timeout_s=min(1.0, max(0.05, wait_s)))
+        if reason is None or time.monotonic() >= deadline:
+            return reason
+        time.sleep(0.2)  # back-off between probes of a remote port, not a synchronisation
+
+
+def _viewer_executable() -> str | None:
+    """The native viewer: ``rerun`` on PATH, else the binary that rerun-sdk ships."""
+    found = shutil.which("rerun")
+    if found:
+        return found
+    import rerun_cli
+
+    packaged = Path(rerun_cli.__file__).with_name("rerun")
+    return str(packaged) if packaged.is_file() else None
+
+
+def _port_free(port: int) -> bool:
+    """Whether this host can listen on ``port`` (all interfaces, as rerun's servers do)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as servers do; a live listener still blocks
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+    return True
+
+
+def _has_display() -> bool:
+    if platform.system() != "Linux":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _rrd_path(run_dir: Path, role: str, ident: str) -> Path:
+    """``runs/<run>/rerun/<role>-<id>.rrd``; a restarted process gets ``.1``, ``.2``... so nothing is overwritten."""
+    folder = Path(run_dir) / "rerun"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{role}-{ident}.rrd"
+    n = 0
+    while path.exists():
+        n += 1
+        path = folder / f"{role}-{ident}.{n}.rrd"
+    return path
+
+
+def attach_sink(
+    rec: rr.RecordingStream,
+    cfg: MonitorConfig,
+    run_dir: Path,
+    role: str,
+    ident: str,
+    grpc_port: int,
+    web_port: int,
+    connect_wait_s: float,
+    serve_wait_s: float,
+) -> SinkChoice:
+    """Attach the configured sink to ``rec``, or ``save`` with one printed line saying why."""
+    reason: str
+    if cfg.rerun == "save":
+        return _save(rec, run_dir, role, ident, None)
+    if cfg.rerun == "connect":
+        url = cfg.rerun_url or f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+        why = _wait_for_grpc(url, connect_wait_s)
+        if why is None:
+            rec.connect_grpc(url)
+            return SinkChoice("connect", url)
+        reason = f"no rerun viewer at {url} ({why})"
+    elif cfg.rerun == "serve" and role not in SERVING_ROLES:
+        url = cfg.rerun_url or f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        why = _wait_for_grpc(url, serve_wait_s)
+        if why is None:
+            rec.connect_grpc(url)
+            return SinkChoice("connect", url)
+        reason = f"the learner's rerun server at {url} did not answer within {serve_wait_s:g} s ({why})"
+    elif cfg.rerun == "serve":
+        port = (urlsplit(cfg.rerun_url).port if cfg.rerun_url else None) or grpc_port
+        taken = [p for p in (port, web_port) if not _port_free(p)]
+        if taken:  # serve_grpc only logs a bind failure and then drops every message
+            reason = f"cannot serve rerun: port {taken[0]} is taken"
+        else:
+            url = rec.serve_grpc(grpc_port=port)
+            host = socket.gethostname()
+            public = url.replace("127.0.0.1", host).replace("0.0.0.0", host)
+            web: str | None = f"http://{host}:{web_port}/?url={public}"
+            try:
+                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
+            except RuntimeError as exc:  # e.g. a wheel without web assets: gRPC still works
+                web = None
+                print(f"scenaug monitor: no web viewer ({exc}); native viewer: rerun {public}", file=sys.stderr, flush=True)
+            else:
+                print(f"scenaug monitor: watch this run at {web} (native viewer: rerun {public})", file=sys.stderr, flush=True)
+            return SinkChoice("serve", url, web_url=web)
+    else:  # spawn
+        exe = _viewer_executable()
+        url = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+        if not _has_display():
+            reason = "cannot spawn a rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset)"
+        elif exe is None:
+            reason = "cannot spawn a rerun viewer: no `rerun` executable found"
+        else:
+            try:
+                rr.spawn(port=DEFAULT_GRPC_PORT, connect=False, executable_path=exe, recording=rec)
+                why = probe_grpc_url(url)
+            except RuntimeError as exc:
+                why = str(exc).splitlines()[0]
+            if why is None:
+                rec.connect_grpc(url)
+                return SinkChoice("spawn", url)
+            reason = f"the spawned rerun viewer is not listening at {url} ({why})"
+    return _save(rec, run_dir, role, ident, reason)
+
+
+def _save(rec: rr.RecordingStream, run_dir: Path, role: str, ident: str, reason: str | None) -> SinkChoice:
+    path = _rrd_path(run_dir, role, ident)
+    rec.save(path)
+    if reason is not None:
+        print(f"scenaug monitor: {reason}; saving to {path} instead", file=sys.stderr, flush=True)
+    return SinkChoice("save", str(path), fallback_reason=reason)
+
+
+def merge_recordings(run_dir: Path, run_id: str | None = None) -> Path:
+    """Merge ``run_dir/rerun/*.rrd`` into ``run_dir/<run_id>.rrd`` (written atomically) and return it.
+
+    Uses ``rerun rrd merge`` from the CLI that rerun-sdk ships, because ``.rrd``
+    files cannot be concatenated (each has its own header, footer and CRC). A file
+    cut short by a killed process is merged as far as it is readable.
+    """
+    run_dir = Path(run_dir)
+    run_id = run_id or run_dir.name
+    parts = sorted((run_dir / "rerun").glob("*.rrd"))
+    if not parts:
+        raise MonitorError(f"no recordings to merge under {run_dir / 'rerun'}")
+    out = run_dir / f"{run_id}.rrd"
+    tmp = out.with_suffix(".rrd.tmp")
+    cmd = [sys.executable, "-m", "rerun_cli", "rrd", "merge", "--continue-on-error", "-o", str(tmp), *map(str, parts)]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0 or not tmp.exists():
+        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise MonitorError(f"rerun rrd merge failed for {run_dir}: {tail}")
+    os.replace(tmp, out)
+    return out

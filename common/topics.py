@@ -1,0 +1,168 @@
+"""Every zenoh key expression of a run, built and parsed in one place.
+
+All keys live under ``scenaug/<run_id>/`` so that two runs can share a router
+and an ACL can grant per-run rights with one ``scenaug/*/...`` rule::
+
+    >>> t = Topics("run1")
+    >>> t.transitions("actor-3")
+    'scenaug/run1/transitions/actor-3'
+    >>> t.actor_from_transitions_key("scenaug/run1/transitions/actor-3")
+    'actor-3'
+    >>> t.alive("actor", "actor-3")
+    'scenaug/run1/alive/actor/actor-3'
+    >>> t.parse_alive("scenaug/run1/alive/actor/actor-3")
+    ('actor', 'actor-3')
+
+Ids are single key chunks: they may not contain the zenoh wildcard and
+separator characters, so an actor cannot name itself ``*`` and receive or
+spoof another actor's data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal, get_args
+
+from scenaug.common.errors import ConfigError
+
+ROOT = "scenaug"
+Role = Literal["actor", "learner", "evaluator", "launcher"]
+ROLES: tuple[str, ...] = get_args(Role)
+
+_FORBIDDEN = set("*$/#?")
+MAX_ID_CHARS = 128
+
+
+def validate_id(value: str, what: str = "id") -> str:
+    """Return ``value`` if it is a valid single key chunk, else raise ConfigError."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{what}: must be a non-empty string, got {value!r}")
+    if len(value) > MAX_ID_CHARS:
+        raise ConfigError(f"{what} {value[:20]!r}...: longer than {MAX_ID_CHARS} characters")
+    for ch in value:
+        if ch in _FORBIDDEN or ch.isspace() or not ch.isprintable():
+            raise ConfigError(
+                f"{what} {value!r}: contains {ch!r}; ids may not contain * $ / # ? or whitespace"
+            )
+    if value.startswith("@"):
+        raise ConfigError(f"{what} {value!r}: may not start with '@' (zenoh reserves it)")
+    return value
+
+
+def validate_role(role: str) -> str:
+    if role not in ROLES:
+        raise ConfigError(f"role {role!r}: must be one of {', '.join(ROLES)}")
+    return role
+
+
+@dataclass(frozen=True)
+class Topics:
+    """The key expressions of one run (see ARCHITECTURE.md, "Keys")."""
+
+    run_id: str
+
+    def __post_init__(self) -> None:
+        validate_id(self.run_id, "run id")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.run_id}"
+
+    @property
+    def everything(self) -> str:
+        """All keys of this run (monitoring)."""
+        return f"{self.prefix}/**"
+
+    def transitions(self, actor_id: str) -> str:
+        return f"{self.prefix}/transitions/{validate_id(actor_id, 'actor id')}"
+
+    @property
+    def all_transitions(self) -> str:
+        """What the learner subscribes to."""
+        return f"{self.prefix}/transitions/*"
+
+    @property
+    def policy(self) -> str:
+        return f"{self.prefix}/policy"
+
+    @property
+    def policy_latest(self) -> str:
+        """The learner's queryable that answers with the current weights."""
+        return f"{self.prefix}/policy/latest"
+
+    @property
+    def control(self) -> str:
+        return f"{self.prefix}/control"
+
+    def stats(self, role: str, sender_id: str) -> str:
+        return f"{self.prefix}/stats/{validate_role(role)}/{validate_id(sender_id)}"
+
+    @property
+    def all_stats(self) -> str:
+        return f"{self.prefix}/stats/**"
+
+    @property
+    def eval(self) -> str:
+        return f"{self.prefix}/eval"
+
+    def alive(self, role: str, sender_id: str) -> str:
+        """A liveliness token key: held for as long as the process lives."""
+        return f"{self.prefix}/alive/{validate_role(role)}/{validate_id(sender_id)}"
+
+    def all_alive(self, role: str | None = None) -> str:
+        if role is None:
+            return f"{self.prefix}/alive/*/*"
+        return f"{self.prefix}/alive/{validate_role(role)}/*"
+
+    def _tail(self, key: str, section: str, chunks: int) -> list[str]:
+        head = f"{self.prefix}/{section}/"
+        rest = key[len(head) :].split("/") if key.startswith(head) else []
+        if len(rest) != chunks or not all(rest):
+            raise ConfigError(f"key {key!r}: not a {section} key of run {self.run_id!r}")
+        return rest
+
+    def actor_from_transitions_key(self, key: str) -> str:
+        return self._tail(key, "transitions", 1)[0]
+
+    def parse_alive(self, key: str) -> tuple[str, str]:
+        """``(role, id)`` of a liveliness key."""
+        role, sender_id = self._tail(key, "alive", 2)
+        return role, sender_id
+
+    def parse_stats(self, key: str) -> tuple[str, str]:
+        role, sender_id = self._tail(key, "stats", 2)
+        return role, sender_id
+
+    def sender(self, key: str) -> str:
+        """The key suffix that names who sent a payload, e.g. ``transitions/actor-3``.
+
+        Used to attribute rejected payloads (even garbage that names nobody).
+        """
+        head = self.prefix + "/"
+        return key[len(head) :] if key.startswith(head) else key
+
+
+def _chunks_intersect(a: tuple[str, ...], b: tuple[str, ...]) -> bool:
+    @lru_cache(maxsize=None)
+    def go(i: int, j: int) -> bool:
+        if i == len(a) and j == len(b):
+            return True
+        if i < len(a) and a[i] == "**":
+            return go(i + 1, j) or (j < len(b) and go(i, j + 1))
+        if j < len(b) and b[j] == "**":
+            return go(i, j + 1) or (i < len(a) and go(i + 1, j))
+        if i == len(a) or j == len(b):
+            return False
+        return (a[i] == b[j] or a[i] == "*" or b[j] == "*") and go(i + 1, j + 1)
+
+    return go(0, 0)
+
+
+def intersects(key_expr_a: str, key_expr_b: str) -> bool:
+    """Whether two key expressions share a key (``*``: one chunk, ``**``: any number).
+
+    Used by the in-process transport to route like zenoh does; a subset of
+    zenoh's rules (no ``$*`` partial-chunk wildcards), enough for these keys.
+    """
+    return _chunks_intersect(tuple(key_expr_a.split("/")), tuple(key_expr_b.split("/")))

@@ -1,0 +1,292 @@
+"""The zenoh implementation of :class:`~scenaug.common.transport.base.Transport`.
+
+The only module of scenaug that imports ``zenoh``. The learner opens a
+``router`` session that listens (``tcp/127.0.0.1:7447`` by default); actors and
+the evaluator open ``client`` sessions that connect to it, or everyone
+connects to an external ``zenohd``::
+
+    conf = make_zenoh_config("client", connect=["tcp/127.0.0.1:7447"],
+                             config_file="deploy/zenoh/client.json5",
+                             overrides=["transport/auth/usrpwd/user:\\"actor\\""])
+    with ZenohTransport(conf) as transport:
+        publisher = transport.declare_publisher(topics.transitions("a0"))  # reliable, BLOCK
+        publisher.put(codec.encode(batch))
+
+Config keys that were verified by experiment (eclipse-zenoh 1.10):
+``connect/timeout_ms: -1`` makes a client's ``open`` wait until the router is
+up (``0`` fails at once); ``connect/retry/{period_init_ms, period_max_ms,
+period_increase_factor}`` paces the attempts; an opened client reconnects by
+itself after the router restarts and keeps its subscriptions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Iterable, Sequence
+from typing import Any, Literal
+
+import zenoh
+
+from scenaug.common.config import RuntimeConfig
+from scenaug.common.errors import ConfigError
+from scenaug.common.transport.base import (
+    DEFAULT_CAPACITY,
+    Callback,
+    Closeable,
+    Handle,
+    KeyCallback,
+    QueryHandler,
+    Received,
+    Subscription,
+    TransportError,
+)
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["router", "client", "peer"]
+
+RETRY = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
+"""Client reconnect pacing: fast enough for tests and restarts, gentle on a dead router."""
+
+_log_initialised = False
+
+
+def init_logging() -> None:
+    """Route zenoh's own logs to stderr at the ``RUST_LOG`` level, ``error`` by default."""
+    global _log_initialised
+    if not _log_initialised:
+        zenoh.init_log_from_env_or("error")
+        _log_initialised = True
+
+
+def _unset(conf: zenoh.Config, key: str) -> bool:
+    return json.loads(conf.get_json(key)) is None
+
+
+def _insert(conf: zenoh.Config, key: str, value: Any, origin: str) -> None:
+    """Insert a Python value (fields, defaults) or, for overrides, JSON5 text as given."""
+    text = value if origin == "override" else json.dumps(value)
+    try:
+        conf.insert_json5(key, text)
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh config {origin} {key}: {exc}") from exc
+
+
+def make_zenoh_config(
+    mode: Mode,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    overrides: Iterable[str] = (),
+    *,
+    connect_timeout_s: float | None = None,
+) -> zenoh.Config:
+    """Build a session config in layers: the file, then these fields, then overrides.
+
+    - Multicast scouting is off and clients wait for the router unless the file
+      says otherwise: the endpoints are always explicit in scenaug.
+    - ``connect_timeout_s``: None waits forever (``connect/timeout_ms: -1``);
+      a number makes ``open`` fail after that long (used by probes and tests).
+    - ``overrides``: ``KEY:VALUE`` strings, VALUE in JSON5, e.g.
+      ``transport/auth/usrpwd/password:"s3cret"`` (as zenoh's ``--cfg``).
+    """
+    if mode not in ("router", "client", "peer"):
+        raise ConfigError(f"zenoh mode {mode!r}: must be router, client or peer")
+    if config_file:
+        try:
+            conf = zenoh.Config.from_file(config_file)
+        except zenoh.ZError as exc:
+            raise ConfigError(f"zenoh config file {config_file}: {exc}") from exc
+    else:
+        conf = zenoh.Config()
+    _insert(conf, "mode", mode, "field")
+    if listen:
+        _insert(conf, "listen/endpoints", list(listen), "field")
+    if connect:
+        _insert(conf, "connect/endpoints", list(connect), "field")
+    if _unset(conf, "scouting/multicast/enabled"):
+        _insert(conf, "scouting/multicast/enabled", False, "default")
+    if mode != "router" and (connect or config_file):
+        if connect_timeout_s is not None:
+            _insert(conf, "connect/timeout_ms", int(connect_timeout_s * 1000), "field")
+        elif _unset(conf, "connect/timeout_ms"):
+            _insert(conf, "connect/timeout_ms", -1, "default")
+        if _unset(conf, "connect/retry"):
+            _insert(conf, "connect/retry", RETRY, "default")
+    for text in overrides:
+        key, sep, value = text.partition(":")
+        if not sep or not key.strip():
+            raise ConfigError(f"zenoh override {text!r}: expected KEY:VALUE (VALUE in JSON5)")
+        _insert(conf, key.strip(), value.strip(), "override")
+    return conf
+
+
+class _Publisher:
+    def __init__(self, publisher: zenoh.Publisher):
+        self._publisher = publisher
+
+    def put(self, payload: bytes) -> None:
+        self._publisher.put(payload)
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+def _pump(handler: Any, sub: Subscription) -> None:
+    """Move samples from zenoh's FIFO channel into the Subscription (blocking, never dropping)."""
+    while True:
+        try:
+            sample = handler.recv()
+        except zenoh.ZError:  # the channel closed: the subscriber was undeclared
+            return
+        if not sub.push(Received(str(sample.key_expr), sample.payload.to_bytes())):
+            return
+
+
+class ZenohTransport:
+    """A zenoh session behind the :class:`Transport` interface.
+
+    Call sequence: build a config (:func:`make_zenoh_config`), open, declare,
+    exchange, close. ``close`` undeclares everything this transport declared,
+    then closes the session (peers see its liveliness tokens go).
+    """
+
+    def __init__(self, config: zenoh.Config):
+        init_logging()
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise TransportError(f"zenoh session failed to open: {exc}") from exc
+        self._owned: list[Closeable] = []
+        self._lock = threading.Lock()
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls,
+        mode: Mode,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        config_file: str | None = None,
+        overrides: Iterable[str] = (),
+        *,
+        connect_timeout_s: float | None = None,
+    ) -> ZenohTransport:
+        conf = make_zenoh_config(
+            mode, listen, connect, config_file, overrides, connect_timeout_s=connect_timeout_s
+        )
+        return cls(conf)
+
+    @classmethod
+    def from_runtime(
+        cls, runtime: RuntimeConfig, mode: Mode, overrides: Iterable[str] = ()
+    ) -> ZenohTransport:
+        """The learner listens on ``runtime.listen``; everyone else connects to ``runtime.connect``."""
+        listen = [runtime.listen] if mode == "router" else []
+        connect = [runtime.connect] if mode != "router" else []
+        return cls.open(mode, listen, connect, runtime.zenoh_config or None, overrides)
+
+    def _own(self, resource: Closeable) -> None:
+        with self._lock:
+            if self._closed:
+                raise TransportError("transport is closed")
+            self._owned.append(resource)
+
+    def publish(self, key: str, payload: bytes, *, reliable: bool = True, block: bool = True) -> None:
+        # Session.put has no reliability knob: zenoh puts are reliable by default.
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self.session.put(key, payload, congestion_control=cc)
+
+    def declare_publisher(self, key: str, *, reliable: bool = True, block: bool = True) -> _Publisher:
+        publisher = _Publisher(
+            self.session.declare_publisher(
+                key,
+                congestion_control=(
+                    zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+                ),
+                reliability=(
+                    zenoh.Reliability.RELIABLE if reliable else zenoh.Reliability.BEST_EFFORT
+                ),
+            )
+        )
+        self._own(publisher)
+        return publisher
+
+    def subscribe(
+        self, key_expr: str, callback: Callback | None = None, *, capacity: int = DEFAULT_CAPACITY
+    ) -> Subscription:
+        # FifoChannel blocks zenoh's receive path when full; with BLOCK publishers
+        # that pushes back to the senders instead of dropping (RingChannel drops).
+        zsub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
+        sub = Subscription(key_expr, capacity, callback, on_close=zsub.undeclare)
+        threading.Thread(
+            target=_pump, args=(zsub.handler, sub), name=f"zenoh-sub:{key_expr}", daemon=True
+        ).start()
+        self._own(sub)
+        return sub
+
+    def declare_queryable(self, key: str, handler: QueryHandler) -> Handle:
+        def on_query(query: zenoh.Query) -> None:
+            with query:  # finalises the query (the getter stops waiting) when done
+                try:
+                    reply = handler(str(query.selector.key_expr))
+                except Exception:  # a worker-thread top: log, answer nothing
+                    log.exception("queryable %s failed", key)
+                    return
+                if reply is not None:
+                    query.reply(key, reply)
+
+        queryable = self.session.declare_queryable(key, on_query, complete=True)
+        handle = Handle(queryable.undeclare)
+        self._own(handle)
+        return handle
+
+    def get(self, key_expr: str, timeout_s: float = 2.0) -> list[bytes]:
+        replies = []
+        for reply in self.session.get(key_expr, timeout=timeout_s):
+            if reply.ok is not None:
+                replies.append(reply.ok.payload.to_bytes())
+            elif reply.err is not None:
+                log.warning("query %s: error reply %r", key_expr, reply.err.payload.to_bytes())
+        return replies
+
+    def liveliness_token(self, key: str) -> Handle:
+        token = self.session.liveliness().declare_token(key)
+        handle = Handle(token.undeclare)
+        self._own(handle)
+        return handle
+
+    def watch_liveliness(self, key_expr: str, on_join: KeyCallback, on_leave: KeyCallback) -> Handle:
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            try:
+                (on_join if sample.kind == zenoh.SampleKind.PUT else on_leave)(key)
+            except Exception:  # a worker-thread top: log and keep watching
+                log.exception("liveliness callback for %s failed", key)
+
+        zsub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        handle = Handle(zsub.undeclare)
+        self._own(handle)
+        return handle
+
+    def close(self) -> None:
+        """Undeclare in reverse order, then close the session; idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            owned, self._owned = self._owned, []
+        for resource in reversed(owned):
+            try:
+                resource.close()
+            except zenoh.ZError as exc:  # already gone with a broken session
+                log.debug("undeclare failed: %s", exc)
+        self.session.close()
+
+    def __enter__(self) -> ZenohTransport:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -1,0 +1,230 @@
+"""`scenaug launch`: learner, N actors and the evaluator on this machine.
+
+The launcher is a supervisor and a display, never a data path: it starts each
+role as a child (`python -m scenaug.deploy.cli <role> ...`), restarts crashed
+actors with backoff, reads stats/eval/liveliness over zenoh as one more
+client to draw a live status line, and prints the eval table at the end. Its
+children's output goes to ``runs/<run>/logs/<role>.log``; ``launch.json``
+beside it lists their pids and restarts (for people and tests alike).
+
+Ctrl-C or SIGTERM stops every child within 5 s and leaves no orphans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+from scenaug.common.config import Config
+from scenaug.common.errors import ConfigError, SchemaError
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.messages import Codec, EvalResult, Stats
+from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.topics import Topics
+from scenaug.deploy.supervisor import ChildSpec, Supervisor
+
+log = logging.getLogger("scenaug.launch")
+
+
+class Board:
+    """The latest stats of every process and the latest eval, for the display."""
+
+    def __init__(self, topics: Topics, codec: Codec) -> None:
+        self.topics, self.codec = topics, codec
+        self.stats: dict[tuple[str, str], dict[str, object]] = {}
+        self.last_eval: EvalResult | None = None
+        self.evals = 0
+        self.lock = threading.Lock()
+
+    def on_stats(self, key: str, payload: bytes) -> None:
+        try:
+            msg = self.codec.decode(payload, Stats)
+        except SchemaError:
+            return
+        with self.lock:
+            self.stats[(msg.role, msg.sender_id)] = dict(msg.metrics)
+
+    def on_eval(self, _key: str, payload: bytes) -> None:
+        try:
+            msg = self.codec.decode(payload, EvalResult)
+        except SchemaError:
+            return
+        with self.lock:
+            self.last_eval = msg
+            self.evals += 1
+
+    def line(self, alive: dict[str, bool]) -> str:
+        with self.lock:
+            learner = self.stats.get(("learner", "learner"), {})
+            actors = {i: s for (r, i), s in self.stats.items() if r == "actor"}
+            ev = self.last_eval
+        steps_per_s = sum(float(s.get("actor/steps_per_s", 0.0)) for s in actors.values())
+        success = [float(s.get("actor/success_rate", 0.0)) for s in actors.values()]
+        n_alive = sum(v for k, v in alive.items() if k.startswith("actor"))
+        n_actors = sum(1 for k in alive if k.startswith("actor"))
+        score = f"{ev.mean_score:+.3f}" if ev is not None else "  -   "
+        return (
+            f"steps {int(learner.get('learner/inserted', 0)):>7d} | env {steps_per_s:6.0f}/s | "
+            f"upd {float(learner.get('learner/updates_per_s', 0.0)):5.0f}/s "
+            f"UTD {float(learner.get('learner/utd_ratio', 0.0)):.2f}/{float(learner.get('learner/utd_target', 1.0)):.2f} | "
+            f"ep {int(learner.get('learner/episodes', 0)):>5d} "
+            f"succ {sum(success) / max(1, len(success)):4.0%} | eval {score} | "
+            f"actors {n_alive}/{n_actors}" + (" | warm-up" if learner.get("learner/warmup") else "")
+        )
+
+
+class BoardFeed:
+    """Feeds the Board from a zenoh client opened in the background: a client
+    waits for the router, and the launcher must keep supervising meanwhile."""
+
+    def __init__(self, board: Board, endpoint: str, config_file: str | None) -> None:
+        self._closing = threading.Event()
+        self._handles: list[object] = []
+        self._transport: object | None = None
+        self._lock = threading.Lock()
+        threading.Thread(
+            target=self._open, args=(board, endpoint, config_file), name="launch-feed", daemon=True
+        ).start()
+
+    def _open(self, board: Board, endpoint: str, config_file: str | None) -> None:
+        from scenaug.common.transport.zenoh import ZenohTransport
+
+        try:
+            transport = ZenohTransport.open("client", connect=[endpoint], config_file=config_file)
+        except Exception as exc:  # the display is optional: supervision goes on without it
+            log.warning("live display unavailable: %s", exc)
+            return
+        with self._lock:
+            if self._closing.is_set():
+                transport.close()
+                return
+            self._transport = transport
+            self._handles = [
+                transport.subscribe(board.topics.all_stats, board.on_stats),
+                transport.subscribe(board.topics.eval, board.on_eval),
+            ]
+
+    def close(self) -> None:
+        with self._lock:
+            self._closing.set()
+            for handle in self._handles:
+                handle.close()  # type: ignore[attr-defined]
+            if self._transport is not None:
+                self._transport.close()  # type: ignore[attr-defined]
+
+
+def final_table(result: EvalResult) -> str:
+    rows = [f"{'task':<18} {'score':>7} {'success':>8} {'steps':>6}"]
+    for name, s, ok, steps in zip(result.task_names, result.scores, result.success_rate, result.mean_steps):
+        rows.append(f"{name:<18} {s:>7.3f} {'yes' if ok else 'no':>8} {int(steps):>6d}")
+    rows.append(f"{'mean':<18} {result.mean_score:>7.3f} {float(result.success_rate.mean()):>8.0%}")
+    return "\n".join(rows)
+
+
+def child_argv(role: str, args: argparse.Namespace, run_id: str, extra: list[str]) -> list[str]:
+    argv = [sys.executable, "-m", "scenaug.deploy.cli", "--log-level", args.log_level, role]
+    argv += ["--config", args.config, "--run-id", run_id]
+    for item in args.overrides:
+        argv += ["--set", item]
+    if args.seed is not None:
+        argv += ["--seed", str(args.seed)]
+    if args.run_dir:
+        argv += ["--run-dir", args.run_dir]
+    if args.rerun:
+        argv += ["--rerun", *args.rerun]
+    return argv + extra
+
+
+def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[ChildSpec]:
+    endpoint = args.listen or cfg.runtime.listen
+    learner_extra = ["--listen", endpoint]
+    if args.steps is not None:
+        learner_extra += ["--steps", str(args.steps)]
+    if args.resume:
+        learner_extra.append("--resume")
+    specs = [ChildSpec("learner", child_argv("learner", args, run_id, learner_extra), essential=True)]
+    for i in range(args.actors):
+        extra = ["--connect", endpoint, "--actor-id", f"actor-{i}"]
+        if args.worlds is not None:
+            extra += ["--worlds", str(args.worlds)]
+        specs.append(ChildSpec(f"actor-{i}", child_argv("actor", args, run_id, extra), restart=True))
+    if not args.no_evaluator:
+        specs.append(
+            ChildSpec("evaluator", child_argv("evaluator", args, run_id, ["--connect", endpoint]), restart=True)
+        )
+    return specs
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--actors", type=int, default=2, help="actor processes (default 2)")
+    parser.add_argument("--worlds", type=int, default=None, help="worlds per actor (runtime.worlds_per_actor)")
+    parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
+    parser.add_argument("--listen", default=None, help="learner endpoint (runtime.listen)")
+    parser.add_argument("--resume", action="store_true", help="resume the learner of --run-id")
+    parser.add_argument("--no-evaluator", action="store_true", help="do not start the evaluator")
+    parser.add_argument("--quiet", action="store_true", help="no live status line")
+
+
+def _write_status(path: Path, sup: Supervisor) -> None:
+    tmp = path.with_suffix(".tmp")
+    names = sup.alive()
+    tmp.write_text(json.dumps({
+        "pid": os.getpid(),
+        "children": {n: {"pid": sup.pid(n), "alive": a, "restarts": sup.restarts()[n]} for n, a in names.items()},
+    }))
+    os.replace(tmp, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.actors < 0:
+        raise ConfigError(f"--actors {args.actors}: must be >= 0")
+    cfg = config_from_args(args)
+    run_id = cfg.train.run_id or new_run_id()
+    paths = RunPaths(Path(cfg.train.run_dir), run_id).ensure()
+    stop = install_stop_handlers()
+    sup = Supervisor(paths.logs)
+    for spec in build_children(args, cfg, run_id):
+        sup.add(spec)
+    topics = Topics(run_id)
+    board = Board(topics, Codec())
+    endpoint = args.listen or cfg.runtime.listen
+    print(f"scenaug launch: run {run_id}, {args.actors} actor(s), learner on {endpoint}; logs in {paths.logs}", flush=True)
+    status = Status.SUCCESS
+    sup.start_all()
+    watcher = BoardFeed(board, endpoint, cfg.runtime.zenoh_config or None)
+    try:
+        next_line = time.monotonic() + 1.0
+        tty = sys.stdout.isatty()
+        while not stop.wait(0.1):
+            code = sup.poll()
+            _write_status(paths.root / "launch.json", sup)
+            if code is not None:
+                status = Status.SUCCESS if code == 0 else Status.FAILURE
+                break
+            if not args.quiet and time.monotonic() >= next_line:
+                line = board.line(sup.alive())
+                print(("\r" + line) if tty else line, end="" if tty else "\n", flush=True)
+                next_line = time.monotonic() + (1.0 if tty else 10.0)
+        else:
+            status = Status.INTERRUPTED
+    finally:
+        codes = sup.stop(timeout_s=4.5)
+        _write_status(paths.root / "launch.json", sup)
+        watcher.close()
+    print()
+    if board.last_eval is not None:
+        print(f"final evaluation (policy v{board.last_eval.policy_version}, {board.last_eval.learner_updates} updates):")
+        print(final_table(board.last_eval))
+    bad = {n: c for n, c in codes.items() if c not in (0, None, -15, 130)}
+    if bad:
+        print(f"children that failed: {bad}; see {paths.logs}", file=sys.stderr)
+    print(f"run {run_id}: checkpoints in {paths.root}")
+    return int(status)

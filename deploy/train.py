@@ -1,0 +1,224 @@
+"""`scenaug train`: the serial trainer (env, replay and learner in one process).
+
+It wires the same pieces the distributed runtime uses, unchanged: the batched
+env and :class:`Rollout` (actors/), the PID guide, :class:`ReplayBuffer`,
+:class:`DelayedSAC` and :func:`evaluate`. That makes it the debugging path and
+the baseline that distributed runs are measured against. Algorithm 1 of the
+paper, per env step::
+
+    a = PID(s) for the first warmup.pid_episodes episodes, else a ~ pi(.|s_i)
+    store (s_i, a_i, r_i, s'_i, d_i)
+    run the updates the schedule asks for (T at episode end, or a ratio)
+    every train.eval_interval steps: score the 8 tasks deterministically
+    every train.checkpoint_interval steps: atomic checkpoint
+
+SAC_PreT: the first ``train.pretrain_steps`` run on ``train.pretrain_map``,
+the rest on ``env.map`` (same networks and replay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TextIO
+
+import torch
+
+from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.pid import pid_action
+from scenaug.actors.rollout import Rollout
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import Config, to_dict
+from scenaug.common.errors import CheckpointError, ConfigError
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.monitor import Monitor
+from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.seeding import derive_seed
+from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.sac import DelayedSAC
+from scenaug.learner.schedule import UpdateSchedule
+
+log = logging.getLogger("scenaug.train")
+
+
+class SerialTrainer:
+    """Everything in one process; ``run`` returns a Status."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        paths: RunPaths,
+        resume: bool = False,
+        monitor: Monitor | None = None,
+        out: TextIO = sys.stdout,
+    ) -> None:
+        self.cfg, self.paths, self.monitor, self.out = cfg, paths.ensure(), monitor, out
+        self.layout = ObsLayout.from_env(cfg.env)
+        seed = cfg.train.seed
+        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, seed)
+        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, seed)
+        self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
+        self.env_steps = 0
+        self.episodes = 0
+        self.evals: list[dict[str, object]] = []
+        self.last_report: EvalReport | None = None
+        self.last_metrics: dict[str, float] = {}
+        if resume:
+            self._restore()
+        self._build_rollout()
+
+    # ---- pieces ------------------------------------------------------
+    def _map_now(self) -> str:
+        pre = self.cfg.train
+        return pre.pretrain_map if pre.pretrain_map and self.env_steps < pre.pretrain_steps else self.cfg.env.map
+
+    def _build_rollout(self) -> None:
+        env_cfg = dataclasses.replace(self.cfg.env, map=self._map_now())
+        # Seeded by the episode count, so a resumed run replays what a fresh
+        # run from the same counters would have done.
+        envs = BatchedNavEnv(
+            1, env_cfg, self.cfg.augment, seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes)
+        )
+        self.rollout = Rollout(
+            envs,
+            act=lambda obs: self.sac.act(obs, deterministic=False),
+            guide=lambda obs: pid_action(obs, self.layout, self.cfg.warmup),
+        )
+        self.current_map = env_cfg.map
+
+    def _state(self) -> dict[str, object]:
+        state: dict[str, object] = {
+            "kind": "scenaug-serial",
+            "sac": self.sac.state_dict(),
+            "schedule": self.schedule.state_dict(),
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "evals": json.dumps(self.evals),
+            "config": to_dict(self.cfg),
+        }
+        if self.cfg.replay.save_with_checkpoint:
+            state["replay"] = self.replay.state_dict()
+        return state
+
+    def save(self) -> None:
+        save_checkpoint(self.paths.checkpoint, self._state())
+
+    def _restore(self) -> None:
+        state = load_checkpoint(self.paths.checkpoint)
+        if state.get("kind") != "scenaug-serial":
+            raise CheckpointError(f"{self.paths.checkpoint}: not a serial-trainer checkpoint")
+        self.sac.load_state_dict(state["sac"])
+        self.schedule.load_state_dict(state["schedule"])
+        self.env_steps = int(state["env_steps"])
+        self.episodes = int(state["episodes"])
+        self.evals = json.loads(str(state["evals"]))
+        if "replay" in state:
+            self.replay.load_state_dict(state["replay"])
+        log.info("resumed at %d env steps, %d updates", self.env_steps, self.sac.updates)
+
+    # ---- the loop ----------------------------------------------------
+    def warmup(self) -> bool:
+        return self.episodes < self.cfg.warmup.pid_episodes
+
+    def train_step(self) -> None:
+        """One env step plus the updates it makes due."""
+        warm = self.warmup()
+        tr = self.rollout.step(use_guide=warm, policy_version=self.sac.policy_updates)
+        self.replay.add_batch(tr.observation, tr.action, tr.reward, tr.next_observation, tr.terminal)
+        self.env_steps += tr.count
+        due = 0 if warm else self.schedule.on_step(len(self.replay))
+        for ep in tr.finished:
+            self.episodes += 1
+            if not warm:
+                due += self.schedule.on_episode_end(ep.length, len(self.replay))
+            if self.monitor is not None:
+                self.monitor.actor_episode("trainer", self.env_steps, ep, self.rollout.success_rate())
+        batch_size = self.cfg.sac.batch_size
+        for _ in range(due):
+            self.last_metrics = self.sac.update(self.replay.sample(batch_size))
+        if due and self.monitor is not None:
+            self.monitor.learner_stats(self.last_metrics, self.sac.updates, [])
+        if self._map_now() != self.current_map:
+            log.info("pre-training on %s done: training on %s", self.current_map, self._map_now())
+            self._build_rollout()
+
+    def evaluate(self) -> EvalReport:
+        report = evaluate(lambda obs: self.sac.act(obs, deterministic=True), self.cfg.env)
+        self.last_report = report
+        record = {"env_steps": self.env_steps, "updates": self.sac.updates, "mean": report.mean_score,
+                  "scores": report.scores()}
+        self.evals.append(record)
+        with self.paths.eval_log.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+        print(f"\neval at {self.env_steps} steps ({self.sac.updates} updates):\n{report.table()}", file=self.out, flush=True)
+        if self.monitor is not None:
+            self.monitor.eval_report(self.sac.updates, report)
+        return report
+
+    def progress_line(self, steps_per_s: float) -> str:
+        ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
+        phase = "warm-up" if self.warmup() else f"{self.sac.updates} upd"
+        return (
+            f"step {self.env_steps:>8d}/{self.cfg.train.steps} | {steps_per_s:6.0f} steps/s | "
+            f"ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
+        )
+
+    def run(self, stop: threading.Event | None = None) -> Status:
+        stop = stop or threading.Event()
+        cfg = self.cfg.train
+        tty = self.out.isatty()
+        last_t, last_steps = time.monotonic(), self.env_steps
+        next_line = last_t + 1.0
+        while self.env_steps < cfg.steps and not stop.is_set():
+            self.train_step()
+            if self.env_steps % cfg.eval_interval == 0:
+                self.evaluate()
+            if self.env_steps % cfg.checkpoint_interval == 0:
+                self.save()
+            now = time.monotonic()
+            if now >= next_line:
+                rate = (self.env_steps - last_steps) / (now - last_t)
+                last_t, last_steps = now, self.env_steps
+                line = self.progress_line(rate)
+                print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
+                next_line = now + (1.0 if tty else 10.0)
+        self.save()
+        if stop.is_set():
+            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume --run-id {self.paths.run_id}",
+                  file=self.out)
+            return Status.INTERRUPTED
+        if self.last_report is None or self.evals[-1]["env_steps"] != self.env_steps:
+            self.evaluate()
+        print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
+              f"{self.sac.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
+        return Status.SUCCESS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
+    parser.add_argument("--resume", action="store_true", help="continue runs/<run-id>/checkpoint.pt")
+
+
+def run(args: argparse.Namespace) -> int:
+    extra = [f"train.steps={args.steps}"] if args.steps is not None else []
+    cfg = config_from_args(args, extra)
+    if args.resume and not cfg.train.run_id:
+        raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
+    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
+    stop = install_stop_handlers()
+    torch.set_num_threads(1)
+    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")
+    try:
+        return int(SerialTrainer(cfg, paths, args.resume, monitor).run(stop))
+    finally:
+        monitor.close()

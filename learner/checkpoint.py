@@ -1,0 +1,81 @@
+"""Atomic, pickle-free checkpoints.
+
+A checkpoint is a nested dict of tensors, numpy arrays, Python scalars,
+strings, lists and tuples. Numpy arrays are stored as tensors (weights_only
+loading refuses numpy's own reconstruction in current torch), so after loading
+they come back as CPU tensors; ``np.asarray(t)`` gets the array again.
+
+Writing goes to a temporary file in the same directory, which is flushed,
+fsynced and renamed over the target (then the directory is fsynced), so a
+crash mid-write leaves the previous checkpoint intact, never a torn file.
+Loading uses ``torch.load(weights_only=True)``: nothing is unpickled.
+
+    save_checkpoint(run_dir / "learner.pt", {"sac": sac.state_dict(), "replay": replay.state_dict()})
+    state = load_checkpoint(run_dir / "learner.pt")
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from scenaug.common.errors import CheckpointError
+
+
+def _to_storable(obj: Any, where: str) -> Any:
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj).copy())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu()
+    if isinstance(obj, dict):
+        return {k: _to_storable(v, f"{where}.{k}") for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_to_storable(v, f"{where}[{i}]") for i, v in enumerate(obj))
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    raise CheckpointError(f"checkpoint: {where} is a {type(obj).__name__}; only tensors, arrays and scalars are stored")
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
+    """Write ``state`` to ``path`` atomically (temp file, fsync, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    storable = _to_storable(state, "state")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(storable, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint with weights_only=True; CheckpointError names the path
+    and the problem (missing, corrupt, or not a dict) in one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path}: no such file")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise CheckpointError(f"checkpoint {path}: corrupt or not a checkpoint ({type(exc).__name__}: {detail[:200]})") from exc
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {path}: expected a dict, found {type(state).__name__}")
+    return state

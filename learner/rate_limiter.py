@@ -1,0 +1,155 @@
+"""Reverb-style rate limiter on updates per inserted transition.
+
+With target ratio r, tolerance e (in updates) and an offset I_0 (the inserts
+already in replay when training starts), the learner and the actors keep
+
+    U ≈ r · (I - I_0),   |r · (I - I_0) - U| ≤ e
+
+where I counts accepted transitions and U counts updates. Whichever side runs
+ahead waits:
+
+* the learner may update only while ``r·(I - I_0) - (U + 1) ≥ -e``;
+* actors may insert only while ``r·(I + 1 - I_0) - U ≤ e``. They are told so
+  through *credit*: a cumulative count of transitions each actor incarnation
+  may have sent in this learner session. A throttled actor pauses; it never
+  drops data.
+
+When the learner waits for data, the fleet always holds more than ``(2e - 1)/r``
+transitions of credit, so neither side can deadlock as long as e exceeds one
+actor batch. Before :meth:`start` (the PID warm-up), inserts are unlimited.
+
+    >>> lim = RateLimiter(target_ratio=1.0, tolerance=10.0)
+    >>> lim.record_inserts(100); lim.start()
+    >>> lim.can_update()
+    False
+    >>> lim.record_inserts(5); lim.can_update()
+    True
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from scenaug.common.config import LimiterConfig
+
+
+@dataclass
+class RateLimiter:
+    target_ratio: float = 1.0
+    tolerance: float = 500.0
+    inserted: int = 0
+    updates: int = 0
+    offset_inserts: int = 0
+    started: bool = False
+    learner_blocked_s: float = 0.0
+    _blocked_since: float | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_config(cls, cfg: LimiterConfig) -> RateLimiter:
+        return cls(target_ratio=cfg.target_ratio, tolerance=cfg.tolerance)
+
+    def start(self) -> None:
+        """Begin enforcing the ratio from the inserts made so far (end of warm-up)."""
+        if not self.started:
+            self.started = True
+            self.offset_inserts = self.inserted
+
+    def record_inserts(self, n: int) -> None:
+        self.inserted += n
+
+    def record_update(self, n: int = 1) -> None:
+        self.updates += n
+
+    def _owed(self) -> float:
+        return self.target_ratio * (self.inserted - self.offset_inserts) - self.updates
+
+    def can_update(self) -> bool:
+        """True when one more update keeps U within the band; tracks blocked time."""
+        ok = self.started and self._owed() - 1.0 >= -self.tolerance
+        now = time.monotonic()
+        if ok and self._blocked_since is not None:
+            self.learner_blocked_s += now - self._blocked_since
+            self._blocked_since = None
+        elif not ok and self.started and self._blocked_since is None:
+            self._blocked_since = now
+        return ok
+
+    def updates_allowed(self) -> int:
+        """How many updates may run back to back before data must arrive."""
+        if not self.started:
+            return 0
+        return max(0, int(math.floor(self._owed() + self.tolerance)))
+
+    def insert_cap(self) -> int | None:
+        """Total inserts the fleet may have made; None while unlimited (warm-up)."""
+        if not self.started:
+            return None
+        return self.offset_inserts + int(
+            math.floor((self.tolerance + self.updates) / self.target_ratio)
+        )
+
+    def actual_ratio(self) -> float:
+        """Updates per insert since start (compare with target_ratio)."""
+        n = self.inserted - self.offset_inserts
+        return self.updates / n if self.started and n > 0 else 0.0
+
+    def state_dict(self) -> dict[str, float | int | bool]:
+        return {
+            "target_ratio": self.target_ratio,
+            "tolerance": self.tolerance,
+            "inserted": self.inserted,
+            "updates": self.updates,
+            "offset_inserts": self.offset_inserts,
+            "started": self.started,
+            "learner_blocked_s": self.learner_blocked_s,
+        }
+
+    def load_state_dict(self, state: dict[str, float | int | bool]) -> None:
+        self.inserted = int(state["inserted"])
+        self.updates = int(state["updates"])
+        self.offset_inserts = int(state["offset_inserts"])
+        self.started = bool(state["started"])
+        self.learner_blocked_s = float(state["learner_blocked_s"])
+
+
+@dataclass
+class CreditLedger:
+    """Per-identity insert credit within one learner session.
+
+    Identities are ``"<actor>:<incarnation>"``. Each one starts with an implicit
+    ``initial_window`` that actors may use before they hear from the learner,
+    so a joining actor never waits for a round trip before its first batch.
+    Grants are cumulative, so a lost or repeated control message is harmless.
+    """
+
+    initial_window: int = 64
+    chunk: int = 64
+    granted: dict[str, int] = field(default_factory=dict)
+    received: dict[str, int] = field(default_factory=dict)
+
+    def on_received(self, identity: str, n: int) -> None:
+        self.received[identity] = self.received.get(identity, 0) + n
+        self.granted.setdefault(identity, self.initial_window)
+
+    def forget(self, identity: str) -> None:
+        self.granted.pop(identity, None)
+        self.received.pop(identity, None)
+
+    def outstanding(self) -> int:
+        return sum(max(0, g - self.received.get(i, 0)) for i, g in self.granted.items())
+
+    def grant(self, limiter: RateLimiter, live: set[str] | None = None) -> dict[str, int]:
+        """Top up identities whose unused credit fell below one chunk, as far as
+        the limiter's insert cap allows, round-robin so no actor starves."""
+        cap = limiter.insert_cap()
+        identities = [i for i in self.granted if live is None or i in live]
+        for identity in sorted(identities, key=lambda i: self.granted[i] - self.received.get(i, 0)):
+            unused = self.granted[identity] - self.received.get(identity, 0)
+            if unused >= self.chunk:
+                continue
+            if cap is not None and limiter.inserted + self.outstanding() + self.chunk > cap:
+                break
+            self.granted[identity] += self.chunk
+        return dict(self.granted)

@@ -1,0 +1,422 @@
+"""`scenaug learner`: the delayed-SAC learner as a zenoh service.
+
+One loop, one thread for learning (transport callbacks only hand over bytes)::
+
+    while not stopping:
+        drain transitions  -> Ingest (validate, exactly-once, replay)
+        updates the limiter allows -> DelayedSAC.update
+        every K updates    -> publish PolicyWeights (and keep them for policy/latest)
+        every tick         -> Control (warm-up flag, credit, stop), Stats
+        every period       -> atomic checkpoint
+
+The learner is the zenoh router by default (``--listen``); with ``--connect``
+it joins an external router instead. It never crashes on input: every payload
+is validated by the codec and a rejection is only counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import secrets
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import Config, to_dict
+from scenaug.common.errors import CheckpointError, SchemaError
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.messages import Codec, Control, EvalResult, PolicyWeights, Stats
+from scenaug.common.monitor import Monitor
+from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.topics import Topics
+from scenaug.common.transport import Transport
+from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.ingest import Ingest
+from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
+from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.sac import DelayedSAC
+
+log = logging.getLogger("scenaug.learner")
+
+CONTROL_PERIOD_S = 0.05
+STATS_PERIOD_S = 1.0
+MAX_UPDATES_PER_TICK = 16
+MAX_MESSAGES_PER_TICK = 64
+
+
+@dataclass
+class Fleet:
+    """Actors known by liveliness: joins and leaves are logged with times."""
+
+    alive: set[str] = field(default_factory=set)
+    joined: int = 0
+    left: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_join(self, actor_id: str) -> None:
+        with self.lock:
+            self.alive.add(actor_id)
+            self.joined += 1
+        log.info("actor %s joined (%d alive)", actor_id, len(self.alive))
+
+    def on_leave(self, actor_id: str) -> None:
+        with self.lock:
+            self.alive.discard(actor_id)
+            self.left += 1
+        log.warning("actor %s gone (%d alive)", actor_id, len(self.alive))
+
+
+class LearnerService:
+    """The learner's state and loop; transport and monitor are injected."""
+
+    def __init__(
+        self, cfg: Config, paths: RunPaths, transport: Transport, resume: bool, monitor: Monitor | None = None
+    ) -> None:
+        self.cfg, self.paths, self.transport = cfg, paths.ensure(), transport
+        self.monitor = monitor
+        self.topics = Topics(paths.run_id)
+        self.layout = ObsLayout.from_env(cfg.env)
+        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        seed = cfg.train.seed
+        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, seed)
+        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, seed)
+        self.ingest = Ingest(self.replay, self.codec)
+        self.limiter = RateLimiter.from_config(cfg.limiter)
+        self.credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
+        self.fleet = Fleet()
+        self.generation = secrets.token_hex(4)
+        self.session = secrets.token_hex(4)
+        self.policy_version = -1
+        self.best_score = -float("inf")
+        self._latest_weights: bytes | None = None
+        self._weights_lock = threading.Lock()
+        self._evals: deque[EvalResult] = deque()
+        self._final_eval_seen = threading.Event()
+        self.evaluator_alive = threading.Event()
+        self._metrics: dict[str, float] = {}
+        self._publish_times: deque[tuple[int, float]] = deque(maxlen=64)
+        self.broadcast_latency_s: deque[float] = deque(maxlen=256)
+        if resume:
+            self._restore()
+
+    # ---- checkpoints -------------------------------------------------
+    def _state(self) -> dict[str, object]:
+        state: dict[str, object] = {
+            "kind": "scenaug-learner",
+            "sac": self.sac.state_dict(),
+            "limiter": self.limiter.state_dict(),
+            "ingest": self.ingest.state_dict(),
+            "generation": self.generation,
+            "policy_version": self.policy_version,
+            "best_score": self.best_score,
+            "config": to_dict(self.cfg),
+        }
+        if self.cfg.replay.save_with_checkpoint:
+            state["replay"] = self.replay.state_dict()
+        return state
+
+    def save(self, path: Path | None = None) -> None:
+        save_checkpoint(path or self.paths.checkpoint, self._state())
+
+    def _restore(self) -> None:
+        state = load_checkpoint(self.paths.checkpoint)
+        if state.get("kind") != "scenaug-learner":
+            raise CheckpointError(f"{self.paths.checkpoint}: not a learner checkpoint")
+        self.sac.load_state_dict(state["sac"])
+        self.limiter.load_state_dict(state["limiter"])
+        self.ingest.load_state_dict(state["ingest"])
+        if "replay" in state:
+            self.replay.load_state_dict(state["replay"])
+        self.generation = str(state["generation"])
+        self.policy_version = int(state["policy_version"])
+        self.best_score = float(state["best_score"])
+        log.info(
+            "resumed %s: %d updates, %d transitions, policy v%d, generation %s",
+            self.paths.checkpoint, self.sac.updates, self.ingest.inserted, self.policy_version, self.generation,
+        )
+
+    # ---- publishing --------------------------------------------------
+    def publish_weights(self) -> None:
+        self.policy_version += 1
+        msg = PolicyWeights(
+            version=self.policy_version,
+            learner_generation=self.generation,
+            learner_updates=self.sac.updates,
+            tensors=self.sac.policy_weights(),
+        )
+        payload = self.codec.encode(msg)
+        with self._weights_lock:
+            self._latest_weights = payload
+        self._publish_times.append((self.policy_version, time.time()))
+        self.transport.publish(self.topics.policy, payload)
+
+    def _answer_latest(self, _key: str) -> bytes | None:
+        with self._weights_lock:
+            return self._latest_weights
+
+    def warmup(self) -> bool:
+        return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
+
+    def _control(self, stop: bool) -> None:
+        credit = self.credit.grant(self.limiter)
+        grants = {}
+        for ident, granted in credit.items():
+            actor, inc = ident.split(":", 1)
+            grants[actor] = (inc, granted)
+        msg = Control(
+            learner_generation=self.generation,
+            learner_session=self.session,
+            policy_version=self.policy_version,
+            warmup=self.warmup(),
+            stop=stop,
+            credit=grants,
+        )
+        self.transport.publish(self.topics.control, self.codec.encode(msg))
+
+    def _on_eval(self, _key: str, payload: bytes) -> None:
+        try:
+            result = self.codec.decode(payload, EvalResult)
+        except SchemaError as err:
+            self.ingest.rejections.record("eval", err)
+            return
+        self._evals.append(result)
+        if result.policy_version == self.policy_version and result.learner_generation == self.generation:
+            self._final_eval_seen.set()
+
+    def _on_stats(self, key: str, payload: bytes) -> None:
+        try:
+            stats = self.codec.decode(payload, Stats)
+        except SchemaError as err:
+            self.ingest.rejections.record(self.topics.sender(key), err)
+            return
+        seen = stats.metrics.get("actor/policy_version_seen_at")
+        version = stats.metrics.get("actor/policy_version")
+        if isinstance(seen, float) and isinstance(version, int):
+            for v, t in self._publish_times:
+                if v == version:
+                    self.broadcast_latency_s.append(max(0.0, seen - t))
+
+    def _handle_evals(self) -> None:
+        while self._evals:
+            result = self._evals.popleft()
+            with self.paths.eval_log.open("a") as f:
+                f.write(json.dumps({
+                    "policy_version": result.policy_version,
+                    "learner_updates": result.learner_updates,
+                    "mean_score": result.mean_score,
+                    "scores": dict(zip(result.task_names, map(float, result.scores))),
+                }) + "\n")
+            if result.learner_generation == self.generation and result.mean_score > self.best_score:
+                self.best_score = result.mean_score
+                self.save(self.paths.best_checkpoint)
+                log.info("new best mean score %.3f at policy v%d", result.mean_score, result.policy_version)
+
+    def stats(self) -> dict[str, float | int | str]:
+        lag = self.ingest.policy_lag
+        out: dict[str, float | int | str] = {
+            "learner/updates": self.sac.updates,
+            "learner/inserted": self.ingest.inserted,
+            "learner/episodes": self.ingest.episodes_done,
+            "learner/replay_size": len(self.replay),
+            "learner/utd_ratio": self.limiter.actual_ratio(),
+            "learner/utd_target": self.limiter.target_ratio,
+            "learner/limiter_blocked_s": self.limiter.learner_blocked_s,
+            "learner/policy_version": self.policy_version,
+            "learner/actors_alive": len(self.fleet.alive),
+            "learner/warmup": int(self.warmup()),
+            "learner/rejected": self.ingest.rejections.total,
+            "learner/duplicates": self.ingest.rejections.by_reason().get("value", 0),
+            "learner/generation": self.generation,
+            "learner/best_score": self.best_score if np.isfinite(self.best_score) else -1.0,
+        }
+        for reason, n in self.ingest.rejections.by_reason().items():
+            out[f"learner/rejected/{reason}"] = n
+        for ident, n in self.ingest.accepted_by_identity().items():
+            out[f"learner/accepted/{ident}"] = n
+        if lag:
+            out["learner/policy_lag_mean"] = float(np.mean(lag))
+            out["learner/policy_lag_max"] = int(np.max(lag))
+        if self.broadcast_latency_s:
+            out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)
+        out.update({k: float(v) for k, v in self._metrics.items()})
+        return out
+
+    # ---- the loop ----------------------------------------------------
+    def run(self, stop: threading.Event) -> Status:
+        t = self.topics
+        budget = self.cfg.train.steps
+        with (
+            self.transport.subscribe(t.all_transitions, capacity=1024) as sub,
+            self.transport.subscribe(t.eval, self._on_eval),
+            self.transport.subscribe(t.all_stats, self._on_stats),
+            self.transport.declare_queryable(t.policy_latest, self._answer_latest),
+            self.transport.liveliness_token(t.alive("learner", "learner")),
+            self.transport.watch_liveliness(
+                t.all_alive("evaluator"), lambda _k: self.evaluator_alive.set(), lambda _k: self.evaluator_alive.clear()
+            ),
+            self.transport.watch_liveliness(
+                t.all_alive("actor"),
+                lambda k: self.fleet.on_join(t.parse_alive(k)[1]),
+                lambda k: self.fleet.on_leave(t.parse_alive(k)[1]),
+            ),
+        ):
+            self._sub = sub
+            self.publish_weights()
+            next_control = next_stats = 0.0
+            next_ckpt = time.monotonic() + self.cfg.runtime.checkpoint_period_s
+            last_stats_t, last_updates, last_inserted = time.monotonic(), self.sac.updates, self.ingest.inserted
+            status = Status.SUCCESS
+            while not stop.is_set():
+                self._drain(sub, block=not self.limiter.can_update())
+                if not self.warmup() and len(self.replay) >= self.cfg.replay.min_size:
+                    self.limiter.start()
+                self._train()
+                now = time.monotonic()
+                done = budget > 0 and self.ingest.inserted >= budget and self.limiter.updates_allowed() == 0
+                if now >= next_control or done:
+                    self._control(stop=done)
+                    next_control = now + CONTROL_PERIOD_S
+                if now >= next_stats:
+                    dt = max(1e-6, now - last_stats_t)
+                    stats = self.stats()
+                    stats["learner/updates_per_s"] = (self.sac.updates - last_updates) / dt
+                    stats["learner/ingest_per_s"] = (self.ingest.inserted - last_inserted) / dt
+                    last_stats_t, last_updates, last_inserted = now, self.sac.updates, self.ingest.inserted
+                    self.transport.publish(
+                        t.stats("learner", "learner"),
+                        self.codec.encode(Stats(role="learner", sender_id="learner", metrics=stats)),
+                    )
+                    if self.monitor is not None:
+                        self.monitor.learner_stats(stats, self.sac.updates, self.ingest.policy_lag)
+                    self.ingest.policy_lag.clear()
+                    next_stats = now + STATS_PERIOD_S
+                self._handle_evals()
+                if now >= next_ckpt:
+                    self.save()
+                    next_ckpt = now + self.cfg.runtime.checkpoint_period_s
+                if done:
+                    log.info("budget of %d transitions reached: stopping the fleet", budget)
+                    self._await_final_eval(stop)
+                    break
+            else:
+                status = Status.INTERRUPTED
+            self._control(stop=True)
+            self._drain_until_quiet()
+            self._handle_evals()
+            self.save()
+            self.write_summary()
+            log.info(
+                "learner done: %d updates, %d transitions, %d episodes, %d rejected",
+                self.sac.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
+            )
+            return status
+
+    def _await_final_eval(self, stop: threading.Event, timeout_s: float = 180.0) -> None:
+        """Keep the router up until the evaluator has scored the final weights
+        (the launcher prints that table), unless no evaluator is present."""
+        if self.policy_version < 0:
+            return
+        self._final_eval_seen.clear()
+        self.publish_weights()  # the final weights, whatever K divides
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not stop.is_set() and self.evaluator_alive.is_set():
+            self._control(stop=True)
+            self._drain(self._sub, block=False)
+            if self._final_eval_seen.wait(timeout=0.2):
+                break
+        self._handle_evals()
+
+    def _drain_until_quiet(self, quiet_s: float = 0.3, limit_s: float = 3.0) -> None:
+        """After stop: take in what actors sent before they saw it (nothing sent is lost)."""
+        deadline = time.monotonic() + limit_s
+        last = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - last < quiet_s:
+            before = self.ingest.inserted + self.ingest.rejections.total
+            self._drain(self._sub, block=True)
+            if self.ingest.inserted + self.ingest.rejections.total != before:
+                last = time.monotonic()
+
+    def write_summary(self) -> None:
+        """runs/<run>/learner_summary.json: the final counters, for people and tests."""
+        summary = {k: v for k, v in self.stats().items() if not k.startswith("loss")}
+        summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
+        summary["learner/gaps"] = {f"{a}:{i}": s.gaps for (a, i), s in self.ingest.identities.items()}
+        summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}
+        path = self.paths.root / "learner_summary.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
+        tmp.replace(path)
+
+    def _drain(self, sub: object, block: bool) -> None:
+        for i in range(MAX_MESSAGES_PER_TICK):
+            item = sub.recv(timeout_s=0.005 if (block and i == 0) else 0.0)  # type: ignore[attr-defined]
+            if item is None:
+                return
+            try:
+                sender = self.topics.actor_from_transitions_key(item.key)
+            except ValueError:
+                sender = self.topics.sender(item.key)
+            batch = self.ingest.accept(sender, item.payload, self.policy_version)
+            if batch is not None:
+                self.limiter.record_inserts(batch.count)
+                self.credit.on_received(f"{batch.actor_id}:{batch.incarnation}", batch.count)
+
+    def _train(self) -> None:
+        n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK)
+        batch_size = self.cfg.sac.batch_size
+        for _ in range(n):
+            metrics = self.sac.update(self.replay.sample(batch_size))
+            self.limiter.record_update()
+            if self.sac.updates % self.cfg.runtime.publish_every_updates == 0:
+                self.publish_weights()
+        if n:
+            self._metrics = metrics
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--listen", default=None, help="router endpoint (runtime.listen)")
+    parser.add_argument(
+        "--connect", default=None, help="join an external zenoh router instead of being one"
+    )
+    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+    parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
+    parser.add_argument("--resume", action="store_true", help="continue from runs/<run>/checkpoint.pt")
+
+
+def run(args: argparse.Namespace) -> int:
+    extra = []
+    if args.steps is not None:
+        extra.append(f"train.steps={args.steps}")
+    if args.listen:
+        extra.append(f'runtime.listen="{args.listen}"')
+    if args.connect:
+        extra.append(f'runtime.connect="{args.connect}"')
+    if args.zenoh_config:
+        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
+    cfg = config_from_args(args, extra)
+    if args.resume and not cfg.train.run_id:
+        raise CheckpointError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
+    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
+    stop = install_stop_handlers()
+    torch.set_num_threads(1)
+    from scenaug.common.transport.zenoh import ZenohTransport
+
+    mode = "client" if args.connect else "router"
+    log.info("learner for run %s (%s, %s)", paths.run_id, mode, cfg.runtime.connect if args.connect else cfg.runtime.listen)
+    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "learner", "learner")
+    try:
+        with ZenohTransport.from_runtime(cfg.runtime, mode) as transport:
+            service = LearnerService(cfg, paths, transport, args.resume, monitor)
+            return int(service.run(stop))
+    finally:
+        monitor.close()

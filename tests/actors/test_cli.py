@@ -1,0 +1,48 @@
+"""`scenaug maps` and `scenaug demo` through their run() functions."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from scenaug.actors import demo, maps_cli
+from scenaug.common.errors import ConfigError, MapError
+
+
+def parse(module, argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_maps_list(capsys: pytest.CaptureFixture[str]) -> None:
+    assert maps_cli.run(parse(maps_cli, [])) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out[:4]] == ["env1", "env2", "env3", "env4"]
+
+
+def test_maps_show_writes_png(tmp_path: Path) -> None:
+    out = tmp_path / "pics" / "env3.png"
+    assert maps_cli.run(parse(maps_cli, ["show", "env3", "--png", str(out), "--px-per-m", "20"])) == 0
+    with Image.open(out) as img:
+        assert img.size[0] > 200 and img.mode == "RGB"
+
+
+def test_maps_errors() -> None:
+    with pytest.raises(MapError, match="known maps"):
+        maps_cli.run(parse(maps_cli, ["show"]))
+    with pytest.raises(MapError, match="known maps: env1"):
+        maps_cli.run(parse(maps_cli, ["show", "atlantis"]))
+
+
+def test_demo_prints_the_episode(capsys: pytest.CaptureFixture[str]) -> None:
+    assert demo.run(parse(demo, ["--every", "5"])) == 0
+    out = capsys.readouterr().out
+    assert "rho 2.00" in out and "outcome " in out and "steps" in out
+    with pytest.raises(ConfigError):
+        demo.run(parse(demo, ["--rho", "0.5"]))
+    with pytest.raises(ConfigError):
+        demo.run(parse(demo, ["--task", "9"]))

@@ -1,0 +1,91 @@
+"""Ingest: validation first, exactly-once by (actor, incarnation, seq), then replay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenaug.common.messages import Codec, TransitionBatch
+from scenaug.learner.ingest import Ingest
+from scenaug.learner.replay import ReplayBuffer
+
+OBS, ACT = 34, 2
+
+
+def batch(actor: str = "a0", inc: str = "i1", first_seq: int = 0, n: int = 4, episode: int = 0,
+          end: bool = False, version: int = 3) -> TransitionBatch:
+    rng = np.random.default_rng(first_seq)
+    terminal = np.zeros(n, bool)
+    terminal[-1] = end
+    return TransitionBatch.build(
+        actor_id=actor, incarnation=inc, batch_seq=first_seq // max(n, 1), first_seq=first_seq,
+        episode_id=np.full(n, episode), step=np.arange(n), rho=np.ones(n),
+        policy_version=np.full(n, version), observation=rng.random((n, OBS)), action=rng.uniform(-1, 1, (n, ACT)),
+        reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=terminal, truncated=np.zeros(n, bool),
+    )
+
+
+@pytest.fixture
+def ingest() -> Ingest:
+    return Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), Codec(OBS, ACT))
+
+
+def test_accepts_in_order_and_counts_episodes(ingest: Ingest) -> None:
+    codec = ingest.codec
+    assert ingest.accept("a0", codec.encode(batch(first_seq=0))) is not None
+    assert ingest.accept("a0", codec.encode(batch(first_seq=4, end=True))) is not None
+    assert len(ingest.replay) == 8 and ingest.inserted == 8 and ingest.episodes_done == 1
+    assert ingest.accepted_by_identity() == {"a0:i1": 8}
+
+
+def test_duplicate_rejected_whole_and_gap_counted(ingest: Ingest) -> None:
+    codec = ingest.codec
+    ingest.accept("a0", codec.encode(batch(first_seq=0)))
+    assert ingest.accept("a0", codec.encode(batch(first_seq=0))) is None
+    assert ingest.accept("a0", codec.encode(batch(first_seq=2))) is None  # overlaps
+    assert len(ingest.replay) == 4
+    assert ingest.accept("a0", codec.encode(batch(first_seq=10))) is not None
+    assert ingest.identities[("a0", "i1")].gaps == 6
+    # A new incarnation of the same actor starts its own sequence.
+    assert ingest.accept("a0", codec.encode(batch(inc="i2", first_seq=0))) is not None
+    assert ingest.rejections.total == 2
+
+
+@pytest.mark.parametrize(
+    "payload, reason",
+    [
+        (b"\x00\x01garbage", "garbage"),
+        (b"", "garbage"),
+    ],
+)
+def test_garbage_never_reaches_replay(ingest: Ingest, payload: bytes, reason: str) -> None:
+    assert ingest.accept("a0", payload) is None
+    assert len(ingest.replay) == 0
+    assert sum(ingest.rejections.counts.values()) == 1
+    (sender, got), = ingest.rejections.counts
+    assert sender == "a0" and got in (reason, "truncated")
+
+
+def test_nan_and_wrong_sender_rejected(ingest: Ingest) -> None:
+    codec = ingest.codec
+    good = codec.encode(batch())
+    bad = bytearray(good)
+    nan = np.float32(np.nan).tobytes()
+    raw = batch().observation.tobytes()[:4]
+    i = bytes(bad).find(raw)
+    assert i > 0
+    bad[i : i + 4] = nan
+    assert ingest.accept("a0", bytes(bad)) is None
+    assert ingest.accept("someone-else", good) is None
+    assert len(ingest.replay) == 0
+    assert ingest.rejections.by_reason() == {"nonfinite": 1, "value": 1}
+
+
+def test_policy_lag_and_state_round_trip(ingest: Ingest) -> None:
+    codec = ingest.codec
+    ingest.accept("a0", codec.encode(batch(version=3)), newest_version=5)
+    assert ingest.policy_lag == [2]
+    other = Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), codec)
+    other.load_state_dict(ingest.state_dict())
+    assert other.identities == ingest.identities and other.inserted == 4
+    assert other.accept("a0", codec.encode(batch(first_seq=0))) is None  # still a duplicate after restore

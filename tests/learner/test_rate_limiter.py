@@ -1,0 +1,82 @@
+"""The Reverb-style limiter keeps U ≈ r·(I - I_0) within its tolerance band."""
+
+from __future__ import annotations
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
+
+
+def test_unlimited_before_start_then_enforced() -> None:
+    lim = RateLimiter(target_ratio=1.0, tolerance=10.0)
+    assert lim.insert_cap() is None and not lim.can_update() and lim.updates_allowed() == 0
+    lim.record_inserts(1000)
+    lim.start()
+    assert lim.offset_inserts == 1000
+    assert lim.updates_allowed() == 10  # only the tolerance: the warm-up backlog is not owed
+    lim.record_update(10)
+    assert not lim.can_update()
+    assert lim.insert_cap() == 1000 + 20
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    ratio=st.sampled_from([0.25, 0.5, 1.0, 2.0, 4.0]),
+    tolerance=st.integers(min_value=40, max_value=400),
+    plan=st.lists(st.tuples(st.booleans(), st.integers(1, 64)), min_size=1, max_size=300),
+)
+def test_band_holds_whatever_side_runs_ahead(ratio: float, tolerance: int, plan: list[tuple[bool, int]]) -> None:
+    lim = RateLimiter(target_ratio=ratio, tolerance=float(tolerance))
+    lim.start()
+    for learner_turn, n in plan:
+        if learner_turn:
+            for _ in range(n):
+                if not lim.can_update():
+                    break
+                lim.record_update()
+        else:
+            cap = lim.insert_cap()
+            assert cap is not None
+            lim.record_inserts(max(0, min(n, cap - lim.inserted)))
+        owed = ratio * (lim.inserted - lim.offset_inserts) - lim.updates
+        assert -tolerance - 1e-9 <= owed <= tolerance + ratio + 1e-9
+
+
+def test_credit_no_deadlock_and_never_past_cap() -> None:
+    """A learner waiting for data always leaves the fleet credit to send."""
+    lim = RateLimiter(target_ratio=1.0, tolerance=100.0)
+    ledger = CreditLedger(initial_window=32, chunk=32)
+    for ident in ("a:1", "b:1"):
+        ledger.on_received(ident, 0)
+    lim.start()
+    sent = {"a:1": 0, "b:1": 0}
+    for _ in range(2000):
+        grants = ledger.grant(lim)
+        progressed = False
+        for ident in sent:  # actors send 16 at a time when credit allows
+            if sent[ident] + 16 <= grants[ident]:
+                sent[ident] += 16
+                ledger.on_received(ident, 16)
+                lim.record_inserts(16)
+                progressed = True
+        while lim.can_update():
+            lim.record_update()
+            progressed = True
+        assert progressed, "deadlock: neither side could move"
+        cap = lim.insert_cap()
+        assert cap is not None and lim.inserted <= cap + 2 * 32
+    assert abs(lim.actual_ratio() - 1.0) < 0.05
+    assert abs(sent["a:1"] - sent["b:1"]) <= 32  # round-robin: no actor starves
+
+
+def test_state_round_trip() -> None:
+    lim = RateLimiter(target_ratio=0.5, tolerance=7.0)
+    lim.record_inserts(50)
+    lim.start()
+    lim.record_inserts(30)
+    lim.record_update(4)
+    other = RateLimiter(target_ratio=0.5, tolerance=7.0)
+    other.load_state_dict(lim.state_dict())
+    assert other.state_dict() == lim.state_dict()
+    assert other.updates_allowed() == lim.updates_allowed()
