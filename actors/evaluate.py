@@ -36,7 +36,8 @@ class TaskResult:
 
     @property
     def key(self) -> str:
-        return f"{self.map_name}/{self.task_name}"
+        """Unique over all maps (built-in task names already carry their map)."""
+        return self.task_name if "/" in self.task_name else f"{self.map_name}/{self.task_name}"
 
     @property
     def success(self) -> bool:

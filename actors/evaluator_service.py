@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config
@@ -71,7 +72,7 @@ class EvaluatorService:
             flush=True,
         )
         if self.monitor is not None:
-            self.monitor.eval_report(weights.learner_updates, report)
+            log_eval(self.monitor, weights.learner_updates, report)
         return msg
 
     def run(self, stop: threading.Event) -> Status:

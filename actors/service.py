@@ -30,6 +30,7 @@ import torch
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout, Transitions
+from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config
 from scenaug.common.errors import ConfigError
@@ -82,6 +83,7 @@ class ActorService:
         self._pending_n = 0
         self._pending_generation = ""
         self.rho_by_world: dict[str, list[float]] = {}
+        self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
         self.summary_dir = summary_dir
 
     def _flush(self, control: ControlState, weights: WeightClient, stop: threading.Event, force: bool) -> None:
@@ -146,10 +148,8 @@ class ActorService:
                 self._flush(control, weights, stop, force=False)
                 for ep in steps.finished:
                     self.rho_by_world.setdefault(str(ep.world), []).append(ep.rho)
-                    if self.monitor is not None:
-                        self.monitor.actor_episode(self.actor_id, self.rollout.env_steps, ep, self.rollout.success_rate())
-                if self.monitor is not None:
-                    self.monitor.actor_world_view(self.actor_id, self.rollout.env_steps, self.envs)
+                    self.telemetry.episode(ep, self.rollout.env_steps, weights.learner_updates)
+                self.telemetry.step(self.rollout.env_steps, weights.learner_updates, self.rollout.obs)
                 now = time.monotonic()
                 if now >= next_stats:
                     rate = (self.rollout.env_steps - last_steps) / max(1e-6, now - last_t)
@@ -191,11 +191,11 @@ class ActorService:
             "actor/policy_version": weights.version,
             "actor/policy_version_seen_at": weights.seen_at,
             "actor/credit_wait_s": self.credit_wait_s,
+            "actor/pending": self._pending_n,
         }
         stats = Stats(role="actor", sender_id=self.actor_id, metrics=metrics)
         self.transport.publish(self.topics.stats("actor", self.actor_id), self.codec.encode(stats))
-        if self.monitor is not None:
-            self.monitor.actor_stats(self.actor_id, self.rollout.env_steps, metrics)
+        self.telemetry.stats(metrics, self.rollout.env_steps, weights.learner_updates)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

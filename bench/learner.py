@@ -9,8 +9,9 @@ Three contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256
 * ``plain``: a straightforward delayed SAC written below: separate nn.Sequential
   nets, one default Adam per net, separate backward passes, per-parameter
   Polyak loop and one .item() per metric. The speed-up target is >= 2x this.
-* ``sb3``: Stable-Baselines3 SAC ``train(gradient_steps=N)`` (twin Q, no V net,
-  so a slightly different algorithm; a peer figure only), when installed.
+* ``sb3``: Stable-Baselines3 SAC ``train(gradient_steps=N)``, when installed. It
+  is SAC-v2 (twin Q with target Qs, no V net) and steps the actor on every
+  update (SB3 has no policy delay), so it is a peer figure, not the baseline.
 
 Other processes share this machine, so the contenders run interleaved in
 rounds and the median round is reported.
@@ -118,8 +119,11 @@ def _sb3_updater(width: int, replay: ReplayBuffer) -> tuple[Callable[[int], None
             return np.zeros(OBS, np.float32), 0.0, False, False, {}
 
     kw = dict(net_arch=[width] * 3, activation_fn=nn.LeakyReLU)
-    model = SAC("MlpPolicy", _Env(), batch_size=BATCH, learning_rate=1e-4, ent_coef=0.01,
-                buffer_size=len(replay), policy_kwargs=kw, device="cpu", policy_delay=2, verbose=0)
+    try:
+        model = SAC("MlpPolicy", _Env(), batch_size=BATCH, learning_rate=1e-4, ent_coef=0.01,
+                    buffer_size=len(replay), policy_kwargs=kw, device="cpu", verbose=0)
+    except Exception as exc:  # noqa: BLE001 - an incompatible SB3 version means "skip"
+        return None, f"stable-baselines3 SAC could not be built ({type(exc).__name__}: {exc})"
     table = replay.state_dict()["table"]
     n = len(replay)
     model.replay_buffer.observations[:n, 0] = table[:, :OBS]

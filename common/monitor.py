@@ -138,6 +138,11 @@ class Monitor:
         self._closed = False
 
     @classmethod
+    def off(cls, role: Role = "actor", ident: str = "0") -> Monitor:
+        """A monitor that logs nothing (the default where none is passed)."""
+        return cls(None, SinkChoice("off", ""), role=role, ident=ident)
+
+    @classmethod
     def open(
         cls,
         cfg: MonitorConfig,

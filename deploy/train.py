@@ -34,6 +34,7 @@ from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
+from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError
@@ -46,6 +47,7 @@ from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
+from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.train")
 
@@ -94,6 +96,7 @@ class SerialTrainer:
             guide=lambda obs: pid_action(obs, self.layout, self.cfg.warmup),
         )
         self.current_map = env_cfg.map
+        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
 
     def _state(self) -> dict[str, object]:
         state: dict[str, object] = {
@@ -140,13 +143,13 @@ class SerialTrainer:
             self.episodes += 1
             if not warm:
                 due += self.schedule.on_episode_end(ep.length, len(self.replay))
-            if self.monitor is not None:
-                self.monitor.actor_episode("trainer", self.env_steps, ep, self.rollout.success_rate())
+            self.telemetry.episode(ep, self.env_steps, self.sac.updates)
         batch_size = self.cfg.sac.batch_size
         for _ in range(due):
             self.last_metrics = self.sac.update(self.replay.sample(batch_size))
-        if due and self.monitor is not None:
-            self.monitor.learner_stats(self.last_metrics, self.sac.updates, [])
+        self.telemetry.step(self.env_steps, self.sac.updates, self.rollout.obs)
+        if due and self.monitor is not None and self.sac.updates % 100 < due:
+            log_learner(self.monitor, self.last_metrics, self.sac.updates, scope="learner")
         if self._map_now() != self.current_map:
             log.info("pre-training on %s done: training on %s", self.current_map, self._map_now())
             self._build_rollout()
@@ -161,7 +164,7 @@ class SerialTrainer:
             f.write(json.dumps(record) + "\n")
         print(f"\neval at {self.env_steps} steps ({self.sac.updates} updates):\n{report.table()}", file=self.out, flush=True)
         if self.monitor is not None:
-            self.monitor.eval_report(self.sac.updates, report)
+            log_eval(self.monitor, self.sac.updates, report)
         return report
 
     def progress_line(self, steps_per_s: float) -> str:

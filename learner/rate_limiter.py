@@ -65,6 +65,10 @@ class RateLimiter:
     def _owed(self) -> float:
         return self.target_ratio * (self.inserted - self.offset_inserts) - self.updates
 
+    def caught_up(self) -> bool:
+        """True once the updates owed for the inserts so far are done (U ≥ r·(I - I_0))."""
+        return self.started and self._owed() < 1.0
+
     def can_update(self) -> bool:
         """True when one more update keeps U within the band; tracks blocked time."""
         ok = self.started and self._owed() - 1.0 >= -self.tolerance

@@ -6,9 +6,9 @@ Two modes (ScheduleConfig.mode):
   its end, T updates where T is the episode's step count (the policy then
   steps T / policy_delay times inside DelayedSAC).
 * ``ratio``: ``updates_per_step`` updates per environment step. The ratio is
-  held as an exact fraction (``Fraction("0.1")`` is 1/10, not the binary float),
-  so a ratio of 0.1 gives exactly one update every 10 steps forever, with no
-  drift.
+  held as an exact fraction (0.1 becomes 1/10, not the binary float; 1/3
+  becomes 1/3), so a ratio of 0.1 gives exactly one update every 10 steps
+  forever, with no drift.
 
 No update is due while the replay holds fewer than ``min_replay`` transitions,
 and steps taken then earn no credit (like SB3's learning_starts)::
@@ -36,8 +36,9 @@ class UpdateSchedule:
             raise ValueError(f"min_replay must be >= 0, got {min_replay}")
         self.mode = cfg.mode
         self.min_replay = min_replay
-        # repr gives the shortest decimal that round-trips: 0.1 -> Fraction(1, 10).
-        self.ratio = Fraction(repr(cfg.updates_per_step))
+        # The simplest fraction within float precision: 0.1 -> 1/10, 1/3 -> 1/3
+        # (the binary floats are 3602879701896397/2^55 and 6004799503160661/2^54).
+        self.ratio = Fraction(cfg.updates_per_step).limit_denominator(1_000_000)
         self._credit = Fraction(0)
         self.steps = 0
         self.episodes = 0

@@ -34,6 +34,8 @@ from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, Control, EvalResult, PolicyWeights, Stats
+from scenaug.common.blueprint import send_blueprint
+from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_run_id
@@ -44,6 +46,7 @@ from scenaug.learner.ingest import Ingest
 from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
+from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.learner")
 
@@ -167,7 +170,11 @@ class LearnerService:
         return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
 
     def _control(self, stop: bool) -> None:
-        credit = self.credit.grant(self.limiter)
+        budget = self.cfg.train.steps
+        if budget > 0 and self.ingest.inserted >= budget:
+            credit = dict(self.credit.granted)  # budget spent: no new credit, actors pause
+        else:
+            credit = self.credit.grant(self.limiter)
         grants = {}
         for ident, granted in credit.items():
             actor, inc = ident.split(":", 1)
@@ -270,6 +277,7 @@ class LearnerService:
             ),
         ):
             self._sub = sub
+            self._blueprint_actors: tuple[str, ...] = ()
             self.publish_weights()
             next_control = next_stats = 0.0
             next_ckpt = time.monotonic() + self.cfg.runtime.checkpoint_period_s
@@ -281,7 +289,8 @@ class LearnerService:
                     self.limiter.start()
                 self._train()
                 now = time.monotonic()
-                done = budget > 0 and self.ingest.inserted >= budget and self.limiter.updates_allowed() == 0
+                budget_reached = budget > 0 and self.ingest.inserted >= budget
+                done = budget_reached and (self.limiter.caught_up() or not self.limiter.started)
                 if now >= next_control or done:
                     self._control(stop=done)
                     next_control = now + CONTROL_PERIOD_S
@@ -296,10 +305,11 @@ class LearnerService:
                         self.codec.encode(Stats(role="learner", sender_id="learner", metrics=stats)),
                     )
                     if self.monitor is not None:
-                        self.monitor.learner_stats(stats, self.sac.updates, self.ingest.policy_lag)
+                        log_learner(self.monitor, stats, self.sac.updates, self.ingest.policy_lag)
                     self.ingest.policy_lag.clear()
                     next_stats = now + STATS_PERIOD_S
                 self._handle_evals()
+                self._refresh_blueprint()
                 if now >= next_ckpt:
                     self.save()
                     next_ckpt = now + self.cfg.runtime.checkpoint_period_s
@@ -319,6 +329,17 @@ class LearnerService:
                 self.sac.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
             )
             return status
+
+    def _refresh_blueprint(self) -> None:
+        """(Re)send the viewer layout when the set of actors changes."""
+        if self.monitor is None or not self.monitor.enabled:
+            return
+        with self.fleet.lock:
+            actors = tuple(sorted(self.fleet.alive | set(self._blueprint_actors)))
+        if actors != self._blueprint_actors or not hasattr(self, "_blueprint_sent"):
+            send_blueprint(self.monitor, map_names(), list(actors))
+            self._blueprint_actors = actors
+            self._blueprint_sent = True
 
     def _await_final_eval(self, stop: threading.Event, timeout_s: float = 180.0) -> None:
         """Keep the router up until the evaluator has scored the final weights

@@ -1,0 +1,111 @@
+"""What actors, the evaluator and the serial trainer show in rerun.
+
+A thin translation from acting objects (batched env, episode summaries,
+evaluation reports) to :class:`~scenaug.common.monitor.Monitor` calls, so the
+loops stay free of logging detail and cost nothing when monitoring is off.
+The world view follows world 0 of an actor and is subsampled by
+``monitor.world_view_every_steps``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.evaluate import EvalReport
+from scenaug.actors.rollout import EpisodeSummary
+from scenaug.common.maps import MapSpec, load_map
+from scenaug.common.monitor import Monitor, Scope
+
+_ACTOR_METRICS = {
+    "actor/steps_per_s": "throughput/env_steps_per_s",
+    "actor/policy_version": "health/policy_version",
+    "actor/credit_wait_s": "health/blocked_s",
+    "actor/pending": "health/queue_depth",
+}
+
+
+def log_map(monitor: Monitor, spec: MapSpec) -> None:
+    monitor.log_map(
+        spec.name,
+        spec.obstacles,
+        bounds=spec.bounds,
+        tasks={t.name: (t.start_xy, t.goal_xy) for t in spec.tasks},
+    )
+
+
+class ActorTelemetry:
+    """Episodes, throughput and the live world view of one actor (or the trainer)."""
+
+    def __init__(self, monitor: Monitor, envs: BatchedNavEnv, scope: Scope | None = None) -> None:
+        self.monitor, self.envs, self.scope = monitor, envs, scope
+        self._trail: list[tuple[float, float]] = []
+        self._episode_of_trail = -1
+        lidar = envs.world.lidar
+        self._angles = np.asarray(lidar.angles)
+        w = envs.world.pool_window
+        self._pooled_angles = self._angles.reshape(-1, w).mean(axis=1)
+        if monitor.enabled:
+            log_map(monitor, envs.map_spec)
+
+    def step(self, env_step: int, learner_step: int, obs: np.ndarray) -> None:
+        if not self.monitor.enabled:
+            return
+        ep = self.envs.episodes[0]
+        if ep.steps == 0 or ep.steps < len(self._trail):
+            self._trail = []
+        self._trail.append((ep.pose[0], ep.pose[1]))
+        if not self.monitor.world_view_due(env_step):
+            return
+        layout = self.envs.layout
+        self.monitor.world_view(
+            map_name=self.envs.map_spec.name,
+            pose=ep.pose,
+            trajectory=np.asarray(self._trail),
+            goal=np.asarray(ep.goal),
+            angles=self._angles,
+            ranges=self.envs.last_scans[0],
+            imagined_ranges=obs[0, : layout.pooled_beams],
+            imagined_angles=self._pooled_angles,
+            rho=ep.rho,
+            robot_radius_m=self.envs.env_cfg.robot_radius_m,
+            env_step=env_step,
+            learner_step=learner_step,
+        )
+
+    def episode(self, ep: EpisodeSummary, env_step: int, learner_step: int) -> None:
+        self.monitor.episode(
+            outcome=ep.outcome,  # type: ignore[arg-type]
+            episode_return=ep.episode_return,
+            length=ep.length,
+            rho=ep.rho,
+            env_step=env_step,
+            learner_step=learner_step,
+            scope=self.scope,
+        )
+
+    def stats(self, metrics: Mapping[str, object], env_step: int, learner_step: int) -> None:
+        values = {
+            name: float(metrics[key])  # type: ignore[arg-type]
+            for key, name in _ACTOR_METRICS.items()
+            if isinstance(metrics.get(key), (int, float))
+        }
+        self.monitor.scalars(values, env_step=env_step, learner_step=learner_step, scope=self.scope)
+
+
+def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
+    """Per-task score lines, their mean, and every trajectory on its map."""
+    if not monitor.enabled:
+        return
+    for name in sorted({r.map_name for r in report.results}):
+        log_map(monitor, load_map(name))
+    monitor.eval_result(
+        learner_step,
+        report.scores(),
+        report.mean_score,
+        trajectories={r.key: (r.map_name, r.trajectory) for r in report.results},
+        success={r.key: float(r.success) for r in report.results},
+        collision={r.key: float(r.outcome == "collided") for r in report.results},
+    )
