@@ -71,7 +71,7 @@ def test_delayed_sac_learns_point_goal() -> None:
     env, rng = PointGoal(1), np.random.default_rng(2)
     before = _success_rate(learner, 50, seed=100)
     obs = env.reset()
-    for step in range(4000):
+    for step in range(3000):
         action = rng.uniform(-1, 1, 2) if len(replay) < 200 else learner.act(obs)
         nxt, reward, done, timeout = env.step(action)
         replay.add(obs, action, reward, nxt, done)  # a timeout stores done = 0
