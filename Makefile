@@ -28,6 +28,10 @@ bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]" || echo "bench extra not fully installable; peers will be skipped"
 	$(PY) bench/env.py
 	$(PY) bench/learner.py
+	$(PY) bench/transport.py
+	$(PY) bench/scaling.py
+	$(PY) bench/monitor.py
+	@echo "bench/learn.py (training curves, ~20 min) runs separately: $(PY) bench/learn.py"
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "evaluator", "evaluator")
     try:
-        with ZenohTransport.from_runtime(cfg.runtime, "client") as transport:
+        with ZenohTransport.from_runtime(cfg.runtime, "client", args.zenoh) as transport:
             return int(EvaluatorService(cfg, paths.run_id, transport, monitor).run(stop))
     finally:
         monitor.close()

@@ -224,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "actor", args.actor_id)
     try:
-        with ZenohTransport.from_runtime(cfg.runtime, "client") as transport:
+        with ZenohTransport.from_runtime(cfg.runtime, "client", args.zenoh) as transport:
             service = ActorService(cfg, paths.run_id, args.actor_id, transport, monitor, paths.root / "actors")
             return int(service.run(stop))
     finally:

@@ -2,11 +2,15 @@
 
 Target (issue "Live monitoring in rerun"): logging-on >= 0.95x logging-off.
 
-SKELETON: until the actor exists, ``fake_actor_step`` stands in for one env
-step (a numpy ray cast of about the LiDAR's cost). The lead replaces it with
-the real ``actors`` loop; the measurement and the report stay as they are.
+It runs the real acting loop of ``scenaug actor``: a :class:`Rollout` over a
+:class:`BatchedNavEnv`, driven by the PID guide (or the untrained policy with
+``--policy``), with :class:`ActorTelemetry` on a ``save`` Monitor or on
+``Monitor.off()``. Each round runs the two modes back to back, in alternating
+order, so that load from other processes hits both alike; the ratio of each
+round is on/off and the median is reported with the absolute figures and the
+machine. Not a test: nothing asserts on speed.
 
-    .venv/bin/python bench/monitor.py --steps 3000
+    .venv/bin/python bench/monitor.py [--steps 2000] [--rounds 5] [--worlds 1] [--every 50] [--policy]
 """
 
 from __future__ import annotations
@@ -19,68 +23,103 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+import torch
 
-from scenaug.common.config import MonitorConfig
+from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.pid import pid_action
+from scenaug.actors.rollout import Rollout
+from scenaug.actors.telemetry import ActorTelemetry
+from scenaug.common.config import Config, MonitorConfig
 from scenaug.common.monitor import Monitor
+from scenaug.common.networks import build_policy
 
-BEAMS = 1080
-ANGLES = np.linspace(-np.deg2rad(135), np.deg2rad(135), BEAMS, dtype=np.float32)
-
-
-def fake_actor_step(rng: np.random.Generator, segments: np.ndarray) -> np.ndarray:
-    """Stand-in for World.step: ray-segment intersections for one scan (replace with the real actor)."""
-    d = np.stack([np.cos(ANGLES), np.sin(ANGLES)], axis=1)[:, None, :]
-    p, q = segments[None, :, 0, :], segments[None, :, 1, :]
-    e = q - p
-    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (p[..., 0] * e[..., 1] - p[..., 1] * e[..., 0]) / denom
-        u = (p[..., 0] * d[..., 1] - p[..., 1] * d[..., 0]) / denom
-    t = np.where((t > 0) & (u >= 0) & (u <= 1), t, np.inf)
-    return np.minimum(t.min(axis=1), 5.0).astype(np.float32)
+STATS_PERIOD_S = 1.0  # as actors/service.py
 
 
-def run(mode: str, steps: int, every: int, run_dir: Path) -> float:
-    """Steps/s of the fake actor loop with the monitor in ``mode`` ('off' or 'save')."""
-    rng = np.random.default_rng(0)
-    segments = rng.uniform(-5, 5, size=(60, 2, 2)).astype(np.float32)
-    cfg = MonitorConfig(rerun=mode, world_view_every_steps=every)  # type: ignore[arg-type]
-    traj = np.zeros((0, 2), dtype=np.float32)
-    with Monitor.open(cfg, "bench", run_dir, "actor", "0") as mon:
-        mon.log_map("bench", list(segments))
-        start = time.perf_counter()
-        for t in range(steps):
-            ranges = fake_actor_step(rng, segments)
-            pose = (0.01 * t, 0.0, 0.0)
-            traj = np.vstack([traj, [pose[:2]]])[-200:]
-            if t % 200 == 0:
-                mon.scalars({"throughput/env_steps_per_s": 0.0}, env_step=t, learner_step=t // 100)
-            if mon.world_view_due(t):
-                pooled = ranges.reshape(30, -1).min(axis=1)
-                mon.world_view(map_name="bench", pose=pose, trajectory=traj, goal=(3.0, 3.0), angles=ANGLES,
-                               ranges=ranges, imagined_ranges=pooled * 2.0, rho=2.0)  # fmt: skip
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (f"{platform.platform()}, Python {platform.python_version()}, {cpu}, "
+            f"{os.cpu_count()} cores ({usable} usable), load avg {load:.2f}")
+
+
+def run(mode: str, steps: int, worlds: int, every: int, use_policy: bool, run_dir: Path, seed: int) -> float:
+    """Env steps/s (all worlds) of the actor loop with the monitor in ``mode`` ('off' or 'save')."""
+    cfg = Config()
+    envs = BatchedNavEnv(worlds, cfg.env, cfg.augment, seed=seed)
+    layout = envs.layout
+    policy = build_policy(layout, cfg.network).eval()
+    gen = torch.Generator().manual_seed(seed)
+    rollout = Rollout(
+        envs,
+        act=lambda obs: policy.act(obs, False, gen),
+        guide=lambda obs: pid_action(obs, layout, cfg.warmup),
+    )
+    mcfg = MonitorConfig(rerun=mode, world_view_every_steps=every)  # type: ignore[arg-type]
+    monitor = Monitor.open(mcfg, "bench", run_dir, "actor", f"bench-{mode}") if mode != "off" else Monitor.off()
+    with monitor:
+        telemetry = ActorTelemetry(monitor, envs)
+        version = 0
+        start = last_t = time.perf_counter()
+        last_steps = 0
+        next_stats = start + STATS_PERIOD_S
+        while rollout.env_steps < steps:
+            out = rollout.step(use_guide=not use_policy, policy_version=version)
+            for ep in out.finished:
+                telemetry.episode(ep, rollout.env_steps, version)
+            telemetry.step(rollout.env_steps, version, rollout.obs)
+            now = time.perf_counter()
+            if now >= next_stats:
+                rate = (rollout.env_steps - last_steps) / (now - last_t)
+                last_t, last_steps = now, rollout.env_steps
+                telemetry.stats({"actor/steps_per_s": rate, "actor/policy_version": version,
+                                 "actor/credit_wait_s": 0.0, "actor/pending": 0},
+                                rollout.env_steps, version)  # fmt: skip
+                next_stats = now + STATS_PERIOD_S
         elapsed = time.perf_counter() - start
-    return steps / elapsed
+    return rollout.env_steps / elapsed
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--every", type=int, default=MonitorConfig().world_view_every_steps)
-    parser.add_argument("--repeats", type=int, default=5, help="alternating off/save pairs; the median ratio is reported")
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
+    parser.add_argument("--rounds", type=int, default=5, help="off/save pairs, alternating order")
+    parser.add_argument("--worlds", type=int, default=1, help="worlds per actor (runtime.worlds_per_actor)")
+    parser.add_argument("--every", type=int, default=MonitorConfig().world_view_every_steps,
+                        help="monitor.world_view_every_steps")  # fmt: skip
+    parser.add_argument("--policy", action="store_true", help="act with the (untrained) policy, not the PID guide")
     args = parser.parse_args()
-    ratios, offs, ons = [], [], []
+    torch.set_num_threads(1)  # as every actor process
+    print(f"machine: {machine()}")
+    driver = "policy" if args.policy else "PID guide"
+    print(f"actor loop: {args.worlds} world(s), {driver}, {args.steps} env steps per run, "
+          f"world view every {args.every} steps, {args.rounds} rounds")  # fmt: skip
+    offs: list[float] = []
+    ons: list[float] = []
+    ratios: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(args.repeats):  # alternate so that load from other processes hits both modes alike
-            offs.append(run("off", args.steps, args.every, Path(tmp)))
-            ons.append(run("save", args.steps, args.every, Path(tmp)))
-            ratios.append(ons[-1] / offs[-1])
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+        run("off", min(200, args.steps), args.worlds, args.every, args.policy, Path(tmp), 99)  # warm caches
+        for i in range(args.rounds):
+            order = ("off", "save") if i % 2 == 0 else ("save", "off")
+            rates = {m: run(m, args.steps, args.worlds, args.every, args.policy, Path(tmp), i) for m in order}
+            offs.append(rates["off"])
+            ons.append(rates["save"])
+            ratios.append(rates["save"] / rates["off"])
+            print(f"  round {i}: off {rates['off']:7.0f} steps/s, save {rates['save']:7.0f} steps/s, "
+                  f"ratio {ratios[-1]:.3f}")  # fmt: skip
+        size = sum(p.stat().st_size for p in Path(tmp).rglob("*.rrd"))
     print(
-        f"world view every {args.every} steps: off {statistics.median(offs):.0f} steps/s, "
-        f"save {statistics.median(ons):.0f} steps/s, median ratio {statistics.median(ratios):.3f} "
-        f"(min {min(ratios):.3f}, max {max(ratios):.3f}; target >= 0.95)"
+        f"off {statistics.median(offs):.0f} steps/s, save {statistics.median(ons):.0f} steps/s (medians); "
+        f"median ratio {statistics.median(ratios):.3f} (min {min(ratios):.3f}, max {max(ratios):.3f}; "
+        f"target >= 0.95); {size / 1e6:.1f} MB of .rrd for {args.rounds * args.steps} logged steps"
     )
 
 

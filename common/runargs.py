@@ -31,6 +31,13 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_config: str = "sa
     parser.add_argument("--run-id", default=None, help="run id (train.run_id); fresh when empty")
     parser.add_argument("--run-dir", default=None, help="where runs live (train.run_dir)")
     parser.add_argument(
+        "--zenoh",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="zenoh config override, VALUE in JSON5 (repeatable), e.g. 'transport/auth/usrpwd/user:\"actor\"'",
+    )
+    parser.add_argument(
         "--rerun",
         nargs="+",
         default=None,

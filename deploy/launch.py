@@ -139,7 +139,23 @@ def child_argv(role: str, args: argparse.Namespace, run_id: str, extra: list[str
         argv += ["--run-dir", args.run_dir]
     if args.rerun:
         argv += ["--rerun", *args.rerun]
+    for item in args.zenoh:
+        argv += ["--zenoh", item]
     return argv + extra
+
+
+def actor_overrides(items: list[str], n_actors: int) -> dict[str, list[str]]:
+    """Parse ``--actor-set ID:section.key=value`` (a fleet can mix rho ranges)."""
+    known = {f"actor-{i}" for i in range(n_actors)}
+    out: dict[str, list[str]] = {}
+    for item in items:
+        actor, sep, override = item.partition(":")
+        if not sep or "=" not in override:
+            raise ConfigError(f"--actor-set {item!r}: expected ACTOR-ID:section.key=value")
+        if actor not in known:
+            raise ConfigError(f"--actor-set {item!r}: no actor {actor!r}; actors are {', '.join(sorted(known))}")
+        out.setdefault(actor, []).append(override)
+    return out
 
 
 def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[ChildSpec]:
@@ -150,10 +166,13 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
     if args.resume:
         learner_extra.append("--resume")
     specs = [ChildSpec("learner", child_argv("learner", args, run_id, learner_extra), essential=True)]
+    per_actor = actor_overrides(args.actor_set, args.actors)
     for i in range(args.actors):
         extra = ["--connect", endpoint, "--actor-id", f"actor-{i}"]
         if args.worlds is not None:
             extra += ["--worlds", str(args.worlds)]
+        for item in per_actor.get(f"actor-{i}", []):
+            extra += ["--set", item]
         specs.append(ChildSpec(f"actor-{i}", child_argv("actor", args, run_id, extra), restart=True))
     if not args.no_evaluator:
         specs.append(
@@ -169,6 +188,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
     parser.add_argument("--listen", default=None, help="learner endpoint (runtime.listen)")
     parser.add_argument("--resume", action="store_true", help="resume the learner of --run-id")
+    parser.add_argument(
+        "--actor-set",
+        action="append",
+        default=[],
+        metavar="ID:SECTION.KEY=VALUE",
+        help="override for one actor only, e.g. actor-1:augment.max_scale=2.0 (repeatable)",
+    )
     parser.add_argument("--no-evaluator", action="store_true", help="do not start the evaluator")
     parser.add_argument("--quiet", action="store_true", help="no live status line")
 

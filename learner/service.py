@@ -436,7 +436,7 @@ def run(args: argparse.Namespace) -> int:
     log.info("learner for run %s (%s, %s)", paths.run_id, mode, cfg.runtime.connect if args.connect else cfg.runtime.listen)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "learner", "learner")
     try:
-        with ZenohTransport.from_runtime(cfg.runtime, mode) as transport:
+        with ZenohTransport.from_runtime(cfg.runtime, mode, args.zenoh) as transport:
             service = LearnerService(cfg, paths, transport, args.resume, monitor)
             return int(service.run(stop))
     finally:

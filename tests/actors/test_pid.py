@@ -1,0 +1,105 @@
+"""The PID guide in an empty room: it reaches the goal from any start pose.
+
+tests/actors/test_env.py drives the guide on one fixed env4 task and checks
+that it is batched; here hypothesis draws the start pose and the goal in an
+empty 8 x 8 m room (a map file written to tmp), so the property covers every
+heading, every side the goal may lie on, and short and long distances.
+
+Excluded, with a strict xfail below: a goal in a thin cone straight behind
+the robot. There v is clipped to 0 and w = K_y * d * sin(phi) is about 0, so
+the robot turns away from phi = pi only as fast as K_y * d lets it (a goal
+0.25 m behind, 1e-3 rad off axis, times out in 200 steps), and not at all
+when the goal is exactly behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from scenaug.actors.env import NavEnv
+from scenaug.actors.pid import pid_action
+from scenaug.common.config import WarmupConfig
+from scenaug.common.maps import Task
+
+ROOM = 8.0
+MARGIN = 0.6
+"""Start and goal keep this far from the walls (robot radius 0.2 m plus room to turn)."""
+BEHIND_CONE = 0.02
+"""Radians around straight behind that the property leaves to the xfail test."""
+
+
+@pytest.fixture(scope="module")
+def empty_env(tmp_path_factory: pytest.TempPathFactory) -> NavEnv:
+    path: Path = tmp_path_factory.mktemp("maps") / "empty.json"
+    path.write_text(json.dumps({"name": "empty", "bounds": [0, 0, ROOM, ROOM], "obstacles": [], "tasks": []}))
+    env = NavEnv(map=str(path))
+    assert env.map_spec.obstacles == ()
+    return env
+
+
+def drive(env: NavEnv, start: tuple[float, float], yaw: float, goal: tuple[float, float]) -> dict[str, object]:
+    """One training-length episode (200 steps) driven by the guide; the last info."""
+    obs, info = env.reset(seed=0, options={"task": Task("t", start, yaw, goal), "rho": 1.0})
+    cfg = WarmupConfig()
+    while True:
+        obs, _, terminated, truncated, info = env.step(pid_action(obs, env.layout, cfg))
+        if terminated or truncated:
+            return info
+
+
+coord = st.floats(MARGIN, ROOM - MARGIN, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(sx=coord, sy=coord, yaw=st.floats(-math.pi, math.pi), gx=coord, gy=coord)
+def test_pid_reaches_goal_in_empty_room(
+    empty_env: NavEnv, sx: float, sy: float, yaw: float, gx: float, gy: float
+) -> None:
+    dx, dy = gx - sx, gy - sy
+    assume(math.hypot(dx, dy) > 0.25)  # not already inside the 0.2 m goal tolerance
+    bearing = math.atan2(dy, dx) - yaw
+    off_behind = abs(math.remainder(bearing - math.pi, 2 * math.pi))
+    assume(off_behind > BEHIND_CONE)
+    info = drive(empty_env, (sx, sy), yaw, (gx, gy))
+    assert info["outcome"] == "reached", info
+    assert float(info["goal_dist_real"]) < empty_env.env_cfg.goal_tolerance_m
+
+
+def test_pid_turns_round_for_a_goal_behind(empty_env: NavEnv) -> None:
+    """Off the exact axis the guide does turn round (slowly for near goals)."""
+    for dist in (0.5, 1.0, 3.0):
+        info = drive(empty_env, (4.0, 4.0), 0.0, (4.0 - dist * math.cos(0.05), 4.0 + dist * math.sin(0.05)))
+        assert info["outcome"] == "reached", (dist, info)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="pid_action deadlocks on a goal straight behind: v clips to 0 and w = K_y*d*sin(pi) ~ 0",
+)
+def test_pid_goal_straight_behind(empty_env: NavEnv) -> None:
+    info = drive(empty_env, (4.0, 4.0), 0.0, (3.0, 4.0))
+    assert info["outcome"] == "reached", info
+
+
+def test_pid_action_is_in_range_and_points_at_the_goal() -> None:
+    env = NavEnv(map="env4")
+    layout, cfg = env.layout, WarmupConfig()
+    rng = np.random.default_rng(3)
+    obs = np.zeros((200, layout.dim), np.float32)
+    obs[:, layout.goal_dist] = rng.uniform(0.0, 10.0, 200)
+    obs[:, layout.goal_angle] = rng.uniform(-math.pi, math.pi, 200)
+    act = pid_action(obs, layout, cfg)
+    assert act.dtype == np.float32 and np.all(np.abs(act) <= 1.0)
+    phi = obs[:, layout.goal_angle]
+    # Turns toward the goal's side; drives forward only when the goal is ahead.
+    turning = np.abs(np.sin(phi)) * obs[:, layout.goal_dist] > 1e-3
+    assert np.all(np.sign(act[turning, 1]) == np.sign(np.sin(phi[turning])))
+    assert np.all(act[np.cos(phi) <= 0, 0] == -1.0)
+    assert np.all(act[(np.cos(phi) > 0.1) & (obs[:, layout.goal_dist] > 0.1), 0] > -1.0)
