@@ -5,6 +5,9 @@ sits at (x, y) = (d cos phi, d sin phi). The guide commands
 
     v = clip(K_x * x, 0, v_max),   w = clip(K_y * y, -w_max, w_max)
 
+except that a goal behind the robot (x < 0) turns it at full rate towards the
+goal's side, where the plain law would stall (see pid_action)
+
 and returns the normalised action (velocity_to_action). It works on the
 imagined observation like the policy, so under augmentation it acts in the
 imagined world exactly as the policy would.
@@ -32,6 +35,12 @@ def pid_action(obs: np.ndarray, layout: ObsLayout, cfg: WarmupConfig) -> np.ndar
     phi = arr[..., layout.goal_angle]
     v = np.clip(cfg.pid_gain_x * d * np.cos(phi), 0.0, layout.v_max)
     w = np.clip(cfg.pid_gain_y * d * np.sin(phi), -layout.w_max, layout.w_max)
+    # With the goal behind, v clips to 0 and K_y * d * sin(phi) vanishes as phi
+    # nears pi: the authors' law then turns slowly or not at all. Turn at full
+    # rate towards the goal's side (left when exactly behind) until it is ahead.
+    behind = np.cos(phi) < 0.0
+    side = np.where(np.sin(phi) < 0.0, -1.0, 1.0)
+    w = np.where(behind, side * layout.w_max, w)
     # velocity_to_action, vectorised (same formula and clip).
     a = np.stack([2.0 * v / layout.v_max - 1.0, w / layout.w_max], axis=-1)
     return np.clip(a, -1.0, 1.0).astype(np.float32)

@@ -83,6 +83,10 @@ class ActorService:
         self._pending_n = 0
         self._pending_generation = ""
         self.rho_by_world: dict[str, list[float]] = {}
+        self.weight_loads = 0
+        """How many times new weights were loaded into the acting policy."""
+        self.policy_version_seen: tuple[str, int] = ("", -1)
+        """(learner generation, version) of the newest weights loaded."""
         self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
         self.summary_dir = summary_dir
 
@@ -136,9 +140,12 @@ class ActorService:
             next_stats = time.monotonic() + STATS_PERIOD_S
             last_t, last_steps = time.monotonic(), 0
             while not stop.is_set() and not control.stop:
-                if weights.update() and weights.generation != self._pending_generation:
-                    self._flush(control, weights, stop, force=True)
-                    self._pending_generation = weights.generation
+                if weights.update():
+                    self.weight_loads += 1
+                    self.policy_version_seen = (weights.generation, weights.version)
+                    if weights.generation != self._pending_generation:
+                        self._flush(control, weights, stop, force=True)
+                        self._pending_generation = weights.generation
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)
                 use_guide = control.warmup or weights.version < 0
@@ -177,6 +184,9 @@ class ActorService:
             "batches": self.batches,
             "env_steps": self.rollout.env_steps,
             "episodes": self.rollout.episodes,
+            "weight_loads": self.weight_loads,
+            "policy_generation": self.policy_version_seen[0],
+            "policy_version": self.policy_version_seen[1],
             "rho_by_world": self.rho_by_world,
         }))
 

@@ -4,7 +4,18 @@ A thin translation from acting objects (batched env, episode summaries,
 evaluation reports) to :class:`~scenaug.common.monitor.Monitor` calls, so the
 loops stay free of logging detail and cost nothing when monitoring is off.
 The world view follows world 0 of an actor and is subsampled by
-``monitor.world_view_every_steps``.
+``monitor.world_view_every_steps`` (and at most a few per second, see
+:meth:`Monitor.world_view_due`).
+
+Call sequence (an actor loop; the serial trainer passes ``scope="actor"``)::
+
+    tel = ActorTelemetry(monitor, envs)          # logs the map, static
+    steps = rollout.step(...)
+    for ep in steps.finished:
+        tel.episode(ep, rollout.env_steps, learner_updates)
+    tel.step(rollout.env_steps, learner_updates, rollout.obs)   # ~1 us unless a view is due
+    tel.stats(metrics, rollout.env_steps, learner_updates)      # once per stats period
+    log_eval(monitor, learner_updates, report)                  # evaluator
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ import numpy as np
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import EpisodeSummary
+from scenaug.common.augment import simulated_radius
 from scenaug.common.maps import MapSpec, load_map
 from scenaug.common.monitor import Monitor, Scope
 
@@ -28,6 +40,7 @@ _ACTOR_METRICS = {
 
 
 def log_map(monitor: Monitor, spec: MapSpec) -> None:
+    """The map's outlines, bounds and task starts/goals at ``maps/<map>/`` (static; sent once per process)."""
     monitor.log_map(
         spec.name,
         spec.obstacles,
@@ -41,8 +54,9 @@ class ActorTelemetry:
 
     def __init__(self, monitor: Monitor, envs: BatchedNavEnv, scope: Scope | None = None) -> None:
         self.monitor, self.envs, self.scope = monitor, envs, scope
-        self._trail: list[tuple[float, float]] = []
-        self._episode_of_trail = -1
+        # World 0's positions in its current episode, starting with the start pose when
+        # the env is already reset (Rollout resets it on construction).
+        self._trail: list[tuple[float, float]] = [(ep.pose[0], ep.pose[1]) for ep in envs.episodes[:1]]
         lidar = envs.world.lidar
         self._angles = np.asarray(lidar.angles)
         w = envs.world.pool_window
@@ -51,12 +65,14 @@ class ActorTelemetry:
             log_map(monitor, envs.map_spec)
 
     def step(self, env_step: int, learner_step: int, obs: np.ndarray) -> None:
+        """Extend world 0's trail and draw the world view when it is due."""
         if not self.monitor.enabled:
             return
         ep = self.envs.episodes[0]
-        if ep.steps == 0 or ep.steps < len(self._trail):
+        if ep.steps == 0 or ep.steps < len(self._trail):  # world 0 started a new episode
             self._trail = []
-        self._trail.append((ep.pose[0], ep.pose[1]))
+        pose = ep.pose
+        self._trail.append((pose[0], pose[1]))
         if not self.monitor.world_view_due(env_step):
             return
         layout = self.envs.layout
@@ -70,12 +86,13 @@ class ActorTelemetry:
             imagined_ranges=obs[0, : layout.pooled_beams],
             imagined_angles=self._pooled_angles,
             rho=ep.rho,
-            robot_radius_m=self.envs.env_cfg.robot_radius_m,
+            robot_radius_m=simulated_radius(self.envs.env_cfg.robot_radius_m, ep.rho),
             env_step=env_step,
             learner_step=learner_step,
         )
 
     def episode(self, ep: EpisodeSummary, env_step: int, learner_step: int) -> None:
+        """One finished episode: return, length, outcome, the rho it sampled, windowed success rate."""
         self.monitor.episode(
             outcome=ep.outcome,  # type: ignore[arg-type]
             episode_return=ep.episode_return,
@@ -87,6 +104,7 @@ class ActorTelemetry:
         )
 
     def stats(self, metrics: Mapping[str, object], env_step: int, learner_step: int) -> None:
+        """Throughput and health from the actor's flat stats (keys as in ``Stats.metrics``)."""
         values = {
             name: float(metrics[key])  # type: ignore[arg-type]
             for key, name in _ACTOR_METRICS.items()
@@ -96,7 +114,7 @@ class ActorTelemetry:
 
 
 def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
-    """Per-task score lines, their mean, and every trajectory on its map."""
+    """Per-task score lines, their mean, every trajectory on its map, and one event line."""
     if not monitor.enabled:
         return
     for name in sorted({r.map_name for r in report.results}):
@@ -108,4 +126,8 @@ def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
         trajectories={r.key: (r.map_name, r.trajectory) for r in report.results},
         success={r.key: float(r.success) for r in report.results},
         collision={r.key: float(r.outcome == "collided") for r in report.results},
+    )
+    monitor.text(
+        f"eval at {learner_step} updates: mean score {report.mean_score:+.3f}, success {report.success_rate:.0%}",
+        scope="evaluator",
     )

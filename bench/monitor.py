@@ -29,7 +29,7 @@ from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry
-from scenaug.common.config import Config, MonitorConfig
+from scenaug.common.config import AugmentConfig, Config, MonitorConfig
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
 
@@ -54,7 +54,7 @@ def machine() -> str:
 def run(mode: str, steps: int, worlds: int, every: int, use_policy: bool, run_dir: Path, seed: int) -> float:
     """Env steps/s (all worlds) of the actor loop with the monitor in ``mode`` ('off' or 'save')."""
     cfg = Config()
-    envs = BatchedNavEnv(worlds, cfg.env, cfg.augment, seed=seed)
+    envs = BatchedNavEnv(worlds, cfg.env, AugmentConfig(enabled=True), seed=seed)  # as sac_saug: rho varies
     layout = envs.layout
     policy = build_policy(layout, cfg.network).eval()
     gen = torch.Generator().manual_seed(seed)

@@ -14,7 +14,10 @@ with the version of the weights they act with), so all plots share one x axis.
 
 Call sequence (the learner or serial trainer, once, after :meth:`Monitor.open`)::
 
-    send_blueprint(monitor, map_names=["env1", "env2"], actor_ids=["0", "1"])
+    send_blueprint(monitor, map_names=["env1", "env2"], actor_ids=["actor-0", "actor-1"])
+
+Actor ids are those the processes log under (``actors/<id>/...``): ``actor-0``...
+from ``scenaug launch``, ``trainer`` for the serial trainer.
 
 View contents are enumerated per actor because rerun's query expressions only
 take a ``/**`` wildcard at the end of a path.
@@ -38,10 +41,15 @@ def _series(name: str, *paths: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ /{p}/**" for p in paths])
 
 
+def _actor_label(actor_id: str) -> str:
+    """``actor-0`` stays as it is; a bare ``0`` reads ``actor 0``."""
+    return actor_id if actor_id.startswith(("actor", "trainer")) else f"actor {actor_id}"
+
+
 def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.Blueprint:
     """The layout for a run over ``map_names`` with actors ``actor_ids``.
 
-    >>> bp = build_blueprint(["env1"], ["0", "1"])
+    >>> bp = build_blueprint(["env1"], ["actor-0", "actor-1"])
     >>> isinstance(bp, rrb.Blueprint)
     True
     """
@@ -76,9 +84,11 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
     live = rrb.Vertical(
         *(
             rrb.Horizontal(
-                rrb.Spatial2DView(name=f"actor {a}: simulated world", origin=f"/actors/{a}/world"),
-                rrb.Spatial2DView(name=f"actor {a}: as the policy sees it (x rho)", origin=f"/actors/{a}/imagined"),
-                name=f"actor {a}",
+                rrb.Spatial2DView(name=f"{_actor_label(a)}: simulated world", origin=f"/actors/{a}/world"),
+                rrb.Spatial2DView(
+                    name=f"{_actor_label(a)}: as the policy sees it (x rho)", origin=f"/actors/{a}/imagined"
+                ),
+                name=_actor_label(a),
             )
             for a in actor_ids
         ),

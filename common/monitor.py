@@ -10,7 +10,7 @@ machines it spans. This module, :mod:`scenaug.common.monitor_sinks` and
 Call sequence (an actor)::
 
     mon = Monitor.open(cfg.monitor, run_id, run_dir, role="actor", ident="3")
-    mon.log_map(spec.name, spec.obstacles, bounds=spec.bounds,      # a maps.MapSpec; once, static
+    mon.log_map(spec.name, spec.obstacles, bounds=spec.bounds,      # a maps.MapSpec; static, sent once
                 tasks={t.name: (t.start_xy, t.goal_xy) for t in spec.tasks})
     ...
     mon.scalars({"throughput/env_steps_per_s": 812.0}, env_step=t, learner_step=policy_version)
@@ -46,7 +46,7 @@ Entity paths (``<a>`` = actor id, ``<m>`` = map, ``<t>`` = task)::
     actors/<a>/imagined/{robot,goal,scan,rays}              (robot frame, as the policy sees it)
     evaluator/score/<t>  evaluator/score/mean  evaluator/{success,collision}/<t>
     maps/<m>/{obstacles,bounds}  maps/<m>/tasks/{starts,goals}   (static)
-    maps/<m>/eval/<t>                       (latest eval trajectory, on learner_step)
+    maps/<m>/eval/<t>                       (latest eval trajectory, on learner_step; <t> without "<m>/")
     <root>/log                              (TextLog; root = learner, actors/<a>, evaluator)
 
 The ``learner/*`` names and ``actors/<a>/{throughput,health}/*`` are a contract
@@ -56,6 +56,7 @@ root); the helper methods write everything else.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
@@ -121,6 +122,7 @@ class Monitor:
         role: Role,
         ident: str,
         world_view_every_steps: int = 50,
+        world_view_min_period_s: float = 0.2,
         success_window: int = 100,
     ) -> None:
         self._rec = rec
@@ -128,6 +130,10 @@ class Monitor:
         self.role = role
         self.ident = ident
         self._every = world_view_every_steps
+        self._view_period_s = world_view_min_period_s
+        self._next_view_step = 0
+        self._next_view_s = -math.inf
+        self._logged_maps: set[str] = set()
         self._learner_step: int | None = None
         self._env_step: int | None = None
         self._outcomes: deque[bool] = deque(maxlen=success_window)
@@ -155,6 +161,7 @@ class Monitor:
         web_port: int = DEFAULT_WEB_PORT,
         connect_wait_s: float = 1.0,
         serve_wait_s: float = 10.0,
+        world_view_min_period_s: float = 0.2,
     ) -> Monitor:
         """Choose the sink from ``cfg.rerun``, falling back to ``save`` with one printed line.
 
@@ -166,6 +173,8 @@ class Monitor:
         :param web_port: the web viewer's port under ``serve``.
         :param connect_wait_s: how long ``connect`` waits for the URL to answer.
         :param serve_wait_s: how long a non-serving role under ``serve`` waits for the learner's server.
+        :param world_view_min_period_s: the live world view is drawn at most once per this
+            many seconds, whatever the step rate (see :meth:`world_view_due`).
         """
         if role not in _ROLE_SCOPE:
             raise ValueError(f"unknown monitor role {role!r}")
@@ -174,7 +183,14 @@ class Monitor:
         if cfg.rerun != "off":
             rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=role in SERVING_ROLES)
             sink = attach_sink(rec, cfg, Path(run_dir), role, str(ident), grpc_port, web_port, connect_wait_s, serve_wait_s)
-        return cls(rec, sink, role=role, ident=str(ident), world_view_every_steps=cfg.world_view_every_steps)
+        return cls(
+            rec,
+            sink,
+            role=role,
+            ident=str(ident),
+            world_view_every_steps=cfg.world_view_every_steps,
+            world_view_min_period_s=world_view_min_period_s,
+        )
 
     # --- clocks -----------------------------------------------------------------------------
     @property
@@ -298,8 +314,9 @@ class Monitor:
             strips = [np.vstack([s, s[:1]]) if len(s) > 2 else s for s in strips]
         self._map_strips[map_name] = strips
         rec = self._rec
-        if rec is None or self._closed:
-            return
+        if rec is None or self._closed or map_name in self._logged_maps:
+            return  # static data: once per process is enough (the evaluator calls this every eval)
+        self._logged_maps.add(map_name)
         base = f"maps/{map_name}"
         rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=_WALL, radii=0.03), static=True)
         if bounds is not None:
@@ -324,7 +341,8 @@ class Monitor:
     ) -> None:
         """Log one evaluation: a score line per task plus the mean, and each task's trajectory on its map.
 
-        :param trajectories: ``{task: (map_name, (N, 2) xy)}``, drawn at ``maps/<map>/eval/<task>``.
+        :param trajectories: ``{task: (map_name, (N, 2) xy)}``, drawn at ``maps/<map>/eval/<task>``
+            (a task key that starts with ``<map>/``, like ``env1/task1``, loses that prefix there).
         :param success: optional per-task success rates; ``collision`` likewise.
         """
         values = {f"score/{t}": s for t, s in per_task_scores.items()} | {"score/mean": mean}
@@ -336,12 +354,28 @@ class Monitor:
             return
         for task, (map_name, xy) in (trajectories or {}).items():
             strip = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
-            rec.log(f"maps/{map_name}/eval/{task}", rr.LineStrips2D([strip], labels=[task], radii=0.04))
+            name = task.removeprefix(f"{map_name}/")
+            rec.log(f"maps/{map_name}/eval/{name}", rr.LineStrips2D([strip], labels=[task], radii=0.04))
 
     # --- the live actor view ----------------------------------------------------------------------
     def world_view_due(self, env_step: int) -> bool:
-        """True on every ``world_view_every_steps``-th step while logging is on."""
-        return self.enabled and env_step % self._every == 0
+        """True when a world view should be drawn now; the next one becomes due then.
+
+        Due once ``world_view_every_steps`` env steps have passed since the last
+        view (a threshold, so an actor whose count grows by K worlds per step
+        keeps the rate) and at least ``world_view_min_period_s`` later: a fast
+        actor must not spend its time drawing (a view costs about 1 ms, so at
+        most 5 per second is under 0.5% of a core), and a viewer cannot show
+        more anyway. Cheap when not due: one comparison.
+        """
+        if env_step < self._next_view_step or not self.enabled:
+            return False
+        now = time.monotonic()
+        if now < self._next_view_s:
+            return False
+        self._next_view_step = env_step + self._every
+        self._next_view_s = now + self._view_period_s
+        return True
 
     def world_view(
         self,

@@ -6,7 +6,8 @@ Every sink the user asks for either works or degrades to ``save`` with one
 printed line, because a run must never stop for want of a viewer:
 
 ===========  ==================================================================
-``save``     ``runs/<run>/rerun/<role>-<id>.rrd`` (``.1``, ``.2``... for restarts)
+``save``     ``runs/<run>/rerun/<role>-<id>.rrd``, or ``<id>.rrd`` when the id names the role
+             (``actor-0.rrd``, ``learner.rrd``); ``.1``, ``.2``... for restarts
 ``connect``  ``monitor.rerun_url``, probed with a TCP connect first
 ``spawn``    a native viewer on port 9876 (needs a display and the binary)
 ``serve``    learner/trainer: gRPC on 9876 + web viewer on 9090, URL printed;
@@ -35,7 +36,16 @@ import rerun as rr
 from scenaug.common.config import MonitorConfig
 from scenaug.common.errors import ScenaugError
 
-__all__ = ["DEFAULT_GRPC_PORT", "DEFAULT_WEB_PORT", "MonitorError", "SinkChoice", "attach_sink", "merge_recordings", "probe_grpc_url"]
+__all__ = [
+    "DEFAULT_GRPC_PORT",
+    "DEFAULT_WEB_PORT",
+    "MonitorError",
+    "SinkChoice",
+    "attach_sink",
+    "merge_recordings",
+    "probe_grpc_url",
+    "rrd_stem",
+]
 
 DEFAULT_GRPC_PORT = 9876
 DEFAULT_WEB_PORT = 9090
@@ -114,16 +124,28 @@ def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def rrd_stem(role: str, ident: str) -> str:
+    """The file name of a process's recording: ``<role>-<id>``, or just ``<id>`` when the id
+    already names the role (``actor-0``, ``learner``), so that no file reads ``actor-actor-0``."""
+    return ident if ident == role or ident.startswith(f"{role}-") else f"{role}-{ident}"
+
+
 def _rrd_path(run_dir: Path, role: str, ident: str) -> Path:
-    """``runs/<run>/rerun/<role>-<id>.rrd``; a restarted process gets ``.1``, ``.2``... so nothing is overwritten."""
+    """``runs/<run>/rerun/<stem>.rrd``; a restarted process gets ``.1``, ``.2``... so nothing is overwritten.
+
+    Opened exclusively, so two processes that start at once cannot pick the same name.
+    """
     folder = Path(run_dir) / "rerun"
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{role}-{ident}.rrd"
+    stem = rrd_stem(role, ident)
     n = 0
-    while path.exists():
-        n += 1
-        path = folder / f"{role}-{ident}.{n}.rrd"
-    return path
+    while True:
+        path = folder / (f"{stem}.rrd" if n == 0 else f"{stem}.{n}.rrd")
+        try:
+            with path.open("xb"):
+                return path
+        except FileExistsError:
+            n += 1
 
 
 def attach_sink(

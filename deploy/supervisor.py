@@ -34,7 +34,8 @@ class ChildSpec:
     name: str
     argv: list[str]
     restart: bool = False
-    """Restart on any exit while the run goes on (actors)."""
+    """Restart on a failed exit (non-zero code, a signal) while the run goes on (actors).
+    Exit code 0 means the learner told the child to stop: it is not restarted."""
     essential: bool = False
     """The run ends when this child exits (the learner)."""
 
@@ -45,6 +46,10 @@ class _Child:
     proc: subprocess.Popen[bytes] | None = None
     log_file: IO[bytes] | None = None
     restarts: int = 0
+    """Total restarts (reported in launch.json)."""
+    backoff_level: int = 0
+    """Consecutive quick failures: the exponent of the restart delay."""
+    finished: bool = False
     next_start: float = 0.0
     started_at: float = 0.0
     exit_codes: list[int] = field(default_factory=list)
@@ -110,6 +115,8 @@ class Supervisor:
         now = time.monotonic()
         for child in self._children.values():
             proc = child.proc
+            if child.finished:
+                continue
             if proc is None:
                 if now >= child.next_start and not self._stopped:
                     self._start(child)
@@ -120,15 +127,19 @@ class Supervisor:
             child.exit_codes.append(code)
             if child.spec.essential:
                 return code
-            if child.spec.restart and not self._stopped:
+            if child.spec.restart and not self._stopped and code != 0:
                 # A child that ran for a while earns a fresh backoff.
                 if now - child.started_at > 30.0:
-                    child.restarts = 0
-                delay = min(self.max_backoff_s, self.backoff_s * 2 ** min(child.restarts, 10))
+                    child.backoff_level = 0
+                delay = min(self.max_backoff_s, self.backoff_s * 2 ** min(child.backoff_level, 10))
+                child.backoff_level += 1
                 child.restarts += 1
                 child.next_start = now + delay
                 log.warning("%s exited with %d; restarting in %.1fs", child.spec.name, code, delay)
                 child.proc = None
+            else:
+                child.finished = True
+                log.info("%s exited with %d", child.spec.name, code)
         return None
 
     def stop(self, timeout_s: float = 4.5) -> dict[str, int | None]:

@@ -36,13 +36,16 @@ from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
+from scenaug.common.blueprint import send_blueprint
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_run_id
 from scenaug.common.seeding import derive_seed
+from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
@@ -63,7 +66,9 @@ class SerialTrainer:
         monitor: Monitor | None = None,
         out: TextIO = sys.stdout,
     ) -> None:
-        self.cfg, self.paths, self.monitor, self.out = cfg, paths.ensure(), monitor, out
+        # A resume reads runs/<run>/ and must not create it (a mistyped run id
+        # is a one-line error, not a stray empty run folder).
+        self.cfg, self.paths, self.monitor, self.out = cfg, paths if resume else paths.ensure(), monitor, out
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
         self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, seed)
@@ -181,6 +186,7 @@ class SerialTrainer:
         tty = self.out.isatty()
         last_t, last_steps = time.monotonic(), self.env_steps
         next_line = last_t + 1.0
+        rates = TrainerRates()
         while self.env_steps < cfg.steps and not stop.is_set():
             self.train_step()
             if self.env_steps % cfg.eval_interval == 0:
@@ -188,19 +194,26 @@ class SerialTrainer:
             if self.env_steps % cfg.checkpoint_interval == 0:
                 self.save()
             now = time.monotonic()
+            rates.tick(self.monitor, self.telemetry, self.env_steps, self.sac.updates, len(self.replay), now)
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps
                 line = self.progress_line(rate)
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
                 next_line = now + (1.0 if tty else 10.0)
-        self.save()
         if stop.is_set():
+            self.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume --run-id {self.paths.run_id}",
                   file=self.out)
             return Status.INTERRUPTED
-        if self.last_report is None or self.evals[-1]["env_steps"] != self.env_steps:
+        # The final eval goes before the final save, so the checkpoint's eval
+        # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
+        if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
             self.evaluate()
+        self.save()
+        if self.last_report is not None:
+            title = f"final evaluation ({self.env_steps} steps, {self.sac.updates} updates):"
+            print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
         print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
               f"{self.sac.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
         return Status.SUCCESS
@@ -221,7 +234,11 @@ def run(args: argparse.Namespace) -> int:
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")
+    send_blueprint(monitor, map_names(), ["trainer"])  # the trainer logs its acting under actors/trainer
     try:
         return int(SerialTrainer(cfg, paths, args.resume, monitor).run(stop))
     finally:
         monitor.close()
+        line = finish_recordings(cfg, paths)  # after close: the .rrd footer is written
+        if line:
+            print(line, flush=True)

@@ -51,10 +51,18 @@ class RateLimiter:
         return cls(target_ratio=cfg.target_ratio, tolerance=cfg.tolerance)
 
     def start(self) -> None:
-        """Begin enforcing the ratio from the inserts made so far (end of warm-up)."""
+        """Begin enforcing the ratio from here (end of warm-up): I_0 is set so that
+        r·(I - I_0) = U, i.e. the updates already made count as paid for (U = 0 on a
+        fresh run, so I_0 = I)."""
         if not self.started:
             self.started = True
-            self.offset_inserts = self.inserted
+            self.offset_inserts = self.inserted - int(self.updates / self.target_ratio)
+
+    def pause(self) -> None:
+        """Stop enforcing until the next :meth:`start`: inserts are unlimited and
+        excluded from the ratio. Used after a resume that lost the replay buffer,
+        which must refill to its minimum size before any update can run."""
+        self.started = False
 
     def record_inserts(self, n: int) -> None:
         self.inserted += n

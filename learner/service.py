@@ -139,6 +139,10 @@ class LearnerService:
         self.ingest.load_state_dict(state["ingest"])
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
+        if len(self.replay) < self.cfg.replay.min_size:
+            # No replay in the checkpoint: refill before training, with inserts unthrottled,
+            # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
+            self.limiter.pause()
         self.generation = str(state["generation"])
         self.policy_version = int(state["policy_version"])
         self.best_score = float(state["best_score"])
@@ -236,6 +240,8 @@ class LearnerService:
             "learner/replay_size": len(self.replay),
             "learner/utd_ratio": self.limiter.actual_ratio(),
             "learner/utd_target": self.limiter.target_ratio,
+            "learner/utd_offset_inserts": self.limiter.offset_inserts,
+            "learner/utd_tolerance": self.limiter.tolerance,
             "learner/limiter_blocked_s": self.limiter.learner_blocked_s,
             "learner/policy_version": self.policy_version,
             "learner/actors_alive": len(self.fleet.alive),
@@ -251,6 +257,7 @@ class LearnerService:
             out[f"learner/accepted/{ident}"] = n
         if lag:
             out["learner/policy_lag_mean"] = float(np.mean(lag))
+            out["learner/policy_lag_min"] = int(np.min(lag))
             out["learner/policy_lag_max"] = int(np.max(lag))
         if self.broadcast_latency_s:
             out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)

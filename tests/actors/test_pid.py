@@ -5,11 +5,9 @@ that it is batched; here hypothesis draws the start pose and the goal in an
 empty 8 x 8 m room (a map file written to tmp), so the property covers every
 heading, every side the goal may lie on, and short and long distances.
 
-Excluded, with a strict xfail below: a goal in a thin cone straight behind
-the robot. There v is clipped to 0 and w = K_y * d * sin(phi) is about 0, so
-the robot turns away from phi = pi only as fast as K_y * d lets it (a goal
-0.25 m behind, 1e-3 rad off axis, times out in 200 steps), and not at all
-when the goal is exactly behind.
+A goal straight behind is included: the authors' law stalls there (v clips to
+0 and K_y * d * sin(pi) = 0), so the guide turns at full rate when the goal is
+behind; a dedicated test pins the exact-behind case.
 """
 
 from __future__ import annotations
@@ -29,10 +27,11 @@ from scenaug.common.config import WarmupConfig
 from scenaug.common.maps import Task
 
 ROOM = 8.0
-MARGIN = 0.6
-"""Start and goal keep this far from the walls (robot radius 0.2 m plus room to turn)."""
-BEHIND_CONE = 0.02
-"""Radians around straight behind that the property leaves to the xfail test."""
+MARGIN = 0.7
+"""Start and goal keep this far from the walls. The guide does not avoid
+obstacles, and its path swings up to about 0.4 m outside the start-goal box
+(worst for a goal abeam at about 1 m); add the 0.2 m robot radius. At 0.6 m
+hypothesis finds a start 0.6 m from a wall, facing it, goal 1 m to the side."""
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +63,6 @@ def test_pid_reaches_goal_in_empty_room(
 ) -> None:
     dx, dy = gx - sx, gy - sy
     assume(math.hypot(dx, dy) > 0.25)  # not already inside the 0.2 m goal tolerance
-    bearing = math.atan2(dy, dx) - yaw
-    off_behind = abs(math.remainder(bearing - math.pi, 2 * math.pi))
-    assume(off_behind > BEHIND_CONE)
     info = drive(empty_env, (sx, sy), yaw, (gx, gy))
     assert info["outcome"] == "reached", info
     assert float(info["goal_dist_real"]) < empty_env.env_cfg.goal_tolerance_m
@@ -79,10 +75,6 @@ def test_pid_turns_round_for_a_goal_behind(empty_env: NavEnv) -> None:
         assert info["outcome"] == "reached", (dist, info)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pid_action deadlocks on a goal straight behind: v clips to 0 and w = K_y*d*sin(pi) ~ 0",
-)
 def test_pid_goal_straight_behind(empty_env: NavEnv) -> None:
     info = drive(empty_env, (4.0, 4.0), 0.0, (3.0, 4.0))
     assert info["outcome"] == "reached", info
@@ -101,5 +93,6 @@ def test_pid_action_is_in_range_and_points_at_the_goal() -> None:
     # Turns toward the goal's side; drives forward only when the goal is ahead.
     turning = np.abs(np.sin(phi)) * obs[:, layout.goal_dist] > 1e-3
     assert np.all(np.sign(act[turning, 1]) == np.sign(np.sin(phi[turning])))
+    assert np.all(np.abs(act[np.cos(phi) < 0, 1]) == 1.0)  # behind: full turn
     assert np.all(act[np.cos(phi) <= 0, 0] == -1.0)
     assert np.all(act[(np.cos(phi) > 0.1) & (obs[:, layout.goal_dist] > 0.1), 0] > -1.0)

@@ -39,7 +39,8 @@ WORKER = textwrap.dedent(
 
     role, ident, run_dir, mode, url, port = sys.argv[1:7]
     cfg = MonitorConfig(rerun=mode, rerun_url=url)
-    with Monitor.open(cfg, {run_id!r}, Path(run_dir), role, ident, grpc_port=int(port), web_port=int(port) + 1) as mon:
+    with Monitor.open(cfg, {run_id!r}, Path(run_dir), role, ident, grpc_port=int(port), web_port=int(port) + 1,
+                      world_view_min_period_s=0.0) as mon:
         print(mon.sink.kind, flush=True)
         square = [np.array([[2, 2], [3, 2], [3, 3], [2, 3]])]
         mon.log_map("env1", square, bounds=(0, 0, 10, 10), tasks={{"env1/a": ((1, 1), (8, 8))}})
@@ -134,7 +135,7 @@ def test_processes_merge_into_one_recording(merged: tuple[Path, list[str], dict]
         "/actors/0/world/map", "/actors/0/imagined/scan", "/actors/0/imagined/rays", "/actors/0/imagined/goal",
         "/evaluator/score/env1/a", "/evaluator/score/env2/b", "/evaluator/score/mean",
         "/maps/env1/obstacles", "/maps/env1/tasks/goals", "/maps/env2/bounds",
-        "/maps/env1/eval/env1/a", "/maps/env2/eval/env2/b",
+        "/maps/env1/eval/a", "/maps/env2/eval/b",
     }  # fmt: skip
     assert expected <= set(rows), expected - set(rows)
 
@@ -166,7 +167,7 @@ def test_eval_scores_read_back_equal(merged: tuple[Path, list[str], dict]) -> No
         assert got == [(100 * (i + 1), scores[task]) for i, scores in enumerate(SCORES)]
     means = [v for _, _, v in _series(rows["/evaluator/score/mean"], "learner_step")]
     assert means == [sum(s.values()) / 2 for s in SCORES]
-    traj = rows["/maps/env1/eval/env1/a"]
+    traj = rows["/maps/env1/eval/a"]
     assert [r["learner_step"] for r in traj] == [100, 200]
     assert len(traj[0]["LineStrips2D:strips"][0]) == 20
 

@@ -1,0 +1,189 @@
+"""End-of-run monitoring for `scenaug launch` and `scenaug train`: merge, tell, summarise.
+
+Call sequence, after every process of the run has closed its Monitor (the
+launcher: after its children stop; the serial trainer: after ``monitor.close()``)::
+
+    line = finish_recordings(cfg, paths)     # runs/<run>/rerun/*.rrd -> runs/<run>/<run>.rrd
+    if line:
+        print(line)
+    print(summary_table(last_eval, cfg))     # EvalResult (launcher) ...
+    print(report_summary_table(report, cfg)) # ... or EvalReport (serial trainer)
+
+Nothing here stops a run: a failed merge becomes the returned line. The
+per-process files are kept beside the merged one, so a merge can be redone.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from scenaug.common.config import Config, EnvConfig
+from scenaug.common.console import render_summary_table
+from scenaug.common.runs import RunPaths
+
+if TYPE_CHECKING:
+    from scenaug.actors.evaluate import EvalReport
+    from scenaug.actors.telemetry import ActorTelemetry
+    from scenaug.common.messages import EvalResult
+    from scenaug.common.monitor import Monitor
+
+__all__ = [
+    "TrainerRates",
+    "finish_recordings",
+    "open_command",
+    "report_summary_table",
+    "summary_rows",
+    "summary_table",
+]
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (shorter to copy)."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def open_command(rrd: Path) -> str:
+    """The shell command that opens ``rrd`` in the rerun viewer shipped with rerun-sdk.
+
+    The viewer binary sits beside this interpreter (``.venv/bin/rerun``), which
+    is on PATH only in an activated venv, so the command names it by path.
+    """
+    exe = Path(sys.executable).with_name("rerun")
+    viewer = _shown(exe) if exe.is_file() and os.access(exe, os.X_OK) else f"{_shown(Path(sys.executable))} -m rerun"
+    return f"{viewer} {_shown(rrd)}"
+
+
+def finish_recordings(cfg: Config, paths: RunPaths) -> str | None:
+    """Merge the run's per-process ``.rrd`` files into ``runs/<run>/<run>.rrd`` and say how to open it.
+
+    Files are there under ``--rerun save``, and under any sink that fell back to
+    ``save`` (no viewer reachable), so the check is on the files, not the setting.
+
+    :returns: one line for the console (the merged file and the command that
+        opens it, or why merging failed), or None when monitoring was off or
+        nothing was saved.
+    """
+    if cfg.monitor.rerun == "off":
+        return None
+    parts = sorted((paths.root / "rerun").glob("*.rrd"))
+    if not parts:
+        return None
+    from scenaug.common.monitor_sinks import MonitorError, merge_recordings  # imports rerun: only when needed
+
+    try:
+        merged = merge_recordings(paths.root, paths.run_id)
+    except MonitorError as exc:
+        return f"rerun: could not merge the {len(parts)} recordings in {_shown(paths.root / 'rerun')} ({exc})"
+    return (
+        f"rerun: merged {len(parts)} recording(s) into {_shown(merged)}; "
+        f"open it with: {open_command(merged)}  (headless: add --web-viewer and browse to the URL it prints)"
+    )
+
+
+class TrainerRates:
+    """The serial trainer's throughput for the viewer, once per ``period_s``.
+
+    What a distributed run gets from its actors' and learner's stats: env
+    steps/s at ``actors/trainer/throughput/env_steps_per_s``, updates/s and
+    the replay size under ``learner/``.
+
+        rates = TrainerRates()
+        while training:
+            ...
+            rates.tick(monitor, telemetry, env_steps, updates, len(replay), time.monotonic())
+    """
+
+    def __init__(self, period_s: float = 1.0) -> None:
+        self.period_s = period_s
+        self._last: tuple[float, int, int] | None = None
+
+    def tick(
+        self,
+        monitor: Monitor | None,
+        telemetry: ActorTelemetry,
+        env_steps: int,
+        updates: int,
+        replay_size: int,
+        now: float,
+    ) -> None:
+        """Log the rates since the previous logged tick, if ``period_s`` has passed; else nothing."""
+        if monitor is None or not monitor.enabled:
+            return
+        if self._last is None:
+            self._last = (now, env_steps, updates)
+            return
+        t0, steps0, updates0 = self._last
+        dt = now - t0
+        if dt < self.period_s:
+            return
+        self._last = (now, env_steps, updates)
+        from scenaug.learner.telemetry import log_learner
+
+        telemetry.stats({"actor/steps_per_s": (env_steps - steps0) / dt}, env_steps, updates)
+        stats = {"learner/updates_per_s": (updates - updates0) / dt, "learner/replay_size": replay_size}
+        log_learner(monitor, stats, updates, scope="learner")
+
+
+def summary_rows(
+    task_names: tuple[str, ...] | list[str],
+    scores: list[float],
+    outcomes: list[str],
+    steps: list[float],
+    env: EnvConfig,
+) -> dict[str, dict[str, float]]:
+    """Per task, the columns of :func:`scenaug.common.console.render_summary_table`.
+
+    ``time_s`` is the time to reach the goal (steps x control period) and NaN
+    (shown as ``-``) when the goal was not reached.
+    """
+    rows: dict[str, dict[str, float]] = {}
+    for name, s, outcome, n in zip(task_names, scores, outcomes, steps):
+        reached = outcome == "reached"
+        rows[name] = {
+            "score": float(s),
+            "success_rate": 1.0 if reached else 0.0,
+            "collision_rate": 1.0 if outcome == "collided" else 0.0,
+            "time_s": float(n) * env.control_period_s if reached else math.nan,
+        }
+    return rows
+
+
+def _outcome_from_steps(success: float, steps: float, env: EnvConfig) -> str:
+    """EvalResult carries no outcome: an unsuccessful episode that ended before the
+    cap ``env.eval_max_steps`` collided, one that ran to it timed out."""
+    if success >= 0.5:
+        return "reached"
+    return "collided" if steps < env.eval_max_steps else "timeout"
+
+
+def summary_table(result: EvalResult, cfg: Config) -> str:
+    """The launcher's final table from the last :class:`EvalResult`: score, success, collisions, time.
+
+    Collisions are derived from the step count (see :func:`_outcome_from_steps`)
+    because the message has no per-task outcome.
+    """
+    env = cfg.env
+    steps = [float(n) for n in result.mean_steps]
+    outcomes = [_outcome_from_steps(float(ok), n, env) for ok, n in zip(result.success_rate, steps)]
+    rows = summary_rows(result.task_names, [float(s) for s in result.scores], outcomes, steps, env)
+    title = f"final evaluation (policy v{result.policy_version}, {result.learner_updates} updates):"
+    return render_summary_table(rows, title=title)
+
+
+def report_summary_table(report: EvalReport, cfg: Config, title: str | None = None) -> str:
+    """The serial trainer's final table from an :class:`EvalReport` (which knows each outcome)."""
+    rows = summary_rows(
+        [r.key for r in report.results],
+        [r.score for r in report.results],
+        [r.outcome for r in report.results],
+        [float(r.steps) for r in report.results],
+        cfg.env,
+    )
+    return render_summary_table(rows, title=title)

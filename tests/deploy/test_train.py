@@ -1,0 +1,234 @@
+"""The serial trainer (`scenaug train`): evaluation, checkpoints, resume,
+progress display, SAC_PreT's map switch, and one-line CLI errors.
+
+Runs are tiny (16-unit networks, 20-step episodes, 20-step evaluations) so
+that each trainer test takes about a second; the CLI tests run their
+subprocesses side by side.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from scenaug.common.config import Config, load_config
+from scenaug.common.lifecycle import Status
+from scenaug.common.maps import eval_tasks
+from scenaug.common.runs import RunPaths
+from scenaug.deploy.train import SerialTrainer
+from scenaug.learner.checkpoint import load_checkpoint
+
+torch.set_num_threads(1)
+
+TINY = [
+    "env.max_steps=20",
+    "env.scale_max_steps_with_rho=false",
+    "env.eval_max_steps=20",
+    "warmup.pid_episodes=1",
+    "replay.min_size=16",
+    "sac.batch_size=16",
+    "network.hidden_units=16",
+    "train.eval_interval=40",
+    "train.checkpoint_interval=40",
+]
+TASK_KEYS = [t.name for _, t in eval_tasks()]
+
+
+def tiny(tmp_path: Path, *extra: str, preset: str = "sac_saug") -> Config:
+    return load_config(preset, [*TINY, f'train.run_dir="{tmp_path}"', 'train.run_id="r"', *extra])
+
+
+def paths_of(cfg: Config) -> RunPaths:
+    return RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
+
+
+def state_equal(a: object, b: object) -> bool:
+    """Exact equality of nested state dicts (tensors bit for bit)."""
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b)
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(state_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return isinstance(b, (list, tuple)) and len(a) == len(b) and all(map(state_equal, a, b))
+    return a == b
+
+
+def test_evaluates_every_interval_prints_table_and_logs_jsonl(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.steps=80")
+    out = io.StringIO()
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=out)
+    assert trainer.run() == Status.SUCCESS
+    text = out.getvalue()
+    records = [json.loads(line) for line in paths_of(cfg).eval_log.read_text().splitlines()]
+    assert [r["env_steps"] for r in records] == [40, 80]  # every interval; no extra one at the end
+    for rec in records:
+        assert list(rec["scores"]) == TASK_KEYS
+        assert rec["mean"] == pytest.approx(np.mean(list(rec["scores"].values())))
+        assert all(-1.0 <= s <= 1.0 for s in rec["scores"].values())
+        # The printed table: a header, one row per task with its score, then the mean.
+        block = text.split(f"eval at {rec['env_steps']} steps ({rec['updates']} updates):\n")[1].splitlines()
+        assert block[0].split()[:2] == ["task", "score"]
+        for row, key in zip(block[1:9], TASK_KEYS):
+            assert row.split()[:2] == [key, f"{rec['scores'][key]:.3f}"]
+        assert block[9].split()[:2] == ["mean", f"{rec['mean']:.3f}"]
+    assert records[-1]["updates"] == trainer.sac.updates > 0
+    assert trainer.evals == records
+    # Deterministic policy: evaluating the final weights again gives the same scores.
+    assert trainer.evaluate().scores() == records[-1]["scores"]
+    assert f"run r: 80 steps, {trainer.episodes} episodes" in text
+
+
+def test_progress_line_shows_rate_episodes_success_and_latest_eval(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.steps=40")
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    before = trainer.progress_line(0.0)
+    assert "eval   -" in before and "warm-up" in before
+    trainer.run()
+    line = trainer.progress_line(321.4)
+    assert "321 steps/s" in line
+    assert f"ep {trainer.episodes:>5d}" in line
+    assert f"succ {trainer.rollout.success_rate():4.0%}" in line
+    assert f"eval {trainer.last_report.mean_score:+.3f}" in line
+    assert f"{trainer.sac.updates} upd" in line and "step       40/40" in line
+
+
+def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.steps=40")
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    trainer.run()
+    ckpt = paths_of(cfg).checkpoint
+    state = load_checkpoint(ckpt)
+    assert state["kind"] == "scenaug-serial" and "replay" not in state  # replay off by default
+    sac = state["sac"]
+    for key in ("policy", "v", "v_targ", "q", "optim", "log_alpha", "gen", "act_gen"):
+        assert key in sac, key
+    assert sac["optim"]["state"], "optimiser moments are saved"
+    assert (state["env_steps"], state["episodes"], sac["updates"]) == (40, trainer.episodes, trainer.sac.updates)
+    assert state["schedule"] == trainer.schedule.state_dict()
+    assert state["config"]["train"]["steps"] == 40
+    assert state_equal(sac, trainer.sac.state_dict())
+    # Atomic: every save writes a fresh file and renames it over the old one
+    # (a new inode each time, never an in-place rewrite), leaving no temp file.
+    inode = ckpt.stat().st_ino
+    trainer.save()
+    assert ckpt.stat().st_ino != inode
+    assert sorted(p.name for p in ckpt.parent.iterdir()) == ["checkpoint.pt", "eval.jsonl"]
+
+
+def test_resume_restores_counters_and_weights_and_updates_bit_identically(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.steps=60", "replay.save_with_checkpoint=true")
+    first = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    first.run()
+    assert "replay" in load_checkpoint(paths_of(cfg).checkpoint)
+    again = SerialTrainer(cfg, paths_of(cfg), resume=True, out=io.StringIO())
+    counters = lambda t: (t.env_steps, t.episodes, t.sac.updates, t.sac.policy_updates, len(t.replay))  # noqa: E731
+    assert counters(again) == counters(first)
+    assert again.schedule.state_dict() == first.schedule.state_dict()
+    assert again.evals == first.evals
+    assert state_equal(again.sac.state_dict(), first.sac.state_dict())
+    assert state_equal(again.replay.state_dict(), first.replay.state_dict())
+    # The next update: same sampled batch, same metrics, same weights, bit for bit.
+    b1, b2 = first.replay.sample(16), again.replay.sample(16)
+    assert all(torch.equal(x, y) for x, y in zip(b1, b2))
+    assert first.sac.update(b1) == again.sac.update(b2)
+    assert first.sac.update(b1) == again.sac.update(b2)  # a policy step too (policy_delay 2)
+    assert state_equal(again.sac.state_dict(), first.sac.state_dict())
+    # Resuming a finished run with a larger budget continues from 60 to 100.
+    longer = SerialTrainer(tiny(tmp_path, "train.steps=100"), paths_of(cfg), resume=True, out=io.StringIO())
+    assert longer.run() == Status.SUCCESS
+    assert longer.env_steps == 100 and longer.episodes >= first.episodes
+    steps = [json.loads(x)["env_steps"] for x in paths_of(cfg).eval_log.read_text().splitlines()]
+    assert steps == [40, 60, 80, 100]
+
+
+def test_resuming_a_finished_run_changes_nothing(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.steps=40")
+    SerialTrainer(cfg, paths_of(cfg), out=io.StringIO()).run()
+    log = paths_of(cfg).eval_log.read_text()
+    again = SerialTrainer(cfg, paths_of(cfg), resume=True, out=io.StringIO())
+    assert again.run() == Status.SUCCESS and again.env_steps == 40
+    assert paths_of(cfg).eval_log.read_text() == log  # no second evaluation at step 40
+
+
+def test_sac_pret_trains_on_env4_then_env1(tmp_path: Path) -> None:
+    cfg = tiny(tmp_path, "train.pretrain_steps=30", "train.steps=60", preset="sac_pret")
+    assert cfg.train.pretrain_map == "env4" and cfg.env.map == "env1"
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    maps = []
+    while trainer.env_steps < 60:
+        maps.append(trainer.rollout.envs.map_spec.name)
+        trainer.train_step()
+        if trainer.env_steps == 15:
+            trainer.save()
+            assert SerialTrainer(cfg, paths_of(cfg), resume=True).current_map == "env4"
+    assert maps == ["env4"] * 30 + ["env1"] * 30
+    assert trainer.current_map == "env1"
+    trainer.save()
+    assert SerialTrainer(cfg, paths_of(cfg), resume=True).rollout.envs.map_spec.name == "env1"
+
+
+def test_interrupted_run_saves_a_resumable_checkpoint(tmp_path: Path) -> None:
+    import threading
+
+    cfg = tiny(tmp_path, "train.steps=40")
+    stop = threading.Event()
+    stop.set()
+    out = io.StringIO()
+    assert SerialTrainer(cfg, paths_of(cfg), out=out).run(stop) == Status.INTERRUPTED
+    assert "resume with --resume --run-id r" in out.getvalue()
+    assert SerialTrainer(cfg, paths_of(cfg), resume=True).env_steps == 0
+
+
+def _cli(cwd: Path, *args: str) -> subprocess.Popen[str]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "scenaug.deploy.cli", "train", *args],
+        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _one_error_line(stderr: str, needle: str) -> None:
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("scenaug train: error: ") and needle in lines[0], lines
+
+
+def test_cli_missing_checkpoint_and_bad_key_are_one_line_errors(tmp_path: Path) -> None:
+    """Through a real `python -m scenaug.deploy.cli` (both processes side by side)."""
+    missing = _cli(tmp_path, "--resume", "--run-id", "nope", "--run-dir", "tmp")
+    bad_key = _cli(tmp_path, "--set", "augment.bogus=1", "--run-dir", "tmp")
+    for proc, needle in ((missing, "tmp/nope/checkpoint.pt"), (bad_key, "augment.bogus")):
+        _, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 2, stderr
+        _one_error_line(stderr, needle)
+    assert not (tmp_path / "tmp").exists()  # neither a failed resume nor a bad config makes a run folder
+
+
+@pytest.mark.parametrize("case", ["corrupt", "alien", "no run id"])
+def test_cli_bad_checkpoint_is_one_line_error(
+    case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The same entry point in-process (no interpreter start-up per case)."""
+    from scenaug.deploy import cli
+
+    ckpt = tmp_path / "tmp" / "r" / "checkpoint.pt"
+    ckpt.parent.mkdir(parents=True)
+    if case == "corrupt":
+        ckpt.write_bytes(b"not a checkpoint at all")
+    else:
+        torch.save({"weights": torch.zeros(2)}, ckpt)  # a loadable dict, but not a trainer's
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [sys.argv[0]])  # main() rewrites sys.argv
+    args = ["train", "--resume", "--run-dir", "tmp"] + ([] if case == "no run id" else ["--run-id", "r"])
+    assert cli.main(args) == 2
+    _one_error_line(capsys.readouterr().err, "--run-id" if case == "no run id" else "tmp/r/checkpoint.pt")
