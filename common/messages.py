@@ -1,40 +1,25 @@
-"""The wire schema: typed messages and a validating msgpack codec.
+"""The wire schema: typed messages, validated on construction.
 
-Every message is a frozen dataclass with a ``schema_version``. On the wire it
-is one msgpack map ``{"schema_version": 1, "type": "<ClassName>", <fields>}``;
-arrays travel as ``[dtype, shape, raw little-endian bytes]`` and come back as
-read-only ``np.frombuffer`` views, so decoding costs a few C calls per array
-and no Python loop per element. Nothing is pickled, so a hostile payload can
-at worst be rejected, never executed.
+Every message is a frozen dataclass with a ``schema_version``; the codec in
+:mod:`scenaug.common.codec` (re-exported here) turns them into one msgpack map
+each, with arrays as ``[dtype, shape, raw little-endian bytes]``. Nothing is
+pickled, so a hostile payload can at worst be rejected, never executed.
 
 Every received payload is validated whole before anything is returned: wrong
 version, type, field set, dtype, shape, a NaN or infinity, an oversized or a
 garbage payload raise :class:`MessageError` (a
 :class:`~scenaug.common.errors.SchemaError`) whose ``reason`` says which rule
-failed and whose message names the field, e.g.::
-
-    >>> codec = Codec(obs_dim=34, act_dim=2)
-    >>> msg = Stats(role="actor", sender_id="a0", metrics={"actor/steps": 10})
-    >>> codec.decode(codec.encode(msg), Stats).metrics["actor/steps"]
-    10
-    >>> codec.decode(b"\\x93garbage")  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    scenaug.common.messages.MessageError: garbage: not a msgpack message (...)
-
-The learner counts rejections per sender with :class:`RejectionCounter`.
+failed and whose message names the field. The learner counts rejections per
+sender with :class:`~scenaug.common.codec.RejectionCounter`.
 """
 
 from __future__ import annotations
 
-import logging
 import math
-from collections import Counter
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, ClassVar, TypeVar, overload
+from typing import Any, ClassVar
 
-import msgpack
 import numpy as np
 import numpy.typing as npt
 
@@ -377,6 +362,7 @@ class EvalResult(Message):
         _check_tensors("trajectories", self.trajectories, F32)
 
 __all__ = [
+    "DEFAULT_MAX_BYTES",
     "SCHEMA_VERSION",
     "Codec",
     "Control",
@@ -392,227 +378,16 @@ __all__ = [
     "encode",
 ]
 
-log = logging.getLogger(__name__)
-
-M = TypeVar("M", bound=Message)
-
-DEFAULT_MAX_BYTES = 16 * 1024 * 1024
-"""Same default as RuntimeConfig.max_message_bytes."""
-
-_TYPES: dict[str, type[Message]] = {
-    cls.__name__: cls for cls in (TransitionBatch, PolicyWeights, Control, Stats, EvalResult)
-}
 
 
-def _pack_array(arr: np.ndarray) -> list[Any]:
-    little = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
-    return [little.dtype.str, list(little.shape), little.tobytes()]
+_CODEC_NAMES = ("DEFAULT_MAX_BYTES", "Codec", "RejectionCounter", "decode", "encode")
 
 
-def _to_wire(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return _pack_array(value)
-    if isinstance(value, dict):
-        return {k: _to_wire(v) for k, v in value.items()}
-    if isinstance(value, tuple):
-        return [_to_wire(v) for v in value]
-    return value
+def __getattr__(name: str) -> Any:
+    """The codec lives in :mod:`scenaug.common.codec`; these names are re-exported
+    lazily (PEP 562) so that importing either module first works."""
+    if name in _CODEC_NAMES:
+        from scenaug.common import codec
 
-
-def _unpack_array(name: str, raw: Any) -> np.ndarray:
-    """Rebuild one array from ``[dtype, shape, bytes]``, checking the byte count."""
-    if not (isinstance(raw, list) and len(raw) == 3):
-        raise MessageError(Reason.FIELD, f"{name}: expected [dtype, shape, bytes]")
-    dtype_str, shape, data = raw
-    if not isinstance(dtype_str, str) or not isinstance(data, bytes):
-        raise MessageError(Reason.FIELD, f"{name}: expected [dtype, shape, bytes]")
-    if not isinstance(shape, list) or not all(
-        isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape
-    ):
-        raise MessageError(Reason.SHAPE, f"{name}: shape must be a list of ints >= 0, got {shape!r}")
-    if len(shape) > 8:
-        raise MessageError(Reason.SHAPE, f"{name}: {len(shape)} dimensions is too many")
-    try:
-        dtype = np.dtype(dtype_str)
-    except TypeError as exc:
-        raise MessageError(Reason.DTYPE, f"{name}: unknown dtype {dtype_str!r}") from exc
-    if dtype.str != dtype_str or dtype.hasobject or dtype.byteorder == ">" or dtype.names:
-        raise MessageError(Reason.DTYPE, f"{name}: dtype {dtype_str!r} is not allowed on the wire")
-    count = 1
-    for d in shape:
-        count *= d
-    if count * dtype.itemsize != len(data):
-        raise MessageError(
-            Reason.SHAPE,
-            f"{name}: shape {tuple(shape)} of {dtype_str} needs {count * dtype.itemsize} bytes, "
-            f"got {len(data)}",
-        )
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
-
-
-def _decode_field(cls: type[Message], name: str, raw: Any) -> Any:
-    kind = cls.WIRE_KINDS[name]
-    if kind == "array":
-        return _unpack_array(name, raw)
-    if kind == "array_dict":
-        if not isinstance(raw, dict):
-            raise MessageError(Reason.FIELD, f"{name}: expected a map of arrays")
-        return {k: _unpack_array(f"{name}[{k!r}]", v) for k, v in raw.items()}
-    if kind == "str_tuple":
-        if not isinstance(raw, list):
-            raise MessageError(Reason.FIELD, f"{name}: expected a list")
-        return tuple(raw)
-    if kind == "credit":
-        if not isinstance(raw, dict):
-            raise MessageError(Reason.FIELD, f"{name}: expected a map")
-        out: dict[Any, Any] = {}
-        for k, v in raw.items():
-            if not (isinstance(v, list) and len(v) == 2):
-                raise MessageError(Reason.FIELD, f"{name}[{k!r}]: expected [incarnation, granted]")
-            out[k] = (v[0], v[1])
-        return out
-    return raw
-
-
-class Codec:
-    """Encode messages and decode + validate received payloads.
-
-    Configure it once with what this receiver expects; the dimensions are the
-    receiver's, never the sender's, so a mis-configured actor is rejected
-    instead of silently corrupting replay::
-
-        codec = Codec(obs_dim=layout.dim, act_dim=2, max_bytes=cfg.runtime.max_message_bytes)
-        payload = codec.encode(batch)                  # actor side
-        batch = codec.decode(payload, TransitionBatch)  # learner side; raises MessageError
-    """
-
-    def __init__(self, obs_dim: int = 34, act_dim: int = 2, max_bytes: int = DEFAULT_MAX_BYTES):
-        if obs_dim <= 0 or act_dim <= 0 or max_bytes <= 0:
-            raise ValueError("obs_dim, act_dim and max_bytes must be > 0")
-        self.obs_dim = obs_dim
-        self.act_dim = act_dim
-        self.max_bytes = max_bytes
-
-    def encode(self, msg: Message) -> bytes:
-        """Serialise a message (already validated by its constructor)."""
-        if type(msg).__name__ not in _TYPES:
-            raise MessageError(Reason.TYPE, f"type: {type(msg).__name__} is not a wire message")
-        body: dict[str, Any] = {"schema_version": msg.schema_version, "type": type(msg).__name__}
-        for f in fields(msg):
-            if f.name != "schema_version":
-                body[f.name] = _to_wire(getattr(msg, f.name))
-        data: bytes = msgpack.packb(body, use_bin_type=True)
-        if len(data) > self.max_bytes:
-            raise MessageError(
-                Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
-            )
-        return data
-
-    @overload
-    def decode(self, data: bytes, expected: type[M]) -> M: ...
-
-    @overload
-    def decode(self, data: bytes, expected: None = None) -> Message: ...
-
-    def decode(self, data: bytes, expected: type[Message] | None = None) -> Message:
-        """Decode and validate a payload; raise MessageError on any problem."""
-        if len(data) > self.max_bytes:
-            raise MessageError(
-                Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
-            )
-        try:
-            body = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True)
-        except ValueError as exc:  # msgpack's errors (FormatError, ExtraData, ...) are ValueErrors
-            if "incomplete input" in str(exc):
-                raise MessageError(Reason.TRUNCATED, f"truncated: {len(data)} bytes end mid-message") from exc
-            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
-        except (TypeError, UnicodeDecodeError, RecursionError) as exc:
-            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
-        if not isinstance(body, dict):
-            raise MessageError(
-                Reason.GARBAGE, f"garbage: expected a msgpack map, got {type(body).__name__}"
-            )
-        version = body.pop("schema_version", None)
-        if version != SCHEMA_VERSION:
-            raise MessageError(
-                Reason.VERSION, f"schema_version: got {version!r}, this build speaks {SCHEMA_VERSION}"
-            )
-        type_name = body.pop("type", None)
-        cls = _TYPES.get(type_name) if isinstance(type_name, str) else None
-        if cls is None:
-            raise MessageError(Reason.TYPE, f"type: unknown message type {type_name!r}")
-        if expected is not None and cls is not expected:
-            raise MessageError(Reason.TYPE, f"type: expected {expected.__name__}, got {type_name}")
-        wanted = set(cls.WIRE_KINDS)
-        missing, extra = wanted - body.keys(), body.keys() - wanted
-        if missing or extra:
-            raise MessageError(
-                Reason.FIELD,
-                f"{cls.__name__}: missing fields {sorted(missing)}, unknown fields {sorted(map(str, extra))}",
-            )
-        kwargs = {name: _decode_field(cls, name, raw) for name, raw in body.items()}
-        try:
-            msg = cls(**kwargs)
-        except MessageError:
-            raise
-        except SchemaError as exc:  # pragma: no cover - every check raises MessageError
-            raise MessageError(Reason.VALUE, str(exc)) from exc
-        msg.check_dims(self.obs_dim, self.act_dim)
-        return msg
-
-
-_DEFAULT = Codec()
-
-
-def encode(msg: Message) -> bytes:
-    """Serialise with default limits (see :class:`Codec`)."""
-    return _DEFAULT.encode(msg)
-
-
-def decode(
-    data: bytes,
-    expected: type[Message] | None = None,
-    *,
-    obs_dim: int = 34,
-    act_dim: int = 2,
-    max_bytes: int = DEFAULT_MAX_BYTES,
-) -> Message:
-    """One-shot decode; prefer a long-lived :class:`Codec` on hot paths."""
-    return Codec(obs_dim, act_dim, max_bytes).decode(data, expected)
-
-
-class RejectionCounter:
-    """Counts rejected payloads per (sender, reason) and logs each pair once.
-
-    One warning per pair keeps a misbehaving actor visible without letting it
-    flood the learner's log; the counts go into learner stats::
-
-        rejections = RejectionCounter()
-        try:
-            batch = codec.decode(payload, TransitionBatch)
-        except SchemaError as err:
-            rejections.record(topics.sender(key), err)   # sender: "transitions/<actor>"
-    """
-
-    def __init__(self, logger: logging.Logger | None = None):
-        self._log = logger or log
-        self.counts: Counter[tuple[str, str]] = Counter()
-
-    def record(self, sender: str, error: SchemaError) -> None:
-        reason = error.reason.value if isinstance(error, MessageError) else Reason.VALUE.value
-        key = (sender, reason)
-        self.counts[key] += 1
-        if self.counts[key] == 1:
-            self._log.warning("rejected message from %s (%s): %s", sender, reason, error)
-
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())
-
-    def by_reason(self) -> dict[str, int]:
-        """Totals per reason, for flat stats such as ``learner/rejected/shape``."""
-        out: Counter[str] = Counter()
-        for (_, reason), n in self.counts.items():
-            out[reason] += n
-        return dict(out)
-
+        return getattr(codec, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -96,6 +96,8 @@ Role = Literal["learner", "actor", "evaluator", "trainer"]
 Scope = Literal["learner", "actor", "evaluator"]
 Outcome = Literal["reached", "collided", "timeout"]
 Points2D = npt.NDArray[np.float32]  # (N, 2)
+EPISODE_BATCH_S = 1.0
+"""Episodes that end closer together than this are sent together (one column per path)."""
 
 _ROLE_SCOPE: dict[str, Scope] = {"learner": "learner", "trainer": "learner", "actor": "actor", "evaluator": "evaluator"}
 _LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR"}
@@ -137,6 +139,9 @@ class Monitor:
         self._learner_step: int | None = None
         self._env_step: int | None = None
         self._outcomes: deque[bool] = deque(maxlen=success_window)
+        # (values, learner_step, env_step, wall time, scope) of episodes not yet sent
+        self._episode_rows: list[tuple[dict[str, float], int | None, int | None, float, Scope]] = []
+        self._episodes_sent_s = -math.inf
         self._map_strips: dict[str, list[Points2D]] = {}
         self._drawn_map: str | None = None
         self._drawn_goal_rho: tuple[float, float, float] | None = None  # skip re-sending unchanged parts
@@ -238,7 +243,13 @@ class Monitor:
         env_step: int | None = None,
         scope: Scope | None = None,
     ) -> None:
-        """Log each value as one point at ``<root>/<key>``; keys are slash paths like ``loss/q``."""
+        """Log each value as one point at ``<root>/<key>``; keys are slash paths like ``loss/q``.
+
+        Also sends the episodes :meth:`episode` holds back, so that an actor's
+        once-a-second stats bound their delay.
+        """
+        if self._episode_rows:
+            self._send_episodes()
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
@@ -257,18 +268,52 @@ class Monitor:
         learner_step: int | None = None,
         scope: Scope | None = None,
     ) -> None:
-        """Log one finished episode, and the success rate over the last ``success_window`` episodes."""
+        """Log one finished episode, and the success rate over the last ``success_window`` episodes.
+
+        Episodes are stamped now but sent in batches, at most one batch per
+        ``EPISODE_BATCH_S`` (and by the next :meth:`scalars` or :meth:`close`):
+        with short episodes, six ``log`` calls each were most of an actor's
+        logging cost, and a column per path costs about as much as one of them.
+        """
         if not self.enabled:
             return
         self._outcomes.append(outcome == "reached")
+        if learner_step is not None:  # sticky, as in _stamp
+            self._learner_step = int(learner_step)
+        if env_step is not None:
+            self._env_step = int(env_step)
         values = {
-            "episode/return": episode_return,
+            "episode/return": float(episode_return),
             "episode/length": float(length),
-            "episode/rho": rho,
+            "episode/rho": float(rho),
             "episode/success_rate": sum(self._outcomes) / len(self._outcomes),
             f"episode/outcome/{outcome}": 1.0,
         }
-        self.scalars(values, learner_step=learner_step, env_step=env_step, scope=scope or "actor")
+        row = (values, self._learner_step, self._env_step, time.time(), scope or "actor")
+        self._episode_rows.append(row)
+        if time.monotonic() - self._episodes_sent_s >= EPISODE_BATCH_S:
+            self._send_episodes()
+
+    def _send_episodes(self) -> None:
+        """Send the held-back episodes: per entity path, one column with its time columns."""
+        rows, self._episode_rows = self._episode_rows, []
+        self._episodes_sent_s = time.monotonic()
+        rec = self._rec
+        if rec is None or self._closed or not rows:
+            return
+        series: dict[tuple[str, bool, bool], list[tuple[int | None, int | None, float, float]]] = {}
+        for values, learner_step, env_step, wall_s, scope in rows:
+            root = self.root(scope)
+            clocks = (learner_step is not None, env_step is not None)
+            for key, value in values.items():
+                series.setdefault((f"{root}/{key}", *clocks), []).append((learner_step, env_step, wall_s, value))
+        for (path, has_learner, has_env), points in series.items():
+            indexes = [rr.TimeColumn("wall_time", timestamp=[p[2] for p in points])]
+            if has_learner:
+                indexes.append(rr.TimeColumn("learner_step", sequence=[int(p[0]) for p in points]))  # type: ignore[arg-type]
+            if has_env:
+                indexes.append(rr.TimeColumn("env_step", sequence=[int(p[1]) for p in points]))  # type: ignore[arg-type]
+            rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[p[3] for p in points]))
 
     def histogram(
         self,
@@ -460,6 +505,8 @@ class Monitor:
         """Flush everything and finish the sink (the ``.rrd`` footer); idempotent."""
         if self._closed:
             return
+        if self._episode_rows:
+            self._send_episodes()
         self._closed = True
         if self._rec is not None:
             try:

@@ -95,6 +95,39 @@ class Policy(nn.Module):
         mu, log_std = self.head(h).chunk(2, dim=-1)
         return mu, log_std.clamp(self.log_std_min, self.log_std_max)
 
+    def forward_train(
+        self, obs: torch.Tensor, masks: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """``forward`` without autograd, keeping the layer inputs for
+        ``backward_train``: (μ, log σ, [x, h1, …, hL, head output])."""
+        h = obs * self.obs_scale
+        saved = [h]
+        for i, layer in enumerate(self.hidden):
+            h = F.leaky_relu_(torch.addmm(layer.bias, h, layer.weight.t()), self.slope)
+            if masks is not None:
+                h.mul_(masks[i])  # masks >= 0 keep the sign backward_train reads
+            saved.append(h)
+        out = torch.addmm(self.head.bias, h, self.head.weight.t())
+        saved.append(out)
+        mu, log_std = out.chunk(2, dim=-1)
+        return mu, log_std.clamp(self.log_std_min, self.log_std_max), saved
+
+    def backward_train(self, saved: list[torch.Tensor], masks: torch.Tensor | None, grad_out: torch.Tensor) -> None:
+        """Write into every parameter's ``.grad`` (preallocated, see
+        ``flatten_parameters``) the gradient of Σ grad_out ⊙ [μ, log σ_raw]
+        (the head output before the clamp) through the pass ``saved`` came from."""
+        layers = [*self.hidden, self.head]
+        g = grad_out
+        for i in range(len(layers) - 1, -1, -1):
+            lin = layers[i]
+            torch.mm(g.t(), saved[i], out=lin.weight.grad)
+            torch.sum(g, 0, out=lin.bias.grad)
+            if i == 0:
+                break
+            g = torch.ops.aten.leaky_relu_backward(g @ lin.weight, saved[i], self.slope, True)
+            if masks is not None:
+                g.mul_(masks[i - 1])
+
     def dropout_masks(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor | None:
         """Inverted-dropout masks (layers, batch, units) of values 0 or 1/keep, or
         None when policy_dropout is 0.

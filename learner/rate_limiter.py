@@ -19,8 +19,10 @@ transitions of credit, so neither side can deadlock as long as e exceeds one
 actor batch. Before :meth:`start` (the PID warm-up), inserts are unlimited.
 
     >>> lim = RateLimiter(target_ratio=1.0, tolerance=10.0)
-    >>> lim.record_inserts(100); lim.start()
-    >>> lim.can_update()
+    >>> lim.record_inserts(100); lim.start()    # warm-up data owes no updates
+    >>> lim.updates_allowed()                   # only the tolerance band
+    10
+    >>> lim.record_update(10); lim.can_update()
     False
     >>> lim.record_inserts(5); lim.can_update()
     True
