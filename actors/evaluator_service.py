@@ -84,7 +84,7 @@ class EvaluatorService:
             WeightClient(self.transport, t, self.codec, self.policy) as weights,
         ):
             next_at = interval
-            last_version = (None, -1)
+            last_version: tuple[str, str, int] | None = None
             while not stop.is_set():
                 with control.changed:
                     control.changed.wait(timeout=0.2)
@@ -92,7 +92,7 @@ class EvaluatorService:
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)
                     weights.update()
-                current = (weights.generation, weights.version)
+                current = (weights.generation, weights.session, weights.version)
                 if control.stop:
                     if weights.version >= 0 and current != last_version:
                         self.evaluate_now(weights)

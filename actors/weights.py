@@ -33,6 +33,7 @@ class WeightClient:
         self.transport, self.topics, self.codec, self.policy = transport, topics, codec, policy
         self.version = -1
         self.generation = ""
+        self.session = ""
         self.learner_updates = 0
         self.seen_at = 0.0
         self.rejected = 0
@@ -58,13 +59,15 @@ class WeightClient:
             log.warning("rejected policy weights: %s", err)
             return
         with self._lock:
-            newest = self._pending or None
-            if newest is None or self._is_newer(msg, newest.learner_generation, newest.version):
+            newest = self._pending
+            if newest is None or self._is_newer(msg, newest.learner_generation, newest.learner_session, newest.version):
                 self._pending = msg
 
-    def _is_newer(self, msg: PolicyWeights, generation: str, version: int) -> bool:
-        # A new learner generation (fresh run on the same key) always wins.
-        return msg.learner_generation != generation or msg.version > version
+    @staticmethod
+    def _is_newer(msg: PolicyWeights, generation: str, session: str, version: int) -> bool:
+        # A new generation (fresh run on the same key) or a new learner process
+        # (a resume re-issues versions from its checkpoint) always wins.
+        return msg.learner_generation != generation or msg.learner_session != session or msg.version > version
 
     def query_latest(self, timeout_s: float = 1.0) -> None:
         """Ask ``policy/latest`` (rate limited to one query per second)."""
@@ -79,7 +82,7 @@ class WeightClient:
         """Load stashed weights if newer than the policy's; True when it changed."""
         with self._lock:
             msg, self._pending = self._pending, None
-        if msg is None or not self._is_newer(msg, self.generation, self.version):
+        if msg is None or not self._is_newer(msg, self.generation, self.session, self.version):
             return False
         try:
             load_policy_weights(self.policy, msg.tensors)
@@ -87,7 +90,7 @@ class WeightClient:
             self.rejected += 1
             log.warning("policy weights v%d do not fit this policy: %s", msg.version, err)
             return False
-        self.version, self.generation = msg.version, msg.learner_generation
+        self.version, self.generation, self.session = msg.version, msg.learner_generation, msg.learner_session
         self.learner_updates = msg.learner_updates
         self.seen_at = time.time()
         return True

@@ -9,8 +9,9 @@ warm-up has ended and a settling time). The rate limiter must not throttle the
 actors, so the learner runs in one of two ways, chosen with config overrides
 (there is no ``limiter.enabled`` switch):
 
-* ``idle``: ``limiter.target_ratio=0.001``: the insert cap is out of reach and the
-  learner makes about one update per thousand transitions, so the actors own the CPU.
+* ``idle``: ``limiter.target_ratio=0.001`` (tolerance 64): the insert cap is out of
+  reach and the learner makes about one update per thousand transitions, so the
+  actors own the CPU.
 * ``busy``: ``limiter.tolerance=1e9``: no cap either, and the learner trains flat out
   beside the actors (what a real run on one small machine looks like).
 
@@ -41,7 +42,7 @@ from scenaug.common.transport.zenoh import ZenohTransport
 CLI = [sys.executable, "-m", "scenaug.deploy.cli", "--log-level", "WARNING"]
 FAST = ["--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100"]
 MODES = {
-    "idle": ["--set", "limiter.target_ratio=0.001"],
+    "idle": ["--set", "limiter.target_ratio=0.001", "--set", "limiter.tolerance=64"],
     "busy": ["--set", "limiter.tolerance=1e9"],
 }
 

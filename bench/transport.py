@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from scenaug.common.config import NetworkConfig
+from scenaug.common.config import NetworkConfig, RuntimeConfig
 from scenaug.common.messages import Codec, PolicyWeights, TransitionBatch
 from scenaug.common.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
@@ -78,7 +78,7 @@ def make_weights(hidden: int, layers: int, version_: int = 0) -> PolicyWeights:
     for head in ("mean", "log_std"):
         tensors[f"{head}.weight"] = rng.normal(size=(ACT_DIM, hidden)).astype(np.float32)
         tensors[f"{head}.bias"] = np.zeros(ACT_DIM, np.float32)
-    return PolicyWeights(version=version_, learner_generation="bench", learner_updates=0, tensors=tensors)
+    return PolicyWeights(version=version_, learner_generation="bench", learner_session="bench", learner_updates=0, tensors=tensors)
 
 
 # ---- codec alone -------------------------------------------------------------------------
@@ -197,7 +197,7 @@ def bench_broadcast(hidden: int, layers: int, count: int, decode: bool) -> tuple
         sent: dict[int, float] = {}
         for v in range(count):
             if decode:
-                payload = codec.encode(PolicyWeights(version=v, learner_generation="bench", learner_updates=0, tensors=base.tensors))
+                payload = codec.encode(PolicyWeights(version=v, learner_generation="bench", learner_session="bench", learner_updates=0, tensors=base.tensors))
             else:
                 payload = raw + v.to_bytes(8, "little")
             sent[v] = time.monotonic()
@@ -215,14 +215,43 @@ def pct(values: list[float], q: float) -> float:
 # ---- policy lag --------------------------------------------------------------------------
 
 
-def bench_policy_lag() -> None:
-    """Policy lag (learner version minus the version that acted), min/mean/max per batch.
+def bench_policy_lag(window_s: float, actors: int) -> None:
+    """Policy lag in a real short run: the learner's newest published version minus
+    the oldest version that acted in each ingested TransitionBatch.
 
-    Added once the actor/learner runtime exists: run a short distributed
-    training and read ``policy_version`` of the ingested TransitionBatches
-    against the learner's version at ingest time.
+    A learner and ``actors`` actor processes (bench/scaling.py's Fleet: default
+    limiter, small warm-up) train for ``window_s`` after the warm-up; the learner's
+    stats carry ``learner/policy_lag_{min,mean,max}`` for each one-second window.
     """
-    print("\n== policy lag ==\n(pending: measured with the distributed runtime)")
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from scaling import Fleet  # noqa: E402 - a sibling script, not a package
+
+    publish_every = RuntimeConfig().publish_every_updates
+    print(f"\n== policy lag, {actors} actor processes + learner, weights every {publish_every} updates, {window_s:.0f} s ==")
+    with Fleet(actors, []) as fleet:
+        fleet.feed.wait(
+            lambda: fleet.learner().get("learner/warmup") == 0 and fleet.learner().get("learner/updates", 0) > 0,
+            120,
+            "training after the warm-up",
+        )
+        start = time.monotonic()
+        fleet.feed.wait(lambda: time.monotonic() >= start + window_s, window_s + 5, "window")
+        windows = [m for _, m in fleet.feed.series("learner", "learner", start) if "learner/policy_lag_mean" in m]
+        last = fleet.learner()
+    if not windows:
+        print("no batches acted by a policy in the window")
+        return
+    lo = min(int(m["learner/policy_lag_min"]) for m in windows)
+    hi = max(int(m["learner/policy_lag_max"]) for m in windows)
+    mean = statistics.fmean(float(m["learner/policy_lag_mean"]) for m in windows)
+    print(
+        f"lag in policy versions per batch: min {lo}, mean {mean:.2f}, max {hi} "
+        f"(mean of {len(windows)} one-second windows) | learner {float(last.get('learner/updates_per_s', 0)):.0f} updates/s, "
+        f"UTD {float(last.get('learner/utd_ratio', 0)):.2f}; one version = {publish_every} updates"
+    )
 
 
 def main() -> None:
@@ -230,8 +259,13 @@ def main() -> None:
     parser.add_argument("--window-s", type=float, default=3.0, help="ingest measurement window")
     parser.add_argument("--actors", type=int, default=2, help="synthetic actor processes")
     parser.add_argument("--broadcasts", type=int, default=200, help="weight messages per size")
+    parser.add_argument("--lag-window-s", type=float, default=10.0, help="policy-lag measurement window")
+    parser.add_argument("--only-lag", action="store_true", help="run only the policy-lag measurement")
     args = parser.parse_args()
     print(f"machine: {machine()}")
+    if args.only_lag:
+        bench_policy_lag(args.lag_window_s, args.actors)
+        return
     bench_codec([32, 256])
 
     print(f"\n== learner ingest, {args.actors} actor processes -> router, loopback tcp endpoint (zenoh may carry payloads in shared memory, its default) ==")
@@ -253,7 +287,7 @@ def main() -> None:
             f"p99 {pct(ours, 99) * 1e3:.2f} ms (n={len(ours)}) | baseline p50 {pct(raw, 50) * 1e3:.2f} ms, "
             f"p99 {pct(raw, 99) * 1e3:.2f} ms | p50 ratio {statistics.median(ours) / statistics.median(raw):.2f}"
         )
-    bench_policy_lag()
+    bench_policy_lag(args.lag_window_s, args.actors)
 
 
 if __name__ == "__main__":

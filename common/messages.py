@@ -237,11 +237,14 @@ class PolicyWeights(Message):
     """Policy tensors at ``version`` (monotone within ``learner_generation``)."""
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
-        "version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar",
-        "tensors": "array_dict",
+        "version": "scalar", "learner_generation": "scalar", "learner_session": "scalar",
+        "learner_updates": "scalar", "tensors": "array_dict",
     }  # fmt: skip
     version: int
     learner_generation: str
+    learner_session: str
+    """The publishing learner process. After a crash, a resumed learner re-issues
+    versions from its checkpoint: a new session is newer whatever its version."""
     learner_updates: int
     """Learner updates made when these weights were taken (the evaluator's clock)."""
     tensors: dict[str, FloatArray]
@@ -249,6 +252,7 @@ class PolicyWeights(Message):
     def __post_init__(self) -> None:
         self._check_version()
         _check_int("version", self.version, 0)
+        _check_str("learner_session", self.learner_session)
         _check_int("learner_updates", self.learner_updates, 0)
         _check_str("learner_generation", self.learner_generation)
         _check_tensors("tensors", self.tensors, F32)

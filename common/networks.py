@@ -290,6 +290,100 @@ class TwinQ(nn.Module):
         return h.squeeze(-1)
 
 
+def _views(flat: torch.Tensor, shapes: list[tuple[int, ...]]) -> list[torch.Tensor]:
+    sizes = [math.prod(shape) for shape in shapes]
+    return [part.view(shape) for part, shape in zip(flat.split(sizes), shapes)]
+
+
+def flatten_parameters(params: list[nn.Parameter]) -> nn.Parameter:
+    """Move ``params`` into one flat parameter (with a preallocated ``.grad``):
+    each becomes a view of it (``.data`` rebound) and its ``.grad`` the matching
+    view of ``flat.grad``, so hand-written backward passes write gradients in
+    place and one optimiser tensor steps them all. Modules keep working as
+    before (forward, state_dict, load_state_dict write through)."""
+    flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for p in params]))
+    flat.grad = torch.zeros_like(flat)
+    shapes = [tuple(p.shape) for p in params]
+    for p, data, grad in zip(params, _views(flat.detach(), shapes), _views(flat.grad, shapes)):
+        p.data, p.grad = data, grad
+    return flat
+
+
+class CriticGroup:
+    """Q_φ1, Q_φ2 and V_ψ as one 3-member stacked MLP with a hand-written backward.
+
+    It takes over the parameters of a TwinQ and a ValueNet: per layer one stack
+    (member 0, 1: Q1, Q2; member 2: V, stored (in, out)), all views of one flat
+    parameter ``flat``; the modules' parameters become views of the stacks (and
+    their ``.grad`` views of ``flat.grad``), as in ``flatten_parameters``. The
+    action enters only the Q members (``w_act`` of the first layer). A layer of
+    all three members is one ``baddbmm``; Q(s, ã) reuses the observation
+    projection of Q(s, a). No autograd graph is built: ``backward`` writes the
+    gradients of all three networks into ``flat.grad`` directly.
+    """
+
+    def __init__(self, q: TwinQ, v: ValueNet) -> None:
+        self.slope, self.obs_scale = q.slope, q.obs_scale
+        v_lins = [*v.hidden, v.out]
+        pairs: list[tuple[nn.Parameter, nn.Parameter | None]] = [
+            (q.w_obs, v_lins[0].weight), (q.b_in, v_lins[0].bias), (q.w_act, None)
+        ]
+        for w, b, lin in zip(q.weights, q.biases, v_lins[1:]):
+            pairs += [(w, lin.weight), (b, lin.bias)]
+        shapes = [(2 + (vp is not None), *qp.shape[1:]) for qp, vp in pairs]
+        self.flat = nn.Parameter(torch.empty(sum(math.prod(sh) for sh in shapes), device=q.w_obs.device))
+        self.flat.grad = torch.zeros_like(self.flat)
+        self.params, self.grads = _views(self.flat.detach(), shapes), _views(self.flat.grad, shapes)
+        with torch.no_grad():
+            for (qp, vp), p, g in zip(pairs, self.params, self.grads):
+                p[:2].copy_(qp)
+                qp.data, qp.grad = p[:2], g[:2]
+                if vp is not None:  # nn.Linear holds (out, in) weights, (out,) biases
+                    member = (lambda t: t[2].t()) if vp.dim() == 2 else (lambda t: t[2, 0])
+                    member(p).copy_(vp)
+                    vp.data, vp.grad = member(p), member(g)
+
+    def forward(
+        self, obs: torch.Tensor, act: torch.Tensor, act_new: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """([Q1, Q2, V](s, a) of shape (3, B), [Q1, Q2](s, ã) of shape (2, B), saved
+        activations for ``backward``). No autograd (run under no_grad)."""
+        w_obs, b_in, w_act, *layers = self.params
+        x = obs * self.obs_scale
+        h = torch.baddbmm(b_in, x.expand(3, *x.shape), w_obs)
+        h_new = torch.baddbmm(h[:2], act_new.expand(2, *act_new.shape), w_act)
+        h[:2].baddbmm_(act.expand(2, *act.shape), w_act)
+        saved = [x, act]
+        for w, b in zip(layers[0::2], layers[1::2]):
+            saved += [F.leaky_relu_(h, self.slope), F.leaky_relu_(h_new, self.slope)]
+            h, h_new = torch.baddbmm(b, h, w), torch.baddbmm(b[:2], h_new, w[:2])
+        return h.squeeze(-1), h_new.squeeze(-1), saved
+
+    def backward(
+        self, saved: list[torch.Tensor], grad: torch.Tensor, grad_new: torch.Tensor | None
+    ) -> torch.Tensor | None:
+        """Write into ``flat.grad`` the gradient of Σ grad ⊙ [Q1, Q2, V](s, a) (grad
+        of shape (3, B)); with ``grad_new`` (2, B) also return the gradient of
+        Σ grad_new ⊙ [Q1, Q2](s, ã) w.r.t. ã, (B, 2), which adds nothing to the
+        parameters' gradients (J_π must not train the critics)."""
+        w_obs, _, w_act, *layers = self.params
+        gw_obs, gb_in, gw_act, *g_layers = self.grads
+        x, act = saved[0], saved[1]
+        g, g_new = grad.unsqueeze(-1), None if grad_new is None else grad_new.unsqueeze(-1)
+        for i in range(len(layers) // 2 - 1, -1, -1):
+            w, h_in, h_new = layers[2 * i], saved[2 + 2 * i], saved[3 + 2 * i]
+            torch.bmm(h_in.transpose(1, 2), g, out=g_layers[2 * i])
+            torch.sum(g, 1, keepdim=True, out=g_layers[2 * i + 1])
+            g = torch.ops.aten.leaky_relu_backward(torch.bmm(g, w.transpose(1, 2)), h_in, self.slope, True)
+            if g_new is not None:
+                g_new = torch.bmm(g_new, w[:2].transpose(1, 2))
+                g_new = torch.ops.aten.leaky_relu_backward(g_new, h_new, self.slope, True)
+        torch.bmm(x.expand(3, *x.shape).transpose(1, 2), g, out=gw_obs)
+        torch.sum(g, 1, keepdim=True, out=gb_in)
+        torch.bmm(act.expand(2, *act.shape).transpose(1, 2), g[:2], out=gw_act)
+        return None if g_new is None else torch.bmm(g_new, w_act.transpose(1, 2)).sum(0)
+
+
 def build_policy(layout: ObsLayout, cfg: NetworkConfig) -> Policy:
     """The policy network actors and the learner share, on CPU in eval mode."""
     return Policy(layout, cfg).eval()

@@ -19,12 +19,14 @@ and then ψ̄; θ (and α) step only when k % policy_delay == 0, i.e. on every 2
 call by default. d_j = 1 only for terminal transitions (reach, crash); a timeout
 has d_j = 0 and bootstraps from V_ψ̄(s'_j).
 
-How it is fast (bench/learner.py): the twins are one stacked network (baddbmm),
-the observation projection of the critics' first layer is shared between
-Q(s, a) and Q(s, ã), all losses go through one backward and one fused Adam
-over every parameter (Adam is per-parameter, so this equals one optimiser per
-network; parameters without a gradient, the policy's on off-calls, are
-skipped), the target update is two foreach ops, and metrics cost one sync.
+How it is fast (bench/learner.py): no autograd graph at all. Q1, Q2 and V are
+one stacked 3-member network (``CriticGroup``: a layer of all three is one
+baddbmm, and Q(s, ã) reuses the observation projection of Q(s, a)); the
+policy and the critics have hand-written backward passes that write straight
+into flat gradient buffers (tests/learner/test_sac.py checks them against
+autograd on the plain losses); one fused Adam steps the flat critic, policy
+(policy calls only) and α tensors; the target update is two foreach ops, and
+metrics cost one sync.
 
     >>> learner = DelayedSAC(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
     >>> metrics = learner.update(replay.sample(100))                         # doctest: +SKIP

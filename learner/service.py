@@ -157,6 +157,7 @@ class LearnerService:
         msg = PolicyWeights(
             version=self.policy_version,
             learner_generation=self.generation,
+            learner_session=self.session,
             learner_updates=self.sac.updates,
             tensors=self.sac.policy_weights(),
         )

@@ -108,7 +108,7 @@ def test_decoded_arrays_are_read_only_views() -> None:
 def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
     rng = np.random.default_rng(1)
     tensors = {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()}
-    msg = PolicyWeights(version=3, learner_generation="g", learner_updates=150, tensors=tensors)
+    msg = PolicyWeights(version=3, learner_generation="g", learner_session="s", learner_updates=150, tensors=tensors)
     back = decode(encode(msg), PolicyWeights)
     assert back.version == 3 and back.learner_updates == 150 and back.tensors.keys() == tensors.keys()
     for k, v in tensors.items():
