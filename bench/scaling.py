@@ -32,7 +32,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from scenaug.common.errors import SchemaError
 from scenaug.common.messages import Codec, Stats
@@ -51,10 +51,18 @@ def machine() -> str:
     cpu = platform.processor() or "?"
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+            cpu = next(
+                line.split(":", 1)[1].strip()
+                for line in f
+                if line.startswith("model name")
+            )
     except (OSError, StopIteration):
         pass
-    load = ", load %.1f %.1f %.1f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
+    load = (
+        ", load {:.1f} {:.1f} {:.1f}".format(*os.getloadavg())
+        if hasattr(os, "getloadavg")
+        else ""
+    )
     return f"{cpu}, {os.cpu_count()} cores{load}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
@@ -71,7 +79,9 @@ class StatsFeed:
         self.codec = Codec()
         self.changed = threading.Condition()
         self.history: dict[tuple[str, str], list[tuple[float, dict[str, Any]]]] = {}
-        self.transport = ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=60)
+        self.transport = ZenohTransport.open(
+            "client", connect=[endpoint], connect_timeout_s=60
+        )
         self.transport.subscribe(Topics(run_id).all_stats, self._on_stats)
 
     def _on_stats(self, _key: str, payload: bytes) -> None:
@@ -80,12 +90,18 @@ class StatsFeed:
         except SchemaError:
             return
         with self.changed:
-            self.history.setdefault((msg.role, msg.sender_id), []).append((time.monotonic(), dict(msg.metrics)))
+            self.history.setdefault((msg.role, msg.sender_id), []).append(
+                (time.monotonic(), dict(msg.metrics))
+            )
             self.changed.notify_all()
 
-    def series(self, role: str, sender_id: str, since: float = 0.0) -> list[tuple[float, dict[str, Any]]]:
+    def series(
+        self, role: str, sender_id: str, since: float = 0.0
+    ) -> list[tuple[float, dict[str, Any]]]:
         with self.changed:
-            return [(t, m) for t, m in self.history.get((role, sender_id), []) if t >= since]
+            return [
+                (t, m) for t, m in self.history.get((role, sender_id), []) if t >= since
+            ]
 
     def wait(self, predicate: Any, timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
@@ -109,16 +125,32 @@ class Fleet:
         common = [*FAST, *extra, "--run-dir", self.dir.name, "--run-id", self.run_id]
         self.actor_ids = [f"actor-{i}" for i in range(actors)]
         self.procs: list[subprocess.Popen[bytes]] = []
-        log = open(Path(self.dir.name) / "fleet.log", "ab")
         argvs = [["learner", "--listen", self.endpoint, "--steps", "0", *common]]
-        argvs += [
-            ["actor", "--connect", self.endpoint, "--actor-id", a, "--worlds", str(worlds), *common]
-            for a in self.actor_ids
-        ]
-        for argv in argvs:
-            self.procs.append(
-                subprocess.Popen([*CLI, *argv], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        for a in self.actor_ids:
+            argvs.append(
+                [
+                    "actor",
+                    "--connect",
+                    self.endpoint,
+                    "--actor-id",
+                    a,
+                    "--worlds",
+                    str(worlds),
+                    *common,
+                ]
             )
+        with open(
+            Path(self.dir.name) / "fleet.log", "ab"
+        ) as log:  # the children keep their own copies
+            for argv in argvs:
+                self.procs.append(
+                    subprocess.Popen(
+                        [*CLI, *argv],
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                        start_new_session=True,
+                    )
+                )
         self.feed = StatsFeed(self.endpoint, self.run_id)
 
     def learner(self) -> dict[str, Any]:
@@ -139,7 +171,7 @@ class Fleet:
                 proc.wait()
         self.dir.cleanup()
 
-    def __enter__(self) -> Fleet:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *_exc: object) -> None:
@@ -154,18 +186,29 @@ def rate(series: list[tuple[float, dict[str, Any]]], key: str) -> float:
     return (float(m1[key]) - float(m0[key])) / max(1e-9, t1 - t0)
 
 
-def measure(actors: int, mode: str, window_s: float, settle_s: float, worlds: int) -> dict[str, float]:
+def measure(
+    actors: int, mode: str, window_s: float, settle_s: float, worlds: int
+) -> dict[str, float]:
     """Aggregate env steps/s of ``actors`` actors (and the learner's updates/s) over one window."""
     with Fleet(actors, MODES[mode], worlds) as fleet:
         fleet.feed.wait(
-            lambda: fleet.learner().get("learner/warmup") == 0
-            and all(fleet.feed.series("actor", a) for a in fleet.actor_ids),
+            lambda: (
+                fleet.learner().get("learner/warmup") == 0
+                and all(fleet.feed.series("actor", a) for a in fleet.actor_ids)
+            ),
             120,
             "end of warm-up",
         )
         start = time.monotonic() + settle_s
-        fleet.feed.wait(lambda: time.monotonic() >= start + window_s, window_s + settle_s + 5, "window")
-        per_actor = [rate(fleet.feed.series("actor", a, start), "actor/env_steps") for a in fleet.actor_ids]
+        fleet.feed.wait(
+            lambda: time.monotonic() >= start + window_s,
+            window_s + settle_s + 5,
+            "window",
+        )
+        per_actor = [
+            rate(fleet.feed.series("actor", a, start), "actor/env_steps")
+            for a in fleet.actor_ids
+        ]
         learner = fleet.feed.series("learner", "learner", start)
         return {
             "env_steps_per_s": sum(per_actor),
@@ -176,13 +219,26 @@ def measure(actors: int, mode: str, window_s: float, settle_s: float, worlds: in
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--window-s", type=float, default=10.0, help="measurement window per point")
-    parser.add_argument("--settle-s", type=float, default=3.0, help="wait after warm-up before measuring")
-    parser.add_argument("--worlds", type=int, default=1, help="worlds per actor process")
-    parser.add_argument("--modes", nargs="+", choices=sorted(MODES), default=["idle", "busy"])
+    parser.add_argument(
+        "--window-s", type=float, default=10.0, help="measurement window per point"
+    )
+    parser.add_argument(
+        "--settle-s",
+        type=float,
+        default=3.0,
+        help="wait after warm-up before measuring",
+    )
+    parser.add_argument(
+        "--worlds", type=int, default=1, help="worlds per actor process"
+    )
+    parser.add_argument(
+        "--modes", nargs="+", choices=sorted(MODES), default=["idle", "busy"]
+    )
     args = parser.parse_args()
     print(f"machine: {machine()}")
-    print(f"window {args.window_s:.0f} s after {args.settle_s:.0f} s settling; {args.worlds} world(s) per actor\n")
+    print(
+        f"window {args.window_s:.0f} s after {args.settle_s:.0f} s settling; {args.worlds} world(s) per actor\n"
+    )
     for mode in args.modes:
         one = measure(1, mode, args.window_s, args.settle_s, args.worlds)
         two = measure(2, mode, args.window_s, args.settle_s, args.worlds)

@@ -227,7 +227,7 @@ def bench_policy_lag(window_s: float, actors: int) -> None:
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from scaling import Fleet  # noqa: E402 - a sibling script, not a package
+    from scaling import Fleet  # a sibling script, not a package
 
     publish_every = RuntimeConfig().publish_every_updates
     print(f"\n== policy lag, {actors} actor processes + learner, weights every {publish_every} updates, {window_s:.0f} s ==")

@@ -96,6 +96,8 @@ Role = Literal["learner", "actor", "evaluator", "trainer"]
 Scope = Literal["learner", "actor", "evaluator"]
 Outcome = Literal["reached", "collided", "timeout"]
 Points2D = npt.NDArray[np.float32]  # (N, 2)
+WORLD_VIEW_MIN_PERIOD_S = 0.25
+"""The live world view is drawn at most 4 times a second, however fast the actor steps."""
 EPISODE_BATCH_S = 1.0
 """Episodes that end closer together than this are sent together (one column per path)."""
 
@@ -124,7 +126,7 @@ class Monitor:
         role: Role,
         ident: str,
         world_view_every_steps: int = 50,
-        world_view_min_period_s: float = 0.2,
+        world_view_min_period_s: float = WORLD_VIEW_MIN_PERIOD_S,
         success_window: int = 100,
     ) -> None:
         self._rec = rec
@@ -166,7 +168,7 @@ class Monitor:
         web_port: int = DEFAULT_WEB_PORT,
         connect_wait_s: float = 1.0,
         serve_wait_s: float = 10.0,
-        world_view_min_period_s: float = 0.2,
+        world_view_min_period_s: float = WORLD_VIEW_MIN_PERIOD_S,
     ) -> Monitor:
         """Choose the sink from ``cfg.rerun``, falling back to ``save`` with one printed line.
 
@@ -409,9 +411,9 @@ class Monitor:
         Due once ``world_view_every_steps`` env steps have passed since the last
         view (a threshold, so an actor whose count grows by K worlds per step
         keeps the rate) and at least ``world_view_min_period_s`` later: a fast
-        actor must not spend its time drawing (a view costs about 1 ms, so at
-        most 5 per second is under 0.5% of a core), and a viewer cannot show
-        more anyway. Cheap when not due: one comparison.
+        actor must not spend its time drawing (a view costs about 0.6 ms of
+        CPU plus rerun's encoding, so 4 per second stay well under 1% of a
+        core), and a person watching needs no more. Cheap when not due.
         """
         if env_step < self._next_view_step or not self.enabled:
             return False

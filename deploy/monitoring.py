@@ -1,7 +1,13 @@
 """End-of-run monitoring for `scenaug launch` and `scenaug train`: merge, tell, summarise.
 
-Call sequence, after every process of the run has closed its Monitor (the
-launcher: after its children stop; the serial trainer: after ``monitor.close()``)::
+The launcher, before it starts its children (whose own lines go to their logs)::
+
+    line = launch_notice(cfg, paths)         # where to watch, or that nothing can be reached
+    if line:
+        print(line)
+
+After every process of the run has closed its Monitor (the launcher: after its
+children stop; the serial trainer: after ``monitor.close()``)::
 
     line = finish_recordings(cfg, paths)     # runs/<run>/rerun/*.rrd -> runs/<run>/<run>.rrd
     if line:
@@ -34,6 +40,7 @@ if TYPE_CHECKING:
 __all__ = [
     "TrainerRates",
     "finish_recordings",
+    "launch_notice",
     "open_command",
     "report_summary_table",
     "summary_rows",
@@ -58,6 +65,35 @@ def open_command(rrd: Path) -> str:
     exe = Path(sys.executable).with_name("rerun")
     viewer = _shown(exe) if exe.is_file() and os.access(exe, os.X_OK) else f"{_shown(Path(sys.executable))} -m rerun"
     return f"{viewer} {_shown(rrd)}"
+
+
+def launch_notice(cfg: Config, paths: RunPaths) -> str | None:
+    """One console line for the launcher about the viewer, since its children print theirs to their logs.
+
+    ``connect`` to a URL nobody answers: every process will fall back to
+    ``save`` (each checks for itself; this only tells the person at the
+    console). ``serve``: the address the learner serves. Otherwise None.
+    """
+    mon = cfg.monitor
+    from scenaug.common.monitor_sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, probe_grpc_url
+
+    folder = _shown(paths.root / "rerun")
+    if mon.rerun == "connect":
+        url = mon.rerun_url or f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+        why = probe_grpc_url(url)
+        if why is None:
+            return f"rerun: every process logs to the viewer at {url}"
+        return f"rerun: no viewer at {url} ({why}); every process saves to {folder}/ instead, merged at the end"
+    if mon.rerun == "serve":
+        import socket
+        from urllib.parse import urlsplit
+
+        host = socket.gethostname()
+        port = (urlsplit(mon.rerun_url).port if mon.rerun_url else None) or DEFAULT_GRPC_PORT
+        grpc = f"rerun+http://{host}:{port}/proxy"
+        return (f"rerun: the learner serves this run: browse to http://{host}:{DEFAULT_WEB_PORT}/?url={grpc} "
+                f"or run: rerun {grpc} (see logs/learner.log if it could not)")  # fmt: skip
+    return None
 
 
 def finish_recordings(cfg: Config, paths: RunPaths) -> str | None:

@@ -22,10 +22,9 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Self, TypeVar
 
 import psutil
-
 from scenaug.common.errors import SchemaError
 from scenaug.common.messages import Codec, Stats
 from scenaug.common.topics import Topics
@@ -46,7 +45,12 @@ def loopback(port: int, host: str = "127.0.0.1") -> str:
     return f"tcp/{host}:{port}"
 
 
-def wait_for(predicate: Callable[[], T], timeout_s: float, what: str = "condition", interval_s: float = 0.05) -> T:
+def wait_for(
+    predicate: Callable[[], T],
+    timeout_s: float,
+    what: str = "condition",
+    interval_s: float = 0.05,
+) -> T:
     """Poll ``predicate`` until it returns something truthy; raise AssertionError at the deadline."""
     deadline = time.monotonic() + timeout_s
     while True:
@@ -54,7 +58,9 @@ def wait_for(predicate: Callable[[], T], timeout_s: float, what: str = "conditio
         if value:
             return value
         if time.monotonic() >= deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            raise AssertionError(
+                f"timed out after {timeout_s:.0f} s waiting for {what}"
+            )
         time.sleep(interval_s)
 
 
@@ -77,10 +83,16 @@ def pid_running(pid: int) -> bool:
 class Proc:
     """One CLI child in its own process group, its output in a log file."""
 
-    def __init__(self, name: str, argv: list[str], log_path: Path, prefix: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        argv: list[str],
+        log_path: Path,
+        prefix: list[str] | None = None,
+    ) -> None:
         self.name, self.log_path = name, log_path
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        self._log = open(log_path, "ab", buffering=0)
+        self._log = open(log_path, "ab", buffering=0)  # noqa: SIM115 - closed in kill()
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.popen = subprocess.Popen(
             [*(prefix or []), *CLI, *argv],
@@ -136,7 +148,9 @@ class Processes:
     def __init__(self) -> None:
         self.procs: list[Proc] = []
 
-    def start(self, name: str, argv: list[str], log_dir: Path, prefix: list[str] | None = None) -> Proc:
+    def start(
+        self, name: str, argv: list[str], log_dir: Path, prefix: list[str] | None = None
+    ) -> Proc:
         proc = Proc(name, argv, log_dir / f"{name}-{len(self.procs)}.log", prefix)
         self.procs.append(proc)
         return proc
@@ -145,7 +159,7 @@ class Processes:
         for proc in reversed(self.procs):
             proc.kill()
 
-    def __enter__(self) -> Processes:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *_exc: object) -> None:
@@ -158,14 +172,18 @@ class StatsProbe:
     It also serves as the test's raw publisher (``publish``) for injected payloads.
     """
 
-    def __init__(self, endpoint: str, run_id: str, connect_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self, endpoint: str, run_id: str, connect_timeout_s: float = 60.0
+    ) -> None:
         from scenaug.common.transport.zenoh import ZenohTransport
 
         self.topics = Topics(run_id)
         self.codec = Codec()
         self.changed = threading.Condition()
         self.history: dict[tuple[str, str], list[tuple[float, dict[str, Any]]]] = {}
-        self.transport = ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=connect_timeout_s)
+        self.transport = ZenohTransport.open(
+            "client", connect=[endpoint], connect_timeout_s=connect_timeout_s
+        )
         self.transport.subscribe(self.topics.all_stats, self._on_stats)
 
     def _on_stats(self, _key: str, payload: bytes) -> None:
@@ -174,10 +192,14 @@ class StatsProbe:
         except SchemaError:
             return
         with self.changed:
-            self.history.setdefault((msg.role, msg.sender_id), []).append((time.time(), dict(msg.metrics)))
+            self.history.setdefault((msg.role, msg.sender_id), []).append(
+                (time.time(), dict(msg.metrics))
+            )
             self.changed.notify_all()
 
-    def series(self, role: str, sender_id: str, since: float = 0.0) -> list[dict[str, Any]]:
+    def series(
+        self, role: str, sender_id: str, since: float = 0.0
+    ) -> list[dict[str, Any]]:
         with self.changed:
             return [m for t, m in self.history.get((role, sender_id), []) if t >= since]
 
@@ -188,7 +210,9 @@ class StatsProbe:
     def learner(self, since: float = 0.0) -> dict[str, Any]:
         return self.latest("learner", "learner", since)
 
-    def wait_for(self, predicate: Callable[[], T], timeout_s: float, what: str = "stats") -> T:
+    def wait_for(
+        self, predicate: Callable[[], T], timeout_s: float, what: str = "stats"
+    ) -> T:
         """Re-check ``predicate`` whenever stats arrive, until it is truthy or the deadline."""
         deadline = time.monotonic() + timeout_s
         with self.changed:
@@ -198,7 +222,9 @@ class StatsProbe:
                     return value
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+                    raise AssertionError(
+                        f"timed out after {timeout_s:.0f} s waiting for {what}"
+                    )
                 self.changed.wait(timeout=min(left, 0.5))
 
     def publish(self, key: str, payload: bytes) -> None:
@@ -207,7 +233,7 @@ class StatsProbe:
     def close(self) -> None:
         self.transport.close()
 
-    def __enter__(self) -> StatsProbe:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *_exc: object) -> None:

@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pytest
 import rerun.blueprint as rrb
@@ -27,8 +28,9 @@ from rerun.chunk import RrdReader
 from scenaug.common.blueprint import build_blueprint
 from scenaug.common.config import Config, EnvConfig, MonitorConfig
 from scenaug.common.maps import eval_tasks, map_names
+from scenaug.common.messages import EvalResult
 from scenaug.common.runs import RunPaths
-from scenaug.deploy.monitoring import finish_recordings
+from scenaug.deploy.monitoring import finish_recordings, launch_notice, open_command, summary_table
 
 RUN_ID = "monitoring-it"
 ACTORS = ("actor-0", "actor-1")
@@ -217,3 +219,42 @@ def test_dead_viewer_falls_back_to_save_and_training_goes_on(tmp_path: Path) -> 
     reader, rows = _read(merged)
     assert [r.recording_id for r in reader.recordings()] == ["dead-viewer"]
     assert {"/learner/loss/q", "/actors/trainer/world/scan", "/evaluator/score/mean"} <= set(rows)
+
+
+def test_summary_table_reports_score_success_collisions_and_time() -> None:
+    cfg = Config()
+    names = ("env1/task1", "env1/task2", "env2/task1")
+    result = EvalResult(
+        policy_version=4, learner_generation="g", learner_updates=900, task_names=names,
+        scores=np.array([0.5, -1.0, -1.0]), mean_score=-0.5, success_rate=np.array([1.0, 0.0, 0.0]),
+        mean_steps=np.array([200.0, 37.0, float(cfg.env.eval_max_steps)]),
+    )  # fmt: skip
+    lines = summary_table(result, cfg).splitlines()
+    assert lines[0] == "final evaluation (policy v4, 900 updates):"
+    assert lines[1].split() == ["task", "score", "success", "collisions", "time", "[s]"]
+    rows = {line.split()[0]: line.split()[1:] for line in lines[3:-2]}
+    assert rows["env1/task1"] == ["0.500", "100%", "0%", f"{200 * cfg.env.control_period_s:.1f}"]
+    assert rows["env1/task2"] == ["-1.000", "0%", "100%", "-"]  # ended early without the goal: a crash
+    assert rows["env2/task1"] == ["-1.000", "0%", "0%", "-"]  # ran to the cap: a timeout
+    assert lines[-1].split() == ["mean", "-0.500", "33%", "33%", f"{200 * cfg.env.control_period_s:.1f}"]
+
+
+def test_finish_recordings_only_when_something_was_saved(tmp_path: Path) -> None:
+    paths = RunPaths(tmp_path, "nothing-saved").ensure()
+    assert finish_recordings(Config(), paths) is None  # monitoring off
+    assert finish_recordings(Config(monitor=MonitorConfig(rerun="connect")), paths) is None  # no files
+    (paths.root / "rerun").mkdir()
+    (paths.root / "rerun" / "learner.rrd").write_bytes(b"")  # a process killed before it logged anything
+    line = finish_recordings(Config(monitor=MonitorConfig(rerun="save")), paths) or ""
+    assert line.startswith("rerun: merged 1 recording(s) into ") and "open it with: " in line
+    assert (paths.root / "nothing-saved.rrd").exists()
+    assert open_command(tmp_path / "x.rrd").endswith(f"rerun {tmp_path / 'x.rrd'}")
+
+
+def test_launch_notice_says_once_that_no_viewer_answers(tmp_path: Path) -> None:
+    paths = RunPaths(tmp_path, "notice")
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    line = launch_notice(Config(monitor=MonitorConfig(rerun="connect", rerun_url=url)), paths) or ""
+    assert line.startswith(f"rerun: no viewer at {url}") and "saves to" in line
+    assert launch_notice(Config(monitor=MonitorConfig(rerun="save")), paths) is None
+    assert "serves this run" in (launch_notice(Config(monitor=MonitorConfig(rerun="serve")), paths) or "")

@@ -27,7 +27,9 @@ BUDGET = 600
 
 
 def ip(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+    return subprocess.run(
+        ["ip", *args], check=False, capture_output=True, text=True, timeout=10
+    )
 
 
 def must(*args: str) -> None:
@@ -62,7 +64,9 @@ def namespaces() -> Iterator[tuple[str, str]]:
         yield ns_a, ns_b
     finally:
         for ns in made:
-            ip("netns", "del", ns)  # takes its end of the veth pair (and so both) with it
+            ip(
+                "netns", "del", ns
+            )  # takes its end of the veth pair (and so both) with it
         ip("link", "del", veth_a)  # only there if moving it into a namespace failed
 
 
@@ -70,12 +74,18 @@ def free_port_in(ns: str, host: str) -> int:
     """A free port on ``host`` inside namespace ``ns`` (bind port 0 there)."""
     code = f"import socket; s = socket.socket(); s.bind(({host!r}, 0)); print(s.getsockname()[1])"
     out = subprocess.run(
-        ["ip", "netns", "exec", ns, sys.executable, "-c", code], capture_output=True, text=True, timeout=30, check=True
+        ["ip", "netns", "exec", ns, sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=True,
     )
     return int(out.stdout.strip())
 
 
-def test_actor_in_another_namespace_trains_with_the_learner(namespaces: tuple[str, str], tmp_path: Path) -> None:
+def test_actor_in_another_namespace_trains_with_the_learner(
+    namespaces: tuple[str, str], tmp_path: Path
+) -> None:
     ns_learner, ns_actor = namespaces
     port = free_port_in(ns_learner, LEARNER_ADDR)
     endpoint = f"tcp/{LEARNER_ADDR}:{port}"

@@ -17,21 +17,29 @@ import os
 import re
 import signal
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Iterator
 from typing import Any
 
 import msgpack
 import numpy as np
 import pytest
-
 from scenaug.common.config import load_config
 from scenaug.common.messages import Codec, Stats, TransitionBatch
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback, pid_running, read_json, wait_for
+from .conftest import (
+    Proc,
+    Processes,
+    StatsProbe,
+    free_port,
+    loopback,
+    pid_running,
+    read_json,
+    wait_for,
+)
 
 SEED = 7
 FAST = [
@@ -93,7 +101,9 @@ def budget_run(tmp_path_factory: pytest.TempPathFactory) -> BudgetRun:
                         pids_seen.add(child["pid"])
                         launcher.adopted.add(child["pid"])
                 time.sleep(0.1)
-            assert not launcher.running(), f"budget run did not finish in 150 s:\n{launcher.output()[-3000:]}"
+            assert not launcher.running(), (
+                f"budget run did not finish in 150 s:\n{launcher.output()[-3000:]}"
+            )
             rc = launcher.wait(5)
             learner_stats = probe.series("learner", "learner")
             actor_stats = {a: probe.series("actor", a) for a in ("actor-0", "actor-1")}
@@ -122,23 +132,34 @@ def test_every_transition_received_exactly_once(budget_run: BudgetRun) -> None:
         assert actor["sent"] > 0
         assert accepted[ident] == actor["sent"], ident
         assert gaps[ident] == 0, ident
-    assert set(accepted) == {f"{a['actor_id']}:{a['incarnation']}" for a in budget_run.actors}
+    assert set(accepted) == {
+        f"{a['actor_id']}:{a['incarnation']}" for a in budget_run.actors
+    }
     assert summary["learner/duplicates"] == 0
     assert summary["learner/rejected"] == 0
-    assert summary["learner/inserted"] == sum(a["sent"] for a in budget_run.actors) >= BUDGET
+    assert (
+        summary["learner/inserted"]
+        == sum(a["sent"] for a in budget_run.actors)
+        >= BUDGET
+    )
 
 
 def test_weights_reach_the_actors(budget_run: BudgetRun) -> None:
     generation = budget_run.summary["learner/generation"]
     for actor in budget_run.actors:
         assert actor["policy_generation"] == generation
-        assert actor["policy_version"] >= 1, actor  # v0 is the untrained policy published at start
+        assert actor["policy_version"] >= 1, (
+            actor
+        )  # v0 is the untrained policy published at start
         assert actor["weight_loads"] >= 2
     for name, series in budget_run.actor_stats.items():
         versions = [int(m["actor/policy_version"]) for m in series]
         assert versions, f"no stats from {name}"
         assert max(versions) > versions[0], (name, versions)
-        assert versions == sorted(versions), (name, versions)  # never goes back within a generation
+        assert versions == sorted(versions), (
+            name,
+            versions,
+        )  # never goes back within a generation
 
 
 def expected_rhos(actor_id: str, world: int, n: int) -> list[float]:
@@ -158,7 +179,9 @@ def test_rho_streams_differ_and_replay_from_the_seed(budget_run: BudgetRun) -> N
     checked = 0
     for actor in budget_run.actors:
         for world, rhos in actor["rho_by_world"].items():
-            assert rhos == pytest.approx(expected_rhos(actor["actor_id"], int(world), len(rhos)), abs=1e-12)
+            assert rhos == pytest.approx(
+                expected_rhos(actor["actor_id"], int(world), len(rhos)), abs=1e-12
+            )
             checked += len(rhos)
     assert checked >= 3, "too few finished episodes to check"
     streams = {a: expected_rhos(a, 0, 20) for a in ("actor-0", "actor-1")}
@@ -167,14 +190,18 @@ def test_rho_streams_differ_and_replay_from_the_seed(budget_run: BudgetRun) -> N
 
 
 def test_update_to_data_ratio_stays_within_tolerance(budget_run: BudgetRun) -> None:
-    started = [m for m in budget_run.learner_stats if m["learner/utd_offset_inserts"] > 0]
+    started = [
+        m for m in budget_run.learner_stats if m["learner/utd_offset_inserts"] > 0
+    ]
     assert len(started) >= 3, "too few learner stats after the warm-up"
     # Credit granted before the limiter starts (at the end of warm-up) may still arrive:
     # at most one credit window per actor incarnation beyond the tolerance.
     slack = 2 * 64
     for m in started:
         r, tol = m["learner/utd_target"], m["learner/utd_tolerance"]
-        deviation = m["learner/updates"] - r * (m["learner/inserted"] - m["learner/utd_offset_inserts"])
+        deviation = m["learner/updates"] - r * (
+            m["learner/inserted"] - m["learner/utd_offset_inserts"]
+        )
         assert -(tol + slack) <= deviation <= tol, m
     final = budget_run.summary
     assert abs(final["learner/utd_ratio"] - final["learner/utd_target"]) <= 0.05
@@ -186,7 +213,12 @@ def test_budget_run_ends_cleanly(budget_run: BudgetRun) -> None:
     assert len(budget_run.pids_seen) >= 4
     assert not [p for p in budget_run.pids_seen if pid_running(p)]
     # Actors and the evaluator told to stop by the learner exit 0 and are not restarted.
-    assert budget_run.restarts == {"learner": 0, "actor-0": 0, "actor-1": 0, "evaluator": 0}
+    assert budget_run.restarts == {
+        "learner": 0,
+        "actor-0": 0,
+        "actor-1": 0,
+        "evaluator": 0,
+    }
 
 
 # ---- a running fleet: bad input, a dead actor, SIGTERM -------------------------------------
@@ -224,7 +256,11 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
         with StatsProbe(ep, run_id) as probe:
             fleet = Fleet(launcher, probe, root / run_id, Topics(run_id))
             probe.wait_for(
-                lambda: fleet.updates() > 0 and probe.learner().get("learner/actors_alive") == 2,
+                lambda: (
+                    fleet.updates() > 0
+                    and probe.learner().get("learner/actors_alive") == 2
+                    and all(probe.latest("actor", a) for a in ("actor-0", "actor-1"))
+                ),
                 90,
                 "the fleet to train with 2 actors",
             )
@@ -266,7 +302,9 @@ def test_bad_input_is_rejected_counted_and_training_goes_on(fleet: Fleet) -> Non
         "garbage": b"\xc1\xc1 this is not msgpack",
         "truncated": codec.encode(Stats(role="actor", sender_id=fake))[:-3],
         "version": msgpack.packb({"schema_version": 99, "type": "TransitionBatch"}),
-        "field": msgpack.packb({"schema_version": 1, "type": "TransitionBatch", "bogus": 1}),
+        "field": msgpack.packb(
+            {"schema_version": 1, "type": "TransitionBatch", "bogus": 1}
+        ),
         "type": codec.encode(Stats(role="actor", sender_id=fake, metrics={"x": 1.0})),
         "nonfinite": nan_batch(codec, fake),
         "oversized": b"\x00" * (MAX_MESSAGE_BYTES + 1),
@@ -280,16 +318,27 @@ def test_bad_input_is_rejected_counted_and_training_goes_on(fleet: Fleet) -> Non
     def counted() -> dict[str, Any] | None:
         m = fleet.probe.learner(since)
         done = m and all(
-            m.get(f"learner/rejected/{reason}", 0) >= before.get(f"learner/rejected/{reason}", 0) + 1
+            m.get(f"learner/rejected/{reason}", 0)
+            >= before.get(f"learner/rejected/{reason}", 0) + 1
             for reason in payloads
         )
         return m if done else None
 
     after = fleet.probe.wait_for(counted, 15, "every bad payload to be counted")
-    assert after["learner/rejected"] == before.get("learner/rejected", 0) + len(payloads)
-    assert not [k for k in after if k.startswith("learner/accepted/") and ("fake" in k or "spoof" in k)]
+    assert after["learner/rejected"] == before.get("learner/rejected", 0) + len(
+        payloads
+    )
+    assert not [
+        k
+        for k in after
+        if k.startswith("learner/accepted/") and ("fake" in k or "spoof" in k)
+    ]
     assert fleet.launcher.running()
-    fleet.probe.wait_for(lambda: fleet.updates() > after["learner/updates"], 30, "updates after bad input")
+    fleet.probe.wait_for(
+        lambda: fleet.updates() > after["learner/updates"],
+        30,
+        "updates after bad input",
+    )
 
 
 def test_dead_actor_is_reported_and_restarted(fleet: Fleet) -> None:
@@ -302,34 +351,54 @@ def test_dead_actor_is_reported_and_restarted(fleet: Fleet) -> None:
     os.kill(old_pid, signal.SIGKILL)
 
     def gone_line() -> str | None:
-        lines = [ln for ln in log_path.read_text().splitlines() if "actor actor-0 gone" in ln]
+        lines = [
+            ln for ln in log_path.read_text().splitlines() if "actor actor-0 gone" in ln
+        ]
         return lines[seen_lines] if len(lines) > seen_lines else None
 
     line = wait_for(gone_line, 10, "the learner to log that actor-0 is gone")
     assert log_time(line) - t_kill <= 2.0, (line, t_kill)
     updates = fleet.updates()
-    fleet.probe.wait_for(lambda: fleet.updates() > updates, 30, "updates after the actor died")
+    fleet.probe.wait_for(
+        lambda: fleet.updates() > updates, 30, "updates after the actor died"
+    )
 
     def restarted() -> dict[str, Any] | None:
         child = fleet.children()["actor-0"]
-        return child if child["pid"] and child["pid"] != old_pid and child["restarts"] > restarts else None
+        return (
+            child
+            if child["pid"] and child["pid"] != old_pid and child["restarts"] > restarts
+            else None
+        )
 
     child = wait_for(restarted, 30, "the launcher to restart actor-0")
     assert child["alive"]
 
     def new_incarnation_accepted() -> str | None:
-        inc = fleet.probe.latest("actor", "actor-0", since=t_kill).get("actor/incarnation")
-        ok = inc and inc != old_inc and fleet.probe.learner().get(f"learner/accepted/actor-0:{inc}", 0) > 0
+        inc = fleet.probe.latest("actor", "actor-0", since=t_kill).get(
+            "actor/incarnation"
+        )
+        ok = (
+            inc
+            and inc != old_inc
+            and fleet.probe.learner().get(f"learner/accepted/actor-0:{inc}", 0) > 0
+        )
         return inc if ok else None
 
-    fleet.probe.wait_for(new_incarnation_accepted, 60, "transitions from actor-0's new incarnation")
+    fleet.probe.wait_for(
+        new_incarnation_accepted, 60, "transitions from actor-0's new incarnation"
+    )
 
 
 def test_sigterm_stops_every_child_within_5s(fleet: Fleet) -> None:
     pids = [c["pid"] for c in fleet.children().values() if c["pid"]]
     assert len(pids) == 3  # learner and two actors
     fleet.launcher.send(signal.SIGTERM)
-    wait_for(lambda: not any(pid_running(p) for p in pids), 5.0, "every child to exit after SIGTERM")
+    wait_for(
+        lambda: not any(pid_running(p) for p in pids),
+        5.0,
+        "every child to exit after SIGTERM",
+    )
     assert fleet.launcher.wait(10) == 130
     assert "did not stop in time" not in fleet.launcher.output()
 
@@ -343,13 +412,21 @@ def test_ctrl_c_stops_every_child_within_5s(tmp_path: Path) -> None:
     with Processes() as procs:
         launcher = procs.start("launch", argv, tmp_path)
         with StatsProbe(ep, run_id) as probe:
-            probe.wait_for(lambda: probe.learner().get("learner/inserted", 0) > 0, 90, "transitions to arrive")
+            probe.wait_for(
+                lambda: probe.learner().get("learner/inserted", 0) > 0,
+                90,
+                "transitions to arrive",
+            )
         children = launch_children(tmp_path / run_id)
         pids = [c["pid"] for c in children.values() if c["pid"]]
         launcher.adopted.update(pids)
         assert len(pids) == 2
         launcher.send(signal.SIGINT)
-        wait_for(lambda: not any(pid_running(p) for p in pids), 5.0, "every child to exit after SIGINT")
+        wait_for(
+            lambda: not any(pid_running(p) for p in pids),
+            5.0,
+            "every child to exit after SIGINT",
+        )
         assert launcher.wait(10) == 130
 
 
@@ -360,22 +437,40 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
     from scenaug.learner.checkpoint import load_checkpoint
 
     run_id, ep = "resume", loopback(free_port())
-    common = [*FAST, "--set", "runtime.checkpoint_period_s=1.0", "--run-dir", str(tmp_path), "--run-id", run_id]
+    common = [
+        *FAST,
+        "--set",
+        "runtime.checkpoint_period_s=1.0",
+        "--run-dir",
+        str(tmp_path),
+        "--run-id",
+        run_id,
+    ]
     learner_argv = ["learner", "--listen", ep, "--steps", "0", *common]
     checkpoint = tmp_path / run_id / "checkpoint.pt"
     with Processes() as procs:
         learner = procs.start("learner", learner_argv, tmp_path)
-        actor = procs.start("actor", ["actor", "--connect", ep, "--actor-id", "actor-0", *common], tmp_path)
+        actor = procs.start(
+            "actor",
+            ["actor", "--connect", ep, "--actor-id", "actor-0", *common],
+            tmp_path,
+        )
         with StatsProbe(ep, run_id) as probe:
             probe.wait_for(
-                lambda: probe.learner().get("learner/policy_version", -1) >= 2, 90, "training with published weights"
+                lambda: probe.learner().get("learner/policy_version", -1) >= 2,
+                90,
+                "training with published weights",
             )
             t_trained = time.time()
             wait_for(
-                lambda: checkpoint.exists() and checkpoint.stat().st_mtime > t_trained, 10, "a checkpoint after training"
+                lambda: checkpoint.exists() and checkpoint.stat().st_mtime > t_trained,
+                10,
+                "a checkpoint after training",
             )
             inc = probe.latest("actor", "actor-0")["actor/incarnation"]
-            actor_version = max(int(m["actor/policy_version"]) for m in probe.series("actor", "actor-0"))
+            actor_version = max(
+                int(m["actor/policy_version"]) for m in probe.series("actor", "actor-0")
+            )
 
             os.killpg(learner.pid, signal.SIGKILL)
             learner.wait(10)
@@ -386,28 +481,48 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
             ck_accepted = int(state["ingest"]["identities"][f"actor-0\x1f{inc}"][1])
             assert ck_updates > 0
 
-            learner2 = procs.start("learner-resumed", [*learner_argv, "--resume"], tmp_path)
+            learner2 = procs.start(
+                "learner-resumed", [*learner_argv, "--resume"], tmp_path
+            )
 
             def resumed_and_accepting() -> dict[str, Any] | None:
                 m = probe.learner(since=t_kill)
-                return m if m.get(f"learner/accepted/actor-0:{inc}", 0) > ck_accepted else None
+                return (
+                    m
+                    if m.get(f"learner/accepted/actor-0:{inc}", 0) > ck_accepted
+                    else None
+                )
 
-            m = probe.wait_for(resumed_and_accepting, 60, "the resumed learner to accept the same incarnation")
+            m = probe.wait_for(
+                resumed_and_accepting,
+                60,
+                "the resumed learner to accept the same incarnation",
+            )
             assert m["learner/generation"] == state["generation"]
             assert m["learner/updates"] >= ck_updates
             assert m["learner/duplicates"] == 0
             probe.wait_for(
-                lambda: probe.learner(since=t_kill).get("learner/policy_version", -1) > ck_version
-                and probe.learner(since=t_kill).get("learner/updates", 0) > ck_updates,
+                lambda: (
+                    probe.learner(since=t_kill).get("learner/policy_version", -1)
+                    > ck_version
+                    and probe.learner(since=t_kill).get("learner/updates", 0)
+                    > ck_updates
+                ),
                 60,
                 "updates and policy versions beyond the checkpoint",
             )
 
             def actor_follows() -> bool:
                 m = probe.latest("actor", "actor-0", since=t_kill)
-                return bool(m) and m["actor/incarnation"] == inc and m["actor/policy_version"] > actor_version
+                return (
+                    bool(m)
+                    and m["actor/incarnation"] == inc
+                    and m["actor/policy_version"] > actor_version
+                )
 
-            probe.wait_for(actor_follows, 60, "the same actor incarnation to load newer weights")
+            probe.wait_for(
+                actor_follows, 60, "the same actor incarnation to load newer weights"
+            )
             assert actor.running() and learner2.running()
             assert "resumed" in learner2.output()
             assert "learner gone" in actor.output()
