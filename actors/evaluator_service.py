@@ -29,7 +29,7 @@ from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
-from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import RunPaths
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
@@ -106,17 +106,11 @@ class EvaluatorService:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--connect", default=None, help="learner/router endpoint (runtime.connect)")
-    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+    add_transport_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    extra = []
-    if args.connect:
-        extra.append(f'runtime.connect="{args.connect}"')
-    if args.zenoh_config:
-        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
-    cfg = config_from_args(args, extra)
+    cfg = config_from_args(args)
     if not cfg.train.run_id:
         raise ConfigError("the evaluator needs --run-id (the learner's run)")
     stop = install_stop_handlers()

@@ -38,7 +38,7 @@ from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, Stats, TransitionBatch
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
-from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_incarnation
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
@@ -210,21 +210,13 @@ class ActorService:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--connect", default=None, help="learner/router endpoint (runtime.connect)")
-    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+    add_transport_arguments(parser)
     parser.add_argument("--actor-id", required=True, help="this actor's id (part of every random stream)")
     parser.add_argument("--worlds", type=int, default=None, help="worlds stepped in this process (runtime.worlds_per_actor)")
 
 
 def run(args: argparse.Namespace) -> int:
-    extra = []
-    if args.connect:
-        extra.append(f'runtime.connect="{args.connect}"')
-    if args.zenoh_config:
-        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
-    if args.worlds is not None:
-        extra.append(f"runtime.worlds_per_actor={args.worlds}")
-    cfg = config_from_args(args, extra)
+    cfg = config_from_args(args)
     if not cfg.train.run_id:
         raise ConfigError("an actor needs --run-id (the learner's run)")
     stop = install_stop_handlers()

@@ -8,6 +8,7 @@ just spelled-out overrides of config keys.
 from __future__ import annotations
 
 import argparse
+import json
 
 from scenaug.common.config import PRESETS, Config, load_config
 from scenaug.common.errors import ConfigError
@@ -46,21 +47,44 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_config: str = "sa
     )
 
 
-def config_from_args(args: argparse.Namespace, extra: list[str] | None = None) -> Config:
+# Spelled-out flags and the config keys they set (a flag absent from a role's
+# parser, or left unset, changes nothing).
+FLAG_KEYS = {
+    "seed": "train.seed",
+    "steps": "train.steps",
+    "run_id": "train.run_id",
+    "run_dir": "train.run_dir",
+    "listen": "runtime.listen",
+    "connect": "runtime.connect",
+    "zenoh_config": "runtime.zenoh_config",
+    "worlds": "runtime.worlds_per_actor",
+}
+
+
+def add_transport_arguments(parser: argparse.ArgumentParser, listen: bool = False) -> None:
+    """--connect / --zenoh-config for every networked role, --listen for the learner."""
+    if listen:
+        parser.add_argument("--listen", default=None, help="router endpoint (runtime.listen)")
+        connect_help = "join an external zenoh router instead of being one (runtime.connect)"
+    else:
+        connect_help = "learner/router endpoint (runtime.connect)"
+    parser.add_argument("--connect", default=None, help=connect_help)
+    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
     """Preset/file, then --set, then the spelled-out flags (flags win)."""
     overrides = list(args.overrides)
-    if getattr(args, "seed", None) is not None:
-        overrides.append(f"train.seed={args.seed}")
-    if getattr(args, "run_id", None):
-        overrides.append(f'train.run_id="{args.run_id}"')
-    if getattr(args, "run_dir", None):
-        overrides.append(f'train.run_dir="{args.run_dir}"')
+    for flag, key in FLAG_KEYS.items():
+        value = getattr(args, flag, None)
+        if value is None or value == "":
+            continue
+        overrides.append(f"{key}={json.dumps(value) if isinstance(value, str) else value}")
     rerun = getattr(args, "rerun", None)
     if rerun:
         if len(rerun) > 2 or (len(rerun) == 2) != (rerun[0] == "connect"):
             raise ConfigError(f"--rerun {' '.join(rerun)}: expected one sink, or 'connect URL'")
         overrides.append(f'monitor.rerun="{rerun[0]}"')
         if len(rerun) == 2:
-            overrides.append(f'monitor.rerun_url="{rerun[1]}"')
-    overrides.extend(extra or [])
+            overrides.append(f"monitor.rerun_url={json.dumps(rerun[1])}")
     return load_config(args.config, overrides)

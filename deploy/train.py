@@ -226,8 +226,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    extra = [f"train.steps={args.steps}"] if args.steps is not None else []
-    cfg = config_from_args(args, extra)
+    cfg = config_from_args(args)
     if args.resume and not cfg.train.run_id:
         raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())

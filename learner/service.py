@@ -37,7 +37,7 @@ from scenaug.common.messages import Codec, Control, EvalResult, PolicyWeights, S
 from scenaug.common.blueprint import send_blueprint
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
-from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_run_id
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
@@ -413,26 +413,13 @@ class LearnerService:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--listen", default=None, help="router endpoint (runtime.listen)")
-    parser.add_argument(
-        "--connect", default=None, help="join an external zenoh router instead of being one"
-    )
-    parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
+    add_transport_arguments(parser, listen=True)
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
     parser.add_argument("--resume", action="store_true", help="continue from runs/<run>/checkpoint.pt")
 
 
 def run(args: argparse.Namespace) -> int:
-    extra = []
-    if args.steps is not None:
-        extra.append(f"train.steps={args.steps}")
-    if args.listen:
-        extra.append(f'runtime.listen="{args.listen}"')
-    if args.connect:
-        extra.append(f'runtime.connect="{args.connect}"')
-    if args.zenoh_config:
-        extra.append(f'runtime.zenoh_config="{args.zenoh_config}"')
-    cfg = config_from_args(args, extra)
+    cfg = config_from_args(args)
     if args.resume and not cfg.train.run_id:
         raise CheckpointError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
