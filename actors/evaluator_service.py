@@ -47,6 +47,7 @@ def report_message(report: EvalReport, version: int, generation: str, updates: i
         mean_score=report.mean_score,
         success_rate=np.array([1.0 if r.success else 0.0 for r in report.results], dtype=np.float64),
         mean_steps=np.array([float(r.steps) for r in report.results], dtype=np.float64),
+        outcomes=tuple(r.outcome for r in report.results),
         trajectories={r.key: r.trajectory.astype(np.float32) for r in report.results},
     )
 

@@ -302,6 +302,8 @@ class Control(Message):
             _check_int(f"credit[{actor!r}] granted", grant[1], 0)
 
 
+OUTCOMES = ("reached", "collided", "timeout")
+
 ROLES = ("actor", "learner", "evaluator", "launcher")
 
 
@@ -334,7 +336,7 @@ class EvalResult(Message):
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "policy_version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar",
-        "task_names": "str_tuple",
+        "task_names": "str_tuple", "outcomes": "str_tuple",
         "scores": "array", "mean_score": "scalar", "success_rate": "array", "mean_steps": "array",
         "trajectories": "array_dict",
     }  # fmt: skip
@@ -347,6 +349,8 @@ class EvalResult(Message):
     mean_score: float
     success_rate: npt.NDArray[np.float64]
     mean_steps: npt.NDArray[np.float64]
+    outcomes: tuple[str, ...]
+    """Per task: reached, collided or timeout."""
     trajectories: dict[str, FloatArray] = field(default_factory=dict)
     """Optional monitoring data, e.g. ``"env1_0/xy"`` -> (T, 2) float32."""
 
@@ -362,6 +366,11 @@ class EvalResult(Message):
         n = len(self.task_names)
         for name in ("scores", "success_rate", "mean_steps"):
             check_array(name, getattr(self, name), F64, (n,), finite=True)
+        if not isinstance(self.outcomes, tuple) or len(self.outcomes) != n:
+            raise MessageError(Reason.SHAPE, f"outcomes: expected {n} entries, one per task")
+        for outcome in self.outcomes:
+            if outcome not in OUTCOMES:
+                raise MessageError(Reason.VALUE, f"outcomes: {outcome!r} is not one of {', '.join(OUTCOMES)}")
         _check_float("mean_score", self.mean_score)
         _check_tensors("trajectories", self.trajectories, F32)
 

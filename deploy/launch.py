@@ -28,6 +28,7 @@ from scenaug.common.messages import Codec, EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_run_id
 from scenaug.common.topics import Topics
+from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
 
 log = logging.getLogger("scenaug.launch")
@@ -118,14 +119,6 @@ class BoardFeed:
                 handle.close()  # type: ignore[attr-defined]
             if self._transport is not None:
                 self._transport.close()  # type: ignore[attr-defined]
-
-
-def final_table(result: EvalResult) -> str:
-    rows = [f"{'task':<18} {'score':>7} {'success':>8} {'steps':>6}"]
-    for name, s, ok, steps in zip(result.task_names, result.scores, result.success_rate, result.mean_steps):
-        rows.append(f"{name:<18} {s:>7.3f} {'yes' if ok else 'no':>8} {int(steps):>6d}")
-    rows.append(f"{'mean':<18} {result.mean_score:>7.3f} {float(result.success_rate.mean()):>8.0%}")
-    return "\n".join(rows)
 
 
 def child_argv(role: str, args: argparse.Namespace, run_id: str, extra: list[str]) -> list[str]:
@@ -223,6 +216,9 @@ def run(args: argparse.Namespace) -> int:
     board = Board(topics, Codec())
     endpoint = args.listen or cfg.runtime.listen
     print(f"scenaug launch: run {run_id}, {args.actors} actor(s), learner on {endpoint}; logs in {paths.logs}", flush=True)
+    notice = launch_notice(cfg, paths)
+    if notice:
+        print(notice, flush=True)
     status = Status.SUCCESS
     sup.start_all()
     watcher = BoardFeed(board, endpoint, cfg.runtime.zenoh_config or None)
@@ -247,10 +243,12 @@ def run(args: argparse.Namespace) -> int:
         watcher.close()
     print()
     if board.last_eval is not None:
-        print(f"final evaluation (policy v{board.last_eval.policy_version}, {board.last_eval.learner_updates} updates):")
-        print(final_table(board.last_eval))
+        print(summary_table(board.last_eval, cfg))
     bad = {n: c for n, c in codes.items() if c not in (0, None, -15, 130)}
     if bad:
         print(f"children that failed: {bad}; see {paths.logs}", file=sys.stderr)
+    line = finish_recordings(cfg, paths)
+    if line:
+        print(line, flush=True)
     print(f"run {run_id}: checkpoints in {paths.root}")
     return int(status)

@@ -191,24 +191,15 @@ def summary_rows(
     return rows
 
 
-def _outcome_from_steps(success: float, steps: float, env: EnvConfig) -> str:
-    """EvalResult carries no outcome: an unsuccessful episode that ended before the
-    cap ``env.eval_max_steps`` collided, one that ran to it timed out."""
-    if success >= 0.5:
-        return "reached"
-    return "collided" if steps < env.eval_max_steps else "timeout"
-
-
 def summary_table(result: EvalResult, cfg: Config) -> str:
-    """The launcher's final table from the last :class:`EvalResult`: score, success, collisions, time.
-
-    Collisions are derived from the step count (see :func:`_outcome_from_steps`)
-    because the message has no per-task outcome.
-    """
-    env = cfg.env
-    steps = [float(n) for n in result.mean_steps]
-    outcomes = [_outcome_from_steps(float(ok), n, env) for ok, n in zip(result.success_rate, steps)]
-    rows = summary_rows(result.task_names, [float(s) for s in result.scores], outcomes, steps, env)
+    """The launcher's final table from the last :class:`EvalResult`: score, success, collisions, time."""
+    rows = summary_rows(
+        result.task_names,
+        [float(x) for x in result.scores],
+        list(result.outcomes),
+        [float(n) for n in result.mean_steps],
+        cfg.env,
+    )
     title = f"final evaluation (policy v{result.policy_version}, {result.learner_updates} updates):"
     return render_summary_table(rows, title=title)
 

@@ -230,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and not cfg.train.run_id:
         raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
+    if args.resume and not paths.checkpoint.is_file():
+        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")

@@ -280,8 +280,8 @@ class LearnerService:
             ),
             self.transport.watch_liveliness(
                 t.all_alive("actor"),
-                lambda k: self.fleet.on_join(t.parse_alive(k)[1]),
-                lambda k: self.fleet.on_leave(t.parse_alive(k)[1]),
+                lambda k: self._fleet_event(t.parse_alive(k)[1], joined=True),
+                lambda k: self._fleet_event(t.parse_alive(k)[1], joined=False),
             ),
         ):
             self._sub = sub
@@ -293,8 +293,11 @@ class LearnerService:
             status = Status.SUCCESS
             while not stop.is_set():
                 self._drain(sub, block=not self.limiter.can_update())
-                if not self.warmup() and len(self.replay) >= self.cfg.replay.min_size:
+                if not self.limiter.started and not self.warmup() and len(self.replay) >= self.cfg.replay.min_size:
                     self.limiter.start()
+                    log.info("warm-up done after %d episodes: training starts", self.ingest.episodes_done)
+                    if self.monitor is not None:
+                        self.monitor.text(f"warm-up done after {self.ingest.episodes_done} episodes", "info")
                 self._train()
                 now = time.monotonic()
                 budget_reached = budget > 0 and self.ingest.inserted >= budget
@@ -337,6 +340,11 @@ class LearnerService:
                 self.sac.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
             )
             return status
+
+    def _fleet_event(self, actor_id: str, joined: bool) -> None:
+        (self.fleet.on_join if joined else self.fleet.on_leave)(actor_id)
+        if self.monitor is not None:
+            self.monitor.text(f"actor {actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
 
     def _refresh_blueprint(self) -> None:
         """(Re)send the viewer layout when the set of actors changes."""
@@ -423,6 +431,8 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and not cfg.train.run_id:
         raise CheckpointError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
+    if args.resume and not paths.checkpoint.is_file():
+        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport

@@ -124,11 +124,12 @@ def test_control_stats_eval_round_trip() -> None:
     names = tuple(f"env{i}" for i in range(8))
     ev = EvalResult(
         policy_version=9, learner_generation="g", learner_updates=2000, task_names=names, scores=np.linspace(0, 1, 8),
-        mean_score=0.5, success_rate=np.ones(8), mean_steps=np.full(8, 120.0),
+        mean_score=0.5, success_rate=np.ones(8), mean_steps=np.full(8, 120.0), outcomes=("reached",) * 8,
         trajectories={"env0/xy": np.zeros((5, 2), np.float32)},
     )  # fmt: skip
     back = decode(encode(ev), EvalResult)
     assert back.task_names == names and np.array_equal(back.scores, ev.scores)
+    assert back.outcomes == ("reached",) * 8
     assert back.trajectories["env0/xy"].shape == (5, 2)
 
 

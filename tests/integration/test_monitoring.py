@@ -228,14 +228,15 @@ def test_summary_table_reports_score_success_collisions_and_time() -> None:
         policy_version=4, learner_generation="g", learner_updates=900, task_names=names,
         scores=np.array([0.5, -1.0, -1.0]), mean_score=-0.5, success_rate=np.array([1.0, 0.0, 0.0]),
         mean_steps=np.array([200.0, 37.0, float(cfg.env.eval_max_steps)]),
+        outcomes=("reached", "collided", "timeout"),
     )  # fmt: skip
     lines = summary_table(result, cfg).splitlines()
     assert lines[0] == "final evaluation (policy v4, 900 updates):"
     assert lines[1].split() == ["task", "score", "success", "collisions", "time", "[s]"]
     rows = {line.split()[0]: line.split()[1:] for line in lines[3:-2]}
     assert rows["env1/task1"] == ["0.500", "100%", "0%", f"{200 * cfg.env.control_period_s:.1f}"]
-    assert rows["env1/task2"] == ["-1.000", "0%", "100%", "-"]  # ended early without the goal: a crash
-    assert rows["env2/task1"] == ["-1.000", "0%", "0%", "-"]  # ran to the cap: a timeout
+    assert rows["env1/task2"] == ["-1.000", "0%", "100%", "-"]  # the evaluator said it collided
+    assert rows["env2/task1"] == ["-1.000", "0%", "0%", "-"]  # the evaluator said it timed out
     assert lines[-1].split() == ["mean", "-0.500", "33%", "33%", f"{200 * cfg.env.control_period_s:.1f}"]
 
 
