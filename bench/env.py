@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ import numpy as np
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.env import NavEnv
 from scenaug.common.config import EnvConfig
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 NAVGROUND_SNIPPET = """
 import time, numpy as np
@@ -38,18 +38,7 @@ print(n / (time.perf_counter() - t))
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{platform.platform()}, Python {platform.python_version()}, {cpu}, "
-            f"{os.cpu_count()} cores ({usable} usable), load avg {load:.2f}")
+    return machine_line("pymunk", "numpy")
 
 
 def single(map_name: str, steps: int, backend: str) -> float:

@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from dataclasses import dataclass, field
@@ -36,23 +34,13 @@ from scenaug.common.config import load_config
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.train import SerialTrainer
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 METHODS = ("sac_sr", "sac_saug")
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{platform.platform()} | {cpu} | {os.cpu_count()} cores ({usable} usable) | load {load:.2f} | "
-            f"torch {torch.__version__}, {torch.get_num_threads()} thread(s) | Python {platform.python_version()}")
+    return machine_line("torch")
 
 
 @dataclass

@@ -16,8 +16,6 @@ machine. Not a test: nothing asserts on speed.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -32,23 +30,13 @@ from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.common.config import AugmentConfig, Config, MonitorConfig
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 STATS_PERIOD_S = 1.0  # as actors/service.py
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{platform.platform()}, Python {platform.python_version()}, {cpu}, "
-            f"{os.cpu_count()} cores ({usable} usable), load avg {load:.2f}")
+    return machine_line("rerun-sdk")
 
 
 def run(

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import signal
 import socket
 import subprocess
@@ -38,6 +37,7 @@ from scenaug.common.errors import SchemaError
 from scenaug.common.messages import Codec, Stats
 from scenaug.common.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli", "--log-level", "WARNING"]
 FAST = ["--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100"]
@@ -48,22 +48,7 @@ MODES = {
 
 
 def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(
-                line.split(":", 1)[1].strip()
-                for line in f
-                if line.startswith("model name")
-            )
-    except (OSError, StopIteration):
-        pass
-    load = (
-        ", load {:.1f} {:.1f} {:.1f}".format(*os.getloadavg())
-        if hasattr(os, "getloadavg")
-        else ""
-    )
-    return f"{cpu}, {os.cpu_count()} cores{load}, {platform.system()} {platform.release()}, Python {platform.python_version()}"
+    return machine_line("eclipse-zenoh", "torch")
 
 
 def free_endpoint() -> str:

@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import os
-import platform
 import socket
 import statistics
 import time
-from importlib.metadata import version
 from typing import Any
 
 import numpy as np
@@ -31,22 +28,14 @@ from scenaug.common.config import NetworkConfig, RuntimeConfig
 from scenaug.common.messages import Codec, PolicyWeights, TransitionBatch
 from scenaug.common.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 TOPICS = Topics("bench")
 OBS_DIM, ACT_DIM = 34, 2
 
 
 def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}, eclipse-zenoh {version('eclipse-zenoh')}"
-    )
+    return machine_line("eclipse-zenoh")
 
 
 def free_endpoint() -> str:

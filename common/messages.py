@@ -375,20 +375,15 @@ class EvalResult(Message):
         _check_tensors("trajectories", self.trajectories, F32)
 
 __all__ = [
-    "DEFAULT_MAX_BYTES",
     "SCHEMA_VERSION",
-    "Codec",
     "Control",
     "EvalResult",
     "Message",
     "MessageError",
     "PolicyWeights",
     "Reason",
-    "RejectionCounter",
     "Stats",
     "TransitionBatch",
-    "decode",
-    "encode",
 ]
 
 
