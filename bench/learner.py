@@ -4,8 +4,9 @@
 
 Three contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256:
 
-* ``ours``: scenaug.learner.sac.DelayedSAC.update (fused twin Q, one backward,
-  one fused Adam, foreach target update, one sync for metrics).
+* ``ours``: scenaug.learner.sac.DelayedSAC.update (Q1, Q2 and V as one stacked
+  network, hand-written backward passes instead of autograd, one fused Adam on
+  flat parameter tensors, foreach target update, one sync for metrics).
 * ``plain``: a straightforward delayed SAC written below: separate nn.Sequential
   nets, one default Adam per net, separate backward passes, per-parameter
   Polyak loop and one .item() per metric. The speed-up target is >= 2x this.
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import platform
 import statistics
 import time
 from typing import Callable
@@ -34,6 +34,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.learner.replay import Batch, ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 OBS, ACT, BATCH = 34, 2, 100
 
@@ -142,16 +143,7 @@ def _sb3_updater(width: int, replay: ReplayBuffer) -> tuple[Callable[[int], None
 
 
 def _machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    import os
-
-    return (f"{platform.platform()} | {cpu} | {os.cpu_count()} cores | torch {torch.__version__} "
-            f"| threads {torch.get_num_threads()} | python {platform.python_version()}")
+    return machine_line("torch") + f" | {torch.get_num_threads()} thread(s)"
 
 
 def main() -> None:

@@ -6,6 +6,11 @@ normalised inside the network by the observation layout's known limits (a
 registered buffer), so no raw metres reach the first layer and actors and the
 learner cannot disagree on the scaling.
 
+The learner trains Q1, Q2 and V as one stacked ``CriticGroup`` and all
+networks with hand-written backward passes (``Policy.backward_train``,
+``CriticGroup.backward``); the modules stay ordinary nn.Modules for acting,
+state dicts and reference computations.
+
 The policy lives in ``common/`` because both sides need it: actors act with it
 from numpy, the learner trains it. Call sequence on an actor::
 
@@ -48,6 +53,12 @@ def resolve_device(device: str) -> torch.device:
 
 def _obs_scale(layout: ObsLayout) -> torch.Tensor:
     return torch.from_numpy(1.0 / layout.upper_limits()).to(torch.float32)
+
+
+def _leaky_relu_backward_(grad: torch.Tensor, out: torch.Tensor, slope: float) -> torch.Tensor:
+    """grad ⊙ leaky_relu'(x), in place in ``grad``, from the output out = leaky_relu(x)
+    (same sign as x for slope >= 0): one kernel, no new tensor."""
+    return torch.ops.aten.leaky_relu_backward.grad_input(grad, out, slope, True, grad_input=grad)
 
 
 def _init_linear_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int) -> None:
@@ -124,7 +135,7 @@ class Policy(nn.Module):
             torch.sum(g, 0, out=lin.bias.grad)
             if i == 0:
                 break
-            g = torch.ops.aten.leaky_relu_backward(g @ lin.weight, saved[i], self.slope, True)
+            g = _leaky_relu_backward_(g @ lin.weight, saved[i], self.slope)
             if masks is not None:
                 g.mul_(masks[i - 1])
 
@@ -145,7 +156,7 @@ class Policy(nn.Module):
         bits = torch.randint(
             -(2**63), 2**63 - 1, (-(-n_words // 4),), dtype=torch.int64, device=device, generator=generator
         ).view(torch.int16)[:n_words]
-        masks = (bits < round(keep * 65536) - 32768).to(torch.float32).mul_(1.0 / keep)
+        masks = torch.where(bits < round(keep * 65536) - 32768, 1.0 / keep, 0.0)
         return masks.view(len(self.hidden), batch, self.units)
 
     @staticmethod
@@ -224,11 +235,9 @@ class TwinQ(nn.Module):
     """Both Q_φ1 and Q_φ2 in one module with stacked weights.
 
     Member i of layer l holds W_l[i] (in, out), so a layer of both members is one
-    ``torch.baddbmm`` on (2, B, in), and activations stay (2, B, h) contiguous
-    from the first layer on (the input is broadcast with a stride-0 expand, no
-    copy). The first layer is split into an observation part and an action
-    part: the projection s·W_s + b is shared between Q(s, a) and Q(s, ã), which
-    the SAC update evaluates on the same s.
+    ``torch.baddbmm`` on (2, B, in). The first layer is split into an observation
+    part and an action part, so that ``CriticGroup`` can share s·W_s + b between
+    Q(s, a) and Q(s, ã).
     """
 
     def __init__(self, layout: ObsLayout, cfg: NetworkConfig, members: int = 2) -> None:
@@ -252,31 +261,13 @@ class TwinQ(nn.Module):
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(b))
 
-    def project_obs(self, obs: torch.Tensor) -> torch.Tensor:
-        """s·W_s + b for every member, shape (g, B, h): reusable across actions."""
-        x = (obs * self.obs_scale).expand(self.members, *obs.shape)
-        return torch.baddbmm(self.b_in, x, self.w_obs)
-
-    def from_projection(self, proj: torch.Tensor, act: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        """Q values (g, B) from a ``project_obs`` result and an action batch (B, 2).
-
-        With ``detach_params`` gradients reach only the action (and ``proj``;
-        pass it detached): the policy loss must not train the critics.
-        """
-        ws, bs, w_act = list(self.weights), list(self.biases), self.w_act
-        if detach_params:
-            ws, bs, w_act = [w.detach() for w in ws], [b.detach() for b in bs], w_act.detach()
-        h = F.leaky_relu(torch.baddbmm(proj, act.expand(self.members, *act.shape), w_act), self.slope)
-        last = len(ws) - 1
-        for i, (w, b) in enumerate(zip(ws, bs)):
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = F.leaky_relu(h, self.slope)
-        return h.squeeze(-1)
-
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """Q_i(s, a) for every member i, shape (g, B)."""
-        return self.from_projection(self.project_obs(obs), act)
+        """Q_i(s, a) for every member i, shape (g, B) (the learner uses CriticGroup)."""
+        x = (obs * self.obs_scale).expand(self.members, *obs.shape)
+        h = torch.baddbmm(torch.baddbmm(self.b_in, x, self.w_obs), act.expand(self.members, *act.shape), self.w_act)
+        for w, b in zip(self.weights, self.biases):
+            h = torch.baddbmm(b, F.leaky_relu(h, self.slope), w)
+        return h.squeeze(-1)
 
     def member(self, i: int, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Q_i(s, a) of one member with plain matmuls (a reference for tests)."""
@@ -366,7 +357,7 @@ class CriticGroup:
         of shape (3, B)); with ``grad_new`` (2, B) also return the gradient of
         Σ grad_new ⊙ [Q1, Q2](s, ã) w.r.t. ã, (B, 2), which adds nothing to the
         parameters' gradients (J_π must not train the critics)."""
-        w_obs, _, w_act, *layers = self.params
+        _, _, w_act, *layers = self.params
         gw_obs, gb_in, gw_act, *g_layers = self.grads
         x, act = saved[0], saved[1]
         g, g_new = grad.unsqueeze(-1), None if grad_new is None else grad_new.unsqueeze(-1)
@@ -374,10 +365,9 @@ class CriticGroup:
             w, h_in, h_new = layers[2 * i], saved[2 + 2 * i], saved[3 + 2 * i]
             torch.bmm(h_in.transpose(1, 2), g, out=g_layers[2 * i])
             torch.sum(g, 1, keepdim=True, out=g_layers[2 * i + 1])
-            g = torch.ops.aten.leaky_relu_backward(torch.bmm(g, w.transpose(1, 2)), h_in, self.slope, True)
+            g = _leaky_relu_backward_(torch.bmm(g, w.transpose(1, 2)), h_in, self.slope)
             if g_new is not None:
-                g_new = torch.bmm(g_new, w[:2].transpose(1, 2))
-                g_new = torch.ops.aten.leaky_relu_backward(g_new, h_new, self.slope, True)
+                g_new = _leaky_relu_backward_(torch.bmm(g_new, w[:2].transpose(1, 2)), h_new, self.slope)
         torch.bmm(x.expand(3, *x.shape).transpose(1, 2), g, out=gw_obs)
         torch.sum(g, 1, keepdim=True, out=gb_in)
         torch.bmm(act.expand(2, *act.shape).transpose(1, 2), g[:2], out=gw_act)

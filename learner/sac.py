@@ -41,12 +41,19 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 import torch
-import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
-from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
+from scenaug.common.networks import (
+    CriticGroup,
+    Policy,
+    TwinQ,
+    ValueNet,
+    flatten_parameters,
+    policy_weights,
+    resolve_device,
+)
 from scenaug.learner.replay import Batch
 
 METRIC_NAMES = ("loss/q1", "loss/q2", "loss/v", "loss/policy", "q/mean", "policy/entropy", "alpha")
@@ -66,7 +73,8 @@ def sac_targets(
 
 
 class Losses(NamedTuple):
-    """Everything one update optimises, exposed so tests can check the targets."""
+    """Everything one update optimises, exposed so tests can check the targets
+    (values only: the gradients come from DelayedSAC._backward, not autograd)."""
 
     q_data: torch.Tensor
     """Q_φi(s, a), shape (2, B)."""
@@ -74,7 +82,7 @@ class Losses(NamedTuple):
     v_target: torch.Tensor
     log_prob: torch.Tensor
     loss_q: torch.Tensor
-    """J_Q(φ1) + J_Q(φ2) (per-critic values: ``per_critic_q_loss``)."""
+    """J_Q(φ1) + J_Q(φ2) (the per-critic values are the metrics loss/q1, loss/q2)."""
     loss_v: torch.Tensor
     loss_policy: torch.Tensor
     loss_alpha: torch.Tensor | None
@@ -102,8 +110,12 @@ class DelayedSAC:
 
     ``update`` depends only on this state and the batch: the exploration noise
     and the dropout masks of the training pass come from the learner's own
-    generator, saved with the state. ``compile=True`` runs the loss computation
+    generator, saved with the state. ``compile=True`` runs the forward pass
     through ``torch.compile`` (slow to start; see bench/learner.py).
+
+    The parameters of ``policy``, ``q`` and ``v`` are views of flat tensors the
+    optimiser steps (``flatten_parameters``, ``CriticGroup``): load weights with
+    load_state_dict, and build a new learner rather than ``.to()`` a module.
     """
 
     def __init__(
@@ -119,17 +131,19 @@ class DelayedSAC:
         self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
         for module in (self.policy, self.v, self.v_targ, self.q):
             module.to(self.device)
+        # From here on the parameters of q, v and policy are views of flat tensors.
+        self.critic = CriticGroup(self.q, self.v)
+        self._policy_flat = flatten_parameters(list(self.policy.parameters()))
+        self._policy_grad = self._policy_flat.grad
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
-        params = [*self.policy.parameters(), *self.v.parameters(), *self.q.parameters()]
-        if sac_cfg.auto_alpha:
-            params.append(self.log_alpha)
+        params = [self.critic.flat, self._policy_flat] + ([self.log_alpha] if sac_cfg.auto_alpha else [])
         self.opt = _make_adam(params, sac_cfg.lr)
         self._v_params = list(self.v.parameters())
         self._v_targ_params = list(self.v_targ.parameters())
         self.gen = torch.Generator(self.device).manual_seed(seed)
         self.act_gen = torch.Generator(self.device).manual_seed(seed + 0x5EED)
         self._updates = 0
-        self._losses_fn = torch.compile(self.compute_losses) if compile else self.compute_losses
+        self._forward_fn = torch.compile(self._forward) if compile else self._forward
 
     @property
     def updates(self) -> int:
@@ -150,36 +164,66 @@ class DelayedSAC:
         zeta = torch.randn((batch_size, self.policy.act_dim), generator=self.gen, device=self.device)
         return masks, zeta
 
+    @torch.no_grad()
     def compute_losses(
         self, batch: Batch, masks: torch.Tensor | None, zeta: torch.Tensor, update_policy: bool
     ) -> Losses:
         """Forward passes, targets and losses of one update (no optimiser step):
         a pure function of the networks, the batch and the noise (masks, ζ).
+        ``loss_alpha`` is None unless auto_alpha and ``update_policy``."""
+        out = self._forward(batch, masks, zeta)[0]
+        return out if update_policy else out._replace(loss_alpha=None)
 
-        With ``update_policy`` False the policy runs without autograd (its loss
-        is then only a metric).
-        """
+    def _forward(
+        self, batch: Batch, masks: torch.Tensor | None, zeta: torch.Tensor
+    ) -> tuple[Losses, tuple[Any, ...]]:
+        """(losses, what ``_backward`` needs); call under no_grad."""
         s, a, r, s2, d = batch
         cfg = self.cfg
         alpha = self.log_alpha.detach().exp() if cfg.auto_alpha else cfg.alpha
-        with torch.set_grad_enabled(update_policy):
-            a_new, log_prob = self.policy.squash(*self.policy(s, masks), zeta)
-        proj = self.q.project_obs(s)
-        q_data = self.q.from_projection(proj, a)
-        # Q(s, ã) for J_π: gradient reaches θ through ã only, never the critics.
-        min_q_new = self.q.from_projection(proj.detach(), a_new, detach_params=True).amin(0)
-        with torch.no_grad():
-            q_target, v_target = sac_targets(r, d, self.v_targ(s2), min_q_new, log_prob, cfg.gamma, alpha)
-        # One mse_loss node for both critics (J_Q1 + J_Q2 = 2 · mean over both);
-        # the per-critic values are metrics, computed without autograd.
-        loss_q = 2.0 * F.mse_loss(q_data, q_target.expand_as(q_data))
-        loss_v = F.mse_loss(self.v(s), v_target)
+        mu, log_std, pol_saved = self.policy.forward_train(s, masks)
+        a_new, log_prob = self.policy.squash(mu, log_std, zeta)
+        vals, q_new, critic_saved = self.critic.forward(s, a, a_new)  # [Q1, Q2, V](s, a), [Q1, Q2](s, ã)
+        min_q_new = q_new.amin(0)
+        q_target, v_target = sac_targets(r, d, self.v_targ(s2), min_q_new, log_prob, cfg.gamma, alpha)
+        err = vals - torch.stack([q_target, q_target, v_target])
+        per = err.square().mean(1)  # J_Q1, J_Q2, J_V
         loss_policy = (alpha * log_prob - min_q_new).mean()
-        loss_alpha = None
-        if cfg.auto_alpha and update_policy:
-            loss_alpha = -(self.log_alpha * (log_prob.detach() + cfg.target_entropy)).mean()
-        return Losses(q_data, q_target, v_target, log_prob, loss_q, loss_v, loss_policy, loss_alpha)
+        loss_alpha = -(self.log_alpha.detach() * (log_prob + cfg.target_entropy)).mean() if cfg.auto_alpha else None
+        out = Losses(vals[:2], q_target, v_target, log_prob, per[0] + per[1], per[2], loss_policy, loss_alpha)
+        return out, (err, per, log_std, a_new, log_prob, q_new, min_q_new, pol_saved, critic_saved, alpha)
 
+    def _backward(
+        self, masks: torch.Tensor | None, zeta: torch.Tensor, saved: tuple[Any, ...], update_policy: bool
+    ) -> None:
+        """Gradients of J_Q1 + J_Q2 + J_V (+ J_π and J(α) when ``update_policy``)
+        into the ``.grad`` of every optimised tensor; policy and α get None on
+        the other calls, so Adam skips them.
+
+        J_π: dJ/dmin Q = -1/B goes to the minimising member (split on ties, like
+        amin), back through Q(s, ã) to ã (``CriticGroup.backward``); then with
+        ã = tanh(u), u = μ + σ ⊙ ζ and ∂log π/∂u = 2 tanh u (see ``Policy.squash``):
+        ∂J/∂μ = ∂J/∂u = g_ã ⊙ (1 - ã²) + 2α ã / B and ∂J/∂log σ = ∂J/∂u ⊙ σζ - α / B
+        (zero where log σ is clamped)."""
+        err, _, log_std, a_new, log_prob, q_new, min_q_new, pol_saved, critic_saved, alpha = saved
+        n = err.shape[1]
+        grad_new = None
+        if update_policy:
+            tie = (q_new == min_q_new).to(q_new.dtype)
+            grad_new = tie.div_(tie.sum(0)).mul_(-1.0 / n)
+        g_act = self.critic.backward(critic_saved, err * (2.0 / n), grad_new)
+        if g_act is None:
+            self._policy_flat.grad = self.log_alpha.grad = None
+            return
+        g_u = torch.addcmul(g_act, g_act, a_new.square(), value=-1.0).add_(a_new * (2.0 * alpha / n))
+        unclamped = log_std == pol_saved[-1][:, self.policy.act_dim :]
+        g_log_std = (g_u * log_std.exp().mul_(zeta)).sub_(alpha / n).mul_(unclamped)
+        self.policy.backward_train(pol_saved, masks, torch.cat([g_u, g_log_std], 1))
+        self._policy_flat.grad = self._policy_grad
+        if self.cfg.auto_alpha:
+            self.log_alpha.grad = -(log_prob.mean() + self.cfg.target_entropy)
+
+    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, float]:
         """One delayed-SAC step on ``batch``; returns metrics (one device sync).
 
@@ -190,24 +234,13 @@ class DelayedSAC:
         self._updates += 1
         update_policy = self._updates % self.cfg.policy_delay == 0
         masks, zeta = self.draw_noise(batch.obs.shape[0])
-        out = self._losses_fn(batch, masks, zeta, update_policy)
-        total = out.loss_q + out.loss_v
-        if update_policy:
-            total = total + out.loss_policy
-            if out.loss_alpha is not None:
-                total = total + out.loss_alpha
-        self.opt.zero_grad(set_to_none=True)
-        total.backward()
+        out, saved = self._forward_fn(batch, masks, zeta)
+        self._backward(masks, zeta, saved, update_policy)
         self.opt.step()
         self._update_target()
-        with torch.no_grad():
-            q_data = out.q_data.detach()
-            per_q = (q_data - out.q_target).square().mean(1)
-            head = torch.stack(
-                [out.loss_v.detach(), out.loss_policy.detach(), q_data.mean(), -out.log_prob.detach().mean(), self.log_alpha.detach().exp()]
-            )
-            values = torch.cat([per_q, head]).tolist()
-        metrics = dict(zip(METRIC_NAMES, values))
+        per = saved[1]
+        head = torch.stack([out.loss_policy, out.q_data.mean(), -out.log_prob.mean(), self.log_alpha.exp()])
+        metrics = dict(zip(METRIC_NAMES, torch.cat([per, head]).tolist()))
         if not self.cfg.auto_alpha:
             metrics["alpha"] = self.cfg.alpha
         metrics["policy/updated"] = 1.0 if update_policy else 0.0
@@ -215,10 +248,8 @@ class DelayedSAC:
 
     @torch.no_grad()
     def _update_target(self) -> None:
-        """ψ̄ ← τ ψ + (1 - τ) ψ̄, as two multi-tensor ops."""
-        tau = self.cfg.tau
-        torch._foreach_mul_(self._v_targ_params, 1.0 - tau)
-        torch._foreach_add_(self._v_targ_params, self._v_params, alpha=tau)
+        """ψ̄ ← τ ψ + (1 - τ) ψ̄ = ψ̄ + τ (ψ - ψ̄), as one multi-tensor lerp."""
+        torch._foreach_lerp_(self._v_targ_params, self._v_params, self.cfg.tau)
 
     def act(self, obs: npt.NDArray[np.floating], deterministic: bool = False) -> np.ndarray:
         """Act like an actor would (dropout off), drawing from a generator of its

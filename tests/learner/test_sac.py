@@ -64,17 +64,33 @@ def test_targets_match_hand_computation(layout, small_net, make_batch) -> None: 
     torch.testing.assert_close(out.q_target[term], batch.rew[term])
 
 
-def test_update_optimises_exactly_the_hand_losses(layout, small_net, make_batch) -> None:  # noqa: ANN001
-    """The gradients the update applies equal the gradients of the hand-written
-    J_Q, J_V and J_π: in particular J_π never reaches the critics."""
-    learner = DelayedSAC(layout, small_net, SACConfig(), seed=1)
+@pytest.mark.parametrize(
+    "net_kw, sac_kw",
+    [
+        ({}, {}),
+        ({"policy_dropout": 0.0}, {}),
+        ({"log_std_min": -0.05, "log_std_max": 0.05}, {}),  # most of log σ clamped, some not
+        ({}, {"auto_alpha": True, "alpha": 0.3}),
+    ],
+    ids=["default", "no-dropout", "clamped-log-std", "auto-alpha"],
+)
+def test_update_optimises_exactly_the_hand_losses(layout, make_batch, net_kw, sac_kw) -> None:  # noqa: ANN001
+    """The gradients the update applies (hand-written backward passes) equal the
+    autograd gradients of the hand-written J_Q, J_V, J_π and J(α): in particular
+    J_π never reaches the critics."""
+    learner = DelayedSAC(layout, NetworkConfig(hidden_units=16, **net_kw), SACConfig(**sac_kw), seed=1)
     batch = make_batch(layout, 16, seed=2)
     learner.update(make_batch(layout, 16, seed=3))  # call 1; call 2 below updates the policy
     ref = _clone(learner)
     gen_state = learner.gen.get_state()
     masks, zeta = ref.draw_noise(16)
     ref.gen.set_state(gen_state)
-    _, _, j_q, j_v, j_pi, _ = _hand_losses(ref, batch, masks, zeta)
+    _, _, j_q, j_v, j_pi, log_prob = _hand_losses(ref, batch, masks, zeta)
+    if "log_std_max" in net_kw:  # the clamp is really exercised, both ways
+        with torch.no_grad():
+            raw_log_std = ref.policy.forward_train(batch.obs, masks)[2][-1][:, 2:]
+        clamped = raw_log_std.abs() > net_kw["log_std_max"]
+        assert clamped.any() and not clamped.all()
     metrics = learner.update(batch)
     assert metrics["policy/updated"] == 1.0
     for name, loss in (("q", j_q), ("v", j_v), ("policy", j_pi)):
@@ -82,6 +98,10 @@ def test_update_optimises_exactly_the_hand_losses(layout, small_net, make_batch)
         got = [p.grad for p in getattr(learner, name).parameters()]
         for g_exp, g_got in zip(expected, got, strict=True):
             torch.testing.assert_close(g_got, g_exp, rtol=1e-4, atol=1e-6)
+    if learner.cfg.auto_alpha:
+        j_alpha = -(ref.log_alpha * (log_prob.float().detach() + ref.cfg.target_entropy)).mean()
+        (expected,) = torch.autograd.grad(j_alpha, [ref.log_alpha])
+        torch.testing.assert_close(learner.log_alpha.grad, expected, rtol=1e-4, atol=1e-6)
 
 
 def test_policy_updates_every_second_call_and_target_moves_by_tau(layout, small_net, make_batch) -> None:  # noqa: ANN001
