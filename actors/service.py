@@ -96,10 +96,16 @@ class ActorService:
         while self._pending_n >= size or (force and self._pending_n > 0):
             n = min(size, self._pending_n)
             t0 = time.monotonic()
+            next_note = t0 + 5.0
             while not control.may_send(n):
                 if stop.is_set() or control.stop:
                     return
                 control.wait_for_credit(n, timeout_s=0.2)
+                now = time.monotonic()
+                if now >= next_note:  # throttled, not stuck: say why, keep health visible
+                    log.info("waiting %.0fs to send %d transitions: %s", now - t0, n, control.describe())
+                    self._publish_stats(weights, 0.0)
+                    next_note = now + 5.0
             self.credit_wait_s += time.monotonic() - t0
             merged = Transitions.concat(self._pending)
             head, tail = merged.take(n)

@@ -159,6 +159,13 @@ class ControlState:
     def stop(self) -> bool:
         return self.control.stop if self.control is not None else False
 
+    def describe(self) -> str:
+        with self.changed:
+            return (
+                f"learner {'present' if self.learner_alive else 'absent'}, session {self.session or '-'}, "
+                f"sent {self.sent_in_session} of {self.granted} granted"
+            )
+
     def may_send(self, n: int) -> bool:
         return self.learner_alive and self.sent_in_session + n <= self.granted
 

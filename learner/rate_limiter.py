@@ -142,6 +142,9 @@ class CreditLedger:
     chunk: int = 64
     granted: dict[str, int] = field(default_factory=dict)
     received: dict[str, int] = field(default_factory=dict)
+    last_grant: dict[str, int] = field(default_factory=dict)
+    """When each identity was last topped up (a grant counter), for round-robin."""
+    _grants: int = 0
 
     def on_received(self, identity: str, n: int) -> None:
         self.received[identity] = self.received.get(identity, 0) + n
@@ -150,20 +153,29 @@ class CreditLedger:
     def forget(self, identity: str) -> None:
         self.granted.pop(identity, None)
         self.received.pop(identity, None)
+        self.last_grant.pop(identity, None)
 
     def outstanding(self) -> int:
         return sum(max(0, g - self.received.get(i, 0)) for i, g in self.granted.items())
 
     def grant(self, limiter: RateLimiter, live: set[str] | None = None) -> dict[str, int]:
         """Top up identities whose unused credit fell below one chunk, as far as
-        the limiter's insert cap allows, round-robin so no actor starves."""
+        the limiter's insert cap allows.
+
+        Round-robin: the identity served longest ago goes first, so when the cap
+        admits one chunk at a time a fast actor cannot take every chunk while a
+        slower one waits (ties on unused credit alone would always favour the
+        first identity ever seen).
+        """
         cap = limiter.insert_cap()
-        identities = [i for i in self.granted if live is None or i in live]
-        for identity in sorted(identities, key=lambda i: self.granted[i] - self.received.get(i, 0)):
-            unused = self.granted[identity] - self.received.get(identity, 0)
-            if unused >= self.chunk:
-                continue
+        hungry = [
+            i for i in self.granted
+            if (live is None or i in live) and self.granted[i] - self.received.get(i, 0) < self.chunk
+        ]
+        for identity in sorted(hungry, key=lambda i: self.last_grant.get(i, -1)):
             if cap is not None and limiter.inserted + self.outstanding() + self.chunk > cap:
                 break
             self.granted[identity] += self.chunk
+            self._grants += 1
+            self.last_grant[identity] = self._grants
         return dict(self.granted)

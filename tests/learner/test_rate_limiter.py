@@ -80,3 +80,25 @@ def test_state_round_trip() -> None:
     other.load_state_dict(lim.state_dict())
     assert other.state_dict() == lim.state_dict()
     assert other.updates_allowed() == lim.updates_allowed()
+
+
+def test_credit_round_robin_when_the_cap_admits_one_chunk_at_a_time() -> None:
+    """A fast actor that spends its credit at once must not starve a second one
+    (regression: ties on unused credit always favoured the first identity)."""
+    lim = RateLimiter(target_ratio=1.0, tolerance=20.0)  # 2e - 1 = 39: room for one chunk of 32
+    ledger = CreditLedger(initial_window=32, chunk=32)
+    lim.start()
+    for ident in ("fast:1", "slow:1"):
+        ledger.on_received(ident, 32)
+        lim.record_inserts(32)
+    for _ in range(400):
+        while lim.can_update():
+            lim.record_update()
+        grants = ledger.grant(lim)
+        for ident in ("fast:1", "slow:1"):
+            unused = grants[ident] - ledger.received[ident]
+            if unused > 0:  # every actor spends all it has, as soon as it has it
+                ledger.on_received(ident, unused)
+                lim.record_inserts(unused)
+    fast, slow = ledger.received["fast:1"], ledger.received["slow:1"]
+    assert slow > 0.4 * (fast + slow), (fast, slow)
