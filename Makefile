@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/scenaug launch --actors 2 --config sac_saug --steps 30000 --rerun save
+	$(VENV)/bin/scenaug launch --actors 2 --config sac_saug --steps 80000 --rerun save
 
 test: $(STAMP)
 	$(PY) -m pytest -q
