@@ -178,7 +178,7 @@ def resolve_configs(
         env_cfg = replace(env_cfg, map=map_name)
     if augment_on is not None:
         augment_cfg = replace(augment_cfg, enabled=bool(augment_on))
-    spec = map_name if isinstance(map_name, MapSpec) else load_map(env_cfg.map)
+    spec = map_name if isinstance(map_name, MapSpec) else load_map(env_cfg.map, env_cfg.robot_radius_m)
     return env_cfg, augment_cfg, spec
 
 

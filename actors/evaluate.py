@@ -103,5 +103,5 @@ def evaluate(
     tasks: Sequence[tuple[str, Task]] | None = None,
 ) -> EvalReport:
     """Run every task (the 8 paper tasks by default) and collect the scores."""
-    chosen = list(tasks) if tasks is not None else eval_tasks()
+    chosen = list(tasks) if tasks is not None else eval_tasks(env_cfg.robot_radius_m)
     return EvalReport(tuple(run_task(act, env_cfg, m, t) for m, t in chosen))

@@ -46,6 +46,8 @@ from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.actor")
 STATS_PERIOD_S = 1.0
+FINAL_FLUSH_S = 1.0
+"""On shutdown, how long to wait for credit to send the transitions still held."""
 
 
 class ActorService:
@@ -90,15 +92,25 @@ class ActorService:
         self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
         self.summary_dir = summary_dir
 
-    def _flush(self, control: ControlState, weights: WeightClient, stop: threading.Event, force: bool) -> None:
-        """Send full batches (or everything, when forced) as credit allows."""
+    def _flush(
+        self,
+        control: ControlState,
+        weights: WeightClient,
+        stop: threading.Event,
+        force: bool,
+        deadline: float | None = None,
+    ) -> None:
+        """Send full batches (or everything, when forced) as credit allows.
+
+        Waits for credit until ``stop`` is set, or, when a ``deadline`` is given
+        (the final flush on shutdown), until that monotonic time."""
         size = self.cfg.runtime.transition_batch
         while self._pending_n >= size or (force and self._pending_n > 0):
             n = min(size, self._pending_n)
             t0 = time.monotonic()
             next_note = t0 + 5.0
             while not control.may_send(n):
-                if stop.is_set() or control.stop:
+                if control.stop or (stop.is_set() if deadline is None else time.monotonic() >= deadline):
                     return
                 control.wait_for_credit(n, timeout_s=0.2)
                 now = time.monotonic()
@@ -169,6 +181,9 @@ class ActorService:
                     last_t, last_steps = now, self.rollout.env_steps
                     self._publish_stats(weights, rate)
                     next_stats = now + STATS_PERIOD_S
+            if stop.is_set() and not control.stop:
+                # Ctrl-C / SIGTERM: hand over what was collected if the learner takes it soon.
+                self._flush(control, weights, stop, force=True, deadline=time.monotonic() + FINAL_FLUSH_S)
             self._publish_stats(weights, 0.0)
         status = Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
         self._write_summary()

@@ -85,6 +85,7 @@ class ActorTelemetry:
             ranges=self.envs.last_scans[0],
             imagined_ranges=obs[0, : layout.pooled_beams],
             imagined_angles=self._pooled_angles,
+            imagined_goal=(float(obs[0, layout.goal_dist]), float(obs[0, layout.goal_angle])),
             rho=ep.rho,
             robot_radius_m=simulated_radius(self.envs.env_cfg.robot_radius_m, ep.rho),
             env_step=env_step,
@@ -117,13 +118,14 @@ def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
     """Per-task score lines, their mean, every trajectory on its map, and one event line."""
     if not monitor.enabled:
         return
-    for name in sorted({r.map_name for r in report.results}):
-        log_map(monitor, load_map(name))
+    specs = {name: load_map(name) for name in sorted({r.map_name for r in report.results})}
+    for spec in specs.values():
+        log_map(monitor, spec)
     monitor.eval_result(
         learner_step,
         report.scores(),
         report.mean_score,
-        trajectories={r.key: (r.map_name, r.trajectory) for r in report.results},
+        trajectories={r.key: (specs[r.map_name].name, r.trajectory) for r in report.results},
         success={r.key: float(r.success) for r in report.results},
         collision={r.key: float(r.outcome == "collided") for r in report.results},
     )

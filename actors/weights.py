@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 
-from scenaug.common.errors import SchemaError
+from scenaug.common.errors import SchemaError, ScenaugError
 from scenaug.common.messages import Codec, Control, PolicyWeights
 from scenaug.common.networks import Policy, load_policy_weights
 from scenaug.common.topics import Topics
@@ -86,7 +86,7 @@ class WeightClient:
             return False
         try:
             load_policy_weights(self.policy, msg.tensors)
-        except SchemaError as err:
+        except ScenaugError as err:  # WeightsError: names, shapes or limits differ
             self.rejected += 1
             log.warning("policy weights v%d do not fit this policy: %s", msg.version, err)
             return False

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -83,6 +84,14 @@ class ObsLayout:
     def upper_limits(self) -> np.ndarray:
         """Magnitude limit of each entry: used for clipping (distance-dependent
         entries) and for input normalisation in the networks (all entries)."""
+        return self._upper.copy()
+
+    def distance_mask(self) -> np.ndarray:
+        """True for the distance-dependent entries s^dd that Eq. 10 scales."""
+        return self._mask.copy()
+
+    @cached_property
+    def _upper(self) -> np.ndarray:
         lim = np.full(self.dim, self.range_max, dtype=np.float32)
         lim[self.goal_dist] = self.goal_dist_max
         lim[self.goal_angle] = math.pi
@@ -90,13 +99,17 @@ class ObsLayout:
         lim[self.w] = self.w_max
         return lim
 
-    def distance_mask(self) -> np.ndarray:
-        """True for the distance-dependent entries s^dd that Eq. 10 scales."""
+    @cached_property
+    def _mask(self) -> np.ndarray:
         mask = np.zeros(self.dim, dtype=bool)
         mask[: self.pooled_beams] = True
         mask[self.goal_dist] = True
         mask[self.v] = True
         return mask
+
+    @cached_property
+    def _clip_limits(self) -> np.ndarray:
+        return self._upper[self._mask]
 
     def lower_limits(self) -> np.ndarray:
         lim = -self.upper_limits()
@@ -128,9 +141,9 @@ def imagined_observation(real_obs: FloatArray, rho: float, layout: ObsLayout) ->
     obs = np.asarray(real_obs, dtype=np.float32)
     if obs.shape[-1] != layout.dim:
         raise ValueError(f"observation has {obs.shape[-1]} entries, expected {layout.dim}")
-    mask = layout.distance_mask()
+    mask = layout._mask  # cached: this runs every env step  # noqa: SLF001
     out = obs.copy()
-    out[..., mask] = np.minimum(obs[..., mask] * np.float32(rho), layout.upper_limits()[mask])
+    out[..., mask] = np.minimum(obs[..., mask] * np.float32(rho), layout._clip_limits)  # noqa: SLF001
     return out
 
 

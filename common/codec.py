@@ -20,6 +20,7 @@ returned whole or rejected with a :class:`~scenaug.common.messages.MessageError`
 from __future__ import annotations
 
 import logging
+import threading
 from collections import Counter
 from dataclasses import fields
 from typing import Any, TypeVar, overload
@@ -80,6 +81,9 @@ def _unpack_array(name: str, raw: Any) -> np.ndarray:
         raise MessageError(Reason.SHAPE, f"{name}: shape must be a list of ints >= 0, got {shape!r}")
     if len(shape) > 8:
         raise MessageError(Reason.SHAPE, f"{name}: {len(shape)} dimensions is too many")
+    if any(d >= 2**31 for d in shape):
+        # numpy refuses such dims in reshape even when their product is 0
+        raise MessageError(Reason.SHAPE, f"{name}: dimension {max(shape)} is too large")
     try:
         dtype = np.dtype(dtype_str)
     except TypeError as exc:
@@ -244,18 +248,29 @@ class RejectionCounter:
 
     def __init__(self, logger: logging.Logger | None = None):
         self._log = logger or log
-        self.counts: Counter[tuple[str, str]] = Counter()
+        self._counts: Counter[tuple[str, str]] = Counter()
+        # Transport callback threads record while the main loop reads.
+        self._lock = threading.Lock()
 
     def record(self, sender: str, error: SchemaError) -> None:
         reason = error.reason.value if isinstance(error, MessageError) else Reason.VALUE.value
         key = (sender, reason)
-        self.counts[key] += 1
-        if self.counts[key] == 1:
+        with self._lock:
+            self._counts[key] += 1
+            first = self._counts[key] == 1
+        if first:
             self._log.warning("rejected message from %s (%s): %s", sender, reason, error)
 
     @property
+    def counts(self) -> dict[tuple[str, str], int]:
+        """A snapshot of the counts per (sender, reason)."""
+        with self._lock:
+            return dict(self._counts)
+
+    @property
     def total(self) -> int:
-        return sum(self.counts.values())
+        with self._lock:
+            return sum(self._counts.values())
 
     def by_reason(self) -> dict[str, int]:
         """Totals per reason, for flat stats such as ``learner/rejected/shape``."""

@@ -18,7 +18,7 @@ import dataclasses
 import math
 import tomllib
 import typing
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -33,9 +33,13 @@ Device = Literal["cpu", "cuda", "auto"]
 RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
 
 
-def _check(cond: bool, key: str, msg: str) -> None:
+_UNSET = object()
+
+
+def _check(cond: bool, key: str, msg: str, value: object = _UNSET) -> None:
     if not cond:
-        raise ConfigError(f"{key}: {msg}")
+        got = "" if value is _UNSET else f", got {value!r}"
+        raise ConfigError(f"{key}: {msg}{got}")
 
 
 @dataclass(frozen=True)
@@ -83,25 +87,25 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         p = "env."
-        _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0")
-        _check(self.control_period_s > 0, p + "control_period_s", "must be > 0")
-        _check(self.lidar_range_m > 0, p + "lidar_range_m", "must be > 0")
-        _check(self.lidar_beams > 0, p + "lidar_beams", "must be > 0")
-        _check(0 < self.lidar_fov_deg <= 360, p + "lidar_fov_deg", "must be in (0, 360]")
+        _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0", self.robot_radius_m)
+        _check(self.control_period_s > 0, p + "control_period_s", "must be > 0", self.control_period_s)
+        _check(self.lidar_range_m > 0, p + "lidar_range_m", "must be > 0", self.lidar_range_m)
+        _check(self.lidar_beams > 0, p + "lidar_beams", "must be > 0", self.lidar_beams)
+        _check(0 < self.lidar_fov_deg <= 360, p + "lidar_fov_deg", "must be in (0, 360]", self.lidar_fov_deg)
         _check(
             self.pooled_beams > 0 and self.lidar_beams % self.pooled_beams == 0,
             p + "pooled_beams",
             f"must divide lidar_beams ({self.lidar_beams})",
         )
-        _check(self.v_max > 0, p + "v_max", "must be > 0")
-        _check(self.w_max > 0, p + "w_max", "must be > 0")
-        _check(self.goal_dist_max_m > 0, p + "goal_dist_max_m", "must be > 0")
-        _check(self.goal_tolerance_m > 0, p + "goal_tolerance_m", "must be > 0")
-        _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0")
-        _check(self.max_steps > 0, p + "max_steps", "must be > 0")
-        _check(self.eval_max_steps > 0, p + "eval_max_steps", "must be > 0")
-        _check(self.reward in ("sparse", "dense"), p + "reward", "must be 'sparse' or 'dense'")
-        _check(self.time_penalty >= 0, p + "time_penalty", "must be >= 0 (it is subtracted)")
+        _check(self.v_max > 0, p + "v_max", "must be > 0", self.v_max)
+        _check(self.w_max > 0, p + "w_max", "must be > 0", self.w_max)
+        _check(self.goal_dist_max_m > 0, p + "goal_dist_max_m", "must be > 0", self.goal_dist_max_m)
+        _check(self.goal_tolerance_m > 0, p + "goal_tolerance_m", "must be > 0", self.goal_tolerance_m)
+        _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0", self.goal_window_m)
+        _check(self.max_steps > 0, p + "max_steps", "must be > 0", self.max_steps)
+        _check(self.eval_max_steps > 0, p + "eval_max_steps", "must be > 0", self.eval_max_steps)
+        _check(self.reward in ("sparse", "dense"), p + "reward", "must be 'sparse' or 'dense'", self.reward)
+        _check(self.time_penalty >= 0, p + "time_penalty", "must be >= 0 (it is subtracted)", self.time_penalty)
 
 
 @dataclass(frozen=True)
@@ -116,8 +120,8 @@ class AugmentConfig:
     """M in Eq. 12: rho ~ U[1, M] for an augmented episode."""
 
     def __post_init__(self) -> None:
-        _check(0.0 <= self.probability <= 1.0, "augment.probability", "must be in [0, 1]")
-        _check(self.max_scale >= 1.0, "augment.max_scale", "must be >= 1")
+        _check(0.0 <= self.probability <= 1.0, "augment.probability", "must be in [0, 1]", self.probability)
+        _check(self.max_scale >= 1.0, "augment.max_scale", "must be >= 1", self.max_scale)
 
 
 @dataclass(frozen=True)
@@ -133,10 +137,11 @@ class NetworkConfig:
     log_std_max: float = 2.0
 
     def __post_init__(self) -> None:
-        _check(self.hidden_units > 0, "network.hidden_units", "must be > 0")
-        _check(self.hidden_layers > 0, "network.hidden_layers", "must be > 0")
-        _check(0.0 <= self.policy_dropout < 1.0, "network.policy_dropout", "must be in [0, 1)")
-        _check(self.log_std_min < self.log_std_max, "network.log_std_min", "must be < log_std_max")
+        _check(self.hidden_units > 0, "network.hidden_units", "must be > 0", self.hidden_units)
+        _check(self.hidden_layers > 0, "network.hidden_layers", "must be > 0", self.hidden_layers)
+        _check(0.0 <= self.policy_dropout < 1.0, "network.policy_dropout", "must be in [0, 1)", self.policy_dropout)
+        _check(self.log_std_min < self.log_std_max, "network.log_std_min", "must be < log_std_max", self.log_std_min)
+        _check(0.0 <= self.leaky_relu_slope < 1.0, "network.leaky_relu_slope", "must be in [0, 1)", self.leaky_relu_slope)
 
 
 @dataclass(frozen=True)
@@ -159,13 +164,13 @@ class SACConfig:
     """'auto' picks CUDA when available."""
 
     def __post_init__(self) -> None:
-        _check(self.alpha > 0, "sac.alpha", "must be > 0")
-        _check(self.lr > 0, "sac.lr", "must be > 0")
-        _check(self.batch_size > 0, "sac.batch_size", "must be > 0")
-        _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)")
-        _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]")
-        _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1")
-        _check(self.device in ("cpu", "cuda", "auto"), "sac.device", "must be cpu, cuda or auto")
+        _check(self.alpha > 0, "sac.alpha", "must be > 0", self.alpha)
+        _check(self.lr > 0, "sac.lr", "must be > 0", self.lr)
+        _check(self.batch_size > 0, "sac.batch_size", "must be > 0", self.batch_size)
+        _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)", self.gamma)
+        _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]", self.tau)
+        _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1", self.policy_delay)
+        _check(self.device in ("cpu", "cuda", "auto"), "sac.device", "must be cpu, cuda or auto", self.device)
 
 
 @dataclass(frozen=True)
@@ -177,8 +182,8 @@ class ReplayConfig:
     """Include the replay buffer in checkpoints (large, but a resume then loses nothing)."""
 
     def __post_init__(self) -> None:
-        _check(self.capacity > 0, "replay.capacity", "must be > 0")
-        _check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]")
+        _check(self.capacity > 0, "replay.capacity", "must be > 0", self.capacity)
+        _check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]", self.min_size)
 
 
 @dataclass(frozen=True)
@@ -187,11 +192,11 @@ class ScheduleConfig:
 
     mode: ScheduleMode = "episode_end"
     updates_per_step: float = 1.0
-    """Updates per env step in 'ratio' mode (and the limiter's target ratio when distributed)."""
+    """Updates per env step in 'ratio' mode (serial trainer; the distributed learner uses limiter.target_ratio)."""
 
     def __post_init__(self) -> None:
-        _check(self.mode in ("episode_end", "ratio"), "schedule.mode", "must be 'episode_end' or 'ratio'")
-        _check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0")
+        _check(self.mode in ("episode_end", "ratio"), "schedule.mode", "must be 'episode_end' or 'ratio'", self.mode)
+        _check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0", self.updates_per_step)
 
 
 @dataclass(frozen=True)
@@ -202,7 +207,7 @@ class WarmupConfig:
     pid_gain_y: float = 1.0
 
     def __post_init__(self) -> None:
-        _check(self.pid_episodes >= 0, "warmup.pid_episodes", "must be >= 0")
+        _check(self.pid_episodes >= 0, "warmup.pid_episodes", "must be >= 0", self.pid_episodes)
 
 
 @dataclass(frozen=True)
@@ -221,10 +226,10 @@ class TrainConfig:
     pretrain_steps: int = 0
 
     def __post_init__(self) -> None:
-        _check(self.steps >= 0, "train.steps", "must be >= 0")
-        _check(self.eval_interval > 0, "train.eval_interval", "must be > 0")
-        _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0")
-        _check(self.pretrain_steps >= 0, "train.pretrain_steps", "must be >= 0")
+        _check(self.steps >= 0, "train.steps", "must be >= 0", self.steps)
+        _check(self.eval_interval > 0, "train.eval_interval", "must be > 0", self.eval_interval)
+        _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0", self.checkpoint_interval)
+        _check(self.pretrain_steps >= 0, "train.pretrain_steps", "must be >= 0", self.pretrain_steps)
         _check(
             bool(self.pretrain_map) == (self.pretrain_steps > 0),
             "train.pretrain_map",
@@ -244,9 +249,9 @@ class LimiterConfig:
     """Credit is granted to actors in chunks of this many transitions."""
 
     def __post_init__(self) -> None:
-        _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0")
-        _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0")
-        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0")
+        _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0", self.target_ratio)
+        _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0", self.tolerance)
+        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0", self.credit_batch)
 
 
 @dataclass(frozen=True)
@@ -268,11 +273,11 @@ class RuntimeConfig:
     max_message_bytes: int = 16 * 1024 * 1024
 
     def __post_init__(self) -> None:
-        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0")
-        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0")
-        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0")
-        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0")
-        _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0")
+        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
+        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
+        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
+        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0", self.checkpoint_period_s)
+        _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0", self.max_message_bytes)
 
 
 @dataclass(frozen=True)
@@ -289,7 +294,7 @@ class MonitorConfig:
             "monitor.rerun",
             "must be off, save, spawn, connect or serve",
         )
-        _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0")
+        _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0", self.world_view_every_steps)
 
 
 @dataclass(frozen=True)
@@ -308,6 +313,20 @@ class Config:
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)
+
+    def __post_init__(self) -> None:
+        # Combinations that would deadlock the credit loop (see learner/rate_limiter.py).
+        _check(
+            self.runtime.transition_batch <= self.limiter.credit_batch,
+            "runtime.transition_batch",
+            f"must be <= limiter.credit_batch ({self.limiter.credit_batch}): an actor batch must fit one credit grant",
+        )
+        needed = (self.limiter.target_ratio * self.limiter.credit_batch + 1) / 2
+        _check(
+            self.limiter.tolerance >= needed,
+            "limiter.tolerance",
+            f"must be >= (target_ratio * credit_batch + 1) / 2 = {needed:g}, or no credit grant ever fits",
+        )
 
 
 PRESETS = ("sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2")
@@ -358,6 +377,9 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
         if key not in known:
             raise ConfigError(f"{dotted}: unknown key; known keys: {', '.join(known)}")
         hint = hints[key]
+        if isinstance(value, _Override):
+            quoted = isinstance(value.parsed, str)
+            value = value.parsed if quoted or hint is not str else value.raw
         if dataclasses.is_dataclass(hint):
             if not isinstance(value, dict):
                 raise ConfigError(f"{dotted}: expected a table")
@@ -370,18 +392,28 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
         raise ConfigError(f"{prefix or 'config'}: {exc}") from exc
 
 
-def _parse_override(text: str) -> tuple[list[str], Any]:
+@dataclass(frozen=True)
+class _Override:
+    """A --set value: parsed as TOML, but kept as typed text for string fields,
+    so ``train.run_id=123`` and ``env.map=env2`` both mean the obvious strings."""
+
+    parsed: Any
+    raw: str
+
+
+def _parse_override(text: str) -> tuple[list[str], _Override]:
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
     dotted, raw = text.split("=", 1)
     path = dotted.strip().split(".")
     if not all(path):
         raise ConfigError(f"--set {text!r}: empty key")
+    raw = raw.strip()
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word is a string: env.map=env2
-    return path, value
+        value = raw  # a bare word is a string: env.map=env2
+    return path, _Override(value, raw)
 
 
 def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
@@ -420,8 +452,3 @@ def load_config(source: str | Path | None = None, overrides: list[str] | None = 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict (for checkpoints, wire stats and display)."""
     return dataclasses.asdict(cfg)
-
-
-def with_section(cfg: Config, **sections: Any) -> Config:
-    """A copy of cfg with whole sections replaced (frozen dataclasses)."""
-    return replace(cfg, **sections)

@@ -142,10 +142,10 @@ def format_number(value: float) -> str:
     v = float(value)
     if math.isnan(v) or math.isinf(v):
         return str(v)
-    a = abs(v)
+    a = float(f"{abs(v):.3g}")  # round first, so 999_999 -> 1.00M, not 1e+03k
     for limit, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
         if a >= limit:
-            return f"{v / limit:.3g}{suffix}"
+            return f"{math.copysign(a, v) / limit:.3g}{suffix}"
     if v == int(v):
         return str(int(v))
     return f"{v:.3g}"

@@ -8,11 +8,13 @@ A second signal exits at once for a user who really wants out.
 
 from __future__ import annotations
 
+import ctypes
 import enum
 import logging
 import os
 import signal
 import threading
+from collections.abc import Callable
 from types import FrameType
 
 log = logging.getLogger(__name__)
@@ -42,14 +44,23 @@ def install_stop_handlers(stop: threading.Event | None = None) -> threading.Even
     return event
 
 
-def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """Ask Linux to send ``sig`` when our parent exits (no orphans even if the
-    launcher is SIGKILLed). A no-op where prctl is unavailable."""
+def _load_prctl() -> Callable[..., int] | None:
     try:
-        import ctypes
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl  # type: ignore[no-any-return]
+    except (OSError, AttributeError):  # pragma: no cover - non-Linux
+        return None
 
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, int(sig), 0, 0, 0)
-    except OSError:  # pragma: no cover - non-Linux
-        pass
+
+# Looked up once in the parent: a child between fork and exec must not import
+# or dlopen anything (other threads may have held the locks that needs).
+_PRCTL = _load_prctl()
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM) -> None:
+    """In a freshly forked child: ask Linux to send ``sig`` when the parent exits,
+    so a SIGKILLed launcher leaves no orphans; exit at once if it already has."""
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(int(Status.INTERRUPTED))

@@ -305,6 +305,8 @@ def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -
     return parse_map(data, str(path), robot_radius_m)
 
 
-def eval_tasks() -> list[tuple[str, Task]]:
-    """The 8 fixed evaluation tasks: (map name, task), 2 in each of env1..env4, in order."""
-    return [(name, task) for name in BUILTIN_MAPS for task in load_map(name).tasks]
+def eval_tasks(robot_radius_m: float = ROBOT_RADIUS_M) -> list[tuple[str, Task]]:
+    """The 8 fixed evaluation tasks: (map name, task), 2 in each of env1..env4, in order.
+
+    Each task is checked against ``robot_radius_m`` (a bigger robot may not fit a task)."""
+    return [(name, task) for name in BUILTIN_MAPS for task in load_map(name, robot_radius_m).tasks]

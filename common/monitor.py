@@ -436,6 +436,7 @@ class Monitor:
         imagined_ranges: npt.ArrayLike,
         rho: float,
         imagined_angles: npt.ArrayLike | None = None,
+        imagined_goal: tuple[float, float] | None = None,
         robot_radius_m: float = 0.2,
         pedestrians_xy: npt.ArrayLike | None = None,
         env_step: int | None = None,
@@ -448,6 +449,8 @@ class Monitor:
         :param imagined_ranges: what the policy is given, already scaled by ``rho``
             (e.g. the pooled sectors); their angles default to ``angles`` when the
             lengths match, else to sector centres spread over ``angles``' span.
+        :param imagined_goal: (distance, angle) of the goal as the policy sees it (the
+            observation's entries); defaults to the world goal stretched by ``rho``.
         :param robot_radius_m: the simulated robot's radius; the imagined one is ``rho`` times larger.
         """
         rec = self._stamp(learner_step, env_step)
@@ -486,9 +489,14 @@ class Monitor:
         hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
         rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
         rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
-        dx, dy = g[0] - x, g[1] - y  # the goal in the robot frame, stretched by rho as in Eq. 10
-        gx, gy = np.cos(-yaw) * dx - np.sin(-yaw) * dy, np.sin(-yaw) * dx + np.cos(-yaw) * dy
-        rec.log(f"{base}/imagined/goal", rr.Points2D.from_fields(positions=[[gx * rho, gy * rho]]))
+        if imagined_goal is not None:  # exactly what the policy was given (clipped at d_max)
+            d_i, phi_i = float(imagined_goal[0]), float(imagined_goal[1])
+            gx, gy = d_i * np.cos(phi_i), d_i * np.sin(phi_i)
+        else:  # the goal in the robot frame, stretched by rho as in Eq. 10 (unclipped)
+            dx, dy = g[0] - x, g[1] - y
+            gx = rho * (np.cos(-yaw) * dx - np.sin(-yaw) * dy)
+            gy = rho * (np.sin(-yaw) * dx + np.cos(-yaw) * dy)
+        rec.log(f"{base}/imagined/goal", rr.Points2D.from_fields(positions=[[gx, gy]]))
 
     def _log_view_styles(self, rec: rr.RecordingStream, base: str) -> None:
         """Colours and sizes once, static, so each world view sends only positions."""

@@ -2,7 +2,8 @@
 
     runs/<run_id>/
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
-        best.pt              best checkpoint by mean eval score
+        best.pt              the policy with the best mean eval score (and its scores)
+        policy_version       highest policy version announced (so a resume continues after it)
         eval.jsonl           one line per evaluation
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)
@@ -44,6 +45,11 @@ class RunPaths:
     @property
     def best_checkpoint(self) -> Path:
         return self.root / "best.pt"
+
+    @property
+    def version_mark(self) -> Path:
+        """The highest policy version the learner announced (survives a crash)."""
+        return self.root / "policy_version"
 
     @property
     def eval_log(self) -> Path:

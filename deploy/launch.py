@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from scenaug.common.config import Config
-from scenaug.common.errors import ConfigError, SchemaError
+from scenaug.common.errors import CheckpointError, ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
@@ -206,11 +206,17 @@ def run(args: argparse.Namespace) -> int:
     if args.actors < 0:
         raise ConfigError(f"--actors {args.actors}: must be >= 0")
     cfg = config_from_args(args)
+    if args.resume and not cfg.train.run_id:
+        raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
     run_id = cfg.train.run_id or new_run_id()
-    paths = RunPaths(Path(cfg.train.run_dir), run_id).ensure()
+    specs = build_children(args, cfg, run_id)  # validates --actor-set before anything is written
+    paths = RunPaths(Path(cfg.train.run_dir), run_id)
+    if args.resume and not paths.checkpoint.is_file():
+        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
+    paths.ensure()
     stop = install_stop_handlers()
     sup = Supervisor(paths.logs)
-    for spec in build_children(args, cfg, run_id):
+    for spec in specs:
         sup.add(spec)
     topics = Topics(run_id)
     board = Board(topics, Codec())

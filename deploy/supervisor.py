@@ -15,6 +15,7 @@ and carry PR_SET_PDEATHSIG, so even a SIGKILLed launcher leaves no orphans.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import signal
@@ -55,8 +56,6 @@ class _Child:
     exit_codes: list[int] = field(default_factory=list)
 
 
-def _child_setup() -> None:
-    die_with_parent(signal.SIGTERM)
 
 
 class Supervisor:
@@ -90,7 +89,7 @@ class Supervisor:
             stderr=subprocess.STDOUT,
             env=self.env,
             start_new_session=True,
-            preexec_fn=_child_setup,
+            preexec_fn=functools.partial(die_with_parent, os.getpid(), signal.SIGTERM),
         )
         child.started_at = time.monotonic()
         log.info("started %s (pid %d)", child.spec.name, child.proc.pid)

@@ -71,8 +71,8 @@ class SerialTrainer:
         self.cfg, self.paths, self.monitor, self.out = cfg, paths if resume else paths.ensure(), monitor, out
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
-        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, seed)
-        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, seed)
+        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
+        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0
         self.episodes = 0

@@ -19,7 +19,6 @@ by the service and by the tests without zenoh.
 from __future__ import annotations
 
 import logging
-from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +37,6 @@ class IdentityState:
     next_seq: int = 0
     accepted: int = 0
     gaps: int = 0
-    last_episode: int = -1
 
 
 @dataclass
@@ -49,7 +47,8 @@ class Ingest:
     identities: dict[tuple[str, str], IdentityState] = field(default_factory=dict)
     episodes_done: int = 0
     inserted: int = 0
-    outcomes: Counter[str] = field(default_factory=Counter)
+    duplicates: int = 0
+    """Batches rejected because their sequence numbers were already received."""
     policy_lag: list[int] = field(default_factory=list)
     """Per-batch (newest published version - version that acted); drained by stats."""
 
@@ -67,6 +66,7 @@ class Ingest:
         ident = (batch.actor_id, batch.incarnation)
         state = self.identities.setdefault(ident, IdentityState())
         if batch.first_seq < state.next_seq:
+            self.duplicates += 1
             self.rejections.record(
                 sender,
                 MessageError(
@@ -84,7 +84,6 @@ class Ingest:
         n = batch.count
         state.next_seq = batch.first_seq + n
         state.accepted += n
-        state.last_episode = int(batch.episode_id[-1])
         self.inserted += n
         ended = batch.terminal | batch.truncated
         self.episodes_done += int(ended.sum())
@@ -103,7 +102,7 @@ class Ingest:
             "episodes_done": self.episodes_done,
             "inserted": self.inserted,
             "identities": {
-                f"{a}\x1f{i}": [s.next_seq, s.accepted, s.gaps, s.last_episode]
+                f"{a}\x1f{i}": [s.next_seq, s.accepted, s.gaps]
                 for (a, i), s in self.identities.items()
             },
         }
@@ -114,6 +113,6 @@ class Ingest:
         idents = state["identities"]
         assert isinstance(idents, dict)
         self.identities = {}
-        for key, (next_seq, accepted, gaps, last_ep) in idents.items():
+        for key, (next_seq, accepted, gaps) in idents.items():
             actor, inc = key.split("\x1f", 1)
-            self.identities[(actor, inc)] = IdentityState(int(next_seq), int(accepted), int(gaps), int(last_ep))
+            self.identities[(actor, inc)] = IdentityState(int(next_seq), int(accepted), int(gaps))

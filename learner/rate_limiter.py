@@ -76,7 +76,7 @@ class RateLimiter:
         return self.target_ratio * (self.inserted - self.offset_inserts) - self.updates
 
     def caught_up(self) -> bool:
-        """True once the updates owed for the inserts so far are done (U ≥ r·(I - I_0))."""
+        """True once less than one update is owed for the inserts so far (r·(I - I_0) - U < 1)."""
         return self.started and self._owed() < 1.0
 
     def can_update(self) -> bool:
@@ -147,8 +147,17 @@ class CreditLedger:
     _grants: int = 0
 
     def on_received(self, identity: str, n: int) -> None:
+        if identity not in self.granted:
+            # A new incarnation replaces the old one: its unused credit would
+            # otherwise count as outstanding forever and eat the insert cap.
+            self.forget_actor(identity.split(":", 1)[0])
         self.received[identity] = self.received.get(identity, 0) + n
         self.granted.setdefault(identity, self.initial_window)
+
+    def forget_actor(self, actor_id: str) -> None:
+        """Drop every incarnation of ``actor_id`` (it left, or restarted)."""
+        for identity in [i for i in self.granted if i.split(":", 1)[0] == actor_id]:
+            self.forget(identity)
 
     def forget(self, identity: str) -> None:
         self.granted.pop(identity, None)

@@ -45,6 +45,7 @@ import torch
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
+from scenaug.common.seeding import derive_seed
 from scenaug.common.networks import (
     CriticGroup,
     Policy,
@@ -124,7 +125,7 @@ class DelayedSAC:
         self.layout, self.net_cfg, self.cfg = layout, net_cfg, sac_cfg
         self.device = resolve_device(sac_cfg.device)
         with torch.random.fork_rng(devices=[]):  # seeded init without touching global RNG
-            torch.manual_seed(seed)
+            torch.manual_seed(derive_seed(seed, "init"))
             self.policy = Policy(layout, net_cfg).train()
             self.v = ValueNet(layout, net_cfg)
             self.q = TwinQ(layout, net_cfg)
@@ -140,8 +141,8 @@ class DelayedSAC:
         self.opt = _make_adam(params, sac_cfg.lr)
         self._v_params = list(self.v.parameters())
         self._v_targ_params = list(self.v_targ.parameters())
-        self.gen = torch.Generator(self.device).manual_seed(seed)
-        self.act_gen = torch.Generator(self.device).manual_seed(seed + 0x5EED)
+        self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
+        self.act_gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "act"))
         self._updates = 0
         self._forward_fn = torch.compile(self._forward) if compile else self._forward
 

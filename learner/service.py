@@ -19,10 +19,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
+import os
 import secrets
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +41,7 @@ from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
@@ -54,6 +57,8 @@ CONTROL_PERIOD_S = 0.05
 STATS_PERIOD_S = 1.0
 MAX_UPDATES_PER_TICK = 16
 MAX_MESSAGES_PER_TICK = 64
+RECENT_WEIGHTS = 64
+"""Published policies kept in memory, so best.pt can hold the one that was evaluated."""
 
 
 @dataclass
@@ -90,8 +95,8 @@ class LearnerService:
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         seed = cfg.train.seed
-        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, seed)
-        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, seed)
+        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
+        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
         self.ingest = Ingest(self.replay, self.codec)
         self.limiter = RateLimiter.from_config(cfg.limiter)
         self.credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
@@ -103,10 +108,13 @@ class LearnerService:
         self._latest_weights: bytes | None = None
         self._weights_lock = threading.Lock()
         self._evals: deque[EvalResult] = deque()
+        self._left: deque[str] = deque()
         self._final_eval_seen = threading.Event()
         self.evaluator_alive = threading.Event()
         self._metrics: dict[str, float] = {}
         self._publish_times: deque[tuple[int, float]] = deque(maxlen=64)
+        self._recent_weights: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._latency_seen: dict[str, int] = {}
         self.broadcast_latency_s: deque[float] = deque(maxlen=256)
         if resume:
             self._restore()
@@ -144,7 +152,9 @@ class LearnerService:
             # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
             self.limiter.pause()
         self.generation = str(state["generation"])
-        self.policy_version = int(state["policy_version"])
+        # Versions published after the checkpoint died with the old process; carry on
+        # after the highest one ever announced, so versions stay monotone per generation.
+        self.policy_version = max(int(state["policy_version"]), self._read_version_mark())
         self.best_score = float(state["best_score"])
         log.info(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s",
@@ -164,8 +174,24 @@ class LearnerService:
         payload = self.codec.encode(msg)
         with self._weights_lock:
             self._latest_weights = payload
+        self._recent_weights[self.policy_version] = msg.tensors
+        while len(self._recent_weights) > RECENT_WEIGHTS:
+            self._recent_weights.popitem(last=False)
         self._publish_times.append((self.policy_version, time.time()))
+        self._write_version_mark()
         self.transport.publish(self.topics.policy, payload)
+
+    def _read_version_mark(self) -> int:
+        try:
+            return int(self.paths.version_mark.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            return -1
+
+    def _write_version_mark(self) -> None:
+        """One tiny file per run: the highest version announced (read on --resume)."""
+        tmp = self.paths.version_mark.with_suffix(".tmp")
+        tmp.write_text(f"{self.policy_version} {self.generation}\n")
+        os.replace(tmp, self.paths.version_mark)
 
     def _answer_latest(self, _key: str) -> bytes | None:
         with self._weights_lock:
@@ -212,10 +238,14 @@ class LearnerService:
             return
         seen = stats.metrics.get("actor/policy_version_seen_at")
         version = stats.metrics.get("actor/policy_version")
-        if isinstance(seen, float) and isinstance(version, int):
-            for v, t in self._publish_times:
-                if v == version:
-                    self.broadcast_latency_s.append(max(0.0, seen - t))
+        if not (isinstance(seen, float) and isinstance(version, int)):
+            return
+        if self._latency_seen.get(stats.sender_id) == version:
+            return  # one sample per (actor, version), not one per stats message
+        self._latency_seen[stats.sender_id] = version
+        for v, t in list(self._publish_times):  # appended by the main loop meanwhile
+            if v == version:
+                self.broadcast_latency_s.append(max(0.0, seen - t))
 
     def _handle_evals(self) -> None:
         while self._evals:
@@ -228,9 +258,28 @@ class LearnerService:
                     "scores": dict(zip(result.task_names, map(float, result.scores))),
                 }) + "\n")
             if result.learner_generation == self.generation and result.mean_score > self.best_score:
-                self.best_score = result.mean_score
-                self.save(self.paths.best_checkpoint)
-                log.info("new best mean score %.3f at policy v%d", result.mean_score, result.policy_version)
+                self._save_best(result)
+
+    def _save_best(self, result: EvalResult) -> None:
+        """best.pt holds the policy that earned the score, not the learner's state
+        by the time the result arrived (many updates later)."""
+        tensors = self._recent_weights.get(result.policy_version)
+        if tensors is None:
+            log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
+            return
+        self.best_score = result.mean_score
+        save_checkpoint(self.paths.best_checkpoint, {
+            "kind": "scenaug-policy",
+            "policy": {k: np.array(v) for k, v in tensors.items()},
+            "policy_version": result.policy_version,
+            "learner_updates": result.learner_updates,
+            "learner_generation": result.learner_generation,
+            "mean_score": result.mean_score,
+            "scores": dict(zip(result.task_names, map(float, result.scores))),
+            "config": to_dict(self.cfg),
+        })
+        log.info("new best mean score %.3f at policy v%d: %s", result.mean_score, result.policy_version,
+                 self.paths.best_checkpoint)
 
     def stats(self) -> dict[str, float | int | str]:
         lag = self.ingest.policy_lag
@@ -248,7 +297,7 @@ class LearnerService:
             "learner/actors_alive": len(self.fleet.alive),
             "learner/warmup": int(self.warmup()),
             "learner/rejected": self.ingest.rejections.total,
-            "learner/duplicates": self.ingest.rejections.by_reason().get("value", 0),
+            "learner/duplicates": self.ingest.duplicates,
             "learner/generation": self.generation,
             "learner/best_score": self.best_score if np.isfinite(self.best_score) else -1.0,
         }
@@ -262,7 +311,11 @@ class LearnerService:
             out["learner/policy_lag_max"] = int(np.max(lag))
         if self.broadcast_latency_s:
             out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)
-        out.update({k: float(v) for k, v in self._metrics.items()})
+        for k, v in self._metrics.items():
+            if math.isfinite(v):
+                out[k] = float(v)
+            else:  # a diverged loss must show, not break the stats message
+                out["learner/nonfinite_metrics"] = int(out.get("learner/nonfinite_metrics", 0)) + 1
         return out
 
     # ---- the loop ----------------------------------------------------
@@ -293,7 +346,7 @@ class LearnerService:
             status = Status.SUCCESS
             while not stop.is_set():
                 self._drain(sub, block=not self.limiter.can_update())
-                if not self.limiter.started and not self.warmup() and len(self.replay) >= self.cfg.replay.min_size:
+                if not self.limiter.started and not self.warmup() and len(self.replay) >= max(1, self.cfg.replay.min_size):
                     self.limiter.start()
                     log.info("warm-up done after %d episodes: training starts", self.ingest.episodes_done)
                     if self.monitor is not None:
@@ -320,6 +373,8 @@ class LearnerService:
                     self.ingest.policy_lag.clear()
                     next_stats = now + STATS_PERIOD_S
                 self._handle_evals()
+                while self._left:
+                    self.credit.forget_actor(self._left.popleft())
                 self._refresh_blueprint()
                 if now >= next_ckpt:
                     self.save()
@@ -343,6 +398,8 @@ class LearnerService:
 
     def _fleet_event(self, actor_id: str, joined: bool) -> None:
         (self.fleet.on_join if joined else self.fleet.on_leave)(actor_id)
+        if not joined:
+            self._left.append(actor_id)  # the credit ledger is the main loop's: hand over
         if self.monitor is not None:
             self.monitor.text(f"actor {actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
 

@@ -295,10 +295,15 @@ class LocalTransport:
         self._owned.append(sub)
         return sub
 
-    def _register(self, table: dict[int, object], value: object) -> Handle:
+    def _register(
+        self, table: dict[int, object], value: object, snapshot: Callable[[], list[str]] | None = None
+    ) -> tuple[Handle, list[str]]:
+        """Add ``value`` to ``table``; ``snapshot`` runs under the same lock, so
+        nothing can happen between registering and looking at what exists."""
         with self.bus.lock:
             ident = next(self.bus.ids)
             table[ident] = value
+            seen = snapshot() if snapshot is not None else []
 
         def remove() -> None:
             with self.bus.lock:
@@ -306,11 +311,11 @@ class LocalTransport:
 
         handle = Handle(remove)
         self._owned.append(handle)
-        return handle
+        return handle, seen
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Handle:
         self._check_open()
-        return self._register(self.bus.queryables, (key, handler))  # type: ignore[arg-type]
+        return self._register(self.bus.queryables, (key, handler))[0]  # type: ignore[arg-type]
 
     def get(self, key_expr: str, timeout_s: float = 2.0) -> list[bytes]:
         self._check_open()
@@ -356,9 +361,11 @@ class LocalTransport:
 
     def watch_liveliness(self, key_expr: str, on_join: KeyCallback, on_leave: KeyCallback) -> Handle:
         self._check_open()
-        with self.bus.lock:
-            existing = [k for k in self.bus.tokens.values() if intersects(key_expr, k)]
-        handle = self._register(self.bus.watchers, (key_expr, on_join, on_leave))  # type: ignore[arg-type]
+        handle, existing = self._register(
+            self.bus.watchers,  # type: ignore[arg-type]
+            (key_expr, on_join, on_leave),
+            lambda: [k for k in self.bus.tokens.values() if intersects(key_expr, k)],
+        )
         for key in existing:
             on_join(key)
         return handle

@@ -51,8 +51,8 @@ def test_vectorised_scan_matches_pymunk_per_beam(seed: int, max_range: float) ->
     for _ in range(4):
         try:
             x, y = world.sample_free(rng, 1e-3, max_tries=500)
-        except Exception:  # a scene with no free space: nothing to test here
-            return
+        except MapError:  # a scene with no free space: nothing to test here
+            assume(False)
         poses.append((x, y, rng.uniform(-math.pi, math.pi)))
     batch = world.scan(np.array(poses))
     for pose, ranges in zip(poses, batch):

@@ -141,8 +141,11 @@ def test_log_learner_renames_and_survives_odd_lags(tmp_path: Path) -> None:
 
 def test_monitoring_off_writes_nothing(tmp_path: Path) -> None:
     envs = BatchedNavEnv(1, EnvConfig(), AugmentConfig(), seed=0)
-    tel = ActorTelemetry(Monitor.off(), envs)
-    obs = envs.reset()
-    tel.step(0, 0, obs)
-    log_learner(Monitor.off("learner"), {"loss/q1": 1.0}, 0, [1])
-    assert not (tmp_path / "rerun").exists()
+    off = MonitorConfig(rerun="off")
+    with Monitor.open(off, RUN_ID, tmp_path, "actor", "0") as actor_mon, Monitor.open(off, RUN_ID, tmp_path, "learner") as mon:
+        tel = ActorTelemetry(actor_mon, envs)
+        obs = envs.reset()
+        tel.step(0, 0, obs)
+        log_learner(mon, {"loss/q1": 1.0}, 0, [1])
+        assert not actor_mon.enabled and not mon.enabled
+    assert list(tmp_path.iterdir()) == []

@@ -102,3 +102,21 @@ def test_credit_round_robin_when_the_cap_admits_one_chunk_at_a_time() -> None:
                 lim.record_inserts(unused)
     fast, slow = ledger.received["fast:1"], ledger.received["slow:1"]
     assert slow > 0.4 * (fast + slow), (fast, slow)
+
+
+def test_restarted_actors_do_not_leak_credit() -> None:
+    """Credit held by a dead incarnation is released when its successor appears;
+    otherwise a few restarts use up the insert cap and training stops for good."""
+    lim = RateLimiter(target_ratio=1.0, tolerance=100.0)
+    ledger = CreditLedger(initial_window=32, chunk=32)
+    lim.start()
+    ledger.on_received("a:0", 0)
+    for incarnation in range(1, 20):  # each incarnation dies holding granted, unused credit
+        ledger.grant(lim)
+        ledger.on_received(f"a:{incarnation}", 0)
+    assert list(ledger.granted) == ["a:19"]
+    ledger.on_received("b:0", 0)
+    ledger.forget_actor("b")
+    assert "b:0" not in ledger.granted
+    grants = ledger.grant(lim)
+    assert grants["a:19"] - ledger.received["a:19"] >= 32

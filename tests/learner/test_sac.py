@@ -69,7 +69,7 @@ def test_targets_match_hand_computation(layout, small_net, make_batch) -> None: 
     [
         ({}, {}),
         ({"policy_dropout": 0.0}, {}),
-        ({"log_std_min": -0.05, "log_std_max": 0.05}, {}),  # most of log σ clamped, some not
+        ({"log_std_min": -0.1, "log_std_max": 0.1}, {}),  # some of log σ clamped, some not (asserted below)
         ({}, {"auto_alpha": True, "alpha": 0.3}),
     ],
     ids=["default", "no-dropout", "clamped-log-std", "auto-alpha"],
