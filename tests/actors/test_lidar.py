@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from scenaug.actors.lidar import Lidar, pool_min, reference_scan
 from scenaug.actors.world import World
 from scenaug.common.config import EnvConfig
-from scenaug.common.errors import ConfigError
+from scenaug.common.errors import ConfigError, MapError
 from scenaug.common.maps import MapSpec, load_map, parse_map
 
 CFG = EnvConfig()
