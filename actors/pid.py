@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenaug.common.augment import ObsLayout
+from scenaug.common.augment import ObsLayout, velocity_to_action
 from scenaug.common.config import WarmupConfig
 
 
@@ -41,6 +41,4 @@ def pid_action(obs: np.ndarray, layout: ObsLayout, cfg: WarmupConfig) -> np.ndar
     behind = np.cos(phi) < 0.0
     side = np.where(np.sin(phi) < 0.0, -1.0, 1.0)
     w = np.where(behind, side * layout.w_max, w)
-    # velocity_to_action, vectorised (same formula and clip).
-    a = np.stack([2.0 * v / layout.v_max - 1.0, w / layout.w_max], axis=-1)
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
+    return velocity_to_action(v, w, layout.v_max, layout.w_max)

@@ -70,10 +70,6 @@ class World:
         info = self.space.point_query_nearest((x, y), cap, _FILTER)
         return cap if info is None else float(info.distance)
 
-    def in_bounds(self, x: float, y: float) -> bool:
-        xmin, ymin, xmax, ymax = self.spec.bounds
-        return xmin < x < xmax and ymin < y < ymax
-
     def scan(self, poses: np.ndarray) -> np.ndarray:
         """Raw LiDAR ranges (K, beams) for poses (K, 3), clipped at the max range."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)

@@ -164,10 +164,13 @@ def action_to_velocity(action: FloatArray, v_max: float, w_max: float) -> tuple[
     return (a0 + 1.0) * 0.5 * v_max, a1 * w_max
 
 
-def velocity_to_action(v: float, w: float, v_max: float, w_max: float) -> np.ndarray:
-    """Inverse of action_to_velocity, clipped into [-1, 1]^2."""
-    a = np.array([2.0 * v / v_max - 1.0, w / w_max], dtype=np.float32)
-    return np.clip(a, -1.0, 1.0)
+def velocity_to_action(
+    v: float | FloatArray, w: float | FloatArray, v_max: float, w_max: float
+) -> np.ndarray:
+    """Inverse of action_to_velocity, clipped into [-1, 1]^2; (2,) for scalars,
+    (..., 2) for arrays of velocities."""
+    a = np.stack([2.0 * np.asarray(v) / v_max - 1.0, np.asarray(w) / w_max], axis=-1)
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
 def step_reward(

@@ -121,6 +121,8 @@ class RateLimiter:
         }
 
     def load_state_dict(self, state: dict[str, float | int | bool]) -> None:
+        """Restore the counters; ratio and tolerance come from the current config
+        (they are saved for the record, so a resumed run may change them)."""
         self.inserted = int(state["inserted"])
         self.updates = int(state["updates"])
         self.offset_inserts = int(state["offset_inserts"])
