@@ -195,16 +195,17 @@ def test_update_to_data_ratio_stays_within_tolerance(budget_run: BudgetRun) -> N
     ]
     assert len(started) >= 3, "too few learner stats after the warm-up"
     # Credit granted before the limiter starts (at the end of warm-up) may still arrive:
-    # at most one credit window per actor incarnation beyond the tolerance.
-    slack = 2 * 64
+    # an identity is topped up while its unused credit is below one chunk, so it holds
+    # less than two chunks; two actors, chunk 64.
+    slack = 2 * 2 * 64
     for m in started:
         r, tol = m["learner/utd_target"], m["learner/utd_tolerance"]
         deviation = m["learner/updates"] - r * (
             m["learner/inserted"] - m["learner/utd_offset_inserts"]
         )
-        assert -(tol + slack) <= deviation <= tol, m
+        assert -(tol + slack) <= deviation <= tol, (deviation, tol, slack, m)
     final = budget_run.summary
-    assert abs(final["learner/utd_ratio"] - final["learner/utd_target"]) <= 0.05
+    assert abs(final["learner/utd_ratio"] - final["learner/utd_target"]) <= 0.05, final
 
 
 def test_budget_run_ends_cleanly(budget_run: BudgetRun) -> None:
