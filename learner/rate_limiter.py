@@ -72,16 +72,17 @@ class RateLimiter:
     def record_update(self, n: int = 1) -> None:
         self.updates += n
 
-    def _owed(self) -> float:
+    def owed(self) -> float:
+        """Updates owed for the inserts so far: r·(I - I_0) - U (negative: ahead)."""
         return self.target_ratio * (self.inserted - self.offset_inserts) - self.updates
 
     def caught_up(self) -> bool:
         """True once less than one update is owed for the inserts so far (r·(I - I_0) - U < 1)."""
-        return self.started and self._owed() < 1.0
+        return self.started and self.owed() < 1.0
 
     def can_update(self) -> bool:
         """True when one more update keeps U within the band; tracks blocked time."""
-        ok = self.started and self._owed() - 1.0 >= -self.tolerance
+        ok = self.started and self.owed() - 1.0 >= -self.tolerance
         now = time.monotonic()
         if ok and self._blocked_since is not None:
             self.learner_blocked_s += now - self._blocked_since
@@ -94,7 +95,7 @@ class RateLimiter:
         """How many updates may run back to back before data must arrive."""
         if not self.started:
             return 0
-        return max(0, int(math.floor(self._owed() + self.tolerance)))
+        return max(0, int(math.floor(self.owed() + self.tolerance)))
 
     def insert_cap(self) -> int | None:
         """Total inserts the fleet may have made; None while unlimited (warm-up)."""

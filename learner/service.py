@@ -381,6 +381,12 @@ class LearnerService:
                     next_ckpt = now + self.cfg.runtime.checkpoint_period_s
                 if done:
                     log.info("budget of %d transitions reached: stopping the fleet", budget)
+                    # Stop the actors, take in what they had in flight, train on it too
+                    # (the ratio holds to the end), then have the final weights scored.
+                    self._control(stop=True)
+                    self._drain_until_quiet()
+                    while self.limiter.started and not self.limiter.caught_up() and not stop.is_set():
+                        self._train(limit=int(self.limiter.owed()))
                     self._await_final_eval(stop)
                     break
             else:
@@ -464,8 +470,8 @@ class LearnerService:
                 self.limiter.record_inserts(batch.count)
                 self.credit.on_received(f"{batch.actor_id}:{batch.incarnation}", batch.count)
 
-    def _train(self) -> None:
-        n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK)
+    def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
+        n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)
         batch_size = self.cfg.sac.batch_size
         for _ in range(n):
             metrics = self.sac.update(self.replay.sample(batch_size))
