@@ -20,11 +20,10 @@ import argparse
 import json
 import logging
 import math
-import os
 import secrets
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,7 +34,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.messages import Codec, Control, EvalResult, PolicyWeights, Stats
+from scenaug.common.messages import Codec, Control, EvalResult, Stats
 from scenaug.common.blueprint import send_blueprint
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
@@ -46,6 +45,7 @@ from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.ingest import Ingest
+from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
@@ -57,8 +57,6 @@ CONTROL_PERIOD_S = 0.05
 STATS_PERIOD_S = 1.0
 MAX_UPDATES_PER_TICK = 16
 MAX_MESSAGES_PER_TICK = 64
-RECENT_WEIGHTS = 64
-"""Published policies kept in memory, so best.pt can hold the one that was evaluated."""
 
 
 @dataclass
@@ -103,17 +101,13 @@ class LearnerService:
         self.fleet = Fleet()
         self.generation = secrets.token_hex(4)
         self.session = secrets.token_hex(4)
-        self.policy_version = -1
+        self.publisher = self._make_publisher()
         self.best_score = -float("inf")
-        self._latest_weights: bytes | None = None
-        self._weights_lock = threading.Lock()
         self._evals: deque[EvalResult] = deque()
         self._left: deque[str] = deque()
         self._final_eval_seen = threading.Event()
         self.evaluator_alive = threading.Event()
         self._metrics: dict[str, float] = {}
-        self._publish_times: deque[tuple[int, float]] = deque(maxlen=64)
-        self._recent_weights: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
         self._latency_seen: dict[str, int] = {}
         self.broadcast_latency_s: deque[float] = deque(maxlen=256)
         if resume:
@@ -152,9 +146,8 @@ class LearnerService:
             # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
             self.limiter.pause()
         self.generation = str(state["generation"])
-        # Versions published after the checkpoint died with the old process; carry on
-        # after the highest one ever announced, so versions stay monotone per generation.
-        self.policy_version = max(int(state["policy_version"]), self._read_version_mark())
+        self.publisher = self._make_publisher()
+        self.publisher.resume_from(int(state["policy_version"]))
         self.best_score = float(state["best_score"])
         log.info(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s",
@@ -162,40 +155,17 @@ class LearnerService:
         )
 
     # ---- publishing --------------------------------------------------
-    def publish_weights(self) -> None:
-        self.policy_version += 1
-        msg = PolicyWeights(
-            version=self.policy_version,
-            learner_generation=self.generation,
-            learner_session=self.session,
-            learner_updates=self.sac.updates,
-            tensors=self.sac.policy_weights(),
+    def _make_publisher(self) -> WeightPublisher:
+        return WeightPublisher(
+            self.transport, self.topics, self.codec, self.paths.version_mark, self.generation, self.session
         )
-        payload = self.codec.encode(msg)
-        with self._weights_lock:
-            self._latest_weights = payload
-        self._recent_weights[self.policy_version] = msg.tensors
-        while len(self._recent_weights) > RECENT_WEIGHTS:
-            self._recent_weights.popitem(last=False)
-        self._publish_times.append((self.policy_version, time.time()))
-        self._write_version_mark()
-        self.transport.publish(self.topics.policy, payload)
 
-    def _read_version_mark(self) -> int:
-        try:
-            return int(self.paths.version_mark.read_text().split()[0])
-        except (OSError, ValueError, IndexError):
-            return -1
+    @property
+    def policy_version(self) -> int:
+        return self.publisher.version
 
-    def _write_version_mark(self) -> None:
-        """One tiny file per run: the highest version announced (read on --resume)."""
-        tmp = self.paths.version_mark.with_suffix(".tmp")
-        tmp.write_text(f"{self.policy_version} {self.generation}\n")
-        os.replace(tmp, self.paths.version_mark)
-
-    def _answer_latest(self, _key: str) -> bytes | None:
-        with self._weights_lock:
-            return self._latest_weights
+    def publish_weights(self) -> None:
+        self.publisher.publish(self.sac.policy_weights(), self.sac.updates)
 
     def warmup(self) -> bool:
         return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
@@ -243,9 +213,9 @@ class LearnerService:
         if self._latency_seen.get(stats.sender_id) == version:
             return  # one sample per (actor, version), not one per stats message
         self._latency_seen[stats.sender_id] = version
-        for v, t in list(self._publish_times):  # appended by the main loop meanwhile
-            if v == version:
-                self.broadcast_latency_s.append(max(0.0, seen - t))
+        published = self.publisher.published_at(version)
+        if published is not None:
+            self.broadcast_latency_s.append(max(0.0, seen - published))
 
     def _handle_evals(self) -> None:
         while self._evals:
@@ -263,7 +233,7 @@ class LearnerService:
     def _save_best(self, result: EvalResult) -> None:
         """best.pt holds the policy that earned the score, not the learner's state
         by the time the result arrived (many updates later)."""
-        tensors = self._recent_weights.get(result.policy_version)
+        tensors = self.publisher.tensors_of(result.policy_version)
         if tensors is None:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
             return
@@ -326,7 +296,7 @@ class LearnerService:
             self.transport.subscribe(t.all_transitions, capacity=1024) as sub,
             self.transport.subscribe(t.eval, self._on_eval),
             self.transport.subscribe(t.all_stats, self._on_stats),
-            self.transport.declare_queryable(t.policy_latest, self._answer_latest),
+            self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
             self.transport.liveliness_token(t.alive("learner", "learner")),
             self.transport.watch_liveliness(
                 t.all_alive("evaluator"), lambda _k: self.evaluator_alive.set(), lambda _k: self.evaluator_alive.clear()

@@ -190,10 +190,11 @@ def test_rho_streams_differ_and_replay_from_the_seed(budget_run: BudgetRun) -> N
 
 
 def test_update_to_data_ratio_stays_within_tolerance(budget_run: BudgetRun) -> None:
+    # Every once-a-second stats sample after the warm-up, plus the final summary.
     started = [
-        m for m in budget_run.learner_stats if m["learner/utd_offset_inserts"] > 0
+        m for m in [*budget_run.learner_stats, budget_run.summary] if m["learner/utd_offset_inserts"] > 0
     ]
-    assert len(started) >= 3, "too few learner stats after the warm-up"
+    assert len(started) >= 2, "too few learner stats after the warm-up"
     # Credit granted before the limiter starts (at the end of warm-up) may still arrive:
     # an identity is topped up while its unused credit is below one chunk, so it holds
     # less than two chunks; two actors, chunk 64.

@@ -1,0 +1,94 @@
+"""Versioned policy broadcasts from the learner.
+
+One object owns everything about published weights: the monotone version,
+the ``policy`` put, the bytes that answer ``policy/latest`` (read on a
+transport thread), the last few versions' tensors (so ``best.pt`` can hold the
+policy that was actually evaluated), publish times (for broadcast latency),
+and a one-line high-water mark on disk, so that a learner resumed after a
+crash continues after the highest version it ever announced.
+
+    pub = WeightPublisher(transport, topics, codec, paths.version_mark, generation, session)
+    pub.resume_from(checkpoint_version)      # only with --resume
+    pub.publish(sac.policy_weights(), sac.updates)
+    declare_queryable(topics.policy_latest, pub.answer_latest)
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections import OrderedDict, deque
+from pathlib import Path
+
+import numpy as np
+
+from scenaug.common.codec import Codec
+from scenaug.common.messages import PolicyWeights
+from scenaug.common.topics import Topics
+from scenaug.common.transport import Transport
+
+RECENT_WEIGHTS = 64
+"""Published policies kept in memory, so best.pt can hold the one that was evaluated."""
+
+
+class WeightPublisher:
+    def __init__(
+        self, transport: Transport, topics: Topics, codec: Codec, mark_path: Path, generation: str, session: str
+    ) -> None:
+        self.transport, self.topics, self.codec = transport, topics, codec
+        self.mark_path, self.generation, self.session = mark_path, generation, session
+        self.version = -1
+        self._latest: bytes | None = None
+        self._lock = threading.Lock()
+        self._recent: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._times: deque[tuple[int, float]] = deque(maxlen=64)
+
+    def resume_from(self, checkpoint_version: int) -> None:
+        """Versions published after the checkpoint died with the old process: carry
+        on after the highest one announced, so versions stay monotone per generation."""
+        self.version = max(checkpoint_version, self._read_mark())
+
+    def publish(self, tensors: dict[str, np.ndarray], learner_updates: int) -> int:
+        self.version += 1
+        msg = PolicyWeights(
+            version=self.version,
+            learner_generation=self.generation,
+            learner_session=self.session,
+            learner_updates=learner_updates,
+            tensors=tensors,
+        )
+        payload = self.codec.encode(msg)
+        with self._lock:
+            self._latest = payload
+            self._times.append((self.version, time.time()))
+        self._recent[self.version] = msg.tensors
+        while len(self._recent) > RECENT_WEIGHTS:
+            self._recent.popitem(last=False)
+        self._write_mark()
+        self.transport.publish(self.topics.policy, payload)
+        return self.version
+
+    def answer_latest(self, _key: str) -> bytes | None:
+        """The ``policy/latest`` queryable's reply (called on a transport thread)."""
+        with self._lock:
+            return self._latest
+
+    def tensors_of(self, version: int) -> dict[str, np.ndarray] | None:
+        return self._recent.get(version)
+
+    def published_at(self, version: int) -> float | None:
+        """Wall time of a recent publish (any thread), for broadcast latency."""
+        with self._lock:
+            return next((t for v, t in self._times if v == version), None)
+
+    def _read_mark(self) -> int:
+        try:
+            return int(self.mark_path.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            return -1
+
+    def _write_mark(self) -> None:
+        tmp = self.mark_path.with_suffix(".tmp")
+        tmp.write_text(f"{self.version} {self.generation}\n")
+        os.replace(tmp, self.mark_path)
