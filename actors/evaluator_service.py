@@ -14,7 +14,6 @@ import argparse
 import logging
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,13 +23,12 @@ from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config
-from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import RunPaths
+from scenaug.common.runs import run_paths
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 
@@ -112,13 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    if not cfg.train.run_id:
-        raise ConfigError("the evaluator needs --run-id (the learner's run)")
+    paths = run_paths(cfg.train, joining="evaluator")
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport
 
-    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "evaluator", "evaluator")
     try:
         with ZenohTransport.from_runtime(cfg.runtime, "client", args.zenoh) as transport:

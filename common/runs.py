@@ -17,6 +17,9 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
+from scenaug.common.config import TrainConfig
+from scenaug.common.errors import CheckpointError, ConfigError
+
 
 def new_run_id() -> str:
     """Sortable and unique enough across machines: UTC time plus 4 random hex."""
@@ -62,3 +65,19 @@ class RunPaths:
     def ensure(self) -> RunPaths:
         self.root.mkdir(parents=True, exist_ok=True)
         return self
+
+
+def run_paths(train: TrainConfig, *, resume: bool = False, joining: str | None = None) -> RunPaths:
+    """The run's paths, checked before anything opens or writes.
+
+    ``resume``: the run id is required and its checkpoint must exist.
+    ``joining``: a client role (actor, evaluator) that must name the learner's run.
+    A fresh run without an id gets a new one.
+    """
+    if (resume or joining) and not train.run_id:
+        need = "--resume" if resume else f"the {joining}"
+        raise ConfigError(f"{need} needs --run-id (the run's id, as in runs/<run-id>/)")
+    paths = RunPaths(Path(train.run_dir), train.run_id or new_run_id())
+    if resume and not paths.checkpoint.is_file():
+        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
+    return paths

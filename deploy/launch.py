@@ -22,11 +22,11 @@ import time
 from pathlib import Path
 
 from scenaug.common.config import Config
-from scenaug.common.errors import CheckpointError, ConfigError, SchemaError
+from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
-from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.runs import run_paths
 from scenaug.common.topics import Topics
 from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
@@ -206,13 +206,9 @@ def run(args: argparse.Namespace) -> int:
     if args.actors < 0:
         raise ConfigError(f"--actors {args.actors}: must be >= 0")
     cfg = config_from_args(args)
-    if args.resume and not cfg.train.run_id:
-        raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
-    run_id = cfg.train.run_id or new_run_id()
+    paths = run_paths(cfg.train, resume=args.resume)
+    run_id = paths.run_id
     specs = build_children(args, cfg, run_id)  # validates --actor-set before anything is written
-    paths = RunPaths(Path(cfg.train.run_dir), run_id)
-    if args.resume and not paths.checkpoint.is_file():
-        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
     paths.ensure()
     stop = install_stop_handlers()
     sup = Supervisor(paths.logs)

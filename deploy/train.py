@@ -25,7 +25,6 @@ import logging
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import TextIO
 
 import torch
@@ -38,12 +37,12 @@ from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
 from scenaug.common.blueprint import send_blueprint
 from scenaug.common.config import Config, to_dict
-from scenaug.common.errors import CheckpointError, ConfigError
+from scenaug.common.errors import CheckpointError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, config_from_args
-from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
@@ -227,11 +226,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    if args.resume and not cfg.train.run_id:
-        raise ConfigError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
-    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
-    if args.resume and not paths.checkpoint.is_file():
-        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
+    paths = run_paths(cfg.train, resume=args.resume)
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")

@@ -39,7 +39,7 @@ from scenaug.common.blueprint import send_blueprint
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import RunPaths, new_run_id
+from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
@@ -461,11 +461,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    if args.resume and not cfg.train.run_id:
-        raise CheckpointError("--resume needs --run-id to find runs/<run-id>/checkpoint.pt")
-    paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id or new_run_id())
-    if args.resume and not paths.checkpoint.is_file():
-        raise CheckpointError(f"{paths.checkpoint}: no checkpoint to resume from")
+    paths = run_paths(cfg.train, resume=args.resume)
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport
