@@ -28,11 +28,11 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 from urllib.parse import urlsplit
 
 import rerun as rr
-
+from rerun.chunk import RrdReader
 from scenaug.common.config import MonitorConfig
 from scenaug.common.errors import ScenaugError
 
@@ -244,3 +244,45 @@ def merge_recordings(run_dir: Path, run_id: str | None = None) -> Path:
         raise MonitorError(f"rerun rrd merge failed for {run_dir}: {tail}")
     os.replace(tmp, out)
     return out
+
+
+Rows = dict[str, list[dict[str, Any]]]
+"""Rows per entity path: ``{"/learner/loss/q": [{column: value, ...}, ...]}``."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A .rrd file read back: for offline analysis of a run, and for the tests."""
+
+    recordings: list[tuple[str, str]]
+    """(application id, recording id) of every recording in the file."""
+    blueprints: list[str]
+    """Application ids of the blueprints in the file."""
+    rows: Rows
+
+
+def read_recording(path: Path) -> Recording:
+    """Every chunk of ``path`` as plain rows, timestamps as int nanoseconds."""
+    import warnings
+
+    import pyarrow as pa
+
+    with warnings.catch_warnings():  # a file still being written has no footer yet
+        warnings.simplefilter("ignore")
+        reader = RrdReader(path)
+    rows: Rows = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        cols = {}
+        for name, col in zip(batch.schema.names, batch.columns):
+            if pa.types.is_timestamp(col.type):
+                col = col.cast(pa.int64())
+            cols[name] = col.to_pylist()
+        rows.setdefault(chunk.entity_path, []).extend(
+            {k: v[i] for k, v in cols.items()} for i in range(batch.num_rows)
+        )
+    return Recording(
+        recordings=[(r.application_id, r.recording_id) for r in reader.recordings()],
+        blueprints=[b.application_id for b in reader.blueprints()],
+        rows=rows,
+    )

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import pytest
-from rerun.chunk import RrdReader
-
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import evaluate
 from scenaug.actors.pid import pid_action
@@ -19,28 +15,14 @@ from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.config import AugmentConfig, EnvConfig, MonitorConfig, WarmupConfig
 from scenaug.common.maps import eval_tasks, load_map
 from scenaug.common.monitor import Monitor
+from scenaug.common.monitor_sinks import read_recording
 from scenaug.learner.telemetry import log_learner, policy_lag_counts
 
 RUN_ID = "telemetry-test"
 
 
 def _read(path: Path) -> dict[str, list[dict[str, Any]]]:
-    """{entity path: rows}, timestamps as int nanoseconds."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        reader = RrdReader(path)
-    rows: dict[str, list[dict[str, Any]]] = {}
-    for chunk in reader.stream():
-        batch = chunk.to_record_batch()
-        cols = {}
-        for name, col in zip(batch.schema.names, batch.columns):
-            if pa.types.is_timestamp(col.type):
-                col = col.cast(pa.int64())
-            cols[name] = col.to_pylist()
-        rows.setdefault(chunk.entity_path, []).extend(
-            {k: v[i] for k, v in cols.items()} for i in range(batch.num_rows)
-        )
-    return rows
+    return read_recording(path).rows
 
 
 def _timed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -9,19 +9,27 @@ import subprocess
 import sys
 import textwrap
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
-
 from scenaug.common.blueprint import build_blueprint
 from scenaug.common.config import MonitorConfig
-from scenaug.common.console import RerunMetrics, StdoutMetrics, render_status_line, render_summary_table
-from scenaug.common.monitor import Monitor, MonitorError, merge_recordings, probe_grpc_url
+from scenaug.common.console import (
+    RerunMetrics,
+    StdoutMetrics,
+    render_status_line,
+    render_summary_table,
+)
+from scenaug.common.monitor import (
+    Monitor,
+    MonitorError,
+    merge_recordings,
+    probe_grpc_url,
+)
+from scenaug.common.monitor_sinks import read_recording
 
 RUN_ID = "run-test-0001"
 SCORES = [{"env1/a": 0.25, "env2/b": -0.5}, {"env1/a": 0.75, "env2/b": 0.125}]
@@ -90,21 +98,9 @@ def _finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> str:
 
 
 def _read(path: Path) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
-    """(recording ids, {entity path: rows}) with timestamps as int nanoseconds."""
-    with warnings.catch_warnings():  # a file still being written has no footer yet
-        warnings.simplefilter("ignore")
-        reader = RrdReader(path)
-    rows: dict[str, list[dict[str, Any]]] = {}
-    for chunk in reader.stream():
-        batch = chunk.to_record_batch()
-        cols = {}
-        for name, col in zip(batch.schema.names, batch.columns):
-            if pa.types.is_timestamp(col.type):
-                col = col.cast(pa.int64())
-            cols[name] = col.to_pylist()
-        n = batch.num_rows
-        rows.setdefault(chunk.entity_path, []).extend({k: v[i] for k, v in cols.items()} for i in range(n))
-    return [r.recording_id for r in reader.recordings()], rows
+    """(recording ids, {entity path: rows})."""
+    rec = read_recording(path)
+    return [rid for _, rid in rec.recordings], rec.rows
 
 
 def _series(rows: list[dict[str, Any]], timeline: str) -> list[tuple[int, int, float]]:

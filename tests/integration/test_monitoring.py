@@ -14,23 +14,25 @@ import signal
 import socket
 import subprocess
 import sys
-import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import pytest
 import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
-
 from scenaug.common.blueprint import build_blueprint
 from scenaug.common.config import Config, EnvConfig, MonitorConfig
 from scenaug.common.maps import eval_tasks, map_names
 from scenaug.common.messages import EvalResult
+from scenaug.common.monitor_sinks import Recording, read_recording
 from scenaug.common.runs import RunPaths
-from scenaug.deploy.monitoring import finish_recordings, launch_notice, open_command, summary_table
+from scenaug.deploy.monitoring import (
+    finish_recordings,
+    launch_notice,
+    open_command,
+    summary_table,
+)
 
 RUN_ID = "monitoring-it"
 ACTORS = ("actor-0", "actor-1")
@@ -62,22 +64,9 @@ def _run(argv: list[str], cwd: Path, timeout_s: float) -> subprocess.CompletedPr
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
-def _read(path: Path) -> tuple[RrdReader, Rows]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        reader = RrdReader(path)
-    rows: Rows = {}
-    for chunk in reader.stream():
-        batch = chunk.to_record_batch()
-        cols = {}
-        for name, col in zip(batch.schema.names, batch.columns):
-            if pa.types.is_timestamp(col.type):
-                col = col.cast(pa.int64())
-            cols[name] = col.to_pylist()
-        rows.setdefault(chunk.entity_path, []).extend(
-            {k: v[i] for k, v in cols.items()} for i in range(batch.num_rows)
-        )
-    return reader, rows
+def _read(path: Path) -> tuple[Recording, Rows]:
+    rec = read_recording(path)
+    return rec, rec.rows
 
 
 def _timed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -85,7 +74,7 @@ def _timed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 @pytest.fixture(scope="module")
-def launched(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, RrdReader, Rows]]:
+def launched(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Recording, Rows]]:
     """One launch with --rerun save; the merged recording (merged here if the launcher did not)."""
     work = tmp_path_factory.mktemp("launch")
     argv = ["launch", "--actors", str(len(ACTORS)), "--steps", "1200", "--listen", f"tcp/127.0.0.1:{_free_port()}",
@@ -100,15 +89,15 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, R
     yield (paths.root, *_read(merged))
 
 
-def test_every_process_logs_into_one_recording(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_every_process_logs_into_one_recording(launched: tuple[Path, Recording, Rows]) -> None:
     root, reader, _ = launched
     parts = sorted(p.name for p in (root / "rerun").glob("*.rrd"))
     assert {"learner.rrd", "evaluator.rrd", *(f"{a}.rrd" for a in ACTORS)} <= set(parts), parts
-    assert [(r.application_id, r.recording_id) for r in reader.recordings()] == [("scenaug", RUN_ID)]
-    assert [b.application_id for b in reader.blueprints()] == ["scenaug"]  # sent by the learner
+    assert reader.recordings == [("scenaug", RUN_ID)]
+    assert reader.blueprints == ["scenaug"]  # sent by the learner
 
 
-def test_expected_entity_paths_from_every_role(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_expected_entity_paths_from_every_role(launched: tuple[Path, Recording, Rows]) -> None:
     _, _, rows = launched
     learner = {f"/learner/{p}" for p in (
         "loss/q", "loss/v", "loss/policy", "alpha", "q_mean", "policy_entropy", "throughput/updates_per_s",
@@ -129,7 +118,7 @@ def test_expected_entity_paths_from_every_role(launched: tuple[Path, RrdReader, 
     assert len([p for p in rows if p.startswith("/evaluator/score/")]) == len(tasks) + 1  # 8 lines plus the mean
 
 
-def test_scalars_have_monotone_time(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_scalars_have_monotone_time(launched: tuple[Path, Recording, Rows]) -> None:
     _, _, rows = launched
     checked = 0
     for path, entity_rows in rows.items():
@@ -155,7 +144,7 @@ def _printed_evals(log: str) -> list[tuple[int, dict[str, tuple[float, int]]]]:
     return evals
 
 
-def test_logged_eval_scores_equal_the_printed_ones(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_logged_eval_scores_equal_the_printed_ones(launched: tuple[Path, Recording, Rows]) -> None:
     root, _, rows = launched
     printed = _printed_evals((root / "logs" / "evaluator.log").read_text())
     assert len(printed) >= 2, "expected evals at 300 updates and at the end"
@@ -169,7 +158,7 @@ def test_logged_eval_scores_equal_the_printed_ones(launched: tuple[Path, RrdRead
         assert len(traj[-1]["LineStrips2D:strips"][0]) == printed[-1][1][task][1] + 1
 
 
-def test_world_view_shows_real_and_imagined_scans(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_world_view_shows_real_and_imagined_scans(launched: tuple[Path, Recording, Rows]) -> None:
     _, _, rows = launched
     env = EnvConfig()
     for a in ACTORS:
@@ -189,7 +178,7 @@ def _views(container: Any) -> Iterator[Any]:
             yield from _views(child)
 
 
-def test_blueprint_views_match_what_the_processes_logged(launched: tuple[Path, RrdReader, Rows]) -> None:
+def test_blueprint_views_match_what_the_processes_logged(launched: tuple[Path, Recording, Rows]) -> None:
     _, _, rows = launched
     logged = set(rows)
     blueprint = build_blueprint(map_names(), list(ACTORS))
@@ -217,7 +206,7 @@ def test_dead_viewer_falls_back_to_save_and_training_goes_on(tmp_path: Path) -> 
     merged = root / "dead-viewer.rrd"
     assert "open it with: " in done.stdout and str(merged.relative_to(tmp_path)) in done.stdout
     reader, rows = _read(merged)
-    assert [r.recording_id for r in reader.recordings()] == ["dead-viewer"]
+    assert [rid for _, rid in reader.recordings] == ["dead-viewer"]
     assert {"/learner/loss/q", "/actors/trainer/world/scan", "/evaluator/score/mean"} <= set(rows)
 
 
