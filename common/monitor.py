@@ -4,7 +4,7 @@ Each process (learner, every actor, the evaluator, the serial trainer) opens one
 :class:`Monitor`. All of them log into the same recording (application id
 ``scenaug``, recording id = the run id) through an explicit
 ``rr.RecordingStream``, so the viewer shows one run however many processes and
-machines it spans. This module, :mod:`scenaug.common.monitor_sinks` and
+machines it spans. This module, :mod:`scenaug.common.monitor_sinks`, :mod:`scenaug.common.monitor_view` and
 :mod:`scenaug.common.blueprint` are the only code that imports ``rerun``.
 
 Call sequence (an actor)::
@@ -67,7 +67,6 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 import rerun as rr
-
 from scenaug.common.config import MonitorConfig
 from scenaug.common.monitor_sinks import (
     DEFAULT_GRPC_PORT,
@@ -78,6 +77,12 @@ from scenaug.common.monitor_sinks import (
     attach_sink,
     merge_recordings,
     probe_grpc_url,
+)
+from scenaug.common.monitor_view import (
+    GOAL_RGBA,
+    ROBOT_RGBA,
+    WALL_RGBA,
+    WorldViewPainter,
 )
 
 __all__ = [
@@ -103,11 +108,6 @@ EPISODE_BATCH_S = 1.0
 
 _ROLE_SCOPE: dict[str, Scope] = {"learner": "learner", "trainer": "learner", "actor": "actor", "evaluator": "evaluator"}
 _LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR"}
-_REAL = (230, 120, 40, 255)
-_IMAGINED = (60, 140, 230, 255)
-_ROBOT = (40, 170, 90, 255)
-_GOAL = (220, 40, 40, 255)
-_WALL = (200, 200, 200, 255)
 
 
 class Monitor:
@@ -145,9 +145,7 @@ class Monitor:
         self._episode_rows: list[tuple[dict[str, float], int | None, int | None, float, Scope]] = []
         self._episodes_sent_s = -math.inf
         self._map_strips: dict[str, list[Points2D]] = {}
-        self._drawn_map: str | None = None
-        self._drawn_goal_rho: tuple[float, float, float] | None = None  # skip re-sending unchanged parts
-        self._static_done = False
+        self._painter = WorldViewPainter()
         self._closed = False
 
     @classmethod
@@ -365,16 +363,16 @@ class Monitor:
             return  # static data: once per process is enough (the evaluator calls this every eval)
         self._logged_maps.add(map_name)
         base = f"maps/{map_name}"
-        rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=_WALL, radii=0.03), static=True)
+        rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=WALL_RGBA, radii=0.03), static=True)
         if bounds is not None:
             x0, y0, x1, y1 = bounds
-            rec.log(f"{base}/bounds", rr.Boxes2D(mins=[x0, y0], sizes=[x1 - x0, y1 - y0], colors=_WALL), static=True)
+            rec.log(f"{base}/bounds", rr.Boxes2D(mins=[x0, y0], sizes=[x1 - x0, y1 - y0], colors=WALL_RGBA), static=True)
         if tasks:
             names = list(tasks)
             starts = [np.asarray(tasks[n][0], dtype=np.float32)[:2] for n in names]
             goals = [np.asarray(tasks[n][1], dtype=np.float32)[:2] for n in names]
-            rec.log(f"{base}/tasks/starts", rr.Points2D(starts, labels=names, colors=_ROBOT, radii=0.12), static=True)
-            rec.log(f"{base}/tasks/goals", rr.Points2D(goals, labels=names, colors=_GOAL, radii=0.12), static=True)
+            rec.log(f"{base}/tasks/starts", rr.Points2D(starts, labels=names, colors=ROBOT_RGBA, radii=0.12), static=True)
+            rec.log(f"{base}/tasks/goals", rr.Points2D(goals, labels=names, colors=GOAL_RGBA, radii=0.12), static=True)
 
     def eval_result(
         self,
@@ -456,60 +454,23 @@ class Monitor:
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
-        base = f"actors/{self.ident}"
-        if not self._static_done:
-            self._log_view_styles(rec, base)
-        if map_name != self._drawn_map and map_name in self._map_strips:
-            rec.log(f"{base}/world/map", rr.LineStrips2D(self._map_strips[map_name], colors=_WALL, radii=0.03))
-            self._drawn_map = map_name
-        x, y, yaw = (float(v) for v in pose)
-        a = np.asarray(angles, dtype=np.float32)
-        r = np.asarray(ranges, dtype=np.float32)
-        c, s = np.cos(a + yaw), np.sin(a + yaw)
-        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(positions=np.column_stack([x + r * c, y + r * s])))
-        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(strips=[np.asarray(trajectory, np.float32)]))
-        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(positions=[[x, y]], radii=[robot_radius_m]))
-        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(origins=[[x, y]], vectors=[[np.cos(yaw) * 0.4, np.sin(yaw) * 0.4]]))
-        g = np.asarray(goal, dtype=np.float32)[:2]
-        if self._drawn_goal_rho != (float(g[0]), float(g[1]), float(rho)):  # changes once per episode
-            self._drawn_goal_rho = (float(g[0]), float(g[1]), float(rho))
-            rec.log(f"{base}/world/goal", rr.Points2D.from_fields(positions=[g]))
-            rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(positions=[[0.0, 0.0]], radii=[robot_radius_m * rho]))
-        if pedestrians_xy is not None:
-            rec.log(f"{base}/world/pedestrians", rr.Points2D(np.asarray(pedestrians_xy, np.float32).reshape(-1, 2), radii=0.2))
-
-        ri = np.asarray(imagined_ranges, dtype=np.float32)
-        if imagined_angles is not None:
-            ai = np.asarray(imagined_angles, dtype=np.float32)
-        elif len(ri) == len(a):
-            ai = a
-        else:  # sector centres, e.g. 30 pooled sectors over the 270 degree field of view
-            edges = np.linspace(a[0], a[-1], len(ri) + 1, dtype=np.float32)
-            ai = (edges[:-1] + edges[1:]) / 2
-        hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
-        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
-        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
-        if imagined_goal is not None:  # exactly what the policy was given (clipped at d_max)
-            d_i, phi_i = float(imagined_goal[0]), float(imagined_goal[1])
-            gx, gy = d_i * np.cos(phi_i), d_i * np.sin(phi_i)
-        else:  # the goal in the robot frame, stretched by rho as in Eq. 10 (unclipped)
-            dx, dy = g[0] - x, g[1] - y
-            gx = rho * (np.cos(-yaw) * dx - np.sin(-yaw) * dy)
-            gy = rho * (np.sin(-yaw) * dx + np.cos(-yaw) * dy)
-        rec.log(f"{base}/imagined/goal", rr.Points2D.from_fields(positions=[[gx, gy]]))
-
-    def _log_view_styles(self, rec: rr.RecordingStream, base: str) -> None:
-        """Colours and sizes once, static, so each world view sends only positions."""
-        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(colors=[_REAL], radii=[0.03]), static=True)
-        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(colors=[_ROBOT], radii=[0.03]), static=True)
-        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(colors=[_ROBOT]), static=True)
-        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(colors=[_ROBOT]), static=True)
-        for frame in ("world", "imagined"):
-            rec.log(f"{base}/{frame}/goal", rr.Points2D.from_fields(colors=[_GOAL], radii=[0.15]), static=True)
-        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(colors=[_IMAGINED], radii=[0.06]), static=True)
-        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(colors=[(60, 140, 230, 90)], radii=[0.01]), static=True)
-        rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(colors=[_ROBOT]), static=True)
-        self._static_done = True
+        self._painter.paint(
+            rec,
+            f"actors/{self.ident}",
+            self._map_strips.get(map_name),
+            map_name=map_name,
+            pose=pose,
+            trajectory=trajectory,
+            goal=goal,
+            angles=angles,
+            ranges=ranges,
+            imagined_ranges=imagined_ranges,
+            rho=rho,
+            imagined_angles=imagined_angles,
+            imagined_goal=imagined_goal,
+            robot_radius_m=robot_radius_m,
+            pedestrians_xy=pedestrians_xy,
+        )
 
     def close(self) -> None:
         """Flush everything and finish the sink (the ``.rrd`` footer); idempotent."""

@@ -1,0 +1,102 @@
+"""The live actor view in rerun: the world as the simulated robot sees it, beside
+the imagined world the policy sees (Eq. 10), so users see what scenario
+augmentation does. Used by :meth:`scenaug.common.monitor.Monitor.world_view`.
+
+Colours and sizes go once as static data, and the map, goal and imagined robot
+only when they change, so each view sends little more than positions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+REAL_RGBA = (230, 120, 40, 255)
+IMAGINED_RGBA = (60, 140, 230, 255)
+ROBOT_RGBA = (40, 170, 90, 255)
+GOAL_RGBA = (220, 40, 40, 255)
+WALL_RGBA = (200, 200, 200, 255)
+
+
+class WorldViewPainter:
+    """Draws one actor's view under ``<base>/world`` and ``<base>/imagined``."""
+
+    def __init__(self) -> None:
+        self._static_done = False
+        self._drawn_map: str | None = None
+        self._drawn_goal_rho: tuple[float, float, float] | None = None
+
+    def paint(
+        self,
+        rec: rr.RecordingStream,
+        base: str,
+        map_strips: list[npt.NDArray[np.float32]] | None,
+        *,
+        map_name: str,
+        pose: tuple[float, float, float],
+        trajectory: npt.ArrayLike,
+        goal: npt.ArrayLike,
+        angles: npt.ArrayLike,
+        ranges: npt.ArrayLike,
+        imagined_ranges: npt.ArrayLike,
+        rho: float,
+        imagined_angles: npt.ArrayLike | None,
+        imagined_goal: tuple[float, float] | None,
+        robot_radius_m: float,
+        pedestrians_xy: npt.ArrayLike | None,
+    ) -> None:
+        if not self._static_done:
+            self._log_styles(rec, base)
+        if map_name != self._drawn_map and map_strips is not None:
+            rec.log(f"{base}/world/map", rr.LineStrips2D(map_strips, colors=WALL_RGBA, radii=0.03))
+            self._drawn_map = map_name
+        x, y, yaw = (float(v) for v in pose)
+        a = np.asarray(angles, dtype=np.float32)
+        r = np.asarray(ranges, dtype=np.float32)
+        c, s = np.cos(a + yaw), np.sin(a + yaw)
+        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(positions=np.column_stack([x + r * c, y + r * s])))
+        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(strips=[np.asarray(trajectory, np.float32)]))
+        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(positions=[[x, y]], radii=[robot_radius_m]))
+        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(origins=[[x, y]], vectors=[[np.cos(yaw) * 0.4, np.sin(yaw) * 0.4]]))
+        g = np.asarray(goal, dtype=np.float32)[:2]
+        if self._drawn_goal_rho != (float(g[0]), float(g[1]), float(rho)):  # changes once per episode
+            self._drawn_goal_rho = (float(g[0]), float(g[1]), float(rho))
+            rec.log(f"{base}/world/goal", rr.Points2D.from_fields(positions=[g]))
+            rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(positions=[[0.0, 0.0]], radii=[robot_radius_m * rho]))
+        if pedestrians_xy is not None:
+            rec.log(f"{base}/world/pedestrians", rr.Points2D(np.asarray(pedestrians_xy, np.float32).reshape(-1, 2), radii=0.2))
+
+        ri = np.asarray(imagined_ranges, dtype=np.float32)
+        if imagined_angles is not None:
+            ai = np.asarray(imagined_angles, dtype=np.float32)
+        elif len(ri) == len(a):
+            ai = a
+        else:  # sector centres, e.g. 30 pooled sectors over the 270 degree field of view
+            edges = np.linspace(a[0], a[-1], len(ri) + 1, dtype=np.float32)
+            ai = (edges[:-1] + edges[1:]) / 2
+        hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
+        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
+        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
+        if imagined_goal is not None:  # exactly what the policy was given (clipped at d_max)
+            d_i, phi_i = float(imagined_goal[0]), float(imagined_goal[1])
+            gx, gy = d_i * np.cos(phi_i), d_i * np.sin(phi_i)
+        else:  # the goal in the robot frame, stretched by rho as in Eq. 10 (unclipped)
+            dx, dy = g[0] - x, g[1] - y
+            gx = rho * (np.cos(-yaw) * dx - np.sin(-yaw) * dy)
+            gy = rho * (np.sin(-yaw) * dx + np.cos(-yaw) * dy)
+        rec.log(f"{base}/imagined/goal", rr.Points2D.from_fields(positions=[[gx, gy]]))
+
+    def _log_styles(self, rec: rr.RecordingStream, base: str) -> None:
+        """Colours and sizes once, static, so each world view sends only positions."""
+        rec.log(f"{base}/world/scan", rr.Points2D.from_fields(colors=[REAL_RGBA], radii=[0.03]), static=True)
+        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(colors=[ROBOT_RGBA], radii=[0.03]), static=True)
+        rec.log(f"{base}/world/robot", rr.Points2D.from_fields(colors=[ROBOT_RGBA]), static=True)
+        rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(colors=[ROBOT_RGBA]), static=True)
+        for frame in ("world", "imagined"):
+            rec.log(f"{base}/{frame}/goal", rr.Points2D.from_fields(colors=[GOAL_RGBA], radii=[0.15]), static=True)
+        rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(colors=[IMAGINED_RGBA], radii=[0.06]), static=True)
+        rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(colors=[(60, 140, 230, 90)], radii=[0.01]), static=True)
+        rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(colors=[ROBOT_RGBA]), static=True)
+        self._static_done = True
+
