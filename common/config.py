@@ -14,18 +14,17 @@ fail in the first second, not at the first evaluation.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
-import tomllib
 import typing
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-
+import tomllib
 from scenaug.common.errors import ConfigError
-
 
 RewardKind = Literal["sparse", "dense"]
 ScheduleMode = Literal["episode_end", "ratio"]
@@ -440,9 +439,15 @@ def read_toml(source: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config {path}: invalid TOML: {exc}") from exc
 
 
-def load_config(source: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """Load a preset or TOML file, then apply ``section.key=value`` overrides."""
-    data: dict[str, Any] = read_toml(source) if source is not None else {}
+def load_config(
+    source: str | Path | dict[str, Any] | None = None, overrides: list[str] | None = None
+) -> Config:
+    """Load a preset, a TOML file or a saved :func:`to_dict` (e.g. from a
+    checkpoint), then apply ``section.key=value`` overrides; all validated."""
+    if isinstance(source, dict):
+        data: dict[str, Any] = copy.deepcopy(source)
+    else:
+        data = read_toml(source) if source is not None else {}
     for text in overrides or []:
         path, value = _parse_override(text)
         _merge(data, path, value)

@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "actor": ("scenaug.actors.service", "one actor process streaming transitions"),
     "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
+    "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks"),
 }
 
 

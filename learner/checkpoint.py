@@ -17,6 +17,7 @@ Loading uses ``torch.load(weights_only=True)``: nothing is unpickled.
 from __future__ import annotations
 
 import os
+import pickle  # only for its exception type: nothing is ever unpickled
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -74,8 +75,12 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
-        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise CheckpointError(f"checkpoint {path}: corrupt or not a checkpoint ({type(exc).__name__}: {detail[:200]})") from exc
+        if isinstance(exc, pickle.UnpicklingError):
+            # torch's text suggests weights_only=False; we never unpickle arbitrary objects.
+            detail = "it holds objects other than plain tensors and containers, or is not a torch file"
+        else:
+            detail = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"checkpoint {path}: corrupt or not a checkpoint ({detail})") from exc
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {path}: expected a dict, found {type(state).__name__}")
     return state

@@ -1,0 +1,80 @@
+"""`scenaug eval`: score a saved policy on the 8 tasks, offline.
+
+Takes any checkpoint the tool writes: ``best.pt`` (the best evaluated policy),
+or a learner or serial-trainer ``checkpoint.pt``. The env settings come from
+the config stored in the checkpoint, so a policy is scored in the world it was
+trained for; ``--set`` overrides them (e.g. ``--set env.eval_max_steps=1200``).
+Nothing is unpickled: ``torch.load(weights_only=True)`` reads plain tensors.
+
+    scenaug eval runs/<run>/best.pt
+    scenaug eval runs/<run>/checkpoint.pt --json scores.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import Config, load_config
+from scenaug.common.errors import CheckpointError, WeightsError
+from scenaug.common.networks import Policy, build_policy, load_policy_weights
+from scenaug.deploy.monitoring import report_summary_table
+from scenaug.learner.checkpoint import load_checkpoint
+
+KINDS = ("scenaug-policy", "scenaug-learner", "scenaug-serial")
+
+
+def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Policy, Config, dict[str, Any]]:
+    """The policy in a checkpoint, the config it was trained with (plus overrides), and its metadata."""
+    state = load_checkpoint(path)
+    kind = state.get("kind")
+    if kind not in KINDS:
+        raise CheckpointError(f"{path}: not a scenaug checkpoint (kind {kind!r}; expected one of {', '.join(KINDS)})")
+    if not isinstance(state.get("config"), dict):
+        raise CheckpointError(f"{path}: has no config")
+    cfg = load_config(state["config"], overrides)
+    tensors = state["policy"] if kind == "scenaug-policy" else state["sac"]["policy"]
+    policy = build_policy(ObsLayout.from_env(cfg.env), cfg.network)
+    try:
+        load_policy_weights(policy, {k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
+    except WeightsError as err:
+        raise CheckpointError(f"{path}: {err}") from err
+    meta = {k: state[k] for k in ("policy_version", "learner_updates", "mean_score", "env_steps") if k in state}
+    return policy, cfg, meta
+
+
+def report_json(report: EvalReport) -> dict[str, Any]:
+    return {
+        "mean_score": report.mean_score,
+        "success_rate": report.success_rate,
+        "tasks": {
+            r.key: {"score": r.score, "outcome": r.outcome, "steps": r.steps, "trajectory": r.trajectory.tolist()}
+            for r in report.results
+        },
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", type=Path, help="best.pt or checkpoint.pt of a run")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="override the saved config (repeatable), e.g. --set env.eval_max_steps=1200",
+    )
+    parser.add_argument("--json", type=Path, default=None, help="also write scores and trajectories here")
+
+
+def run(args: argparse.Namespace) -> int:
+    torch.set_num_threads(1)
+    policy, cfg, meta = load_policy(args.checkpoint, args.overrides)
+    report = evaluate(lambda obs: policy.act(obs, True), cfg.env)
+    title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"
+    print(report_summary_table(report, cfg, title=title))
+    if args.json is not None:
+        args.json.write_text(json.dumps(report_json(report), indent=1))
+    return 0
