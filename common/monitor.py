@@ -62,7 +62,7 @@ import time
 from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -82,6 +82,7 @@ from scenaug.common.monitor_view import (
     GOAL_RGBA,
     ROBOT_RGBA,
     WALL_RGBA,
+    WorldView,
     WorldViewPainter,
 )
 
@@ -90,6 +91,7 @@ __all__ = [
     "DEFAULT_GRPC_PORT",
     "DEFAULT_WEB_PORT",
     "Monitor",
+    "WorldView",
     "MonitorError",
     "SinkChoice",
     "merge_recordings",
@@ -423,54 +425,15 @@ class Monitor:
         return True
 
     def world_view(
-        self,
-        *,
-        map_name: str,
-        pose: tuple[float, float, float],
-        trajectory: npt.ArrayLike,
-        goal: npt.ArrayLike,
-        angles: npt.ArrayLike,
-        ranges: npt.ArrayLike,
-        imagined_ranges: npt.ArrayLike,
-        rho: float,
-        imagined_angles: npt.ArrayLike | None = None,
-        imagined_goal: tuple[float, float] | None = None,
-        robot_radius_m: float = 0.2,
-        pedestrians_xy: npt.ArrayLike | None = None,
-        env_step: int | None = None,
-        learner_step: int | None = None,
+        self, *, env_step: int | None = None, learner_step: int | None = None, **fields: Any
     ) -> None:
-        """Draw what the simulated robot sees (world frame) beside what the policy sees (robot frame).
-
-        :param pose: the simulated robot's (x, y, yaw) in the map.
-        :param angles: beam angles in the robot frame (rad); ``ranges`` are the raw returns.
-        :param imagined_ranges: what the policy is given, already scaled by ``rho``
-            (e.g. the pooled sectors); their angles default to ``angles`` when the
-            lengths match, else to sector centres spread over ``angles``' span.
-        :param imagined_goal: (distance, angle) of the goal as the policy sees it (the
-            observation's entries); defaults to the world goal stretched by ``rho``.
-        :param robot_radius_m: the simulated robot's radius; the imagined one is ``rho`` times larger.
-        """
+        """Draw what the simulated robot sees (world frame) beside what the policy
+        sees (robot frame); ``fields`` are those of :class:`WorldView`."""
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
-        self._painter.paint(
-            rec,
-            f"actors/{self.ident}",
-            self._map_strips.get(map_name),
-            map_name=map_name,
-            pose=pose,
-            trajectory=trajectory,
-            goal=goal,
-            angles=angles,
-            ranges=ranges,
-            imagined_ranges=imagined_ranges,
-            rho=rho,
-            imagined_angles=imagined_angles,
-            imagined_goal=imagined_goal,
-            robot_radius_m=robot_radius_m,
-            pedestrians_xy=pedestrians_xy,
-        )
+        view = WorldView(**fields)
+        self._painter.paint(rec, f"actors/{self.ident}", self._map_strips.get(view.map_name), view)
 
     def close(self) -> None:
         """Flush everything and finish the sink (the ``.rrd`` footer); idempotent."""

@@ -8,6 +8,8 @@ only when they change, so each view sends little more than positions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 import rerun as rr
@@ -17,6 +19,34 @@ IMAGINED_RGBA = (60, 140, 230, 255)
 ROBOT_RGBA = (40, 170, 90, 255)
 GOAL_RGBA = (220, 40, 40, 255)
 WALL_RGBA = (200, 200, 200, 255)
+
+
+@dataclass(frozen=True)
+class WorldView:
+    """One frame of the live actor view.
+
+    :param pose: the simulated robot's (x, y, yaw) in the map.
+    :param angles: beam angles in the robot frame (rad); ``ranges`` are the raw returns.
+    :param imagined_ranges: what the policy is given, already scaled by ``rho``
+        (e.g. the pooled sectors); their angles default to ``angles`` when the
+        lengths match, else to sector centres spread over ``angles``' span.
+    :param imagined_goal: (distance, angle) of the goal as the policy sees it (the
+        observation's entries); defaults to the world goal stretched by ``rho``.
+    :param robot_radius_m: the simulated robot's radius; the imagined one is ``rho`` times larger.
+    """
+
+    map_name: str
+    pose: tuple[float, float, float]
+    trajectory: npt.ArrayLike
+    goal: npt.ArrayLike
+    angles: npt.ArrayLike
+    ranges: npt.ArrayLike
+    imagined_ranges: npt.ArrayLike
+    rho: float
+    imagined_angles: npt.ArrayLike | None = None
+    imagined_goal: tuple[float, float] | None = None
+    robot_radius_m: float = 0.2
+    pedestrians_xy: npt.ArrayLike | None = None
 
 
 class WorldViewPainter:
@@ -32,31 +62,21 @@ class WorldViewPainter:
         rec: rr.RecordingStream,
         base: str,
         map_strips: list[npt.NDArray[np.float32]] | None,
-        *,
-        map_name: str,
-        pose: tuple[float, float, float],
-        trajectory: npt.ArrayLike,
-        goal: npt.ArrayLike,
-        angles: npt.ArrayLike,
-        ranges: npt.ArrayLike,
-        imagined_ranges: npt.ArrayLike,
-        rho: float,
-        imagined_angles: npt.ArrayLike | None,
-        imagined_goal: tuple[float, float] | None,
-        robot_radius_m: float,
-        pedestrians_xy: npt.ArrayLike | None,
+        view: WorldView,
     ) -> None:
+        map_name, pose, rho, goal = view.map_name, view.pose, view.rho, view.goal
+        robot_radius_m = view.robot_radius_m
         if not self._static_done:
             self._log_styles(rec, base)
         if map_name != self._drawn_map and map_strips is not None:
             rec.log(f"{base}/world/map", rr.LineStrips2D(map_strips, colors=WALL_RGBA, radii=0.03))
             self._drawn_map = map_name
         x, y, yaw = (float(v) for v in pose)
-        a = np.asarray(angles, dtype=np.float32)
-        r = np.asarray(ranges, dtype=np.float32)
+        a = np.asarray(view.angles, dtype=np.float32)
+        r = np.asarray(view.ranges, dtype=np.float32)
         c, s = np.cos(a + yaw), np.sin(a + yaw)
         rec.log(f"{base}/world/scan", rr.Points2D.from_fields(positions=np.column_stack([x + r * c, y + r * s])))
-        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(strips=[np.asarray(trajectory, np.float32)]))
+        rec.log(f"{base}/world/trajectory", rr.LineStrips2D.from_fields(strips=[np.asarray(view.trajectory, np.float32)]))
         rec.log(f"{base}/world/robot", rr.Points2D.from_fields(positions=[[x, y]], radii=[robot_radius_m]))
         rec.log(f"{base}/world/heading", rr.Arrows2D.from_fields(origins=[[x, y]], vectors=[[np.cos(yaw) * 0.4, np.sin(yaw) * 0.4]]))
         g = np.asarray(goal, dtype=np.float32)[:2]
@@ -64,12 +84,12 @@ class WorldViewPainter:
             self._drawn_goal_rho = (float(g[0]), float(g[1]), float(rho))
             rec.log(f"{base}/world/goal", rr.Points2D.from_fields(positions=[g]))
             rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(positions=[[0.0, 0.0]], radii=[robot_radius_m * rho]))
-        if pedestrians_xy is not None:
-            rec.log(f"{base}/world/pedestrians", rr.Points2D(np.asarray(pedestrians_xy, np.float32).reshape(-1, 2), radii=0.2))
+        if view.pedestrians_xy is not None:
+            rec.log(f"{base}/world/pedestrians", rr.Points2D(np.asarray(view.pedestrians_xy, np.float32).reshape(-1, 2), radii=0.2))
 
-        ri = np.asarray(imagined_ranges, dtype=np.float32)
-        if imagined_angles is not None:
-            ai = np.asarray(imagined_angles, dtype=np.float32)
+        ri = np.asarray(view.imagined_ranges, dtype=np.float32)
+        if view.imagined_angles is not None:
+            ai = np.asarray(view.imagined_angles, dtype=np.float32)
         elif len(ri) == len(a):
             ai = a
         else:  # sector centres, e.g. 30 pooled sectors over the 270 degree field of view
@@ -78,8 +98,8 @@ class WorldViewPainter:
         hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
         rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
         rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
-        if imagined_goal is not None:  # exactly what the policy was given (clipped at d_max)
-            d_i, phi_i = float(imagined_goal[0]), float(imagined_goal[1])
+        if view.imagined_goal is not None:  # exactly what the policy was given (clipped at d_max)
+            d_i, phi_i = float(view.imagined_goal[0]), float(view.imagined_goal[1])
             gx, gy = d_i * np.cos(phi_i), d_i * np.sin(phi_i)
         else:  # the goal in the robot frame, stretched by rho as in Eq. 10 (unclipped)
             dx, dy = g[0] - x, g[1] - y
