@@ -18,11 +18,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.env import NavEnv
 from scenaug.common.config import EnvConfig
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 NAVGROUND_SNIPPET = """
 import time, numpy as np

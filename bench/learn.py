@@ -29,12 +29,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
-
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.config import load_config
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.train import SerialTrainer
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 METHODS = ("sac_sr", "sac_saug")
 

@@ -28,13 +28,12 @@ from typing import Callable
 
 import numpy as np
 import torch
-from torch import nn
-
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.learner.replay import Batch, ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
+from torch import nn
 
 OBS, ACT, BATCH = 34, 2, 100
 

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import torch
-
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
@@ -30,7 +30,6 @@ from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.common.config import AugmentConfig, Config, MonitorConfig
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 STATS_PERIOD_S = 1.0  # as actors/service.py
 

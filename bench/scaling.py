@@ -28,16 +28,14 @@ import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any, Self
 
-from scenaug.common.errors import SchemaError
-from scenaug.common.messages import Codec, Stats
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
+from scenaug.common.stats_history import StatsHistory
 from scenaug.common.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli", "--log-level", "WARNING"]
 FAST = ["--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100"]
@@ -57,45 +55,13 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-class StatsFeed:
-    """Every Stats message of a run, with arrival times (a zenoh client)."""
+class StatsFeed(StatsHistory):
+    """Every Stats message of a run, with monotonic arrival times (a zenoh client)."""
 
     def __init__(self, endpoint: str, run_id: str) -> None:
-        self.codec = Codec()
-        self.changed = threading.Condition()
-        self.history: dict[tuple[str, str], list[tuple[float, dict[str, Any]]]] = {}
-        self.transport = ZenohTransport.open(
-            "client", connect=[endpoint], connect_timeout_s=60
-        )
-        self.transport.subscribe(Topics(run_id).all_stats, self._on_stats)
-
-    def _on_stats(self, _key: str, payload: bytes) -> None:
-        try:
-            msg = self.codec.decode(payload, Stats)
-        except SchemaError:
-            return
-        with self.changed:
-            self.history.setdefault((msg.role, msg.sender_id), []).append(
-                (time.monotonic(), dict(msg.metrics))
-            )
-            self.changed.notify_all()
-
-    def series(
-        self, role: str, sender_id: str, since: float = 0.0
-    ) -> list[tuple[float, dict[str, Any]]]:
-        with self.changed:
-            return [
-                (t, m) for t, m in self.history.get((role, sender_id), []) if t >= since
-            ]
-
-    def wait(self, predicate: Any, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        with self.changed:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise TimeoutError(f"no {what} within {timeout_s:.0f} s")
-                self.changed.wait(min(left, 0.5))
+        super().__init__(clock=time.monotonic)
+        self.transport = ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=60)
+        self.transport.subscribe(Topics(run_id).all_stats, self.on_stats)
 
     def close(self) -> None:
         self.transport.close()
@@ -176,7 +142,7 @@ def measure(
 ) -> dict[str, float]:
     """Aggregate env steps/s of ``actors`` actors (and the learner's updates/s) over one window."""
     with Fleet(actors, MODES[mode], worlds) as fleet:
-        fleet.feed.wait(
+        fleet.feed.wait_for(
             lambda: (
                 fleet.learner().get("learner/warmup") == 0
                 and all(fleet.feed.series("actor", a) for a in fleet.actor_ids)
@@ -185,7 +151,7 @@ def measure(
             "end of warm-up",
         )
         start = time.monotonic() + settle_s
-        fleet.feed.wait(
+        fleet.feed.wait_for(
             lambda: time.monotonic() >= start + window_s,
             window_s + settle_s + 5,
             "window",

@@ -23,12 +23,11 @@ import time
 from typing import Any
 
 import numpy as np
-
+from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.config import NetworkConfig, RuntimeConfig
 from scenaug.common.messages import Codec, PolicyWeights, TransitionBatch
 from scenaug.common.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
-from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 
 TOPICS = Topics("bench")
 OBS_DIM, ACT_DIM = 34, 2
@@ -221,13 +220,13 @@ def bench_policy_lag(window_s: float, actors: int) -> None:
     publish_every = RuntimeConfig().publish_every_updates
     print(f"\n== policy lag, {actors} actor processes + learner, weights every {publish_every} updates, {window_s:.0f} s ==")
     with Fleet(actors, []) as fleet:
-        fleet.feed.wait(
+        fleet.feed.wait_for(
             lambda: fleet.learner().get("learner/warmup") == 0 and fleet.learner().get("learner/updates", 0) > 0,
             120,
             "training after the warm-up",
         )
         start = time.monotonic()
-        fleet.feed.wait(lambda: time.monotonic() >= start + window_s, window_s + 5, "window")
+        fleet.feed.wait_for(lambda: time.monotonic() >= start + window_s, window_s + 5, "window")
         windows = [m for _, m in fleet.feed.series("learner", "learner", start) if "learner/policy_lag_mean" in m]
         last = fleet.learner()
     if not windows:

@@ -18,15 +18,13 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Self, TypeVar
 
 import psutil
-from scenaug.common.errors import SchemaError
-from scenaug.common.messages import Codec, Stats
+from scenaug.common.stats_history import StatsHistory
 from scenaug.common.topics import Topics
 
 T = TypeVar("T")
@@ -166,66 +164,23 @@ class Processes:
         self.close()
 
 
-class StatsProbe:
-    """A zenoh client that records every ``stats/<role>/<id>`` message of a run, with arrival times.
+class StatsProbe(StatsHistory):
+    """A zenoh client that records every ``stats/<role>/<id>`` message of a run, with
+    wall-clock arrival times (compared with kill times in the tests).
 
     It also serves as the test's raw publisher (``publish``) for injected payloads.
     """
 
-    def __init__(
-        self, endpoint: str, run_id: str, connect_timeout_s: float = 60.0
-    ) -> None:
+    def __init__(self, endpoint: str, run_id: str, connect_timeout_s: float = 60.0) -> None:
         from scenaug.common.transport.zenoh import ZenohTransport
 
+        super().__init__(clock=time.time)
         self.topics = Topics(run_id)
-        self.codec = Codec()
-        self.changed = threading.Condition()
-        self.history: dict[tuple[str, str], list[tuple[float, dict[str, Any]]]] = {}
-        self.transport = ZenohTransport.open(
-            "client", connect=[endpoint], connect_timeout_s=connect_timeout_s
-        )
-        self.transport.subscribe(self.topics.all_stats, self._on_stats)
-
-    def _on_stats(self, _key: str, payload: bytes) -> None:
-        try:
-            msg = self.codec.decode(payload, Stats)
-        except SchemaError:
-            return
-        with self.changed:
-            self.history.setdefault((msg.role, msg.sender_id), []).append(
-                (time.time(), dict(msg.metrics))
-            )
-            self.changed.notify_all()
-
-    def series(
-        self, role: str, sender_id: str, since: float = 0.0
-    ) -> list[dict[str, Any]]:
-        with self.changed:
-            return [m for t, m in self.history.get((role, sender_id), []) if t >= since]
-
-    def latest(self, role: str, sender_id: str, since: float = 0.0) -> dict[str, Any]:
-        series = self.series(role, sender_id, since)
-        return series[-1] if series else {}
+        self.transport = ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=connect_timeout_s)
+        self.transport.subscribe(self.topics.all_stats, self.on_stats)
 
     def learner(self, since: float = 0.0) -> dict[str, Any]:
         return self.latest("learner", "learner", since)
-
-    def wait_for(
-        self, predicate: Callable[[], T], timeout_s: float, what: str = "stats"
-    ) -> T:
-        """Re-check ``predicate`` whenever stats arrive, until it is truthy or the deadline."""
-        deadline = time.monotonic() + timeout_s
-        with self.changed:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(
-                        f"timed out after {timeout_s:.0f} s waiting for {what}"
-                    )
-                self.changed.wait(timeout=min(left, 0.5))
 
     def publish(self, key: str, payload: bytes) -> None:
         self.transport.publish(key, payload)

@@ -105,8 +105,8 @@ def budget_run(tmp_path_factory: pytest.TempPathFactory) -> BudgetRun:
                 f"budget run did not finish in 150 s:\n{launcher.output()[-3000:]}"
             )
             rc = launcher.wait(5)
-            learner_stats = probe.series("learner", "learner")
-            actor_stats = {a: probe.series("actor", a) for a in ("actor-0", "actor-1")}
+            learner_stats = probe.metrics("learner", "learner")
+            actor_stats = {a: probe.metrics("actor", a) for a in ("actor-0", "actor-1")}
     status = read_json(run_root / "launch.json")
     return BudgetRun(
         rc=rc,
@@ -471,7 +471,7 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
             )
             inc = probe.latest("actor", "actor-0")["actor/incarnation"]
             actor_version = max(
-                int(m["actor/policy_version"]) for m in probe.series("actor", "actor-0")
+                int(m["actor/policy_version"]) for m in probe.metrics("actor", "actor-0")
             )
 
             os.killpg(learner.pid, signal.SIGKILL)
