@@ -22,13 +22,13 @@ from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config
+from scenaug.common.config import Config, config_fingerprint
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import run_paths
+from scenaug.common.runs import Identity, new_incarnation, run_paths
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 
@@ -77,9 +77,10 @@ class EvaluatorService:
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
         interval = self.cfg.train.eval_interval
+        me = Identity("evaluator", new_incarnation())
         with (
-            self.transport.liveliness_token(t.alive("evaluator", "evaluator")),
-            ControlState(self.transport, t, self.codec, "evaluator", "-", 0) as control,
+            self.transport.liveliness_token(t.alive("evaluator", me.actor_id, me.public.tag)),
+            ControlState(self.transport, t, self.codec, me, 0, config_fingerprint(self.cfg)) as control,
             WeightClient(self.transport, t, self.codec, self.policy) as weights,
         ):
             next_at = interval
@@ -87,6 +88,7 @@ class EvaluatorService:
             while not stop.is_set():
                 with control.changed:
                     control.changed.wait(timeout=0.2)
+                control.check()  # scores of another config's policy would mislead
                 weights.update()
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)

@@ -32,13 +32,13 @@ from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout, Transitions
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
-from scenaug.common.config import Config
+from scenaug.common.config import Config, config_fingerprint
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, Stats, TransitionBatch
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import new_incarnation, run_paths
+from scenaug.common.runs import Identity, new_incarnation, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
@@ -62,7 +62,9 @@ class ActorService:
         self.cfg, self.actor_id, self.transport, self.monitor = cfg, actor_id, transport, monitor
         self.topics = Topics(run_id)
         self.topics.transitions(actor_id)  # validates the id early, with a clear error
-        self.incarnation = new_incarnation()
+        self.identity = Identity(actor_id, new_incarnation())
+        self.incarnation = self.identity.incarnation
+        self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
         self.envs = BatchedNavEnv(
             cfg.runtime.worlds_per_actor, cfg.env, cfg.augment, seed=derive_seed(seed, "actor", actor_id)
@@ -78,7 +80,6 @@ class ActorService:
         )
         self.sent = 0
         self.batches = 0
-        self.first_seq = 0
         self.credit_wait_s = 0.0
         self._pending: list[Transitions] = []
         self._pending_n = 0
@@ -126,7 +127,7 @@ class ActorService:
                 actor_id=self.actor_id,
                 incarnation=self.incarnation,
                 batch_seq=self.batches,
-                first_seq=self.first_seq,
+                first_seq=control.position,
                 episode_id=head.episode_id,
                 step=head.step,
                 rho=head.rho,
@@ -138,10 +139,10 @@ class ActorService:
                 terminal=head.terminal,
                 truncated=head.truncated,
                 policy_generation=self._pending_generation,
+                config_fingerprint=self.fingerprint,
             )
             self.transport.publish(self.topics.transitions(self.actor_id), self.codec.encode(msg))
             control.record_sent(n)
-            self.first_seq += n
             self.sent += n
             self.batches += 1
 
@@ -149,14 +150,15 @@ class ActorService:
         t = self.topics
         initial_window = self.cfg.limiter.credit_batch
         with (
-            self.transport.liveliness_token(t.alive("actor", self.actor_id)),
-            ControlState(self.transport, t, self.codec, self.actor_id, self.incarnation, initial_window) as control,
+            self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)),
+            ControlState(self.transport, t, self.codec, self.identity, initial_window, self.fingerprint) as control,
             WeightClient(self.transport, t, self.codec, self.policy) as weights,
         ):
             log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
             next_stats = time.monotonic() + STATS_PERIOD_S
             last_t, last_steps = time.monotonic(), 0
             while not stop.is_set() and not control.stop:
+                control.check()
                 if weights.update():
                     self.weight_loads += 1
                     self.policy_version_seen = (weights.generation, weights.version)

@@ -17,9 +17,10 @@ import logging
 import threading
 import time
 
-from scenaug.common.errors import SchemaError, ScenaugError
+from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
 from scenaug.common.messages import Codec, Control, PolicyWeights
 from scenaug.common.networks import Policy, load_policy_weights
+from scenaug.common.runs import Identity
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Handle, Subscription, Transport
 
@@ -97,28 +98,44 @@ class WeightClient:
 
 
 class ControlState:
-    """The newest learner Control, the learner's presence, and this incarnation's credit."""
+    """The newest learner Control, the learner's presence, and this incarnation's credit.
+
+    Credit is a position: the actor may send the transitions numbered below
+    ``limit``. A learner session begins when its liveliness token appears (the
+    key names the session), before any of its data or control can arrive; from
+    there an implicit ``initial_window`` applies (the learner mirrors it when the
+    first batch arrives), until that session's grant names this incarnation.
+    The grant of the current session is then authoritative. A Control from a learner on another config is refused
+    with :class:`~scenaug.common.errors.ConfigError` at the next :meth:`check`.
+
+        with ControlState(transport, topics, codec, identity, window, fingerprint) as control:
+            while not control.may_send(n): control.wait_for_credit(n, timeout_s=0.2)
+            publish(batch(first_seq=control.position)); control.record_sent(n)
+    """
 
     def __init__(
-        self, transport: Transport, topics: Topics, codec: Codec, actor_id: str, incarnation: str,
-        initial_window: int,
+        self, transport: Transport, topics: Topics, codec: Codec, identity: Identity, initial_window: int,
+        config_fingerprint: str,
     ) -> None:
         self.transport, self.topics, self.codec = transport, topics, codec
-        self.actor_id, self.incarnation = actor_id, incarnation
+        self.identity, self.tag = identity, identity.public.tag
         self.initial_window = initial_window
+        self.fingerprint = config_fingerprint
         self.changed = threading.Condition()
         self.control: Control | None = None
         self.learner_alive = False
         self.session = ""
-        self.sent_in_session = 0
-        self.granted = initial_window
+        self.position = 0
+        """Sequence number of the next transition to send (this incarnation's count so far)."""
+        self.limit = initial_window
+        self.mismatch: str | None = None
         self._handles: list[Subscription | Handle] = []
 
     def __enter__(self) -> ControlState:
         self._handles.append(self.transport.subscribe(self.topics.control, self._on_control))
         self._handles.append(
             self.transport.watch_liveliness(
-                self.topics.all_alive("learner"), lambda _k: self._set_alive(True), lambda _k: self._set_alive(False)
+                self.topics.all_alive("learner"), lambda k: self._set_alive(k, True), lambda k: self._set_alive(k, False)
             )
         )
         return self
@@ -127,8 +144,15 @@ class ControlState:
         for handle in reversed(self._handles):
             handle.close()
 
-    def _set_alive(self, alive: bool) -> None:
+    def _set_alive(self, key: str, alive: bool) -> None:
+        session = self.topics.parse_alive(key)[2]
         with self.changed:
+            if alive and session != self.session:
+                # A new learner process: it learns this incarnation's position from the first batch.
+                self.session = session
+                self.limit = self.position + self.initial_window
+            elif not alive and session != self.session:
+                return  # an old session's token, gone after its successor appeared
             self.learner_alive = alive
             self.changed.notify_all()
         log.info("learner %s", "present" if alive else "gone: holding transitions until it returns")
@@ -140,16 +164,22 @@ class ControlState:
             log.warning("rejected control message: %s", err)
             return
         with self.changed:
-            if msg.learner_session != self.session:
-                # A new learner process: its credit counts what it received, from zero.
-                self.session = msg.learner_session
-                self.sent_in_session = 0
-                self.granted = self.initial_window
-            grant = msg.credit.get(self.actor_id)
-            if grant is not None and grant[0] == self.incarnation:
-                self.granted = max(self.granted, grant[1])
+            if msg.config_fingerprint != self.fingerprint:
+                self.mismatch = (
+                    f"actor {self.identity.actor_id}: config fingerprint {self.fingerprint} differs from the "
+                    f"learner's {msg.config_fingerprint} (env or network config); start every process "
+                    "with the learner's --config and --set"
+                )
+            limit = msg.credit.get(self.tag)
+            if limit is not None and msg.learner_session == self.session:
+                self.limit = limit
             self.control = msg
             self.changed.notify_all()
+
+    def check(self) -> None:
+        """Raise ConfigError if the learner runs another config (its batches would be refused)."""
+        if self.mismatch is not None:
+            raise ConfigError(self.mismatch)
 
     @property
     def warmup(self) -> bool:
@@ -163,11 +193,11 @@ class ControlState:
         with self.changed:
             return (
                 f"learner {'present' if self.learner_alive else 'absent'}, session {self.session or '-'}, "
-                f"sent {self.sent_in_session} of {self.granted} granted"
+                f"at transition {self.position} of {self.limit} granted"
             )
 
     def may_send(self, n: int) -> bool:
-        return self.learner_alive and self.sent_in_session + n <= self.granted
+        return self.learner_alive and self.mismatch is None and self.position + n <= self.limit
 
     def wait_for_credit(self, n: int, timeout_s: float) -> bool:
         """Block until ``n`` more transitions may be sent (or timeout / stop)."""
@@ -176,4 +206,4 @@ class ControlState:
 
     def record_sent(self, n: int) -> None:
         with self.changed:
-            self.sent_in_session += n
+            self.position += n

@@ -117,12 +117,7 @@ def _decode_field(cls: type[Message], name: str, raw: Any) -> Any:
     if kind == "credit":
         if not isinstance(raw, dict):
             raise MessageError(Reason.FIELD, f"{name}: expected a map")
-        out: dict[Any, Any] = {}
-        for k, v in raw.items():
-            if not (isinstance(v, list) and len(v) == 2):
-                raise MessageError(Reason.FIELD, f"{name}[{k!r}]: expected [incarnation, granted]")
-            out[k] = (v[0], v[1])
-        return out
+        return dict(raw)
     return raw
 
 

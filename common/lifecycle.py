@@ -25,6 +25,8 @@ class Status(enum.IntEnum):
 
     SUCCESS = 0
     FAILURE = 1
+    USER_ERROR = 2
+    """A config or input error (a ScenaugError, printed as one line): a restart cannot fix it."""
     INTERRUPTED = 130
 
 

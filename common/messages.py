@@ -25,8 +25,9 @@ import numpy.typing as npt
 
 from scenaug.common.errors import SchemaError
 
-SCHEMA_VERSION = 1
-"""Bump on any incompatible change; receivers reject every other version."""
+SCHEMA_VERSION = 2
+"""Bump on any incompatible change; receivers reject every other version.
+2: position-based credit keyed by incarnation tags; config fingerprints."""
 
 
 class Reason(str, Enum):
@@ -42,6 +43,10 @@ class Reason(str, Enum):
     DTYPE = "dtype"
     NONFINITE = "nonfinite"
     VALUE = "value"
+    SEQUENCE = "sequence"
+    """Sequence numbers beyond the credit the learner granted that identity."""
+    CONFIG = "config"
+    """Sent by a process whose config fingerprint differs from the receiver's."""
 
 
 class MessageError(SchemaError):
@@ -81,11 +86,17 @@ def check_array(
         raise MessageError(Reason.VALUE, f"{name}: bool bytes must be 0 or 1")
 
 
-def _check_int(name: str, value: Any, minimum: int) -> None:
+MAX_SEQ = 2**62
+"""Sequence numbers and credit limits stay far below int64 overflow."""
+
+
+def _check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise MessageError(Reason.FIELD, f"{name}: expected an int, got {type(value).__name__}")
     if value < minimum:
         raise MessageError(Reason.VALUE, f"{name}: {value} is below {minimum}")
+    if maximum is not None and value > maximum:
+        raise MessageError(Reason.VALUE, f"{name}: {value} is above {maximum}")
 
 
 def _check_str(name: str, value: Any, allow_empty: bool = False) -> None:
@@ -156,11 +167,14 @@ class TransitionBatch(Message):
     ``policy_generation`` the learner generation of those weights ("" when the
     PID guide drove every step). An actor flushes its batch when the generation
     of its weights changes, so one generation per batch is exact.
+    ``config_fingerprint`` is the sender's
+    :func:`~scenaug.common.config.config_fingerprint`; the learner refuses
+    batches from a config other than its own.
     """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "actor_id": "scalar", "incarnation": "scalar", "batch_seq": "scalar",
-        "first_seq": "scalar", "policy_generation": "scalar",
+        "first_seq": "scalar", "policy_generation": "scalar", "config_fingerprint": "scalar",
         **{name: "array" for name in _TB_ARRAYS},
     }  # fmt: skip
     actor_id: str
@@ -177,6 +191,7 @@ class TransitionBatch(Message):
     next_observation: FloatArray
     terminal: BoolArray
     truncated: BoolArray
+    config_fingerprint: str
     policy_generation: str = ""
 
     def __post_init__(self) -> None:
@@ -184,8 +199,9 @@ class TransitionBatch(Message):
         _check_str("actor_id", self.actor_id)
         _check_str("incarnation", self.incarnation)
         _check_int("batch_seq", self.batch_seq, 0)
-        _check_int("first_seq", self.first_seq, 0)
+        _check_int("first_seq", self.first_seq, 0, MAX_SEQ)
         _check_str("policy_generation", self.policy_generation, allow_empty=True)
+        _check_str("config_fingerprint", self.config_fingerprint)
         check_array("observation", self.observation, F32, (None, None), finite=True)
         n, obs_dim = self.observation.shape
         if n == 0:
@@ -264,15 +280,17 @@ class PolicyWeights(Message):
 class Control(Message):
     """The learner's fleet state, sent periodically and idempotent to apply.
 
-    ``credit[actor_id] = (incarnation, granted)``: the total number of
-    transitions that incarnation may have sent since it started. A cumulative
-    count survives lost or repeated messages, and the incarnation keeps a
-    restarted actor from inheriting its predecessor's grant.
+    ``credit[tag] = limit``: the incarnation whose
+    :func:`~scenaug.common.runs.incarnation_tag` is ``tag`` may send the
+    transitions with sequence numbers below ``limit``. A position, not a count:
+    it survives lost or repeated messages, and lost transitions cannot make
+    the two sides disagree. Keyed by the tag, so that no incarnation (the
+    secret that lets a client publish as that actor) is ever broadcast.
     """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
-        "warmup": "scalar", "stop": "scalar", "credit": "credit",
+        "warmup": "scalar", "stop": "scalar", "config_fingerprint": "scalar", "credit": "credit",
     }  # fmt: skip
     learner_generation: str
     learner_session: str
@@ -283,7 +301,9 @@ class Control(Message):
     warmup: bool
     """True while the PID guide should drive (fleet-wide warm-up not done)."""
     stop: bool
-    credit: dict[str, tuple[str, int]] = field(default_factory=dict)
+    config_fingerprint: str
+    """The learner's config fingerprint: an actor on another config stops with a clear error."""
+    credit: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._check_version()
@@ -292,14 +312,12 @@ class Control(Message):
         _check_int("policy_version", self.policy_version, -1)
         _check_bool("warmup", self.warmup)
         _check_bool("stop", self.stop)
+        _check_str("config_fingerprint", self.config_fingerprint)
         if not isinstance(self.credit, dict):
             raise MessageError(Reason.FIELD, "credit: expected a dict")
-        for actor, grant in self.credit.items():
-            _check_str("credit key", actor)
-            if not (isinstance(grant, tuple) and len(grant) == 2):
-                raise MessageError(Reason.FIELD, f"credit[{actor!r}]: expected (incarnation, granted)")
-            _check_str(f"credit[{actor!r}] incarnation", grant[0])
-            _check_int(f"credit[{actor!r}] granted", grant[1], 0)
+        for tag, limit in self.credit.items():
+            _check_str("credit key", tag)
+            _check_int(f"credit[{tag!r}]", limit, 0, MAX_SEQ)
 
 
 OUTCOMES = ("reached", "collided", "timeout")

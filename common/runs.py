@@ -4,6 +4,7 @@
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
         best.pt              the policy with the best mean eval score (and its scores)
         policy_version       highest policy version announced (so a resume continues after it)
+        credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
         eval.jsonl           one line per evaluation
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)
@@ -12,10 +13,12 @@
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import os
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from scenaug.common.config import TrainConfig
 from scenaug.common.errors import CheckpointError, ConfigError
@@ -28,8 +31,49 @@ def new_run_id() -> str:
 
 
 def new_incarnation() -> str:
-    """A fresh identity for one process start (never reused, not a random stream)."""
-    return f"{os.getpid():x}-{secrets.token_hex(4)}"
+    """A fresh identity for one process start (never reused, not a random stream).
+
+    64 random bits: the incarnation is a shared secret between one actor process
+    and the learner (only its :func:`incarnation_tag` is ever broadcast), so that
+    nobody who merely listens can forge batches for another actor's identity."""
+    return f"{os.getpid():x}-{secrets.token_hex(8)}"
+
+
+def incarnation_tag(incarnation: str) -> str:
+    """The public name of an incarnation: a hash that identifies it in liveliness
+    keys and credit grants without revealing it (see :func:`new_incarnation`)."""
+    return hashlib.blake2b(incarnation.encode(), digest_size=8).hexdigest()
+
+
+class Identity(NamedTuple):
+    """Who sent a transition: one actor process start. Transition k of a batch is
+    (identity, first_seq + k); the learner never stores one twice.
+
+    A tuple everywhere, so that no separator inside an actor id (``lab:0``) can
+    split it wrongly; ``str()`` is only for display and stats keys.
+
+        >>> ident = Identity("lab:0", "1f-00aa")
+        >>> str(ident), ident.public == ("lab:0", incarnation_tag("1f-00aa"))
+        ('lab:0:1f-00aa', True)
+    """
+
+    actor_id: str
+    incarnation: str
+
+    @property
+    def public(self) -> PublicIdentity:
+        return PublicIdentity(self.actor_id, incarnation_tag(self.incarnation))
+
+    def __str__(self) -> str:
+        return f"{self.actor_id}:{self.incarnation}"
+
+
+class PublicIdentity(NamedTuple):
+    """An identity as everyone may see it: the actor id and the incarnation's tag
+    (liveliness keys, credit grants)."""
+
+    actor_id: str
+    tag: str
 
 
 @dataclass(frozen=True)
@@ -55,6 +99,11 @@ class RunPaths:
         return self.root / "policy_version"
 
     @property
+    def credit_reservations(self) -> Path:
+        """Bounds on the credit granted to each actor incarnation (survives a crash)."""
+        return self.root / "credit_reserved.json"
+
+    @property
     def eval_log(self) -> Path:
         return self.root / "eval.jsonl"
 
@@ -65,6 +114,19 @@ class RunPaths:
     def ensure(self) -> RunPaths:
         self.root.mkdir(parents=True, exist_ok=True)
         return self
+
+
+def atomic_write_text(path: Path, text: str, fsync: bool = False) -> None:
+    """Replace ``path`` with ``text`` at once (temp file, rename): readers and a
+    resumed process see the old or the new content, never half of it. ``fsync``
+    also survives a power loss, for marks that later checks rely on."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def run_paths(train: TrainConfig, *, resume: bool = False, joining: str | None = None) -> RunPaths:

@@ -8,10 +8,10 @@ and an ACL can grant per-run rights with one ``scenaug/*/...`` rule::
     'scenaug/run1/transitions/actor-3'
     >>> t.actor_from_transitions_key("scenaug/run1/transitions/actor-3")
     'actor-3'
-    >>> t.alive("actor", "actor-3")
-    'scenaug/run1/alive/actor/actor-3'
-    >>> t.parse_alive("scenaug/run1/alive/actor/actor-3")
-    ('actor', 'actor-3')
+    >>> t.alive("actor", "actor-3", "9f2c")
+    'scenaug/run1/alive/actor/actor-3/9f2c'
+    >>> t.parse_alive("scenaug/run1/alive/actor/actor-3/9f2c")
+    ('actor', 'actor-3', '9f2c')
 
 Ids are single key chunks: they may not contain the zenoh wildcard and
 separator characters, so an actor cannot name itself ``*`` and receive or
@@ -106,14 +106,16 @@ class Topics:
     def eval(self) -> str:
         return f"{self.prefix}/eval"
 
-    def alive(self, role: str, sender_id: str) -> str:
-        """A liveliness token key: held for as long as the process lives."""
-        return f"{self.prefix}/alive/{validate_role(role)}/{validate_id(sender_id)}"
+    def alive(self, role: str, sender_id: str, tag: str) -> str:
+        """A liveliness token key, held for as long as the process lives. ``tag``
+        names the process start (an actor's incarnation tag), so that a peer seen
+        leaving and coming back is told apart from a restarted one."""
+        return f"{self.prefix}/alive/{validate_role(role)}/{validate_id(sender_id)}/{validate_id(tag, 'tag')}"
 
     def all_alive(self, role: str | None = None) -> str:
         if role is None:
-            return f"{self.prefix}/alive/*/*"
-        return f"{self.prefix}/alive/{validate_role(role)}/*"
+            return f"{self.prefix}/alive/*/*/*"
+        return f"{self.prefix}/alive/{validate_role(role)}/*/*"
 
     def _tail(self, key: str, section: str, chunks: int) -> list[str]:
         head = f"{self.prefix}/{section}/"
@@ -125,10 +127,10 @@ class Topics:
     def actor_from_transitions_key(self, key: str) -> str:
         return self._tail(key, "transitions", 1)[0]
 
-    def parse_alive(self, key: str) -> tuple[str, str]:
-        """``(role, id)`` of a liveliness key."""
-        role, sender_id = self._tail(key, "alive", 2)
-        return role, sender_id
+    def parse_alive(self, key: str) -> tuple[str, str, str]:
+        """``(role, id, tag)`` of a liveliness key."""
+        role, sender_id, tag = self._tail(key, "alive", 3)
+        return role, sender_id, tag
 
     def parse_stats(self, key: str) -> tuple[str, str]:
         role, sender_id = self._tail(key, "stats", 2)

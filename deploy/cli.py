@@ -18,6 +18,7 @@ import os
 import sys
 
 from scenaug.common.errors import ScenaugError
+from scenaug.common.lifecycle import Status
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -29,6 +30,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
     "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks"),
+    "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
 }
 
 
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenaugError as exc:
         # Config, map, checkpoint and input errors carry one line naming the problem.
         print(f"scenaug {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return int(Status.USER_ERROR)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from scenaug.common.lifecycle import die_with_parent
+from scenaug.common.lifecycle import Status, die_with_parent
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,11 @@ class Supervisor:
             child.exit_codes.append(code)
             if child.spec.essential:
                 return code
-            if child.spec.restart and not self._stopped and code != 0:
+            if code == Status.USER_ERROR:
+                # A config or input error (the CLI's exit 2) does not go away on a restart.
+                child.finished = True
+                log.error("%s exited with %d (a config or input error; see its log): not restarted", child.spec.name, code)
+            elif child.spec.restart and not self._stopped and code != 0:
                 # A child that ran for a while earns a fresh backoff.
                 if now - child.started_at > 30.0:
                     child.backoff_level = 0

@@ -4,12 +4,15 @@ Every payload on ``transitions/<actor>`` goes through :meth:`Ingest.accept`:
 
 1. decode and validate the whole message (any failure: counted per sender
    and reason, logged once, nothing reaches replay);
-2. check that it comes from the actor its key names;
+2. check that it comes from the actor its key names, and from a process on
+   this learner's config (the fingerprint of the sections that shape the data);
 3. exactly-once: transition k of a batch is identified by (actor id,
    incarnation, first_seq + k). Per identity the learner keeps the next
    sequence number it expects; a batch that starts below it is a duplicate
    and is rejected whole, one that starts above it is accepted and the gap is
-   counted (data an actor sent to a learner that died before checkpointing);
+   counted (data an actor sent to a learner that died before checkpointing).
+   A batch that reaches beyond the credit granted to its identity is
+   rejected: nobody can jump an identity's sequence numbers ahead;
 4. insert into replay and count episodes ended (for the fleet-wide warm-up).
 
 The transport never calls the replay buffer directly, so the same code is used
@@ -19,13 +22,18 @@ by the service and by the tests without zenoh.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from scenaug.common.errors import SchemaError
 from scenaug.common.messages import Codec, MessageError, Reason, RejectionCounter, TransitionBatch
+from scenaug.common.runs import Identity, PublicIdentity
 from scenaug.learner.replay import ReplayBuffer
+
+CreditBound = Callable[[PublicIdentity], int]
+"""The furthest position (first_seq + n) an identity may reach: the credit ledger's bound."""
 
 log = logging.getLogger(__name__)
 
@@ -43,39 +51,35 @@ class IdentityState:
 class Ingest:
     replay: ReplayBuffer
     codec: Codec
+    config_fingerprint: str | None = None
+    """The learner's; None accepts any (tests of the accounting alone)."""
+    credit_bound: CreditBound | None = None
+    """None: no credit check (tests of the accounting alone)."""
+    augmenting: bool = True
+    """The learner's augment.enabled: augmented data is then expected, else noted once per actor."""
     rejections: RejectionCounter = field(default_factory=RejectionCounter)
-    identities: dict[tuple[str, str], IdentityState] = field(default_factory=dict)
+    identities: dict[Identity, IdentityState] = field(default_factory=dict)
     episodes_done: int = 0
     inserted: int = 0
     duplicates: int = 0
     """Batches rejected because their sequence numbers were already received."""
     policy_lag: list[int] = field(default_factory=list)
     """Per-batch (newest published version - version that acted); drained by stats."""
+    _noted_augmenting: set[str] = field(default_factory=set)
 
     def accept(self, sender: str, payload: bytes, newest_version: int = -1) -> TransitionBatch | None:
         """Validate and store one payload; returns the batch, or None if rejected."""
         try:
             batch = self.codec.decode(payload, TransitionBatch)
-            if batch.actor_id != sender:
-                raise MessageError(
-                    Reason.VALUE, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}"
-                )
+            self._check_sender(sender, batch)
+            ident = Identity(batch.actor_id, batch.incarnation)
+            state = self.identities.get(ident, IdentityState())
+            self._check_sequence(ident, state, batch)
         except SchemaError as err:
             self.rejections.record(sender, err)
             return None
-        ident = (batch.actor_id, batch.incarnation)
-        state = self.identities.setdefault(ident, IdentityState())
-        if batch.first_seq < state.next_seq:
-            self.duplicates += 1
-            self.rejections.record(
-                sender,
-                MessageError(
-                    Reason.VALUE,
-                    f"first_seq: {batch.first_seq} already received from {sender}/{batch.incarnation}"
-                    f" (expected {state.next_seq})",
-                ),
-            )
-            return None
+        self.identities[ident] = state
+        self._note_augmentation(sender, batch)
         if batch.first_seq > state.next_seq:
             state.gaps += batch.first_seq - state.next_seq
         self.replay.add_batch(
@@ -93,26 +97,65 @@ class Ingest:
                 self.policy_lag.append(int(newest_version - int(np.min(acted))))
         return batch
 
+    def _check_sender(self, sender: str, batch: TransitionBatch) -> None:
+        if batch.actor_id != sender:
+            raise MessageError(Reason.VALUE, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}")
+        if self.config_fingerprint is not None and batch.config_fingerprint != self.config_fingerprint:
+            raise MessageError(
+                Reason.CONFIG,
+                f"config_fingerprint: {batch.config_fingerprint!r} differs from the learner's "
+                f"{self.config_fingerprint!r} (env or network config); start every process with the "
+                "learner's --config and --set",
+            )
+
+    def _check_sequence(self, ident: Identity, state: IdentityState, batch: TransitionBatch) -> None:
+        if batch.first_seq < state.next_seq:
+            self.duplicates += 1
+            raise MessageError(
+                Reason.VALUE,
+                f"first_seq: {batch.first_seq} already received from {ident} (expected {state.next_seq})",
+            )
+        end = batch.first_seq + batch.count
+        if self.credit_bound is not None and end > (bound := self.credit_bound(ident.public)):
+            raise MessageError(
+                Reason.SEQUENCE,
+                f"first_seq: {batch.first_seq} + {batch.count} from {ident.actor_id} reaches {end}, "
+                f"beyond the {bound} its credit allows",
+            )
+
+    def _note_augmentation(self, sender: str, batch: TransitionBatch) -> None:
+        """augment.* may differ per actor (a mixed fleet), so it is not in the fingerprint;
+        say once when an actor augments although this learner's config does not."""
+        if self.augmenting or sender in self._noted_augmenting:
+            return
+        rho_max = float(batch.rho.max())
+        if rho_max > 1.0:
+            self._noted_augmenting.add(sender)
+            log.warning(
+                "actor %s sends augmented transitions (rho up to %.2f) while this learner's config has "
+                "augment.enabled=false: fine for a mixed fleet, else start every process with the same --config",
+                sender, rho_max,
+            )
+
     def accepted_by_identity(self) -> dict[str, int]:
-        return {f"{a}:{i}": s.accepted for (a, i), s in self.identities.items()}
+        return {str(ident): s.accepted for ident, s in self.identities.items()}
 
     def state_dict(self) -> dict[str, object]:
         """Plain Python state for checkpoints (no numpy, no pickle)."""
         return {
             "episodes_done": self.episodes_done,
             "inserted": self.inserted,
-            "identities": {
-                f"{a}\x1f{i}": [s.next_seq, s.accepted, s.gaps]
-                for (a, i), s in self.identities.items()
-            },
+            "identities": [
+                [a, i, s.next_seq, s.accepted, s.gaps] for (a, i), s in self.identities.items()
+            ],
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         self.episodes_done = int(state["episodes_done"])  # type: ignore[arg-type]
         self.inserted = int(state["inserted"])  # type: ignore[arg-type]
-        idents = state["identities"]
-        assert isinstance(idents, dict)
-        self.identities = {}
-        for key, (next_seq, accepted, gaps) in idents.items():
-            actor, inc = key.split("\x1f", 1)
-            self.identities[(actor, inc)] = IdentityState(int(next_seq), int(accepted), int(gaps))
+        rows = state["identities"]
+        assert isinstance(rows, list)
+        self.identities = {
+            Identity(str(actor), str(inc)): IdentityState(int(next_seq), int(accepted), int(gaps))
+            for actor, inc, next_seq, accepted, gaps in rows
+        }

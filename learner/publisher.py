@@ -15,7 +15,6 @@ crash continues after the highest version it ever announced.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections import OrderedDict, deque
@@ -25,6 +24,7 @@ import numpy as np
 
 from scenaug.common.codec import Codec
 from scenaug.common.messages import PolicyWeights
+from scenaug.common.runs import atomic_write_text
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 
@@ -89,6 +89,4 @@ class WeightPublisher:
             return -1
 
     def _write_mark(self) -> None:
-        tmp = self.mark_path.with_suffix(".tmp")
-        tmp.write_text(f"{self.version} {self.generation}\n")
-        os.replace(tmp, self.mark_path)
+        atomic_write_text(self.mark_path, f"{self.version} {self.generation}\n")

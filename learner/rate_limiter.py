@@ -10,9 +10,9 @@ ahead waits:
 
 * the learner may update only while ``r·(I - I_0) - (U + 1) ≥ -e``;
 * actors may insert only while ``r·(I + 1 - I_0) - U ≤ e``. They are told so
-  through *credit*: a cumulative count of transitions each actor incarnation
-  may have sent in this learner session. A throttled actor pauses; it never
-  drops data.
+  through *credit* (:mod:`scenaug.learner.credit`): the sequence number each
+  actor incarnation may send up to. A throttled actor pauses; it never drops
+  data.
 
 When the learner waits for data, the fleet always holds more than ``(2e - 1)/r``
 transitions of credit, so neither side can deadlock as long as e exceeds one
@@ -129,65 +129,3 @@ class RateLimiter:
         self.offset_inserts = int(state["offset_inserts"])
         self.started = bool(state["started"])
         self.learner_blocked_s = float(state["learner_blocked_s"])
-
-
-@dataclass
-class CreditLedger:
-    """Per-identity insert credit within one learner session.
-
-    Identities are ``"<actor>:<incarnation>"``. Each one starts with an implicit
-    ``initial_window`` that actors may use before they hear from the learner,
-    so a joining actor never waits for a round trip before its first batch.
-    Grants are cumulative, so a lost or repeated control message is harmless.
-    """
-
-    initial_window: int = 64
-    chunk: int = 64
-    granted: dict[str, int] = field(default_factory=dict)
-    received: dict[str, int] = field(default_factory=dict)
-    last_grant: dict[str, int] = field(default_factory=dict)
-    """When each identity was last topped up (a grant counter), for round-robin."""
-    _grants: int = 0
-
-    def on_received(self, identity: str, n: int) -> None:
-        if identity not in self.granted:
-            # A new incarnation replaces the old one: its unused credit would
-            # otherwise count as outstanding forever and eat the insert cap.
-            self.forget_actor(identity.split(":", 1)[0])
-        self.received[identity] = self.received.get(identity, 0) + n
-        self.granted.setdefault(identity, self.initial_window)
-
-    def forget_actor(self, actor_id: str) -> None:
-        """Drop every incarnation of ``actor_id`` (it left, or restarted)."""
-        for identity in [i for i in self.granted if i.split(":", 1)[0] == actor_id]:
-            self.forget(identity)
-
-    def forget(self, identity: str) -> None:
-        self.granted.pop(identity, None)
-        self.received.pop(identity, None)
-        self.last_grant.pop(identity, None)
-
-    def outstanding(self) -> int:
-        return sum(max(0, g - self.received.get(i, 0)) for i, g in self.granted.items())
-
-    def grant(self, limiter: RateLimiter, live: set[str] | None = None) -> dict[str, int]:
-        """Top up identities whose unused credit fell below one chunk, as far as
-        the limiter's insert cap allows.
-
-        Round-robin: the identity served longest ago goes first, so when the cap
-        admits one chunk at a time a fast actor cannot take every chunk while a
-        slower one waits (ties on unused credit alone would always favour the
-        first identity ever seen).
-        """
-        cap = limiter.insert_cap()
-        hungry = [
-            i for i in self.granted
-            if (live is None or i in live) and self.granted[i] - self.received.get(i, 0) < self.chunk
-        ]
-        for identity in sorted(hungry, key=lambda i: self.last_grant.get(i, -1)):
-            if cap is not None and limiter.inserted + self.outstanding() + self.chunk > cap:
-                break
-            self.granted[identity] += self.chunk
-            self._grants += 1
-            self.last_grant[identity] = self._grants
-        return dict(self.granted)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, to_dict
+from scenaug.common.config import Config, config_fingerprint, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, Control, EvalResult, Stats
@@ -39,14 +39,15 @@ from scenaug.common.blueprint import send_blueprint
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import RunPaths, run_paths
+from scenaug.common.runs import Identity, PublicIdentity, RunPaths, atomic_write_text, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.ingest import Ingest
+from scenaug.learner.credit import CreditLedger
 from scenaug.learner.publisher import WeightPublisher
-from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
+from scenaug.learner.rate_limiter import RateLimiter
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.telemetry import log_learner
@@ -61,24 +62,33 @@ MAX_MESSAGES_PER_TICK = 64
 
 @dataclass
 class Fleet:
-    """Actors known by liveliness: joins and leaves are logged with times."""
+    """Actor incarnations known by liveliness: joins and leaves are logged with times,
+    and queued for the main loop, which owns the credit ledger."""
 
-    alive: set[str] = field(default_factory=set)
+    alive: set[PublicIdentity] = field(default_factory=set)
     joined: int = 0
     left: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
+    events: deque[tuple[PublicIdentity, bool]] = field(default_factory=deque)
+    """(who, joined) in arrival order, drained by the main loop."""
 
-    def on_join(self, actor_id: str) -> None:
+    def on_join(self, who: PublicIdentity) -> None:
         with self.lock:
-            self.alive.add(actor_id)
+            self.alive.add(who)
             self.joined += 1
-        log.info("actor %s joined (%d alive)", actor_id, len(self.alive))
+            self.events.append((who, True))
+        log.info("actor %s joined (%d alive)", who.actor_id, len(self.alive))
 
-    def on_leave(self, actor_id: str) -> None:
+    def on_leave(self, who: PublicIdentity) -> None:
         with self.lock:
-            self.alive.discard(actor_id)
+            self.alive.discard(who)
             self.left += 1
-        log.warning("actor %s gone (%d alive)", actor_id, len(self.alive))
+            self.events.append((who, False))
+        log.warning("actor %s gone (%d alive)", who.actor_id, len(self.alive))
+
+    def actor_ids(self) -> set[str]:
+        with self.lock:
+            return {w.actor_id for w in self.alive}
 
 
 class LearnerService:
@@ -92,19 +102,21 @@ class LearnerService:
         self.topics = Topics(paths.run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
         self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
         self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
-        self.ingest = Ingest(self.replay, self.codec)
-        self.limiter = RateLimiter.from_config(cfg.limiter)
         self.credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
+        self.ingest = Ingest(
+            self.replay, self.codec, self.fingerprint, self.credit.bound, augmenting=cfg.augment.enabled
+        )
+        self.limiter = RateLimiter.from_config(cfg.limiter)
         self.fleet = Fleet()
         self.generation = secrets.token_hex(4)
         self.session = secrets.token_hex(4)
         self.publisher = self._make_publisher()
         self.best_score = -float("inf")
         self._evals: deque[EvalResult] = deque()
-        self._left: deque[str] = deque()
         self._final_eval_seen = threading.Event()
         self.evaluator_alive = threading.Event()
         self._metrics: dict[str, float] = {}
@@ -139,6 +151,7 @@ class LearnerService:
         self.sac.load_state_dict(state["sac"])
         self.limiter.load_state_dict(state["limiter"])
         self.ingest.load_state_dict(state["ingest"])
+        self.credit.restore_reservations(self._read_reservations())
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
         if len(self.replay) < self.cfg.replay.min_size:
@@ -173,22 +186,42 @@ class LearnerService:
     def _control(self, stop: bool) -> None:
         budget = self.cfg.train.steps
         if budget > 0 and self.ingest.inserted >= budget:
-            credit = dict(self.credit.granted)  # budget spent: no new credit, actors pause
+            credit = self.credit.limits()  # budget spent: no new credit, actors pause
         else:
             credit = self.credit.grant(self.limiter)
-        grants = {}
-        for ident, granted in credit.items():
-            actor, inc = ident.split(":", 1)
-            grants[actor] = (inc, granted)
+        self._persist_reservations()  # durable before any actor can use the new limits
         msg = Control(
             learner_generation=self.generation,
             learner_session=self.session,
             policy_version=self.policy_version,
             warmup=self.warmup(),
             stop=stop,
-            credit=grants,
+            config_fingerprint=self.fingerprint,
+            credit=credit,
         )
         self.transport.publish(self.topics.control, self.codec.encode(msg))
+
+    def _persist_reservations(self) -> None:
+        rows = self.credit.take_reservations()
+        if rows is not None:
+            atomic_write_text(self.paths.credit_reservations, json.dumps(rows), fsync=True)
+
+    def _read_reservations(self) -> list[tuple[str, str, int]]:
+        """The credit reservations of the crashed session (see learner/credit.py)."""
+        try:
+            rows = json.loads(self.paths.credit_reservations.read_text())
+            return [(str(a), str(t), int(r)) for a, t, r in rows]
+        except FileNotFoundError:
+            return []
+        except (OSError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"{self.paths.credit_reservations}: unreadable ({exc})") from exc
+
+    def _apply_fleet_events(self) -> None:
+        """Liveliness changes, handed over from transport threads, applied to the credit."""
+        with self.fleet.lock:
+            events, self.fleet.events = list(self.fleet.events), deque()
+        for who, joined in events:
+            (self.credit.join if joined else self.credit.leave)(who)
 
     def _on_eval(self, _key: str, payload: bytes) -> None:
         try:
@@ -297,14 +330,14 @@ class LearnerService:
             self.transport.subscribe(t.eval, self._on_eval),
             self.transport.subscribe(t.all_stats, self._on_stats),
             self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
-            self.transport.liveliness_token(t.alive("learner", "learner")),
+            self.transport.liveliness_token(t.alive("learner", "learner", self.session)),
             self.transport.watch_liveliness(
                 t.all_alive("evaluator"), lambda _k: self.evaluator_alive.set(), lambda _k: self.evaluator_alive.clear()
             ),
             self.transport.watch_liveliness(
                 t.all_alive("actor"),
-                lambda k: self._fleet_event(t.parse_alive(k)[1], joined=True),
-                lambda k: self._fleet_event(t.parse_alive(k)[1], joined=False),
+                lambda k: self._fleet_event(PublicIdentity(*t.parse_alive(k)[1:]), joined=True),
+                lambda k: self._fleet_event(PublicIdentity(*t.parse_alive(k)[1:]), joined=False),
             ),
         ):
             self._sub = sub
@@ -343,8 +376,7 @@ class LearnerService:
                     self.ingest.policy_lag.clear()
                     next_stats = now + STATS_PERIOD_S
                 self._handle_evals()
-                while self._left:
-                    self.credit.forget_actor(self._left.popleft())
+                self._apply_fleet_events()
                 self._refresh_blueprint()
                 if now >= next_ckpt:
                     self.save()
@@ -372,19 +404,16 @@ class LearnerService:
             )
             return status
 
-    def _fleet_event(self, actor_id: str, joined: bool) -> None:
-        (self.fleet.on_join if joined else self.fleet.on_leave)(actor_id)
-        if not joined:
-            self._left.append(actor_id)  # the credit ledger is the main loop's: hand over
+    def _fleet_event(self, who: PublicIdentity, joined: bool) -> None:
+        (self.fleet.on_join if joined else self.fleet.on_leave)(who)
         if self.monitor is not None:
-            self.monitor.text(f"actor {actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
+            self.monitor.text(f"actor {who.actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
 
     def _refresh_blueprint(self) -> None:
         """(Re)send the viewer layout when the set of actors changes."""
         if self.monitor is None or not self.monitor.enabled:
             return
-        with self.fleet.lock:
-            actors = tuple(sorted(self.fleet.alive | set(self._blueprint_actors)))
+        actors = tuple(sorted(self.fleet.actor_ids() | set(self._blueprint_actors)))
         if actors != self._blueprint_actors or not hasattr(self, "_blueprint_sent"):
             send_blueprint(self.monitor, map_names(), list(actors))
             self._blueprint_actors = actors
@@ -419,7 +448,7 @@ class LearnerService:
         """runs/<run>/learner_summary.json: the final counters, for people and tests."""
         summary = {k: v for k, v in self.stats().items() if not k.startswith("loss")}
         summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
-        summary["learner/gaps"] = {f"{a}:{i}": s.gaps for (a, i), s in self.ingest.identities.items()}
+        summary["learner/gaps"] = {str(ident): s.gaps for ident, s in self.ingest.identities.items()}
         summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}
         path = self.paths.root / "learner_summary.json"
         tmp = path.with_suffix(".tmp")
@@ -438,7 +467,8 @@ class LearnerService:
             batch = self.ingest.accept(sender, item.payload, self.policy_version)
             if batch is not None:
                 self.limiter.record_inserts(batch.count)
-                self.credit.on_received(f"{batch.actor_id}:{batch.incarnation}", batch.count)
+                who = Identity(batch.actor_id, batch.incarnation).public
+                self.credit.on_received(who, batch.first_seq, batch.count)
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)

@@ -46,7 +46,7 @@ def make_batch(n: int = 8, obs_dim: int = OBS, act_dim: int = ACT, seed: int = 0
         reward=rng.normal(size=n),
         next_observation=rng.normal(size=(n, obs_dim)),
         terminal=np.arange(n) == n - 1,
-        truncated=np.zeros(n, bool),
+        truncated=np.zeros(n, bool), config_fingerprint="fp",
         policy_generation="gen-1",
     )
 
@@ -117,7 +117,7 @@ def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
 
 def test_control_stats_eval_round_trip() -> None:
     ctl = Control(learner_generation="g", learner_session="s1", policy_version=4, warmup=True, stop=False,
-                  credit={"actor-0": ("inc", 640)})  # fmt: skip
+                  config_fingerprint="fp", credit={"9f2c": 640})  # fmt: skip
     assert decode(encode(ctl), Control) == ctl
     stats = Stats(role="learner", sender_id="learner", metrics={"learner/loss/q1": 0.5, "n": 3, "s": "x"})
     assert decode(encode(stats), Stats) == stats

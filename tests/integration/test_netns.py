@@ -13,7 +13,9 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -38,9 +40,17 @@ def must(*args: str) -> None:
         raise RuntimeError(f"ip {' '.join(args)}: {done.stderr.strip()}")
 
 
+@dataclass(frozen=True)
+class Link:
+    learner_ns: str
+    actor_ns: str
+    learner_dev: str
+    """The learner's end of the veth pair (set it down to cut the link)."""
+
+
 @pytest.fixture
-def namespaces() -> Iterator[tuple[str, str]]:
-    """(learner namespace, actor namespace), linked by veth; deleted afterwards."""
+def namespaces() -> Iterator[Link]:
+    """The learner's and the actor's namespaces, linked by veth; deleted afterwards."""
     if shutil.which("ip") is None:
         pytest.skip("no `ip` command (iproute2) to create network namespaces")
     if os.geteuid() != 0:
@@ -61,7 +71,7 @@ def namespaces() -> Iterator[tuple[str, str]]:
             must("-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
             must("-n", ns, "link", "set", dev, "up")
             must("-n", ns, "link", "set", "lo", "up")
-        yield ns_a, ns_b
+        yield Link(ns_a, ns_b, veth_a)
     finally:
         for ns in made:
             ip(
@@ -83,10 +93,8 @@ def free_port_in(ns: str, host: str) -> int:
     return int(out.stdout.strip())
 
 
-def test_actor_in_another_namespace_trains_with_the_learner(
-    namespaces: tuple[str, str], tmp_path: Path
-) -> None:
-    ns_learner, ns_actor = namespaces
+def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tmp_path: Path) -> None:
+    ns_learner, ns_actor = namespaces.learner_ns, namespaces.actor_ns
     port = free_port_in(ns_learner, LEARNER_ADDR)
     endpoint = f"tcp/{LEARNER_ADDR}:{port}"
     run_id = "netns"
@@ -116,3 +124,51 @@ def test_actor_in_another_namespace_trains_with_the_learner(
     assert summary["learner/gaps"][ident] == 0
     assert summary["learner/updates"] > 0
     assert "actor remote-0 joined" in learner.output()
+
+
+OUTAGE_S = 15.0
+OUTAGE_BUDGET = 4000
+
+
+def test_the_fleet_resumes_after_a_15s_link_outage(namespaces: Link, tmp_path: Path) -> None:
+    """Issue 8 item 1: an outage longer than the zenoh lease used to wedge the credit for good.
+
+    The link goes down once training runs; after both sides have seen the other leave, and
+    15 s in all, it comes back, and the run must still spend its budget. Batches lost with
+    the link are counted as gaps, so accepted + gaps = sent."""
+    port = free_port_in(namespaces.learner_ns, LEARNER_ADDR)
+    endpoint = f"tcp/{LEARNER_ADDR}:{port}"
+    common = [
+        "--seed", "5", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
+        "--run-dir", str(tmp_path), "--run-id", "outage",
+    ]  # fmt: skip
+    run_root = tmp_path / "outage"
+    with Processes() as procs:
+        learner = procs.start(
+            "learner", ["learner", "--listen", endpoint, "--steps", str(OUTAGE_BUDGET), *common], tmp_path,
+            prefix=["ip", "netns", "exec", namespaces.learner_ns],
+        )  # fmt: skip
+        actor = procs.start(
+            "actor", ["actor", "--connect", endpoint, "--actor-id", "remote-0", *common], tmp_path,
+            prefix=["ip", "netns", "exec", namespaces.actor_ns],
+        )  # fmt: skip
+        wait_for(lambda: "training starts" in learner.output(), 120, "training over the link")
+        must("-n", namespaces.learner_ns, "link", "set", namespaces.learner_dev, "down")
+        t_down = time.monotonic()
+        try:
+            wait_for(lambda: "learner gone" in actor.output(), 60, "the actor to see the learner gone")
+            wait_for(lambda: "actor remote-0 gone" in learner.output(), 60, "the learner to see the actor gone")
+            time.sleep(max(0.0, OUTAGE_S - (time.monotonic() - t_down)))  # the outage's length, not a wait
+        finally:
+            must("-n", namespaces.learner_ns, "link", "set", namespaces.learner_dev, "up")
+        assert learner.running(), learner.output()[-3000:]
+        wait_for(lambda: not learner.running(), 90, "the learner to spend its budget after the outage")
+        assert learner.wait(5) == 0, learner.output()[-3000:]
+        wait_for(lambda: not actor.running(), 15, "the actor to stop when told")
+        summary = read_json(run_root / "learner_summary.json")
+        sent = [read_json(p) for p in (run_root / "actors").glob("remote-0-*.json")]
+    assert summary is not None and len(sent) == 1
+    ident = f"remote-0:{sent[0]['incarnation']}"
+    assert summary["learner/inserted"] >= OUTAGE_BUDGET
+    assert summary["learner/accepted_by_identity"][ident] + summary["learner/gaps"][ident] == sent[0]["sent"]
+    assert learner.output().count("actor remote-0 joined") >= 2  # it came back, same incarnation

@@ -25,8 +25,8 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
-from scenaug.common.config import load_config
-from scenaug.common.messages import Codec, Stats, TransitionBatch
+from scenaug.common.config import config_fingerprint, load_config
+from scenaug.common.messages import SCHEMA_VERSION, Codec, Stats, TransitionBatch
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 
@@ -50,6 +50,8 @@ FAST = [
 ]  # fmt: skip
 """Small warm-up and replay so that training starts within seconds."""
 BUDGET = 1500
+FINGERPRINT = config_fingerprint(load_config("sac_saug"))
+"""The fleets' (FAST changes neither env nor network)."""
 MAX_MESSAGE_BYTES = 1 << 20
 
 
@@ -279,7 +281,7 @@ def nan_batch(codec: Codec, actor_id: str) -> bytes:
         actor_id=actor_id, incarnation="bad", batch_seq=0, first_seq=0, episode_id=np.zeros(n),
         step=np.arange(n), rho=np.ones(n), policy_version=np.zeros(n), observation=np.zeros((n, dim)),
         action=np.zeros((n, 2)), reward=np.zeros(n), next_observation=np.zeros((n, dim)),
-        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool),
+        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), config_fingerprint=FINGERPRINT,
     )  # fmt: skip
     body = msgpack.unpackb(codec.encode(batch), raw=False)
     body["observation"][2] = np.full((n, dim), np.nan, np.float32).tobytes()
@@ -293,7 +295,7 @@ def spoofed_batch(codec: Codec, actor_id: str) -> bytes:
         actor_id=actor_id, incarnation="spoof", batch_seq=0, first_seq=0, episode_id=np.zeros(n),
         step=np.arange(n), rho=np.ones(n), policy_version=np.zeros(n), observation=np.zeros((n, dim)),
         action=np.zeros((n, 2)), reward=np.zeros(n), next_observation=np.zeros((n, dim)),
-        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool),
+        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), config_fingerprint=FINGERPRINT,
     ))  # fmt: skip
 
 
@@ -305,7 +307,7 @@ def test_bad_input_is_rejected_counted_and_training_goes_on(fleet: Fleet) -> Non
         "truncated": codec.encode(Stats(role="actor", sender_id=fake))[:-3],
         "version": msgpack.packb({"schema_version": 99, "type": "TransitionBatch"}),
         "field": msgpack.packb(
-            {"schema_version": 1, "type": "TransitionBatch", "bogus": 1}
+            {"schema_version": SCHEMA_VERSION, "type": "TransitionBatch", "bogus": 1}
         ),
         "type": codec.encode(Stats(role="actor", sender_id=fake, metrics={"x": 1.0})),
         "nonfinite": nan_batch(codec, fake),
@@ -480,7 +482,9 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
             state = load_checkpoint(checkpoint)
             ck_updates = int(state["limiter"]["updates"])
             ck_version = int(state["policy_version"])
-            ck_accepted = int(state["ingest"]["identities"][f"actor-0\x1f{inc}"][1])
+            ck_accepted = next(
+                int(row[3]) for row in state["ingest"]["identities"] if row[:2] == ["actor-0", inc]
+            )
             assert ck_updates > 0
 
             learner2 = procs.start(

@@ -21,7 +21,7 @@ def batch(actor: str = "a0", inc: str = "i1", first_seq: int = 0, n: int = 4, ep
         actor_id=actor, incarnation=inc, batch_seq=first_seq // max(n, 1), first_seq=first_seq,
         episode_id=np.full(n, episode), step=np.arange(n), rho=np.ones(n),
         policy_version=np.full(n, version), observation=rng.random((n, OBS)), action=rng.uniform(-1, 1, (n, ACT)),
-        reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=terminal, truncated=np.zeros(n, bool),
+        reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=terminal, truncated=np.zeros(n, bool), config_fingerprint="fp",
     )
 
 
@@ -89,3 +89,41 @@ def test_policy_lag_and_state_round_trip(ingest: Ingest) -> None:
     other.load_state_dict(ingest.state_dict())
     assert other.identities == ingest.identities and other.inserted == 4
     assert other.accept("a0", codec.encode(batch(first_seq=0))) is None  # still a duplicate after restore
+
+
+def test_a_batch_beyond_its_credit_cannot_poison_the_sequence() -> None:
+    """Issue 8 item 4: first_seq = 2**62 used to be accepted, and every honest batch of
+    that identity was then rejected as "already received"."""
+    from scenaug.common.runs import Identity
+    from scenaug.learner.credit import CreditLedger
+
+    ledger = CreditLedger(initial_window=64, chunk=64)
+    ingest = Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), Codec(OBS, ACT), "fp", ledger.bound)
+    codec = ingest.codec
+    ledger.join(Identity("a0", "i1").public)
+    assert ingest.accept("a0", codec.encode(batch(first_seq=0))) is not None
+    for hostile in (2**62, 2**40, 61):  # 61 + 4 > 64: just past the implicit window
+        assert ingest.accept("a0", codec.encode(batch(first_seq=hostile))) is None
+    assert ingest.rejections.by_reason() == {"sequence": 3}
+    for first_seq in range(4, 64, 4):  # the honest actor goes on as if nothing happened
+        assert ingest.accept("a0", codec.encode(batch(first_seq=first_seq))) is not None
+    assert ingest.identities[Identity("a0", "i1")].gaps == 0 and ingest.inserted == 64
+
+
+def test_a_batch_from_another_config_is_refused_with_the_reason() -> None:
+    """Issue 8 item 5: a learner used to accept transitions of any config, silently."""
+    ingest = Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), Codec(OBS, ACT), config_fingerprint="ours")
+    payload = ingest.codec.encode(batch())  # fingerprint "fp"
+    assert ingest.accept("a0", payload) is None
+    assert ingest.rejections.counts == {("a0", "config"): 1}
+    assert len(ingest.replay) == 0 and not ingest.identities
+
+
+def test_augmented_data_for_a_plain_learner_is_noted_once(caplog: pytest.LogCaptureFixture) -> None:
+    ingest = Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), Codec(OBS, ACT), augmenting=False)
+    for first_seq in (0, 4):
+        b = batch(first_seq=first_seq)
+        raw = TransitionBatch.build(**{**b.__dict__, "rho": np.full(b.count, 2.5)})
+        assert ingest.accept("a0", ingest.codec.encode(raw)) is not None
+    notes = [r for r in caplog.records if "augment.enabled=false" in r.getMessage()]
+    assert len(notes) == 1 and "rho up to 2.50" in notes[0].getMessage()

@@ -1,0 +1,106 @@
+"""Faults that once broke a running fleet, each replayed with real processes on loopback.
+
+* a learner stalled past the zenoh lease (SIGSTOP, then SIGCONT): both sides see the
+  other leave and come back, and training must resume within seconds;
+* an actor id containing ``:`` must stream past its first credit window;
+* an actor on another config must be refused, on both sides.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+from .conftest import Proc, Processes, StatsProbe, free_port, loopback, wait_for
+
+FAST = [
+    "--seed", "11",
+    "--set", "warmup.pid_episodes=3",
+    "--set", "replay.min_size=100",
+    "--set", "limiter.tolerance=100",
+]  # fmt: skip
+
+
+def start_fleet(
+    procs: Processes, tmp_path: Path, run_id: str, actor_ids: list[str], extra: list[str] | None = None
+) -> tuple[str, Proc, dict[str, Proc]]:
+    ep = loopback(free_port())
+    common = [*FAST, *(extra or []), "--run-dir", str(tmp_path), "--run-id", run_id]
+    learner = procs.start("learner", ["learner", "--listen", ep, "--steps", "0", *common], tmp_path)
+    actors = {
+        a: procs.start(f"actor-{i}", ["actor", "--connect", ep, "--actor-id", a, *common], tmp_path)
+        for i, a in enumerate(actor_ids)
+    }
+    return ep, learner, actors
+
+
+def accepted_by(metrics: dict[str, object], actor_id: str) -> int:
+    """Transitions the learner accepted from every incarnation of ``actor_id``."""
+    prefix = f"learner/accepted/{actor_id}:"
+    return sum(int(v) for k, v in metrics.items() if k.startswith(prefix) and isinstance(v, int))
+
+
+def test_fleet_resumes_after_the_learner_stalls_past_the_lease(tmp_path: Path) -> None:
+    """Issue 8 item 1: a SIGSTOPped learner used to wedge training for good (credit deadlock)."""
+    with Processes() as procs:
+        ep, learner, actors = start_fleet(procs, tmp_path, "stall", ["a0", "a1"])
+        with StatsProbe(ep, "stall") as probe:
+            probe.wait_for(
+                lambda: probe.learner().get("learner/updates", 0) > 0
+                and all(accepted_by(probe.learner(), a) > 0 for a in actors),
+                90,
+                "training with both actors",
+            )
+            learner.send(signal.SIGSTOP)
+            try:
+                # Stalled past the lease: every actor sees the learner leave (an event in its log).
+                for proc in actors.values():
+                    wait_for(lambda p=proc: "learner gone" in p.output(), 40, f"{proc.name} to see the learner gone")
+            finally:
+                os.kill(learner.pid, signal.SIGCONT)
+            before = probe.learner()
+            wait_for(lambda: "gone" in learner.output(), 20, "the learner to see the actors gone")
+
+            def resumed() -> bool:
+                now = probe.learner()
+                return all(accepted_by(now, a) >= accepted_by(before, a) + 256 for a in actors) and (
+                    now.get("learner/updates", 0) > before.get("learner/updates", 0)
+                )
+
+            probe.wait_for(resumed, 30, "both actors to stream and the learner to train after the stall")
+            assert learner.running() and all(p.running() for p in actors.values())
+
+
+def test_actor_id_with_a_colon_streams_past_its_first_window(tmp_path: Path) -> None:
+    """Issue 8 item 6: the identity ``host:0:<inc>`` was split at the first ``:``."""
+    with Processes() as procs:
+        ep, learner, _ = start_fleet(procs, tmp_path, "colon", ["lab:0"])
+        with StatsProbe(ep, "colon") as probe:
+            probe.wait_for(
+                lambda: accepted_by(probe.learner(), "lab:0") >= 20 * 64
+                and probe.learner().get("learner/updates", 0) > 0,
+                90,
+                "an actor named lab:0 to stream 20 credit windows",
+            )
+            assert learner.running()
+
+
+def test_an_actor_on_another_config_is_refused_on_both_sides(tmp_path: Path) -> None:
+    """Issue 8 item 5: a learner used to store transitions of actors on any config (here
+    a 10 m LiDAR range), silently; the actor drove the PID guide for the whole run."""
+    with Processes() as procs:
+        ep, learner, actors = start_fleet(procs, tmp_path, "mismatch", ["good"])
+        common = [*FAST, "--run-dir", str(tmp_path), "--run-id", "mismatch", "--set", "env.lidar_range_m=10"]
+        odd = procs.start("odd", ["actor", "--connect", ep, "--actor-id", "odd", *common], tmp_path)
+        with StatsProbe(ep, "mismatch") as probe:
+            assert odd.wait(60) == 2, odd.output()[-2000:]
+            assert "config fingerprint" in odd.output() and "differs from the learner's" in odd.output()
+            probe.wait_for(
+                lambda: accepted_by(probe.learner(), "good") > 0 and probe.learner().get("learner/updates", 0) > 0,
+                90,
+                "the good actor to train",
+            )
+            metrics = probe.learner()
+            assert accepted_by(metrics, "odd") == 0
+            assert learner.running() and actors["good"].running()
