@@ -1,4 +1,4 @@
-"""The shipped secure configs: passwords, TLS and the access-control policy, on loopback.
+"""The secure configs: passwords, TLS and the access-control policies, on loopback.
 
 Real zenoh sessions in this process: a router built from
 ``deploy/zenoh/secure-router.json5`` and clients from ``secure-client.json5``,
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 import socket
+import stat
 import subprocess
 import threading
 import time
@@ -17,9 +18,12 @@ from pathlib import Path
 
 import pytest
 
+from scenaug.common.errors import ConfigError
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Subscription, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
+from scenaug.deploy.acl import access_control
+from scenaug.deploy.cli import main
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 ROUTER_CONF = str(DEPLOY / "secure-router.json5")
@@ -123,9 +127,9 @@ def test_wrong_password_is_refused(secure_router: str, opened: list[ZenohTranspo
 
 
 def test_right_password_delivers(secure_router: str, opened: list[ZenohTransport]) -> None:
-    evaluator = open_client(secure_router, "evaluator", PASSWORDS["evaluator"], opened)
+    learner = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
     actor = open_client(secure_router, "actor", PASSWORDS["actor"], opened)
-    with evaluator.subscribe(TOPICS.everything) as sub:
+    with learner.subscribe(TOPICS.everything) as sub:
         key = TOPICS.transitions("a0")
         wait_for(sub, b"batch", lambda: actor.publish(key, b"batch"))
 
@@ -133,7 +137,7 @@ def test_right_password_delivers(secure_router: str, opened: list[ZenohTransport
 def test_acl_only_the_learner_publishes_weights(secure_router: str, opened: list[ZenohTransport]) -> None:
     learner = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
     actor = open_client(secure_router, "actor", PASSWORDS["actor"], opened)
-    watcher = open_client(secure_router, "evaluator", PASSWORDS["evaluator"], opened)
+    watcher = open_client(secure_router, "learner", PASSWORDS["learner"], opened)  # receives transitions too
     with watcher.subscribe(TOPICS.everything, capacity=1024) as sub:
         # Declarations have propagated once an allowed put from the actor arrives.
         wait_for(sub, b"ready", lambda: actor.publish(TOPICS.stats("actor", "a0"), b"ready"))
@@ -141,7 +145,7 @@ def test_acl_only_the_learner_publishes_weights(secure_router: str, opened: list
         # one subscriber, one source, so the control arriving means the denied put
         # would have arrived before it had the router forwarded it.
         actor.publish(TOPICS.policy, b"forged weights")
-        actor.publish(TOPICS.transitions("a0"), b"control")
+        actor.publish(TOPICS.stats("actor", "a0"), b"control")
         seen = wait_for(sub, b"control")
         assert b"forged weights" not in seen
         wait_for(sub, b"weights", lambda: learner.publish(TOPICS.policy, b"weights"))
@@ -190,3 +194,71 @@ def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[Zenoh
     plain = endpoint.replace("tls/", "tcp/")
     with pytest.raises(TransportError, match="failed to open"):  # plain TCP to a TLS port
         open_client(plain, "actor", PASSWORDS["actor"], opened, timeout_s=1.0)
+
+
+# ---- per-actor accounts (`scenaug secure-router`) ------------------------------------------
+# Issue 8 item 4: with the shared ``actor`` account any client could publish on
+# ``transitions/a0`` and read every actor's incarnation.
+
+T = Topics("acl")
+
+
+@pytest.fixture
+def fleet(tmp_path: Path) -> Iterator[dict[str, ZenohTransport]]:
+    """A router from ``scenaug secure-router`` and clients for learner, a0 and a1."""
+    conf, creds = tmp_path / "router.json5", tmp_path / "credentials.txt"
+    assert main(["secure-router", "--actors", "a0,a1", "--out", str(conf), "--credentials", str(creds)]) == 0
+    assert stat.S_IMODE(creds.stat().st_mode) == 0o600
+    passwords = dict(line.split(":", 1) for line in creds.read_text().splitlines())
+    assert set(passwords) == {"learner", "evaluator", "a0", "a1"}
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sessions = {"router": ZenohTransport.open("router", [endpoint], [], str(conf), [NO_TLS])}
+    try:
+        for user in ("learner", "a0", "a1"):
+            sessions[user] = ZenohTransport.open("client", [], [endpoint], None, [
+                f'transport/auth/usrpwd/user:"{user}"', f'transport/auth/usrpwd/password:"{passwords[user]}"',
+            ], connect_timeout_s=3.0)  # fmt: skip
+        yield sessions
+    finally:
+        for session in reversed(sessions.values()):
+            session.close()
+
+
+def test_an_actor_cannot_publish_as_another(fleet: dict[str, ZenohTransport]) -> None:
+    with fleet["learner"].subscribe(T.all_transitions, capacity=1024) as sub:
+        wait_for(sub, b"a0 batch", lambda: fleet["a0"].publish(T.transitions("a0"), b"a0 batch"))
+        fleet["a1"].publish(T.transitions("a0"), b"forged by a1")  # denied at the router
+        seen = wait_for(sub, b"a1 batch", lambda: fleet["a1"].publish(T.transitions("a1"), b"a1 batch"))
+        assert b"forged by a1" not in seen
+
+
+def test_only_the_learner_receives_transitions(fleet: dict[str, ZenohTransport]) -> None:
+    with fleet["a1"].subscribe(T.everything, capacity=1024) as spy, fleet["learner"].subscribe(T.everything) as sub:
+        wait_for(sub, b"secret", lambda: fleet["a0"].publish(T.transitions("a0"), b"secret"))
+        seen = wait_for(spy, b"stats", lambda: fleet["a0"].publish(T.stats("actor", "a0"), b"stats"))
+        fleet["a0"].publish(T.transitions("a0"), b"secret 2")  # a1's subscription has surely propagated
+        fleet["a0"].publish(T.stats("actor", "a0"), b"after")
+        seen += wait_for(spy, b"after")
+        assert b"secret" not in seen and b"secret 2" not in seen
+
+
+def test_an_actor_holds_only_its_own_presence(fleet: dict[str, ZenohTransport]) -> None:
+    seen: list[str] = []
+    fleet["learner"].watch_liveliness(T.all_alive("actor"), seen.append, lambda _k: None)
+    fleet["a1"].liveliness_token(T.alive("actor", "a0", "forged"))
+    fleet["a1"].liveliness_token(T.alive("actor", "a1", "t1"))
+    deadline = time.monotonic() + 10
+    while T.alive("actor", "a1", "t1") not in seen and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert T.alive("actor", "a1", "t1") in seen
+    assert T.alive("actor", "a0", "forged") not in seen
+
+
+def test_bad_actor_ids_are_refused() -> None:
+    with pytest.raises(ConfigError, match="actor id 'a/b'"):
+        access_control(["a/b"])
+    with pytest.raises(ConfigError, match="learner's account"):
+        access_control(["learner"])
+    acl = access_control(["x"])
+    actor_rule = next(r for r in acl["rules"] if r["id"] == "actor-x-publish")
+    assert actor_rule["key_exprs"][0] == "scenaug/*/transitions/x"

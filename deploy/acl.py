@@ -1,0 +1,124 @@
+"""`scenaug secure-router`: a router config with one account and one ACL rule per actor.
+
+The shipped ``deploy/zenoh/secure-router.json5`` lets every actor share the
+``actor`` account, so any client holding it may publish on every actor's key.
+This command writes the recommended set-up instead: each actor id is its own
+user, allowed to publish only ``transitions/<id>``, ``stats/actor/<id>`` and its
+own liveliness token, and only the learner receives transitions (they carry
+each incarnation, the secret that lets a client speak as that actor)::
+
+    scenaug secure-router --actors b-0,b-1 --out secrets/router.json5 --credentials secrets/credentials.txt
+    scenaug learner --zenoh-config secrets/router.json5 --listen tls/0.0.0.0:7447 ...
+
+Passwords are generated for users missing from the credentials file (existing
+ones are kept) and the file is written with mode 600.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+from pathlib import Path
+from typing import Any
+
+from scenaug.common.errors import ConfigError
+from scenaug.common.topics import validate_id
+
+RECEIVE = ["put", "delete", "query", "reply", "declare_subscriber", "declare_queryable",
+           "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
+LISTEN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+SHARED_KEYS = ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", "scenaug/*/stats/**",
+               "scenaug/*/eval", "scenaug/*/alive/**"]  # fmt: skip
+"""What every authenticated client may receive: everything but the transitions."""
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
+    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
+
+
+def _own_keys(role: str, sender_id: str) -> list[str]:
+    return [f"scenaug/*/stats/{role}/{sender_id}", f"scenaug/*/alive/{role}/{sender_id}/*"]
+
+
+def access_control(actor_ids: list[str]) -> dict[str, Any]:
+    """Deny by default; each role and each actor may publish only its own keys."""
+    for actor in actor_ids:
+        validate_id(actor, "actor id")
+        if actor in ("learner", "evaluator"):
+            raise ConfigError(f"actor id {actor!r}: that name is the {actor}'s account")
+    rules = [
+        _rule("everyone-receive", "egress", RECEIVE, SHARED_KEYS),
+        _rule("everyone-listen", "ingress", LISTEN, ["scenaug/**"]),
+        _rule("learner-receive-transitions", "egress", RECEIVE, ["scenaug/*/transitions/*"]),
+        _rule("learner-publish", "ingress", ["put", "declare_queryable", "reply", "liveliness_token"],
+              ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", *_own_keys("learner", "learner")]),
+        _rule("evaluator-publish", "ingress", ["put", "liveliness_token"],
+              ["scenaug/*/eval", *_own_keys("evaluator", "evaluator")]),
+    ]  # fmt: skip
+    subjects = [{"id": "learners", "usernames": ["learner"]}, {"id": "evaluators", "usernames": ["evaluator"]}]
+    everyone = ["learners", "evaluators"]
+    policies = [
+        {"rules": ["learner-receive-transitions", "learner-publish"], "subjects": ["learners"]},
+        {"rules": ["evaluator-publish"], "subjects": ["evaluators"]},
+    ]
+    for actor in actor_ids:
+        rules.append(_rule(f"actor-{actor}-publish", "ingress", ["put", "liveliness_token"],
+                           [f"scenaug/*/transitions/{actor}", *_own_keys("actor", actor)]))  # fmt: skip
+        subjects.append({"id": f"actor-{actor}", "usernames": [actor]})
+        policies.append({"rules": [f"actor-{actor}-publish"], "subjects": [f"actor-{actor}"]})
+        everyone.append(f"actor-{actor}")
+    policies.insert(0, {"rules": ["everyone-receive", "everyone-listen"], "subjects": everyone})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def router_config(actor_ids: list[str], credentials: str, certificate: str, key: str, listen: str) -> dict[str, Any]:
+    """The whole router config: TLS listener, passwords, and :func:`access_control`."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen], "exit_on_failure": True},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {
+            "link": {"tls": {"listen_certificate": certificate, "listen_private_key": key}},
+            "auth": {"usrpwd": {"dictionary_file": credentials}},
+        },
+        "access_control": access_control(actor_ids),
+    }
+
+
+def update_credentials(path: Path, users: list[str]) -> list[str]:
+    """Add a random password for every user missing from ``path``; return the added users."""
+    lines = path.read_text().splitlines() if path.exists() else []
+    known = {line.split(":", 1)[0] for line in lines if ":" in line}
+    added = [u for u in users if u not in known]
+    lines += [f"{u}:{secrets.token_urlsafe(18)}" for u in added]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write("".join(line + "\n" for line in lines))
+    os.chmod(path, 0o600)
+    return added
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--actors", required=True, help="comma-separated actor ids, each its own account")
+    parser.add_argument("--out", required=True, help="where to write the router config (JSON, valid JSON5)")
+    parser.add_argument("--credentials", default="secrets/credentials.txt", help="password file to create or extend")
+    parser.add_argument("--certificate", default="certs/router.crt", help="the router's TLS certificate")
+    parser.add_argument("--key", default="certs/router.key", help="the router's TLS private key")
+    parser.add_argument("--listen", default="tls/127.0.0.1:7447", help="the router's endpoint")
+
+
+def run(args: argparse.Namespace) -> int:
+    actors = [a.strip() for a in args.actors.split(",") if a.strip()]
+    if not actors:
+        raise ConfigError("--actors: name at least one actor id")
+    config = router_config(actors, args.credentials, args.certificate, args.key, args.listen)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(config, indent=2) + "\n")
+    added = update_credentials(Path(args.credentials), ["learner", "evaluator", *actors])
+    print(f"wrote {out} ({len(actors)} actor accounts); passwords added to {args.credentials} for: "
+          f"{', '.join(added) or 'nobody (all present)'}")  # fmt: skip
+    return 0
