@@ -42,6 +42,7 @@ class Reason(str, Enum):
     DTYPE = "dtype"
     NONFINITE = "nonfinite"
     VALUE = "value"
+    INTERNAL = "internal"  # a decoder/validator raised something unexpected: a gap to fix
 
 
 class MessageError(SchemaError):
@@ -121,6 +122,8 @@ class Message:
     """Base of the wire messages; ``WIRE_KINDS`` maps each field to its wire encoding."""
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {}
+    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {}
+    """The one dtype each array field may have; the codec rejects any other before numpy sees it."""
     schema_version: int = SCHEMA_VERSION
 
     def _check_version(self) -> None:
@@ -163,6 +166,7 @@ class TransitionBatch(Message):
         "first_seq": "scalar", "policy_generation": "scalar",
         **{name: "array" for name in _TB_ARRAYS},
     }  # fmt: skip
+    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {name: dt for name, (dt, _) in _TB_ARRAYS.items()}
     actor_id: str
     incarnation: str
     batch_seq: int
@@ -240,6 +244,7 @@ class PolicyWeights(Message):
         "version": "scalar", "learner_generation": "scalar", "learner_session": "scalar",
         "learner_updates": "scalar", "tensors": "array_dict",
     }  # fmt: skip
+    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {"tensors": F32}
     version: int
     learner_generation: str
     learner_session: str
@@ -255,7 +260,7 @@ class PolicyWeights(Message):
         _check_str("learner_session", self.learner_session)
         _check_int("learner_updates", self.learner_updates, 0)
         _check_str("learner_generation", self.learner_generation)
-        _check_tensors("tensors", self.tensors, F32)
+        _check_tensors("tensors", self.tensors, self.WIRE_DTYPES["tensors"])
         if not self.tensors:
             raise MessageError(Reason.VALUE, "tensors: no tensors")
 
@@ -340,6 +345,9 @@ class EvalResult(Message):
         "scores": "array", "mean_score": "scalar", "success_rate": "array", "mean_steps": "array",
         "trajectories": "array_dict",
     }  # fmt: skip
+    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {
+        "scores": F64, "success_rate": F64, "mean_steps": F64, "trajectories": F32,
+    }  # fmt: skip
     policy_version: int
     learner_generation: str
     learner_updates: int
@@ -365,14 +373,15 @@ class EvalResult(Message):
             _check_str("task_names item", name)
         n = len(self.task_names)
         for name in ("scores", "success_rate", "mean_steps"):
-            check_array(name, getattr(self, name), F64, (n,), finite=True)
+            check_array(name, getattr(self, name), self.WIRE_DTYPES[name], (n,), finite=True)
         if not isinstance(self.outcomes, tuple) or len(self.outcomes) != n:
             raise MessageError(Reason.SHAPE, f"outcomes: expected {n} entries, one per task")
         for outcome in self.outcomes:
             if outcome not in OUTCOMES:
                 raise MessageError(Reason.VALUE, f"outcomes: {outcome!r} is not one of {', '.join(OUTCOMES)}")
         _check_float("mean_score", self.mean_score)
-        _check_tensors("trajectories", self.trajectories, F32)
+        _check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
+
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -385,8 +394,6 @@ __all__ = [
     "Stats",
     "TransitionBatch",
 ]
-
-
 
 _CODEC_NAMES = ("DEFAULT_MAX_BYTES", "Codec", "RejectionCounter", "decode", "encode")
 
