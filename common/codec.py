@@ -53,6 +53,18 @@ _TYPES: dict[str, type[Message]] = {
 }
 
 
+def _check_wire_tables() -> None:
+    """Every array field names exactly one wire dtype (checked at import: a schema edit
+    that forgets one fails loudly here instead of opening the codec to any dtype)."""
+    for cls in _TYPES.values():
+        arrays = {name for name, kind in cls.WIRE_KINDS.items() if kind in ("array", "array_dict")}
+        if arrays != cls.WIRE_DTYPES.keys():
+            raise TypeError(f"{cls.__name__}: WIRE_DTYPES {sorted(cls.WIRE_DTYPES)} != array fields {sorted(arrays)}")
+
+
+_check_wire_tables()
+
+
 def _pack_array(arr: np.ndarray) -> list[Any]:
     little = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
     return [little.dtype.str, list(little.shape), little.tobytes()]
@@ -68,8 +80,18 @@ def _to_wire(value: Any) -> Any:
     return value
 
 
-def _unpack_array(name: str, raw: Any) -> np.ndarray:
-    """Rebuild one array from ``[dtype, shape, bytes]``, checking the byte count."""
+def _shown_dtype(dtype_str: str) -> str:
+    """A received dtype string as it can appear in a one-line error."""
+    return dtype_str if dtype_str.isprintable() and len(dtype_str) <= 16 else repr(dtype_str[:16])
+
+
+def _unpack_array(name: str, raw: Any, allowed: np.dtype[Any], max_bytes: int) -> np.ndarray:
+    """Rebuild one array from ``[dtype, shape, bytes]``, checking dtype and byte count first.
+
+    numpy never sees a dtype string other than the field's one ``allowed`` dtype
+    (``|V0``, ``<U0``, ``|S0`` made frombuffer raise), nor a shape whose extent
+    overflows (``[0, 2**31-1, 2**31-1, 2**31-1]`` made reshape raise); sizes are
+    Python ints, so nothing wraps."""
     if not (isinstance(raw, list) and len(raw) == 3):
         raise MessageError(Reason.FIELD, f"{name}: expected [dtype, shape, bytes]")
     dtype_str, shape, data = raw
@@ -84,15 +106,15 @@ def _unpack_array(name: str, raw: Any) -> np.ndarray:
     if any(d >= 2**31 for d in shape):
         # numpy refuses such dims in reshape even when their product is 0
         raise MessageError(Reason.SHAPE, f"{name}: dimension {max(shape)} is too large")
-    try:
-        dtype = np.dtype(dtype_str)
-    except TypeError as exc:
-        raise MessageError(Reason.DTYPE, f"{name}: unknown dtype {dtype_str!r}") from exc
-    if dtype.str != dtype_str or dtype.hasobject or dtype.byteorder == ">" or dtype.names:
-        raise MessageError(Reason.DTYPE, f"{name}: dtype {dtype_str!r} is not allowed on the wire")
-    count = 1
+    if dtype_str != allowed.str:
+        raise MessageError(Reason.DTYPE, f"{name}: dtype {_shown_dtype(dtype_str)}, expected {allowed.str}")
+    dtype = allowed
+    count = extent = 1
     for d in shape:
         count *= d
+        extent *= max(d, 1)  # numpy's strides span this even when a 0 makes the array empty
+    if extent * dtype.itemsize > max_bytes:
+        raise MessageError(Reason.SHAPE, f"{name}: shape {tuple(shape)} of {dtype_str} exceeds max_bytes={max_bytes}")
     if count * dtype.itemsize != len(data):
         raise MessageError(
             Reason.SHAPE,
@@ -102,14 +124,15 @@ def _unpack_array(name: str, raw: Any) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
-def _decode_field(cls: type[Message], name: str, raw: Any) -> Any:
+def _decode_field(cls: type[Message], name: str, raw: Any, max_bytes: int) -> Any:
     kind = cls.WIRE_KINDS[name]
     if kind == "array":
-        return _unpack_array(name, raw)
+        return _unpack_array(name, raw, cls.WIRE_DTYPES[name], max_bytes)
     if kind == "array_dict":
         if not isinstance(raw, dict):
             raise MessageError(Reason.FIELD, f"{name}: expected a map of arrays")
-        return {k: _unpack_array(f"{name}[{k!r}]", v) for k, v in raw.items()}
+        dtype = cls.WIRE_DTYPES[name]
+        return {k: _unpack_array(f"{name}[{k!r}]", v, dtype, max_bytes) for k, v in raw.items()}
     if kind == "str_tuple":
         if not isinstance(raw, list):
             raise MessageError(Reason.FIELD, f"{name}: expected a list")
@@ -167,7 +190,19 @@ class Codec:
     def decode(self, data: bytes, expected: None = None) -> Message: ...
 
     def decode(self, data: bytes, expected: type[Message] | None = None) -> Message:
-        """Decode and validate a payload; raise MessageError on any problem."""
+        """Decode and validate a payload; raise MessageError on any problem, never anything else.
+
+        Anything else that numpy, msgpack or a validator raises is a gap in the checks;
+        it becomes a rejection with reason ``internal`` so that no payload can end a
+        receiver (every caller catches SchemaError, and only that)."""
+        try:
+            return self._decode(data, expected)
+        except MessageError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            raise _internal("message", exc) from exc
+
+    def _decode(self, data: bytes, expected: type[Message] | None) -> Message:
         if len(data) > self.max_bytes:
             raise MessageError(
                 Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
@@ -202,15 +237,32 @@ class Codec:
                 Reason.FIELD,
                 f"{cls.__name__}: missing fields {sorted(missing)}, unknown fields {sorted(map(str, extra))}",
             )
-        kwargs = {name: _decode_field(cls, name, raw) for name, raw in body.items()}
+        kwargs = {name: self._field(cls, name, raw) for name, raw in body.items()}
         try:
             msg = cls(**kwargs)
+            msg.check_dims(self.obs_dim, self.act_dim)
         except MessageError:
             raise
         except SchemaError as exc:  # pragma: no cover - every check raises MessageError
             raise MessageError(Reason.VALUE, str(exc)) from exc
-        msg.check_dims(self.obs_dim, self.act_dim)
+        except Exception as exc:  # noqa: BLE001 - a validator gap; see decode
+            raise _internal(cls.__name__, exc) from exc
         return msg
+
+    def _field(self, cls: type[Message], name: str, raw: Any) -> Any:
+        """Decode one field; an unexpected exception is a rejection naming the field."""
+        try:
+            return _decode_field(cls, name, raw, self.max_bytes)
+        except MessageError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a decoder gap; see decode
+            raise _internal(name, exc) from exc
+
+
+def _internal(where: str, exc: Exception) -> MessageError:
+    """A rejection for an exception no check anticipated, on one line."""
+    text = " ".join(str(exc).split())[:200]
+    return MessageError(Reason.INTERNAL, f"{where}: unexpected {type(exc).__name__} ({text})")
 
 
 _DEFAULT = Codec()

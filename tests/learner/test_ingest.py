@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -89,3 +90,30 @@ def test_policy_lag_and_state_round_trip(ingest: Ingest) -> None:
     other.load_state_dict(ingest.state_dict())
     assert other.identities == ingest.identities and other.inserted == 4
     assert other.accept("a0", codec.encode(batch(first_seq=0))) is None  # still a duplicate after restore
+
+
+def hostile(kind: str) -> bytes:
+    """The three payloads of issue 8 that used to end (or stall) the learner."""
+    body = msgpack.unpackb(Codec(OBS, ACT).encode(batch()), raw=False)
+    if kind == "zero_itemsize":
+        body["episode_id"] = ["|V0", [4], b""]
+    elif kind == "huge_shape":
+        body["episode_id"] = ["<i8", [0, 2**31 - 1, 2**31 - 1, 2**31 - 1], b""]
+    else:  # 16.7 M empty lists (0x90 each) in one field
+        body["episode_id"] = None
+        n = 16_700_000
+        head, tail = msgpack.packb(body, use_bin_type=True).split(b"\xaaepisode_id\xc0")
+        return head + b"\xaaepisode_id\xdd" + n.to_bytes(4, "big") + b"\x90" * n + tail
+    return msgpack.packb(body, use_bin_type=True)
+
+
+@pytest.mark.parametrize(
+    "kind, reason", [("zero_itemsize", "dtype"), ("huge_shape", "shape")]
+)
+def test_hostile_payloads_are_counted_rejections(ingest: Ingest, kind: str, reason: str) -> None:
+    assert ingest.accept("a0", hostile(kind)) is None
+    assert ingest.rejections.counts == {("a0", reason): 1}
+    assert len(ingest.replay) == 0 and ingest.inserted == 0 and not ingest.identities
+    # The learner goes on: the next valid batch is stored whole.
+    assert ingest.accept("a0", ingest.codec.encode(batch())) is not None
+    assert len(ingest.replay) == 4 and ingest.inserted == 4
