@@ -3,7 +3,8 @@
 On the wire a message is one msgpack map ``{"schema_version": 1, "type":
 "<ClassName>", <fields>}``; arrays travel as ``[dtype, shape, raw
 little-endian bytes]`` and come back as read-only ``np.frombuffer`` views.
-:meth:`Codec.decode` checks size, msgpack framing, version, type and the field
+:meth:`Codec.decode` checks size, msgpack framing (read within the bounds of
+:mod:`~scenaug.common.wire_reader`), version, type and the field
 set before a message class validates its own contents, so a payload is either
 returned whole or rejected with a :class:`~scenaug.common.messages.MessageError`::
 
@@ -40,6 +41,7 @@ from scenaug.common.messages import (
     Stats,
     TransitionBatch,
 )
+from scenaug.common.wire_reader import WireLimits, read_message
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +53,12 @@ DEFAULT_MAX_BYTES = 16 * 1024 * 1024
 _TYPES: dict[str, type[Message]] = {
     cls.__name__: cls for cls in (TransitionBatch, PolicyWeights, Control, Stats, EvalResult)
 }
+
+_KIND_DEPTH = {"scalar": 1, "array": 2, "array_dict": 3, "str_tuple": 1, "credit": 2}
+"""Containers nested inside one field of each wire kind ("scalar": Stats.metrics is a map;
+"array": [dtype, [shape], bytes]; "array_dict": a map of those)."""
+_MAX_DEPTH = 1 + max(_KIND_DEPTH[k] for cls in _TYPES.values() for k in cls.WIRE_KINDS.values())
+"""The deepest any message nests, the top-level map being 1; deeper payloads are refused."""
 
 
 def _check_wire_tables() -> None:
@@ -167,6 +175,7 @@ class Codec:
         self.obs_dim = obs_dim
         self.act_dim = act_dim
         self.max_bytes = max_bytes
+        self._limits = WireLimits(max_bytes=max_bytes, max_depth=_MAX_DEPTH)
 
     def encode(self, msg: Message) -> bytes:
         """Serialise a message (already validated by its constructor)."""
@@ -207,18 +216,7 @@ class Codec:
             raise MessageError(
                 Reason.OVERSIZED, f"size: {len(data)} bytes exceeds max_bytes={self.max_bytes}"
             )
-        try:
-            body = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True)
-        except ValueError as exc:  # msgpack's errors (FormatError, ExtraData, ...) are ValueErrors
-            if "incomplete input" in str(exc):
-                raise MessageError(Reason.TRUNCATED, f"truncated: {len(data)} bytes end mid-message") from exc
-            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
-        except (TypeError, UnicodeDecodeError, RecursionError) as exc:
-            raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message ({exc})") from exc
-        if not isinstance(body, dict):
-            raise MessageError(
-                Reason.GARBAGE, f"garbage: expected a msgpack map, got {type(body).__name__}"
-            )
+        body = read_message(data, self._limits)
         version = body.pop("schema_version", None)
         if version != SCHEMA_VERSION:
             raise MessageError(

@@ -42,6 +42,7 @@ class Reason(str, Enum):
     DTYPE = "dtype"
     NONFINITE = "nonfinite"
     VALUE = "value"
+    STRUCTURE = "structure"  # more values or deeper nesting than any message holds
     INTERNAL = "internal"  # a decoder/validator raised something unexpected: a gap to fix
 
 

@@ -6,6 +6,9 @@ reason they guard against, on a codec that predates ``structure`` and ``internal
 
 from __future__ import annotations
 
+import tracemalloc
+from collections.abc import Callable
+
 import msgpack
 import numpy as np
 import pytest
@@ -65,6 +68,21 @@ def body_of(msg: Message) -> dict:
 
 def pack(body: dict) -> bytes:
     return msgpack.packb(body, use_bin_type=True)
+
+
+def with_field(field: str, raw_field: bytes, msg: Message | None = None) -> bytes:
+    """A valid encoded message whose ``field`` is replaced by raw msgpack bytes."""
+    body = body_of(msg or make_batch())
+    body[field] = None
+    data = pack(body)
+    marker = msgpack.packb(field) + b"\xc0"  # the key, then nil
+    assert data.count(marker) == 1
+    return data.replace(marker, msgpack.packb(field) + raw_field)
+
+
+def msgpack_array(n: int, items: bytes) -> bytes:
+    """Header of an n-element msgpack array followed by ``items`` (built without Python lists)."""
+    return b"\xdd" + n.to_bytes(4, "big") + items
 
 
 def reject(data: bytes, codec: Codec | None = None, expected: type[Message] | None = None) -> MessageError:
@@ -128,6 +146,54 @@ def test_wire_dtype_tables_cover_exactly_the_array_fields() -> None:
 def test_a_payload_that_is_not_bytes_is_an_internal_rejection() -> None:
     err = reject(12345)  # type: ignore[arg-type]
     assert err.reason == "internal" and "TypeError" in str(err)
+
+
+# ---- item 3: no payload amplifies in memory --------------------------------------------
+
+EMPTY_LISTS = 16_700_000
+BOMBS: dict[str, Callable[[], bytes]] = {
+    "top_level_empty_lists": lambda: msgpack_array(EMPTY_LISTS, b"\x90" * EMPTY_LISTS),
+    "empty_lists_in_a_field": lambda: with_field("episode_id", msgpack_array(EMPTY_LISTS, b"\x90" * EMPTY_LISTS)),
+    "chunks_of_empty_lists": lambda: with_field(
+        "episode_id", msgpack_array(278, (b"\xdc" + (60_000).to_bytes(2, "big") + b"\x90" * 60_000) * 278)
+    ),
+    "uncached_ints": lambda: with_field("episode_id", msgpack_array(5_500_000, b"\xcd\x01\x2c" * 5_500_000)),
+    "empty_maps_in_a_metric": lambda: with_field(
+        "metrics", b"\x81\xa1m" + msgpack_array(EMPTY_LISTS, b"\x80" * EMPTY_LISTS), SAMPLES[3]
+    ),
+    "nested_preallocations": lambda: with_field(
+        "episode_id", (b"\xdd" + (1_000_000).to_bytes(4, "big")) * 500 + b"\xc0" * 1_000_000
+    ),
+}
+
+
+@pytest.mark.parametrize("name", BOMBS)
+def test_bombs_are_rejected_within_a_few_megabytes(name: str) -> None:
+    data = BOMBS[name]()
+    assert len(data) <= 16 * 1024 * 1024
+    codec = Codec(OBS, ACT)
+    tracemalloc.start()
+    try:
+        err = reject(data, codec)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 * 1024 * 1024, f"decoding {len(data)} bytes peaked at {peak / 1e6:.0f} MB"
+    want = "garbage" if name.startswith("top_level") else "structure"
+    assert err.reason == want, str(err)
+    if want == "structure":
+        assert str(err).startswith(("episode_id: ", "metrics: "))
+
+
+def test_too_deep_nesting_is_a_structure_rejection() -> None:
+    err = reject(with_field("metrics", b"\x81\xa1m" + b"\x91" * 50 + b"\x01", SAMPLES[3]))
+    assert err.reason == "structure" and str(err).startswith("metrics: nested deeper")
+
+
+def test_valid_messages_still_round_trip_at_the_limits() -> None:
+    metrics = {f"m/{i}": float(i) for i in range(20_000)}  # 40,001 values: well inside the budget
+    stats = Stats(role="learner", sender_id="learner", metrics=metrics)
+    assert Codec().decode(encode(stats), Stats) == stats
 
 
 # ---- byte-level mutations: MessageError, and nothing else --------------------------------

@@ -108,7 +108,7 @@ def hostile(kind: str) -> bytes:
 
 
 @pytest.mark.parametrize(
-    "kind, reason", [("zero_itemsize", "dtype"), ("huge_shape", "shape")]
+    "kind, reason", [("zero_itemsize", "dtype"), ("huge_shape", "shape"), ("empty_list_bomb", "structure")]
 )
 def test_hostile_payloads_are_counted_rejections(ingest: Ingest, kind: str, reason: str) -> None:
     assert ingest.accept("a0", hostile(kind)) is None
