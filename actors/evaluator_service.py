@@ -111,6 +111,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     paths = run_paths(cfg.train, joining="evaluator")
+    if cfg.monitor.rerun == "save":  # its recording is the only thing it writes there
+        paths.ensure()
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport

@@ -38,7 +38,7 @@ from scenaug.common.messages import Codec, Stats, TransitionBatch
 from scenaug.common.monitor import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import new_incarnation, run_paths
+from scenaug.common.runs import new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
@@ -192,12 +192,14 @@ class ActorService:
         )
         return status
 
-    def _write_summary(self) -> None:
+    def _write_summary(self) -> bool:
         """runs/<run>/actors/<id>-<incarnation>.json: what this incarnation did,
-        including its rho stream, so that runs can be audited and replayed."""
+        including its rho stream, so that runs can be audited and replayed.
+
+        A failed write is logged, not raised: it must not turn a requested stop
+        (exit 0) into a failure that a supervisor would restart in a loop."""
         path = self.summary_dir / f"{self.actor_id}-{self.incarnation}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({
+        return write_text_safely(path, json.dumps({
             "actor_id": self.actor_id,
             "incarnation": self.incarnation,
             "sent": self.sent,
@@ -208,7 +210,7 @@ class ActorService:
             "policy_generation": self.policy_version_seen[0],
             "policy_version": self.policy_version_seen[1],
             "rho_by_world": self.rho_by_world,
-        }))
+        }), "the actor summary")
 
     def _publish_stats(self, weights: WeightClient, steps_per_s: float) -> None:
         metrics: dict[str, float | int | str | bool] = {
@@ -237,10 +239,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    paths = run_paths(cfg.train, joining="actor")
+    paths = run_paths(cfg.train, joining="actor").ensure()  # it writes its summary there
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport
+
+    log.info("actor %s for run %s: connecting to %s", args.actor_id, paths.run_id, cfg.runtime.connect)
 
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "actor", args.actor_id)
     try:

@@ -33,3 +33,7 @@ class CheckpointError(ScenaugError):
 
 class WeightsError(ScenaugError):
     """Policy weights from the wire or a file with a wrong name, shape, dtype or a non-finite value."""
+
+
+class RunDirError(ScenaugError):
+    """The run directory cannot be created or written (read-only, full disk, a file in the way)."""

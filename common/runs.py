@@ -4,6 +4,7 @@
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
         best.pt              the policy with the best mean eval score (and its scores)
         policy_version       highest policy version announced (so a resume continues after it)
+        accepted             transitions accepted so far (so a resume can say what a crash lost)
         eval.jsonl           one line per evaluation
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)
@@ -12,13 +13,18 @@
 from __future__ import annotations
 
 import datetime as _dt
+import errno as _errno
+import logging
 import os
 import secrets
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from scenaug.common.config import TrainConfig
-from scenaug.common.errors import CheckpointError, ConfigError
+from scenaug.common.errors import CheckpointError, ConfigError, RunDirError
+
+log = logging.getLogger(__name__)
 
 
 def new_run_id() -> str:
@@ -55,6 +61,11 @@ class RunPaths:
         return self.root / "policy_version"
 
     @property
+    def accepted_mark(self) -> Path:
+        """How many transitions the learner had accepted (survives a crash)."""
+        return self.root / "accepted"
+
+    @property
     def eval_log(self) -> Path:
         return self.root / "eval.jsonl"
 
@@ -63,8 +74,55 @@ class RunPaths:
         return self.root / "logs"
 
     def ensure(self) -> RunPaths:
-        self.root.mkdir(parents=True, exist_ok=True)
+        """Create runs/<run>/ and check that it takes writes, so that a read-only or
+        full run directory is one error line at start, not a crash hours later."""
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirError(f"run directory {self.root}: cannot create it: {describe_os_error(exc)}") from exc
+        return self.check_writable()
+
+    def check_writable(self) -> RunPaths:
+        """Write, fsync and delete a small probe file in runs/<run>/ (RunDirError if that fails)."""
+        try:
+            fd, probe = tempfile.mkstemp(prefix=".write-check.", dir=self.root)
+        except OSError as exc:
+            raise RunDirError(f"run directory {self.root}: not writable: {describe_os_error(exc)}") from exc
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(b"scenaug write check\n" * 8)
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            raise RunDirError(f"run directory {self.root}: not writable: {describe_os_error(exc)}") from exc
+        finally:
+            Path(probe).unlink(missing_ok=True)
         return self
+
+
+def describe_os_error(exc: OSError) -> str:
+    """'No space left on device (errno 28, ENOSPC)': what a person needs from an OSError."""
+    name = _errno.errorcode.get(exc.errno or 0, "?")
+    return f"{exc.strerror or exc} (errno {exc.errno}, {name})"
+
+
+def write_text_safely(path: Path, text: str, what: str) -> bool:
+    """Write ``text`` to ``path`` atomically (temp file, rename); on an OSError log one
+    line and return False. For end-of-run records (summaries): a full or read-only
+    disk must not turn a finished or requested stop into a crash."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        log.error("could not write %s %s: %s", what, path, describe_os_error(exc))
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        return False
+    return True
 
 
 def run_paths(train: TrainConfig, *, resume: bool = False, joining: str | None = None) -> RunPaths:

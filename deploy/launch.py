@@ -26,7 +26,7 @@ from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.messages import Codec, EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
-from scenaug.common.runs import run_paths
+from scenaug.common.runs import describe_os_error, run_paths
 from scenaug.common.topics import Topics
 from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
@@ -192,14 +192,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no live status line")
 
 
-def _write_status(path: Path, sup: Supervisor) -> None:
+def _write_status(path: Path, sup: Supervisor, failing: bool = False) -> bool:
+    """Rewrite launch.json; True if written. A full disk (say, a learner's checkpoint
+    filling it) must not end the run: the first failure is logged (``failing`` says
+    it already was), the next success says so."""
     tmp = path.with_suffix(".tmp")
     names = sup.alive()
-    tmp.write_text(json.dumps({
-        "pid": os.getpid(),
-        "children": {n: {"pid": sup.pid(n), "alive": a, "restarts": sup.restarts()[n]} for n, a in names.items()},
-    }))
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps({
+            "pid": os.getpid(),
+            "children": {n: {"pid": sup.pid(n), "alive": a, "restarts": sup.restarts()[n]} for n, a in names.items()},
+        }))
+        os.replace(tmp, path)
+    except OSError as exc:
+        if not failing:
+            log.error("could not write %s: %s", path, describe_os_error(exc))
+        tmp.unlink(missing_ok=True)
+        return False
+    if failing:
+        log.info("%s written again", path)
+    return True
 
 
 def run(args: argparse.Namespace) -> int:
@@ -224,12 +236,13 @@ def run(args: argparse.Namespace) -> int:
     status = Status.SUCCESS
     sup.start_all()
     watcher = BoardFeed(board, endpoint, cfg.runtime.zenoh_config or None)
+    status_written = True
     try:
         next_line = time.monotonic() + 1.0
         tty = sys.stdout.isatty()
         while not stop.wait(0.1):
             code = sup.poll()
-            _write_status(paths.root / "launch.json", sup)
+            status_written = _write_status(paths.root / "launch.json", sup, failing=not status_written)
             if code is not None:
                 status = Status.SUCCESS if code == 0 else Status.FAILURE
                 break
@@ -241,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
             status = Status.INTERRUPTED
     finally:
         codes = sup.stop(timeout_s=4.5)
-        _write_status(paths.root / "launch.json", sup)
+        _write_status(paths.root / "launch.json", sup, failing=not status_written)
         watcher.close()
     print()
     if board.last_eval is not None:
