@@ -269,6 +269,9 @@ class RuntimeConfig:
     """Broadcast policy weights every this many learner updates."""
     worlds_per_actor: int = 1
     checkpoint_period_s: float = 120.0
+    max_checkpoint_failures: int = 0
+    """Stop the learner cleanly (summary written, exit 1) after this many consecutive
+    failed checkpoint writes (a full or failing disk); 0 keeps training and retrying."""
     max_message_bytes: int = 16 * 1024 * 1024
 
     def __post_init__(self) -> None:
@@ -276,6 +279,10 @@ class RuntimeConfig:
         _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
         _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
         _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0", self.checkpoint_period_s)
+        _check(
+            self.max_checkpoint_failures >= 0, "runtime.max_checkpoint_failures", "must be >= 0",
+            self.max_checkpoint_failures,
+        )
         _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0", self.max_message_bytes)
 
 

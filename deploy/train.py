@@ -45,13 +45,20 @@ from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.train")
+
+
+def _writable(paths: RunPaths, resume: bool) -> RunPaths:
+    """A resume checks the existing runs/<run>/; a fresh run creates it, then checks it."""
+    if not resume:
+        return paths.ensure()
+    return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
 
 
 class SerialTrainer:
@@ -67,7 +74,11 @@ class SerialTrainer:
     ) -> None:
         # A resume reads runs/<run>/ and must not create it (a mistyped run id
         # is a one-line error, not a stray empty run folder).
-        self.cfg, self.paths, self.monitor, self.out = cfg, paths if resume else paths.ensure(), monitor, out
+        # Either way the run directory must take writes (one error line now, not a crash at the first save).
+        self.cfg, self.paths, self.monitor, self.out = cfg, _writable(paths, resume), monitor, out
+        removed = remove_stale_temps(paths.root)
+        if removed:
+            log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
         self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
@@ -226,7 +237,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    paths = run_paths(cfg.train, resume=args.resume)
+    paths = _writable(run_paths(cfg.train, resume=args.resume), args.resume)  # before the monitor writes there
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")

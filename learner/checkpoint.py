@@ -56,14 +56,52 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        cause = _os_error_in(exc)
+        if cause is not None and cause is not exc:
+            # torch reports a failed write (ENOSPC, EIO) as a RuntimeError about the
+            # zip stream; callers that handle a failing disk expect the OSError.
+            raise OSError(cause.errno, cause.strerror, str(path)) from exc
         raise
     dir_fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def _os_error_in(exc: BaseException) -> OSError | None:
+    """The first OSError in ``exc``'s chain (itself, its cause or context), if any."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, OSError):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
+TEMP_PATTERNS = (".checkpoint.pt.*.tmp", ".best.pt.*.tmp")
+"""What :func:`save_checkpoint` leaves behind when its process dies mid-write."""
+
+
+def remove_stale_temps(directory: str | Path, patterns: tuple[str, ...] = TEMP_PATTERNS) -> int:
+    """Delete temporary files of interrupted checkpoint writes; return how many.
+
+    Call it at start, before this process writes checkpoints: a temp file then
+    belongs to a process that died (kill -9, power loss) and is never renamed,
+    so without this it would take disk space forever."""
+    removed = 0
+    for pattern in patterns:
+        for tmp in Path(directory).glob(pattern):
+            try:
+                tmp.unlink()
+                removed += 1
+            except FileNotFoundError:
+                pass
+    return removed
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -232,3 +232,16 @@ def test_cli_bad_checkpoint_is_one_line_error(
     args = ["train", "--resume", "--run-dir", "tmp"] + ([] if case == "no run id" else ["--run-id", "r"])
     assert cli.main(args) == 2
     _one_error_line(capsys.readouterr().err, "--run-id" if case == "no run id" else "tmp/r/checkpoint.pt")
+
+
+def test_stale_checkpoint_temp_files_are_removed_at_start(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    cfg = tiny(tmp_path)
+    root = paths_of(cfg).root
+    root.mkdir(parents=True)
+    stale = [root / ".checkpoint.pt.abcd1234.tmp", root / ".best.pt.zz.tmp"]
+    for p in stale:
+        p.write_bytes(b"half a checkpoint")
+    with caplog.at_level("INFO", "scenaug.train"):
+        SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    assert not any(p.exists() for p in stale)
+    assert f"removed 2 stale temporary checkpoint file(s) in {root}" in caplog.text
