@@ -39,12 +39,14 @@ from scenaug.common.blueprint import send_blueprint
 from scenaug.common.maps import map_names
 from scenaug.common.monitor import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import RunPaths, run_paths
+from scenaug.common.runs import RunPaths, describe_os_error, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.topics import Topics
 from scenaug.common.transport import Transport
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
+from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.ingest import Ingest
+from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import CreditLedger, RateLimiter
 from scenaug.learner.replay import ReplayBuffer
@@ -110,6 +112,9 @@ class LearnerService:
         self._metrics: dict[str, float] = {}
         self._latency_seen: dict[str, int] = {}
         self.broadcast_latency_s: deque[float] = deque(maxlen=256)
+        self.keeper = CheckpointKeeper(
+            self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
+        )
         if resume:
             self._restore()
 
@@ -149,9 +154,14 @@ class LearnerService:
         self.publisher = self._make_publisher()
         self.publisher.resume_from(int(state["policy_version"]))
         self.best_score = float(state["best_score"])
-        log.info(
-            "resumed %s: %d updates, %d transitions, policy v%d, generation %s",
+        loss = resume_loss(
+            read_accepted_mark(self.paths.accepted_mark), self.generation, self.ingest.inserted,
+            "replay" in state, self.paths.accepted_mark,
+        )
+        (log.warning if loss else log.info)(
+            "resumed %s: %d updates, %d transitions, policy v%d, generation %s%s",
             self.paths.checkpoint, self.sac.updates, self.ingest.inserted, self.policy_version, self.generation,
+            f"; {loss}" if loss else "",
         )
 
     # ---- publishing --------------------------------------------------
@@ -220,13 +230,17 @@ class LearnerService:
     def _handle_evals(self) -> None:
         while self._evals:
             result = self._evals.popleft()
-            with self.paths.eval_log.open("a") as f:
-                f.write(json.dumps({
-                    "policy_version": result.policy_version,
-                    "learner_updates": result.learner_updates,
-                    "mean_score": result.mean_score,
-                    "scores": dict(zip(result.task_names, map(float, result.scores))),
-                }) + "\n")
+            line = json.dumps({
+                "policy_version": result.policy_version,
+                "learner_updates": result.learner_updates,
+                "mean_score": result.mean_score,
+                "scores": dict(zip(result.task_names, map(float, result.scores))),
+            })
+            try:
+                with self.paths.eval_log.open("a") as f:
+                    f.write(line + "\n")
+            except OSError as exc:
+                log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
             if result.learner_generation == self.generation and result.mean_score > self.best_score:
                 self._save_best(result)
 
@@ -237,7 +251,16 @@ class LearnerService:
         if tensors is None:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
             return
+        try:
+            self._write_best(result, tensors)
+        except OSError as exc:  # a full disk costs best.pt, not the run
+            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
+            return
         self.best_score = result.mean_score
+        log.info("new best mean score %.3f at policy v%d: %s", result.mean_score, result.policy_version,
+                 self.paths.best_checkpoint)
+
+    def _write_best(self, result: EvalResult, tensors: dict[str, np.ndarray]) -> None:
         save_checkpoint(self.paths.best_checkpoint, {
             "kind": "scenaug-policy",
             "policy": {k: np.array(v) for k, v in tensors.items()},
@@ -248,8 +271,6 @@ class LearnerService:
             "scores": dict(zip(result.task_names, map(float, result.scores))),
             "config": to_dict(self.cfg),
         })
-        log.info("new best mean score %.3f at policy v%d: %s", result.mean_score, result.policy_version,
-                 self.paths.best_checkpoint)
 
     def stats(self) -> dict[str, float | int | str]:
         lag = self.ingest.policy_lag
@@ -270,6 +291,7 @@ class LearnerService:
             "learner/duplicates": self.ingest.duplicates,
             "learner/generation": self.generation,
             "learner/best_score": self.best_score if np.isfinite(self.best_score) else -1.0,
+            **self.keeper.stats(),
         }
         for reason, n in self.ingest.rejections.by_reason().items():
             out[f"learner/rejected/{reason}"] = n
@@ -311,11 +333,12 @@ class LearnerService:
             self._blueprint_actors: tuple[str, ...] = ()
             self.publish_weights()
             next_control = next_stats = 0.0
-            next_ckpt = time.monotonic() + self.cfg.runtime.checkpoint_period_s
+            accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
             last_stats_t, last_updates, last_inserted = time.monotonic(), self.sac.updates, self.ingest.inserted
             status = Status.SUCCESS
             while not stop.is_set():
                 self._drain(sub, block=not self.limiter.can_update())
+                accepted_mark.update(self.ingest.inserted, len(self.replay))
                 if not self.limiter.started and not self.warmup() and len(self.replay) >= max(1, self.cfg.replay.min_size):
                     self.limiter.start()
                     log.info("warm-up done after %d episodes: training starts", self.ingest.episodes_done)
@@ -346,9 +369,11 @@ class LearnerService:
                 while self._left:
                     self.credit.forget_actor(self._left.popleft())
                 self._refresh_blueprint()
-                if now >= next_ckpt:
-                    self.save()
-                    next_ckpt = now + self.cfg.runtime.checkpoint_period_s
+                if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
+                    log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
+                              self.keeper.failures)
+                    status = Status.FAILURE
+                    break
                 if done:
                     log.info("budget of %d transitions reached: stopping the fleet", budget)
                     # Stop the actors, take in what they had in flight, train on it too
@@ -364,7 +389,7 @@ class LearnerService:
             self._control(stop=True)
             self._drain_until_quiet()
             self._handle_evals()
-            self.save()
+            self.keeper.save()
             self.write_summary()
             log.info(
                 "learner done: %d updates, %d transitions, %d episodes, %d rejected",
@@ -421,10 +446,8 @@ class LearnerService:
         summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
         summary["learner/gaps"] = {f"{a}:{i}": s.gaps for (a, i), s in self.ingest.identities.items()}
         summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}
-        path = self.paths.root / "learner_summary.json"
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(summary, indent=1, sort_keys=True))
-        tmp.replace(path)
+        write_text_safely(self.paths.root / "learner_summary.json", json.dumps(summary, indent=1, sort_keys=True),
+                          "the learner summary")
 
     def _drain(self, sub: object, block: bool) -> None:
         for i in range(MAX_MESSAGES_PER_TICK):
@@ -461,7 +484,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    paths = run_paths(cfg.train, resume=args.resume)
+    paths = run_paths(cfg.train, resume=args.resume).ensure()  # one error line if it cannot be written
+    removed = remove_stale_temps(paths.root)
+    if removed:
+        log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     from scenaug.common.transport.zenoh import ZenohTransport

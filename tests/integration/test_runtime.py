@@ -474,10 +474,12 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
                 int(m["actor/policy_version"]) for m in probe.metrics("actor", "actor-0")
             )
 
+            seen_inserted = int(probe.learner().get("learner/inserted", 0))
             os.killpg(learner.pid, signal.SIGKILL)
             learner.wait(10)
             t_kill = time.time()
             state = load_checkpoint(checkpoint)
+            ck_inserted = int(state["ingest"]["inserted"])
             ck_updates = int(state["limiter"]["updates"])
             ck_version = int(state["policy_version"])
             ck_accepted = int(state["ingest"]["identities"][f"actor-0\x1f{inc}"][1])
@@ -527,4 +529,14 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
             )
             assert actor.running() and learner2.running()
             assert "resumed" in learner2.output()
+            # The crash's loss is told, with real numbers (the accepted high-water mark).
+            lost = re.search(
+                r"resumed .*; (\d+) transitions accepted after the last checkpoint are lost; "
+                r"the replay of (\d+) transitions was not saved \(set replay.save_with_checkpoint=true",
+                learner2.output(),
+            )
+            assert lost, learner2.output()[-3000:]
+            after, replay = int(lost.group(1)), int(lost.group(2))
+            assert after >= seen_inserted - ck_inserted
+            assert replay == ck_inserted + after  # one learner, capacity not reached: replay = accepted
             assert "learner gone" in actor.output()

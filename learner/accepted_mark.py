@@ -1,0 +1,80 @@
+"""A durable count of what the learner has accepted, so a crash's loss can be told.
+
+A checkpoint records ``ingest.inserted`` only every ``runtime.checkpoint_period_s``;
+what was accepted after it dies with a SIGKILLed learner (the actors never resend
+it: the resumed learner counts it as gaps). This one-line file,
+``runs/<run>/accepted`` = ``<inserted> <replay size> <generation>``, is rewritten
+(temp + rename, no fsync: it survives a killed process, not a power loss)
+whenever the learner loop has accepted more, so that ``--resume`` can say how
+many transitions the crash lost. The number is as of the last rewrite: the few
+transitions accepted between it and the kill are not counted (a lower bound).
+
+    mark = AcceptedMark(paths.accepted_mark, generation)
+    mark.update(ingest.inserted, len(replay))       # each loop tick; cheap when unchanged
+    previous = read_accepted_mark(paths.accepted_mark)
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from scenaug.common.runs import describe_os_error
+
+log = logging.getLogger("scenaug.learner")
+
+
+@dataclass(frozen=True)
+class AcceptedRecord:
+    inserted: int
+    replay_size: int
+    generation: str
+
+
+def read_accepted_mark(path: Path) -> AcceptedRecord | None:
+    """The last record, or None when the file is missing or unreadable."""
+    try:
+        inserted, replay_size, generation = path.read_text().split()
+        return AcceptedRecord(int(inserted), int(replay_size), generation)
+    except (OSError, ValueError):
+        return None
+
+
+class AcceptedMark:
+    """Rewrites the mark when the accepted count changes; a failing disk is logged once."""
+
+    def __init__(self, path: Path, generation: str) -> None:
+        self.path, self.generation = path, generation
+        self._written = -1
+        self._warned = False
+
+    def update(self, inserted: int, replay_size: int) -> None:
+        if inserted == self._written:
+            return
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        try:
+            tmp.write_text(f"{inserted} {replay_size} {self.generation}\n")
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            if not self._warned:
+                log.warning("could not record the accepted count in %s: %s", self.path, describe_os_error(exc))
+                self._warned = True
+            return
+        self._written = inserted
+
+
+def resume_loss(
+    record: AcceptedRecord | None, generation: str, ck_inserted: int, replay_restored: bool, mark_path: Path
+) -> str:
+    """The part of the resume log line that says what the crash lost, honestly."""
+    parts = []
+    if record is None or record.generation != generation:
+        parts.append(f"transitions accepted after the last checkpoint, if any, are lost (no record in {mark_path})")
+    else:
+        parts.append(f"{max(0, record.inserted - ck_inserted)} transitions accepted after the last checkpoint are lost")
+    if not replay_restored:
+        size = f"of {record.replay_size} transitions " if record is not None and record.generation == generation else ""
+        parts.append(f"the replay {size}was not saved (set replay.save_with_checkpoint=true to keep it)")
+    return "; ".join(parts)

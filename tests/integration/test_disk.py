@@ -1,0 +1,137 @@
+"""The run directory on a bad disk, with real processes and real files.
+
+* a learner whose checkpoints no longer fit (a 2 MiB tmpfs) keeps training, flags it
+  in its stats and keeps the last good checkpoint; with runtime.max_checkpoint_failures
+  it stops cleanly with a summary instead;
+* a run directory that cannot be written is one error line at start;
+* temp files of interrupted checkpoint writes are removed at start;
+* an actor told to stop exits 0 even when its summary cannot be written.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from scenaug.learner.checkpoint import load_checkpoint
+
+from .conftest import Processes, StatsProbe, free_port, loopback, read_json, wait_for
+
+FAST = ["--seed", "7", "--set", "warmup.pid_episodes=5", "--set", "replay.min_size=200", "--set", "limiter.tolerance=150"]
+BIG_NET = ["--set", "network.hidden_units=160"]
+"""About 1.2 MB per learner checkpoint: the first fits a 2 MiB tmpfs, a second copy does not."""
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip() or done.returncode}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_full_disk_learner_keeps_training_flags_it_and_keeps_the_last_checkpoint(
+    tmp_path: Path, small_tmpfs: Path
+) -> None:
+    run_id, ep = "full", loopback(free_port())
+    argv = ["learner", "--listen", ep, "--steps", "0", *FAST, *BIG_NET,
+            "--set", "runtime.checkpoint_period_s=0.5", "--run-dir", str(small_tmpfs), "--run-id", run_id]
+    checkpoint = small_tmpfs / run_id / "checkpoint.pt"
+    with Processes() as procs:
+        learner = procs.start("learner", argv, tmp_path)
+        with StatsProbe(ep, run_id) as probe:
+            m = wait_for(  # polls: it also ends if the learner dies and sends no more stats
+                lambda: probe.learner() if probe.learner().get("learner/checkpoint_failures", 0) >= 2
+                or not learner.running() else None,
+                90, "repeated checkpoint failures (or the learner's death)",
+            )
+            assert learner.running(), learner.output()[-3000:]
+            assert m["learner/checkpoint_failing"] == 1
+            assert load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+        learner.send(signal.SIGTERM)
+        assert learner.wait(30) == 130
+    out = learner.output()
+    assert re.search(rf"checkpoint {re.escape(str(checkpoint))} failed: No space left on device \(errno 28, ENOSPC\)", out)
+    assert "Traceback" not in out
+    assert load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+    assert not list((small_tmpfs / run_id).glob(".checkpoint.pt.*.tmp"))
+    summary = read_json(small_tmpfs / run_id / "learner_summary.json")
+    assert summary is not None and summary["learner/checkpoint_failing"] == 1
+
+
+def test_learner_stops_cleanly_after_max_checkpoint_failures(tmp_path: Path, small_tmpfs: Path) -> None:
+    (small_tmpfs / "filler").write_bytes(b"\0" * (1536 * 1024))  # room for a summary, not for a checkpoint
+    run_id, ep = "give-up", loopback(free_port())
+    argv = ["learner", "--listen", ep, "--steps", "0", *FAST, *BIG_NET, "--set", "runtime.checkpoint_period_s=0.5",
+            "--set", "runtime.max_checkpoint_failures=2", "--run-dir", str(small_tmpfs), "--run-id", run_id]
+    with Processes() as procs:
+        learner = procs.start("learner", argv, tmp_path)
+        wait_for(lambda: not learner.running(), 90, "the learner to give up on checkpoints")
+        rc = learner.wait(5)
+    out = learner.output()
+    assert rc == 1, out[-3000:]
+    assert "stopping: 2 consecutive checkpoint failures (runtime.max_checkpoint_failures)" in out
+    assert "Traceback" not in out
+    summary = read_json(small_tmpfs / run_id / "learner_summary.json")
+    assert summary is not None and summary["learner/checkpoint_failures"] >= 2
+
+
+@pytest.mark.parametrize("role", ["learner", "actor"])
+def test_unwritable_run_dir_is_one_error_line_at_start(tmp_path: Path, role: str) -> None:
+    blocker = tmp_path / "runs"
+    blocker.write_text("a regular file where the run directory should be")
+    ep = loopback(free_port())
+    argv = {"learner": ["learner", "--listen", ep], "actor": ["actor", "--connect", ep, "--actor-id", "actor-0"]}[role]
+    with Processes() as procs:
+        proc = procs.start(role, [*argv, "--run-dir", str(blocker), "--run-id", "r"], tmp_path)
+        wait_for(lambda: not proc.running(), 60, f"the {role} to refuse the run directory")
+        rc = proc.wait(5)
+    out = proc.output()
+    assert rc == 2, out[-3000:]
+    assert f"scenaug {role}: error: run directory {blocker / 'r'}: cannot create it:" in out
+    assert "Traceback" not in out
+
+
+def test_stale_checkpoint_temp_files_are_removed_at_learner_start(tmp_path: Path) -> None:
+    run_id, ep = "stale", loopback(free_port())
+    root = tmp_path / run_id
+    root.mkdir()
+    stale = [root / ".checkpoint.pt.q1w2e3.tmp", root / ".best.pt.r4t5.tmp", root / ".checkpoint.pt.y6u7.tmp"]
+    for p in stale:
+        p.write_bytes(b"half a checkpoint")
+    argv = ["learner", "--listen", ep, "--steps", "0", *FAST, "--run-dir", str(tmp_path), "--run-id", run_id]
+    with Processes() as procs:
+        learner = procs.start("learner", argv, tmp_path)
+        with StatsProbe(ep, run_id) as probe:
+            probe.wait_for(lambda: "learner/updates" in probe.learner(), 90, "the learner's first stats")
+        assert not any(p.exists() for p in stale)
+        assert f"removed 3 stale temporary checkpoint file(s) in {root}" in learner.output()
+
+
+def test_stopped_actor_exits_0_when_its_summary_cannot_be_written(tmp_path: Path) -> None:
+    # The actor's summary folder runs/<run>/actors is a regular file: mkdir fails for root too.
+    run_id, ep = "stop", loopback(free_port())
+    actor_dir, learner_dir = tmp_path / "actor-side", tmp_path / "learner-side"
+    (actor_dir / run_id).mkdir(parents=True)
+    (actor_dir / run_id / "actors").write_text("not a folder")
+    with Processes() as procs:
+        learner = procs.start("learner", ["learner", "--listen", ep, "--steps", "300", *FAST,
+                                          "--run-dir", str(learner_dir), "--run-id", run_id], tmp_path)
+        actor = procs.start("actor", ["actor", "--connect", ep, "--actor-id", "actor-0", *FAST,
+                                      "--run-dir", str(actor_dir), "--run-id", run_id], tmp_path)
+        wait_for(lambda: not actor.running(), 120, "the actor to be stopped by the learner's budget")
+        rc = actor.wait(5)
+        assert learner.wait(60) == 0, learner.output()[-3000:]
+    out = actor.output()
+    assert rc == 0, out[-3000:]
+    assert re.search(r"could not write the actor summary \S+/actors/actor-0-\S+\.json: ", out), out[-3000:]
+    assert "Traceback" not in out
