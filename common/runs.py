@@ -108,6 +108,8 @@ class RunPaths:
     def credit_reservations(self) -> Path:
         """Bounds on the credit granted to each actor incarnation (survives a crash)."""
         return self.root / "credit_reserved.json"
+
+    @property
     def accepted_mark(self) -> Path:
         """How many transitions the learner had accepted (survives a crash)."""
         return self.root / "accepted"
