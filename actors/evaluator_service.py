@@ -24,12 +24,13 @@ from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, config_fingerprint
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.messages import Codec, EvalResult
-from scenaug.common.monitor import Monitor
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import EvalResult
+from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import Identity, new_incarnation, run_paths
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.evaluator")

@@ -34,13 +34,14 @@ from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config, config_fingerprint
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.messages import Codec, Stats, TransitionBatch
-from scenaug.common.monitor import Monitor
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Stats, TransitionBatch
+from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import Identity, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.actor")

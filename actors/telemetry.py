@@ -1,7 +1,7 @@
 """What actors, the evaluator and the serial trainer show in rerun.
 
 A thin translation from acting objects (batched env, episode summaries,
-evaluation reports) to :class:`~scenaug.common.monitor.Monitor` calls, so the
+evaluation reports) to :class:`~scenaug.common.monitor.recording.Monitor` calls, so the
 loops stay free of logging detail and cost nothing when monitoring is off.
 The world view follows world 0 of an actor and is subsampled by
 ``monitor.world_view_every_steps`` (and at most a few per second, see
@@ -29,7 +29,7 @@ from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import EpisodeSummary
 from scenaug.common.augment import simulated_radius
 from scenaug.common.maps import MapSpec, load_map
-from scenaug.common.monitor import Monitor, Scope
+from scenaug.common.monitor.recording import Monitor, Scope
 
 _ACTOR_METRICS = {
     "actor/steps_per_s": "throughput/env_steps_per_s",

@@ -18,10 +18,11 @@ import threading
 import time
 
 from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
-from scenaug.common.messages import Codec, Control, PolicyWeights
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Control, PolicyWeights
 from scenaug.common.networks import Policy, load_policy_weights
 from scenaug.common.runs import Identity
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Handle, Subscription, Transport
 
 log = logging.getLogger(__name__)

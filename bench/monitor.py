@@ -28,7 +28,7 @@ from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.common.config import AugmentConfig, Config, MonitorConfig
-from scenaug.common.monitor import Monitor
+from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 
 STATS_PERIOD_S = 1.0  # as actors/service.py

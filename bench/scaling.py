@@ -33,8 +33,8 @@ from pathlib import Path
 from typing import Any, Self
 
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.common.stats_history import StatsHistory
-from scenaug.common.topics import Topics
+from scenaug.common.monitor.stats_history import StatsHistory
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport.zenoh import ZenohTransport
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli", "--log-level", "WARNING"]

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.topics import validate_id
+from scenaug.common.wire.topics import validate_id
 
 RECEIVE = ["put", "delete", "query", "reply", "declare_subscriber", "declare_queryable",
            "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip

@@ -24,10 +24,11 @@ from pathlib import Path
 from scenaug.common.config import Config
 from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.messages import Codec, EvalResult, Stats
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import describe_os_error, run_paths
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
 

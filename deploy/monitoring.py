@@ -28,14 +28,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from scenaug.common.config import Config, EnvConfig
-from scenaug.common.console import render_summary_table
+from scenaug.common.monitor.console import render_summary_table
 from scenaug.common.runs import RunPaths
 
 if TYPE_CHECKING:
     from scenaug.actors.evaluate import EvalReport
     from scenaug.actors.telemetry import ActorTelemetry
-    from scenaug.common.messages import EvalResult
-    from scenaug.common.monitor import Monitor
+    from scenaug.common.wire.messages import EvalResult
+    from scenaug.common.monitor.recording import Monitor
 
 __all__ = [
     "TrainerRates",
@@ -75,7 +75,7 @@ def launch_notice(cfg: Config, paths: RunPaths) -> str | None:
     console). ``serve``: the address the learner serves. Otherwise None.
     """
     mon = cfg.monitor
-    from scenaug.common.monitor_sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, probe_grpc_url
+    from scenaug.common.monitor.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, probe_grpc_url
 
     folder = _shown(paths.root / "rerun")
     if mon.rerun == "connect":
@@ -111,7 +111,7 @@ def finish_recordings(cfg: Config, paths: RunPaths) -> str | None:
     parts = sorted((paths.root / "rerun").glob("*.rrd"))
     if not parts:
         return None
-    from scenaug.common.monitor_sinks import MonitorError, merge_recordings  # imports rerun: only when needed
+    from scenaug.common.monitor.sinks import MonitorError, merge_recordings  # imports rerun: only when needed
 
     try:
         merged = merge_recordings(paths.root, paths.run_id)
@@ -174,7 +174,7 @@ def summary_rows(
     steps: list[float],
     env: EnvConfig,
 ) -> dict[str, dict[str, float]]:
-    """Per task, the columns of :func:`scenaug.common.console.render_summary_table`.
+    """Per task, the columns of :func:`scenaug.common.monitor.console.render_summary_table`.
 
     ``time_s`` is the time to reach the goal (steps x control period) and NaN
     (shown as ``-``) when the goal was not reached.

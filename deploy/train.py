@@ -35,12 +35,12 @@ from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
-from scenaug.common.blueprint import send_blueprint
+from scenaug.common.monitor.blueprint import send_blueprint
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.maps import map_names
-from scenaug.common.monitor import Monitor
+from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed

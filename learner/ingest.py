@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenaug.common.errors import SchemaError
-from scenaug.common.messages import Codec, MessageError, Reason, RejectionCounter, TransitionBatch
+from scenaug.common.wire.codec import Codec, RejectionCounter
+from scenaug.common.wire.messages import MessageError, Reason, TransitionBatch
 from scenaug.common.runs import Identity, PublicIdentity
 from scenaug.learner.replay import ReplayBuffer
 

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from scenaug.common.codec import Codec
-from scenaug.common.messages import PolicyWeights
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import PolicyWeights
 from scenaug.common.runs import atomic_write_text
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
 
 RECENT_WEIGHTS = 64

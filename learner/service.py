@@ -34,10 +34,11 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, config_fingerprint, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.messages import Codec, Control, EvalResult, Stats
-from scenaug.common.blueprint import send_blueprint
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Control, EvalResult, Stats
+from scenaug.common.monitor.blueprint import send_blueprint
 from scenaug.common.maps import map_names
-from scenaug.common.monitor import Monitor
+from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
 from scenaug.common.runs import (
     Identity,
@@ -49,7 +50,7 @@ from scenaug.common.runs import (
     write_text_safely,
 )
 from scenaug.common.seeding import derive_seed
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint

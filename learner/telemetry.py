@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from scenaug.common.monitor import Monitor, Scope
+from scenaug.common.monitor.recording import Monitor, Scope
 
 _LEARNER_METRICS = {
     "loss/q1": "loss/q",

@@ -1,7 +1,7 @@
 """The transport interface, and an in-process implementation of it.
 
 Actors, learner and evaluator see only :class:`Transport`: bytes in, bytes
-out, on key expressions built by :mod:`scenaug.common.topics`. The zenoh
+out, on key expressions built by :mod:`scenaug.common.wire.topics`. The zenoh
 implementation lives in :mod:`scenaug.common.transport.zenoh` (the only module
 that imports zenoh); :class:`LocalTransport` routes the same calls inside one
 process, for the serial/smoke paths and for unit tests of higher layers.
@@ -32,7 +32,7 @@ from types import TracebackType
 from typing import Protocol, runtime_checkable
 
 from scenaug.common.errors import ScenaugError
-from scenaug.common.topics import intersects
+from scenaug.common.wire.topics import intersects
 
 log = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.config import AugmentConfig, EnvConfig, MonitorConfig, WarmupConfig
 from scenaug.common.maps import eval_tasks, load_map
-from scenaug.common.monitor import Monitor
-from scenaug.common.monitor_sinks import read_recording
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.monitor.sinks import read_recording
 from scenaug.learner.telemetry import log_learner, policy_lag_counts
 
 RUN_ID = "telemetry-test"

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scenaug.common.messages import (
-    Codec,
+from scenaug.common.wire.codec import Codec, encode
+from scenaug.common.wire.messages import (
     Control,
     EvalResult,
     Message,
@@ -25,7 +25,6 @@ from scenaug.common.messages import (
     Reason,
     Stats,
     TransitionBatch,
-    encode,
 )
 
 OBS, ACT = 34, 2

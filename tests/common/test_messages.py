@@ -12,19 +12,16 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from scenaug.common.errors import SchemaError
-from scenaug.common.messages import (
+from scenaug.common.wire.codec import Codec, RejectionCounter, decode, encode
+from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
-    Codec,
     Control,
     EvalResult,
     MessageError,
     PolicyWeights,
     Reason,
-    RejectionCounter,
     Stats,
     TransitionBatch,
-    decode,
-    encode,
 )
 
 OBS, ACT = 34, 2
@@ -232,7 +229,7 @@ def test_rejection_counter_logs_once_per_sender_and_reason(caplog: pytest.LogCap
     counter = RejectionCounter()
     codec = Codec()
     bad = {"transitions/a0": [b"\x01", b"\x01", encode(make_batch(obs_dim=3))], "transitions/a1": [b"\x01"]}
-    with caplog.at_level(logging.WARNING, logger="scenaug.common.messages"):
+    with caplog.at_level(logging.WARNING, logger="scenaug.common.wire.messages"):
         for sender, payloads in bad.items():
             for payload in payloads:
                 with pytest.raises(SchemaError) as info:
@@ -249,6 +246,6 @@ def test_rejection_counter_logs_once_per_sender_and_reason(caplog: pytest.LogCap
 def test_doctests() -> None:
     import doctest
 
-    from scenaug.common import messages
+    from scenaug.common.wire import messages
 
     assert doctest.testmod(messages).failed == 0

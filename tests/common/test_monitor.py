@@ -15,21 +15,17 @@ from typing import Any
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from scenaug.common.blueprint import build_blueprint
+from scenaug.common.monitor.blueprint import build_blueprint
 from scenaug.common.config import MonitorConfig
-from scenaug.common.console import (
+from scenaug.common.monitor.console import (
     RerunMetrics,
     StdoutMetrics,
     render_status_line,
     render_summary_table,
 )
-from scenaug.common.monitor import (
-    Monitor,
-    MonitorError,
-    merge_recordings,
-    probe_grpc_url,
-)
-from scenaug.common.monitor_sinks import read_recording
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.monitor.sinks import MonitorError, merge_recordings, probe_grpc_url
+from scenaug.common.monitor.sinks import read_recording
 
 RUN_ID = "run-test-0001"
 SCORES = [{"env1/a": 0.25, "env2/b": -0.5}, {"env1/a": 0.75, "env2/b": 0.125}]
@@ -41,9 +37,9 @@ WORKER = textwrap.dedent(
     import sys
     import numpy as np
     from pathlib import Path
-    from scenaug.common.blueprint import send_blueprint
+    from scenaug.common.monitor.blueprint import send_blueprint
     from scenaug.common.config import MonitorConfig
-    from scenaug.common.monitor import Monitor
+    from scenaug.common.monitor.recording import Monitor
 
     role, ident, run_dir, mode, url, port = sys.argv[1:7]
     cfg = MonitorConfig(rerun=mode, rerun_url=url)

@@ -6,9 +6,9 @@ import doctest
 
 import pytest
 
-from scenaug.common import topics
+from scenaug.common.wire import topics
 from scenaug.common.errors import ConfigError
-from scenaug.common.topics import Topics, intersects, validate_id
+from scenaug.common.wire.topics import Topics, intersects, validate_id
 
 
 def test_doctests() -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Subscription, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.deploy.acl import access_control

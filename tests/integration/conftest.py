@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any, Self, TypeVar
 
 import psutil
-from scenaug.common.stats_history import StatsHistory
-from scenaug.common.topics import Topics
+from scenaug.common.monitor.stats_history import StatsHistory
+from scenaug.common.wire.topics import Topics
 
 T = TypeVar("T")
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]

@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 import pytest
 import rerun.blueprint as rrb
-from scenaug.common.blueprint import build_blueprint
+from scenaug.common.monitor.blueprint import build_blueprint
 from scenaug.common.config import Config, EnvConfig, MonitorConfig
 from scenaug.common.maps import eval_tasks, map_names
-from scenaug.common.messages import EvalResult
-from scenaug.common.monitor_sinks import Recording, read_recording
+from scenaug.common.wire.messages import EvalResult
+from scenaug.common.monitor.sinks import Recording, read_recording
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.monitoring import (
     finish_recordings,

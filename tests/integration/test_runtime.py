@@ -26,9 +26,10 @@ import msgpack
 import numpy as np
 import pytest
 from scenaug.common.config import config_fingerprint, load_config
-from scenaug.common.messages import SCHEMA_VERSION, Codec, Stats, TransitionBatch
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import SCHEMA_VERSION, Stats, TransitionBatch
 from scenaug.common.seeding import derive_seed
-from scenaug.common.topics import Topics
+from scenaug.common.wire.topics import Topics
 
 from .conftest import (
     Proc,

@@ -6,7 +6,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from scenaug.common.messages import Codec, TransitionBatch
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import TransitionBatch
 from scenaug.learner.ingest import Ingest
 from scenaug.learner.replay import ReplayBuffer
 

@@ -14,7 +14,7 @@ payload (reason ``structure``) as soon as it holds more than any message could::
     >>> read_message(msgpack.packb({"a": [[]] * 70_000}), WireLimits(max_bytes=10**6, max_depth=2))
     Traceback (most recent call last):
     ...
-    scenaug.common.messages.MessageError: a: a list of 70000 values would pass the 65536 values a message may hold
+    scenaug.common.wire.messages.MessageError: a: a list of 70000 values would pass the 65536 values a message may hold
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from typing import Any
 
 import msgpack
 
-from scenaug.common.messages import MessageError, Reason
+from scenaug.common.wire.messages import MessageError, Reason
 
 MAX_WIRE_VALUES = 1 << 16
 """Most msgpack values (containers, keys and scalars) one message may hold. Arrays

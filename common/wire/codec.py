@@ -1,12 +1,12 @@
-"""The validating msgpack codec for :mod:`scenaug.common.messages`, and rejection counting.
+"""The validating msgpack codec for :mod:`scenaug.common.wire.messages`, and rejection counting.
 
 On the wire a message is one msgpack map ``{"schema_version": 1, "type":
 "<ClassName>", <fields>}``; arrays travel as ``[dtype, shape, raw
 little-endian bytes]`` and come back as read-only ``np.frombuffer`` views.
 :meth:`Codec.decode` checks size, msgpack framing (read within the bounds of
-:mod:`~scenaug.common.wire_reader`), version, type and the field
+:mod:`~scenaug.common.wire.reader`), version, type and the field
 set before a message class validates its own contents, so a payload is either
-returned whole or rejected with a :class:`~scenaug.common.messages.MessageError`::
+returned whole or rejected with a :class:`~scenaug.common.wire.messages.MessageError`::
 
     >>> codec = Codec(obs_dim=34, act_dim=2)
     >>> msg = Stats(role="actor", sender_id="a0", metrics={"actor/steps": 10})
@@ -15,7 +15,7 @@ returned whole or rejected with a :class:`~scenaug.common.messages.MessageError`
     >>> codec.decode(b"\\x93garbage")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    scenaug.common.messages.MessageError: garbage: not a msgpack message (...)
+    scenaug.common.wire.messages.MessageError: garbage: not a msgpack message (...)
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import msgpack
 import numpy as np
 
 from scenaug.common.errors import SchemaError
-from scenaug.common.messages import (
+from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
     Control,
     EvalResult,
@@ -41,7 +41,7 @@ from scenaug.common.messages import (
     Stats,
     TransitionBatch,
 )
-from scenaug.common.wire_reader import WireLimits, read_message
+from scenaug.common.wire.reader import WireLimits, read_message
 
 log = logging.getLogger(__name__)
 

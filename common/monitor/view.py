@@ -1,6 +1,6 @@
 """The live actor view in rerun: the world as the simulated robot sees it, beside
 the imagined world the policy sees (Eq. 10), so users see what scenario
-augmentation does. Used by :meth:`scenaug.common.monitor.Monitor.world_view`.
+augmentation does. Used by :meth:`scenaug.common.monitor.recording.Monitor.world_view`.
 
 Colours and sizes go once as static data, and the map, goal and imagined robot
 only when they change, so each view sends little more than positions.

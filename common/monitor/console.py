@@ -3,7 +3,7 @@
 The renderers are pure functions of plain dicts, so the same numbers that go to
 rerun can be printed on a headless training box and tested without a terminal.
 This module never imports ``rerun``: :class:`RerunMetrics` reaches it through a
-:class:`scenaug.common.monitor.Monitor` that its process owns.
+:class:`scenaug.common.monitor.recording.Monitor` that its process owns.
 
     >>> render_status_line("learner", {"learner_step": 12345, "loss/q": 0.5321, "alpha": 0.01})
     'learner | learner_step 12.3k | q 0.532 | alpha 0.01'
@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Protocol, TextIO
 
 if TYPE_CHECKING:
-    from scenaug.common.monitor import Monitor, Scope
+    from scenaug.common.monitor.recording import Monitor, Scope
 
 __all__ = [
     "MetricsSink",
@@ -103,7 +103,7 @@ class StdoutMetrics:
 
 
 class RerunMetrics:
-    """A :class:`MetricsSink` that logs to rerun through a :class:`~scenaug.common.monitor.Monitor`.
+    """A :class:`MetricsSink` that logs to rerun through a :class:`~scenaug.common.monitor.recording.Monitor`.
 
     ``learner_step`` and ``env_step`` in the dict are taken as clocks; every other
     key becomes ``<root>/<key>``. ``close`` leaves the Monitor open: it belongs to its process.

@@ -1,4 +1,4 @@
-"""Where a :class:`scenaug.common.monitor.Monitor` sends its data: sink choice, fallback and merging.
+"""Where a :class:`scenaug.common.monitor.recording.Monitor` sends its data: sink choice, fallback and merging.
 
 Kept apart from the Monitor because this half talks to the outside world
 (ports, viewer processes, the ``rerun`` CLI) and the other half only logs.

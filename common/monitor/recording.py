@@ -4,8 +4,8 @@ Each process (learner, every actor, the evaluator, the serial trainer) opens one
 :class:`Monitor`. All of them log into the same recording (application id
 ``scenaug``, recording id = the run id) through an explicit
 ``rr.RecordingStream``, so the viewer shows one run however many processes and
-machines it spans. This module, :mod:`scenaug.common.monitor_sinks`, :mod:`scenaug.common.monitor_view` and
-:mod:`scenaug.common.blueprint` are the only code that imports ``rerun``.
+machines it spans. This module, :mod:`scenaug.common.monitor.sinks`, :mod:`scenaug.common.monitor.view` and
+:mod:`scenaug.common.monitor.blueprint` are the only code that imports ``rerun``.
 
 Call sequence (an actor)::
 
@@ -22,11 +22,11 @@ Call sequence (an actor)::
 
 The launcher (or the serial trainer) calls :func:`merge_recordings` when a
 ``save`` run ends. The learner sends the layout with
-:func:`scenaug.common.blueprint.send_blueprint`. Periodic metrics can also go
-through :class:`scenaug.common.console.RerunMetrics`, a ``MetricsSink``.
+:func:`scenaug.common.monitor.blueprint.send_blueprint`. Periodic metrics can also go
+through :class:`scenaug.common.monitor.console.RerunMetrics`, a ``MetricsSink``.
 
 Sinks (``--rerun``: off, save, spawn, connect, serve) and the fallback to ``save``
-are described in :mod:`scenaug.common.monitor_sinks`.
+are described in :mod:`scenaug.common.monitor.sinks`.
 
 Timelines: ``learner_step`` (the learner's update count; actors pass the
 version of the weights they act with, so every plot shares it), ``env_step``
@@ -68,7 +68,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 from scenaug.common.config import MonitorConfig
-from scenaug.common.monitor_sinks import (
+from scenaug.common.monitor.sinks import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
     SERVING_ROLES,
@@ -78,7 +78,7 @@ from scenaug.common.monitor_sinks import (
     merge_recordings,
     probe_grpc_url,
 )
-from scenaug.common.monitor_view import (
+from scenaug.common.monitor.view import (
     GOAL_RGBA,
     ROBOT_RGBA,
     WALL_RGBA,
@@ -207,7 +207,7 @@ class Monitor:
 
     @property
     def recording(self) -> rr.RecordingStream | None:
-        """The underlying stream, for :func:`scenaug.common.blueprint.send_blueprint`."""
+        """The underlying stream, for :func:`scenaug.common.monitor.blueprint.send_blueprint`."""
         return self._rec
 
     def _stamp(self, learner_step: int | None, env_step: int | None) -> rr.RecordingStream | None:

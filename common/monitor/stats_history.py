@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from scenaug.common.codec import Codec
+from scenaug.common.wire.codec import Codec
 from scenaug.common.errors import SchemaError
-from scenaug.common.messages import Stats
+from scenaug.common.wire.messages import Stats
 
 T = TypeVar("T")
 Metrics = dict[str, Any]

@@ -1,7 +1,7 @@
 """The wire schema: typed messages, validated on construction.
 
 Every message is a frozen dataclass with a ``schema_version``; the codec in
-:mod:`scenaug.common.codec` (re-exported here) turns them into one msgpack map
+:mod:`scenaug.common.wire.codec` turns them into one msgpack map
 each, with arrays as ``[dtype, shape, raw little-endian bytes]``. Nothing is
 pickled, so a hostile payload can at worst be rejected, never executed.
 
@@ -10,7 +10,7 @@ version, type, field set, dtype, shape, a NaN or infinity, an oversized or a
 garbage payload raise :class:`MessageError` (a
 :class:`~scenaug.common.errors.SchemaError`) whose ``reason`` says which rule
 failed and whose message names the field. The learner counts rejections per
-sender with :class:`~scenaug.common.codec.RejectionCounter`.
+sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
 """
 
 from __future__ import annotations
@@ -415,15 +415,3 @@ __all__ = [
     "Stats",
     "TransitionBatch",
 ]
-
-_CODEC_NAMES = ("DEFAULT_MAX_BYTES", "Codec", "RejectionCounter", "decode", "encode")
-
-
-def __getattr__(name: str) -> Any:
-    """The codec lives in :mod:`scenaug.common.codec`; these names are re-exported
-    lazily (PEP 562) so that importing either module first works."""
-    if name in _CODEC_NAMES:
-        from scenaug.common import codec
-
-        return getattr(codec, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 import rerun.blueprint as rrb
 
 if TYPE_CHECKING:
-    from scenaug.common.monitor import Monitor
+    from scenaug.common.monitor.recording import Monitor
 
 __all__ = ["build_blueprint", "send_blueprint"]
 
