@@ -1,6 +1,9 @@
 """`scenaug learner`: the delayed-SAC learner as a zenoh service.
 
-One loop, one thread for learning (transport callbacks only hand over bytes)::
+One loop, one thread for learning (transport callbacks only hand over bytes).
+The fleet (liveliness, identities, credit) is :mod:`scenaug.learner.fleet`,
+evaluations and ``best.pt`` are :mod:`scenaug.learner.evaluations`; this
+module is the worker loop that ties them to ingest, the limiter and SAC::
 
     while not stopping:
         drain transitions  -> Ingest (validate, exactly-once, replay)
@@ -24,8 +27,8 @@ import secrets
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,28 +37,21 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, config_fingerprint, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import Control, EvalResult, Stats
-from scenaug.common.monitor.blueprint import send_blueprint
-from scenaug.common.maps import map_names
+from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import (
-    Identity,
-    PublicIdentity,
-    RunPaths,
-    atomic_write_text,
-    describe_os_error,
-    run_paths,
-    write_text_safely,
-)
+from scenaug.common.runs import RunPaths, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
+from scenaug.common.transport import Subscription, Transport
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
-from scenaug.common.transport import Transport
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
-from scenaug.learner.ingest import Ingest
 from scenaug.learner.credit import CreditLedger
+from scenaug.learner.evaluations import Evaluations
+from scenaug.learner.fleet import Fleet
+from scenaug.learner.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
@@ -71,45 +67,13 @@ MAX_UPDATES_PER_TICK = 16
 MAX_MESSAGES_PER_TICK = 64
 
 
-@dataclass
-class Fleet:
-    """Actor incarnations known by liveliness: joins and leaves are logged with times,
-    and queued for the main loop, which owns the credit ledger."""
-
-    alive: set[PublicIdentity] = field(default_factory=set)
-    joined: int = 0
-    left: int = 0
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    events: deque[tuple[PublicIdentity, bool]] = field(default_factory=deque)
-    """(who, joined) in arrival order, drained by the main loop."""
-
-    def on_join(self, who: PublicIdentity) -> None:
-        with self.lock:
-            self.alive.add(who)
-            self.joined += 1
-            self.events.append((who, True))
-        log.info("actor %s joined (%d alive)", who.actor_id, len(self.alive))
-
-    def on_leave(self, who: PublicIdentity) -> None:
-        with self.lock:
-            self.alive.discard(who)
-            self.left += 1
-            self.events.append((who, False))
-        log.warning("actor %s gone (%d alive)", who.actor_id, len(self.alive))
-
-    def actor_ids(self) -> set[str]:
-        with self.lock:
-            return {w.actor_id for w in self.alive}
-
-
 class LearnerService:
     """The learner's state and loop; transport and monitor are injected."""
 
     def __init__(
         self, cfg: Config, paths: RunPaths, transport: Transport, resume: bool, monitor: Monitor | None = None
     ) -> None:
-        self.cfg, self.paths, self.transport = cfg, paths.ensure(), transport
-        self.monitor = monitor
+        self.cfg, self.paths, self.transport, self.monitor = cfg, paths.ensure(), transport, monitor
         self.topics = Topics(paths.run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
@@ -117,27 +81,25 @@ class LearnerService:
         seed = cfg.train.seed
         self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
         self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
-        self.credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
-        self.ingest = Ingest(
-            self.replay, self.codec, self.fingerprint, self.credit.bound, augmenting=cfg.augment.enabled
-        )
+        credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
+        self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor)
+        self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled)
         self.limiter = RateLimiter.from_config(cfg.limiter)
-        self.fleet = Fleet()
-        self.generation = secrets.token_hex(4)
+        state = self._load_resume_state() if resume else None
+        self.generation = str(state["generation"]) if state else secrets.token_hex(4)
         self.session = secrets.token_hex(4)
-        self.publisher = self._make_publisher()
-        self.best_score = -float("inf")
-        self._evals: deque[EvalResult] = deque()
-        self._final_eval_seen = threading.Event()
-        self.evaluator_alive = threading.Event()
+        self.publisher = WeightPublisher(
+            transport, self.topics, self.codec, paths.version_mark, self.generation, self.session
+        )
+        self.evals = Evaluations(cfg, paths, self.codec, self.publisher, self.ingest.rejections)
         self._metrics: dict[str, float] = {}
         self._latency_seen: dict[str, int] = {}
         self.broadcast_latency_s: deque[float] = deque(maxlen=256)
         self.keeper = CheckpointKeeper(
             self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )
-        if resume:
-            self._restore()
+        if state is not None:
+            self._restore(state)
 
     # ---- checkpoints -------------------------------------------------
     def _state(self) -> dict[str, object]:
@@ -148,7 +110,7 @@ class LearnerService:
             "ingest": self.ingest.state_dict(),
             "generation": self.generation,
             "policy_version": self.policy_version,
-            "best_score": self.best_score,
+            "best_score": self.evals.best_score,
             "config": to_dict(self.cfg),
         }
         if self.cfg.replay.save_with_checkpoint:
@@ -158,40 +120,36 @@ class LearnerService:
     def save(self, path: Path | None = None) -> None:
         save_checkpoint(path or self.paths.checkpoint, self._state())
 
-    def _restore(self) -> None:
+    def _load_resume_state(self) -> dict[str, Any]:
         state = load_checkpoint(self.paths.checkpoint)
         if state.get("kind") != "scenaug-learner":
             raise CheckpointError(f"{self.paths.checkpoint}: not a learner checkpoint")
+        return state
+
+    def _restore(self, state: dict[str, Any]) -> None:
         self.sac.load_state_dict(state["sac"])
         self.limiter.load_state_dict(state["limiter"])
         self.ingest.load_state_dict(state["ingest"])
-        self.credit.restore_reservations(self._read_reservations())
+        self.fleet.restore()
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
         if len(self.replay) < self.cfg.replay.min_size:
             # No replay in the checkpoint: refill before training, with inserts unthrottled,
             # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
             self.limiter.pause()
-        self.generation = str(state["generation"])
-        self.publisher = self._make_publisher()
         self.publisher.resume_from(int(state["policy_version"]))
-        self.best_score = float(state["best_score"])
+        self.evals.best_score = float(state["best_score"])
         loss = resume_loss(
             read_accepted_mark(self.paths.accepted_mark), self.generation, self.ingest.inserted,
             "replay" in state, self.paths.accepted_mark,
-        )
+        )  # fmt: skip
         (log.warning if loss else log.info)(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s%s",
             self.paths.checkpoint, self.sac.updates, self.ingest.inserted, self.policy_version, self.generation,
             f"; {loss}" if loss else "",
-        )
+        )  # fmt: skip
 
-    # ---- publishing --------------------------------------------------
-    def _make_publisher(self) -> WeightPublisher:
-        return WeightPublisher(
-            self.transport, self.topics, self.codec, self.paths.version_mark, self.generation, self.session
-        )
-
+    # ---- what the learner says ---------------------------------------
     @property
     def policy_version(self) -> int:
         return self.publisher.version
@@ -202,13 +160,10 @@ class LearnerService:
     def warmup(self) -> bool:
         return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
 
+    def _budget_spent(self) -> bool:
+        return 0 < self.cfg.train.steps <= self.ingest.inserted
+
     def _control(self, stop: bool) -> None:
-        budget = self.cfg.train.steps
-        if budget > 0 and self.ingest.inserted >= budget:
-            credit = self.credit.limits()  # budget spent: no new credit, actors pause
-        else:
-            credit = self.credit.grant(self.limiter)
-        self._persist_reservations()  # durable before any actor can use the new limits
         msg = Control(
             learner_generation=self.generation,
             learner_session=self.session,
@@ -216,43 +171,12 @@ class LearnerService:
             warmup=self.warmup(),
             stop=stop,
             config_fingerprint=self.fingerprint,
-            credit=credit,
+            credit=self.fleet.grants(self.limiter, budget_spent=self._budget_spent()),
         )
         self.transport.publish(self.topics.control, self.codec.encode(msg))
 
-    def _persist_reservations(self) -> None:
-        rows = self.credit.take_reservations()
-        if rows is not None:
-            atomic_write_text(self.paths.credit_reservations, json.dumps(rows), fsync=True)
-
-    def _read_reservations(self) -> list[tuple[str, str, int]]:
-        """The credit reservations of the crashed session (see learner/credit.py)."""
-        try:
-            rows = json.loads(self.paths.credit_reservations.read_text())
-            return [(str(a), str(t), int(r)) for a, t, r in rows]
-        except FileNotFoundError:
-            return []
-        except (OSError, ValueError, TypeError) as exc:
-            raise CheckpointError(f"{self.paths.credit_reservations}: unreadable ({exc})") from exc
-
-    def _apply_fleet_events(self) -> None:
-        """Liveliness changes, handed over from transport threads, applied to the credit."""
-        with self.fleet.lock:
-            events, self.fleet.events = list(self.fleet.events), deque()
-        for who, joined in events:
-            (self.credit.join if joined else self.credit.leave)(who)
-
-    def _on_eval(self, _key: str, payload: bytes) -> None:
-        try:
-            result = self.codec.decode(payload, EvalResult)
-        except SchemaError as err:
-            self.ingest.rejections.record("eval", err)
-            return
-        self._evals.append(result)
-        if result.policy_version == self.policy_version and result.learner_generation == self.generation:
-            self._final_eval_seen.set()
-
     def _on_stats(self, key: str, payload: bytes) -> None:
+        """Actors' stats carry when they loaded a version: the broadcast latency."""
         try:
             stats = self.codec.decode(payload, Stats)
         except SchemaError as err:
@@ -269,53 +193,8 @@ class LearnerService:
         if published is not None:
             self.broadcast_latency_s.append(max(0.0, seen - published))
 
-    def _handle_evals(self) -> None:
-        while self._evals:
-            result = self._evals.popleft()
-            line = json.dumps({
-                "policy_version": result.policy_version,
-                "learner_updates": result.learner_updates,
-                "mean_score": result.mean_score,
-                "scores": dict(zip(result.task_names, map(float, result.scores))),
-            })
-            try:
-                with self.paths.eval_log.open("a") as f:
-                    f.write(line + "\n")
-            except OSError as exc:
-                log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
-            if result.learner_generation == self.generation and result.mean_score > self.best_score:
-                self._save_best(result)
-
-    def _save_best(self, result: EvalResult) -> None:
-        """best.pt holds the policy that earned the score, not the learner's state
-        by the time the result arrived (many updates later)."""
-        tensors = self.publisher.tensors_of(result.policy_version)
-        if tensors is None:
-            log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
-            return
-        try:
-            self._write_best(result, tensors)
-        except OSError as exc:  # a full disk costs best.pt, not the run
-            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
-            return
-        self.best_score = result.mean_score
-        log.info("new best mean score %.3f at policy v%d: %s", result.mean_score, result.policy_version,
-                 self.paths.best_checkpoint)
-
-    def _write_best(self, result: EvalResult, tensors: dict[str, np.ndarray]) -> None:
-        save_checkpoint(self.paths.best_checkpoint, {
-            "kind": "scenaug-policy",
-            "policy": {k: np.array(v) for k, v in tensors.items()},
-            "policy_version": result.policy_version,
-            "learner_updates": result.learner_updates,
-            "learner_generation": result.learner_generation,
-            "mean_score": result.mean_score,
-            "scores": dict(zip(result.task_names, map(float, result.scores))),
-            "config": to_dict(self.cfg),
-        })
-
     def stats(self) -> dict[str, float | int | str]:
-        lag = self.ingest.policy_lag
+        best = self.evals.best_score
         out: dict[str, float | int | str] = {
             "learner/updates": self.sac.updates,
             "learner/inserted": self.ingest.inserted,
@@ -327,24 +206,19 @@ class LearnerService:
             "learner/utd_tolerance": self.limiter.tolerance,
             "learner/limiter_blocked_s": self.limiter.learner_blocked_s,
             "learner/policy_version": self.policy_version,
-            "learner/actors_alive": len(self.fleet.alive),
+            "learner/actors_alive": self.fleet.actors_alive,
             "learner/warmup": int(self.warmup()),
             "learner/rejected": self.ingest.rejections.total,
             "learner/duplicates": self.ingest.duplicates,
             "learner/generation": self.generation,
-            "learner/best_score": self.best_score if np.isfinite(self.best_score) else -1.0,
+            "learner/best_score": best if np.isfinite(best) else -1.0,
             **self.keeper.stats(),
         }
         for reason, n in self.ingest.rejections.by_reason().items():
             out[f"learner/rejected/{reason}"] = n
         for ident, n in self.ingest.accepted_by_identity().items():
             out[f"learner/accepted/{ident}"] = n
-        if lag:
-            out["learner/policy_lag_mean"] = float(np.mean(lag))
-            out["learner/policy_lag_min"] = int(np.min(lag))
-            out["learner/policy_lag_max"] = int(np.max(lag))
-        if self.broadcast_latency_s:
-            out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)
+        out.update(self._lag_and_latency())
         for k, v in self._metrics.items():
             if math.isfinite(v):
                 out[k] = float(v)
@@ -352,121 +226,120 @@ class LearnerService:
                 out["learner/nonfinite_metrics"] = int(out.get("learner/nonfinite_metrics", 0)) + 1
         return out
 
+    def _lag_and_latency(self) -> dict[str, float | int]:
+        lag, out = self.ingest.policy_lag, {}
+        if lag:
+            out["learner/policy_lag_mean"] = float(np.mean(lag))
+            out["learner/policy_lag_min"] = int(np.min(lag))
+            out["learner/policy_lag_max"] = int(np.max(lag))
+        if self.broadcast_latency_s:
+            out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)
+        return out
+
+    def _publish_stats(self, dt: float, updates: int, inserted: int) -> None:
+        stats = self.stats()
+        stats["learner/updates_per_s"] = (self.sac.updates - updates) / dt
+        stats["learner/ingest_per_s"] = (self.ingest.inserted - inserted) / dt
+        msg = Stats(role="learner", sender_id="learner", metrics=stats)
+        self.transport.publish(self.topics.stats("learner", "learner"), self.codec.encode(msg))
+        if self.monitor is not None:
+            log_learner(self.monitor, stats, self.sac.updates, self.ingest.policy_lag)
+        self.ingest.policy_lag.clear()
+
     # ---- the loop ----------------------------------------------------
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
-        budget = self.cfg.train.steps
         with (
             self.transport.subscribe(t.all_transitions, capacity=1024) as sub,
-            self.transport.subscribe(t.eval, self._on_eval),
+            self.transport.subscribe(t.eval, self.evals.on_eval),
             self.transport.subscribe(t.all_stats, self._on_stats),
             self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
             self.transport.liveliness_token(t.alive("learner", "learner", self.session)),
             self.transport.watch_liveliness(
-                t.all_alive("evaluator"), lambda _k: self.evaluator_alive.set(), lambda _k: self.evaluator_alive.clear()
+                t.all_alive("evaluator"),
+                lambda _k: self.fleet.evaluator_alive.set(),
+                lambda _k: self.fleet.evaluator_alive.clear(),
             ),
-            self.transport.watch_liveliness(
-                t.all_alive("actor"),
-                lambda k: self._fleet_event(PublicIdentity(*t.parse_alive(k)[1:]), joined=True),
-                lambda k: self._fleet_event(PublicIdentity(*t.parse_alive(k)[1:]), joined=False),
-            ),
+            self.transport.watch_liveliness(t.all_alive("actor"), self.fleet.on_token(True), self.fleet.on_token(False)),
         ):
             self._sub = sub
-            self._blueprint_actors: tuple[str, ...] = ()
+            if self.monitor is not None:
+                show_fleet(self.monitor, [])
             self.publish_weights()
-            next_control = next_stats = 0.0
-            accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
-            last_stats_t, last_updates, last_inserted = time.monotonic(), self.sac.updates, self.ingest.inserted
-            status = Status.SUCCESS
-            while not stop.is_set():
-                self._drain(sub, block=not self.limiter.can_update())
-                accepted_mark.update(self.ingest.inserted, len(self.replay))
-                if not self.limiter.started and not self.warmup() and len(self.replay) >= max(1, self.cfg.replay.min_size):
-                    self.limiter.start()
-                    log.info("warm-up done after %d episodes: training starts", self.ingest.episodes_done)
-                    if self.monitor is not None:
-                        self.monitor.text(f"warm-up done after {self.ingest.episodes_done} episodes", "info")
-                self._train()
-                now = time.monotonic()
-                budget_reached = budget > 0 and self.ingest.inserted >= budget
-                done = budget_reached and (self.limiter.caught_up() or not self.limiter.started)
-                if now >= next_control or done:
-                    self._control(stop=done)
-                    next_control = now + CONTROL_PERIOD_S
-                if now >= next_stats:
-                    dt = max(1e-6, now - last_stats_t)
-                    stats = self.stats()
-                    stats["learner/updates_per_s"] = (self.sac.updates - last_updates) / dt
-                    stats["learner/ingest_per_s"] = (self.ingest.inserted - last_inserted) / dt
-                    last_stats_t, last_updates, last_inserted = now, self.sac.updates, self.ingest.inserted
-                    self.transport.publish(
-                        t.stats("learner", "learner"),
-                        self.codec.encode(Stats(role="learner", sender_id="learner", metrics=stats)),
-                    )
-                    if self.monitor is not None:
-                        log_learner(self.monitor, stats, self.sac.updates, self.ingest.policy_lag)
-                    self.ingest.policy_lag.clear()
-                    next_stats = now + STATS_PERIOD_S
-                self._handle_evals()
-                self._apply_fleet_events()
-                self._refresh_blueprint()
-                if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
-                    log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
-                              self.keeper.failures)
-                    status = Status.FAILURE
-                    break
-                if done:
-                    log.info("budget of %d transitions reached: stopping the fleet", budget)
-                    # Stop the actors, take in what they had in flight, train on it too
-                    # (the ratio holds to the end), then have the final weights scored.
-                    self._control(stop=True)
-                    self._drain_until_quiet()
-                    while self.limiter.started and not self.limiter.caught_up() and not stop.is_set():
-                        self._train(limit=int(self.limiter.owed()))
-                    self._await_final_eval(stop)
-                    break
-            else:
-                status = Status.INTERRUPTED
+            status = self._loop(stop)
             self._control(stop=True)
             self._drain_until_quiet()
-            self._handle_evals()
+            self.evals.handle()
             self.keeper.save()
             self.write_summary()
             log.info(
                 "learner done: %d updates, %d transitions, %d episodes, %d rejected",
                 self.sac.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
-            )
+            )  # fmt: skip
             return status
 
-    def _fleet_event(self, who: PublicIdentity, joined: bool) -> None:
-        (self.fleet.on_join if joined else self.fleet.on_leave)(who)
-        if self.monitor is not None:
-            self.monitor.text(f"actor {who.actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
+    def _loop(self, stop: threading.Event) -> Status:
+        """Drain, train, say what the learner knows, checkpoint; until stopped or done."""
+        next_control = next_stats = 0.0
+        accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
+        last = (time.monotonic(), self.sac.updates, self.ingest.inserted)
+        while not stop.is_set():
+            self._drain(self._sub, block=not self.limiter.can_update())
+            accepted_mark.update(self.ingest.inserted, len(self.replay))
+            self._maybe_start_training()
+            self._train()
+            now = time.monotonic()
+            done = self._budget_spent() and (self.limiter.caught_up() or not self.limiter.started)
+            if now >= next_control or done:
+                self._control(stop=done)
+                next_control = now + CONTROL_PERIOD_S
+            if now >= next_stats:
+                self._publish_stats(max(1e-6, now - last[0]), last[1], last[2])
+                last = (now, self.sac.updates, self.ingest.inserted)
+                next_stats = now + STATS_PERIOD_S
+            self.evals.handle()
+            self.fleet.apply_events()
+            if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
+                log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
+                          self.keeper.failures)  # fmt: skip
+                return Status.FAILURE
+            if done:
+                self._finish_budget(stop)
+                return Status.SUCCESS
+        return Status.INTERRUPTED
 
-    def _refresh_blueprint(self) -> None:
-        """(Re)send the viewer layout when the set of actors changes."""
-        if self.monitor is None or not self.monitor.enabled:
+    def _maybe_start_training(self) -> None:
+        if self.limiter.started or self.warmup() or len(self.replay) < max(1, self.cfg.replay.min_size):
             return
-        actors = tuple(sorted(self.fleet.actor_ids() | set(self._blueprint_actors)))
-        if actors != self._blueprint_actors or not hasattr(self, "_blueprint_sent"):
-            send_blueprint(self.monitor, map_names(), list(actors))
-            self._blueprint_actors = actors
-            self._blueprint_sent = True
+        self.limiter.start()
+        log.info("warm-up done after %d episodes: training starts", self.ingest.episodes_done)
+        if self.monitor is not None:
+            self.monitor.text(f"warm-up done after {self.ingest.episodes_done} episodes", "info")
+
+    def _finish_budget(self, stop: threading.Event) -> None:
+        """Stop the actors, take in what they had in flight, train on it too (the
+        ratio holds to the end), then have the final weights scored."""
+        log.info("budget of %d transitions reached: stopping the fleet", self.cfg.train.steps)
+        self._control(stop=True)
+        self._drain_until_quiet()
+        while self.limiter.started and not self.limiter.caught_up() and not stop.is_set():
+            self._train(limit=int(self.limiter.owed()))
+        self._await_final_eval(stop)
 
     def _await_final_eval(self, stop: threading.Event, timeout_s: float = 180.0) -> None:
         """Keep the router up until the evaluator has scored the final weights
         (the launcher prints that table), unless no evaluator is present."""
         if self.policy_version < 0:
             return
-        self._final_eval_seen.clear()
+        self.evals.final_seen.clear()
         self.publish_weights()  # the final weights, whatever K divides
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not stop.is_set() and self.evaluator_alive.is_set():
+        while time.monotonic() < deadline and not stop.is_set() and self.fleet.evaluator_alive.is_set():
             self._control(stop=True)
             self._drain(self._sub, block=False)
-            if self._final_eval_seen.wait(timeout=0.2):
+            if self.evals.final_seen.wait(timeout=0.2):
                 break
-        self._handle_evals()
+        self.evals.handle()
 
     def _drain_until_quiet(self, quiet_s: float = 0.3, limit_s: float = 3.0) -> None:
         """After stop: take in what actors sent before they saw it (nothing sent is lost)."""
@@ -480,16 +353,16 @@ class LearnerService:
 
     def write_summary(self) -> None:
         """runs/<run>/learner_summary.json: the final counters, for people and tests."""
-        summary = {k: v for k, v in self.stats().items() if not k.startswith("loss")}
+        summary: dict[str, object] = {k: v for k, v in self.stats().items() if not k.startswith("loss")}
         summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
         summary["learner/gaps"] = {str(ident): s.gaps for ident, s in self.ingest.identities.items()}
         summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}
-        write_text_safely(self.paths.root / "learner_summary.json", json.dumps(summary, indent=1, sort_keys=True),
-                          "the learner summary")
+        text = json.dumps(summary, indent=1, sort_keys=True)
+        write_text_safely(self.paths.root / "learner_summary.json", text, "the learner summary")
 
-    def _drain(self, sub: object, block: bool) -> None:
+    def _drain(self, sub: Subscription, block: bool) -> None:
         for i in range(MAX_MESSAGES_PER_TICK):
-            item = sub.recv(timeout_s=0.005 if (block and i == 0) else 0.0)  # type: ignore[attr-defined]
+            item = sub.recv(timeout_s=0.005 if (block and i == 0) else 0.0)
             if item is None:
                 return
             try:
@@ -499,8 +372,7 @@ class LearnerService:
             batch = self.ingest.accept(sender, item.payload, self.policy_version)
             if batch is not None:
                 self.limiter.record_inserts(batch.count)
-                who = Identity(batch.actor_id, batch.incarnation).public
-                self.credit.on_received(who, batch.first_seq, batch.count)
+                self.fleet.on_received(batch)
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)

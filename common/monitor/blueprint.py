@@ -33,7 +33,7 @@ import rerun.blueprint as rrb
 if TYPE_CHECKING:
     from scenaug.common.monitor.recording import Monitor
 
-__all__ = ["build_blueprint", "send_blueprint"]
+__all__ = ["build_blueprint", "send_blueprint", "show_fleet"]
 
 
 def _series(name: str, *paths: str) -> rrb.TimeSeriesView:
@@ -110,3 +110,18 @@ def send_blueprint(monitor: Monitor, map_names: Sequence[str], actor_ids: Sequen
     rec = monitor.recording
     if rec is not None and monitor.enabled:
         rec.send_blueprint(build_blueprint(map_names, actor_ids), make_active=True, make_default=True)
+
+
+def show_fleet(monitor: Monitor, actor_ids: Sequence[str]) -> None:
+    """The actors live now changed: lay the viewer out for every map and these actors.
+
+    Actors that left keep their panels (their history stays worth seeing), so the
+    layout only grows; the learner reports who is live and never builds layout."""
+    if not monitor.enabled:
+        return
+    from scenaug.common.maps import map_names
+
+    shown = sorted(set(actor_ids) | set(monitor.layout_actors))
+    if shown != monitor.layout_actors or not shown:
+        monitor.layout_actors = shown
+        send_blueprint(monitor, map_names(), shown)

@@ -140,6 +140,8 @@ class Monitor:
         self._next_view_step = 0
         self._next_view_s = -math.inf
         self._logged_maps: set[str] = set()
+        self.layout_actors: list[str] = []
+        """The actors the viewer layout last sent shows (see blueprint.show_fleet)."""
         self._learner_step: int | None = None
         self._env_step: int | None = None
         self._outcomes: deque[bool] = deque(maxlen=success_window)

@@ -1,0 +1,105 @@
+"""The learner's view of its fleet: who is live, and the credit each incarnation holds.
+
+Liveliness callbacks run on transport threads; the credit ledger belongs to the
+main loop. So a join or leave is logged at once and queued, and the loop applies
+the queue (:meth:`Fleet.apply_events`) before it grants credit. Grants become
+durable reservations on disk before any actor can see them (see
+:mod:`scenaug.learner.credit`), so a resumed learner can still check sequence numbers.
+
+    fleet = Fleet(CreditLedger(64, 64), paths.credit_reservations, monitor)
+    transport.watch_liveliness(topics.all_alive("actor"), fleet.on_token(True), fleet.on_token(False))
+    fleet.apply_events()                       # main loop
+    credit = fleet.grants(limiter, budget_spent=False)  # -> Control.credit
+    fleet.on_received(batch)                   # after ingest accepted it
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+
+from scenaug.common.errors import CheckpointError
+from scenaug.common.monitor.blueprint import show_fleet
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.runs import Identity, PublicIdentity, atomic_write_text
+from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.topics import Topics
+from scenaug.learner.credit import CreditLedger
+from scenaug.learner.rate_limiter import RateLimiter
+
+log = logging.getLogger("scenaug.learner")
+
+
+class Fleet:
+    """Actor incarnations known by liveliness, the evaluator's presence, and the credit."""
+
+    def __init__(self, credit: CreditLedger, reservations: Path, topics: Topics, monitor: Monitor | None) -> None:
+        self.credit, self.reservations, self.topics, self.monitor = credit, reservations, topics, monitor
+        self.alive: set[PublicIdentity] = set()
+        self.evaluator_alive = threading.Event()
+        self._lock = threading.Lock()
+        self._events: deque[tuple[PublicIdentity, bool]] = deque()
+        self._changed = False
+
+    # ---- transport threads -------------------------------------------
+    def on_token(self, joined: bool) -> Callable[[str], None]:
+        """A liveliness callback for ``alive/actor/<id>/<tag>`` appearing or going."""
+        return lambda key: self._event(PublicIdentity(*self.topics.parse_alive(key)[1:]), joined)
+
+    def _event(self, who: PublicIdentity, joined: bool) -> None:
+        with self._lock:
+            (self.alive.add if joined else self.alive.discard)(who)
+            self._events.append((who, joined))
+            self._changed = True
+            n = len(self.alive)
+        if joined:
+            log.info("actor %s joined (%d alive)", who.actor_id, n)
+        else:
+            log.warning("actor %s gone (%d alive)", who.actor_id, n)
+        if self.monitor is not None:
+            self.monitor.text(f"actor {who.actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
+
+    def actor_ids(self) -> set[str]:
+        with self._lock:
+            return {w.actor_id for w in self.alive}
+
+    @property
+    def actors_alive(self) -> int:
+        with self._lock:
+            return len(self.alive)
+
+    # ---- the main loop -------------------------------------------------
+    def apply_events(self) -> None:
+        """Apply queued joins and leaves to the credit; tell the monitor who is live."""
+        with self._lock:
+            events, self._events = list(self._events), deque()
+            changed, self._changed = self._changed, False
+        for who, joined in events:
+            (self.credit.join if joined else self.credit.leave)(who)
+        if changed and self.monitor is not None:
+            show_fleet(self.monitor, sorted(self.actor_ids()))
+
+    def grants(self, limiter: RateLimiter, budget_spent: bool) -> dict[str, int]:
+        """``Control.credit``: topped up unless the budget is spent (then actors pause)."""
+        credit = self.credit.limits() if budget_spent else self.credit.grant(limiter)
+        rows = self.credit.take_reservations()
+        if rows is not None:  # durable before any actor can use the new limits
+            atomic_write_text(self.reservations, json.dumps(rows), fsync=True)
+        return credit
+
+    def on_received(self, batch: TransitionBatch) -> None:
+        self.credit.on_received(Identity(batch.actor_id, batch.incarnation).public, batch.first_seq, batch.count)
+
+    def restore(self) -> None:
+        """Take over the reservations of the crashed session (on ``--resume``)."""
+        try:
+            rows = json.loads(self.reservations.read_text())
+            self.credit.restore_reservations([(str(a), str(t), int(r)) for a, t, r in rows])
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError, TypeError) as exc:
+            raise CheckpointError(f"{self.reservations}: unreadable ({exc})") from exc
