@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenaug.common.augment import Outcome, score
+from scenaug.common.augment import score
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.maps import Task, eval_tasks
 

@@ -16,21 +16,22 @@ import threading
 import time
 
 import numpy as np
-import torch
 
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, config_fingerprint
-from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.lifecycle import Status
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
-from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
-from scenaug.common.runs import Identity, new_incarnation, run_paths
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.shell import run_role
+from scenaug.common.runs import Identity, RunPaths, new_incarnation, run_paths
 from scenaug.common.wire.topics import Topics
+from scenaug.common.wire.vocabulary import Role
 from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.evaluator")
@@ -111,18 +112,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
+def _evaluator_paths(cfg: Config) -> RunPaths:
     paths = run_paths(cfg.train, joining="evaluator")
-    if cfg.monitor.rerun == "save":  # its recording is the only thing it writes there
-        paths.ensure()
-    stop = install_stop_handlers()
-    torch.set_num_threads(1)
-    from scenaug.common.transport.zenoh import ZenohTransport
+    return paths.ensure() if cfg.monitor.rerun == "save" else paths  # its recording is all it writes
 
-    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "evaluator", "evaluator")
-    try:
-        with ZenohTransport.from_runtime(cfg.runtime, "client", args.zenoh) as transport:
-            return int(EvaluatorService(cfg, paths.run_id, transport, monitor).run(stop))
-    finally:
-        monitor.close()
+
+def run(args: argparse.Namespace) -> int:
+    return run_role(
+        args, Role.EVALUATOR, "evaluator",
+        lambda ctx: EvaluatorService(ctx.cfg, ctx.paths.run_id, ctx.network, ctx.monitor).run(ctx.stop),
+        paths=_evaluator_paths, transport="client",
+    )  # fmt: skip

@@ -33,15 +33,17 @@ from scenaug.actors.rollout import Rollout, Transitions
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config, config_fingerprint
-from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.lifecycle import Status
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Stats, TransitionBatch
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
-from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.runs import Identity, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.topics import Topics
+from scenaug.common.wire.vocabulary import Role
 from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.actor")
@@ -241,18 +243,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
-    paths = run_paths(cfg.train, joining="actor").ensure()  # it writes its summary there
-    stop = install_stop_handlers()
-    torch.set_num_threads(1)
-    from scenaug.common.transport.zenoh import ZenohTransport
+    def body(ctx: RoleContext) -> Status:
+        log.info("actor %s for run %s: connecting to %s", args.actor_id, ctx.paths.run_id, ctx.cfg.runtime.connect)
+        service = ActorService(
+            ctx.cfg, ctx.paths.run_id, args.actor_id, ctx.network, ctx.monitor, ctx.paths.root / "actors"
+        )
+        return service.run(ctx.stop)
 
-    log.info("actor %s for run %s: connecting to %s", args.actor_id, paths.run_id, cfg.runtime.connect)
-
-    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "actor", args.actor_id)
-    try:
-        with ZenohTransport.from_runtime(cfg.runtime, "client", args.zenoh) as transport:
-            service = ActorService(cfg, paths.run_id, args.actor_id, transport, monitor, paths.root / "actors")
-            return int(service.run(stop))
-    finally:
-        monitor.close()
+    return run_role(
+        args, Role.ACTOR, args.actor_id, body,
+        paths=lambda cfg: run_paths(cfg.train, joining="actor").ensure(),  # it writes its summary there
+        transport="client",
+    )  # fmt: skip

@@ -23,28 +23,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
 from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.config import AugmentConfig, EnvConfig
+from scenaug.common.wire.vocabulary import Outcome
 
 FloatArray = npt.NDArray[np.floating]
-
-
-class Outcome(str, Enum):
-    """How a step ended. Only REACHED and COLLIDED are terminal; TIMEOUT truncates."""
-
-    RUNNING = "running"
-    REACHED = "reached"
-    COLLIDED = "collided"
-    TIMEOUT = "timeout"
-
-    @property
-    def terminal(self) -> bool:
-        return self in (Outcome.REACHED, Outcome.COLLIDED)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ Ctrl-C or SIGTERM stops every child within 5 s and leaves no orphans.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -21,13 +22,14 @@ import threading
 import time
 from pathlib import Path
 
-from scenaug.common.config import Config
+from scenaug.common.config import Config, RuntimeConfig
 from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import describe_os_error, run_paths
+from scenaug.common.transport import Subscription, Transport, open_transport
 from scenaug.common.wire.topics import Topics
 from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
@@ -86,20 +88,18 @@ class BoardFeed:
     """Feeds the Board from a zenoh client opened in the background: a client
     waits for the router, and the launcher must keep supervising meanwhile."""
 
-    def __init__(self, board: Board, endpoint: str, config_file: str | None) -> None:
+    def __init__(self, board: Board, runtime: RuntimeConfig, overrides: list[str]) -> None:
         self._closing = threading.Event()
-        self._handles: list[object] = []
-        self._transport: object | None = None
+        self._handles: list[Subscription] = []
+        self._transport: Transport | None = None
         self._lock = threading.Lock()
         threading.Thread(
-            target=self._open, args=(board, endpoint, config_file), name="launch-feed", daemon=True
+            target=self._open, args=(board, runtime, overrides), name="launch-feed", daemon=True
         ).start()
 
-    def _open(self, board: Board, endpoint: str, config_file: str | None) -> None:
-        from scenaug.common.transport.zenoh import ZenohTransport
-
+    def _open(self, board: Board, runtime: RuntimeConfig, overrides: list[str]) -> None:
         try:
-            transport = ZenohTransport.open("client", connect=[endpoint], config_file=config_file)
+            transport = open_transport(runtime, "client", overrides)
         except Exception as exc:  # the display is optional: supervision goes on without it
             log.warning("live display unavailable: %s", exc)
             return
@@ -117,9 +117,9 @@ class BoardFeed:
         with self._lock:
             self._closing.set()
             for handle in self._handles:
-                handle.close()  # type: ignore[attr-defined]
+                handle.close()
             if self._transport is not None:
-                self._transport.close()  # type: ignore[attr-defined]
+                self._transport.close()
 
 
 def child_argv(role: str, args: argparse.Namespace, run_id: str, extra: list[str]) -> list[str]:
@@ -236,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
         print(notice, flush=True)
     status = Status.SUCCESS
     sup.start_all()
-    watcher = BoardFeed(board, endpoint, cfg.runtime.zenoh_config or None)
+    watcher = BoardFeed(board, dataclasses.replace(cfg.runtime, connect=endpoint), args.zenoh)
     status_written = True
     try:
         next_line = time.monotonic() + 1.0

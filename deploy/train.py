@@ -27,7 +27,6 @@ import threading
 import time
 from typing import TextIO
 
-import torch
 
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport, evaluate
@@ -35,15 +34,16 @@ from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
-from scenaug.common.monitor.blueprint import send_blueprint
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
-from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.maps import map_names
+from scenaug.common.lifecycle import Status
+from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
+from scenaug.common.shell import RoleContext, run_role
+from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
@@ -235,17 +235,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue runs/<run-id>/checkpoint.pt")
 
 
+def _print_recordings(cfg: Config, paths: RunPaths) -> None:
+    line = finish_recordings(cfg, paths)  # after close: the .rrd footer is written
+    if line:
+        print(line, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
-    paths = _writable(run_paths(cfg.train, resume=args.resume), args.resume)  # before the monitor writes there
-    stop = install_stop_handlers()
-    torch.set_num_threads(1)
-    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "trainer", "trainer")
-    send_blueprint(monitor, map_names(), ["trainer"])  # the trainer logs its acting under actors/trainer
-    try:
-        return int(SerialTrainer(cfg, paths, args.resume, monitor).run(stop))
-    finally:
-        monitor.close()
-        line = finish_recordings(cfg, paths)  # after close: the .rrd footer is written
-        if line:
-            print(line, flush=True)
+    def body(ctx: RoleContext) -> Status:
+        show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
+        return SerialTrainer(ctx.cfg, ctx.paths, args.resume, ctx.monitor).run(ctx.stop)
+
+    return run_role(
+        args, Role.TRAINER, "trainer", body,
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=args.resume), args.resume),  # before the monitor writes
+        transport=None, after=_print_recordings,
+    )  # fmt: skip

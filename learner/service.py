@@ -31,21 +31,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, config_fingerprint, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
-from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.monitor.blueprint import show_fleet
+from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
+from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import RunPaths, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
-from scenaug.common.transport import Subscription, Transport
+from scenaug.common.shell import RoleContext, run_role
+from scenaug.common.transport import Mode, Subscription, Transport
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
+from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.credit import CreditLedger
@@ -263,8 +263,6 @@ class LearnerService:
             self.transport.watch_liveliness(t.all_alive("actor"), self.fleet.on_token(True), self.fleet.on_token(False)),
         ):
             self._sub = sub
-            if self.monitor is not None:
-                show_fleet(self.monitor, [])
             self.publish_weights()
             status = self._loop(stop)
             self._control(stop=True)
@@ -393,22 +391,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue from runs/<run>/checkpoint.pt")
 
 
-def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
-    paths = run_paths(cfg.train, resume=args.resume).ensure()  # one error line if it cannot be written
+def _learner_paths(cfg: Config, resume: bool) -> RunPaths:
+    paths = run_paths(cfg.train, resume=resume).ensure()  # one error line if it cannot be written
     removed = remove_stale_temps(paths.root)
     if removed:
         log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
-    stop = install_stop_handlers()
-    torch.set_num_threads(1)
-    from scenaug.common.transport.zenoh import ZenohTransport
+    return paths
 
-    mode = "client" if args.connect else "router"
-    log.info("learner for run %s (%s, %s)", paths.run_id, mode, cfg.runtime.connect if args.connect else cfg.runtime.listen)
-    monitor = Monitor.open(cfg.monitor, paths.run_id, paths.root, "learner", "learner")
-    try:
-        with ZenohTransport.from_runtime(cfg.runtime, mode, args.zenoh) as transport:
-            service = LearnerService(cfg, paths, transport, args.resume, monitor)
-            return int(service.run(stop))
-    finally:
-        monitor.close()
+
+def run(args: argparse.Namespace) -> int:
+    mode: Mode = "client" if args.connect else "router"
+
+    def body(ctx: RoleContext) -> Status:
+        where = ctx.cfg.runtime.connect if args.connect else ctx.cfg.runtime.listen
+        log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
+        return LearnerService(ctx.cfg, ctx.paths, ctx.network, args.resume, ctx.monitor).run(ctx.stop)
+
+    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, args.resume), transport=mode)

@@ -122,6 +122,6 @@ def show_fleet(monitor: Monitor, actor_ids: Sequence[str]) -> None:
     from scenaug.common.maps import map_names
 
     shown = sorted(set(actor_ids) | set(monitor.layout_actors))
-    if shown != monitor.layout_actors or not shown:
+    if shown != monitor.layout_actors:
         monitor.layout_actors = shown
         send_blueprint(monitor, map_names(), shown)

@@ -68,6 +68,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 from scenaug.common.config import MonitorConfig
+from scenaug.common.wire.vocabulary import Outcome, Role
 from scenaug.common.monitor.sinks import (
     DEFAULT_GRPC_PORT,
     DEFAULT_WEB_PORT,
@@ -99,9 +100,8 @@ __all__ = [
 ]
 
 APP_ID = "scenaug"
-Role = Literal["learner", "actor", "evaluator", "trainer"]
 Scope = Literal["learner", "actor", "evaluator"]
-Outcome = Literal["reached", "collided", "timeout"]
+"""The subtree a process logs under (the serial trainer logs as both learner and actor)."""
 Points2D = npt.NDArray[np.float32]  # (N, 2)
 WORLD_VIEW_MIN_PERIOD_S = 0.25
 """The live world view is drawn at most 4 times a second, however fast the actor steps."""
@@ -125,7 +125,7 @@ class Monitor:
         rec: rr.RecordingStream | None,
         sink: SinkChoice,
         *,
-        role: Role,
+        role: Role | str,
         ident: str,
         world_view_every_steps: int = 50,
         world_view_min_period_s: float = WORLD_VIEW_MIN_PERIOD_S,
@@ -153,7 +153,7 @@ class Monitor:
         self._closed = False
 
     @classmethod
-    def off(cls, role: Role = "actor", ident: str = "0") -> Monitor:
+    def off(cls, role: Role | str = Role.ACTOR, ident: str = "0") -> Monitor:
         """A monitor that logs nothing (the default where none is passed)."""
         return cls(None, SinkChoice("off", ""), role=role, ident=ident)
 
@@ -163,7 +163,7 @@ class Monitor:
         cfg: MonitorConfig,
         run_id: str,
         run_dir: Path,
-        role: Role,
+        role: Role | str,
         ident: str = "0",
         *,
         grpc_port: int = DEFAULT_GRPC_PORT,
@@ -264,7 +264,7 @@ class Monitor:
     def episode(
         self,
         *,
-        outcome: Outcome,
+        outcome: Outcome | str,
         episode_return: float,
         length: int,
         rho: float,

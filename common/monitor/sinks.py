@@ -32,6 +32,8 @@ from typing import Any, Literal
 from urllib.parse import urlsplit
 
 import rerun as rr
+
+from scenaug.common.wire.vocabulary import Role
 from rerun.chunk import RrdReader
 from scenaug.common.config import MonitorConfig
 from scenaug.common.errors import ScenaugError
@@ -49,7 +51,7 @@ __all__ = [
 
 DEFAULT_GRPC_PORT = 9876
 DEFAULT_WEB_PORT = 9090
-SERVING_ROLES = ("learner", "trainer")
+SERVING_ROLES = (Role.LEARNER, Role.TRAINER)
 
 
 class MonitorError(ScenaugError):

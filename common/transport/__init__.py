@@ -1,22 +1,24 @@
-"""Transport: the small interface every role talks through, and its two implementations.
+"""Transport: the small interface every role talks through, and the one way to open it.
 
-``LocalTransport`` (in-process) is importable without touching zenoh; the zenoh
-names are loaded on first use so that serial runs and unit tests of higher
-layers never start zenoh's runtime.
+The zenoh implementation is imported only when :func:`open_transport` runs, so
+that serial runs and unit tests of higher layers never start zenoh's runtime.
+
+    with open_transport(cfg.runtime, "router" if learner else "client", args.zenoh) as transport:
+        transport.publish(topics.policy, payload)
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable
+from typing import Literal
 
+from scenaug.common.config import RuntimeConfig
 from scenaug.common.transport.base import (
     DEFAULT_CAPACITY,
     Callback,
     Closeable,
     Handle,
     KeyCallback,
-    LocalBus,
-    LocalTransport,
     Publisher,
     QueryHandler,
     Received,
@@ -25,8 +27,7 @@ from scenaug.common.transport.base import (
     TransportError,
 )
 
-if TYPE_CHECKING:
-    from scenaug.common.transport.zenoh import ZenohTransport, make_zenoh_config
+Mode = Literal["router", "client", "peer"]
 
 __all__ = [
     "DEFAULT_CAPACITY",
@@ -34,22 +35,21 @@ __all__ = [
     "Closeable",
     "Handle",
     "KeyCallback",
-    "LocalBus",
-    "LocalTransport",
+    "Mode",
     "Publisher",
     "QueryHandler",
     "Received",
     "Subscription",
     "Transport",
     "TransportError",
-    "ZenohTransport",
-    "make_zenoh_config",
+    "open_transport",
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in ("ZenohTransport", "make_zenoh_config"):
-        from scenaug.common.transport import zenoh as _zenoh
+def open_transport(runtime: RuntimeConfig, mode: Mode, overrides: Iterable[str] = ()) -> Transport:
+    """A session for one role: a router listening on ``runtime.listen`` (the learner by
+    default), else a client of ``runtime.connect``; layered under ``runtime.zenoh_config``
+    and the ``--zenoh KEY:VALUE`` overrides."""
+    from scenaug.common.transport.zenoh import ZenohTransport
 
-        return getattr(_zenoh, name)
-    raise AttributeError(name)
+    return ZenohTransport.from_runtime(runtime, mode, overrides)

@@ -25,12 +25,13 @@ import json
 import logging
 import threading
 from collections.abc import Iterable, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 
 from scenaug.common.config import RuntimeConfig
 from scenaug.common.errors import ConfigError
+from scenaug.common.transport import Mode
 from scenaug.common.transport.base import (
     DEFAULT_CAPACITY,
     Callback,
@@ -45,7 +46,6 @@ from scenaug.common.transport.base import (
 
 log = logging.getLogger(__name__)
 
-Mode = Literal["router", "client", "peer"]
 
 RETRY = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
 """Client reconnect pacing: fast enough for tests and restarts, gentle on a dead router."""
@@ -194,7 +194,7 @@ class ZenohTransport:
                 raise TransportError("transport is closed")
             self._owned.append(resource)
 
-    def publish(self, key: str, payload: bytes, *, reliable: bool = True, block: bool = True) -> None:
+    def publish(self, key: str, payload: bytes, *, block: bool = True) -> None:
         # Session.put has no reliability knob: zenoh puts are reliable by default.
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.session.put(key, payload, congestion_control=cc)

@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import SchemaError
+from scenaug.common.wire.vocabulary import OUTCOMES, ROLES
 
 SCHEMA_VERSION = 2
 """Bump on any incompatible change; receivers reject every other version.
@@ -328,9 +329,6 @@ class Control(Message):
             _check_int(f"credit[{tag!r}]", limit, 0, MAX_SEQ)
 
 
-OUTCOMES = ("reached", "collided", "timeout")
-
-ROLES = ("actor", "learner", "evaluator", "launcher")
 
 
 @dataclass(frozen=True, kw_only=True)

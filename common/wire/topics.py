@@ -21,14 +21,11 @@ spoof another actor's data.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Literal, get_args
 
 from scenaug.common.errors import ConfigError
+from scenaug.common.wire.vocabulary import ROLES
 
 ROOT = "scenaug"
-Role = Literal["actor", "learner", "evaluator", "launcher"]
-ROLES: tuple[str, ...] = get_args(Role)
 
 _FORBIDDEN = set("*$/#?")
 MAX_ID_CHARS = 128
@@ -143,28 +140,3 @@ class Topics:
         """
         head = self.prefix + "/"
         return key[len(head) :] if key.startswith(head) else key
-
-
-def _chunks_intersect(a: tuple[str, ...], b: tuple[str, ...]) -> bool:
-    @lru_cache(maxsize=None)
-    def go(i: int, j: int) -> bool:
-        if i == len(a) and j == len(b):
-            return True
-        if i < len(a) and a[i] == "**":
-            return go(i + 1, j) or (j < len(b) and go(i, j + 1))
-        if j < len(b) and b[j] == "**":
-            return go(i, j + 1) or (i < len(a) and go(i + 1, j))
-        if i == len(a) or j == len(b):
-            return False
-        return (a[i] == b[j] or a[i] == "*" or b[j] == "*") and go(i + 1, j + 1)
-
-    return go(0, 0)
-
-
-def intersects(key_expr_a: str, key_expr_b: str) -> bool:
-    """Whether two key expressions share a key (``*``: one chunk, ``**``: any number).
-
-    Used by the in-process transport to route like zenoh does; a subset of
-    zenoh's rules (no ``$*`` partial-chunk wildcards), enough for these keys.
-    """
-    return _chunks_intersect(tuple(key_expr_a.split("/")), tuple(key_expr_b.split("/")))

@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 from scenaug.actors.env import advance, finish_step, new_episode, observe
 from scenaug.actors.world import World
-from scenaug.common.augment import ObsLayout, Outcome
+from scenaug.common.augment import ObsLayout
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.actors.pid import pid_action
 from scenaug.common.config import AugmentConfig, EnvConfig, WarmupConfig
 from scenaug.common.maps import Task, load_map

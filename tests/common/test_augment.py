@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from scenaug.common import augment
-from scenaug.common.augment import ObsLayout, Outcome
+from scenaug.common.augment import ObsLayout
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 
 ENV = EnvConfig()

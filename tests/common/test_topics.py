@@ -8,7 +8,7 @@ import pytest
 
 from scenaug.common.wire import topics
 from scenaug.common.errors import ConfigError
-from scenaug.common.wire.topics import Topics, intersects, validate_id
+from scenaug.common.wire.topics import Topics, validate_id
 
 
 def test_doctests() -> None:
@@ -24,11 +24,9 @@ def test_every_key_is_under_the_run() -> None:
         "scenaug/r1/control", "scenaug/r1/stats/learner/l", "scenaug/r1/eval",
         "scenaug/r1/alive/evaluator/e/t1",
     ]  # fmt: skip
-    assert all(intersects(t.everything, k) for k in keys)
-    assert intersects(t.all_transitions, t.transitions("a"))
-    assert not intersects(t.all_transitions, t.policy)
-    assert intersects(t.all_alive("actor"), t.alive("actor", "x", "t"))
-    assert not intersects(t.all_alive("actor"), t.alive("learner", "x", "t"))
+    assert all(k.startswith("scenaug/r1/") for k in keys)
+    assert t.all_transitions == "scenaug/r1/transitions/*" and t.everything == "scenaug/r1/**"
+    assert t.all_alive("actor") == "scenaug/r1/alive/actor/*/*"
 
 
 @pytest.mark.parametrize("bad", ["", "a*", "a/b", "$x", "a#", "what?", "a b", "tab\t", "@admin", "x" * 129])
@@ -53,16 +51,3 @@ def test_parsing() -> None:
     for bad in ["scenaug/other/transitions/a", "scenaug/r/transitions/a/b", "scenaug/r/policy"]:
         with pytest.raises(ConfigError, match="not a transitions key"):
             t.actor_from_transitions_key(bad)
-
-
-@pytest.mark.parametrize(
-    ("a", "b", "expected"),
-    [
-        ("a/b", "a/b", True), ("a/*", "a/b", True), ("a/*", "a/b/c", False),
-        ("a/**", "a", True), ("a/**", "a/b/c", True), ("**", "x/y", True),
-        ("a/*/c", "a/**", True), ("a/b", "a/c", False), ("a/**/d", "a/b/c/d", True),
-        ("a/**/d", "a/b/c", False),
-    ],
-)  # fmt: skip
-def test_intersects(a: str, b: str, expected: bool) -> None:
-    assert intersects(a, b) is expected and intersects(b, a) is expected

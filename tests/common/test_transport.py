@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.transport import LocalBus, LocalTransport, Subscription, Transport, TransportError
+from scenaug.common.transport import Subscription, Transport, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport, make_zenoh_config
 
 WAIT_S = 10.0
@@ -251,46 +251,3 @@ def test_open_fails_with_transport_error_when_no_router(endpoint: str) -> None:
 
 
 # ---- in-process transport ----------------------------------------------------------------
-
-
-def test_local_transport_routes_like_zenoh() -> None:
-    bus = LocalBus()
-    with LocalTransport(bus) as learner, LocalTransport(bus) as actor:
-        got: list[tuple[str, bytes]] = []
-        three = threading.Event()
-
-        def on_sample(key: str, payload: bytes) -> None:
-            got.append((key, payload))
-            if len(got) == 3:
-                three.set()
-
-        learner.subscribe("scenaug/r/transitions/*", on_sample)
-        queue_sub = learner.subscribe("scenaug/r/**", capacity=8)
-        pub = actor.declare_publisher("scenaug/r/transitions/a0")
-        for i in range(3):
-            pub.put(bytes([i]))
-        actor.publish("scenaug/r/policy", b"not for the first sub")
-        assert three.wait(WAIT_S)
-        assert got == [("scenaug/r/transitions/a0", bytes([i])) for i in range(3)]
-        assert [queue_sub.recv(0) for _ in range(4)][-1].key == "scenaug/r/policy"  # type: ignore[union-attr]
-        assert queue_sub.recv(timeout_s=0.0) is None
-
-        learner.declare_queryable("scenaug/r/policy/latest", lambda _k: b"w")
-        assert actor.get("scenaug/r/policy/**") == [b"w"]
-
-        events: list[str] = []
-        actor.liveliness_token("scenaug/r/alive/actor/a0")
-        learner.watch_liveliness("scenaug/r/alive/*/*", lambda k: events.append("+" + k),
-                                 lambda k: events.append("-" + k))  # fmt: skip
-        actor.close()  # a closed session withdraws its tokens
-        assert events == ["+scenaug/r/alive/actor/a0", "-scenaug/r/alive/actor/a0"]
-        with pytest.raises(TransportError, match="closed"):
-            actor.publish("x", b"")
-
-
-def test_local_non_blocking_publish_drops_when_full() -> None:
-    with LocalTransport() as t:
-        sub = t.subscribe("k", capacity=2)
-        for _ in range(5):
-            t.publish("k", b"x", block=False)
-        assert sub.dropped == 3

@@ -1,0 +1,78 @@
+"""The one process shell every role runs in (Sample Factory's split of shell from algorithm).
+
+Each role's ``run(args)`` is one call::
+
+    def run(args):
+        return run_role(args, "actor", args.actor_id, lambda ctx: ActorService(ctx...).run(ctx.stop),
+                        paths=lambda cfg: run_paths(cfg.train, joining="actor").ensure(), transport="client")
+
+and the shell does, in order: the config from the command line, the run paths
+(checked before anything opens), SIGINT/SIGTERM handlers, one torch thread,
+the monitor, the transport (a zenoh session, or none for the serial trainer),
+then the body; and on the way out it closes the transport before the monitor,
+so the last messages and the recording's footer are written. The body returns a
+:class:`~scenaug.common.lifecycle.Status`, which becomes the exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from scenaug.common.config import Config
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.runargs import config_from_args
+from scenaug.common.runs import RunPaths
+from scenaug.common.transport import Mode, Transport, open_transport
+from scenaug.common.wire.vocabulary import Role
+
+
+@dataclass(frozen=True)
+class RoleContext:
+    """What a role's body gets from the shell."""
+
+    cfg: Config
+    paths: RunPaths
+    stop: threading.Event
+    monitor: Monitor
+    transport: Transport | None
+    """None for a role without networking (the serial trainer)."""
+
+    @property
+    def network(self) -> Transport:
+        """The transport of a networked role."""
+        assert self.transport is not None, "this role was started without a transport"
+        return self.transport
+
+
+def run_role(
+    args: argparse.Namespace,
+    role: Role,
+    ident: str,
+    body: Callable[[RoleContext], Status],
+    *,
+    paths: Callable[[Config], RunPaths],
+    transport: Mode | None,
+    after: Callable[[Config, RunPaths], None] | None = None,
+) -> int:
+    """Run ``body`` inside the shell and return its exit code; ``after`` runs once the
+    monitor is closed (e.g. to merge the recordings it wrote)."""
+    cfg = config_from_args(args)
+    run_dir = paths(cfg)
+    stop = install_stop_handlers()
+    torch.set_num_threads(1)
+    monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)
+    try:
+        if transport is None:
+            return int(body(RoleContext(cfg, run_dir, stop, monitor, None)))
+        with open_transport(cfg.runtime, transport, getattr(args, "zenoh", ())) as session:
+            return int(body(RoleContext(cfg, run_dir, stop, monitor, session)))
+    finally:
+        monitor.close()
+        if after is not None:
+            after(cfg, run_dir)
