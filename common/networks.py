@@ -6,10 +6,11 @@ normalised inside the network by the observation layout's known limits (a
 registered buffer), so no raw metres reach the first layer and actors and the
 learner cannot disagree on the scaling.
 
-The learner trains Q1, Q2 and V as one stacked ``CriticGroup`` and all
-networks with hand-written backward passes (``Policy.backward_train``,
-``CriticGroup.backward``); the modules stay ordinary nn.Modules for acting,
-state dicts and reference computations.
+Only what an actor needs too lives here: module definitions, acting,
+sampling and the weight wire format. The learner's fast path
+(``scenaug.learner.fused``) trains these same modules with hand-written
+backward passes; the plain autograd learner (``scenaug.learner.reference``)
+trains them as they are.
 
 The policy lives in ``common/`` because both sides need it: actors act with it
 from numpy, the learner trains it. Call sequence on an actor::
@@ -53,12 +54,6 @@ def resolve_device(device: str) -> torch.device:
 
 def _obs_scale(layout: ObsLayout) -> torch.Tensor:
     return torch.from_numpy(1.0 / layout.upper_limits()).to(torch.float32)
-
-
-def _leaky_relu_backward_(grad: torch.Tensor, out: torch.Tensor, slope: float) -> torch.Tensor:
-    """grad ⊙ leaky_relu'(x), in place in ``grad``, from the output out = leaky_relu(x)
-    (same sign as x for slope >= 0): one kernel, no new tensor."""
-    return torch.ops.aten.leaky_relu_backward.grad_input(grad, out, slope, True, grad_input=grad)
 
 
 def _init_linear_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int) -> None:
@@ -105,39 +100,6 @@ class Policy(nn.Module):
                 h = h * masks[i]
         mu, log_std = self.head(h).chunk(2, dim=-1)
         return mu, log_std.clamp(self.log_std_min, self.log_std_max)
-
-    def forward_train(
-        self, obs: torch.Tensor, masks: torch.Tensor | None
-    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
-        """``forward`` without autograd, keeping the layer inputs for
-        ``backward_train``: (μ, log σ, [x, h1, …, hL, head output])."""
-        h = obs * self.obs_scale
-        saved = [h]
-        for i, layer in enumerate(self.hidden):
-            h = F.leaky_relu_(torch.addmm(layer.bias, h, layer.weight.t()), self.slope)
-            if masks is not None:
-                h.mul_(masks[i])  # masks >= 0 keep the sign backward_train reads
-            saved.append(h)
-        out = torch.addmm(self.head.bias, h, self.head.weight.t())
-        saved.append(out)
-        mu, log_std = out.chunk(2, dim=-1)
-        return mu, log_std.clamp(self.log_std_min, self.log_std_max), saved
-
-    def backward_train(self, saved: list[torch.Tensor], masks: torch.Tensor | None, grad_out: torch.Tensor) -> None:
-        """Write into every parameter's ``.grad`` (preallocated, see
-        ``flatten_parameters``) the gradient of Σ grad_out ⊙ [μ, log σ_raw]
-        (the head output before the clamp) through the pass ``saved`` came from."""
-        layers = [*self.hidden, self.head]
-        g = grad_out
-        for i in range(len(layers) - 1, -1, -1):
-            lin = layers[i]
-            torch.mm(g.t(), saved[i], out=lin.weight.grad)
-            torch.sum(g, 0, out=lin.bias.grad)
-            if i == 0:
-                break
-            g = _leaky_relu_backward_(g @ lin.weight, saved[i], self.slope)
-            if masks is not None:
-                g.mul_(masks[i - 1])
 
     def dropout_masks(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor | None:
         """Inverted-dropout masks (layers, batch, units) of values 0 or 1/keep, or
@@ -236,8 +198,8 @@ class TwinQ(nn.Module):
 
     Member i of layer l holds W_l[i] (in, out), so a layer of both members is one
     ``torch.baddbmm`` on (2, B, in). The first layer is split into an observation
-    part and an action part, so that ``CriticGroup`` can share s·W_s + b between
-    Q(s, a) and Q(s, ã).
+    part and an action part, so that the learner's fused critic can share
+    s·W_s + b between Q(s, a) and Q(s, ã).
     """
 
     def __init__(self, layout: ObsLayout, cfg: NetworkConfig, members: int = 2) -> None:
@@ -262,7 +224,7 @@ class TwinQ(nn.Module):
             self.biases.append(nn.Parameter(b))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """Q_i(s, a) for every member i, shape (g, B) (the learner uses CriticGroup)."""
+        """Q_i(s, a) for every member i, shape (g, B)."""
         x = (obs * self.obs_scale).expand(self.members, *obs.shape)
         h = torch.baddbmm(torch.baddbmm(self.b_in, x, self.w_obs), act.expand(self.members, *act.shape), self.w_act)
         for w, b in zip(self.weights, self.biases):
@@ -279,99 +241,6 @@ class TwinQ(nn.Module):
             if j < len(self.weights) - 1:
                 h = F.leaky_relu(h, self.slope)
         return h.squeeze(-1)
-
-
-def _views(flat: torch.Tensor, shapes: list[tuple[int, ...]]) -> list[torch.Tensor]:
-    sizes = [math.prod(shape) for shape in shapes]
-    return [part.view(shape) for part, shape in zip(flat.split(sizes), shapes)]
-
-
-def flatten_parameters(params: list[nn.Parameter]) -> nn.Parameter:
-    """Move ``params`` into one flat parameter (with a preallocated ``.grad``):
-    each becomes a view of it (``.data`` rebound) and its ``.grad`` the matching
-    view of ``flat.grad``, so hand-written backward passes write gradients in
-    place and one optimiser tensor steps them all. Modules keep working as
-    before (forward, state_dict, load_state_dict write through)."""
-    flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for p in params]))
-    flat.grad = torch.zeros_like(flat)
-    shapes = [tuple(p.shape) for p in params]
-    for p, data, grad in zip(params, _views(flat.detach(), shapes), _views(flat.grad, shapes)):
-        p.data, p.grad = data, grad
-    return flat
-
-
-class CriticGroup:
-    """Q_φ1, Q_φ2 and V_ψ as one 3-member stacked MLP with a hand-written backward.
-
-    It takes over the parameters of a TwinQ and a ValueNet: per layer one stack
-    (member 0, 1: Q1, Q2; member 2: V, stored (in, out)), all views of one flat
-    parameter ``flat``; the modules' parameters become views of the stacks (and
-    their ``.grad`` views of ``flat.grad``), as in ``flatten_parameters``. The
-    action enters only the Q members (``w_act`` of the first layer). A layer of
-    all three members is one ``baddbmm``; Q(s, ã) reuses the observation
-    projection of Q(s, a). No autograd graph is built: ``backward`` writes the
-    gradients of all three networks into ``flat.grad`` directly.
-    """
-
-    def __init__(self, q: TwinQ, v: ValueNet) -> None:
-        self.slope, self.obs_scale = q.slope, q.obs_scale
-        v_lins = [*v.hidden, v.out]
-        pairs: list[tuple[nn.Parameter, nn.Parameter | None]] = [
-            (q.w_obs, v_lins[0].weight), (q.b_in, v_lins[0].bias), (q.w_act, None)
-        ]
-        for w, b, lin in zip(q.weights, q.biases, v_lins[1:]):
-            pairs += [(w, lin.weight), (b, lin.bias)]
-        shapes = [(2 + (vp is not None), *qp.shape[1:]) for qp, vp in pairs]
-        self.flat = nn.Parameter(torch.empty(sum(math.prod(sh) for sh in shapes), device=q.w_obs.device))
-        self.flat.grad = torch.zeros_like(self.flat)
-        self.params, self.grads = _views(self.flat.detach(), shapes), _views(self.flat.grad, shapes)
-        with torch.no_grad():
-            for (qp, vp), p, g in zip(pairs, self.params, self.grads):
-                p[:2].copy_(qp)
-                qp.data, qp.grad = p[:2], g[:2]
-                if vp is not None:  # nn.Linear holds (out, in) weights, (out,) biases
-                    member = (lambda t: t[2].t()) if vp.dim() == 2 else (lambda t: t[2, 0])
-                    member(p).copy_(vp)
-                    vp.data, vp.grad = member(p), member(g)
-
-    def forward(
-        self, obs: torch.Tensor, act: torch.Tensor, act_new: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
-        """([Q1, Q2, V](s, a) of shape (3, B), [Q1, Q2](s, ã) of shape (2, B), saved
-        activations for ``backward``). No autograd (run under no_grad)."""
-        w_obs, b_in, w_act, *layers = self.params
-        x = obs * self.obs_scale
-        h = torch.baddbmm(b_in, x.expand(3, *x.shape), w_obs)
-        h_new = torch.baddbmm(h[:2], act_new.expand(2, *act_new.shape), w_act)
-        h[:2].baddbmm_(act.expand(2, *act.shape), w_act)
-        saved = [x, act]
-        for w, b in zip(layers[0::2], layers[1::2]):
-            saved += [F.leaky_relu_(h, self.slope), F.leaky_relu_(h_new, self.slope)]
-            h, h_new = torch.baddbmm(b, h, w), torch.baddbmm(b[:2], h_new, w[:2])
-        return h.squeeze(-1), h_new.squeeze(-1), saved
-
-    def backward(
-        self, saved: list[torch.Tensor], grad: torch.Tensor, grad_new: torch.Tensor | None
-    ) -> torch.Tensor | None:
-        """Write into ``flat.grad`` the gradient of Σ grad ⊙ [Q1, Q2, V](s, a) (grad
-        of shape (3, B)); with ``grad_new`` (2, B) also return the gradient of
-        Σ grad_new ⊙ [Q1, Q2](s, ã) w.r.t. ã, (B, 2), which adds nothing to the
-        parameters' gradients (J_π must not train the critics)."""
-        _, _, w_act, *layers = self.params
-        gw_obs, gb_in, gw_act, *g_layers = self.grads
-        x, act = saved[0], saved[1]
-        g, g_new = grad.unsqueeze(-1), None if grad_new is None else grad_new.unsqueeze(-1)
-        for i in range(len(layers) // 2 - 1, -1, -1):
-            w, h_in, h_new = layers[2 * i], saved[2 + 2 * i], saved[3 + 2 * i]
-            torch.bmm(h_in.transpose(1, 2), g, out=g_layers[2 * i])
-            torch.sum(g, 1, keepdim=True, out=g_layers[2 * i + 1])
-            g = _leaky_relu_backward_(torch.bmm(g, w.transpose(1, 2)), h_in, self.slope)
-            if g_new is not None:
-                g_new = _leaky_relu_backward_(torch.bmm(g_new, w[:2].transpose(1, 2)), h_new, self.slope)
-        torch.bmm(x.expand(3, *x.shape).transpose(1, 2), g, out=gw_obs)
-        torch.sum(g, 1, keepdim=True, out=gb_in)
-        torch.bmm(act.expand(2, *act.shape).transpose(1, 2), g[:2], out=gw_act)
-        return None if g_new is None else torch.bmm(g_new, w_act.transpose(1, 2)).sum(0)
 
 
 def build_policy(layout: ObsLayout, cfg: NetworkConfig) -> Policy:

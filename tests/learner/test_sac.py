@@ -10,6 +10,7 @@ import torch
 
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
+from scenaug.learner.fused import policy_forward
 from scenaug.learner.sac import DelayedSAC
 
 
@@ -88,7 +89,7 @@ def test_update_optimises_exactly_the_hand_losses(layout, make_batch, net_kw, sa
     _, _, j_q, j_v, j_pi, log_prob = _hand_losses(ref, batch, masks, zeta)
     if "log_std_max" in net_kw:  # the clamp is really exercised, both ways
         with torch.no_grad():
-            raw_log_std = ref.policy.forward_train(batch.obs, masks)[2][-1][:, 2:]
+            raw_log_std = policy_forward(ref.policy, batch.obs, masks)[2][-1][:, 2:]
         clamped = raw_log_std.abs() > net_kw["log_std_max"]
         assert clamped.any() and not clamped.all()
     metrics = learner.update(batch)
