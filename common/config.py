@@ -31,6 +31,7 @@ from scenaug.common.errors import ConfigError
 RewardKind = Literal["sparse", "dense"]
 ScheduleMode = Literal["episode_end", "ratio"]
 Device = Literal["cpu", "cuda", "auto"]
+SACImpl = Literal["fused", "autograd"]
 RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
 
 
@@ -163,8 +164,12 @@ class SACConfig:
     """The policy updates on every policy_delay-th critic update (TD3-style)."""
     device: Device = "cpu"
     """'auto' picks CUDA when available."""
+    impl: SACImpl = "fused"
+    """'fused': hand-written gradients, fastest, for exactly the shipped MLPs;
+    'autograd': the same update with torch autograd, for users who change the networks."""
 
     def __post_init__(self) -> None:
+        _check(self.impl in ("fused", "autograd"), "sac.impl", "must be 'fused' or 'autograd'", self.impl)
         _check(self.alpha > 0, "sac.alpha", "must be > 0", self.alpha)
         _check(self.lr > 0, "sac.lr", "must be > 0", self.lr)
         _check(self.batch_size > 0, "sac.batch_size", "must be > 0", self.batch_size)

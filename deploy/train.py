@@ -47,7 +47,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.sac import DelayedSAC
+from scenaug.learner.sac import make_sac
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.telemetry import log_learner
 
@@ -81,7 +81,7 @@ class SerialTrainer:
             log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
-        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
+        self.sac = make_sac(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
         self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0

@@ -330,3 +330,13 @@ class DelayedSAC(SACBase):
     def _load_optim_state(self, state: dict[str, Any]) -> None:
         self.opt.load_state_dict(state)
 
+
+def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACLearner:
+    """The learner ``sac_cfg.impl`` names: the one construction point of the
+    serial trainer and the learner service."""
+    if sac_cfg.impl == "autograd":
+        # Imported here: reference.py builds on SACBase and Losses of this module.
+        from scenaug.learner.reference import AutogradDelayedSAC
+
+        return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
+    return DelayedSAC(layout, net_cfg, sac_cfg, seed)

@@ -59,7 +59,7 @@ from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
 from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.sac import DelayedSAC
+from scenaug.learner.sac import make_sac
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.learner")
@@ -114,7 +114,7 @@ class LearnerService:
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
-        self.sac = DelayedSAC(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
+        self.sac = make_sac(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
         self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
         self.credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
         self.ingest = Ingest(
