@@ -1,21 +1,29 @@
-"""Updates per second of the delayed-SAC update, against a plain baseline and SB3.
+"""Updates per second of the delayed-SAC update, against two autograd baselines and SB3.
 
     .venv/bin/python bench/learner.py [--updates 300] [--rounds 5] [--threads 1] [--compile]
 
-Three contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256:
+Contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256:
 
-* ``ours``: scenaug.learner.sac.DelayedSAC.update (Q1, Q2 and V as one stacked
-  network, hand-written backward passes instead of autograd, one fused Adam on
-  flat parameter tensors, foreach target update, one sync for metrics).
+* ``fused``: scenaug.learner.sac.DelayedSAC.update (``sac.impl = "fused"``: Q1,
+  Q2 and V as one stacked network, hand-written backward passes instead of
+  autograd, one fused Adam on flat parameter tensors, foreach target update,
+  one sync for metrics).
+* ``tuned-autograd``: scenaug.learner.reference.AutogradDelayedSAC.update
+  (``sac.impl = "autograd"``): the same networks and update with autograd, tuned
+  the ordinary ways: one fused Adam per role, one backward pass for
+  J_Q1 + J_Q2 + J_V, one policy sample shared by y^V and J_π, foreach Polyak
+  step, no policy graph on critic-only calls, one sync for metrics.
 * ``plain``: a straightforward delayed SAC written below: separate nn.Sequential
   nets, one default Adam per net, separate backward passes, per-parameter
-  Polyak loop and one .item() per metric. The speed-up target is >= 2x this.
+  Polyak loop and one .item() per metric.
 * ``sb3``: Stable-Baselines3 SAC ``train(gradient_steps=N)``, when installed. It
   is SAC-v2 (twin Q with target Qs, no V net) and steps the actor on every
-  update (SB3 has no policy delay), so it is a peer figure, not the baseline.
+  update (SB3 has no policy delay), so it is a peer figure, not a baseline.
 
-Other processes share this machine, so the contenders run interleaved in
-rounds and the median round is reported.
+The fused update is reported against the stronger (faster) of the two
+autograd baselines, named in the ratio line. Other processes share this
+machine, so the contenders run interleaved in rounds and the median round is
+reported.
 """
 
 from __future__ import annotations
@@ -32,10 +40,13 @@ from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.learner.replay import Batch, ReplayBuffer
+from scenaug.learner.reference import AutogradDelayedSAC
 from scenaug.learner.sac import DelayedSAC
 from torch import nn
 
 OBS, ACT, BATCH = 34, 2, 100
+BASELINES = ("plain", "tuned-autograd")
+"""The autograd baselines; the fused update is compared with the faster one."""
 
 
 def _mlp(inp: int, out: int, width: int, dropout: float = 0.0) -> nn.Sequential:
@@ -145,6 +156,64 @@ def _machine() -> str:
     return machine_line("torch") + f" | {torch.get_num_threads()} thread(s)"
 
 
+def _looper(learner: DelayedSAC | AutogradDelayedSAC | PlainDelayedSAC, replay: ReplayBuffer) -> Callable[[int], None]:
+    def run(k: int) -> None:
+        for _ in range(k):
+            learner.update(replay.sample(BATCH))
+
+    return run
+
+
+def _contenders(
+    width: int, layout: ObsLayout, replay: ReplayBuffer, args: argparse.Namespace
+) -> tuple[dict[str, Callable[[int], None]], str]:
+    """The timed update loops of one width, and a note on SB3."""
+    net_cfg = NetworkConfig(hidden_units=width)
+    contenders = {
+        "plain": _looper(PlainDelayedSAC(width), replay),
+        "tuned-autograd": _looper(AutogradDelayedSAC(layout, net_cfg, SACConfig(impl="autograd"), seed=0), replay),
+        "fused": _looper(DelayedSAC(layout, net_cfg, SACConfig(), seed=0), replay),
+    }
+    if args.compile:
+        comp = _looper(DelayedSAC(layout, net_cfg, SACConfig(), seed=0, compile=True), replay)
+        t0 = time.perf_counter()
+        comp(4)
+        print(f"  compile warm-up: {time.perf_counter() - t0:.1f} s")
+        contenders["fused+compile"] = comp
+    sb3_note = "sb3 skipped (--no-sb3)"
+    if not args.no_sb3:
+        sb3, sb3_note = _sb3_updater(width, replay)
+        if sb3 is not None:
+            contenders["sb3"] = sb3
+    return contenders, sb3_note
+
+
+def _time(contenders: dict[str, Callable[[int], None]], updates: int, rounds: int) -> dict[str, list[float]]:
+    """Updates/s of every contender per round, the contenders interleaved."""
+    rates: dict[str, list[float]] = {k: [] for k in contenders}
+    for fn in contenders.values():  # warm-up: allocator, lazy init
+        fn(20)
+    for _ in range(rounds):
+        for name, fn in contenders.items():
+            t0 = time.perf_counter()
+            fn(updates)
+            rates[name].append(updates / (time.perf_counter() - t0))
+    return rates
+
+
+def _report(width: int, rates: dict[str, list[float]], note: str) -> None:
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    best = max(BASELINES, key=lambda k: med[k])
+    print(f"width {width}, batch {BATCH}: {note}")
+    for name, r in med.items():
+        spread = f"{min(rates[name]):.0f}-{max(rates[name]):.0f}"
+        print(f"  {name:15s} {r:8.0f} updates/s  (rounds {spread})  {r / med[best]:.2f}x {best}")
+    for name in ("fused", "fused+compile"):
+        if name in med:
+            others = ", ".join(f"{med[name] / med[b]:.2f}x {b}" for b in BASELINES if b != best)
+            print(f"  {name} / {best}: {med[name] / med[best]:.2f}x  (stronger baseline; {others})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=300, help="updates per contender per round")
@@ -164,38 +233,9 @@ def main() -> None:
     replay.add_batch(obs, rng.uniform(-1, 1, (n, ACT)), rng.normal(size=n), np.roll(obs, 1, 0), rng.random(n) < 0.05)
     print("machine:", _machine())
     for width in args.widths:
-        net_cfg = NetworkConfig(hidden_units=width)
-        ours = DelayedSAC(layout, net_cfg, SACConfig(), seed=0)
-        plain = PlainDelayedSAC(width)
-        contenders: dict[str, Callable[[int], None]] = {
-            "plain": lambda k, m=plain: [m.update(replay.sample(BATCH)) for _ in range(k)] and None,
-            "ours": lambda k, m=ours: [m.update(replay.sample(BATCH)) for _ in range(k)] and None,
-        }
-        if args.compile:
-            comp = DelayedSAC(layout, net_cfg, SACConfig(), seed=0, compile=True)
-            t0 = time.perf_counter()
-            for _ in range(4):
-                comp.update(replay.sample(BATCH))
-            print(f"  compile warm-up: {time.perf_counter() - t0:.1f} s")
-            contenders["ours+compile"] = lambda k, m=comp: [m.update(replay.sample(BATCH)) for _ in range(k)] and None
-        sb3_note = "skipped (--no-sb3)"
-        if not args.no_sb3:
-            sb3, sb3_note = _sb3_updater(width, replay)
-            if sb3 is not None:
-                contenders["sb3"] = sb3
-        rates: dict[str, list[float]] = {k: [] for k in contenders}
-        for fn in contenders.values():  # warm-up: allocator, lazy init
-            fn(20)
-        for _ in range(args.rounds):
-            for name, fn in contenders.items():
-                t0 = time.perf_counter()
-                fn(args.updates)
-                rates[name].append(args.updates / (time.perf_counter() - t0))
-        med = {k: statistics.median(v) for k, v in rates.items()}
-        print(f"width {width}, batch {BATCH}: " + sb3_note)
-        for name, r in med.items():
-            spread = f"{min(rates[name]):.0f}-{max(rates[name]):.0f}"
-            print(f"  {name:13s} {r:8.0f} updates/s  (rounds {spread})  {r / med['plain']:.2f}x plain")
+        contenders, note = _contenders(width, layout, replay, args)
+        _report(width, _time(contenders, args.updates, args.rounds), note)
+    print("machine:", _machine())
 
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ and J_π sees the critics before this call's step.
 Two learners implement this, chosen by ``sac.impl`` through ``make_sac``:
 
 * ``DelayedSAC`` (``"fused"``, the default): no autograd graph; the gradients
-  come from the hand-written passes of ``scenaug.learner.fused`` (about 1.6x
-  the updates/s of a tuned autograd update, bench/learner.py).
+  come from the hand-written passes of ``scenaug.learner.fused`` (about 1.4x
+  the updates/s of the tuned autograd update on a 2-core CPU, bench/learner.py).
 * ``AutogradDelayedSAC`` (``"autograd"``, ``scenaug.learner.reference``): the
   same update with torch autograd, for users who change the networks (the
   fused backward passes are written for exactly these MLPs).
