@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import seeding
 
-from scenaug.actors.env import (
+from scenaug.actors.episode import (
     Episode,
     advance,
     check_action,

@@ -14,7 +14,7 @@ import numpy as np
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from scenaug.actors.env import advance, finish_step, new_episode, observe
+from scenaug.actors.episode import advance, finish_step, new_episode, observe
 from scenaug.actors.world import World
 from scenaug.common.augment import ObsLayout, Outcome
 from scenaug.actors.pid import pid_action
