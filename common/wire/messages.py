@@ -1,9 +1,15 @@
-"""The wire schema: typed messages, validated on construction.
+"""The wire schema: typed messages, validated on construction (where they are received).
 
 Every message is a frozen dataclass with a ``schema_version``; the codec in
 :mod:`scenaug.common.wire.codec` turns them into one msgpack map
 each, with arrays as ``[dtype, shape, raw little-endian bytes]``. Nothing is
 pickled, so a hostile payload can at worst be rejected, never executed.
+
+The codec builds every received message through its constructor, which checks
+it. An actor builds its :class:`TransitionBatch` with
+:meth:`TransitionBatch.trusted` instead, so a transition is checked once, by the
+receiver whose checks are the ones that protect it, not also on every send; the
+other messages are small, and checking them twice costs nothing.
 
 Every received payload is validated whole before anything is returned: wrong
 version, type, field set, dtype, shape, a NaN or infinity, an oversized or a
@@ -16,7 +22,7 @@ sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from enum import Enum
 from typing import Any, ClassVar
 
@@ -24,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import SchemaError
+from scenaug.common.wire.columns import BOOL, COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 
 SCHEMA_VERSION = 2
 """Bump on any incompatible change; receivers reject every other version.
@@ -61,14 +68,7 @@ class MessageError(SchemaError):
         self.reason = reason
 
 
-F32 = np.dtype("<f4")
 F64 = np.dtype("<f8")
-I32 = np.dtype("<i4")
-I64 = np.dtype("<i8")
-BOOL = np.dtype("|b1")
-FloatArray = npt.NDArray[np.float32]
-IntArray = npt.NDArray[np.int64]
-BoolArray = npt.NDArray[np.bool_]
 MetricValue = float | int | str | bool
 MAX_ID_CHARS = 128
 
@@ -148,24 +148,10 @@ class Message:
         """Receiver-side checks against the receiver's own dimensions (no-op by default)."""
 
 
-_TB_ARRAYS: dict[str, tuple[np.dtype[Any], bool]] = {
-    # name: (dtype, must be finite); shapes are checked in __post_init__
-    "episode_id": (I64, False),
-    "step": (I32, False),
-    "rho": (F32, True),
-    "policy_version": (I64, False),
-    "observation": (F32, True),
-    "action": (F32, True),
-    "reward": (F32, True),
-    "next_observation": (F32, True),
-    "terminal": (BOOL, False),
-    "truncated": (BOOL, False),
-}
-
-
 @dataclass(frozen=True, kw_only=True)
-class TransitionBatch(Message):
-    """N imagined transitions (s_i, a_i, r_i, s'_i, d_i) from one actor incarnation.
+class TransitionBatch(TransitionColumns, Message):
+    """N imagined transitions (s_i, a_i, r_i, s'_i, d_i) from one actor incarnation:
+    the :class:`~scenaug.common.wire.columns.TransitionColumns` plus who sent them.
 
     Transition k is identified by (actor_id, incarnation, first_seq + k); the
     learner's exactly-once accounting keys on that triple. ``policy_version``
@@ -181,23 +167,13 @@ class TransitionBatch(Message):
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "actor_id": "scalar", "incarnation": "scalar", "batch_seq": "scalar",
         "first_seq": "scalar", "policy_generation": "scalar", "config_fingerprint": "scalar",
-        **{name: "array" for name in _TB_ARRAYS},
+        **{name: "array" for name in COLUMNS},
     }  # fmt: skip
-    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {name: dt for name, (dt, _) in _TB_ARRAYS.items()}
+    WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {name: spec.dtype for name, spec in COLUMNS.items()}
     actor_id: str
     incarnation: str
     batch_seq: int
     first_seq: int
-    episode_id: IntArray
-    step: npt.NDArray[np.int32]
-    rho: FloatArray
-    policy_version: IntArray
-    observation: FloatArray
-    action: FloatArray
-    reward: FloatArray
-    next_observation: FloatArray
-    terminal: BoolArray
-    truncated: BoolArray
     config_fingerprint: str
     policy_generation: str = ""
 
@@ -213,13 +189,9 @@ class TransitionBatch(Message):
         n, obs_dim = self.observation.shape
         if n == 0:
             raise MessageError(Reason.SHAPE, "observation: empty batch")
-        for name, (dtype, finite) in _TB_ARRAYS.items():
-            shape: tuple[int | None, ...] = (n,)
-            if name in ("observation", "next_observation"):
-                shape = (n, obs_dim)
-            elif name == "action":
-                shape = (n, None)
-            check_array(name, getattr(self, name), dtype, shape, finite)
+        widths: dict[str, tuple[int | None, ...]] = {"": (), "obs": (obs_dim,), "act": (None,)}
+        for name, spec in COLUMNS.items():
+            check_array(name, getattr(self, name), spec.dtype, (n, *widths[spec.width]), spec.finite)
         if self.step.min() < 0:
             raise MessageError(Reason.VALUE, "step: negative step index")
         if self.policy_version.min() < -1:
@@ -238,21 +210,35 @@ class TransitionBatch(Message):
             raise MessageError(Reason.SHAPE, f"action: shape {self.action.shape}, expected (N, {act_dim})")
 
     @property
-    def count(self) -> int:
-        return int(self.observation.shape[0])
-
-    @property
     def seq(self) -> IntArray:
         """Per-transition sequence numbers first_seq, first_seq + 1, ..."""
         return np.arange(self.first_seq, self.first_seq + self.count, dtype=np.int64)
 
     @classmethod
     def build(cls, **kwargs: Any) -> TransitionBatch:
-        """Construct from array-likes, casting each array to its wire dtype (sender side)."""
-        for name, (dtype, _) in _TB_ARRAYS.items():
+        """Construct from array-likes, casting each array to its wire dtype, and validate."""
+        for name, spec in COLUMNS.items():
             if name in kwargs:
-                kwargs[name] = np.ascontiguousarray(kwargs[name], dtype=dtype)
+                kwargs[name] = np.ascontiguousarray(kwargs[name], dtype=spec.dtype)
         return cls(**kwargs)
+
+    @classmethod
+    def trusted(cls, columns: TransitionColumns, **header: Any) -> TransitionBatch:
+        """The sender's construction: ``columns`` (already in their wire dtypes) plus the
+        header fields, without validation. The receiver's codec validates every batch
+        anyway, and only its checks protect the learner; see the module docstring."""
+        names = [f.name for f in fields(cls)]
+        unknown = header.keys() - set(names) | header.keys() & set(COLUMNS)
+        if unknown:
+            raise TypeError(f"TransitionBatch.trusted: unexpected header fields {sorted(unknown)}")
+        defaults = {f.name: f.default for f in fields(cls) if f.default is not MISSING}
+        values = {**defaults, **header, **columns.column_dict()}
+        if missing := [name for name in names if name not in values]:
+            raise TypeError(f"TransitionBatch.trusted: missing header fields {missing}")
+        batch = object.__new__(cls)
+        for name in names:
+            object.__setattr__(batch, name, values[name])
+        return batch
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -405,13 +391,6 @@ class EvalResult(Message):
 
 
 __all__ = [
-    "SCHEMA_VERSION",
-    "Control",
-    "EvalResult",
-    "Message",
-    "MessageError",
-    "PolicyWeights",
-    "Reason",
-    "Stats",
+    "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
     "TransitionBatch",
-]
+]  # fmt: skip
