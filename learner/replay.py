@@ -13,6 +13,11 @@ zero-copy ``torch.from_numpy``; the Batch fields are column views of it.
 
 ``done`` means terminal (reach or crash) only: a timeout is stored with
 done = 0 so that the update bootstraps from V(s').
+
+The buffer does not validate values: what reaches it was validated where it
+was received (the codec and :mod:`~scenaug.learner.ingest`), or comes straight
+from the serial trainer's own env. It keeps only the shape checks that stop a
+caller's bug from misaligning rows.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from scenaug.common.errors import CheckpointError, ScenaugError
 
 
 class TransitionError(ScenaugError):
-    """A transition batch with a wrong shape or a non-finite value."""
+    """A transition batch whose columns do not fit this buffer's rows (a caller's bug)."""
 
 
 class Batch(NamedTuple):
@@ -101,7 +106,7 @@ class ReplayBuffer:
         next_obs: npt.ArrayLike,
         done: bool,
     ) -> None:
-        """Store one transition (validated like ``add_batch``)."""
+        """Store one transition (see ``add_batch``)."""
         self.add_batch(
             np.asarray(obs)[None], np.asarray(act)[None], np.asarray([rew]), np.asarray(next_obs)[None], np.asarray([done])
         )
@@ -115,8 +120,8 @@ class ReplayBuffer:
         done: npt.ArrayLike,
     ) -> None:
         """Store N transitions at once, wrapping around the ring; the oldest are
-        overwritten when full. Raises TransitionError naming the bad field before
-        anything is written, so a bad message never half-lands."""
+        overwritten when full. Values are trusted (validated upstream); a shape
+        that does not fit the rows raises TransitionError before anything is written."""
         o = np.asarray(obs, dtype=np.float32)
         n = o.shape[0] if o.ndim == 2 else -1
         fields = {
@@ -130,11 +135,6 @@ class ReplayBuffer:
             if n < 0 or arr.shape != shape:
                 want = "(N, %d)" % self.obs_dim if n < 0 else str(shape)
                 raise TransitionError(f"transition batch: {name} has shape {arr.shape}, expected {want}")
-            if not np.isfinite(arr).all():
-                raise TransitionError(f"transition batch: {name} has non-finite values")
-        d = fields["done"][0]
-        if not np.isin(d, (0.0, 1.0)).all():
-            raise TransitionError("transition batch: done must be 0 or 1")
         if n == 0:
             return
         if n > self.capacity:  # only the newest `capacity` rows survive anyway

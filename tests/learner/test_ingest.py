@@ -156,3 +156,22 @@ def test_hostile_payloads_are_counted_rejections(ingest: Ingest, kind: str, reas
     # The learner goes on: the next valid batch is stored whole.
     assert ingest.accept("a0", ingest.codec.encode(batch())) is not None
     assert len(ingest.replay) == 4 and ingest.inserted == 4
+
+
+def test_an_unvalidated_sender_batch_is_validated_here() -> None:
+    """Senders build batches with ``TransitionBatch.trusted`` (no checks) and replay does
+    not check values: this boundary is the one place a NaN is stopped."""
+    ingest = Ingest(ReplayBuffer(OBS, ACT, 1000, seed=0), Codec(OBS, ACT))
+    good = batch()
+    cols = good.columns()
+    for name in ("reward", "action", "next_observation", "rho"):
+        arr = getattr(cols, name).copy()
+        arr.flat[0] = np.nan
+        poisoned = type(cols)(**{**cols.column_dict(), name: arr})
+        header = {k: getattr(good, k) for k in ("actor_id", "incarnation", "batch_seq", "first_seq",
+                                              "config_fingerprint")}  # fmt: skip
+        payload = ingest.codec.encode(TransitionBatch.trusted(poisoned, **header))
+        assert ingest.accept("a0", payload) is None
+    assert len(ingest.replay) == 0 and ingest.rejections.by_reason() == {"nonfinite": 4}
+    assert ingest.accept("a0", ingest.codec.encode(TransitionBatch.trusted(cols, **header))) is not None
+    assert len(ingest.replay) == 4

@@ -54,18 +54,28 @@ def test_sampling_is_seeded_and_uniform() -> None:
     [
         ("obs", np.zeros((4, 5)), "obs has shape"),
         ("act", np.zeros((3, 2)), "act has shape"),
-        ("rew", np.array([0, 0, np.nan, 0]), "rew has non-finite"),
-        ("next_obs", np.full((4, 3), np.inf), "next_obs has non-finite"),
-        ("done", np.array([0, 1, 2, 0]), "done must be 0 or 1"),
+        ("rew", np.zeros((4, 1)), "rew has shape"),
+        ("done", np.zeros(5), "done has shape"),
     ],
 )
-def test_add_batch_validates_before_writing(field: str, value: np.ndarray, match: str) -> None:
+def test_add_batch_checks_shapes_before_writing(field: str, value: np.ndarray, match: str) -> None:
+    """Shapes are the buffer's own invariant (rows must stay aligned); values were
+    validated where they were received (tests/common, tests/learner/test_ingest.py)."""
     buf = ReplayBuffer(3, 2, 10, seed=0)
     fields = dict(zip(("obs", "act", "rew", "next_obs", "done"), _rows(4)))
     fields[field] = value
     with pytest.raises(TransitionError, match=match):
         buf.add_batch(**fields)
     assert len(buf) == 0
+
+
+def test_bool_terminals_from_the_env_store_as_done() -> None:
+    """The serial trainer feeds env columns directly: bool terminals become 1.0 / 0.0."""
+    buf = ReplayBuffer(3, 2, 10, seed=0)
+    obs, act, rew, nxt, _ = _rows(4)
+    buf.add_batch(obs, act, rew, nxt, np.array([True, False, False, True]))
+    batch = buf.sample(200)
+    torch.testing.assert_close(batch.done, (batch.obs[:, 0] % 3 == 0).float())
 
 
 def test_state_round_trip_continues_identically() -> None:
