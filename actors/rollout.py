@@ -8,7 +8,8 @@ episode that just ended (not the first one of its successor) and d_i true
 only for reach and crash, so that a timeout bootstraps.
 
     rollout = Rollout(envs, act=lambda obs: policy.act(obs, False, gen), guide=guide)
-    steps = rollout.step(use_guide=True, policy_version=-1)  # Transitions (K rows)
+    steps = rollout.step(use_guide=True, policy_version=-1)  # RolloutStep
+    steps.columns                                            # TransitionColumns (K rows)
     for ep in steps.finished: ...                            # EpisodeSummary
 """
 
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenaug.actors.batched import BatchedNavEnv
+from scenaug.common.wire.columns import TransitionColumns
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -36,37 +38,15 @@ class EpisodeSummary:
 
 
 @dataclass
-class Transitions:
-    """Column arrays of N transitions (the fields of a TransitionBatch)."""
+class RolloutStep:
+    """What one step of all K worlds produced: K transitions, and the episodes they ended."""
 
-    observation: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_observation: np.ndarray
-    terminal: np.ndarray
-    truncated: np.ndarray
-    episode_id: np.ndarray
-    step: np.ndarray
-    rho: np.ndarray
-    policy_version: np.ndarray
+    columns: TransitionColumns
     finished: list[EpisodeSummary] = field(default_factory=list)
 
     @property
     def count(self) -> int:
-        return int(self.reward.shape[0])
-
-    @staticmethod
-    def concat(parts: list[Transitions]) -> Transitions:
-        names = [f for f in Transitions.__dataclass_fields__ if f != "finished"]
-        merged = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
-        return Transitions(**merged, finished=[e for p in parts for e in p.finished])
-
-    def take(self, n: int) -> tuple[Transitions, Transitions]:
-        """The first n rows and the rest (episode summaries go with the first part)."""
-        names = [f for f in Transitions.__dataclass_fields__ if f != "finished"]
-        head = Transitions(**{k: getattr(self, k)[:n] for k in names}, finished=self.finished)
-        tail = Transitions(**{k: getattr(self, k)[n:] for k in names})
-        return head, tail
+        return self.columns.count
 
 
 class Rollout:
@@ -89,13 +69,13 @@ class Rollout:
             return 0.0
         return sum(e.outcome == "reached" for e in self.recent) / len(self.recent)
 
-    def step(self, use_guide: bool, policy_version: int) -> Transitions:
+    def step(self, use_guide: bool, policy_version: int) -> RolloutStep:
         obs = self.obs
         action = (self.guide if use_guide else self.act)(obs).astype(np.float32)
         action = np.clip(action, -1.0, 1.0)
         next_obs, reward, terminated, truncated, info = self.envs.step(action)
         k = self.envs.k
-        out = Transitions(
+        out = RolloutStep(TransitionColumns.of(
             observation=obs,
             action=action,
             reward=reward.astype(np.float32),
@@ -106,7 +86,7 @@ class Rollout:
             step=self.step_in_episode.copy(),
             rho=np.asarray(info["rho"], dtype=np.float32),
             policy_version=np.full(k, -1 if use_guide else policy_version, dtype=np.int64),
-        )
+        ))
         self.returns += reward
         self.step_in_episode += 1
         self.env_steps += k

@@ -4,10 +4,8 @@ The loop, per step of all K worlds::
 
     weights.update()                     # newest policy, never blocking
     rollout.step(guide while warm-up)    # one vectorised LiDAR call
-    buffer += transitions
-    while a full batch is buffered:
-        wait for credit (learner present, rate limiter allows) -> pause, never drop
-        publish TransitionBatch (reliable, BLOCK)
+    sink.add(transitions, generation)    # actors/sink.py: buffer; per full batch,
+                                         # wait for credit (pause, never drop), publish
 
 The actor samples its own rho every episode from its (P, M) (``augment.*``, set
 per actor with ``--set``). Its random streams derive from the run seed and the
@@ -29,13 +27,14 @@ import torch
 
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.pid import pid_action
-from scenaug.actors.rollout import Rollout, Transitions
+from scenaug.actors.rollout import Rollout
+from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config, config_fingerprint
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import Stats, TransitionBatch
+from scenaug.common.wire.messages import Stats
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments, config_from_args
@@ -46,8 +45,6 @@ from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.actor")
 STATS_PERIOD_S = 1.0
-FINAL_FLUSH_S = 1.0
-"""On shutdown, how long to wait for credit to send the transitions still held."""
 
 
 class ActorService:
@@ -79,12 +76,8 @@ class ActorService:
             act=lambda obs: self.policy.act(obs, False, gen),
             guide=lambda obs: pid_action(obs, self.layout, cfg.warmup),
         )
-        self.sent = 0
-        self.batches = 0
-        self.credit_wait_s = 0.0
-        self._pending: list[Transitions] = []
-        self._pending_n = 0
-        self._pending_generation = ""
+        self.sink: TransitionSink | None = None
+        """Made in :meth:`run`, once the ControlState it sends by exists."""
         self.rho_by_world: dict[str, list[float]] = {}
         self.weight_loads = 0
         """How many times new weights were loaded into the acting policy."""
@@ -93,59 +86,14 @@ class ActorService:
         self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
         self.summary_dir = summary_dir
 
-    def _flush(
-        self,
-        control: ControlState,
-        weights: WeightClient,
-        stop: threading.Event,
-        force: bool,
-        deadline: float | None = None,
-    ) -> None:
-        """Send full batches (or everything, when forced) as credit allows.
+    @property
+    def sent(self) -> int:
+        """Transitions published by this incarnation."""
+        return self.sink.sent if self.sink is not None else 0
 
-        Waits for credit until ``stop`` is set, or, when a ``deadline`` is given
-        (the final flush on shutdown), until that monotonic time."""
-        size = self.cfg.runtime.transition_batch
-        while self._pending_n >= size or (force and self._pending_n > 0):
-            n = min(size, self._pending_n)
-            t0 = time.monotonic()
-            next_note = t0 + 5.0
-            while not control.may_send(n):
-                if control.stop or (stop.is_set() if deadline is None else time.monotonic() >= deadline):
-                    return
-                control.wait_for_credit(n, timeout_s=0.2)
-                now = time.monotonic()
-                if now >= next_note:  # throttled, not stuck: say why, keep health visible
-                    log.info("waiting %.0fs to send %d transitions: %s", now - t0, n, control.describe())
-                    self._publish_stats(weights, 0.0)
-                    next_note = now + 5.0
-            self.credit_wait_s += time.monotonic() - t0
-            merged = Transitions.concat(self._pending)
-            head, tail = merged.take(n)
-            self._pending = [tail] if tail.count else []
-            self._pending_n = tail.count
-            msg = TransitionBatch.build(
-                actor_id=self.actor_id,
-                incarnation=self.incarnation,
-                batch_seq=self.batches,
-                first_seq=control.position,
-                episode_id=head.episode_id,
-                step=head.step,
-                rho=head.rho,
-                policy_version=head.policy_version,
-                observation=head.observation,
-                action=head.action,
-                reward=head.reward,
-                next_observation=head.next_observation,
-                terminal=head.terminal,
-                truncated=head.truncated,
-                policy_generation=self._pending_generation,
-                config_fingerprint=self.fingerprint,
-            )
-            self.transport.publish(self.topics.transitions(self.actor_id), self.codec.encode(msg))
-            control.record_sent(n)
-            self.sent += n
-            self.batches += 1
+    @property
+    def batches(self) -> int:
+        return self.sink.batches if self.sink is not None else 0
 
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
@@ -155,6 +103,10 @@ class ActorService:
             ControlState(self.transport, t, self.codec, self.identity, initial_window, self.fingerprint) as control,
             WeightClient(self.transport, t, self.codec, self.policy) as weights,
         ):
+            sink = self.sink = TransitionSink(
+                self.transport, t, self.codec, control, self.identity, self.fingerprint,
+                self.cfg.runtime.transition_batch, stop, on_wait=lambda: self._publish_stats(weights, 0.0),
+            )
             log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
             next_stats = time.monotonic() + STATS_PERIOD_S
             last_t, last_steps = time.monotonic(), 0
@@ -163,16 +115,11 @@ class ActorService:
                 if weights.update():
                     self.weight_loads += 1
                     self.policy_version_seen = (weights.generation, weights.version)
-                    if weights.generation != self._pending_generation:
-                        self._flush(control, weights, stop, force=True)
-                        self._pending_generation = weights.generation
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)
                 use_guide = control.warmup or weights.version < 0
                 steps = self.rollout.step(use_guide, weights.version)
-                self._pending.append(steps)
-                self._pending_n += steps.count
-                self._flush(control, weights, stop, force=False)
+                sink.add(steps.columns, weights.generation)
                 for ep in steps.finished:
                     self.rho_by_world.setdefault(str(ep.world), []).append(ep.rho)
                     self.telemetry.episode(ep, self.rollout.env_steps, weights.learner_updates)
@@ -183,9 +130,7 @@ class ActorService:
                     last_t, last_steps = now, self.rollout.env_steps
                     self._publish_stats(weights, rate)
                     next_stats = now + STATS_PERIOD_S
-            if stop.is_set() and not control.stop:
-                # Ctrl-C / SIGTERM: hand over what was collected if the learner takes it soon.
-                self._flush(control, weights, stop, force=True, deadline=time.monotonic() + FINAL_FLUSH_S)
+            sink.close()  # Ctrl-C / SIGTERM: hand over what was collected if the learner takes it soon
             self._publish_stats(weights, 0.0)
         status = Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
         self._write_summary()
@@ -225,8 +170,8 @@ class ActorService:
             "actor/incarnation": self.incarnation,
             "actor/policy_version": weights.version,
             "actor/policy_version_seen_at": weights.seen_at,
-            "actor/credit_wait_s": self.credit_wait_s,
-            "actor/pending": self._pending_n,
+            "actor/credit_wait_s": self.sink.credit_wait_s if self.sink is not None else 0.0,
+            "actor/pending": self.sink.pending if self.sink is not None else 0,
         }
         stats = Stats(role="actor", sender_id=self.actor_id, metrics=metrics)
         self.transport.publish(self.topics.stats("actor", self.actor_id), self.codec.encode(stats))

@@ -151,7 +151,8 @@ class SerialTrainer:
         """One env step plus the updates it makes due."""
         warm = self.warmup()
         tr = self.rollout.step(use_guide=warm, policy_version=self.sac.policy_updates)
-        self.replay.add_batch(tr.observation, tr.action, tr.reward, tr.next_observation, tr.terminal)
+        cols = tr.columns
+        self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
         self.env_steps += tr.count
         due = 0 if warm else self.schedule.on_step(len(self.replay))
         for ep in tr.finished:

@@ -1,0 +1,178 @@
+"""Where an actor's transitions go: buffered, credited, encoded, published (Acme's Adder).
+
+The acting loop hands every step's columns to :meth:`TransitionSink.add` and
+knows nothing else about sending. The sink:
+
+* buffers them in a :class:`ColumnQueue`, which concatenates only the rows of
+  the batch it hands out (never everything pending);
+* sends a :class:`~scenaug.common.wire.messages.TransitionBatch` of
+  ``batch_size`` rows whenever that many are held, numbered from the credit
+  position (``first_seq``) so that the learner counts each transition once;
+* waits for credit (learner present, rate limiter allows) rather than drop,
+  saying every 5 s why it waits, and calling ``on_wait`` so that the actor's
+  health stays visible while it is throttled;
+* sends everything held before the first transition of a new policy
+  generation, so one generation per batch is exact;
+* on shutdown (:meth:`close`), hands over what it holds if the learner takes it
+  before a deadline.
+
+    sink = TransitionSink(transport, topics, codec, control, identity, fingerprint, 256, stop)
+    sink.add(steps.columns, weights.generation)   # per step; may wait for credit
+    sink.close()                                  # final flush, bounded by FINAL_FLUSH_S
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+
+from scenaug.actors.weights import ControlState
+from scenaug.common.runs import Identity
+from scenaug.common.transport import Transport
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.columns import TransitionColumns
+from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.topics import Topics
+
+log = logging.getLogger("scenaug.actor")
+FINAL_FLUSH_S = 1.0
+"""On shutdown, how long to wait for credit to send the transitions still held."""
+NOTE_EVERY_S = 5.0
+"""While waiting for credit, how often to say why (and call ``on_wait``)."""
+CREDIT_POLL_S = 0.2
+
+
+class ColumnQueue:
+    """A FIFO of column chunks, each labelled with a tag (the policy generation).
+
+    :meth:`take` returns up to ``n`` of the oldest rows that share one tag,
+    concatenating just those; the rest stay where they are. The cost of a send
+    is thus the batch's size, however much is pending."""
+
+    def __init__(self) -> None:
+        self._chunks: deque[tuple[str, TransitionColumns]] = deque()
+        self._rows = 0
+
+    def __len__(self) -> int:
+        return self._rows
+
+    def append(self, columns: TransitionColumns, tag: str) -> None:
+        if columns.count:
+            self._chunks.append((tag, columns))
+            self._rows += columns.count
+
+    def take(self, n: int) -> tuple[str, TransitionColumns]:
+        """Remove and return (tag, up to ``n`` oldest rows of that tag); the queue must not be empty."""
+        tag = self._chunks[0][0]
+        parts: list[TransitionColumns] = []
+        got = 0
+        while got < n and self._chunks and self._chunks[0][0] == tag:
+            _, chunk = self._chunks.popleft()
+            if got + chunk.count > n:
+                chunk, rest = chunk.split(n - got)
+                self._chunks.appendleft((tag, rest))
+            parts.append(chunk)
+            got += chunk.count
+        self._rows -= got
+        return tag, TransitionColumns.concat(parts)
+
+
+class TransitionSink:
+    """Buffers an actor incarnation's transitions and publishes them as credit allows."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        topics: Topics,
+        codec: Codec,
+        control: ControlState,
+        identity: Identity,
+        config_fingerprint: str,
+        batch_size: int,
+        stop: threading.Event,
+        on_wait: Callable[[], None] | None = None,
+    ) -> None:
+        if batch_size <= 0:
+            raise ValueError(f"batch_size must be > 0, got {batch_size}")
+        self.transport, self.codec, self.control, self.identity = transport, codec, control, identity
+        self.key = topics.transitions(identity.actor_id)
+        self.fingerprint, self.batch_size = config_fingerprint, batch_size
+        self.stop, self.on_wait = stop, on_wait
+        self.sent = 0
+        self.batches = 0
+        self.credit_wait_s = 0.0
+        self._queue = ColumnQueue()
+        self._generation = ""
+        """The policy generation of the transitions added last."""
+
+    @property
+    def pending(self) -> int:
+        """Transitions held, not yet published."""
+        return len(self._queue)
+
+    def add(self, columns: TransitionColumns, policy_generation: str) -> None:
+        """Hold ``columns`` (acted by weights of ``policy_generation``) and send the full batches.
+
+        A new generation first sends everything held, partial batch included.
+        Returns early, holding the rest, when ``stop`` is set or the learner says stop."""
+        if policy_generation != self._generation:
+            self.flush()
+            self._generation = policy_generation
+        self._queue.append(columns, policy_generation)
+        self._send(force=False, deadline=None)
+
+    def flush(self, deadline: float | None = None) -> None:
+        """Send everything held as credit allows: until ``stop`` is set, or, with a
+        ``deadline`` (a monotonic time), until then."""
+        self._send(force=True, deadline=deadline)
+
+    def close(self, timeout_s: float = FINAL_FLUSH_S) -> None:
+        """On Ctrl-C / SIGTERM, hand over what was collected if the learner takes it soon.
+
+        Nothing is sent when the learner asked the fleet to stop (it takes no more)."""
+        if self.stop.is_set() and not self.control.stop:
+            self.flush(deadline=time.monotonic() + timeout_s)
+
+    def _send(self, force: bool, deadline: float | None) -> None:
+        while len(self._queue) >= self.batch_size or (force and len(self._queue) > 0):
+            n = min(self.batch_size, len(self._queue))
+            if not self._wait_for_credit(n, deadline):
+                return
+            generation, columns = self._queue.take(n)
+            self._publish(columns, generation)
+
+    def _wait_for_credit(self, n: int, deadline: float | None) -> bool:
+        """Block until ``n`` more may be sent; False when giving up (stop, or the deadline)."""
+        control = self.control
+        t0 = time.monotonic()
+        next_note = t0 + NOTE_EVERY_S
+        while not control.may_send(n):
+            if control.stop or (self.stop.is_set() if deadline is None else time.monotonic() >= deadline):
+                return False
+            control.wait_for_credit(n, timeout_s=CREDIT_POLL_S)
+            now = time.monotonic()
+            if now >= next_note:  # throttled, not stuck: say why, keep health visible
+                log.info("waiting %.0fs to send %d transitions: %s", now - t0, n, control.describe())
+                if self.on_wait is not None:
+                    self.on_wait()
+                next_note = now + NOTE_EVERY_S
+        self.credit_wait_s += time.monotonic() - t0
+        return True
+
+    def _publish(self, columns: TransitionColumns, generation: str) -> None:
+        batch = TransitionBatch.trusted(
+            columns,
+            actor_id=self.identity.actor_id,
+            incarnation=self.identity.incarnation,
+            batch_seq=self.batches,
+            first_seq=self.control.position,
+            policy_generation=generation,
+            config_fingerprint=self.fingerprint,
+        )
+        self.transport.publish(self.key, self.codec.encode(batch))
+        self.control.record_sent(columns.count)
+        self.sent += columns.count
+        self.batches += 1
