@@ -1,4 +1,4 @@
-"""Actors: the pymunk world, the gymnasium env, the PID guide and rollouts.
+"""Actors: the pymunk world, the episode kernel and its gymnasium env, the PID guide, rollouts and the transition sink.
 
 Importing this package registers ``scenaug/Nav-v0`` with gymnasium and
 nothing heavier (no torch), so ``gymnasium.make("scenaug/Nav-v0", ...)`` is

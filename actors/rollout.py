@@ -46,6 +46,7 @@ class RolloutStep:
 
     @property
     def count(self) -> int:
+        """K, one transition per world."""
         return self.columns.count
 
 

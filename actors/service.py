@@ -93,6 +93,7 @@ class ActorService:
 
     @property
     def batches(self) -> int:
+        """TransitionBatches published by this incarnation (the next one's batch_seq)."""
         return self.sink.batches if self.sink is not None else 0
 
     def run(self, stop: threading.Event) -> Status:

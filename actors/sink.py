@@ -60,6 +60,7 @@ class ColumnQueue:
         return self._rows
 
     def append(self, columns: TransitionColumns, tag: str) -> None:
+        """Hold ``columns`` after everything held (views: the rollout makes fresh arrays each step)."""
         if columns.count:
             self._chunks.append((tag, columns))
             self._rows += columns.count

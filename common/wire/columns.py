@@ -70,6 +70,7 @@ class TransitionColumns:
 
     @property
     def count(self) -> int:
+        """N, the number of transitions (rows)."""
         return int(self.reward.shape[0])
 
     def column_dict(self) -> dict[str, np.ndarray]:
