@@ -28,6 +28,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
@@ -109,17 +110,17 @@ def check_brute() -> str:
             f"max |diff| float64 {worst[np.float64]:.1e} m (asserted <= 1e-6), float32 {worst[np.float32]:.1e} m")
 
 
-def check_peer(peer: object) -> str:
+def check_peer(peer: ModuleType) -> str:
     """navground's LiDAR in the peer scene sees the file's geometry (>= 99% of beams to 1e-4 m, asserted)."""
     cfg = EnvConfig()
-    spec, walls, discs = peer.scene(ROOM)  # type: ignore[attr-defined]
-    raw = peer.RawNavground(ROOM, cfg)  # type: ignore[attr-defined]
+    spec, walls, discs = peer.scene(ROOM)
+    raw = peer.RawNavground(ROOM, cfg)
     angles = np.asarray(raw.lidar.angles, dtype=np.float64)
     ours_geom = BruteForceLidar(*spec.segments(), angles, cfg.lidar_range_m)
     exact, poly = [], []
     for pose in free_poses(World(spec, cfg), CHECK_POSES):
         ng = raw.scan_at(tuple(pose))
-        exact.append(np.abs(ng - peer.exact_scan(walls, discs, tuple(pose), angles, cfg.lidar_range_m)))  # type: ignore[attr-defined]
+        exact.append(np.abs(ng - peer.exact_scan(walls, discs, tuple(pose), angles, cfg.lidar_range_m)))
         poly.append(np.abs(ng - ours_geom.scan(pose[None])[0]))
     e, p = np.concatenate(exact), np.concatenate(poly)
     share = float(np.mean(e <= 1e-4))
@@ -151,7 +152,7 @@ def race(contenders: dict[str, Stepper], rounds: int, round_s: float) -> dict[st
     return rates
 
 
-def load_peer() -> tuple[object | None, str]:
+def load_peer() -> tuple[ModuleType | None, str]:
     try:
         import peer_navground
     except Exception as exc:  # noqa: BLE001 - any import failure means "skip, say why"
@@ -159,7 +160,7 @@ def load_peer() -> tuple[object | None, str]:
     return peer_navground, peer_navground.versions()
 
 
-def build(args: argparse.Namespace, peer: object | None) -> tuple[dict[str, Stepper], dict[str, str]]:
+def build(args: argparse.Namespace, peer: ModuleType | None) -> tuple[dict[str, Stepper], dict[str, str]]:
     """All contenders, keyed by a short name, and a one-line description of each."""
     c: dict[str, Stepper] = {}
     d: dict[str, str] = {}
@@ -177,7 +178,7 @@ def build(args: argparse.Namespace, peer: object | None) -> tuple[dict[str, Step
     d[f"batched{args.k} env1"] = f"BatchedNavEnv K={args.k}, one LiDAR call (world-steps/s)"
     if peer is not None:
         cfg = EnvConfig()
-        raw, gym_env = peer.RawNavground(ROOM, cfg), peer.GymNavground(ROOM, cfg)  # type: ignore[attr-defined]
+        raw, gym_env = peer.RawNavground(ROOM, cfg), peer.GymNavground(ROOM, cfg)
         c["navground raw room"], d["navground raw room"] = raw.run, "actuate + update_dry + LiDAR update"
         c["navground gym room"], d["navground gym room"] = gym_env.run, "navground_learning NavgroundEnv.step"
     return c, d
