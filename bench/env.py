@@ -1,6 +1,6 @@
 """Env throughput: steps/s of our env against two baselines and the navground peer.
 
-    .venv/bin/python bench/env.py [--rounds 5] [--round-s 0.4] [--k 16] [--no-peer]
+    .venv/bin/python bench/env.py [--rounds 7] [--round-s 0.4] [--k 16] [--no-peer]
 
 Contenders, each a loop of random actions with resets where episodes end:
 
@@ -198,7 +198,7 @@ def ratio_lines(med: dict[str, float], k: int) -> list[str]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--round-s", type=float, default=0.4, help="seconds per contender per round")
     p.add_argument("--k", type=int, default=16)
     p.add_argument("--no-peer", action="store_true")
