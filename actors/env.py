@@ -39,7 +39,8 @@ from scenaug.actors.episode import (
 )
 from scenaug.actors.robot import Pose
 from scenaug.actors.world import LidarBackend, World
-from scenaug.common.augment import ObsLayout, Outcome
+from scenaug.common.augment import ObsLayout
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.maps import MapSpec
 

@@ -24,7 +24,8 @@ from scenaug.actors.lidar import pool_min
 from scenaug.actors.robot import Pose
 from scenaug.actors.world import World, goal_polar, real_observation
 from scenaug.common import augment
-from scenaug.common.augment import ObsLayout, Outcome
+from scenaug.common.augment import ObsLayout
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
 from scenaug.common.maps import MapSpec, Task, load_map

@@ -17,7 +17,8 @@ from scenaug.actors.episode import (
     step_info,
 )
 from scenaug.actors.world import World
-from scenaug.common.augment import ObsLayout, Outcome
+from scenaug.common.augment import ObsLayout
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
 from scenaug.common.maps import Task, load_map
