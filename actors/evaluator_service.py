@@ -2,7 +2,8 @@
 
 It follows the weights like an actor does and runs :func:`evaluate` (the
 deterministic policy tanh(mu), rho = 1, T_max steps) whenever the learner has
-made ``train.eval_interval`` more updates since the last evaluation, plus once
+taken in ``train.eval_interval`` more transitions (env steps) since the last
+evaluation, plus once
 more on the learner's final weights when the run stops. Each result is
 published on ``eval`` (the learner keeps the best checkpoint by mean score),
 printed as a table, and logged to the monitor.
@@ -35,13 +36,17 @@ from scenaug.common.wire.vocabulary import Role
 from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.evaluator")
+FINAL_WEIGHTS_WAIT_S = 60.0
+"""After the learner says stop, how long to wait for the final weights it announces
+(a learner that dies in between must not keep the evaluator forever)."""
 
 
-def report_message(report: EvalReport, version: int, generation: str, updates: int) -> EvalResult:
+def report_message(report: EvalReport, version: int, generation: str, updates: int, env_steps: int) -> EvalResult:
     return EvalResult(
         policy_version=version,
         learner_generation=generation or "none",
         learner_updates=updates,
+        env_steps=env_steps,
         task_names=tuple(r.key for r in report.results),
         scores=np.array([r.score for r in report.results], dtype=np.float64),
         mean_score=report.mean_score,
@@ -64,11 +69,11 @@ class EvaluatorService:
     def evaluate_now(self, weights: WeightClient) -> EvalResult:
         t0 = time.monotonic()
         report = evaluate(lambda obs: self.policy.act(obs, True), self.cfg.env)
-        msg = report_message(report, weights.version, weights.generation, weights.learner_updates)
+        msg = report_message(report, weights.version, weights.generation, weights.learner_updates, weights.env_steps)
         self.transport.publish(self.topics.eval, self.codec.encode(msg))
         self.evaluated.append(msg)
         print(
-            f"eval at {weights.learner_updates} updates (policy v{weights.version}, "
+            f"eval at {weights.env_steps} env steps, {weights.learner_updates} updates (policy v{weights.version}, "
             f"{time.monotonic() - t0:.1f}s):\n{report.table()}",
             flush=True,
         )
@@ -87,6 +92,7 @@ class EvaluatorService:
         ):
             next_at = interval
             last_version: tuple[str, str, int] | None = None
+            stop_seen = 0.0
             while not stop.is_set():
                 with control.changed:
                     control.changed.wait(timeout=0.2)
@@ -97,13 +103,18 @@ class EvaluatorService:
                     weights.update()
                 current = (weights.generation, weights.session, weights.version)
                 if control.stop:
+                    stop_seen = stop_seen or time.monotonic()
+                    final = control.control is not None and control.control.final
+                    behind = control.control is not None and control.control.policy_version > weights.version
+                    if (behind or not final) and time.monotonic() - stop_seen < FINAL_WEIGHTS_WAIT_S:
+                        continue  # the learner trains on what was in flight, then publishes its final policy
                     if weights.version >= 0 and current != last_version:
                         self.evaluate_now(weights)
                     break
-                if weights.version >= 0 and weights.learner_updates >= next_at and current != last_version:
+                if weights.version >= 0 and weights.env_steps >= next_at and current != last_version:
                     self.evaluate_now(weights)
                     last_version = current
-                    next_at = (weights.learner_updates // interval + 1) * interval
+                    next_at = (weights.env_steps // interval + 1) * interval
         return Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
 
 

@@ -37,6 +37,7 @@ class WeightClient:
         self.generation = ""
         self.session = ""
         self.learner_updates = 0
+        self.env_steps = 0
         self.seen_at = 0.0
         self.rejected = 0
         self._pending: PolicyWeights | None = None
@@ -94,6 +95,7 @@ class WeightClient:
             return False
         self.version, self.generation, self.session = msg.version, msg.learner_generation, msg.learner_session
         self.learner_updates = msg.learner_updates
+        self.env_steps = msg.env_steps
         self.seen_at = time.time()
         return True
 

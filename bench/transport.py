@@ -67,7 +67,7 @@ def make_weights(hidden: int, layers: int, version_: int = 0) -> PolicyWeights:
     for head in ("mean", "log_std"):
         tensors[f"{head}.weight"] = rng.normal(size=(ACT_DIM, hidden)).astype(np.float32)
         tensors[f"{head}.bias"] = np.zeros(ACT_DIM, np.float32)
-    return PolicyWeights(version=version_, learner_generation="bench", learner_session="bench", learner_updates=0, tensors=tensors)
+    return PolicyWeights(version=version_, learner_generation="bench", learner_session="bench", learner_updates=0, env_steps=0, tensors=tensors)
 
 
 # ---- codec alone -------------------------------------------------------------------------
@@ -186,7 +186,7 @@ def bench_broadcast(hidden: int, layers: int, count: int, decode: bool) -> tuple
         sent: dict[int, float] = {}
         for v in range(count):
             if decode:
-                payload = codec.encode(PolicyWeights(version=v, learner_generation="bench", learner_session="bench", learner_updates=0, tensors=base.tensors))
+                payload = codec.encode(PolicyWeights(version=v, learner_generation="bench", learner_session="bench", learner_updates=0, env_steps=0, tensors=base.tensors))
             else:
                 payload = raw + v.to_bytes(8, "little")
             sent[v] = time.monotonic()

@@ -19,29 +19,21 @@ import dataclasses
 import hashlib
 import json
 import math
-import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
 import tomllib
 from scenaug.common.errors import ConfigError
+from scenaug.common.typed_config import build_dataclass, check_choices, merge_override, parse_override
+from scenaug.common.typed_config import check as _check
 
 RewardKind = Literal["sparse", "dense"]
 ScheduleMode = Literal["episode_end", "ratio"]
 Device = Literal["cpu", "cuda", "auto"]
 SACImpl = Literal["fused", "autograd"]
 RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
-
-
-_UNSET = object()
-
-
-def _check(cond: bool, key: str, msg: str, value: object = _UNSET) -> None:
-    if not cond:
-        got = "" if value is _UNSET else f", got {value!r}"
-        raise ConfigError(f"{key}: {msg}{got}")
 
 
 @dataclass(frozen=True)
@@ -88,6 +80,7 @@ class EnvConfig:
     """Constant subtracted every step (the paper's optional c3)."""
 
     def __post_init__(self) -> None:
+        check_choices(self, "env.")
         p = "env."
         _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0", self.robot_radius_m)
         _check(self.control_period_s > 0, p + "control_period_s", "must be > 0", self.control_period_s)
@@ -106,7 +99,6 @@ class EnvConfig:
         _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0", self.goal_window_m)
         _check(self.max_steps > 0, p + "max_steps", "must be > 0", self.max_steps)
         _check(self.eval_max_steps > 0, p + "eval_max_steps", "must be > 0", self.eval_max_steps)
-        _check(self.reward in ("sparse", "dense"), p + "reward", "must be 'sparse' or 'dense'", self.reward)
         _check(self.time_penalty >= 0, p + "time_penalty", "must be >= 0 (it is subtracted)", self.time_penalty)
 
 
@@ -169,14 +161,13 @@ class SACConfig:
     'autograd': the same update with torch autograd, for users who change the networks."""
 
     def __post_init__(self) -> None:
-        _check(self.impl in ("fused", "autograd"), "sac.impl", "must be 'fused' or 'autograd'", self.impl)
+        check_choices(self, "sac.")
         _check(self.alpha > 0, "sac.alpha", "must be > 0", self.alpha)
         _check(self.lr > 0, "sac.lr", "must be > 0", self.lr)
         _check(self.batch_size > 0, "sac.batch_size", "must be > 0", self.batch_size)
         _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)", self.gamma)
         _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1", self.policy_delay)
-        _check(self.device in ("cpu", "cuda", "auto"), "sac.device", "must be cpu, cuda or auto", self.device)
 
 
 @dataclass(frozen=True)
@@ -201,7 +192,7 @@ class ScheduleConfig:
     """Updates per env step in 'ratio' mode (serial trainer; the distributed learner uses limiter.target_ratio)."""
 
     def __post_init__(self) -> None:
-        _check(self.mode in ("episode_end", "ratio"), "schedule.mode", "must be 'episode_end' or 'ratio'", self.mode)
+        check_choices(self, "schedule.")
         _check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0", self.updates_per_step)
 
 
@@ -222,7 +213,8 @@ class TrainConfig:
     """The run seed; every random stream derives from it (plus the actor id)."""
     steps: int = 1_000_000
     eval_interval: int = 2_000
-    """Evaluate the 8 tasks every this many env steps (learner updates when distributed)."""
+    """Evaluate the 8 tasks every this many env steps (transitions taken in by the learner when
+    distributed: the evaluator scores the first weights published past each multiple)."""
     checkpoint_interval: int = 10_000
     run_dir: str = "runs"
     run_id: str = ""
@@ -302,11 +294,7 @@ class MonitorConfig:
     """Subsample the live world view so logging stays under 5% of actor steps/s."""
 
     def __post_init__(self) -> None:
-        _check(
-            self.rerun in ("off", "save", "spawn", "connect", "serve"),
-            "monitor.rerun",
-            "must be off, save, spawn, connect or serve",
-        )
+        check_choices(self, "monitor.")
         _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0", self.world_view_every_steps)
 
 
@@ -352,93 +340,6 @@ def preset_path(name: str) -> Path:
     return Path(str(resources.files("scenaug.common") / "presets" / f"{name}.toml"))
 
 
-def _coerce(key: str, value: Any, annotation: Any) -> Any:
-    """Check a TOML/CLI value against a field annotation (no silent casts)."""
-    origin = typing.get_origin(annotation)
-    if origin is Literal:
-        allowed = typing.get_args(annotation)
-        if value not in allowed:
-            raise ConfigError(f"{key}: {value!r} is not one of {', '.join(map(repr, allowed))}")
-        return value
-    if annotation is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
-        return value
-    if annotation is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        return value
-    if annotation is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: must be finite, got {value!r}")
-        return float(value)
-    if annotation is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported field type {annotation!r}")  # pragma: no cover
-
-
-def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
-    hints = typing.get_type_hints(cls)
-    known = {f.name: f for f in fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        dotted = f"{prefix}{key}"
-        if key not in known:
-            raise ConfigError(f"{dotted}: unknown key; known keys: {', '.join(known)}")
-        hint = hints[key]
-        if isinstance(value, _Override):
-            quoted = isinstance(value.parsed, str)
-            value = value.parsed if quoted or hint is not str else value.raw
-        if dataclasses.is_dataclass(hint):
-            if not isinstance(value, dict):
-                raise ConfigError(f"{dotted}: expected a table")
-            kwargs[key] = _build(hint, value, dotted + ".")
-        else:
-            kwargs[key] = _coerce(dotted, value, hint)
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # pragma: no cover - dataclass signature mismatch
-        raise ConfigError(f"{prefix or 'config'}: {exc}") from exc
-
-
-@dataclass(frozen=True)
-class _Override:
-    """A --set value: parsed as TOML, but kept as typed text for string fields,
-    so ``train.run_id=123`` and ``env.map=env2`` both mean the obvious strings."""
-
-    parsed: Any
-    raw: str
-
-
-def _parse_override(text: str) -> tuple[list[str], _Override]:
-    if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected section.key=value")
-    dotted, raw = text.split("=", 1)
-    path = dotted.strip().split(".")
-    if not all(path):
-        raise ConfigError(f"--set {text!r}: empty key")
-    raw = raw.strip()
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw  # a bare word is a string: env.map=env2
-    return path, _Override(value, raw)
-
-
-def _merge(data: dict[str, Any], path: list[str], value: Any) -> None:
-    node = data
-    for part in path[:-1]:
-        child = node.setdefault(part, {})
-        if not isinstance(child, dict):
-            raise ConfigError(f"{'.'.join(path)}: {part} is not a section")
-        node = child
-    node[path[-1]] = value
-
-
 def read_toml(source: str | Path) -> dict[str, Any]:
     """Read a preset by name or a TOML file by path."""
     text_source = str(source)
@@ -463,9 +364,9 @@ def load_config(
     else:
         data = read_toml(source) if source is not None else {}
     for text in overrides or []:
-        path, value = _parse_override(text)
-        _merge(data, path, value)
-    return _build(Config, data, "")
+        path, value = parse_override(text)
+        merge_override(data, path, value)
+    return build_dataclass(Config, data, "")
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -67,6 +67,7 @@ class Evaluations:
         line = json.dumps({
             "policy_version": result.policy_version,
             "learner_updates": result.learner_updates,
+            "env_steps": result.env_steps,
             "mean_score": result.mean_score,
             "scores": dict(zip(result.task_names, map(float, result.scores))),
         })  # fmt: skip
@@ -87,6 +88,7 @@ class Evaluations:
                 "policy": {k: np.array(v) for k, v in tensors.items()},
                 "policy_version": result.policy_version,
                 "learner_updates": result.learner_updates,
+                "env_steps": result.env_steps,
                 "learner_generation": result.learner_generation,
                 "mean_score": result.mean_score,
                 "scores": dict(zip(result.task_names, map(float, result.scores))),

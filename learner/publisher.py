@@ -9,7 +9,7 @@ crash continues after the highest version it ever announced.
 
     pub = WeightPublisher(transport, topics, codec, paths.version_mark, generation, session)
     pub.resume_from(checkpoint_version)      # only with --resume
-    pub.publish(sac.policy_weights(), sac.updates)
+    pub.publish(sac.policy_weights(), sac.updates, ingest.inserted)
     declare_queryable(topics.policy_latest, pub.answer_latest)
 """
 
@@ -43,19 +43,23 @@ class WeightPublisher:
         self._lock = threading.Lock()
         self._recent: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
         self._times: deque[tuple[int, float]] = deque(maxlen=64)
+        self._loaded: dict[str, int] = {}
+        self.latency_s: deque[float] = deque(maxlen=256)
+        """Publish-to-load delays of recent versions, as the actors report them."""
 
     def resume_from(self, checkpoint_version: int) -> None:
         """Versions published after the checkpoint died with the old process: carry
         on after the highest one announced, so versions stay monotone per generation."""
         self.version = max(checkpoint_version, self._read_mark())
 
-    def publish(self, tensors: dict[str, np.ndarray], learner_updates: int) -> int:
+    def publish(self, tensors: dict[str, np.ndarray], learner_updates: int, env_steps: int) -> int:
         self.version += 1
         msg = PolicyWeights(
             version=self.version,
             learner_generation=self.generation,
             learner_session=self.session,
             learner_updates=learner_updates,
+            env_steps=env_steps,
             tensors=tensors,
         )
         payload = self.codec.encode(msg)
@@ -81,6 +85,21 @@ class WeightPublisher:
         """Wall time of a recent publish (any thread), for broadcast latency."""
         with self._lock:
             return next((t for v, t in self._times if v == version), None)
+
+    def note_loaded(self, actor_id: str, version: int, loaded_at: float) -> None:
+        """An actor's stats say when it loaded ``version`` (wall time): one latency
+        sample per (actor, version), not one per stats message."""
+        if self._loaded.get(actor_id) == version:
+            return
+        self._loaded[actor_id] = version
+        published = self.published_at(version)
+        if published is not None:
+            self.latency_s.append(max(0.0, loaded_at - published))
+
+    def latency_stats(self) -> dict[str, float | int]:
+        if not self.latency_s:
+            return {}
+        return {"learner/broadcast_latency_ms_p50": float(np.median(self.latency_s) * 1e3)}
 
     def _read_mark(self) -> int:
         try:

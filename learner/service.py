@@ -26,7 +26,6 @@ import math
 import secrets
 import threading
 import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -93,8 +92,6 @@ class LearnerService:
         )
         self.evals = Evaluations(cfg, paths, self.codec, self.publisher, self.ingest.rejections)
         self._metrics: dict[str, float] = {}
-        self._latency_seen: dict[str, int] = {}
-        self.broadcast_latency_s: deque[float] = deque(maxlen=256)
         self.keeper = CheckpointKeeper(
             self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )
@@ -155,7 +152,7 @@ class LearnerService:
         return self.publisher.version
 
     def publish_weights(self) -> None:
-        self.publisher.publish(self.sac.policy_weights(), self.sac.updates)
+        self.publisher.publish(self.sac.policy_weights(), self.sac.updates, self.ingest.inserted)
 
     def warmup(self) -> bool:
         return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
@@ -163,13 +160,14 @@ class LearnerService:
     def _budget_spent(self) -> bool:
         return 0 < self.cfg.train.steps <= self.ingest.inserted
 
-    def _control(self, stop: bool) -> None:
+    def _control(self, stop: bool, final: bool = False) -> None:
         msg = Control(
             learner_generation=self.generation,
             learner_session=self.session,
             policy_version=self.policy_version,
             warmup=self.warmup(),
             stop=stop,
+            final=final,
             config_fingerprint=self.fingerprint,
             credit=self.fleet.grants(self.limiter, budget_spent=self._budget_spent()),
         )
@@ -184,14 +182,8 @@ class LearnerService:
             return
         seen = stats.metrics.get("actor/policy_version_seen_at")
         version = stats.metrics.get("actor/policy_version")
-        if not (isinstance(seen, float) and isinstance(version, int)):
-            return
-        if self._latency_seen.get(stats.sender_id) == version:
-            return  # one sample per (actor, version), not one per stats message
-        self._latency_seen[stats.sender_id] = version
-        published = self.publisher.published_at(version)
-        if published is not None:
-            self.broadcast_latency_s.append(max(0.0, seen - published))
+        if isinstance(seen, float) and isinstance(version, int):
+            self.publisher.note_loaded(stats.sender_id, version, seen)
 
     def stats(self) -> dict[str, float | int | str]:
         best = self.evals.best_score
@@ -227,13 +219,11 @@ class LearnerService:
         return out
 
     def _lag_and_latency(self) -> dict[str, float | int]:
-        lag, out = self.ingest.policy_lag, {}
+        lag, out = self.ingest.policy_lag, self.publisher.latency_stats()
         if lag:
             out["learner/policy_lag_mean"] = float(np.mean(lag))
             out["learner/policy_lag_min"] = int(np.min(lag))
             out["learner/policy_lag_max"] = int(np.max(lag))
-        if self.broadcast_latency_s:
-            out["learner/broadcast_latency_ms_p50"] = float(np.median(self.broadcast_latency_s) * 1e3)
         return out
 
     def _publish_stats(self, dt: float, updates: int, inserted: int) -> None:
@@ -265,7 +255,7 @@ class LearnerService:
             self._sub = sub
             self.publish_weights()
             status = self._loop(stop)
-            self._control(stop=True)
+            self._control(stop=True, final=True)
             self._drain_until_quiet()
             self.evals.handle()
             self.keeper.save()
@@ -333,7 +323,7 @@ class LearnerService:
         self.publish_weights()  # the final weights, whatever K divides
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not stop.is_set() and self.fleet.evaluator_alive.is_set():
-            self._control(stop=True)
+            self._control(stop=True, final=True)
             self._drain(self._sub, block=False)
             if self.evals.final_seen.wait(timeout=0.2):
                 break

@@ -248,7 +248,7 @@ class PolicyWeights(Message):
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "version": "scalar", "learner_generation": "scalar", "learner_session": "scalar",
-        "learner_updates": "scalar", "tensors": "array_dict",
+        "learner_updates": "scalar", "env_steps": "scalar", "tensors": "array_dict",
     }  # fmt: skip
     WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {"tensors": F32}
     version: int
@@ -257,7 +257,9 @@ class PolicyWeights(Message):
     """The publishing learner process. After a crash, a resumed learner re-issues
     versions from its checkpoint: a new session is newer whatever its version."""
     learner_updates: int
-    """Learner updates made when these weights were taken (the evaluator's clock)."""
+    """Learner updates made when these weights were taken."""
+    env_steps: int
+    """Transitions the learner had taken in by then: the run's clock (``train.eval_interval``)."""
     tensors: dict[str, FloatArray]
 
     def __post_init__(self) -> None:
@@ -265,6 +267,7 @@ class PolicyWeights(Message):
         _check_int("version", self.version, 0)
         _check_str("learner_session", self.learner_session)
         _check_int("learner_updates", self.learner_updates, 0)
+        _check_int("env_steps", self.env_steps, 0)
         _check_str("learner_generation", self.learner_generation)
         _check_tensors("tensors", self.tensors, self.WIRE_DTYPES["tensors"])
         if not self.tensors:
@@ -285,7 +288,8 @@ class Control(Message):
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
-        "warmup": "scalar", "stop": "scalar", "config_fingerprint": "scalar", "credit": "credit",
+        "warmup": "scalar", "stop": "scalar", "final": "scalar", "config_fingerprint": "scalar",
+        "credit": "credit",
     }  # fmt: skip
     learner_generation: str
     learner_session: str
@@ -296,6 +300,9 @@ class Control(Message):
     warmup: bool
     """True while the PID guide should drive (fleet-wide warm-up not done)."""
     stop: bool
+    final: bool
+    """The run is over and ``policy_version`` is its final policy: the evaluator scores it
+    and exits (``stop`` comes earlier, when the actors must pause)."""
     config_fingerprint: str
     """The learner's config fingerprint: an actor on another config stops with a clear error."""
     credit: dict[str, int] = field(default_factory=dict)
@@ -307,6 +314,7 @@ class Control(Message):
         _check_int("policy_version", self.policy_version, -1)
         _check_bool("warmup", self.warmup)
         _check_bool("stop", self.stop)
+        _check_bool("final", self.final)
         _check_str("config_fingerprint", self.config_fingerprint)
         if not isinstance(self.credit, dict):
             raise MessageError(Reason.FIELD, "credit: expected a dict")
@@ -345,7 +353,7 @@ class EvalResult(Message):
     """Scores of the deterministic policy at ``policy_version`` on each evaluation task."""
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
-        "policy_version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar",
+        "policy_version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar", "env_steps": "scalar",
         "task_names": "str_tuple", "outcomes": "str_tuple",
         "scores": "array", "mean_score": "scalar", "success_rate": "array", "mean_steps": "array",
         "trajectories": "array_dict",
@@ -356,6 +364,8 @@ class EvalResult(Message):
     policy_version: int
     learner_generation: str
     learner_updates: int
+    env_steps: int
+    """Transitions the learner had taken in when the scored weights were published."""
     task_names: tuple[str, ...]
     scores: npt.NDArray[np.float64]
     """S per task, in task_names order."""
@@ -372,6 +382,7 @@ class EvalResult(Message):
         _check_int("policy_version", self.policy_version, -1)
         _check_str("learner_generation", self.learner_generation, allow_empty=True)
         _check_int("learner_updates", self.learner_updates, 0)
+        _check_int("env_steps", self.env_steps, 0)
         if not isinstance(self.task_names, tuple) or not self.task_names:
             raise MessageError(Reason.FIELD, "task_names: expected a non-empty tuple")
         for name in self.task_names:

@@ -77,7 +77,7 @@ class Learner:
     def grant(self, control: ControlState, limit: int) -> None:
         """Publish credit up to ``limit`` until the actor's ControlState has it."""
         msg = Control(learner_generation="gen", learner_session=SESSION, policy_version=-1, warmup=True,
-                      stop=False, config_fingerprint="fp", credit={IDENTITY.public.tag: limit})  # fmt: skip
+                      stop=False, final=False, config_fingerprint="fp", credit={IDENTITY.public.tag: limit})  # fmt: skip
         deadline = time.monotonic() + WAIT_S
         while control.limit != limit:
             assert time.monotonic() < deadline, "the control message never arrived"

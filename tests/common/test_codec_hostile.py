@@ -44,7 +44,7 @@ def make_batch(n: int = 8) -> TransitionBatch:
 
 def make_eval() -> EvalResult:
     return EvalResult(
-        policy_version=3, learner_generation="g", learner_updates=10, task_names=("t0", "t1"),
+        policy_version=3, learner_generation="g", learner_updates=10, env_steps=12, task_names=("t0", "t1"),
         scores=np.zeros(2), mean_score=0.0, success_rate=np.ones(2), mean_steps=np.full(2, 5.0),
         outcomes=("reached", "timeout"), trajectories={"t0/xy": np.zeros((3, 2), np.float32)},
     )  # fmt: skip
@@ -52,9 +52,9 @@ def make_eval() -> EvalResult:
 
 SAMPLES: list[Message] = [
     make_batch(),
-    PolicyWeights(version=1, learner_generation="g", learner_session="s", learner_updates=2,
+    PolicyWeights(version=1, learner_generation="g", learner_session="s", learner_updates=2, env_steps=3,
                   tensors={"pi.w": np.ones((2, 3), np.float32), "pi.b": np.zeros(3, np.float32)}),
-    Control(learner_generation="g", learner_session="s", policy_version=1, warmup=False, stop=False,
+    Control(learner_generation="g", learner_session="s", policy_version=1, warmup=False, stop=False, final=False,
             config_fingerprint="fp", credit={"t0": 64, "t1": 128}),
     Stats(role="learner", sender_id="learner", metrics={"learner/loss": 0.5, "n": 3, "s": "x"}),
     make_eval(),

@@ -105,7 +105,7 @@ def test_decoded_arrays_are_read_only_views() -> None:
 def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
     rng = np.random.default_rng(1)
     tensors = {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()}
-    msg = PolicyWeights(version=3, learner_generation="g", learner_session="s", learner_updates=150, tensors=tensors)
+    msg = PolicyWeights(version=3, learner_generation="g", learner_session="s", learner_updates=150, env_steps=160, tensors=tensors)
     back = decode(encode(msg), PolicyWeights)
     assert back.version == 3 and back.learner_updates == 150 and back.tensors.keys() == tensors.keys()
     for k, v in tensors.items():
@@ -113,14 +113,14 @@ def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
 
 
 def test_control_stats_eval_round_trip() -> None:
-    ctl = Control(learner_generation="g", learner_session="s1", policy_version=4, warmup=True, stop=False,
+    ctl = Control(learner_generation="g", learner_session="s1", policy_version=4, warmup=True, stop=False, final=False,
                   config_fingerprint="fp", credit={"9f2c": 640})  # fmt: skip
     assert decode(encode(ctl), Control) == ctl
     stats = Stats(role="learner", sender_id="learner", metrics={"learner/loss/q1": 0.5, "n": 3, "s": "x"})
     assert decode(encode(stats), Stats) == stats
     names = tuple(f"env{i}" for i in range(8))
     ev = EvalResult(
-        policy_version=9, learner_generation="g", learner_updates=2000, task_names=names, scores=np.linspace(0, 1, 8),
+        policy_version=9, learner_generation="g", learner_updates=2000, env_steps=2100, task_names=names, scores=np.linspace(0, 1, 8),
         mean_score=0.5, success_rate=np.ones(8), mean_steps=np.full(8, 120.0), outcomes=("reached",) * 8,
         trajectories={"env0/xy": np.zeros((5, 2), np.float32)},
     )  # fmt: skip

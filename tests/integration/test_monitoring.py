@@ -214,7 +214,7 @@ def test_summary_table_reports_score_success_collisions_and_time() -> None:
     cfg = Config()
     names = ("env1/task1", "env1/task2", "env2/task1")
     result = EvalResult(
-        policy_version=4, learner_generation="g", learner_updates=900, task_names=names,
+        policy_version=4, learner_generation="g", learner_updates=900, env_steps=1000, task_names=names,
         scores=np.array([0.5, -1.0, -1.0]), mean_score=-0.5, success_rate=np.array([1.0, 0.0, 0.0]),
         mean_steps=np.array([200.0, 37.0, float(cfg.env.eval_max_steps)]),
         outcomes=("reached", "collided", "timeout"),
