@@ -138,7 +138,9 @@ def _printed_evals(log: str) -> list[tuple[int, dict[str, tuple[float, int]]]]:
     """(learner updates, {task: (score, steps)}) of each table the evaluator printed."""
     evals = []
     for block in re.split(r"^eval at ", log, flags=re.M)[1:]:
-        updates = int(block.split(" ", 1)[0])
+        head = re.match(r"(\d+) env steps, (\d+) updates", block)
+        assert head, block[:80]
+        updates = int(head.group(2))
         table = {m[1]: (float(m[2]), int(m[3])) for m in re.finditer(r"^(\S+/\S+)\s+(-?\d+\.\d+)\s+\w+\s+(\d+)$", block, re.M)}
         evals.append((updates, table))
     return evals
