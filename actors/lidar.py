@@ -69,6 +69,7 @@ class Lidar:
         fov_rad: float,
         max_range: float,
         one_sided: bool = True,
+        no_return: float | None = None,
     ) -> None:
         self.a = np.ascontiguousarray(seg_a, dtype=np.float64).reshape(-1, 2)
         self.b = np.ascontiguousarray(seg_b, dtype=np.float64).reshape(-1, 2)
@@ -79,6 +80,8 @@ class Lidar:
         self.beams = int(beams)
         self.fov_rad = float(fov_rad)
         self.max_range = float(max_range)
+        self.no_return = self.max_range if no_return is None else float(no_return)
+        """What a beam with no hit within max_range reads (the authors' code: 5 m, whatever the range)."""
         self.one_sided = one_sided
         self.step_rad = self.fov_rad / self.beams
         self.alpha0 = -0.5 * self.fov_rad + 0.5 * self.step_rad
@@ -100,11 +103,11 @@ class Lidar:
         self.box_hi = np.maximum(self.a, self.b) + self.max_range
 
     def scan(self, poses: FloatArray) -> FloatArray:
-        """Ranges (K, beams) from poses (K, 3) = (x, y, yaw); misses read max_range."""
+        """Ranges (K, beams) from poses (K, 3) = (x, y, yaw); misses read ``no_return``."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         k_count = poses.shape[0]
         n, n_slots = self.beams, self.n_slots
-        out = np.full(k_count * n_slots, self.max_range)
+        out = np.full(k_count * n_slots, self.no_return)
         if self.a.shape[0] == 0:
             return out.reshape(k_count, n_slots)[:, :n].copy()
 

@@ -1,4 +1,4 @@
-"""The PID guide that drives the warm-up episodes (authors' code, REFERENCE.md).
+"""The PID guide that drives the warm-up episodes (the authors' law, with one fix).
 
 From the observation's goal distance d and angle phi (robot frame), the goal
 sits at (x, y) = (d cos phi, d sin phi). The guide commands
@@ -6,7 +6,8 @@ sits at (x, y) = (d cos phi, d sin phi). The guide commands
     v = clip(K_x * x, 0, v_max),   w = clip(K_y * y, -w_max, w_max)
 
 except that a goal behind the robot (x < 0) turns it at full rate towards the
-goal's side, where the plain law would stall (see pid_action)
+goal's side, where the plain law would stall (``warmup.pid_turn_behind``; false
+gives the plain law)
 
 and returns the normalised action (velocity_to_action). It works on the
 imagined observation like the policy, so under augmentation it acts in the
@@ -38,6 +39,8 @@ def pid_action(obs: np.ndarray, layout: ObsLayout, cfg: WarmupConfig) -> np.ndar
     # With the goal behind, v clips to 0 and K_y * d * sin(phi) vanishes as phi
     # nears pi: the authors' law then turns slowly or not at all. Turn at full
     # rate towards the goal's side (left when exactly behind) until it is ahead.
+    if not cfg.pid_turn_behind:
+        return velocity_to_action(v, w, layout.v_max, layout.w_max)
     behind = np.cos(phi) < 0.0
     side = np.where(np.sin(phi) < 0.0, -1.0, 1.0)
     w = np.where(behind, side * layout.w_max, w)

@@ -59,6 +59,7 @@ class World:
             beams=cfg.lidar_beams,
             fov_rad=math.radians(cfg.lidar_fov_deg),
             max_range=cfg.lidar_range_m,
+            no_return=cfg.lidar_no_return_m or None,
         )
         self.pool_window = cfg.lidar_beams // cfg.pooled_beams
 

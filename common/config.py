@@ -47,7 +47,10 @@ class EnvConfig:
     control_period_s: float = 0.2
     """Each action is held for this long and integrated as an exact arc."""
     lidar_range_m: float = 5.0
-    """LiDAR max range; a missing return reads as this value (authors' clip)."""
+    """LiDAR max range; a missing return reads as this value unless lidar_no_return_m is set."""
+    lidar_no_return_m: float = 0.0
+    """What a beam with no return reads; 0 means lidar_range_m. The authors' code: a 20 m
+    range whose misses read 5 m (lidar_range_m=20, lidar_no_return_m=5)."""
     lidar_beams: int = 1080
     """Number of LiDAR beams over the field of view."""
     lidar_fov_deg: float = 270.0
@@ -85,6 +88,12 @@ class EnvConfig:
         _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0", self.robot_radius_m)
         _check(self.control_period_s > 0, p + "control_period_s", "must be > 0", self.control_period_s)
         _check(self.lidar_range_m > 0, p + "lidar_range_m", "must be > 0", self.lidar_range_m)
+        _check(
+            0 <= self.lidar_no_return_m <= self.lidar_range_m,
+            p + "lidar_no_return_m",
+            f"must be in [0, lidar_range_m = {self.lidar_range_m}]",
+            self.lidar_no_return_m,
+        )
         _check(self.lidar_beams > 0, p + "lidar_beams", "must be > 0", self.lidar_beams)
         _check(0 < self.lidar_fov_deg <= 360, p + "lidar_fov_deg", "must be in (0, 360]", self.lidar_fov_deg)
         _check(
@@ -154,6 +163,8 @@ class SACConfig:
     tau: float = 0.005
     policy_delay: int = 2
     """The policy updates on every policy_delay-th critic update (TD3-style)."""
+    target_update_every: int = 1
+    """The target V moves on every this-many-th critic update; the authors' code uses 2."""
     device: Device = "cpu"
     """'auto' picks CUDA when available."""
     impl: SACImpl = "fused"
@@ -168,6 +179,7 @@ class SACConfig:
         _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)", self.gamma)
         _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1", self.policy_delay)
+        _check(self.target_update_every >= 1, "sac.target_update_every", "must be >= 1", self.target_update_every)
 
 
 @dataclass(frozen=True)
@@ -202,6 +214,9 @@ class WarmupConfig:
     """The PID guide drives this many episodes (fleet-wide) before the policy."""
     pid_gain_x: float = 1.0
     pid_gain_y: float = 1.0
+    pid_turn_behind: bool = True
+    """With the goal behind, turn at full rate towards its side; false gives the authors'
+    plain law, which stalls when the goal is straight behind."""
 
     def __post_init__(self) -> None:
         _check(self.pid_episodes >= 0, "warmup.pid_episodes", "must be >= 0", self.pid_episodes)

@@ -187,8 +187,10 @@ class SACBase:
 
     @torch.no_grad()
     def _update_target(self) -> None:
-        """ψ̄ ← τ ψ + (1 - τ) ψ̄ = ψ̄ + τ (ψ - ψ̄), as one multi-tensor lerp."""
-        torch._foreach_lerp_(self._v_targ_params, self._v_params, self.cfg.tau)
+        """ψ̄ ← τ ψ + (1 - τ) ψ̄ = ψ̄ + τ (ψ - ψ̄), as one multi-tensor lerp, on every
+        ``target_update_every``-th critic update (the authors' code: every 2nd)."""
+        if self._updates % self.cfg.target_update_every == 0:
+            torch._foreach_lerp_(self._v_targ_params, self._v_params, self.cfg.tau)
 
     def act(self, obs: npt.NDArray[np.floating], deterministic: bool = False) -> np.ndarray:
         """Act like an actor would (dropout off), drawing from a generator of its

@@ -21,16 +21,24 @@ sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import MISSING, dataclass, field, fields
-from enum import Enum
 from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
-from scenaug.common.errors import SchemaError
-from scenaug.common.wire.columns import BOOL, COLUMNS, F32, FloatArray, IntArray, TransitionColumns
+from scenaug.common.wire.checks import (
+    MAX_SEQ,
+    MessageError,
+    Reason,
+    check_array,
+    check_bool,
+    check_float,
+    check_int,
+    check_str,
+    check_tensors,
+)
+from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES
 
 SCHEMA_VERSION = 2
@@ -38,98 +46,8 @@ SCHEMA_VERSION = 2
 2: position-based credit keyed by incarnation tags; config fingerprints."""
 
 
-class Reason(str, Enum):
-    """Why a payload was rejected (the RejectionCounter's second key)."""
-
-    GARBAGE = "garbage"
-    TRUNCATED = "truncated"
-    OVERSIZED = "oversized"
-    VERSION = "version"
-    TYPE = "type"
-    FIELD = "field"
-    SHAPE = "shape"
-    DTYPE = "dtype"
-    NONFINITE = "nonfinite"
-    VALUE = "value"
-    STRUCTURE = "structure"
-    """More values or deeper nesting than any message holds (rejected before it is built)."""
-    INTERNAL = "internal"
-    """A decoder or validator raised something unexpected: counted, and a gap to fix."""
-    SEQUENCE = "sequence"
-    """Sequence numbers beyond the credit the learner granted that identity."""
-    CONFIG = "config"
-    """Sent by a process whose config fingerprint differs from the receiver's."""
-
-
-class MessageError(SchemaError):
-    """A message that fails validation; ``reason`` is machine-readable, the text names the field."""
-
-    def __init__(self, reason: Reason, message: str):
-        super().__init__(message)
-        self.reason = reason
-
-
 F64 = np.dtype("<f8")
 MetricValue = float | int | str | bool
-MAX_ID_CHARS = 128
-
-
-def check_array(
-    name: str, arr: Any, dtype: np.dtype[Any], shape: tuple[int | None, ...], finite: bool = False
-) -> None:
-    """Raise MessageError unless ``arr`` has exactly this dtype and shape (None: any size)."""
-    if not isinstance(arr, np.ndarray):
-        raise MessageError(Reason.FIELD, f"{name}: expected a numpy array, got {type(arr).__name__}")
-    if arr.dtype != dtype:
-        raise MessageError(Reason.DTYPE, f"{name}: dtype {arr.dtype.str}, expected {dtype.str}")
-    if arr.ndim != len(shape) or any(w is not None and w != d for w, d in zip(shape, arr.shape)):
-        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ")"
-        raise MessageError(Reason.SHAPE, f"{name}: shape {arr.shape}, expected {want}")
-    if finite and not np.isfinite(arr).all():
-        raise MessageError(Reason.NONFINITE, f"{name}: contains NaN or infinity")
-    if dtype == BOOL and arr.size and arr.view(np.uint8).max() > 1:
-        raise MessageError(Reason.VALUE, f"{name}: bool bytes must be 0 or 1")
-
-
-MAX_SEQ = 2**62
-"""Sequence numbers and credit limits stay far below int64 overflow."""
-
-
-def _check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise MessageError(Reason.FIELD, f"{name}: expected an int, got {type(value).__name__}")
-    if value < minimum:
-        raise MessageError(Reason.VALUE, f"{name}: {value} is below {minimum}")
-    if maximum is not None and value > maximum:
-        raise MessageError(Reason.VALUE, f"{name}: {value} is above {maximum}")
-
-
-def _check_str(name: str, value: Any, allow_empty: bool = False) -> None:
-    if not isinstance(value, str):
-        raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
-    if (not value and not allow_empty) or len(value) > MAX_ID_CHARS:
-        raise MessageError(Reason.VALUE, f"{name}: must be 1..{MAX_ID_CHARS} characters")
-
-
-def _check_bool(name: str, value: Any) -> None:
-    if not isinstance(value, bool):
-        raise MessageError(Reason.FIELD, f"{name}: expected a bool, got {type(value).__name__}")
-
-
-def _check_float(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MessageError(Reason.FIELD, f"{name}: expected a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        raise MessageError(Reason.NONFINITE, f"{name}: {value} is not finite")
-
-
-def _check_tensors(name: str, tensors: Any, dtype: np.dtype[Any]) -> None:
-    if not isinstance(tensors, dict):
-        raise MessageError(Reason.FIELD, f"{name}: expected a dict of arrays")
-    for key, arr in tensors.items():
-        _check_str(f"{name} key", key)
-        ndim = arr.ndim if isinstance(arr, np.ndarray) else 0
-        check_array(f"{name}[{key!r}]", arr, dtype, (None,) * ndim, finite=True)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -180,12 +98,12 @@ class TransitionBatch(TransitionColumns, Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        _check_str("actor_id", self.actor_id)
-        _check_str("incarnation", self.incarnation)
-        _check_int("batch_seq", self.batch_seq, 0)
-        _check_int("first_seq", self.first_seq, 0, MAX_SEQ)
-        _check_str("policy_generation", self.policy_generation, allow_empty=True)
-        _check_str("config_fingerprint", self.config_fingerprint)
+        check_str("actor_id", self.actor_id)
+        check_str("incarnation", self.incarnation)
+        check_int("batch_seq", self.batch_seq, 0)
+        check_int("first_seq", self.first_seq, 0, MAX_SEQ)
+        check_str("policy_generation", self.policy_generation, allow_empty=True)
+        check_str("config_fingerprint", self.config_fingerprint)
         check_array("observation", self.observation, F32, (None, None), finite=True)
         n, obs_dim = self.observation.shape
         if n == 0:
@@ -264,12 +182,12 @@ class PolicyWeights(Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        _check_int("version", self.version, 0)
-        _check_str("learner_session", self.learner_session)
-        _check_int("learner_updates", self.learner_updates, 0)
-        _check_int("env_steps", self.env_steps, 0)
-        _check_str("learner_generation", self.learner_generation)
-        _check_tensors("tensors", self.tensors, self.WIRE_DTYPES["tensors"])
+        check_int("version", self.version, 0)
+        check_str("learner_session", self.learner_session)
+        check_int("learner_updates", self.learner_updates, 0)
+        check_int("env_steps", self.env_steps, 0)
+        check_str("learner_generation", self.learner_generation)
+        check_tensors("tensors", self.tensors, self.WIRE_DTYPES["tensors"])
         if not self.tensors:
             raise MessageError(Reason.VALUE, "tensors: no tensors")
 
@@ -309,18 +227,18 @@ class Control(Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        _check_str("learner_generation", self.learner_generation)
-        _check_str("learner_session", self.learner_session)
-        _check_int("policy_version", self.policy_version, -1)
-        _check_bool("warmup", self.warmup)
-        _check_bool("stop", self.stop)
-        _check_bool("final", self.final)
-        _check_str("config_fingerprint", self.config_fingerprint)
+        check_str("learner_generation", self.learner_generation)
+        check_str("learner_session", self.learner_session)
+        check_int("policy_version", self.policy_version, -1)
+        check_bool("warmup", self.warmup)
+        check_bool("stop", self.stop)
+        check_bool("final", self.final)
+        check_str("config_fingerprint", self.config_fingerprint)
         if not isinstance(self.credit, dict):
             raise MessageError(Reason.FIELD, "credit: expected a dict")
         for tag, limit in self.credit.items():
-            _check_str("credit key", tag)
-            _check_int(f"credit[{tag!r}]", limit, 0, MAX_SEQ)
+            check_str("credit key", tag)
+            check_int(f"credit[{tag!r}]", limit, 0, MAX_SEQ)
 
 
 
@@ -338,14 +256,14 @@ class Stats(Message):
         self._check_version()
         if self.role not in ROLES:
             raise MessageError(Reason.VALUE, f"role: {self.role!r} is not one of {', '.join(ROLES)}")
-        _check_str("sender_id", self.sender_id)
+        check_str("sender_id", self.sender_id)
         if not isinstance(self.metrics, dict):
             raise MessageError(Reason.FIELD, "metrics: expected a dict")
         for name, value in self.metrics.items():
-            _check_str("metrics key", name)
+            check_str("metrics key", name)
             if isinstance(value, str):
                 continue
-            _check_float(f"metrics[{name!r}]", value)
+            check_float(f"metrics[{name!r}]", value)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -379,14 +297,14 @@ class EvalResult(Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        _check_int("policy_version", self.policy_version, -1)
-        _check_str("learner_generation", self.learner_generation, allow_empty=True)
-        _check_int("learner_updates", self.learner_updates, 0)
-        _check_int("env_steps", self.env_steps, 0)
+        check_int("policy_version", self.policy_version, -1)
+        check_str("learner_generation", self.learner_generation, allow_empty=True)
+        check_int("learner_updates", self.learner_updates, 0)
+        check_int("env_steps", self.env_steps, 0)
         if not isinstance(self.task_names, tuple) or not self.task_names:
             raise MessageError(Reason.FIELD, "task_names: expected a non-empty tuple")
         for name in self.task_names:
-            _check_str("task_names item", name)
+            check_str("task_names item", name)
         n = len(self.task_names)
         for name in ("scores", "success_rate", "mean_steps"):
             check_array(name, getattr(self, name), self.WIRE_DTYPES[name], (n,), finite=True)
@@ -395,8 +313,8 @@ class EvalResult(Message):
         for outcome in self.outcomes:
             if outcome not in OUTCOMES:
                 raise MessageError(Reason.VALUE, f"outcomes: {outcome!r} is not one of {', '.join(OUTCOMES)}")
-        _check_float("mean_score", self.mean_score)
-        _check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
+        check_float("mean_score", self.mean_score)
+        check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
 
 
 __all__ = [

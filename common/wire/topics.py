@@ -55,7 +55,7 @@ def validate_role(role: str) -> str:
 
 @dataclass(frozen=True)
 class Topics:
-    """The key expressions of one run (see ARCHITECTURE.md, "Keys")."""
+    """The key expressions of one run (docs/ARCHITECTURE.md draws them)."""
 
     run_id: str
 

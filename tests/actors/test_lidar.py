@@ -104,3 +104,12 @@ def test_min_pooling() -> None:
 def test_spacing_must_divide_a_turn() -> None:
     with pytest.raises(ConfigError, match="lidar_beams"):
         Lidar(np.zeros((1, 2)), np.ones((1, 2)), beams=7, fov_rad=1.0, max_range=5.0)
+
+
+def test_a_missing_return_can_read_other_than_the_range() -> None:
+    """The authors' LiDAR: a 20 m range whose misses read 5 m (``env.lidar_no_return_m``)."""
+    a, b = np.array([[3.0, -1.0]]), np.array([[3.0, 1.0]])  # one wall 3 m ahead, left side free
+    lidar = Lidar(a, b, beams=4, fov_rad=np.pi / 2, max_range=20.0, no_return=5.0, one_sided=False)
+    ranges = lidar.scan(np.array([[0.0, 0.0, 0.0]]))[0]
+    assert np.all((np.abs(ranges - 5.0) < 1e-12) | (ranges < 5.0))
+    assert np.any(np.abs(ranges - 5.0) < 1e-12) and np.any(ranges < 5.0)

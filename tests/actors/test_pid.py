@@ -96,3 +96,14 @@ def test_pid_action_is_in_range_and_points_at_the_goal() -> None:
     assert np.all(np.abs(act[np.cos(phi) < 0, 1]) == 1.0)  # behind: full turn
     assert np.all(act[np.cos(phi) <= 0, 0] == -1.0)
     assert np.all(act[(np.cos(phi) > 0.1) & (obs[:, layout.goal_dist] > 0.1), 0] > -1.0)
+
+
+def test_the_authors_plain_law_stalls_with_the_goal_straight_behind() -> None:
+    """``warmup.pid_turn_behind=false`` restores the authors' law, with the stall it has."""
+    layout = NavEnv(map="env1").layout
+    obs = np.zeros(layout.dim, np.float32)
+    obs[layout.goal_dist], obs[layout.goal_angle] = 2.0, math.pi  # straight behind
+    plain = pid_action(obs, layout, WarmupConfig(pid_turn_behind=False))
+    ours = pid_action(obs, layout, WarmupConfig())
+    assert plain[0] == -1.0 and abs(plain[1]) < 1e-6  # no forward speed, no turn: stuck
+    assert ours[0] == -1.0 and abs(ours[1]) == 1.0

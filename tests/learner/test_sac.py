@@ -178,3 +178,17 @@ def test_update_on_cuda(layout, small_net, make_batch) -> None:  # noqa: ANN001 
     learner = DelayedSAC(layout, small_net, SACConfig(device="cuda"), seed=0)
     metrics = learner.update(make_batch(layout))
     assert math.isfinite(metrics["loss/q1"])
+
+
+@pytest.mark.parametrize("impl", ["fused", "autograd"])
+def test_target_v_moves_on_every_nth_critic_update(layout, small_net, make_batch, impl: str) -> None:  # noqa: ANN001
+    """``sac.target_update_every=2`` restores the authors' period (the default 1 moves it every update)."""
+    from scenaug.learner.sac import make_sac
+
+    sac = make_sac(layout, small_net, SACConfig(impl=impl, target_update_every=2), seed=3)
+    moved = []
+    for i in range(6):
+        before = [p.clone() for p in sac.v_targ.parameters()]
+        sac.update(make_batch(layout, seed=i))
+        moved.append(any(not torch.equal(a, b) for a, b in zip(before, sac.v_targ.parameters())))
+    assert moved == [False, True] * 3

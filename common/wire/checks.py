@@ -1,0 +1,115 @@
+"""Field checks of the wire messages, and the error they raise with its reason.
+
+One module so that each rule (an id's length, a sequence number's range, an
+array's exact dtype and shape) is written once and names the field it failed on;
+:mod:`scenaug.common.wire.messages` applies them in each message's constructor.
+
+    >>> try:
+    ...     check_int("first_seq", -1, 0)
+    ... except MessageError as err:
+    ...     print(err.reason.value, "|", err)
+    value | first_seq: -1 is below 0
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from scenaug.common.errors import SchemaError
+from scenaug.common.wire.columns import BOOL
+
+
+class Reason(str, Enum):
+    """Why a payload was rejected (the RejectionCounter's second key)."""
+
+    GARBAGE = "garbage"
+    TRUNCATED = "truncated"
+    OVERSIZED = "oversized"
+    VERSION = "version"
+    TYPE = "type"
+    FIELD = "field"
+    SHAPE = "shape"
+    DTYPE = "dtype"
+    NONFINITE = "nonfinite"
+    VALUE = "value"
+    STRUCTURE = "structure"
+    """More values or deeper nesting than any message holds (rejected before it is built)."""
+    INTERNAL = "internal"
+    """A decoder or validator raised something unexpected: counted, and a gap to fix."""
+    SEQUENCE = "sequence"
+    """Sequence numbers beyond the credit the learner granted that identity."""
+    CONFIG = "config"
+    """Sent by a process whose config fingerprint differs from the receiver's."""
+
+
+class MessageError(SchemaError):
+    """A message that fails validation; ``reason`` is machine-readable, the text names the field."""
+
+    def __init__(self, reason: Reason, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+MAX_ID_CHARS = 128
+
+
+def check_array(
+    name: str, arr: Any, dtype: np.dtype[Any], shape: tuple[int | None, ...], finite: bool = False
+) -> None:
+    """Raise MessageError unless ``arr`` has exactly this dtype and shape (None: any size)."""
+    if not isinstance(arr, np.ndarray):
+        raise MessageError(Reason.FIELD, f"{name}: expected a numpy array, got {type(arr).__name__}")
+    if arr.dtype != dtype:
+        raise MessageError(Reason.DTYPE, f"{name}: dtype {arr.dtype.str}, expected {dtype.str}")
+    if arr.ndim != len(shape) or any(w is not None and w != d for w, d in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ")"
+        raise MessageError(Reason.SHAPE, f"{name}: shape {arr.shape}, expected {want}")
+    if finite and not np.isfinite(arr).all():
+        raise MessageError(Reason.NONFINITE, f"{name}: contains NaN or infinity")
+    if dtype == BOOL and arr.size and arr.view(np.uint8).max() > 1:
+        raise MessageError(Reason.VALUE, f"{name}: bool bytes must be 0 or 1")
+
+
+MAX_SEQ = 2**62
+"""Sequence numbers and credit limits stay far below int64 overflow."""
+
+
+def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError(Reason.FIELD, f"{name}: expected an int, got {type(value).__name__}")
+    if value < minimum:
+        raise MessageError(Reason.VALUE, f"{name}: {value} is below {minimum}")
+    if maximum is not None and value > maximum:
+        raise MessageError(Reason.VALUE, f"{name}: {value} is above {maximum}")
+
+
+def check_str(name: str, value: Any, allow_empty: bool = False) -> None:
+    if not isinstance(value, str):
+        raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
+    if (not value and not allow_empty) or len(value) > MAX_ID_CHARS:
+        raise MessageError(Reason.VALUE, f"{name}: must be 1..{MAX_ID_CHARS} characters")
+
+
+def check_bool(name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise MessageError(Reason.FIELD, f"{name}: expected a bool, got {type(value).__name__}")
+
+
+def check_float(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(Reason.FIELD, f"{name}: expected a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise MessageError(Reason.NONFINITE, f"{name}: {value} is not finite")
+
+
+def check_tensors(name: str, tensors: Any, dtype: np.dtype[Any]) -> None:
+    if not isinstance(tensors, dict):
+        raise MessageError(Reason.FIELD, f"{name}: expected a dict of arrays")
+    for key, arr in tensors.items():
+        check_str(f"{name} key", key)
+        ndim = arr.ndim if isinstance(arr, np.ndarray) else 0
+        check_array(f"{name}[{key!r}]", arr, dtype, (None,) * ndim, finite=True)
