@@ -3,6 +3,9 @@
 A thin translation from acting objects (batched env, episode summaries,
 evaluation reports) to :class:`~scenaug.common.monitor.recording.Monitor` calls, so the
 loops stay free of logging detail and cost nothing when monitoring is off.
+Stats keep the names they were computed with: every numeric ``actor/...`` value
+goes to ``<name>/<actor id>`` (e.g. ``actor/steps_per_s/actor-0``, the rule of
+:mod:`scenaug.common.monitor.recording`), so a new stat needs no table entry.
 The world view follows world 0 of an actor and is subsampled by
 ``monitor.world_view_every_steps`` (and at most a few per second, see
 :meth:`Monitor.world_view_due`).
@@ -31,12 +34,8 @@ from scenaug.common.augment import simulated_radius
 from scenaug.common.maps import MapSpec, load_map
 from scenaug.common.monitor.recording import Monitor, Scope
 
-_ACTOR_METRICS = {
-    "actor/steps_per_s": "throughput/env_steps_per_s",
-    "actor/policy_version": "health/policy_version",
-    "actor/credit_wait_s": "health/blocked_s",
-    "actor/pending": "health/queue_depth",
-}
+NAMESPACE = "actor/"
+"""An actor's metrics, and only those, start with this."""
 
 
 def log_map(monitor: Monitor, spec: MapSpec) -> None:
@@ -105,11 +104,11 @@ class ActorTelemetry:
         )
 
     def stats(self, metrics: Mapping[str, object], env_step: int, learner_step: int) -> None:
-        """Throughput and health from the actor's flat stats (keys as in ``Stats.metrics``)."""
+        """Every numeric ``actor/...`` value of the actor's flat stats (keys as in ``Stats.metrics``)."""
         values = {
-            name: float(metrics[key])  # type: ignore[arg-type]
-            for key, name in _ACTOR_METRICS.items()
-            if isinstance(metrics.get(key), (int, float))
+            name: float(value)
+            for name, value in metrics.items()
+            if name.startswith(NAMESPACE) and isinstance(value, (int, float))
         }
         self.monitor.scalars(values, env_step=env_step, learner_step=learner_step, scope=self.scope)
 

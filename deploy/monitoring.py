@@ -126,9 +126,9 @@ def finish_recordings(cfg: Config, paths: RunPaths) -> str | None:
 class TrainerRates:
     """The serial trainer's throughput for the viewer, once per ``period_s``.
 
-    What a distributed run gets from its actors' and learner's stats: env
-    steps/s at ``actors/trainer/throughput/env_steps_per_s``, updates/s and
-    the replay size under ``learner/``.
+    What a distributed run gets from its actors' and learner's stats, under
+    the same names: env steps/s at ``actor/steps_per_s/trainer``, updates/s
+    and the replay size at ``learner/updates_per_s`` and ``learner/replay_size``.
 
         rates = TrainerRates()
         while training:

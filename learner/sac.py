@@ -55,7 +55,16 @@ from scenaug.common.seeding import derive_seed
 from scenaug.learner.fused import Forward, FusedSAC
 from scenaug.learner.replay import Batch
 
-METRIC_NAMES = ("loss/q1", "loss/q2", "loss/v", "loss/policy", "q/mean", "policy/entropy", "alpha")
+METRIC_NAMES = (
+    "learner/loss/q1",
+    "learner/loss/q2",
+    "learner/loss/v",
+    "learner/loss/policy",
+    "learner/q/mean",
+    "learner/policy/entropy",
+    "learner/alpha",
+)
+"""The metrics of one update, named once: the learner's stats and the rerun entity paths use these names."""
 
 
 def sac_targets(
@@ -181,8 +190,8 @@ class SACBase:
         values = [out.loss_q1, out.loss_q2, out.loss_v, out.loss_policy, out.q_data.mean(), -out.log_prob.mean()]
         metrics = dict(zip(METRIC_NAMES, torch.stack([*values, self.log_alpha.exp()]).tolist()))
         if not self.cfg.auto_alpha:
-            metrics["alpha"] = self.cfg.alpha
-        metrics["policy/updated"] = 1.0 if update_policy else 0.0
+            metrics["learner/alpha"] = self.cfg.alpha
+        metrics["learner/policy/updated"] = 1.0 if update_policy else 0.0
         return metrics
 
     @torch.no_grad()
@@ -314,7 +323,7 @@ class DelayedSAC(SACBase):
     def update(self, batch: Batch) -> dict[str, float]:
         """One delayed-SAC step on ``batch``; returns metrics (one device sync).
 
-        "policy/updated" is 1.0 on the calls that stepped θ (every policy_delay-th).
+        "learner/policy/updated" is 1.0 on the calls that stepped θ (every policy_delay-th).
         """
         batch, update_policy = self._begin_update(batch)
         masks, zeta = self.draw_noise(batch.obs.shape[0])

@@ -351,7 +351,7 @@ class LearnerService:
 
     def write_summary(self) -> None:
         """runs/<run>/learner_summary.json: the final counters, for people and tests."""
-        summary: dict[str, object] = {k: v for k, v in self.stats().items() if not k.startswith("loss")}
+        summary: dict[str, object] = {k: v for k, v in self.stats().items() if not k.startswith("learner/loss/")}
         summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
         summary["learner/gaps"] = {str(ident): s.gaps for ident, s in self.ingest.identities.items()}
         summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}

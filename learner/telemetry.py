@@ -1,4 +1,9 @@
-"""What the learner shows in rerun: its flat stats, renamed to the monitor's paths.
+"""What the learner shows in rerun: its stats under the names they were computed with.
+
+Every numeric ``learner/...`` value of the stats goes to the entity path of the
+same name (the naming rule of :mod:`scenaug.common.monitor.recording`), so a new
+stat shows in the viewer without being listed anywhere else; the policy lags of
+the batches ingested since the last call go as a histogram at ``learner/policy_lag``.
 
 Call sequence (the learner, once per stats period; the serial trainer with ``scope="learner"``)::
 
@@ -13,22 +18,10 @@ import numpy as np
 
 from scenaug.common.monitor.recording import Monitor, Scope
 
-_LEARNER_METRICS = {
-    "loss/q1": "loss/q",
-    "loss/v": "loss/v",
-    "loss/policy": "loss/policy",
-    "alpha": "alpha",
-    "q/mean": "q_mean",
-    "policy/entropy": "policy_entropy",
-    "learner/updates_per_s": "throughput/updates_per_s",
-    "learner/ingest_per_s": "throughput/ingested_per_s",
-    "learner/replay_size": "replay/size",
-    "learner/utd_ratio": "utd/actual",
-    "learner/utd_target": "utd/target",
-    "learner/limiter_blocked_s": "limiter/blocked_s",
-    "learner/broadcast_latency_ms_p50": "broadcast_latency_ms",
-    "learner/rejected": "rejected/total",
-}
+NAMESPACE = "learner/"
+"""The learner's metrics, and only those, start with this."""
+POLICY_LAG = "learner/policy_lag"
+"""The histogram's name (a bar chart, not a stat: the stats carry only its mean, min and max)."""
 
 MAX_LAG_BIN = 64
 """Policy lags of this many versions or more share the last bar of the histogram."""
@@ -55,19 +48,16 @@ def log_learner(
     policy_lags: Sequence[int] = (),
     scope: Scope | None = None,
 ) -> None:
-    """Log the known keys of ``stats`` under ``learner/``, ``rejected/<reason>`` for each reason,
-    and the policy lags of the batches ingested since the last call as a histogram."""
+    """Log every numeric ``learner/...`` value of ``stats`` under its own name, and the
+    policy lags of the batches ingested since the last call as a histogram."""
     if not monitor.enabled:
         return
     values = {
-        name: float(stats[key])  # type: ignore[arg-type]
-        for key, name in _LEARNER_METRICS.items()
-        if isinstance(stats.get(key), (int, float))
+        name: float(value)
+        for name, value in stats.items()
+        if name.startswith(NAMESPACE) and isinstance(value, (int, float))
     }
-    for key, value in stats.items():
-        if key.startswith("learner/rejected/") and isinstance(value, (int, float)):
-            values["rejected/" + key.rsplit("/", 1)[1]] = float(value)
     monitor.scalars(values, learner_step=learner_step, scope=scope)
     counts = policy_lag_counts(policy_lags)
     if counts.size:
-        monitor.histogram("policy_lag", counts, learner_step=learner_step, scope=scope)
+        monitor.histogram(POLICY_LAG, counts, learner_step=learner_step, scope=scope)

@@ -1,6 +1,6 @@
-"""The viewer layout of a scenaug run, declared once (STYLE rule 11).
+"""The viewer layout of a scenaug run, declared in one place, so the learner and the trainer send the same.
 
-Four tabs over the entity paths listed in :mod:`scenaug.common.monitor`:
+Four tabs over the entity paths listed in :mod:`scenaug.common.monitor.recording`:
 
 - **Learning**: losses, α / mean Q / entropy, throughput, replay and UTD, policy
   lag histogram, broadcast latency and rejected messages.
@@ -19,8 +19,10 @@ Call sequence (the learner or serial trainer, once, after :meth:`Monitor.open`):
 Actor ids are those the processes log under (``actors/<id>/...``): ``actor-0``...
 from ``scenaug launch``, ``trainer`` for the serial trainer.
 
-View contents are enumerated per actor because rerun's query expressions only
-take a ``/**`` wildcard at the end of a path.
+The plots name metrics, not actors: an actor's metric lives at
+``<name>/<actor id>``, so ``+ /<name>/**`` shows every actor, one that joined
+after the layout was sent included (rerun's query expressions take a ``/**``
+wildcard only at the end of a path). Only the Live tab is laid out per actor.
 """
 
 from __future__ import annotations
@@ -55,12 +57,17 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
     """
     learning = rrb.Grid(
         _series("losses", "learner/loss"),
-        _series("alpha, mean Q, entropy", "learner/alpha", "learner/q_mean", "learner/policy_entropy"),
-        _series("learner throughput", "learner/throughput"),
-        _series("replay size", "learner/replay"),
-        _series("UTD: actual vs target; limiter blocked", "learner/utd", "learner/limiter"),
+        _series("alpha, mean Q, entropy", "learner/alpha", "learner/q/mean", "learner/policy/entropy"),
+        _series("learner throughput", "learner/updates_per_s", "learner/ingest_per_s"),
+        _series("replay size", "learner/replay_size"),
+        _series(
+            "UTD: actual vs target; limiter blocked",
+            "learner/utd_ratio",
+            "learner/utd_target",
+            "learner/limiter_blocked_s",
+        ),
         rrb.BarChartView(name="policy lag [versions]", origin="/learner/policy_lag"),
-        _series("weight broadcast latency [ms]", "learner/broadcast_latency_ms"),
+        _series("weight broadcast latency [ms]", "learner/broadcast_latency_ms_p50"),
         _series("rejected messages", "learner/rejected"),
         rrb.TextLogView(name="events", origin="/", contents=["+ /learner/log", "+ /evaluator/log"]),
         name="Learning",
@@ -71,14 +78,14 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         row_shares=[1, 2],
         name="Evaluation",
     )
-    per_actor = [f"actors/{a}" for a in actor_ids]
     actors = rrb.Grid(
-        _series("env steps/s", *(f"{a}/throughput" for a in per_actor)),
-        _series("episode return", *(f"{a}/episode/return" for a in per_actor)),
-        _series("success rate (window)", *(f"{a}/episode/success_rate" for a in per_actor)),
-        _series("sampled rho", *(f"{a}/episode/rho" for a in per_actor)),
-        _series("episode length", *(f"{a}/episode/length" for a in per_actor)),
-        _series("health", *(f"{a}/health" for a in per_actor)),
+        _series("env steps/s", "actor/steps_per_s"),
+        _series("episode return", "actor/episode/return"),
+        _series("success rate (window)", "actor/episode/success_rate"),
+        _series("sampled rho", "actor/episode/rho"),
+        _series("episode length", "actor/episode/length"),
+        _series("health: policy version, credit wait [s], pending", "actor/policy_version", "actor/credit_wait_s",
+                "actor/pending"),  # fmt: skip
         name="Actors",
     )
     live = rrb.Vertical(

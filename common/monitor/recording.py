@@ -4,8 +4,7 @@ Each process (learner, every actor, the evaluator, the serial trainer) opens one
 :class:`Monitor`. All of them log into the same recording (application id
 ``scenaug``, recording id = the run id) through an explicit
 ``rr.RecordingStream``, so the viewer shows one run however many processes and
-machines it spans. This module, :mod:`scenaug.common.monitor.sinks`, :mod:`scenaug.common.monitor.view` and
-:mod:`scenaug.common.monitor.blueprint` are the only code that imports ``rerun``.
+machines it spans. This package is the only code that imports ``rerun``.
 
 Call sequence (an actor)::
 
@@ -13,7 +12,7 @@ Call sequence (an actor)::
     mon.log_map(spec.name, spec.obstacles, bounds=spec.bounds,      # a maps.MapSpec; static, sent once
                 tasks={t.name: (t.start_xy, t.goal_xy) for t in spec.tasks})
     ...
-    mon.scalars({"throughput/env_steps_per_s": 812.0}, env_step=t, learner_step=policy_version)
+    mon.scalars({"actor/steps_per_s": 812.0}, env_step=t, learner_step=policy_version)
     mon.episode(outcome="reached", episode_return=9.1, length=57, rho=2.3)
     if mon.world_view_due(t):
         mon.world_view(map_name="env1", pose=(x, y, yaw), trajectory=xy, goal=g,
@@ -22,44 +21,47 @@ Call sequence (an actor)::
 
 The launcher (or the serial trainer) calls :func:`merge_recordings` when a
 ``save`` run ends. The learner sends the layout with
-:func:`scenaug.common.monitor.blueprint.send_blueprint`. Periodic metrics can also go
-through :class:`scenaug.common.monitor.console.RerunMetrics`, a ``MetricsSink``.
-
-Sinks (``--rerun``: off, save, spawn, connect, serve) and the fallback to ``save``
-are described in :mod:`scenaug.common.monitor.sinks`.
+:func:`scenaug.common.monitor.blueprint.send_blueprint`. Sinks (``--rerun``: off,
+save, spawn, connect, serve) and the fallback to ``save`` are described in
+:mod:`scenaug.common.monitor.sinks`.
 
 Timelines: ``learner_step`` (the learner's update count; actors pass the
 version of the weights they act with, so every plot shares it), ``env_step``
 (an actor's own step count), ``wall_time`` (on every row).
 
+**Naming rule.** A metric is named once, where its value is computed, in its
+role's namespace (``learner/...``, ``actor/...``, ``evaluator/...``), and that
+name is its entity path; nothing renames it on the way. A learner or evaluator
+metric is logged at ``/<name>``; an actor's at ``/<name>/<actor id>``, because
+every actor computes the same names and one plot of ``/<name>/**`` then shows
+the whole fleet, an actor that joins later included. So the stats key
+``learner/updates_per_s`` is ``/learner/updates_per_s``, and actor ``actor-0``'s
+``actor/steps_per_s`` is ``/actor/steps_per_s/actor-0``. The serial trainer logs
+its learning as the learner and its acting as actor ``trainer``.
+
 Entity paths (``<a>`` = actor id, ``<m>`` = map, ``<t>`` = task)::
 
-    learner/loss/{q,v,policy}  learner/alpha  learner/q_mean  learner/policy_entropy
-    learner/throughput/{updates_per_s,ingested_per_s}
-    learner/replay/size  learner/utd/{actual,target}  learner/limiter/blocked_s
+    learner/<stat>                          every numeric learner stat (scenaug.learner.service)
+    learner/loss/{q1,q2,v,policy}  learner/alpha  learner/q/mean  learner/policy/entropy   (sac.METRIC_NAMES)
     learner/policy_lag                      (BarChart: count per lag in versions)
-    learner/broadcast_latency_ms  learner/rejected/<reason>
-    actors/<a>/throughput/env_steps_per_s   actors/<a>/health/{policy_version,queue_depth,blocked_s}
-    actors/<a>/episode/{return,length,rho,success_rate}
-    actors/<a>/episode/outcome/{reached,collided,timeout}   (1 on the episode's end row)
+    actor/<stat>/<a>                        every numeric actor stat (scenaug.actors.service)
+    actor/episode/{return,length,rho,success_rate}/<a>
+    actor/episode/outcome/{reached,collided,timeout}/<a>   (1 on the episode's end row)
+    evaluator/score/<t>  evaluator/score/mean  evaluator/{success,collision}/<t>
     actors/<a>/world/{map,trajectory,robot,heading,goal,scan,pedestrians}   (world frame)
     actors/<a>/imagined/{robot,goal,scan,rays}              (robot frame, as the policy sees it)
-    evaluator/score/<t>  evaluator/score/mean  evaluator/{success,collision}/<t>
     maps/<m>/{obstacles,bounds}  maps/<m>/tasks/{starts,goals}   (static)
     maps/<m>/eval/<t>                       (latest eval trajectory, on learner_step; <t> without "<m>/")
     <root>/log                              (TextLog; root = learner, actors/<a>, evaluator)
 
-The ``learner/*`` names and ``actors/<a>/{throughput,health}/*`` are a contract
-for what the processes pass to :meth:`Monitor.scalars` (the keys without the
-root); the helper methods write everything else.
+The 2-D views and event logs are not metrics: they keep one subtree per process
+(``actors/<a>/...``), which is what a spatial view's origin needs.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import time
-from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -69,35 +71,13 @@ import numpy.typing as npt
 import rerun as rr
 from scenaug.common.config import MonitorConfig
 from scenaug.common.wire.vocabulary import Outcome, Role
-from scenaug.common.monitor.sinks import (
-    DEFAULT_GRPC_PORT,
-    DEFAULT_WEB_PORT,
-    SERVING_ROLES,
-    MonitorError,
-    SinkChoice,
-    attach_sink,
-    merge_recordings,
-    probe_grpc_url,
-)
-from scenaug.common.monitor.view import (
-    GOAL_RGBA,
-    ROBOT_RGBA,
-    WALL_RGBA,
-    WorldView,
-    WorldViewPainter,
-)
+from scenaug.common.monitor.episodes import EpisodeBatch
+from scenaug.common.monitor.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, SERVING_ROLES, MonitorError, SinkChoice
+from scenaug.common.monitor.sinks import attach_sink, merge_recordings, probe_grpc_url
+from scenaug.common.monitor.view import WorldView, WorldViewPainter, outline_strips, paint_eval_trajectories, paint_map
 
-__all__ = [
-    "APP_ID",
-    "DEFAULT_GRPC_PORT",
-    "DEFAULT_WEB_PORT",
-    "Monitor",
-    "WorldView",
-    "MonitorError",
-    "SinkChoice",
-    "merge_recordings",
-    "probe_grpc_url",
-]
+__all__ = ["APP_ID", "DEFAULT_GRPC_PORT", "DEFAULT_WEB_PORT", "Monitor", "MonitorError", "SinkChoice", "WorldView"]
+__all__ += ["merge_recordings", "probe_grpc_url"]
 
 APP_ID = "scenaug"
 Scope = Literal["learner", "actor", "evaluator"]
@@ -105,15 +85,13 @@ Scope = Literal["learner", "actor", "evaluator"]
 Points2D = npt.NDArray[np.float32]  # (N, 2)
 WORLD_VIEW_MIN_PERIOD_S = 0.25
 """The live world view is drawn at most 4 times a second, however fast the actor steps."""
-EPISODE_BATCH_S = 1.0
-"""Episodes that end closer together than this are sent together (one column per path)."""
 
 _ROLE_SCOPE: dict[str, Scope] = {"learner": "learner", "trainer": "learner", "actor": "actor", "evaluator": "evaluator"}
 _LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR"}
 
 
 class Monitor:
-    """One process's handle on the run's rerun recording; see the module docstring for paths.
+    """One process's handle on the run's rerun recording; see the module docstring for the naming rule.
 
     Open with :meth:`open`. Every method is a no-op when the sink is ``off``.
     Calls are cheap enough for an actor loop, but log on intervals: use
@@ -135,21 +113,14 @@ class Monitor:
         self.sink = sink
         self.role = role
         self.ident = ident
-        self._every = world_view_every_steps
-        self._view_period_s = world_view_min_period_s
-        self._next_view_step = 0
-        self._next_view_s = -math.inf
         self._logged_maps: set[str] = set()
         self.layout_actors: list[str] = []
         """The actors the viewer layout last sent shows (see blueprint.show_fleet)."""
         self._learner_step: int | None = None
         self._env_step: int | None = None
-        self._outcomes: deque[bool] = deque(maxlen=success_window)
-        # (values, learner_step, env_step, wall time, scope) of episodes not yet sent
-        self._episode_rows: list[tuple[dict[str, float], int | None, int | None, float, Scope]] = []
-        self._episodes_sent_s = -math.inf
+        self._episodes = EpisodeBatch(success_window)
         self._map_strips: dict[str, list[Points2D]] = {}
-        self._painter = WorldViewPainter()
+        self._painter = WorldViewPainter(world_view_every_steps, world_view_min_period_s)
         self._closed = False
 
     @classmethod
@@ -221,10 +192,7 @@ class Monitor:
         rec = self._rec
         if rec is None or self._closed:
             return None
-        if learner_step is not None:
-            self._learner_step = int(learner_step)
-        if env_step is not None:
-            self._env_step = int(env_step)
+        self._advance(learner_step, env_step)
         rec.reset_time()
         rec.set_time("wall_time", timestamp=time.time())
         if self._learner_step is not None:
@@ -233,10 +201,28 @@ class Monitor:
             rec.set_time("env_step", sequence=self._env_step)
         return rec
 
+    def _advance(self, learner_step: int | None, env_step: int | None) -> None:
+        """Remember the step counters given; the others keep their last values."""
+        if learner_step is not None:
+            self._learner_step = int(learner_step)
+        if env_step is not None:
+            self._env_step = int(env_step)
+
     def root(self, scope: Scope | None = None) -> str:
-        """The entity root of this process, or of ``scope`` (the serial trainer logs all three)."""
+        """The subtree of this process's 2-D views and event log, or of ``scope`` (``actors/<id>`` for an actor)."""
         scope = scope or _ROLE_SCOPE[self.role]
         return f"actors/{self.ident}" if scope == "actor" else scope
+
+    def metric_path(self, name: str, scope: Scope | None = None) -> str:
+        """The entity path of metric ``name``: the name itself, plus ``/<actor id>`` for an actor's.
+
+        >>> Monitor.off("actor", "actor-0").metric_path("actor/steps_per_s")
+        'actor/steps_per_s/actor-0'
+        >>> Monitor.off("trainer", "trainer").metric_path("learner/alpha")
+        'learner/alpha'
+        """
+        scope = scope or _ROLE_SCOPE[self.role]
+        return f"{name}/{self.ident}" if scope == "actor" else name
 
     # --- plots ------------------------------------------------------------------------------
     def scalars(
@@ -247,19 +233,18 @@ class Monitor:
         env_step: int | None = None,
         scope: Scope | None = None,
     ) -> None:
-        """Log each value as one point at ``<root>/<key>``; keys are slash paths like ``loss/q``.
+        """Log each value as one point at :meth:`metric_path` of its name (e.g. ``learner/loss/q1``).
 
         Also sends the episodes :meth:`episode` holds back, so that an actor's
         once-a-second stats bound their delay.
         """
-        if self._episode_rows:
-            self._send_episodes()
+        if self._episodes:
+            self._episodes.send(self._rec if self.enabled else None)
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
-        root = self.root(scope)
-        for key, value in values.items():
-            rec.log(f"{root}/{key}", rr.Scalars(float(value)))
+        for name, value in values.items():
+            rec.log(self.metric_path(name, scope), rr.Scalars(float(value)))
 
     def episode(
         self,
@@ -272,52 +257,32 @@ class Monitor:
         learner_step: int | None = None,
         scope: Scope | None = None,
     ) -> None:
-        """Log one finished episode, and the success rate over the last ``success_window`` episodes.
+        """Log one finished episode under ``actor/episode/``, with the success rate over the
+        last ``success_window`` episodes.
 
         Episodes are stamped now but sent in batches, at most one batch per
-        ``EPISODE_BATCH_S`` (and by the next :meth:`scalars` or :meth:`close`):
-        with short episodes, six ``log`` calls each were most of an actor's
-        logging cost, and a column per path costs about as much as one of them.
+        :data:`~scenaug.common.monitor.episodes.EPISODE_BATCH_S` (and by the next
+        :meth:`scalars` or :meth:`close`); see :mod:`scenaug.common.monitor.episodes`.
         """
         if not self.enabled:
             return
-        self._outcomes.append(outcome == "reached")
-        if learner_step is not None:  # sticky, as in _stamp
-            self._learner_step = int(learner_step)
-        if env_step is not None:
-            self._env_step = int(env_step)
+        self._advance(learner_step, env_step)  # stamped now, sent later
         values = {
-            "episode/return": float(episode_return),
-            "episode/length": float(length),
-            "episode/rho": float(rho),
-            "episode/success_rate": sum(self._outcomes) / len(self._outcomes),
-            f"episode/outcome/{outcome}": 1.0,
+            "actor/episode/return": float(episode_return),
+            "actor/episode/length": float(length),
+            "actor/episode/rho": float(rho),
+            f"actor/episode/outcome/{outcome}": 1.0,
         }
-        row = (values, self._learner_step, self._env_step, time.time(), scope or "actor")
-        self._episode_rows.append(row)
-        if time.monotonic() - self._episodes_sent_s >= EPISODE_BATCH_S:
-            self._send_episodes()
-
-    def _send_episodes(self) -> None:
-        """Send the held-back episodes: per entity path, one column with its time columns."""
-        rows, self._episode_rows = self._episode_rows, []
-        self._episodes_sent_s = time.monotonic()
-        rec = self._rec
-        if rec is None or self._closed or not rows:
-            return
-        series: dict[tuple[str, bool, bool], list[tuple[int | None, int | None, float, float]]] = {}
-        for values, learner_step, env_step, wall_s, scope in rows:
-            root = self.root(scope)
-            clocks = (learner_step is not None, env_step is not None)
-            for key, value in values.items():
-                series.setdefault((f"{root}/{key}", *clocks), []).append((learner_step, env_step, wall_s, value))
-        for (path, has_learner, has_env), points in series.items():
-            indexes = [rr.TimeColumn("wall_time", timestamp=[p[2] for p in points])]
-            if has_learner:
-                indexes.append(rr.TimeColumn("learner_step", sequence=[int(p[0]) for p in points]))  # type: ignore[arg-type]
-            if has_env:
-                indexes.append(rr.TimeColumn("env_step", sequence=[int(p[1]) for p in points]))  # type: ignore[arg-type]
-            rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=[p[3] for p in points]))
+        scope = scope or "actor"
+        self._episodes.add(
+            values,
+            reached=outcome == "reached",
+            path=lambda name: self.metric_path(name, scope),
+            learner_step=self._learner_step,
+            env_step=self._env_step,
+        )
+        if self._episodes.due():
+            self._episodes.send(self._rec)
 
     def histogram(
         self,
@@ -328,11 +293,11 @@ class Monitor:
         env_step: int | None = None,
         scope: Scope | None = None,
     ) -> None:
-        """Log ``counts`` (bin i = value i, e.g. ``np.bincount(policy_lags)``) as a bar chart."""
+        """Log ``counts`` (bin i = value i, e.g. ``np.bincount(policy_lags)``) as a bar chart at :meth:`metric_path`."""
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
-        rec.log(f"{self.root(scope)}/{name}", rr.BarChart(np.asarray(counts, dtype=np.float64)))
+        rec.log(self.metric_path(name, scope), rr.BarChart(np.asarray(counts, dtype=np.float64)))
 
     def text(self, msg: str, level: str = "info", *, scope: Scope | None = None) -> None:
         """Log one event line at ``<root>/log`` (level: debug, info, warning, error)."""
@@ -358,25 +323,12 @@ class Monitor:
         :param tasks: ``{task: (start_xy, goal_xy)}``, drawn as labelled points.
         :param closed: outlines are polygons: the last point joins the first.
         """
-        strips = [np.asarray(o, dtype=np.float32).reshape(-1, 2) for o in obstacles]
-        if closed:
-            strips = [np.vstack([s, s[:1]]) if len(s) > 2 else s for s in strips]
-        self._map_strips[map_name] = strips
+        strips = self._map_strips[map_name] = outline_strips(obstacles, closed)
         rec = self._rec
         if rec is None or self._closed or map_name in self._logged_maps:
             return  # static data: once per process is enough (the evaluator calls this every eval)
         self._logged_maps.add(map_name)
-        base = f"maps/{map_name}"
-        rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=WALL_RGBA, radii=0.03), static=True)
-        if bounds is not None:
-            x0, y0, x1, y1 = bounds
-            rec.log(f"{base}/bounds", rr.Boxes2D(mins=[x0, y0], sizes=[x1 - x0, y1 - y0], colors=WALL_RGBA), static=True)
-        if tasks:
-            names = list(tasks)
-            starts = [np.asarray(tasks[n][0], dtype=np.float32)[:2] for n in names]
-            goals = [np.asarray(tasks[n][1], dtype=np.float32)[:2] for n in names]
-            rec.log(f"{base}/tasks/starts", rr.Points2D(starts, labels=names, colors=ROBOT_RGBA, radii=0.12), static=True)
-            rec.log(f"{base}/tasks/goals", rr.Points2D(goals, labels=names, colors=GOAL_RGBA, radii=0.12), static=True)
+        paint_map(rec, map_name, strips, bounds, tasks)
 
     def eval_result(
         self,
@@ -388,43 +340,25 @@ class Monitor:
         success: Mapping[str, float] | None = None,
         collision: Mapping[str, float] | None = None,
     ) -> None:
-        """Log one evaluation: a score line per task plus the mean, and each task's trajectory on its map.
+        """Log one evaluation under ``evaluator/``: a score line per task plus the mean, and each
+        task's trajectory on its map.
 
         :param trajectories: ``{task: (map_name, (N, 2) xy)}``, drawn at ``maps/<map>/eval/<task>``
             (a task key that starts with ``<map>/``, like ``env1/task1``, loses that prefix there).
         :param success: optional per-task success rates; ``collision`` likewise.
         """
-        values = {f"score/{t}": s for t, s in per_task_scores.items()} | {"score/mean": mean}
-        values |= {f"success/{t}": s for t, s in (success or {}).items()}
-        values |= {f"collision/{t}": s for t, s in (collision or {}).items()}
+        values = {f"evaluator/score/{t}": s for t, s in per_task_scores.items()} | {"evaluator/score/mean": mean}
+        values |= {f"evaluator/success/{t}": s for t, s in (success or {}).items()}
+        values |= {f"evaluator/collision/{t}": s for t, s in (collision or {}).items()}
         self.scalars(values, learner_step=learner_step, scope="evaluator")
-        rec = self._rec
-        if rec is None or self._closed:
-            return
-        for task, (map_name, xy) in (trajectories or {}).items():
-            strip = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
-            name = task.removeprefix(f"{map_name}/")
-            rec.log(f"maps/{map_name}/eval/{name}", rr.LineStrips2D([strip], labels=[task], radii=0.04))
+        if self.enabled and trajectories:
+            paint_eval_trajectories(self._rec, trajectories)  # type: ignore[arg-type]
 
     # --- the live actor view ----------------------------------------------------------------------
     def world_view_due(self, env_step: int) -> bool:
-        """True when a world view should be drawn now; the next one becomes due then.
-
-        Due once ``world_view_every_steps`` env steps have passed since the last
-        view (a threshold, so an actor whose count grows by K worlds per step
-        keeps the rate) and at least ``world_view_min_period_s`` later: a fast
-        actor must not spend its time drawing (a view costs about 0.6 ms of
-        CPU plus rerun's encoding, so 4 per second stay well under 1% of a
-        core), and a person watching needs no more. Cheap when not due.
-        """
-        if env_step < self._next_view_step or not self.enabled:
-            return False
-        now = time.monotonic()
-        if now < self._next_view_s:
-            return False
-        self._next_view_step = env_step + self._every
-        self._next_view_s = now + self._view_period_s
-        return True
+        """True when a world view should be drawn now (at most every ``world_view_every_steps``
+        env steps and ``world_view_min_period_s``; see :meth:`WorldViewPainter.due`)."""
+        return self.enabled and self._painter.due(env_step)
 
     def world_view(
         self, *, env_step: int | None = None, learner_step: int | None = None, **fields: Any
@@ -441,8 +375,7 @@ class Monitor:
         """Flush everything and finish the sink (the ``.rrd`` footer); idempotent."""
         if self._closed:
             return
-        if self._episode_rows:
-            self._send_episodes()
+        self._episodes.send(self._rec)
         self._closed = True
         if self._rec is not None:
             try:

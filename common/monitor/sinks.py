@@ -249,7 +249,7 @@ def merge_recordings(run_dir: Path, run_id: str | None = None) -> Path:
 
 
 Rows = dict[str, list[dict[str, Any]]]
-"""Rows per entity path: ``{"/learner/loss/q": [{column: value, ...}, ...]}``."""
+"""Rows per entity path: ``{"/learner/loss/q1": [{column: value, ...}, ...]}``."""
 
 
 @dataclass(frozen=True)

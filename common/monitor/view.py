@@ -1,6 +1,9 @@
-"""The live actor view in rerun: the world as the simulated robot sees it, beside
-the imagined world the policy sees (Eq. 10), so users see what scenario
-augmentation does. Used by :meth:`scenaug.common.monitor.recording.Monitor.world_view`.
+"""The 2-D views in rerun: the maps, and the live actor view (the world as the
+simulated robot sees it, beside the imagined world the policy sees, Eq. 10), so
+users see what scenario augmentation does. Used by
+:meth:`scenaug.common.monitor.recording.Monitor.log_map` and
+:meth:`~scenaug.common.monitor.recording.Monitor.world_view`; kept apart from the
+Monitor because drawing is geometry and styling, and the Monitor is clocks and names.
 
 Colours and sizes go once as static data, and the map, goal and imagined robot
 only when they change, so each view sends little more than positions.
@@ -8,6 +11,9 @@ only when they change, so each view sends little more than positions.
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,12 +56,32 @@ class WorldView:
 
 
 class WorldViewPainter:
-    """Draws one actor's view under ``<base>/world`` and ``<base>/imagined``."""
+    """When to draw one actor's view, and drawing it under ``<base>/world`` and ``<base>/imagined``."""
 
-    def __init__(self) -> None:
+    def __init__(self, every_steps: int = 50, min_period_s: float = 0.25) -> None:
+        self._every, self._period_s = every_steps, min_period_s
+        self._next_step, self._next_s = 0, -math.inf
         self._static_done = False
         self._drawn_map: str | None = None
         self._drawn_goal_rho: tuple[float, float, float] | None = None
+
+    def due(self, env_step: int) -> bool:
+        """True when a view should be drawn now; the next one becomes due then.
+
+        Due once ``every_steps`` env steps have passed since the last view (a
+        threshold, so an actor whose count grows by K worlds per step keeps the
+        rate) and at least ``min_period_s`` later: a fast actor must not spend
+        its time drawing (a view costs about 0.6 ms of CPU plus rerun's
+        encoding, so 4 per second stay well under 1% of a core), and a person
+        watching needs no more. Cheap when not due.
+        """
+        if env_step < self._next_step:
+            return False
+        now = time.monotonic()
+        if now < self._next_s:
+            return False
+        self._next_step, self._next_s = env_step + self._every, now + self._period_s
+        return True
 
     def paint(
         self,
@@ -64,6 +90,7 @@ class WorldViewPainter:
         map_strips: list[npt.NDArray[np.float32]] | None,
         view: WorldView,
     ) -> None:
+        """Draw ``view``; the styles, the map, the goal and the imagined robot only when they change."""
         map_name, pose, rho, goal = view.map_name, view.pose, view.rho, view.goal
         robot_radius_m = view.robot_radius_m
         if not self._static_done:
@@ -120,3 +147,38 @@ class WorldViewPainter:
         rec.log(f"{base}/imagined/robot", rr.Points2D.from_fields(colors=[ROBOT_RGBA]), static=True)
         self._static_done = True
 
+
+
+def paint_map(
+    rec: rr.RecordingStream,
+    map_name: str,
+    strips: list[npt.NDArray[np.float32]],
+    bounds: tuple[float, float, float, float] | None,
+    tasks: Mapping[str, tuple[npt.ArrayLike, npt.ArrayLike]] | None,
+) -> None:
+    """A map at ``maps/<map>/``, static: outlines, the arena's box and the tasks' labelled starts and goals."""
+    base = f"maps/{map_name}"
+    rec.log(f"{base}/obstacles", rr.LineStrips2D(strips, colors=WALL_RGBA, radii=0.03), static=True)
+    if bounds is not None:
+        x0, y0, x1, y1 = bounds
+        rec.log(f"{base}/bounds", rr.Boxes2D(mins=[x0, y0], sizes=[x1 - x0, y1 - y0], colors=WALL_RGBA), static=True)
+    if tasks:
+        names = list(tasks)
+        starts = [np.asarray(tasks[n][0], dtype=np.float32)[:2] for n in names]
+        goals = [np.asarray(tasks[n][1], dtype=np.float32)[:2] for n in names]
+        rec.log(f"{base}/tasks/starts", rr.Points2D(starts, labels=names, colors=ROBOT_RGBA, radii=0.12), static=True)
+        rec.log(f"{base}/tasks/goals", rr.Points2D(goals, labels=names, colors=GOAL_RGBA, radii=0.12), static=True)
+
+
+def outline_strips(obstacles: Sequence[npt.ArrayLike], closed: bool = True) -> list[npt.NDArray[np.float32]]:
+    """One (K, 2) float32 strip per obstacle outline; ``closed``: the last point joins the first."""
+    strips = [np.asarray(o, dtype=np.float32).reshape(-1, 2) for o in obstacles]
+    return [np.vstack([s, s[:1]]) if closed and len(s) > 2 else s for s in strips]
+
+
+def paint_eval_trajectories(rec: rr.RecordingStream, trajectories: Mapping[str, tuple[str, npt.ArrayLike]]) -> None:
+    """Each task's latest eval trajectory at ``maps/<map>/eval/<task>``, the task's ``<map>/`` prefix dropped."""
+    for task, (map_name, xy) in trajectories.items():
+        strip = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+        name = task.removeprefix(f"{map_name}/")
+        rec.log(f"maps/{map_name}/eval/{name}", rr.LineStrips2D([strip], labels=[task], radii=0.04))

@@ -60,9 +60,10 @@ def test_world_view_keeps_its_rate_with_several_worlds(tmp_path: Path) -> None:
     scan = np.asarray(_timed(rows["/actors/actor-0/world/scan"])[0]["Points2D:positions"])
     hits = np.asarray(_timed(rows["/actors/actor-0/imagined/scan"])[0]["Points2D:positions"])
     assert scan.shape == (EnvConfig().lidar_beams, 2) and hits.shape == (EnvConfig().pooled_beams, 2)
-    health = rows["/actors/actor-0/health/queue_depth"]
-    assert [r["Scalars:scalars"] for r in health] == [[4.0]]
-    assert "/actors/actor-0/throughput/env_steps_per_s" in rows and "/actors/actor-0/x" not in rows
+    pending = rows["/actor/pending/actor-0"]
+    assert [r["Scalars:scalars"] for r in pending] == [[4.0]]
+    assert "/actor/steps_per_s/actor-0" in rows and "/actor/policy_version/actor-0" in rows
+    assert not any(p.startswith("/x") for p in rows)  # not an actor metric: not logged
 
 
 def test_robots_are_drawn_at_their_sizes_and_trails_restart(tmp_path: Path) -> None:
@@ -73,14 +74,14 @@ def test_robots_are_drawn_at_their_sizes_and_trails_restart(tmp_path: Path) -> N
     assert imagined and np.allclose(imagined, radius)  # the full-size robot, as the policy sees it
     assert min(real) < radius and all(radius / 3.0 - 1e-6 <= r <= radius + 1e-6 for r in real)  # radius / rho
     assert all(min(abs(r - radius / x) for x in rhos) < 1e-5 for r in real)
-    ends = [r["env_step"] for r in _timed(rows["/actors/actor-0/episode/length"])]
-    lengths = [r["Scalars:scalars"][0] for r in _timed(rows["/actors/actor-0/episode/length"])]
+    ends = [r["env_step"] for r in _timed(rows["/actor/episode/length/actor-0"])]
+    lengths = [r["Scalars:scalars"][0] for r in _timed(rows["/actor/episode/length/actor-0"])]
     assert ends, "no episode finished"
     for view in _timed(rows["/actors/actor-0/world/trajectory"]):
         strip = view["LineStrips2D:strips"][0]
         started = max([e for e in ends if e <= view["env_step"]], default=0)
         assert len(strip) == view["env_step"] - started + 1  # one point per step of the current episode
-    rate = [r["Scalars:scalars"][0] for r in _timed(rows["/actors/actor-0/episode/success_rate"])]
+    rate = [r["Scalars:scalars"][0] for r in _timed(rows["/actor/episode/success_rate/actor-0"])]
     assert len(rate) == len(lengths) and all(0.0 <= x <= 1.0 for x in rate)
     assert len(rows["/maps/env1/obstacles"]) == 1
 
@@ -104,21 +105,23 @@ def test_log_eval_draws_each_trajectory_on_its_map_once_per_map(tmp_path: Path) 
     assert load_map("env2").name == "env2"
 
 
-def test_log_learner_renames_and_survives_odd_lags(tmp_path: Path) -> None:
+def test_log_learner_keeps_the_names_and_survives_odd_lags(tmp_path: Path) -> None:
     assert policy_lag_counts([]).size == 0
     assert policy_lag_counts([-3, 0, 2, 1000]).tolist()[:3] == [1, 0, 1] and policy_lag_counts([1000])[-1] == 1
-    stats = {"loss/q1": 0.5, "alpha": 0.01, "learner/rejected": 3, "learner/rejected/duplicate": 2,
-             "learner/generation": "abc", "learner/warmup": 1}  # fmt: skip
+    stats = {"learner/loss/q1": 0.5, "learner/alpha": 0.01, "learner/rejected": 3, "learner/rejected/duplicate": 2,
+             "learner/generation": "abc", "learner/warmup": 1, "loss/q1": 9.0}  # fmt: skip
     with Monitor.open(MonitorConfig(rerun="save"), RUN_ID, tmp_path, "learner", "learner") as mon:
         log_learner(mon, stats, 10, policy_lags=[-1, 0, 0, 3])
         log_learner(mon, stats, 20, policy_lags=[-1])  # only negative lags: no histogram row
     rows = _read(tmp_path / "rerun" / "learner.rrd")
-    assert [r["Scalars:scalars"][0] for r in rows["/learner/loss/q"]] == [0.5, 0.5]
-    assert [r["Scalars:scalars"][0] for r in rows["/learner/rejected/total"]] == [3.0, 3.0]
+    assert [r["Scalars:scalars"][0] for r in rows["/learner/loss/q1"]] == [0.5, 0.5]
+    assert [r["Scalars:scalars"][0] for r in rows["/learner/alpha"]] == [0.01, 0.01]
+    assert [r["Scalars:scalars"][0] for r in rows["/learner/rejected"]] == [3.0, 3.0]
+    assert [r["Scalars:scalars"][0] for r in rows["/learner/warmup"]] == [1.0, 1.0]
     assert [r["Scalars:scalars"][0] for r in rows["/learner/rejected/duplicate"]] == [2.0, 2.0]
     lag = rows["/learner/policy_lag"]
     assert len(lag) == 1 and lag[0]["learner_step"] == 10
-    assert not any(p.startswith("/learner/generation") or p.startswith("/learner/warmup") for p in rows)
+    assert not any(p.startswith(("/learner/generation", "/loss")) for p in rows)  # a string; outside the namespace
 
 
 def test_monitoring_off_writes_nothing(tmp_path: Path) -> None:
@@ -128,6 +131,6 @@ def test_monitoring_off_writes_nothing(tmp_path: Path) -> None:
         tel = ActorTelemetry(actor_mon, envs)
         obs = envs.reset()
         tel.step(0, 0, obs)
-        log_learner(mon, {"loss/q1": 1.0}, 0, [1])
+        log_learner(mon, {"learner/loss/q1": 1.0}, 0, [1])
         assert not actor_mon.enabled and not mon.enabled
     assert list(tmp_path.iterdir()) == []

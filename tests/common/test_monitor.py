@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import io
 import socket
 import subprocess
 import sys
@@ -17,12 +16,7 @@ import pytest
 from rerun.chunk import RrdReader
 from scenaug.common.monitor.blueprint import build_blueprint
 from scenaug.common.config import MonitorConfig
-from scenaug.common.monitor.console import (
-    RerunMetrics,
-    StdoutMetrics,
-    render_status_line,
-    render_summary_table,
-)
+from scenaug.common.monitor.console import render_summary_table
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.monitor.sinks import MonitorError, merge_recordings, probe_grpc_url
 from scenaug.common.monitor.sinks import read_recording
@@ -52,13 +46,13 @@ WORKER = textwrap.dedent(
         if role == "learner":
             send_blueprint(mon, ["env1", "env2"], ["0"])
             for step in range(20):
-                mon.scalars({{"loss/q": step * 0.5, "utd/actual": 1.0}}, learner_step=step)
-            mon.histogram("policy_lag", np.bincount([0, 1, 1, 2]), learner_step=19)
+                mon.scalars({{"learner/loss/q1": step * 0.5, "learner/utd_ratio": 1.0}}, learner_step=step)
+            mon.histogram("learner/policy_lag", np.bincount([0, 1, 1, 2]), learner_step=19)
             mon.text("learner done", "info")
         elif role == "actor":
             angles = np.linspace(-2.356, 2.356, 1080)
             for t in range(0, 150):
-                mon.scalars({{"throughput/env_steps_per_s": float(t)}}, env_step=t, learner_step=t // 10)
+                mon.scalars({{"actor/steps_per_s": float(t)}}, env_step=t, learner_step=t // 10)
                 if mon.world_view_due(t):
                     mon.world_view(map_name="env1", pose=(1.0 + t * 0.01, 1.0, 0.2), trajectory=np.ones((t + 1, 2)),
                                    goal=(8, 8), angles=angles, ranges=np.full(1080, 2.0),
@@ -121,8 +115,8 @@ def test_processes_merge_into_one_recording(merged: tuple[Path, list[str], dict]
     assert ids == [RUN_ID]
     assert [b.application_id for b in RrdReader(path).blueprints()] == ["scenaug"]
     expected = {
-        "/learner/loss/q", "/learner/utd/actual", "/learner/policy_lag", "/learner/log",
-        "/actors/0/throughput/env_steps_per_s", "/actors/0/episode/success_rate", "/actors/0/episode/outcome/reached",
+        "/learner/loss/q1", "/learner/utd_ratio", "/learner/policy_lag", "/learner/log",
+        "/actor/steps_per_s/0", "/actor/episode/success_rate/0", "/actor/episode/outcome/reached/0",
         "/actors/0/world/scan", "/actors/0/world/trajectory", "/actors/0/world/robot", "/actors/0/world/goal",
         "/actors/0/world/map", "/actors/0/imagined/scan", "/actors/0/imagined/rays", "/actors/0/imagined/goal",
         "/evaluator/score/env1/a", "/evaluator/score/env2/b", "/evaluator/score/mean",
@@ -134,11 +128,11 @@ def test_processes_merge_into_one_recording(merged: tuple[Path, list[str], dict]
 
 def test_scalars_have_monotone_time(merged: tuple[Path, list[str], dict]) -> None:
     _, _, rows = merged
-    learner = _series(rows["/learner/loss/q"], "learner_step")
+    learner = _series(rows["/learner/loss/q1"], "learner_step")
     assert [(s, v) for _, s, v in learner] == [(s, s * 0.5) for s in range(20)]
-    actor = _series(rows["/actors/0/throughput/env_steps_per_s"], "env_step")
+    actor = _series(rows["/actor/steps_per_s/0"], "env_step")
     assert [s for _, s, _ in actor] == list(range(150))
-    assert all(r["learner_step"] == r["env_step"] // 10 for r in rows["/actors/0/throughput/env_steps_per_s"])
+    assert all(r["learner_step"] == r["env_step"] // 10 for r in rows["/actor/steps_per_s/0"])
 
 
 def test_world_view_is_subsampled_and_drawn_in_both_frames(merged: tuple[Path, list[str], dict]) -> None:
@@ -172,12 +166,12 @@ def test_connect_to_dead_url_falls_back_to_save(tmp_path: Path, capsys: pytest.C
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and url in lines[0] and "saving to" in lines[0], lines
     assert mon.sink.kind == "save" and mon.sink.fallback_reason
-    mon.scalars({"throughput/env_steps_per_s": 1.0}, env_step=1)
+    mon.scalars({"actor/steps_per_s": 1.0}, env_step=1)
     mon.close()
     mon.close()  # idempotent
     path = tmp_path / "rerun" / "actor-3.rrd"
     ids, rows = _read(path)
-    assert ids == [RUN_ID] and [r["env_step"] for r in rows["/actors/3/throughput/env_steps_per_s"]] == [1]
+    assert ids == [RUN_ID] and [r["env_step"] for r in rows["/actor/steps_per_s/3"]] == [1]
 
 
 def test_spawn_without_display_falls_back_to_save(
@@ -188,7 +182,7 @@ def test_spawn_without_display_falls_back_to_save(
     if sys.platform != "linux":
         pytest.skip("the no-display check applies to Linux")
     with Monitor.open(MonitorConfig(rerun="spawn"), RUN_ID, tmp_path, "learner", "0") as mon:
-        mon.scalars({"loss/q": 2.0}, learner_step=3)
+        mon.scalars({"learner/loss/q1": 2.0}, learner_step=3)
     err = capsys.readouterr().err
     assert "no display" in err and err.count("\n") == 1
     assert (tmp_path / "rerun" / "learner-0.rrd").stat().st_size > 0
@@ -225,7 +219,7 @@ def test_serve_relays_every_process_to_a_late_viewer(tmp_path: Path) -> None:
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         deadline = time.monotonic() + 30.0
         paths: set[str] = set()
-        while not {"/learner/loss/q", "/actors/0/world/scan"} <= paths and time.monotonic() < deadline:
+        while not {"/learner/loss/q1", "/actors/0/world/scan"} <= paths and time.monotonic() < deadline:
             try:  # the watcher writes as data arrives; a read may catch a frame half-written
                 paths = set(_read(out)[1]) if out.exists() else set()
             except (OSError, RuntimeError, ValueError):
@@ -233,7 +227,7 @@ def test_serve_relays_every_process_to_a_late_viewer(tmp_path: Path) -> None:
             with contextlib.suppress(subprocess.TimeoutExpired):  # pace the polls; stop if it died
                 watcher.wait(timeout=0.2)
                 break
-        assert {"/learner/loss/q", "/actors/0/world/scan"} <= paths, " ".join(sorted(paths))
+        assert {"/learner/loss/q1", "/actors/0/world/scan"} <= paths, " ".join(sorted(paths))
     finally:
         if watcher is not None:
             watcher.terminate()
@@ -255,20 +249,37 @@ def test_off_and_restart_and_merge_errors(tmp_path: Path) -> None:
         merge_recordings(tmp_path, RUN_ID)
     for _ in range(2):  # a restarted actor must not overwrite its predecessor's file
         with Monitor.open(MonitorConfig(rerun="save"), RUN_ID, tmp_path, "actor", "0") as mon:
-            RerunMetrics(mon).write({"env_step": 5, "learner_step": 2, "throughput/env_steps_per_s": 3.0})
+            mon.scalars({"actor/steps_per_s": 3.0}, env_step=5, learner_step=2)
     assert sorted(p.name for p in (tmp_path / "rerun").iterdir()) == ["actor-0.1.rrd", "actor-0.rrd"]
     _, rows = _read(merge_recordings(tmp_path, RUN_ID))
-    assert [(r["env_step"], r["learner_step"]) for r in rows["/actors/0/throughput/env_steps_per_s"]] == [(5, 2)] * 2
+    assert [(r["env_step"], r["learner_step"]) for r in rows["/actor/steps_per_s/0"]] == [(5, 2)] * 2
 
 
 def test_merge_survives_a_file_cut_short_by_a_killed_process(tmp_path: Path) -> None:
     for ident in ("0", "1"):
         with Monitor.open(MonitorConfig(rerun="save"), RUN_ID, tmp_path, "actor", ident) as mon:
-            mon.scalars({"throughput/env_steps_per_s": 1.0}, env_step=1)
+            mon.scalars({"actor/steps_per_s": 1.0}, env_step=1)
     cut = tmp_path / "rerun" / "actor-1.rrd"
     cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
     ids, rows = _read(merge_recordings(tmp_path, RUN_ID))
-    assert ids == [RUN_ID] and "/actors/0/throughput/env_steps_per_s" in rows
+    assert ids == [RUN_ID] and "/actor/steps_per_s/0" in rows
+
+
+def test_entity_path_is_the_metric_name_plus_the_actor_id_for_an_actor(tmp_path: Path) -> None:
+    with Monitor.open(MonitorConfig(rerun="save"), RUN_ID, tmp_path, "trainer", "trainer") as mon:
+        mon.scalars({"learner/updates_per_s": 1.0}, learner_step=1)  # the trainer's learning: as the learner
+        mon.histogram("learner/policy_lag", [2, 1], learner_step=1)
+        mon.scalars({"actor/steps_per_s": 2.0}, env_step=5, scope="actor")  # its acting: as actor "trainer"
+        mon.episode(outcome="collided", episode_return=-1.0, length=5, rho=1.5, scope="actor")
+        mon.eval_result(1, {"env1/a": 0.5}, 0.5)
+    _, rows = _read(tmp_path / "rerun" / "trainer.rrd")
+    metrics = {p for p, r in rows.items() if any(x.get("Scalars:scalars") or x.get("BarChart:values") for x in r)}
+    assert metrics == {
+        "/learner/updates_per_s", "/learner/policy_lag", "/actor/steps_per_s/trainer",
+        "/actor/episode/return/trainer", "/actor/episode/length/trainer", "/actor/episode/rho/trainer",
+        "/actor/episode/success_rate/trainer", "/actor/episode/outcome/collided/trainer",
+        "/evaluator/score/env1/a", "/evaluator/score/mean",
+    }  # fmt: skip
 
 
 def test_probe_grpc_url() -> None:
@@ -282,23 +293,6 @@ def test_probe_grpc_url() -> None:
 def test_blueprint_builds_for_any_fleet() -> None:
     build_blueprint(["env1", "env2", "env3", "env4"], [str(i) for i in range(8)])
     build_blueprint([], [])
-
-
-def test_status_line_and_stdout_sink() -> None:
-    values = {"loss/q": 0.53219, "learner_step": 123456, "replay/size": 45100, "utd/actual": 1.0, "env_step": 7}
-    assert render_status_line("learner", values) == (
-        "learner | learner_step 123k | env_step 7 | q 0.532 | size 45.1k | actual 1"
-    )
-    assert render_status_line("learner", values, keys=["replay/size"]) == (
-        "learner | learner_step 123k | env_step 7 | size 45.1k"
-    )
-    stream = io.StringIO()
-    sink = StdoutMetrics("actor/0", stream=stream, min_interval_s=3600.0)
-    sink.write({"env_step": 1, "x": 2.5})
-    sink.write({"env_step": 2, "x": 3.5})  # inside the interval: skipped
-    sink.close()
-    sink.write({"env_step": 3, "x": 4.5})
-    assert stream.getvalue() == "actor/0 | env_step 1 | x 2.5\n"
 
 
 def test_summary_table() -> None:

@@ -27,6 +27,7 @@ from scenaug.common.maps import eval_tasks, map_names
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.monitor.sinks import Recording, read_recording
 from scenaug.common.runs import RunPaths
+from scenaug.learner.sac import METRIC_NAMES
 from scenaug.deploy.monitoring import (
     finish_recordings,
     launch_notice,
@@ -99,15 +100,17 @@ def test_every_process_logs_into_one_recording(launched: tuple[Path, Recording, 
 
 def test_expected_entity_paths_from_every_role(launched: tuple[Path, Recording, Rows]) -> None:
     _, _, rows = launched
-    learner = {f"/learner/{p}" for p in (
-        "loss/q", "loss/v", "loss/policy", "alpha", "q_mean", "policy_entropy", "throughput/updates_per_s",
-        "throughput/ingested_per_s", "replay/size", "utd/actual", "utd/target", "limiter/blocked_s",
-        "rejected/total", "policy_lag", "broadcast_latency_ms",
+    learner = {f"/{name}" for name in METRIC_NAMES} | {f"/learner/{p}" for p in (
+        "updates_per_s", "ingest_per_s", "replay_size", "utd_ratio", "utd_target", "limiter_blocked_s",
+        "rejected", "policy_lag", "broadcast_latency_ms_p50", "policy/updated", "updates", "policy_version",
     )}  # fmt: skip
-    actors = {f"/actors/{a}/{p}" for a in ACTORS for p in (
-        "throughput/env_steps_per_s", "health/policy_version", "health/blocked_s", "episode/return",
-        "episode/length", "episode/rho", "episode/success_rate", "world/map", "world/scan", "world/trajectory",
-        "world/robot", "world/goal", "imagined/scan", "imagined/rays", "imagined/robot", "imagined/goal",
+    actors = {f"/actor/{p}/{a}" for a in ACTORS for p in (
+        "steps_per_s", "policy_version", "credit_wait_s", "pending", "env_steps", "episode/return",
+        "episode/length", "episode/rho", "episode/success_rate",
+    )}  # fmt: skip
+    actors |= {f"/actors/{a}/{p}" for a in ACTORS for p in (
+        "world/map", "world/scan", "world/trajectory", "world/robot", "world/goal",
+        "imagined/scan", "imagined/rays", "imagined/robot", "imagined/goal",
     )}  # fmt: skip
     tasks = eval_tasks()
     evaluator = {f"/evaluator/score/{t.name}" for _, t in tasks} | {"/evaluator/score/mean", "/evaluator/log"}
@@ -190,6 +193,8 @@ def test_blueprint_views_match_what_the_processes_logged(launched: tuple[Path, R
             assert any(found), (view.name, prefixes)  # the learner logs no events yet
         else:
             assert all(found), (view.name, [q for q, f in zip(prefixes, found) if not f])
+        per_actor = [f"{q}/{a}" for q in prefixes if q.startswith("/actor/") for a in ACTORS]
+        assert set(per_actor) <= logged, (view.name, sorted(set(per_actor) - logged))  # every actor in every plot
 
 
 def test_dead_viewer_falls_back_to_save_and_training_goes_on(tmp_path: Path) -> None:
@@ -207,7 +212,9 @@ def test_dead_viewer_falls_back_to_save_and_training_goes_on(tmp_path: Path) -> 
     assert "open it with: " in done.stdout and str(merged.relative_to(tmp_path)) in done.stdout
     reader, rows = _read(merged)
     assert [rid for _, rid in reader.recordings] == ["dead-viewer"]
-    assert {"/learner/loss/q", "/actors/trainer/world/scan", "/evaluator/score/mean"} <= set(rows)
+    expected = {"/learner/loss/q1", "/actor/episode/return/trainer", "/actors/trainer/world/scan",
+                "/evaluator/score/mean"}  # the rates need a second of training: not asserted  # fmt: skip
+    assert expected <= set(rows), sorted(expected - set(rows))
 
 
 def test_summary_table_reports_score_success_collisions_and_time() -> None:

@@ -45,11 +45,11 @@ def test_fused_equals_autograd_over_many_updates(layout, make_batch, net_kw, sac
         for name in m_fused:
             assert m_fused[name] == pytest.approx(m_ref[name], rel=1e-5, abs=1e-6), (k, name)
         # The gradients too: Adam hides a per-tensor gradient scale from the parameters.
-        stepped = ("q", "v", "policy") if m_ref["policy/updated"] else ("q", "v")
+        stepped = ("q", "v", "policy") if m_ref["learner/policy/updated"] else ("q", "v")
         for name in stepped:
             for p_f, p_r in zip(getattr(fused, name).parameters(), getattr(ref, name).parameters(), strict=True):
                 torch.testing.assert_close(p_f.grad, p_r.grad, rtol=1e-4, atol=1e-7)
-        if sac_cfg.auto_alpha and m_ref["policy/updated"]:
+        if sac_cfg.auto_alpha and m_ref["learner/policy/updated"]:
             torch.testing.assert_close(fused.log_alpha.grad, ref.log_alpha.grad, rtol=1e-5, atol=1e-7)
     assert fused.updates == ref.updates == 12 and fused.policy_updates == ref.policy_updates
     got, want = _params(fused), _params(ref)

@@ -93,7 +93,7 @@ def test_update_optimises_exactly_the_hand_losses(layout, make_batch, net_kw, sa
         clamped = raw_log_std.abs() > net_kw["log_std_max"]
         assert clamped.any() and not clamped.all()
     metrics = learner.update(batch)
-    assert metrics["policy/updated"] == 1.0
+    assert metrics["learner/policy/updated"] == 1.0
     for name, loss in (("q", j_q), ("v", j_v), ("policy", j_pi)):
         expected = torch.autograd.grad(loss, list(getattr(ref, name).parameters()), retain_graph=True)
         got = [p.grad for p in getattr(learner, name).parameters()]
@@ -114,9 +114,9 @@ def test_policy_updates_every_second_call_and_target_moves_by_tau(layout, small_
         q0 = [p.detach().clone() for p in learner.q.parameters()]
         targ0 = [p.detach().clone() for p in learner.v_targ.parameters()]
         metrics = learner.update(make_batch(layout, 16, seed=k))
-        flags.append(metrics["policy/updated"])
+        flags.append(metrics["learner/policy/updated"])
         moved = any(not torch.equal(a, b) for a, b in zip(pol0, learner.policy.parameters()))
-        assert moved == (metrics["policy/updated"] == 1.0)
+        assert moved == (metrics["learner/policy/updated"] == 1.0)
         assert all(not torch.equal(a, b) for a, b in zip(q0, learner.q.parameters()))
         for t0, v, t1 in zip(targ0, learner.v.parameters(), learner.v_targ.parameters()):
             torch.testing.assert_close(t1, cfg.tau * v.detach() + (1 - cfg.tau) * t0, rtol=1e-6, atol=1e-7)
@@ -128,10 +128,11 @@ def test_metrics_names_and_values(layout, small_net, make_batch) -> None:  # noq
     learner = DelayedSAC(layout, small_net, SACConfig(), seed=0)
     metrics = learner.update(make_batch(layout))
     assert set(metrics) == {
-        "loss/q1", "loss/q2", "loss/v", "loss/policy", "alpha", "q/mean", "policy/entropy", "policy/updated",
+        "learner/loss/q1", "learner/loss/q2", "learner/loss/v", "learner/loss/policy", "learner/alpha",
+        "learner/q/mean", "learner/policy/entropy", "learner/policy/updated",
     }
     assert all(isinstance(v, float) and math.isfinite(v) for v in metrics.values())
-    assert metrics["alpha"] == 0.01
+    assert metrics["learner/alpha"] == 0.01
 
 
 def test_auto_alpha_moves_alpha_on_policy_steps(layout, small_net, make_batch) -> None:  # noqa: ANN001
@@ -177,4 +178,4 @@ def test_load_state_dict_rejects_mismatch(layout, small_net, make_batch) -> None
 def test_update_on_cuda(layout, small_net, make_batch) -> None:  # noqa: ANN001  # pragma: no cover
     learner = DelayedSAC(layout, small_net, SACConfig(device="cuda"), seed=0)
     metrics = learner.update(make_batch(layout))
-    assert math.isfinite(metrics["loss/q1"])
+    assert math.isfinite(metrics["learner/loss/q1"])
