@@ -162,62 +162,73 @@ def attach_sink(
     serve_wait_s: float,
 ) -> SinkChoice:
     """Attach the configured sink to ``rec``, or ``save`` with one printed line saying why."""
-    reason: str
+    got: SinkChoice | str
     if cfg.rerun == "save":
         return _save(rec, run_dir, role, ident, None)
     if cfg.rerun == "connect":
         url = cfg.rerun_url or f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
-        why = _wait_for_grpc(url, connect_wait_s)
-        if why is None:
-            rec.connect_grpc(url)
-            return SinkChoice("connect", url)
-        reason = f"no rerun viewer at {url} ({why})"
+        got = _connect(rec, url, connect_wait_s, "no rerun viewer at {url} ({why})")
     elif cfg.rerun == "serve" and role not in SERVING_ROLES:
         url = cfg.rerun_url or f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        why = _wait_for_grpc(url, serve_wait_s)
-        if why is None:
-            rec.connect_grpc(url)
-            return SinkChoice("connect", url)
-        reason = f"the learner's rerun server at {url} did not answer within {serve_wait_s:g} s ({why})"
+        why = f"the learner's rerun server at {{url}} did not answer within {serve_wait_s:g} s ({{why}})"
+        got = _connect(rec, url, serve_wait_s, why)
     elif cfg.rerun == "serve":
         port = (urlsplit(cfg.rerun_url).port if cfg.rerun_url else None) or grpc_port
-        taken = [p for p in (port, web_port) if not _port_free(p)]
-        if taken:  # serve_grpc only logs a bind failure and then drops every message
-            reason = f"cannot serve rerun: port {taken[0]} is taken"
-        else:
-            url = rec.serve_grpc(grpc_port=port)
-            host = socket.gethostname()
-            public = url.replace("127.0.0.1", host).replace("0.0.0.0", host)
-            web: str | None = f"http://{host}:{web_port}/?url={public}"
-            try:
-                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-            except RuntimeError as exc:  # e.g. a wheel without web assets: gRPC still works
-                web = None
-                print(f"scenaug monitor: no web viewer ({exc}); native viewer: rerun {public}", file=sys.stderr, flush=True)
-            else:
-                print(f"scenaug monitor: watch this run at {web} (native viewer: rerun {public})", file=sys.stderr, flush=True)
-            return SinkChoice("serve", url, web_url=web)
-    else:  # spawn
-        exe = _viewer_executable()
-        url = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
-        if not _has_display():
-            reason = "cannot spawn a rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset)"
-        elif exe is None:
-            reason = "cannot spawn a rerun viewer: no `rerun` executable found"
-        else:
-            try:
-                rr.spawn(port=DEFAULT_GRPC_PORT, connect=False, executable_path=exe, recording=rec)
-                why = probe_grpc_url(url)
-            except RuntimeError as exc:
-                why = str(exc).splitlines()[0]
-            if why is None:
-                rec.connect_grpc(url)
-                return SinkChoice("spawn", url)
-            reason = f"the spawned rerun viewer is not listening at {url} ({why})"
-    return _save(rec, run_dir, role, ident, reason)
+        got = _serve(rec, port, web_port)
+    else:
+        got = _spawn(rec)
+    return got if isinstance(got, SinkChoice) else _save(rec, run_dir, role, ident, got)
+
+
+def _connect(rec: rr.RecordingStream, url: str, wait_s: float, reason: str) -> SinkChoice | str:
+    """Connect once ``url`` answers within ``wait_s``; else ``reason`` (``{url}``, ``{why}`` filled in)."""
+    why = _wait_for_grpc(url, wait_s)
+    if why is None:
+        rec.connect_grpc(url)
+        return SinkChoice("connect", url)
+    return reason.format(url=url, why=why)
+
+
+def _serve(rec: rr.RecordingStream, port: int, web_port: int) -> SinkChoice | str:
+    """Serve gRPC on ``port`` and a web viewer on ``web_port``, printing the URL; else why not."""
+    taken = [p for p in (port, web_port) if not _port_free(p)]
+    if taken:  # serve_grpc only logs a bind failure and then drops every message
+        return f"cannot serve rerun: port {taken[0]} is taken"
+    url = rec.serve_grpc(grpc_port=port)
+    host = socket.gethostname()
+    public = url.replace("127.0.0.1", host).replace("0.0.0.0", host)
+    web: str | None = f"http://{host}:{web_port}/?url={public}"
+    try:
+        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
+    except RuntimeError as exc:  # e.g. a wheel without web assets: gRPC still works
+        web = None
+        print(f"scenaug monitor: no web viewer ({exc}); native viewer: rerun {public}", file=sys.stderr, flush=True)
+    else:
+        print(f"scenaug monitor: watch this run at {web} (native viewer: rerun {public})", file=sys.stderr, flush=True)
+    return SinkChoice("serve", url, web_url=web)
+
+
+def _spawn(rec: rr.RecordingStream) -> SinkChoice | str:
+    """Start a native viewer and connect to it; else why not (no display, no binary, not listening)."""
+    exe = _viewer_executable()
+    url = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+    if not _has_display():
+        return "cannot spawn a rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset)"
+    if exe is None:
+        return "cannot spawn a rerun viewer: no `rerun` executable found"
+    try:
+        rr.spawn(port=DEFAULT_GRPC_PORT, connect=False, executable_path=exe, recording=rec)
+        why = probe_grpc_url(url)
+    except RuntimeError as exc:
+        why = str(exc).splitlines()[0]
+    if why is None:
+        rec.connect_grpc(url)
+        return SinkChoice("spawn", url)
+    return f"the spawned rerun viewer is not listening at {url} ({why})"
 
 
 def _save(rec: rr.RecordingStream, run_dir: Path, role: str, ident: str, reason: str | None) -> SinkChoice:
+    """Save to this process's own ``.rrd``; ``reason`` (why the asked-for sink failed) is printed once."""
     path = _rrd_path(run_dir, role, ident)
     rec.save(path)
     if reason is not None:
