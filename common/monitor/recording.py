@@ -351,8 +351,9 @@ class Monitor:
         values |= {f"evaluator/success/{t}": s for t, s in (success or {}).items()}
         values |= {f"evaluator/collision/{t}": s for t, s in (collision or {}).items()}
         self.scalars(values, learner_step=learner_step, scope="evaluator")
-        if self.enabled and trajectories:
-            paint_eval_trajectories(self._rec, trajectories)  # type: ignore[arg-type]
+        rec = self._rec
+        if rec is not None and not self._closed and trajectories:
+            paint_eval_trajectories(rec, trajectories)
 
     # --- the live actor view ----------------------------------------------------------------------
     def world_view_due(self, env_step: int) -> bool:
