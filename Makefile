@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # from pulling multi-GB CUDA wheels to satisfy a looser requirement.
 TORCH_PIN ?= torch==2.13.0
 
-.PHONY: run test bench venv clean
+.PHONY: run test typecheck bench venv clean
 
 venv: $(STAMP)
 
@@ -21,8 +21,15 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/scenaug launch --actors 2 --config sac_saug --steps 80000 --rerun save
 
-test: $(STAMP)
+test: $(STAMP) typecheck
 	$(PY) -m pytest -q
+
+# mypy over the package as installed (scenaug.common = common/, ...), via links.
+typecheck: $(STAMP)
+	rm -rf build/typecheck && mkdir -p build/typecheck/scenaug
+	touch build/typecheck/scenaug/__init__.py
+	for d in common actors learner deploy; do ln -s "$(CURDIR)/$$d" build/typecheck/scenaug/$$d; done
+	cd build/typecheck && "$(CURDIR)/$(PY)" -m mypy --config-file "$(CURDIR)/pyproject.toml" -p scenaug
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]" || echo "bench extra not fully installable; peers will be skipped"

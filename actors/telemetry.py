@@ -94,7 +94,7 @@ class ActorTelemetry:
     def episode(self, ep: EpisodeSummary, env_step: int, learner_step: int) -> None:
         """One finished episode: return, length, outcome, the rho it sampled, windowed success rate."""
         self.monitor.episode(
-            outcome=ep.outcome,  # type: ignore[arg-type]
+            outcome=ep.outcome,
             episode_return=ep.episode_return,
             length=ep.length,
             rho=ep.rho,

@@ -48,7 +48,8 @@ def install_stop_handlers(stop: threading.Event | None = None) -> threading.Even
 
 def _load_prctl() -> Callable[..., int] | None:
     try:
-        return ctypes.CDLL("libc.so.6", use_errno=True).prctl  # type: ignore[no-any-return]
+        prctl: Callable[..., int] = ctypes.CDLL("libc.so.6", use_errno=True).prctl
+        return prctl
     except (OSError, AttributeError):  # pragma: no cover - non-Linux
         return None
 

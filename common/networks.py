@@ -84,6 +84,7 @@ class Policy(nn.Module):
         self.log_std_min = cfg.log_std_min
         self.log_std_max = cfg.log_std_max
         self.units = cfg.hidden_units
+        self.obs_scale: torch.Tensor
         self.register_buffer("obs_scale", _obs_scale(layout))
         sizes = [layout.dim] + [cfg.hidden_units] * cfg.hidden_layers
         self.hidden = nn.ModuleList(nn.Linear(i, o) for i, o in zip(sizes[:-1], sizes[1:]))
@@ -180,6 +181,7 @@ class ValueNet(nn.Module):
     def __init__(self, layout: ObsLayout, cfg: NetworkConfig) -> None:
         super().__init__()
         self.slope = cfg.leaky_relu_slope
+        self.obs_scale: torch.Tensor
         self.register_buffer("obs_scale", _obs_scale(layout))
         sizes = [layout.dim] + [cfg.hidden_units] * cfg.hidden_layers
         self.hidden = nn.ModuleList(nn.Linear(i, o) for i, o in zip(sizes[:-1], sizes[1:]))
@@ -207,6 +209,7 @@ class TwinQ(nn.Module):
         self.members = members
         self.slope = cfg.leaky_relu_slope
         self.obs_dim = layout.dim
+        self.obs_scale: torch.Tensor
         self.register_buffer("obs_scale", _obs_scale(layout))
         h, g = cfg.hidden_units, members
         fan_in = layout.dim + ACTION_DIM

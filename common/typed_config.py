@@ -14,7 +14,6 @@ override or code.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import typing
 from dataclasses import dataclass, fields
@@ -33,15 +32,21 @@ def check(cond: bool, key: str, msg: str, value: object = _UNSET) -> None:
 
 
 
-@functools.cache
-def _choices(cls: type) -> dict[str, tuple[Any, ...]]:
-    hints = typing.get_type_hints(cls)
-    return {n: typing.get_args(h) for n, h in hints.items() if typing.get_origin(h) is Literal}
+_CHOICES: dict[type[Any], dict[str, tuple[Any, ...]]] = {}
+
+
+def _choices(cls: type[Any]) -> dict[str, tuple[Any, ...]]:
+    """The allowed values of each ``Literal`` field of a section (read from its annotations once)."""
+    if cls not in _CHOICES:
+        hints = typing.get_type_hints(cls)
+        _CHOICES[cls] = {n: typing.get_args(h) for n, h in hints.items() if typing.get_origin(h) is Literal}
+    return _CHOICES[cls]
 
 
 def check_choices(section: object, prefix: str) -> None:
     """Raise ConfigError when a ``Literal`` field holds a value its annotation does not list."""
-    for name, allowed in _choices(type(section)).items():
+    cls: type[Any] = type(section)
+    for name, allowed in _choices(cls).items():
         value = getattr(section, name)
         if value not in allowed:
             raise ConfigError(f"{prefix}{name}: {value!r} is not one of {', '.join(map(repr, allowed))}")
@@ -88,7 +93,7 @@ def build_dataclass(cls: type, data: dict[str, Any], prefix: str) -> Any:
         if isinstance(value, Override):
             quoted = isinstance(value.parsed, str)
             value = value.parsed if quoted or hint is not str else value.raw
-        if dataclasses.is_dataclass(hint):
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint):
             if not isinstance(value, dict):
                 raise ConfigError(f"{dotted}: expected a table")
             kwargs[key] = build_dataclass(hint, value, dotted + ".")

@@ -45,7 +45,7 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Policy,
         load_policy_weights(policy, {k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
     except WeightsError as err:
         raise CheckpointError(f"{path}: {err}") from err
-    meta = {k: state[k] for k in ("policy_version", "learner_updates", "mean_score", "env_steps") if k in state}
+    meta: dict[str, Any] = {k: state[k] for k in ("policy_version", "learner_updates", "mean_score", "env_steps") if k in state}
     return policy, cfg, meta
 
 

@@ -37,6 +37,12 @@ from scenaug.deploy.supervisor import ChildSpec, Supervisor
 log = logging.getLogger("scenaug.launch")
 
 
+def _number(metrics: dict[str, object], key: str, default: float = 0.0) -> float:
+    """A numeric stat for the status line (a missing or non-numeric one reads ``default``)."""
+    value = metrics.get(key, default)
+    return float(value) if isinstance(value, (int, float)) else default
+
+
 class Board:
     """The latest stats of every process and the latest eval, for the display."""
 
@@ -69,16 +75,16 @@ class Board:
             learner = self.stats.get(("learner", "learner"), {})
             actors = {i: s for (r, i), s in self.stats.items() if r == "actor"}
             ev = self.last_eval
-        steps_per_s = sum(float(s.get("actor/steps_per_s", 0.0)) for s in actors.values())
-        success = [float(s.get("actor/success_rate", 0.0)) for s in actors.values()]
+        steps_per_s = sum(_number(s, "actor/steps_per_s") for s in actors.values())
+        success = [_number(s, "actor/success_rate") for s in actors.values()]
         n_alive = sum(v for k, v in alive.items() if k.startswith("actor"))
         n_actors = sum(1 for k in alive if k.startswith("actor"))
         score = f"{ev.mean_score:+.3f}" if ev is not None else "  -   "
         return (
-            f"steps {int(learner.get('learner/inserted', 0)):>7d} | env {steps_per_s:6.0f}/s | "
-            f"upd {float(learner.get('learner/updates_per_s', 0.0)):5.0f}/s "
-            f"UTD {float(learner.get('learner/utd_ratio', 0.0)):.2f}/{float(learner.get('learner/utd_target', 1.0)):.2f} | "
-            f"ep {int(learner.get('learner/episodes', 0)):>5d} "
+            f"steps {int(_number(learner, 'learner/inserted')):>7d} | env {steps_per_s:6.0f}/s | "
+            f"upd {_number(learner, 'learner/updates_per_s', 0.0):5.0f}/s "
+            f"UTD {_number(learner, 'learner/utd_ratio', 0.0):.2f}/{_number(learner, 'learner/utd_target', 1.0):.2f} | "
+            f"ep {int(_number(learner, 'learner/episodes')):>5d} "
             f"succ {sum(success) / max(1, len(success)):4.0%} | eval {score} | "
             f"actors {n_alive}/{n_actors}" + (" | warm-up" if learner.get("learner/warmup") else "")
         )
@@ -263,8 +269,8 @@ def run(args: argparse.Namespace) -> int:
     bad = {n: c for n, c in codes.items() if c not in (0, None, -15, 130)}
     if bad:
         print(f"children that failed: {bad}; see {paths.logs}", file=sys.stderr)
-    line = finish_recordings(cfg, paths)
-    if line:
-        print(line, flush=True)
+    recordings = finish_recordings(cfg, paths)
+    if recordings:
+        print(recordings, flush=True)
     print(f"run {run_id}: checkpoints in {paths.root}")
     return int(status)

@@ -21,7 +21,7 @@ tests check this path against) use them unchanged.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import torch
 import torch.nn.functional as F
@@ -63,7 +63,8 @@ def policy_forward(
     ``policy_backward``: (μ, log σ, [x, h1, …, hL, head output])."""
     h = obs * policy.obs_scale
     saved = [h]
-    for i, layer in enumerate(policy.hidden):
+    hidden = cast("list[nn.Linear]", list(policy.hidden))
+    for i, layer in enumerate(hidden):
         h = F.leaky_relu_(torch.addmm(layer.bias, h, layer.weight.t()), policy.slope)
         if masks is not None:
             h.mul_(masks[i])  # masks >= 0 keep the sign policy_backward reads

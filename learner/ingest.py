@@ -152,8 +152,8 @@ class Ingest:
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
-        self.episodes_done = int(state["episodes_done"])  # type: ignore[arg-type]
-        self.inserted = int(state["inserted"])  # type: ignore[arg-type]
+        self.episodes_done = int(str(state["episodes_done"]))
+        self.inserted = int(str(state["inserted"]))
         rows = state["identities"]
         assert isinstance(rows, list)
         self.identities = {

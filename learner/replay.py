@@ -124,7 +124,7 @@ class ReplayBuffer:
         that does not fit the rows raises TransitionError before anything is written."""
         o = np.asarray(obs, dtype=np.float32)
         n = o.shape[0] if o.ndim == 2 else -1
-        fields = {
+        fields: dict[str, tuple[np.ndarray, tuple[int, ...] | None]] = {
             "obs": (o, (n, self.obs_dim)),
             "act": (np.asarray(act, dtype=np.float32), (n, self.act_dim)),
             "rew": (np.asarray(rew, dtype=np.float32), (n,)),

@@ -149,7 +149,8 @@ class SACBase:
         self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
         for module in (self.policy, self.v, self.v_targ, self.q):
             module.to(self.device)
-        self._v_params, self._v_targ_params = list(self.v.parameters()), list(self.v_targ.parameters())
+        self._v_params: list[torch.Tensor] = list(self.v.parameters())
+        self._v_targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
         self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
         self.act_gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "act"))

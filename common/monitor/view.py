@@ -121,7 +121,7 @@ class WorldViewPainter:
             ai = a
         else:  # sector centres, e.g. 30 pooled sectors over the 270 degree field of view
             edges = np.linspace(a[0], a[-1], len(ri) + 1, dtype=np.float32)
-            ai = (edges[:-1] + edges[1:]) / 2
+            ai = ((edges[:-1] + edges[1:]) / 2).astype(np.float32)
         hits = np.column_stack([ri * np.cos(ai), ri * np.sin(ai)])
         rec.log(f"{base}/imagined/scan", rr.Points2D.from_fields(positions=hits))
         rec.log(f"{base}/imagined/rays", rr.LineStrips2D.from_fields(strips=np.stack([np.zeros_like(hits), hits], axis=1)))
