@@ -22,18 +22,24 @@ from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, config_fingerprint
+from scenaug.common.config import Config
 from scenaug.common.lifecycle import Status
-from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import EvalResult
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.runs import (
+    Identity,
+    RunPaths,
+    config_fingerprint,
+    new_incarnation,
+    run_paths,
+)
 from scenaug.common.shell import run_role
-from scenaug.common.runs import Identity, RunPaths, new_incarnation, run_paths
+from scenaug.common.transport import Transport
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import EvalResult
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
-from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.evaluator")
 FINAL_WEIGHTS_WAIT_S = 60.0

@@ -36,7 +36,6 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-
 from scenaug.common.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -106,10 +105,10 @@ class Lidar:
         """Ranges (K, beams) from poses (K, 3) = (x, y, yaw); misses read ``no_return``."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         k_count = poses.shape[0]
-        n, n_slots = self.beams, self.n_slots
-        out = np.full(k_count * n_slots, self.no_return)
+        n_slots = self.n_slots
+        out = np.full(k_count * n_slots, np.inf)
         if self.a.shape[0] == 0:
-            return out.reshape(k_count, n_slots)[:, :n].copy()
+            return self._ranges(out, k_count)
 
         # 1. Cull per (pose, segment) on (K, M) arrays: back faces, lines out of
         # range, bounding boxes out of range.
@@ -126,7 +125,7 @@ class Lidar:
         keep &= (y > self.box_lo[:, 1]) & (y < self.box_hi[:, 1])
         ks, ms = np.nonzero(keep)
         if ks.size == 0:
-            return out.reshape(k_count, n_slots)[:, :n].copy()
+            return self._ranges(out, k_count)
 
         # 2. Survivors in each sensor's frame; the beam directions are then fixed.
         yaw = poses[ks, 2]
@@ -150,7 +149,7 @@ class Lidar:
         cnt = np.maximum(hi - lo + 1, 0)
         total = int(cnt.sum())
         if total == 0:
-            return out.reshape(k_count, n_slots)[:, :n].copy()
+            return self._ranges(out, k_count)
         pair = np.repeat(np.arange(ks.size), cnt)
         slot = np.arange(total) + np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
         slot %= n_slots
@@ -163,7 +162,12 @@ class Lidar:
         t = cross[pair] / denom
         t[(c < -_U_TOL * denom) | (c > (1.0 + _U_TOL) * denom)] = np.inf
         np.minimum.at(out, ks[pair] * n_slots + slot, t)
-        return out.reshape(k_count, n_slots)[:, :n].copy()
+        return self._ranges(out, k_count)
+
+    def _ranges(self, nearest: FloatArray, k_count: int) -> FloatArray:
+        """Nearest hits per slot, beyond-range ones read ``no_return``; the beams of each pose."""
+        nearest[nearest > self.max_range] = self.no_return
+        return nearest.reshape(k_count, self.n_slots)[:, : self.beams].copy()
 
 
 def pool_min(ranges: FloatArray, window: int) -> FloatArray:

@@ -31,19 +31,25 @@ from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
-from scenaug.common.config import Config, config_fingerprint
+from scenaug.common.config import Config
 from scenaug.common.lifecycle import Status
-from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import Stats
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.shell import RoleContext, run_role
-from scenaug.common.runs import Identity, new_incarnation, run_paths, write_text_safely
+from scenaug.common.runs import (
+    Identity,
+    config_fingerprint,
+    new_incarnation,
+    run_paths,
+    write_text_safely,
+)
 from scenaug.common.seeding import derive_seed
+from scenaug.common.shell import RoleContext, run_role
+from scenaug.common.transport import Transport
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
-from scenaug.common.transport import Transport
 
 log = logging.getLogger("scenaug.actor")
 STATS_PERIOD_S = 1.0

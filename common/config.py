@@ -16,17 +16,20 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
-import json
 import math
+import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-import tomllib
 from scenaug.common.errors import ConfigError
-from scenaug.common.typed_config import build_dataclass, check_choices, merge_override, parse_override
+from scenaug.common.typed_config import (
+    build_dataclass,
+    check_choices,
+    merge_override,
+    parse_override,
+)
 from scenaug.common.typed_config import check as _check
 
 RewardKind = Literal["sparse", "dense"]
@@ -387,26 +390,3 @@ def load_config(
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict (for checkpoints, wire stats and display)."""
     return dataclasses.asdict(cfg)
-
-
-FINGERPRINT_SECTIONS = ("env", "network")
-"""The sections every process of a run must share: ``env`` fixes what a stored
-transition means (observation layout, LiDAR, reward, dynamics), ``network`` whether
-an actor can act with the learner's weights. ``augment`` is left out on purpose:
-a fleet may mix rho ranges per actor (``launch --actor-set``), and each
-transition carries its own rho."""
-
-
-def config_fingerprint(cfg: Config) -> str:
-    """A short hash of :data:`FINGERPRINT_SECTIONS`, sent with every transition
-    batch and every Control so that a process on another config is refused, not
-    silently mixed into replay.
-
-        >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_saug"))
-        True
-        >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_dr"))
-        False
-    """
-    data = {name: to_dict(getattr(cfg, name)) for name in FINGERPRINT_SECTIONS}
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
-    return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()

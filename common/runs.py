@@ -16,6 +16,7 @@ from __future__ import annotations
 import datetime as _dt
 import errno as _errno
 import hashlib
+import json
 import logging
 import os
 import secrets
@@ -24,10 +25,34 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
-from scenaug.common.config import TrainConfig
+from scenaug.common.config import Config, TrainConfig, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError, RunDirError
 
 log = logging.getLogger(__name__)
+
+
+FINGERPRINT_SECTIONS = ("env", "network")
+"""The sections every process of a run must share: ``env`` fixes what a stored
+transition means (observation layout, LiDAR, reward, dynamics), ``network`` whether
+an actor can act with the learner's weights. ``augment`` is left out on purpose:
+a fleet may mix rho ranges per actor (``launch --actor-set``), and each
+transition carries its own rho."""
+
+
+def config_fingerprint(cfg: Config) -> str:
+    """A short hash of :data:`FINGERPRINT_SECTIONS`, sent with every transition
+    batch and every Control so that a process on another config is refused, not
+    silently mixed into replay.
+
+        >>> from scenaug.common.config import load_config
+        >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_saug"))
+        True
+        >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_dr"))
+        False
+    """
+    data = {name: to_dict(getattr(cfg, name)) for name in FINGERPRINT_SECTIONS}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()
 
 
 def new_run_id() -> str:

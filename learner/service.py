@@ -32,12 +32,17 @@ from typing import Any
 import numpy as np
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, config_fingerprint, to_dict
+from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import RunPaths, run_paths, write_text_safely
+from scenaug.common.runs import (
+    RunPaths,
+    config_fingerprint,
+    run_paths,
+    write_text_safely,
+)
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Mode, Subscription, Transport
@@ -46,7 +51,11 @@ from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
-from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.checkpoint import (
+    load_checkpoint,
+    remove_stale_temps,
+    save_checkpoint,
+)
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet import Fleet

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-
 from scenaug.actors.lidar import Lidar, pool_min, reference_scan
 from scenaug.actors.world import World
 from scenaug.common.config import EnvConfig
@@ -108,8 +107,11 @@ def test_spacing_must_divide_a_turn() -> None:
 
 def test_a_missing_return_can_read_other_than_the_range() -> None:
     """The authors' LiDAR: a 20 m range whose misses read 5 m (``env.lidar_no_return_m``)."""
-    a, b = np.array([[3.0, -1.0]]), np.array([[3.0, 1.0]])  # one wall 3 m ahead, left side free
-    lidar = Lidar(a, b, beams=4, fov_rad=np.pi / 2, max_range=20.0, no_return=5.0, one_sided=False)
+    a, b = np.array([[12.0, -3.0]]), np.array([[12.0, 3.0]])  # one wall 12 m ahead, the rest open
+    lidar = Lidar(a, b, beams=8, fov_rad=np.pi / 2, max_range=20.0, no_return=5.0, one_sided=False)
     ranges = lidar.scan(np.array([[0.0, 0.0, 0.0]]))[0]
-    assert np.all((np.abs(ranges - 5.0) < 1e-12) | (ranges < 5.0))
-    assert np.any(np.abs(ranges - 5.0) < 1e-12) and np.any(ranges < 5.0)
+    angles = lidar.angles
+    hit = np.abs(12.0 * np.tan(angles)) <= 3.0
+    assert hit.any() and (~hit).any()
+    assert np.allclose(ranges[hit], 12.0 / np.cos(angles[hit]))  # a return past no_return reads as it is
+    assert np.all(ranges[~hit] == 5.0)

@@ -25,10 +25,12 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
-from scenaug.common.config import config_fingerprint, load_config
+
+from scenaug.common.config import load_config
+from scenaug.common.runs import config_fingerprint
+from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import SCHEMA_VERSION, Stats, TransitionBatch
-from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.topics import Topics
 
 from .conftest import (
