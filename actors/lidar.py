@@ -110,8 +110,7 @@ class Lidar:
         if self.a.shape[0] == 0:
             return self._ranges(out, k_count)
 
-        # 1. Cull per (pose, segment) on (K, M) arrays: back faces, lines out of
-        # range, bounding boxes out of range.
+        # 1. Cull per (pose, segment) on (K, M) arrays: back faces, lines and boxes out of range.
         x, y = poses[:, 0:1], poses[:, 1:2]
         px = self.a[:, 0] - x
         py = self.a[:, 1] - y
@@ -140,9 +139,8 @@ class Lidar:
         qx, qy = px + ex, py + ey
         width = np.arctan2(cross, px * qx + py * qy)
 
-        # 3. Beam slots inside each edge's angular interval (ragged ranges). Slot
-        # s points at alpha0 + s * step; a turn has n_slots slots and the slots
-        # past the field of view are written and then dropped.
+        # 3. Beam slots inside each edge's angular interval (ragged); slot s points at
+        # alpha0 + s * step, and slots past the field of view are written, then dropped.
         rel = np.arctan2(py, px) - self.alpha0
         lo = np.ceil((rel - _ANGLE_PAD) / self.step_rad).astype(np.int64)
         hi = np.floor((rel + width + _ANGLE_PAD) / self.step_rad).astype(np.int64)

@@ -36,13 +36,7 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import (
-    Identity,
-    config_fingerprint,
-    new_incarnation,
-    run_paths,
-    write_text_safely,
-)
+from scenaug.common.runs import Identity, config_fingerprint, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Transport

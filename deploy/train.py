@@ -76,9 +76,7 @@ class SerialTrainer:
         # is a one-line error, not a stray empty run folder).
         # Either way the run directory must take writes (one error line now, not a crash at the first save).
         self.cfg, self.paths, self.monitor, self.out = cfg, _writable(paths, resume), monitor, out
-        removed = remove_stale_temps(paths.root)
-        if removed:
-            log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
+        remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
         self.sac = make_sac(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))

@@ -16,6 +16,7 @@ Loading uses ``torch.load(weights_only=True)``: nothing is unpickled.
 
 from __future__ import annotations
 
+import logging
 import os
 import pickle  # only for its exception type: nothing is ever unpickled
 import tempfile
@@ -26,6 +27,8 @@ import numpy as np
 import torch
 
 from scenaug.common.errors import CheckpointError
+
+log = logging.getLogger(__name__)
 
 
 def _to_storable(obj: Any, where: str) -> Any:
@@ -101,6 +104,8 @@ def remove_stale_temps(directory: str | Path, patterns: tuple[str, ...] = TEMP_P
                 removed += 1
             except FileNotFoundError:
                 pass
+    if removed:
+        log.info("removed %d stale temporary checkpoint file(s) in %s", removed, directory)
     return removed
 
 

@@ -12,9 +12,8 @@ module is the worker loop that ties them to ingest, the limiter and SAC::
         every tick         -> Control (warm-up flag, credit, stop), Stats
         every period       -> atomic checkpoint
 
-The learner is the zenoh router by default (``--listen``); with ``--connect``
-it joins an external router instead. It never crashes on input: every payload
-is validated by the codec and a rejection is only counted.
+The learner is the zenoh router (``--listen``), or a client of one (``--connect``).
+Nothing it receives can end it: a bad payload is a counted rejection.
 """
 
 from __future__ import annotations
@@ -37,12 +36,7 @@ from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import (
-    RunPaths,
-    config_fingerprint,
-    run_paths,
-    write_text_safely,
-)
+from scenaug.common.runs import RunPaths, config_fingerprint, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Mode, Subscription, Transport
@@ -68,7 +62,6 @@ from scenaug.learner.sac import make_sac
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.learner")
-
 CONTROL_PERIOD_S = 0.05
 STATS_PERIOD_S = 1.0
 MAX_UPDATES_PER_TICK = 16
@@ -392,9 +385,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _learner_paths(cfg: Config, resume: bool) -> RunPaths:
     paths = run_paths(cfg.train, resume=resume).ensure()  # one error line if it cannot be written
-    removed = remove_stale_temps(paths.root)
-    if removed:
-        log.info("removed %d stale temporary checkpoint file(s) in %s", removed, paths.root)
+    remove_stale_temps(paths.root)
     return paths
 
 
