@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import Processes, read_json, wait_for
+from .conftest import Proc, Processes, read_json, wait_for
 
 pytestmark = pytest.mark.netns
 
@@ -93,10 +93,23 @@ def free_port_in(ns: str, host: str) -> int:
     return int(out.stdout.strip())
 
 
+def start_pair(
+    procs: Processes, link: Link, tmp_path: Path, budget: int, common: list[str]
+) -> tuple[Proc, Proc]:
+    """The learner in its namespace and actor ``remote-0`` in the other, over the veth link."""
+    endpoint = f"tcp/{LEARNER_ADDR}:{free_port_in(link.learner_ns, LEARNER_ADDR)}"
+    learner = procs.start(
+        "learner", ["learner", "--listen", endpoint, "--steps", str(budget), *common], tmp_path,
+        prefix=["ip", "netns", "exec", link.learner_ns],
+    )  # fmt: skip
+    actor = procs.start(
+        "actor", ["actor", "--connect", endpoint, "--actor-id", "remote-0", *common], tmp_path,
+        prefix=["ip", "netns", "exec", link.actor_ns],
+    )  # fmt: skip
+    return learner, actor
+
+
 def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tmp_path: Path) -> None:
-    ns_learner, ns_actor = namespaces.learner_ns, namespaces.actor_ns
-    port = free_port_in(ns_learner, LEARNER_ADDR)
-    endpoint = f"tcp/{LEARNER_ADDR}:{port}"
     run_id = "netns"
     common = [
         "--seed", "3", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
@@ -104,14 +117,7 @@ def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tm
     ]  # fmt: skip
     run_root = tmp_path / run_id
     with Processes() as procs:
-        learner = procs.start(
-            "learner", ["learner", "--listen", endpoint, "--steps", str(BUDGET), *common], tmp_path,
-            prefix=["ip", "netns", "exec", ns_learner],
-        )  # fmt: skip
-        actor = procs.start(
-            "actor", ["actor", "--connect", endpoint, "--actor-id", "remote-0", *common], tmp_path,
-            prefix=["ip", "netns", "exec", ns_actor],
-        )  # fmt: skip
+        learner, actor = start_pair(procs, namespaces, tmp_path, BUDGET, common)
         wait_for(lambda: not learner.running(), 120, "the learner to spend its budget")
         assert learner.wait(5) == 0, learner.output()[-3000:]
         wait_for(lambda: not actor.running(), 15, "the actor to stop when told")
@@ -136,22 +142,13 @@ def test_the_fleet_resumes_after_a_15s_link_outage(namespaces: Link, tmp_path: P
     The link goes down once training runs; after both sides have seen the other leave, and
     15 s in all, it comes back, and the run must still spend its budget. Batches lost with
     the link are counted as gaps, so accepted + gaps = sent."""
-    port = free_port_in(namespaces.learner_ns, LEARNER_ADDR)
-    endpoint = f"tcp/{LEARNER_ADDR}:{port}"
     common = [
         "--seed", "5", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
         "--run-dir", str(tmp_path), "--run-id", "outage",
     ]  # fmt: skip
     run_root = tmp_path / "outage"
     with Processes() as procs:
-        learner = procs.start(
-            "learner", ["learner", "--listen", endpoint, "--steps", str(OUTAGE_BUDGET), *common], tmp_path,
-            prefix=["ip", "netns", "exec", namespaces.learner_ns],
-        )  # fmt: skip
-        actor = procs.start(
-            "actor", ["actor", "--connect", endpoint, "--actor-id", "remote-0", *common], tmp_path,
-            prefix=["ip", "netns", "exec", namespaces.actor_ns],
-        )  # fmt: skip
+        learner, actor = start_pair(procs, namespaces, tmp_path, OUTAGE_BUDGET, common)
         wait_for(lambda: "training starts" in learner.output(), 120, "training over the link")
         must("-n", namespaces.learner_ns, "link", "set", namespaces.learner_dev, "down")
         t_down = time.monotonic()

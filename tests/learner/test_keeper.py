@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import errno
 import logging
-import subprocess
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -93,17 +92,9 @@ def test_stale_temp_files_are_removed_and_counted(tmp_path: Path) -> None:
 
 
 @pytest.fixture
-def tiny_tmpfs(tmp_path: Path) -> Iterator[Path]:
+def tiny_tmpfs(tmpfs: Callable[[str], Path]) -> Path:
     """A 1 MiB tmpfs (root only; skipped where mount is not permitted)."""
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip() or done.returncode}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
+    return tmpfs("1m")
 
 
 def test_full_disk_raises_oserror_keeps_the_last_checkpoint_and_no_temp(tiny_tmpfs: Path) -> None:
