@@ -152,5 +152,9 @@ class CreditLedger:
         self._reservations_changed = False
         return [(w.actor_id, w.tag, r) for w, r in self.reserved.items()]
 
+    def mark_reservations_changed(self) -> None:
+        """The last :meth:`take_reservations` could not be made durable: offer them again."""
+        self._reservations_changed = True
+
     def restore_reservations(self, rows: list[tuple[str, str, int]]) -> None:
         self.reserved = {PublicIdentity(str(a), str(t)): int(r) for a, t, r in rows}

@@ -25,7 +25,7 @@ from pathlib import Path
 from scenaug.common.errors import CheckpointError
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runs import Identity, PublicIdentity, atomic_write_text
+from scenaug.common.runs import Identity, PublicIdentity, atomic_write_text, describe_os_error
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.credit import CreditLedger
@@ -44,6 +44,7 @@ class Fleet:
         self._lock = threading.Lock()
         self._events: deque[tuple[PublicIdentity, bool]] = deque()
         self._changed = False
+        self._reservations_failing = False
 
     # ---- transport threads -------------------------------------------
     def on_token(self, joined: bool) -> Callable[[str], None]:
@@ -88,8 +89,24 @@ class Fleet:
         credit = self.credit.limits() if budget_spent else self.credit.grant(limiter)
         rows = self.credit.take_reservations()
         if rows is not None:  # durable before any actor can use the new limits
-            atomic_write_text(self.reservations, json.dumps(rows), fsync=True)
+            self._write_reservations(rows)
         return credit
+
+    def _write_reservations(self, rows: list[tuple[str, str, int]]) -> None:
+        """A full disk must not stop the fleet: keep granting, retry the write on the next
+        grant, and say once that a resume before it succeeds may refuse batches beyond
+        the last reservation written (each runs 64 chunks ahead, so only a long outage)."""
+        try:
+            atomic_write_text(self.reservations, json.dumps(rows), fsync=True)
+        except OSError as exc:
+            self.credit.mark_reservations_changed()
+            if not self._reservations_failing:
+                log.error("credit reservations %s not written: %s; retrying", self.reservations, describe_os_error(exc))
+            self._reservations_failing = True
+            return
+        if self._reservations_failing:
+            log.warning("credit reservations %s written again", self.reservations)
+        self._reservations_failing = False
 
     def on_received(self, batch: TransitionBatch) -> None:
         self.credit.on_received(Identity(batch.actor_id, batch.incarnation).public, batch.first_seq, batch.count)

@@ -15,6 +15,7 @@ crash continues after the highest version it ever announced.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import OrderedDict, deque
@@ -24,9 +25,11 @@ import numpy as np
 
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import PolicyWeights
-from scenaug.common.runs import atomic_write_text
+from scenaug.common.runs import atomic_write_text, describe_os_error
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
+
+log = logging.getLogger("scenaug.learner")
 
 RECENT_WEIGHTS = 64
 """Published policies kept in memory, so best.pt can hold the one that was evaluated."""
@@ -37,6 +40,7 @@ class WeightPublisher:
         self, transport: Transport, topics: Topics, codec: Codec, mark_path: Path, generation: str, session: str
     ) -> None:
         self.transport, self.topics, self.codec = transport, topics, codec
+        self._mark_failing = False
         self.mark_path, self.generation, self.session = mark_path, generation, session
         self.version = -1
         self._latest: bytes | None = None
@@ -108,4 +112,13 @@ class WeightPublisher:
             return -1
 
     def _write_mark(self) -> None:
-        atomic_write_text(self.mark_path, f"{self.version} {self.generation}\n")
+        """A full disk costs the mark, not the run: a resume then continues after the
+        checkpoint's version, which a version published since may already have used."""
+        try:
+            atomic_write_text(self.mark_path, f"{self.version} {self.generation}\n")
+        except OSError as exc:
+            if not self._mark_failing:
+                log.error("policy version mark %s not written: %s", self.mark_path, describe_os_error(exc))
+            self._mark_failing = True
+            return
+        self._mark_failing = False

@@ -149,3 +149,22 @@ def test_after_a_resume_the_first_batch_may_start_anywhere_below_the_reservation
     new.on_received(A, 50, 16)  # data after the checkpoint was lost: the actor is at 50
     assert new.bound(A) == 50 + 32  # the actor's implicit window in this session
     assert new.grant(lim)["ta"] == 50 + 32 + 32
+
+
+def test_a_full_disk_does_not_stop_the_grants(tmp_path, tmpfs) -> None:  # noqa: ANN001
+    """Reservations that cannot be written are retried; the fleet keeps its credit."""
+    from scenaug.common.wire.topics import Topics
+    from scenaug.learner.fleet import Fleet
+
+    disk = tmpfs("64k")
+    (disk / "filler").write_bytes(b"\0" * (64 * 1024 - 4096))  # what is left is too little for the rows
+    fleet = Fleet(CreditLedger(initial_window=32, chunk=32), disk / "credit_reserved.json", Topics("r"), None)
+    lim = RateLimiter(target_ratio=1.0, tolerance=1e6)
+    lim.start()
+    who = [PublicIdentity(f"a{i}", f"{i:016x}") for i in range(400)]  # rows larger than the space left
+    for w in who:
+        fleet.credit.join(w)
+        fleet.credit.on_received(w, 0, 16)
+    credit = fleet.grants(lim, budget_spent=False)
+    assert len(credit) == len(who) and all(v == 64 for v in credit.values())
+    assert fleet.credit.take_reservations() is not None  # offered again for the next write
