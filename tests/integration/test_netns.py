@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -109,6 +110,17 @@ def start_pair(
     return learner, actor
 
 
+def finish_pair(learner: Proc, actor: Proc, run_root: Path) -> tuple[dict[str, Any], dict[str, Any], str]:
+    """After the learner spent its budget: exit codes, then (learner summary, the actor's
+    summary, its identity as the summary names it)."""
+    assert learner.wait(5) == 0, learner.output()[-3000:]
+    wait_for(lambda: not actor.running(), 15, "the actor to stop when told")
+    summary = read_json(run_root / "learner_summary.json")
+    sent = [read_json(p) for p in (run_root / "actors").glob("remote-0-*.json")]
+    assert summary is not None and len(sent) == 1
+    return summary, sent[0], f"remote-0:{sent[0]['incarnation']}"
+
+
 def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tmp_path: Path) -> None:
     run_id = "netns"
     common = [
@@ -119,14 +131,9 @@ def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tm
     with Processes() as procs:
         learner, actor = start_pair(procs, namespaces, tmp_path, BUDGET, common)
         wait_for(lambda: not learner.running(), 120, "the learner to spend its budget")
-        assert learner.wait(5) == 0, learner.output()[-3000:]
-        wait_for(lambda: not actor.running(), 15, "the actor to stop when told")
-        summary = read_json(run_root / "learner_summary.json")
-        sent = [read_json(p) for p in (run_root / "actors").glob("remote-0-*.json")]
-    assert summary is not None and len(sent) == 1
-    ident = f"remote-0:{sent[0]['incarnation']}"
+        summary, sent, ident = finish_pair(learner, actor, run_root)
     assert summary["learner/inserted"] >= BUDGET
-    assert summary["learner/accepted_by_identity"] == {ident: sent[0]["sent"]}
+    assert summary["learner/accepted_by_identity"] == {ident: sent["sent"]}
     assert summary["learner/gaps"][ident] == 0
     assert summary["learner/updates"] > 0
     assert "actor remote-0 joined" in learner.output()
@@ -160,12 +167,7 @@ def test_the_fleet_resumes_after_a_15s_link_outage(namespaces: Link, tmp_path: P
             must("-n", namespaces.learner_ns, "link", "set", namespaces.learner_dev, "up")
         assert learner.running(), learner.output()[-3000:]
         wait_for(lambda: not learner.running(), 90, "the learner to spend its budget after the outage")
-        assert learner.wait(5) == 0, learner.output()[-3000:]
-        wait_for(lambda: not actor.running(), 15, "the actor to stop when told")
-        summary = read_json(run_root / "learner_summary.json")
-        sent = [read_json(p) for p in (run_root / "actors").glob("remote-0-*.json")]
-    assert summary is not None and len(sent) == 1
-    ident = f"remote-0:{sent[0]['incarnation']}"
+        summary, sent, ident = finish_pair(learner, actor, run_root)
     assert summary["learner/inserted"] >= OUTAGE_BUDGET
-    assert summary["learner/accepted_by_identity"][ident] + summary["learner/gaps"][ident] == sent[0]["sent"]
+    assert summary["learner/accepted_by_identity"][ident] + summary["learner/gaps"][ident] == sent["sent"]
     assert learner.output().count("actor remote-0 joined") >= 2  # it came back, same incarnation
