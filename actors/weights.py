@@ -21,7 +21,7 @@ from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Control, PolicyWeights
 from scenaug.common.networks import Policy, load_policy_weights
-from scenaug.common.runs import Identity
+from scenaug.common.runs import Identity, config_mismatch
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Handle, Subscription, Transport
 
@@ -108,8 +108,9 @@ class ControlState:
     key names the session), before any of its data or control can arrive; from
     there an implicit ``initial_window`` applies (the learner mirrors it when the
     first batch arrives), until that session's grant names this incarnation.
-    The grant of the current session is then authoritative. A Control from a learner on another config is refused
-    with :class:`~scenaug.common.errors.ConfigError` at the next :meth:`check`.
+    The grant of the current session is then authoritative. A Control from a
+    learner on another config is refused with
+    :class:`~scenaug.common.errors.ConfigError` at the next :meth:`check`.
 
         with ControlState(transport, topics, codec, identity, window, fingerprint) as control:
             while not control.may_send(n): control.wait_for_credit(n, timeout_s=0.2)
@@ -168,11 +169,7 @@ class ControlState:
             return
         with self.changed:
             if msg.config_fingerprint != self.fingerprint:
-                self.mismatch = (
-                    f"actor {self.identity.actor_id}: config fingerprint {self.fingerprint} differs from the "
-                    f"learner's {msg.config_fingerprint} (env or network config); start every process "
-                    "with the learner's --config and --set"
-                )
+                self.mismatch = config_mismatch(self.identity.actor_id, self.fingerprint, msg.config_fingerprint)
             limit = msg.credit.get(self.tag)
             if limit is not None and msg.learner_session == self.session:
                 self.limit = limit

@@ -55,6 +55,14 @@ def config_fingerprint(cfg: Config) -> str:
     return hashlib.blake2b(text.encode(), digest_size=8).hexdigest()
 
 
+def config_mismatch(sender: str, theirs: str, learners: str) -> str:
+    """The one line both sides print when a process runs another config than the learner."""
+    return (
+        f"{sender}: config fingerprint {theirs!r} differs from the learner's {learners!r} (env or network "
+        "config); start every process with the learner's --config and --set"
+    )
+
+
 def new_run_id() -> str:
     """Sortable and unique enough across machines: UTC time plus 4 random hex."""
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")

@@ -30,7 +30,7 @@ import numpy as np
 from scenaug.common.errors import SchemaError
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import MessageError, Reason, TransitionBatch
-from scenaug.common.runs import Identity, PublicIdentity
+from scenaug.common.runs import Identity, PublicIdentity, config_mismatch
 from scenaug.learner.replay import ReplayBuffer
 
 CreditBound = Callable[[PublicIdentity], int]
@@ -102,12 +102,7 @@ class Ingest:
         if batch.actor_id != sender:
             raise MessageError(Reason.VALUE, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}")
         if self.config_fingerprint is not None and batch.config_fingerprint != self.config_fingerprint:
-            raise MessageError(
-                Reason.CONFIG,
-                f"config_fingerprint: {batch.config_fingerprint!r} differs from the learner's "
-                f"{self.config_fingerprint!r} (env or network config); start every process with the "
-                "learner's --config and --set",
-            )
+            raise MessageError(Reason.CONFIG, config_mismatch(sender, batch.config_fingerprint, self.config_fingerprint))
 
     def _check_sequence(self, ident: Identity, state: IdentityState, batch: TransitionBatch) -> None:
         if batch.first_seq < state.next_seq:
