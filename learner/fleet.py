@@ -43,7 +43,6 @@ class Fleet:
         self.evaluator_alive = threading.Event()
         self._lock = threading.Lock()
         self._events: deque[tuple[PublicIdentity, bool]] = deque()
-        self._changed = False
         self._reservations_failing = False
 
     # ---- transport threads -------------------------------------------
@@ -55,7 +54,6 @@ class Fleet:
         with self._lock:
             (self.alive.add if joined else self.alive.discard)(who)
             self._events.append((who, joined))
-            self._changed = True
             n = len(self.alive)
         if joined:
             log.info("actor %s joined (%d alive)", who.actor_id, n)
@@ -78,10 +76,9 @@ class Fleet:
         """Apply queued joins and leaves to the credit; tell the monitor who is live."""
         with self._lock:
             events, self._events = list(self._events), deque()
-            changed, self._changed = self._changed, False
         for who, joined in events:
             (self.credit.join if joined else self.credit.leave)(who)
-        if changed and self.monitor is not None:
+        if events and self.monitor is not None:
             show_fleet(self.monitor, sorted(self.actor_ids()))
 
     def grants(self, limiter: RateLimiter, budget_spent: bool) -> dict[str, int]:
