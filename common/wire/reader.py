@@ -60,6 +60,9 @@ def read_message(data: bytes, limits: WireLimits) -> dict[Any, Any]:
         raise MessageError(Reason.TRUNCATED, "truncated: 0 bytes end mid-message")
     if data[0] not in _MAP_HEADS:
         raise MessageError(Reason.GARBAGE, f"garbage: not a msgpack message (expected a map, got type byte {data[0]:#04x})")
+    fast = _fast_read(data, limits)
+    if fast is not None:
+        return fast
     walk = _Walk(data, limits)
     try:
         body = walk.value(0)
@@ -77,6 +80,48 @@ def read_message(data: bytes, limits: WireLimits) -> dict[Any, Any]:
         raise MessageError(Reason.GARBAGE, "garbage: not a msgpack message (unpack(b) received extra data.)")
     assert isinstance(body, dict)
     return body
+
+
+class _Budget(Exception):
+    """Raised inside msgpack's hooks to abandon the fast path."""
+
+
+def _fast_read(data: bytes, limits: WireLimits) -> dict[Any, Any] | None:
+    """The common case at C speed: msgpack's own unpacker, with hooks that count every
+    container and its elements (containers twice, so never fewer than :class:`_Walk`
+    counts) and abandon past the budget, then a depth walk of the small result.
+
+    Anything it does not accept, for whatever reason, returns None and is read again
+    by :class:`_Walk`, which alone words the rejection; so this path changes speed,
+    never what is accepted or how a rejection reads."""
+    left = [limits.max_values]
+
+    def spend(container: Any, n: int) -> Any:
+        left[0] -= n + 1
+        if left[0] < 0:
+            raise _Budget
+        return container
+
+    try:
+        body = msgpack.unpackb(
+            data, raw=False, strict_map_key=True, use_list=True,
+            max_str_len=limits.max_bytes, max_bin_len=limits.max_bytes, max_ext_len=limits.max_bytes,
+            max_array_len=limits.max_values, max_map_len=limits.max_values,
+            list_hook=lambda x: spend(x, len(x)), object_hook=lambda x: spend(x, 2 * len(x)),
+        )  # fmt: skip
+    except (_Budget, ValueError, TypeError, msgpack.OutOfData, RecursionError):
+        return None
+    if not isinstance(body, dict) or _too_deep(body, limits.max_depth):
+        return None
+    return body
+
+
+def _too_deep(value: Any, levels: int) -> bool:
+    """Whether containers nest deeper than ``levels`` (a flat map is one level)."""
+    if levels <= 0:
+        return True
+    children = value.values() if isinstance(value, dict) else value
+    return any(isinstance(v, (dict, list)) and _too_deep(v, levels - 1) for v in children)
 
 
 class _Walk:
