@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from scenaug.actors.agent import make_agent
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.telemetry import log_eval
 from scenaug.actors.weights import ControlState, WeightClient
@@ -25,7 +26,6 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import (
     Identity,
@@ -34,6 +34,7 @@ from scenaug.common.runs import (
     new_incarnation,
     run_paths,
 )
+from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import run_role
 from scenaug.common.transport import Transport
 from scenaug.common.wire.codec import Codec
@@ -69,12 +70,12 @@ class EvaluatorService:
         self.topics = Topics(run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
-        self.policy = build_policy(self.layout, cfg.network).eval()
+        self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
         self.evaluated: list[EvalResult] = []
 
     def evaluate_now(self, weights: WeightClient) -> EvalResult:
         t0 = time.monotonic()
-        report = evaluate(lambda obs: self.policy.act(obs, True), self.cfg.env)
+        report = evaluate(lambda obs: self.agent.act(obs, deterministic=True), self.cfg.env)
         msg = report_message(report, weights.version, weights.generation, weights.learner_updates, weights.env_steps)
         self.transport.publish(self.topics.eval, self.codec.encode(msg))
         self.evaluated.append(msg)
@@ -94,7 +95,7 @@ class EvaluatorService:
         with (
             self.transport.liveliness_token(t.alive("evaluator", me.actor_id, me.public.tag)),
             ControlState(self.transport, t, self.codec, me, 0, config_fingerprint(self.cfg)) as control,
-            WeightClient(self.transport, t, self.codec, self.policy) as weights,
+            WeightClient(self.transport, t, self.codec, self.agent) as weights,
         ):
             next_at = interval
             last_version: tuple[str, str, int] | None = None

@@ -1,14 +1,15 @@
 """Acting in K worlds: the one rollout path of the serial trainer and the actors.
 
-Each :meth:`Rollout.step` picks actions for every world (PID guide during the
-warm-up, else the stochastic policy in the imagined space), steps the batched
-env once, and returns the K imagined transitions exactly as they must be
+Each :meth:`Rollout.step` asks the :class:`~scenaug.actors.agent.Agent` for
+every world's action in the imagined space (SAC: the PID guide during the
+warm-up, else the stochastic policy; DDPG_SG: whichever controller its switch
+picks), steps the batched env once, and returns the K imagined transitions exactly as they must be
 stored: (s_i, a_i, r_i, s'_i, d_i) with s'_i the true last observation of an
 episode that just ended (not the first one of its successor) and d_i true
 only for reach and crash, so that a timeout bootstraps.
 
-    rollout = Rollout(envs, act=lambda obs: policy.act(obs, False, gen), guide=guide)
-    steps = rollout.step(use_guide=True, policy_version=-1)  # RolloutStep
+    rollout = Rollout(envs, agent)
+    steps = rollout.step(warmup=True, policy_version=-1)     # RolloutStep
     steps.columns                                            # TransitionColumns (K rows)
     for ep in steps.finished: ...                            # EpisodeSummary
 """
@@ -16,15 +17,14 @@ only for reach and crash, so that a timeout bootstraps.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from scenaug.actors.agent import Agent
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.common.wire.columns import TransitionColumns
-
-ActFn = Callable[[np.ndarray], np.ndarray]
+from scenaug.common.wire.vocabulary import Controller
 
 
 @dataclass(frozen=True)
@@ -51,12 +51,13 @@ class RolloutStep:
 
 
 class Rollout:
-    """Steps a BatchedNavEnv with the guide or the policy; numbers episodes."""
+    """Steps a BatchedNavEnv with an agent's decisions; numbers episodes."""
 
-    def __init__(self, envs: BatchedNavEnv, act: ActFn, guide: ActFn, success_window: int = 100) -> None:
-        self.envs, self.act, self.guide = envs, act, guide
+    def __init__(self, envs: BatchedNavEnv, agent: Agent, success_window: int = 100) -> None:
+        self.envs, self.agent = envs, agent
         self.obs = envs.reset()
         k = envs.k
+        agent.episodes_started(np.arange(k))
         self.episode_id = np.arange(k, dtype=np.int64)
         self._next_episode = k
         self.step_in_episode = np.zeros(k, dtype=np.int32)
@@ -70,10 +71,13 @@ class Rollout:
             return 0.0
         return sum(e.outcome == "reached" for e in self.recent) / len(self.recent)
 
-    def step(self, use_guide: bool, policy_version: int) -> RolloutStep:
+    def step(self, warmup: bool, policy_version: int) -> RolloutStep:
+        """One step of every world; ``policy_version`` labels the rows the policy chose
+        (the others get -1), and ``warmup`` asks the agent for its warm-up behaviour."""
         obs = self.obs
-        action = (self.guide if use_guide else self.act)(obs).astype(np.float32)
-        action = np.clip(action, -1.0, 1.0)
+        decision = self.agent.decide(obs, warmup)
+        action = np.clip(decision.action.astype(np.float32), -1.0, 1.0)
+        by_policy = decision.controller == int(Controller.POLICY)
         next_obs, reward, terminated, truncated, info = self.envs.step(action)
         k = self.envs.k
         out = RolloutStep(TransitionColumns.of(
@@ -86,7 +90,8 @@ class Rollout:
             episode_id=self.episode_id.copy(),
             step=self.step_in_episode.copy(),
             rho=np.asarray(info["rho"], dtype=np.float32),
-            policy_version=np.full(k, -1 if use_guide else policy_version, dtype=np.int64),
+            policy_version=np.where(by_policy, policy_version, -1),
+            controller=decision.controller,
         ))
         self.returns += reward
         self.step_in_episode += 1
@@ -107,6 +112,8 @@ class Rollout:
             self.step_in_episode[i] = 0
             self.returns[i] = 0.0
             self.episodes += 1
+        if out.finished:
+            self.agent.episodes_started(np.array([ep.world for ep in out.finished]))
         self.recent.extend(out.finished)
         self.obs = next_obs
         return out

@@ -23,10 +23,9 @@ import threading
 import time
 from pathlib import Path
 
-import torch
 
+from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry
@@ -34,7 +33,6 @@ from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.networks import build_policy
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
@@ -71,13 +69,8 @@ class ActorService:
         )
         self.layout = self.envs.layout
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
-        self.policy = build_policy(self.layout, cfg.network).eval()
-        gen = torch.Generator().manual_seed(derive_seed(seed, "actor", actor_id, "policy"))
-        self.rollout = Rollout(
-            self.envs,
-            act=lambda obs: self.policy.act(obs, False, gen),
-            guide=lambda obs: pid_action(obs, self.layout, cfg.warmup),
-        )
+        self.agent = make_agent(cfg, self.layout, derive_seed(seed, "actor", actor_id, "policy"))
+        self.rollout = Rollout(self.envs, self.agent)
         self.sink: TransitionSink | None = None
         """Made in :meth:`run`, once the ControlState it sends by exists."""
         self.rho_by_world: dict[str, list[float]] = {}
@@ -104,7 +97,7 @@ class ActorService:
         with (
             self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)),
             ControlState(self.transport, t, self.codec, self.identity, initial_window, self.fingerprint) as control,
-            WeightClient(self.transport, t, self.codec, self.policy) as weights,
+            WeightClient(self.transport, t, self.codec, self.agent) as weights,
         ):
             sink = self.sink = TransitionSink(
                 self.transport, t, self.codec, control, self.identity, self.fingerprint,
@@ -120,8 +113,8 @@ class ActorService:
                     self.policy_version_seen = (weights.generation, weights.version)
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)
-                use_guide = control.warmup or weights.version < 0
-                steps = self.rollout.step(use_guide, weights.version)
+                warmup = control.warmup or weights.version < 0
+                steps = self.rollout.step(warmup, weights.version)
                 sink.add(steps.columns, weights.generation)
                 for ep in steps.finished:
                     self.rho_by_world.setdefault(str(ep.world), []).append(ep.rho)

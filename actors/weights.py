@@ -17,10 +17,10 @@ import logging
 import threading
 import time
 
+from scenaug.actors.agent import Agent
 from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Control, PolicyWeights
-from scenaug.common.networks import Policy, load_policy_weights
 from scenaug.common.runs import Identity, config_mismatch
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Handle, Subscription, Transport
@@ -29,10 +29,10 @@ log = logging.getLogger(__name__)
 
 
 class WeightClient:
-    """Keeps ``policy`` at the newest weights the learner published."""
+    """Keeps ``agent`` at the newest weights the learner published."""
 
-    def __init__(self, transport: Transport, topics: Topics, codec: Codec, policy: Policy) -> None:
-        self.transport, self.topics, self.codec, self.policy = transport, topics, codec, policy
+    def __init__(self, transport: Transport, topics: Topics, codec: Codec, agent: Agent) -> None:
+        self.transport, self.topics, self.codec, self.agent = transport, topics, codec, agent
         self.version = -1
         self.generation = ""
         self.session = ""
@@ -88,7 +88,7 @@ class WeightClient:
         if msg is None or not self._is_newer(msg, self.generation, self.session, self.version):
             return False
         try:
-            load_policy_weights(self.policy, msg.tensors)
+            self.agent.load_weights(msg.tensors)
         except ScenaugError as err:  # WeightsError: names, shapes or limits differ
             self.rejected += 1
             log.warning("policy weights v%d do not fit this policy: %s", msg.version, err)

@@ -56,7 +56,7 @@ def instrument(trainer: SerialTrainer, timing: Timing, method: str) -> None:
     """Time every learner update and evaluation of ``trainer``, and print each
     evaluation as one curve line. (Wraps two bound methods of this one object;
     the trainer's own code is unchanged.)"""
-    update, evaluate = trainer.sac.update, trainer.evaluate
+    update, evaluate = trainer.algo.update, trainer.evaluate
 
     def timed_update(batch: Any) -> dict[str, float]:
         t = time.perf_counter()
@@ -71,7 +71,7 @@ def instrument(trainer: SerialTrainer, timing: Timing, method: str) -> None:
         timing.eval_s += time.perf_counter() - t
         point = {
             "env_steps": trainer.env_steps,
-            "updates": trainer.sac.updates,
+            "updates": trainer.algo.updates,
             "episodes": trainer.episodes,
             "train_success": trainer.rollout.success_rate(),
             "mean_score": report.mean_score,
@@ -83,7 +83,7 @@ def instrument(trainer: SerialTrainer, timing: Timing, method: str) -> None:
               f"{point['tasks_solved']}/{len(report.results)} solved", flush=True)
         return report
 
-    trainer.sac.update = timed_update  # type: ignore[method-assign]
+    trainer.algo.update = timed_update  # type: ignore[method-assign]
     trainer.evaluate = timed_evaluate  # type: ignore[method-assign]
 
 
@@ -115,7 +115,7 @@ def train_one(method: str, args: argparse.Namespace, stamp: str, stop: Any) -> d
         "run": str(paths.root),
         "env_steps": trainer.env_steps,
         "episodes": trainer.episodes,
-        "updates": trainer.sac.updates,
+        "updates": trainer.algo.updates,
         "train_success_last": trainer.rollout.success_rate(),
         "train_window": len(recent),
         "final_mean_score": final["mean_score"] if final else None,

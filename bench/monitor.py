@@ -23,13 +23,12 @@ from pathlib import Path
 
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
+from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.common.config import AugmentConfig, Config, MonitorConfig
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.networks import build_policy
 
 STATS_PERIOD_S = 1.0  # as actors/service.py
 
@@ -47,13 +46,7 @@ def run(
     cfg = Config()
     envs = BatchedNavEnv(worlds, cfg.env, AugmentConfig(enabled=True), seed=seed)  # as sac_saug: rho varies
     layout = envs.layout
-    policy = build_policy(layout, cfg.network).eval()
-    gen = torch.Generator().manual_seed(seed)
-    rollout = Rollout(
-        envs,
-        act=lambda obs: policy.act(obs, False, gen),
-        guide=lambda obs: pid_action(obs, layout, cfg.warmup),
-    )
+    rollout = Rollout(envs, make_agent(cfg, layout, seed))
     mcfg = MonitorConfig(rerun=mode, world_view_every_steps=every)  # type: ignore[arg-type]
     monitor = Monitor.open(mcfg, "bench", run_dir, "actor", f"bench-{mode}") if mode != "off" else Monitor.off()
     with monitor:
@@ -64,7 +57,7 @@ def run(
         last_steps = 0
         next_stats = start + STATS_PERIOD_S
         while rollout.env_steps < steps:
-            out = rollout.step(use_guide=not use_policy, policy_version=version)
+            out = rollout.step(warmup=not use_policy, policy_version=version)
             for ep in out.finished:
                 telemetry.episode(ep, rollout.env_steps, version)
             telemetry.step(rollout.env_steps, version, rollout.obs)

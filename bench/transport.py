@@ -52,7 +52,7 @@ def make_batch(n: int, actor: str = "a0") -> TransitionBatch:
         policy_version=np.zeros(n), observation=rng.normal(size=(n, OBS_DIM)),
         action=rng.uniform(-1, 1, (n, ACT_DIM)), reward=rng.normal(size=n),
         next_observation=rng.normal(size=(n, OBS_DIM)), terminal=np.zeros(n, bool),
-        truncated=np.zeros(n, bool), config_fingerprint="bench",
+        truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint="bench",
     )  # fmt: skip
 
 

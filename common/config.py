@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scenaug.common.errors import ConfigError
+from scenaug.common.method_config import AlgorithmConfig, DDPGConfig, PretrainConfig
 from scenaug.common.typed_config import (
     build_dataclass,
     check_choices,
@@ -237,20 +238,11 @@ class TrainConfig:
     run_dir: str = "runs"
     run_id: str = ""
     """Empty picks a fresh id at start."""
-    pretrain_map: str = ""
-    """SAC_PreT: train first on this map for pretrain_steps, then on env.map."""
-    pretrain_steps: int = 0
 
     def __post_init__(self) -> None:
         _check(self.steps >= 0, "train.steps", "must be >= 0", self.steps)
         _check(self.eval_interval > 0, "train.eval_interval", "must be > 0", self.eval_interval)
         _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0", self.checkpoint_interval)
-        _check(self.pretrain_steps >= 0, "train.pretrain_steps", "must be >= 0", self.pretrain_steps)
-        _check(
-            bool(self.pretrain_map) == (self.pretrain_steps > 0),
-            "train.pretrain_map",
-            "pretrain_map and pretrain_steps go together",
-        )
 
 
 @dataclass(frozen=True)
@@ -321,14 +313,17 @@ class Config:
     """The whole run. Sections map one-to-one onto TOML tables."""
 
     name: str = "sac_sr"
+    algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     sac: SACConfig = field(default_factory=SACConfig)
+    ddpg: DDPGConfig = field(default_factory=DDPGConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     warmup: WarmupConfig = field(default_factory=WarmupConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)

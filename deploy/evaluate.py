@@ -19,19 +19,23 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from scenaug.actors.agent import Agent, make_agent
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
-from scenaug.common.networks import Policy, build_policy, load_policy_weights
 from scenaug.deploy.monitoring import report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint
 
 KINDS = ("scenaug-policy", "scenaug-learner", "scenaug-serial")
 
 
-def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Policy, Config, dict[str, Any]]:
-    """The policy in a checkpoint, the config it was trained with (plus overrides), and its metadata."""
+def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Agent, Config, dict[str, Any]]:
+    """The agent of a checkpoint's policy (any algorithm), the config it was
+    trained with (plus overrides), and its metadata. Every checkpoint kind
+    stores the policy's wire weights under "policy"; a learner or trainer
+    checkpoint older than that has them in its SAC state."""
     state = load_checkpoint(path)
     kind = state.get("kind")
     if kind not in KINDS:
@@ -39,14 +43,16 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Policy,
     if not isinstance(state.get("config"), dict):
         raise CheckpointError(f"{path}: has no config")
     cfg = load_config(state["config"], overrides)
-    tensors = state["policy"] if kind == "scenaug-policy" else state["sac"]["policy"]
-    policy = build_policy(ObsLayout.from_env(cfg.env), cfg.network)
+    tensors = state.get("policy") or state.get("sac", {}).get("policy")
+    if not isinstance(tensors, dict):
+        raise CheckpointError(f"{path}: holds no policy weights")
+    agent = make_agent(cfg, ObsLayout.from_env(cfg.env), seed=0)
     try:
-        load_policy_weights(policy, {k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
+        agent.load_weights({k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
     except WeightsError as err:
         raise CheckpointError(f"{path}: {err}") from err
     meta: dict[str, Any] = {k: state[k] for k in ("policy_version", "learner_updates", "mean_score", "env_steps") if k in state}
-    return policy, cfg, meta
+    return agent, cfg, meta
 
 
 def report_json(report: EvalReport) -> dict[str, Any]:
@@ -71,8 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
-    policy, cfg, meta = load_policy(args.checkpoint, args.overrides)
-    report = evaluate(lambda obs: policy.act(obs, True), cfg.env)
+    agent, cfg, meta = load_policy(args.checkpoint, args.overrides)
+    report = evaluate(lambda obs: agent.act(obs, deterministic=True), cfg.env)
     title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"
     print(report_summary_table(report, cfg, title=title))
     if args.json is not None:

@@ -2,7 +2,7 @@
 
 It wires the same pieces the distributed runtime uses, unchanged: the batched
 env and :class:`Rollout` (actors/), the PID guide, :class:`ReplayBuffer`,
-:class:`DelayedSAC` and :func:`evaluate`. That makes it the debugging path and
+:class:`Algorithm` (delayed SAC, SAC-v2 or DDPG_SG) with its agent, and :func:`evaluate`. That makes it the debugging path and
 the baseline that distributed runs are measured against. Algorithm 1 of the
 paper, per env step::
 
@@ -12,7 +12,7 @@ paper, per env step::
     every train.eval_interval steps: score the 8 tasks deterministically
     every train.checkpoint_interval steps: atomic checkpoint
 
-SAC_PreT: the first ``train.pretrain_steps`` run on ``train.pretrain_map``,
+SAC_PreT: the first ``pretrain.steps`` run on ``pretrain.map``,
 the rest on ``env.map`` (same networks and replay).
 """
 
@@ -30,7 +30,6 @@ from typing import TextIO
 
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport, evaluate
-from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
@@ -46,8 +45,7 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
-from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.sac import make_sac
+from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.telemetry import log_learner
 
@@ -79,8 +77,9 @@ class SerialTrainer:
         remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
-        self.sac = make_sac(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
-        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.agent = self.algo.agent(cfg.warmup)
+        self.replay = make_replay(cfg, self.layout, seed)
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0
         self.episodes = 0
@@ -93,8 +92,8 @@ class SerialTrainer:
 
     # ---- pieces ------------------------------------------------------
     def _map_now(self) -> str:
-        pre = self.cfg.train
-        return pre.pretrain_map if pre.pretrain_map and self.env_steps < pre.pretrain_steps else self.cfg.env.map
+        pre = self.cfg.pretrain
+        return pre.map if pre.map and self.env_steps < pre.steps else self.cfg.env.map
 
     def _build_rollout(self) -> None:
         env_cfg = dataclasses.replace(self.cfg.env, map=self._map_now())
@@ -103,18 +102,15 @@ class SerialTrainer:
         envs = BatchedNavEnv(
             1, env_cfg, self.cfg.augment, seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes)
         )
-        self.rollout = Rollout(
-            envs,
-            act=lambda obs: self.sac.act(obs, deterministic=False),
-            guide=lambda obs: pid_action(obs, self.layout, self.cfg.warmup),
-        )
+        self.rollout = Rollout(envs, self.agent)
         self.current_map = env_cfg.map
         self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
 
     def _state(self) -> dict[str, object]:
         state: dict[str, object] = {
             "kind": "scenaug-serial",
-            "sac": self.sac.state_dict(),
+            "algorithm": self.algo.state_dict(),
+            "policy": self.algo.policy_weights(),
             "schedule": self.schedule.state_dict(),
             "env_steps": self.env_steps,
             "episodes": self.episodes,
@@ -132,14 +128,14 @@ class SerialTrainer:
         state = load_checkpoint(self.paths.checkpoint)
         if state.get("kind") != "scenaug-serial":
             raise CheckpointError(f"{self.paths.checkpoint}: not a serial-trainer checkpoint")
-        self.sac.load_state_dict(state["sac"])
+        self.algo.load_state_dict(state["algorithm"])
         self.schedule.load_state_dict(state["schedule"])
         self.env_steps = int(state["env_steps"])
         self.episodes = int(state["episodes"])
         self.evals = json.loads(str(state["evals"]))
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
-        log.info("resumed at %d env steps, %d updates", self.env_steps, self.sac.updates)
+        log.info("resumed at %d env steps, %d updates", self.env_steps, self.algo.updates)
 
     # ---- the loop ----------------------------------------------------
     def warmup(self) -> bool:
@@ -148,42 +144,45 @@ class SerialTrainer:
     def train_step(self) -> None:
         """One env step plus the updates it makes due."""
         warm = self.warmup()
-        tr = self.rollout.step(use_guide=warm, policy_version=self.sac.policy_updates)
+        tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
         cols = tr.columns
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
+        observed = self.algo.observe(cols, "trainer")
         self.env_steps += tr.count
         due = 0 if warm else self.schedule.on_step(len(self.replay))
         for ep in tr.finished:
             self.episodes += 1
             if not warm:
                 due += self.schedule.on_episode_end(ep.length, len(self.replay))
-            self.telemetry.episode(ep, self.env_steps, self.sac.updates)
-        batch_size = self.cfg.sac.batch_size
+            self.telemetry.episode(ep, self.env_steps, self.algo.updates)
+        size = batch_size(self.cfg)
         for _ in range(due):
-            self.last_metrics = self.sac.update(self.replay.sample(batch_size))
-        self.telemetry.step(self.env_steps, self.sac.updates, self.rollout.obs)
-        if due and self.monitor is not None and self.sac.updates % 100 < due:
-            log_learner(self.monitor, self.last_metrics, self.sac.updates, scope="learner")
+            self.last_metrics = train_on(self.algo, self.replay, size)
+        if observed:
+            self.last_metrics = {**self.last_metrics, **observed}
+        self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
+        if due and self.monitor is not None and self.algo.updates % 100 < due:
+            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
         if self._map_now() != self.current_map:
             log.info("pre-training on %s done: training on %s", self.current_map, self._map_now())
             self._build_rollout()
 
     def evaluate(self) -> EvalReport:
-        report = evaluate(lambda obs: self.sac.act(obs, deterministic=True), self.cfg.env)
+        report = evaluate(lambda obs: self.agent.act(obs, deterministic=True), self.cfg.env)
         self.last_report = report
-        record = {"env_steps": self.env_steps, "updates": self.sac.updates, "mean": report.mean_score,
+        record = {"env_steps": self.env_steps, "updates": self.algo.updates, "mean": report.mean_score,
                   "scores": report.scores()}
         self.evals.append(record)
         with self.paths.eval_log.open("a") as f:
             f.write(json.dumps(record) + "\n")
-        print(f"\neval at {self.env_steps} steps ({self.sac.updates} updates):\n{report.table()}", file=self.out, flush=True)
+        print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}", file=self.out, flush=True)
         if self.monitor is not None:
-            log_eval(self.monitor, self.sac.updates, report)
+            log_eval(self.monitor, self.algo.updates, report)
         return report
 
     def progress_line(self, steps_per_s: float) -> str:
         ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
-        phase = "warm-up" if self.warmup() else f"{self.sac.updates} upd"
+        phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
         return (
             f"step {self.env_steps:>8d}/{self.cfg.train.steps} | {steps_per_s:6.0f} steps/s | "
             f"ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
@@ -203,7 +202,7 @@ class SerialTrainer:
             if self.env_steps % cfg.checkpoint_interval == 0:
                 self.save()
             now = time.monotonic()
-            rates.tick(self.monitor, self.telemetry, self.env_steps, self.sac.updates, len(self.replay), now)
+            rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps
@@ -221,10 +220,10 @@ class SerialTrainer:
             self.evaluate()
         self.save()
         if self.last_report is not None:
-            title = f"final evaluation ({self.env_steps} steps, {self.sac.updates} updates):"
+            title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
             print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
         print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
-              f"{self.sac.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
+              f"{self.algo.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
         return Status.SUCCESS
 
 

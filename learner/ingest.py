@@ -31,7 +31,7 @@ from scenaug.common.errors import SchemaError
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import MessageError, Reason, TransitionBatch
 from scenaug.common.runs import Identity, PublicIdentity, config_mismatch
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.algorithm import Replay
 
 CreditBound = Callable[[PublicIdentity], int]
 """The furthest position (first_seq + n) an identity may reach: the credit ledger's bound."""
@@ -50,7 +50,7 @@ class IdentityState:
 
 @dataclass
 class Ingest:
-    replay: ReplayBuffer
+    replay: Replay
     codec: Codec
     config_fingerprint: str | None = None
     """The learner's; None accepts any (tests of the accounting alone)."""

@@ -47,7 +47,7 @@ class AutogradDelayedSAC(SACBase):
         """The losses of one update for the noise (masks, ζ), with autograd graphs
         (J_π's and J(α)'s only when ``update_policy``; ``loss_alpha`` is None
         unless auto_alpha and ``update_policy``)."""
-        s, a, r, s2, d = batch
+        s, a, r, s2, d = batch.transitions
         alpha = self._alpha_now()
         with torch.set_grad_enabled(update_policy):  # only J_π needs the graph through ã
             mu, log_std = self.policy(s, masks)

@@ -41,18 +41,20 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
+from scenaug.actors.agent import SACAgent
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
+from scenaug.common.config import NetworkConfig, SACConfig, WarmupConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
 from scenaug.learner.fused import Forward, FusedSAC
+from scenaug.common.wire.columns import TransitionColumns
 from scenaug.learner.replay import Batch
 
 METRIC_NAMES = (
@@ -101,22 +103,6 @@ class Losses(NamedTuple):
         return self.loss_q1 + self.loss_q2
 
 
-class SACLearner(Protocol):
-    """What the serial trainer and the learner service use of a learner."""
-
-    @property
-    def updates(self) -> int: ...
-    @property
-    def policy_updates(self) -> int: ...
-    @property
-    def alpha(self) -> float: ...
-    def update(self, batch: Batch) -> dict[str, float]: ...
-    def act(self, obs: npt.NDArray[np.floating], deterministic: bool = False) -> np.ndarray: ...
-    def policy_weights(self) -> dict[str, np.ndarray]: ...
-    def state_dict(self) -> dict[str, Any]: ...
-    def load_state_dict(self, state: dict[str, Any]) -> None: ...
-
-
 def make_adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
     """Fused Adam (one kernel over all tensors; much faster than the per-tensor
     loop torch defaults to on CPU), else foreach where fused is unavailable."""
@@ -137,6 +123,8 @@ class SACBase:
     """
 
     IMPL = ""
+    name = "delayed_sac"
+    metric_names: tuple[str, ...] = METRIC_NAMES
 
     def __init__(self, layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> None:
         self.layout, self.net_cfg, self.cfg = layout, net_cfg, sac_cfg
@@ -162,8 +150,21 @@ class SACBase:
         return self._updates
 
     @property
-    def policy_updates(self) -> int:
+    def policy_version(self) -> int:
+        """θ's step count: the version of the weights actors act with."""
         return self._updates // self.cfg.policy_delay
+
+    def priorities(self) -> None:
+        """Uniform replay: no priorities."""
+        return None
+
+    def observe(self, columns: TransitionColumns, source: str) -> dict[str, float]:
+        """SAC learns from replay alone."""
+        return {}
+
+    def agent(self, warmup: WarmupConfig) -> SACAgent:
+        """Acting on the live policy with the learner's own acting generator."""
+        return SACAgent(self.policy, self.act_gen, self.layout, warmup)
 
     @property
     def alpha(self) -> float:
@@ -210,6 +211,9 @@ class SACBase:
     def policy_weights(self) -> dict[str, np.ndarray]:
         """The policy as name → float32 array, for the wire."""
         return policy_weights(self.policy)
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        raise NotImplementedError
 
     def _optim_state(self) -> dict[str, Any]:
         raise NotImplementedError
@@ -306,7 +310,7 @@ class DelayedSAC(SACBase):
     ) -> tuple[Losses, Forward, torch.Tensor, torch.Tensor, float | torch.Tensor]:
         """(losses, network outputs, err, min Q(s, ã), α): what ``FusedSAC.backward``
         needs; call under no_grad."""
-        s, a, r, s2, d = batch
+        s, a, r, s2, d = batch.transitions
         cfg, alpha = self.cfg, self._alpha_now()
         fwd = self.fused.forward(s, a, masks, zeta)  # ã, log π(ã|s), [Q1, Q2, V](s, a), [Q1, Q2](s, ã)
         min_q_new = fwd.q_new.amin(0)
@@ -343,9 +347,9 @@ class DelayedSAC(SACBase):
         self.opt.load_state_dict(state)
 
 
-def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACLearner:
-    """The learner ``sac_cfg.impl`` names: the one construction point of the
-    serial trainer and the learner service."""
+def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
+    """The delayed-SAC learner ``sac_cfg.impl`` names (through
+    :func:`scenaug.learner.algorithm.make_algorithm`)."""
     if sac_cfg.impl == "autograd":
         # Imported here: reference.py builds on SACBase and Losses of this module.
         from scenaug.learner.reference import AutogradDelayedSAC

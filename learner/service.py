@@ -45,11 +45,8 @@ from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
-from scenaug.learner.checkpoint import (
-    load_checkpoint,
-    remove_stale_temps,
-    save_checkpoint,
-)
+from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
+from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet import Fleet
@@ -57,8 +54,6 @@ from scenaug.learner.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
-from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.sac import make_sac
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.learner")
@@ -80,8 +75,8 @@ class LearnerService:
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
-        self.sac = make_sac(self.layout, cfg.network, cfg.sac, derive_seed(seed, "learner"))
-        self.replay = ReplayBuffer(self.layout.dim, 2, cfg.replay.capacity, derive_seed(seed, "replay"))
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.replay = make_replay(cfg, self.layout, seed)
         credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
         self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor)
         self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled)
@@ -104,7 +99,8 @@ class LearnerService:
     def _state(self) -> dict[str, object]:
         state: dict[str, object] = {
             "kind": "scenaug-learner",
-            "sac": self.sac.state_dict(),
+            "algorithm": self.algo.state_dict(),
+            "policy": self.algo.policy_weights(),
             "limiter": self.limiter.state_dict(),
             "ingest": self.ingest.state_dict(),
             "generation": self.generation,
@@ -126,7 +122,7 @@ class LearnerService:
         return state
 
     def _restore(self, state: dict[str, Any]) -> None:
-        self.sac.load_state_dict(state["sac"])
+        self.algo.load_state_dict(state["algorithm"])
         self.limiter.load_state_dict(state["limiter"])
         self.ingest.load_state_dict(state["ingest"])
         self.fleet.restore()
@@ -144,7 +140,7 @@ class LearnerService:
         )  # fmt: skip
         (log.warning if loss else log.info)(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s%s",
-            self.paths.checkpoint, self.sac.updates, self.ingest.inserted, self.policy_version, self.generation,
+            self.paths.checkpoint, self.algo.updates, self.ingest.inserted, self.policy_version, self.generation,
             f"; {loss}" if loss else "",
         )  # fmt: skip
 
@@ -154,7 +150,7 @@ class LearnerService:
         return self.publisher.version
 
     def publish_weights(self) -> None:
-        self.publisher.publish(self.sac.policy_weights(), self.sac.updates, self.ingest.inserted)
+        self.publisher.publish(self.algo.policy_weights(), self.algo.updates, self.ingest.inserted)
 
     def warmup(self) -> bool:
         return self.ingest.episodes_done < self.cfg.warmup.pid_episodes
@@ -190,7 +186,7 @@ class LearnerService:
     def stats(self) -> dict[str, float | int | str]:
         best = self.evals.best_score
         out: dict[str, float | int | str] = {
-            "learner/updates": self.sac.updates,
+            "learner/updates": self.algo.updates,
             "learner/inserted": self.ingest.inserted,
             "learner/episodes": self.ingest.episodes_done,
             "learner/replay_size": len(self.replay),
@@ -230,12 +226,12 @@ class LearnerService:
 
     def _publish_stats(self, dt: float, updates: int, inserted: int) -> None:
         stats = self.stats()
-        stats["learner/updates_per_s"] = (self.sac.updates - updates) / dt
+        stats["learner/updates_per_s"] = (self.algo.updates - updates) / dt
         stats["learner/ingest_per_s"] = (self.ingest.inserted - inserted) / dt
         msg = Stats(role="learner", sender_id="learner", metrics=stats)
         self.transport.publish(self.topics.stats("learner", "learner"), self.codec.encode(msg))
         if self.monitor is not None:
-            log_learner(self.monitor, stats, self.sac.updates, self.ingest.policy_lag)
+            log_learner(self.monitor, stats, self.algo.updates, self.ingest.policy_lag)
         self.ingest.policy_lag.clear()
 
     # ---- the loop ----------------------------------------------------
@@ -264,7 +260,7 @@ class LearnerService:
             self.write_summary()
             log.info(
                 "learner done: %d updates, %d transitions, %d episodes, %d rejected",
-                self.sac.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
+                self.algo.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
             )  # fmt: skip
             return status
 
@@ -272,7 +268,7 @@ class LearnerService:
         """Drain, train, say what the learner knows, checkpoint; until stopped or done."""
         next_control = next_stats = 0.0
         accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
-        last = (time.monotonic(), self.sac.updates, self.ingest.inserted)
+        last = (time.monotonic(), self.algo.updates, self.ingest.inserted)
         while not stop.is_set():
             self._drain(self._sub, block=not self.limiter.can_update())
             accepted_mark.update(self.ingest.inserted, len(self.replay))
@@ -285,7 +281,7 @@ class LearnerService:
                 next_control = now + CONTROL_PERIOD_S
             if now >= next_stats:
                 self._publish_stats(max(1e-6, now - last[0]), last[1], last[2])
-                last = (now, self.sac.updates, self.ingest.inserted)
+                last = (now, self.algo.updates, self.ingest.inserted)
                 next_stats = now + STATS_PERIOD_S
             self.evals.handle()
             self.fleet.apply_events()
@@ -363,17 +359,18 @@ class LearnerService:
             if batch is not None:
                 self.limiter.record_inserts(batch.count)
                 self.fleet.on_received(batch)
+                self._metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)
-        batch_size = self.cfg.sac.batch_size
+        size = batch_size(self.cfg)
         for _ in range(n):
-            metrics = self.sac.update(self.replay.sample(batch_size))
+            metrics = train_on(self.algo, self.replay, size)
             self.limiter.record_update()
-            if self.sac.updates % self.cfg.runtime.publish_every_updates == 0:
+            if self.algo.updates % self.cfg.runtime.publish_every_updates == 0:
                 self.publish_weights()
         if n:
-            self._metrics = metrics
+            self._metrics.update(metrics)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,6 +1,6 @@
 """The transition columns: the one declaration of what a transition is, on both sides.
 
-An actor's rollout produces :class:`TransitionColumns` (N rows of the 10
+An actor's rollout produces :class:`TransitionColumns` (N rows of the 11
 columns, each in its wire dtype); a
 :class:`~scenaug.common.wire.messages.TransitionBatch` *is* these columns plus
 a header (it inherits the fields, so the wire keeps one msgpack key per
@@ -62,6 +62,8 @@ class TransitionColumns:
     next_observation: FloatArray
     terminal: BoolArray
     truncated: BoolArray
+    controller: Int32Array
+    """Which :class:`~scenaug.common.wire.vocabulary.Controller` chose ``action``."""
 
     @classmethod
     def of(cls, **arrays: npt.ArrayLike) -> TransitionColumns:
@@ -74,7 +76,7 @@ class TransitionColumns:
         return int(self.reward.shape[0])
 
     def column_dict(self) -> dict[str, np.ndarray]:
-        """The 10 columns by name (views, no copy)."""
+        """The 11 columns by name (views, no copy)."""
         return {name: getattr(self, name) for name in COLUMNS}
 
     def columns(self) -> TransitionColumns:
@@ -107,6 +109,7 @@ COLUMNS: dict[str, ColumnSpec] = {
     "next_observation": ColumnSpec(F32, True, "obs"),
     "terminal": ColumnSpec(BOOL, False, ""),
     "truncated": ColumnSpec(BOOL, False, ""),
+    "controller": ColumnSpec(I32, False, ""),
 }
 """Every column, in field order, with its wire dtype, finiteness rule and shape."""
 

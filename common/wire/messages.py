@@ -39,9 +39,9 @@ from scenaug.common.wire.checks import (
     check_tensors,
 )
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
-from scenaug.common.wire.vocabulary import OUTCOMES, ROLES
+from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Bump on any incompatible change; receivers reject every other version.
 2: position-based credit keyed by incarnation tags; config fingerprints."""
 
@@ -117,6 +117,8 @@ class TransitionBatch(TransitionColumns, Message):
             raise MessageError(Reason.VALUE, "policy_version: below -1")
         if not (self.rho > 0).all():
             raise MessageError(Reason.VALUE, "rho: must be > 0")
+        if self.controller.min() < 0 or self.controller.max() >= len(Controller):
+            raise MessageError(Reason.VALUE, f"controller: must be in [0, {len(Controller)})")
         if (self.terminal & self.truncated).any():
             raise MessageError(Reason.VALUE, "terminal/truncated: a step cannot be both")
 

@@ -1,4 +1,4 @@
-"""The words every process shares: roles and episode outcomes, each defined once.
+"""The words every process shares: roles, episode outcomes and controllers, each defined once.
 
 A role names a kind of process in key expressions (``alive/<role>/...``,
 ``stats/<role>/...``), in Stats messages and in the monitor's entity tree; an
@@ -12,7 +12,7 @@ Both are ``StrEnum``: a member is its value wherever a string is expected
 
 from __future__ import annotations
 
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 
 
 class Role(StrEnum):
@@ -42,3 +42,25 @@ class Outcome(StrEnum):
 
 OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome if o is not Outcome.RUNNING)
 """The ways an episode ends (what an EvalResult may report)."""
+
+
+class Controller(IntEnum):
+    """Who chose an action: on the wire (the ``controller`` column of every
+    transition), in the learner's switch statistics and in rerun.
+
+    POLICY is the learned policy; PID is the goal-seeking guide (SAC's warm-up,
+    one of DDPG_SG's guides); OBSTACLE_AVOIDANCE is DDPG_SG's third controller,
+    which turns away from the nearest obstacle in front.
+    """
+
+    POLICY = 0
+    PID = 1
+    OBSTACLE_AVOIDANCE = 2
+
+    @property
+    def label(self) -> str:
+        """The short name used in metric paths: policy, pid, oa."""
+        return _CONTROLLER_LABELS[self]
+
+
+_CONTROLLER_LABELS = {Controller.POLICY: "policy", Controller.PID: "pid", Controller.OBSTACLE_AVOIDANCE: "oa"}

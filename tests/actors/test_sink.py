@@ -41,7 +41,7 @@ def rows(start: int, n: int) -> TransitionColumns:
     return TransitionColumns.of(
         episode_id=ids, step=np.zeros(n), rho=np.ones(n), policy_version=np.full(n, -1),
         observation=np.repeat(ids[:, None], OBS, 1), action=np.zeros((n, ACT)), reward=np.zeros(n),
-        next_observation=np.zeros((n, OBS)), terminal=np.zeros(n, bool), truncated=np.zeros(n, bool),
+        next_observation=np.zeros((n, OBS)), terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32),
     )  # fmt: skip
 
 

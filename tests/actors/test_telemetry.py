@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import evaluate
-from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
-from scenaug.common.config import AugmentConfig, EnvConfig, MonitorConfig, WarmupConfig
+from scenaug.common.config import AugmentConfig, Config, EnvConfig, MonitorConfig
 from scenaug.common.maps import eval_tasks, load_map
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.monitor.sinks import read_recording
@@ -33,14 +33,14 @@ def _act(k: int, steps: int, every: int, tmp_path: Path) -> tuple[dict[str, list
     """Run the actor loop of ``k`` augmented worlds with a save Monitor; return its rows and world 0's rhos."""
     env_cfg = EnvConfig()
     envs = BatchedNavEnv(k, env_cfg, AugmentConfig(enabled=True, probability=1.0, max_scale=3.0), seed=3)
-    rollout = Rollout(envs, act=lambda o: o, guide=lambda o: pid_action(o, envs.layout, WarmupConfig()))
+    rollout = Rollout(envs, make_agent(Config(), envs.layout, seed=0))
     cfg = MonitorConfig(rerun="save", world_view_every_steps=every)
     rhos = []
     with Monitor.open(cfg, RUN_ID, tmp_path, "actor", "actor-0", world_view_min_period_s=0.0) as mon:
         tel = ActorTelemetry(mon, envs)
         while rollout.env_steps < steps:
             rhos.append(envs.episodes[0].rho)
-            out = rollout.step(use_guide=True, policy_version=-1)
+            out = rollout.step(warmup=True, policy_version=-1)
             for ep in out.finished:
                 tel.episode(ep, rollout.env_steps, 7)
             tel.step(rollout.env_steps, 7, rollout.obs)

@@ -38,7 +38,7 @@ def make_batch(n: int = 8) -> TransitionBatch:
         actor_id="a0", incarnation="i1", batch_seq=0, first_seq=0, episode_id=np.zeros(n), step=np.arange(n),
         rho=np.ones(n), policy_version=np.zeros(n), observation=rng.random((n, OBS)), action=rng.random((n, ACT)),
         reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=np.zeros(n, bool),
-        truncated=np.zeros(n, bool), config_fingerprint="fp",
+        truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint="fp",
     )  # fmt: skip
 
 

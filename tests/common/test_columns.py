@@ -16,9 +16,9 @@ HEADER = {"actor_id": "a0", "incarnation": "i1", "batch_seq": 2, "first_seq": 8,
 WIRE_KEYS = {
     "schema_version", "type", "actor_id", "incarnation", "batch_seq", "first_seq", "policy_generation",
     "config_fingerprint", "episode_id", "step", "rho", "policy_version", "observation", "action", "reward",
-    "next_observation", "terminal", "truncated",
+    "next_observation", "terminal", "truncated", "controller",
 }  # fmt: skip
-"""The msgpack keys of a TransitionBatch before the columns got one home (and after)."""
+"""The msgpack keys of a TransitionBatch (schema 3 added the controller column)."""
 
 
 def columns(n: int = 5, start: int = 0) -> TransitionColumns:
@@ -26,7 +26,7 @@ def columns(n: int = 5, start: int = 0) -> TransitionColumns:
     return TransitionColumns.of(
         episode_id=ids // 3, step=ids % 3, rho=np.full(n, 1.5), policy_version=np.full(n, -1),
         observation=np.repeat(ids[:, None], OBS, 1), action=np.zeros((n, ACT)), reward=ids * 0.5,
-        next_observation=np.repeat(ids[:, None], OBS, 1) + 1, terminal=ids % 3 == 2, truncated=np.zeros(n, bool),
+        next_observation=np.repeat(ids[:, None], OBS, 1) + 1, terminal=ids % 3 == 2, truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32),
     )  # fmt: skip
 
 
@@ -66,7 +66,7 @@ def test_a_batch_in_the_old_key_order_still_decodes() -> None:
     body = msgpack.unpackb(Codec(OBS, ACT).encode(TransitionBatch.trusted(columns(), **HEADER)), raw=False)
     old_order = ["schema_version", "type", "actor_id", "incarnation", "batch_seq", "first_seq", "episode_id",
                  "step", "rho", "policy_version", "observation", "action", "reward", "next_observation",
-                 "terminal", "truncated", "config_fingerprint", "policy_generation"]  # fmt: skip
+                 "terminal", "truncated", "controller", "config_fingerprint", "policy_generation"]  # fmt: skip
     payload = msgpack.packb({k: body[k] for k in old_order}, use_bin_type=True)
     assert Codec(OBS, ACT).decode(payload, TransitionBatch).count == 5
 

@@ -22,7 +22,7 @@ def test_presets_differ_where_the_paper_says() -> None:
     assert load_config("sac_sr").network.policy_dropout == 0.1
     assert load_config("sac_saug").augment.enabled and not load_config("sac_sr").augment.enabled
     assert load_config("sac_dr").env.reward == "dense"
-    assert load_config("sac_pret").train.pretrain_map == "env4"
+    assert load_config("sac_pret").pretrain.map == "env4"
 
 
 def test_defaults_are_the_authors_values() -> None:
@@ -83,7 +83,7 @@ def test_toml_file_and_missing_file(tmp_path: Path) -> None:
 
 
 def test_cross_field_checks() -> None:
-    with pytest.raises(ConfigError, match="train.pretrain_map"):
-        load_config("sac_sr", ["train.pretrain_steps=10"])
+    with pytest.raises(ConfigError, match="pretrain.map"):
+        load_config("sac_sr", ["pretrain.steps=10"])
     with pytest.raises(ConfigError, match="env.pooled_beams: must divide lidar_beams"):
         load_config("sac_sr", ["env.pooled_beams=7"])

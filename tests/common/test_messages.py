@@ -43,7 +43,7 @@ def make_batch(n: int = 8, obs_dim: int = OBS, act_dim: int = ACT, seed: int = 0
         reward=rng.normal(size=n),
         next_observation=rng.normal(size=(n, obs_dim)),
         terminal=np.arange(n) == n - 1,
-        truncated=np.zeros(n, bool), config_fingerprint="fp",
+        truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint="fp",
         policy_generation="gen-1",
     )
 

@@ -50,7 +50,7 @@ def test_policy_file_and_overrides(trained: SerialTrainer, tmp_path: Path) -> No
     """A best.pt-style policy file loads, and --set changes the evaluation (a longer T_max)."""
     best = tmp_path / "best.pt"
     save_checkpoint(best, {
-        "kind": "scenaug-policy", "policy": trained.sac.policy_weights(), "policy_version": 3,
+        "kind": "scenaug-policy", "policy": trained.algo.policy_weights(), "policy_version": 3,
         "config": to_dict(trained.cfg),
     })  # fmt: skip
     policy, cfg, meta = load_policy(best, ["env.eval_max_steps=50"])
@@ -69,7 +69,7 @@ def test_foreign_and_mismatched_checkpoints_are_one_line_errors(trained: SerialT
         load_policy(alien)
     wrong = tmp_path / "wrong.pt"
     save_checkpoint(wrong, {
-        "kind": "scenaug-policy", "policy": trained.sac.policy_weights(),
+        "kind": "scenaug-policy", "policy": trained.algo.policy_weights(),
         "config": to_dict(load_config("sac_saug", ["network.hidden_units=32"])),
     })  # fmt: skip
     with pytest.raises(CheckpointError, match="wrong.pt"):

@@ -81,7 +81,7 @@ def test_evaluates_every_interval_prints_table_and_logs_jsonl(tmp_path: Path) ->
         for row, key in zip(block[1:9], TASK_KEYS):
             assert row.split()[:2] == [key, f"{rec['scores'][key]:.3f}"]
         assert block[9].split()[:2] == ["mean", f"{rec['mean']:.3f}"]
-    assert records[-1]["updates"] == trainer.sac.updates > 0
+    assert records[-1]["updates"] == trainer.algo.updates > 0
     assert trainer.evals == records
     # Deterministic policy: evaluating the final weights again gives the same scores.
     assert trainer.evaluate().scores() == records[-1]["scores"]
@@ -99,7 +99,7 @@ def test_progress_line_shows_rate_episodes_success_and_latest_eval(tmp_path: Pat
     assert f"ep {trainer.episodes:>5d}" in line
     assert f"succ {trainer.rollout.success_rate():4.0%}" in line
     assert f"eval {trainer.last_report.mean_score:+.3f}" in line
-    assert f"{trainer.sac.updates} upd" in line and "step       40/40" in line
+    assert f"{trainer.algo.updates} upd" in line and "step       40/40" in line
 
 
 def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Path) -> None:
@@ -109,14 +109,14 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     ckpt = paths_of(cfg).checkpoint
     state = load_checkpoint(ckpt)
     assert state["kind"] == "scenaug-serial" and "replay" not in state  # replay off by default
-    sac = state["sac"]
+    sac = state["algorithm"]
     for key in ("policy", "v", "v_targ", "q", "optim", "log_alpha", "gen", "act_gen"):
         assert key in sac, key
     assert sac["optim"]["state"], "optimiser moments are saved"
-    assert (state["env_steps"], state["episodes"], sac["updates"]) == (40, trainer.episodes, trainer.sac.updates)
+    assert (state["env_steps"], state["episodes"], sac["updates"]) == (40, trainer.episodes, trainer.algo.updates)
     assert state["schedule"] == trainer.schedule.state_dict()
     assert state["config"]["train"]["steps"] == 40
-    assert state_equal(sac, trainer.sac.state_dict())
+    assert state_equal(sac, trainer.algo.state_dict())
     # Atomic: every save writes a fresh file and renames it over the old one
     # (a new inode each time, never an in-place rewrite), leaving no temp file.
     inode = ckpt.stat().st_ino
@@ -131,18 +131,18 @@ def test_resume_restores_counters_and_weights_and_updates_bit_identically(tmp_pa
     first.run()
     assert "replay" in load_checkpoint(paths_of(cfg).checkpoint)
     again = SerialTrainer(cfg, paths_of(cfg), resume=True, out=io.StringIO())
-    counters = lambda t: (t.env_steps, t.episodes, t.sac.updates, t.sac.policy_updates, len(t.replay))  # noqa: E731
+    counters = lambda t: (t.env_steps, t.episodes, t.algo.updates, t.algo.policy_version, len(t.replay))  # noqa: E731
     assert counters(again) == counters(first)
     assert again.schedule.state_dict() == first.schedule.state_dict()
     assert again.evals == first.evals
-    assert state_equal(again.sac.state_dict(), first.sac.state_dict())
+    assert state_equal(again.algo.state_dict(), first.algo.state_dict())
     assert state_equal(again.replay.state_dict(), first.replay.state_dict())
     # The next update: same sampled batch, same metrics, same weights, bit for bit.
     b1, b2 = first.replay.sample(16), again.replay.sample(16)
-    assert all(torch.equal(x, y) for x, y in zip(b1, b2))
-    assert first.sac.update(b1) == again.sac.update(b2)
-    assert first.sac.update(b1) == again.sac.update(b2)  # a policy step too (policy_delay 2)
-    assert state_equal(again.sac.state_dict(), first.sac.state_dict())
+    assert all(torch.equal(x, y) for x, y in zip(b1.transitions, b2.transitions))
+    assert first.algo.update(b1) == again.algo.update(b2)
+    assert first.algo.update(b1) == again.algo.update(b2)  # a policy step too (policy_delay 2)
+    assert state_equal(again.algo.state_dict(), first.algo.state_dict())
     # Resuming a finished run with a larger budget continues from 60 to 100.
     longer = SerialTrainer(tiny(tmp_path, "train.steps=100"), paths_of(cfg), resume=True, out=io.StringIO())
     assert longer.run() == Status.SUCCESS
@@ -161,8 +161,8 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path: Path) -> None:
 
 
 def test_sac_pret_trains_on_env4_then_env1(tmp_path: Path) -> None:
-    cfg = tiny(tmp_path, "train.pretrain_steps=30", "train.steps=60", preset="sac_pret")
-    assert cfg.train.pretrain_map == "env4" and cfg.env.map == "env1"
+    cfg = tiny(tmp_path, "pretrain.steps=30", "train.steps=60", preset="sac_pret")
+    assert cfg.pretrain.map == "env4" and cfg.env.map == "env1"
     trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
     maps = []
     while trainer.env_steps < 60:

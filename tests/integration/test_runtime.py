@@ -284,7 +284,7 @@ def nan_batch(codec: Codec, actor_id: str) -> bytes:
         actor_id=actor_id, incarnation="bad", batch_seq=0, first_seq=0, episode_id=np.zeros(n),
         step=np.arange(n), rho=np.ones(n), policy_version=np.zeros(n), observation=np.zeros((n, dim)),
         action=np.zeros((n, 2)), reward=np.zeros(n), next_observation=np.zeros((n, dim)),
-        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), config_fingerprint=FINGERPRINT,
+        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint=FINGERPRINT,
     )  # fmt: skip
     body = msgpack.unpackb(codec.encode(batch), raw=False)
     body["observation"][2] = np.full((n, dim), np.nan, np.float32).tobytes()
@@ -298,7 +298,7 @@ def spoofed_batch(codec: Codec, actor_id: str) -> bytes:
         actor_id=actor_id, incarnation="spoof", batch_seq=0, first_seq=0, episode_id=np.zeros(n),
         step=np.arange(n), rho=np.ones(n), policy_version=np.zeros(n), observation=np.zeros((n, dim)),
         action=np.zeros((n, 2)), reward=np.zeros(n), next_observation=np.zeros((n, dim)),
-        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), config_fingerprint=FINGERPRINT,
+        terminal=np.zeros(n, bool), truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint=FINGERPRINT,
     ))  # fmt: skip
 
 

@@ -66,6 +66,6 @@ def test_learner_actor_and_evaluator_in_one_process(tmp_path: Path) -> None:
             thread.join(timeout=10)
     assert results == {"learner": Status.SUCCESS, "actor": Status.SUCCESS, "evaluator": Status.SUCCESS}, results
     assert learner.ingest.inserted == actor.sink.sent >= BUDGET
-    assert learner.ingest.rejections.total == 0 and learner.sac.updates > 0
+    assert learner.ingest.rejections.total == 0 and learner.algo.updates > 0
     assert evaluator.evaluated, "the evaluator scored nothing"
     assert evaluator.evaluated[-1].policy_version == learner.policy_version  # the final weights were scored

@@ -23,7 +23,7 @@ def batch(actor: str = "a0", inc: str = "i1", first_seq: int = 0, n: int = 4, ep
         actor_id=actor, incarnation=inc, batch_seq=first_seq // max(n, 1), first_seq=first_seq,
         episode_id=np.full(n, episode), step=np.arange(n), rho=np.ones(n),
         policy_version=np.full(n, version), observation=rng.random((n, OBS)), action=rng.uniform(-1, 1, (n, ACT)),
-        reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=terminal, truncated=np.zeros(n, bool), config_fingerprint="fp",
+        reward=rng.random(n), next_observation=rng.random((n, OBS)), terminal=terminal, truncated=np.zeros(n, bool), controller=np.zeros(n, np.int32), config_fingerprint="fp",
     )
 
 

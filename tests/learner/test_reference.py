@@ -51,7 +51,7 @@ def test_fused_equals_autograd_over_many_updates(layout, make_batch, net_kw, sac
                 torch.testing.assert_close(p_f.grad, p_r.grad, rtol=1e-4, atol=1e-7)
         if sac_cfg.auto_alpha and m_ref["learner/policy/updated"]:
             torch.testing.assert_close(fused.log_alpha.grad, ref.log_alpha.grad, rtol=1e-5, atol=1e-7)
-    assert fused.updates == ref.updates == 12 and fused.policy_updates == ref.policy_updates
+    assert fused.updates == ref.updates == 12 and fused.policy_version == ref.policy_version
     got, want = _params(fused), _params(ref)
     for name in MODULES:
         for g, w in zip(got[name], want[name], strict=True):

@@ -23,7 +23,7 @@ def _clone(learner: DelayedSAC) -> DelayedSAC:
 def _hand_losses(ref: DelayedSAC, batch, masks, zeta):  # noqa: ANN001, ANN202
     """The losses of the module docstring, written out with plain per-member Q
     passes and a float64 log-density, on the reference learner's networks."""
-    s, a, r, s2, d = batch
+    s, a, r, s2, d = batch.transitions
     gamma, alpha = ref.cfg.gamma, ref.alpha
     mu, log_std = ref.policy(s, masks)
     u = mu + log_std.exp() * zeta
@@ -121,7 +121,7 @@ def test_policy_updates_every_second_call_and_target_moves_by_tau(layout, small_
         for t0, v, t1 in zip(targ0, learner.v.parameters(), learner.v_targ.parameters()):
             torch.testing.assert_close(t1, cfg.tau * v.detach() + (1 - cfg.tau) * t0, rtol=1e-6, atol=1e-7)
     assert flags == [0.0, 1.0, 0.0, 1.0, 0.0, 1.0]
-    assert learner.updates == 6 and learner.policy_updates == 3
+    assert learner.updates == 6 and learner.policy_version == 3
 
 
 def test_metrics_names_and_values(layout, small_net, make_batch) -> None:  # noqa: ANN001

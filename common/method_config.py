@@ -1,0 +1,76 @@
+"""Config sections that say which method trains: the algorithm, its stages and
+how a model is chosen. Re-exported by :mod:`scenaug.common.config`, which
+groups every section in :class:`~scenaug.common.config.Config`.
+
+* ``[algorithm]``: which learner/agent pair runs (delayed SAC, SAC-v2, DDPG_SG).
+* ``[pretrain]``: SAC_PreT's first stage (another map for a number of env steps).
+* ``[validation]``: the seeded start/goal pairs on the training map that
+  ``best.pt`` is chosen on, so that model selection never sees the test tasks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from scenaug.common.typed_config import check, check_choices
+
+AlgorithmName = Literal["delayed_sac", "sac_v2", "ddpg_sg"]
+
+
+@dataclass(frozen=True)
+class AlgorithmConfig:
+    name: AlgorithmName = "delayed_sac"
+    """'delayed_sac': the paper's learner (policy, V and its target, twin Q; ``[sac]``);
+    'sac_v2': SAC as in SB3 and CleanRL (twin target Qs, no V; ``[sac]``);
+    'ddpg_sg': DDPG with stochastic guidance (Xie et al. 2020; ``[ddpg]``)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self, "algorithm.")
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """DDPG_SG's own learning hyper-parameters (Xie et al. 2020, the published code's values)."""
+
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.001
+    batch_size: int = 32
+    ou_sigma: float = 0.1
+    """Volatility of the Ornstein-Uhlenbeck exploration noise."""
+    ou_theta: float = 0.2
+    """Mean-reversion rate of the OU noise."""
+    ou_dt: float = 0.1
+    per_alpha: float = 0.6
+    """Prioritized replay: priority = min(|TD error| + eps, 1) ** alpha."""
+    per_beta: float = 0.4
+    """Initial importance-sampling exponent; grows by per_beta_increment per sample to 1."""
+    per_beta_increment: float = 0.001
+    per_epsilon: float = 0.01
+
+    def __post_init__(self) -> None:
+        for key in ("actor_lr", "critic_lr", "ou_sigma", "ou_theta", "ou_dt", "per_epsilon"):
+            check(getattr(self, key) > 0, f"ddpg.{key}", "must be > 0", getattr(self, key))
+        check(0.0 <= self.gamma < 1.0, "ddpg.gamma", "must be in [0, 1)", self.gamma)
+        check(0.0 < self.tau <= 1.0, "ddpg.tau", "must be in (0, 1]", self.tau)
+        check(self.batch_size > 0, "ddpg.batch_size", "must be > 0", self.batch_size)
+        check(0.0 <= self.per_alpha <= 1.0, "ddpg.per_alpha", "must be in [0, 1]", self.per_alpha)
+        check(0.0 <= self.per_beta <= 1.0, "ddpg.per_beta", "must be in [0, 1]", self.per_beta)
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """SAC_PreT's stage 1: train on ``map`` for ``steps`` env steps, then on ``env.map``."""
+
+    map: str = ""
+    """Empty: no pre-training stage."""
+    steps: int = 0
+    keep_replay: bool = True
+    """Carry stage 1's transitions into stage 2 (the paper's reading: one agent
+    keeps training, so its memory stays); false empties the replay at the switch."""
+
+    def __post_init__(self) -> None:
+        check(self.steps >= 0, "pretrain.steps", "must be >= 0", self.steps)
+        check(bool(self.map) == (self.steps > 0), "pretrain.map", "pretrain.map and pretrain.steps go together")
