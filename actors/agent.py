@@ -1,29 +1,19 @@
-"""What an actor runs of an algorithm: the acting half of Acme's learner/actor split.
+"""The agents: what an actor runs of each algorithm (the acting half of Acme's
+learner/actor split; the interface is :class:`scenaug.common.agent.Agent`).
 
-An :class:`Agent` turns observations into actions from numpy, loads the
-weights the learner publishes, and says which controller chose each action.
-The learner's :class:`~scenaug.learner.algorithm.Algorithm` owns training;
-the agent owns acting, with the same code in every process that acts:
-
-* an actor builds one from the config (:func:`make_agent`) and loads each
-  PolicyWeights message into it;
-* the serial trainer asks its algorithm for an agent bound to the live
-  networks (``algorithm.agent()``), so no weights are copied per update;
-* evaluation uses ``act(obs, deterministic=True)``: the policy alone, no
-  exploration noise and no guide.
-
-Call sequence in a rollout over K worlds::
+Every process that acts builds its agent here, from the config, and loads the
+learner's published weights into it: the actors, the evaluator, ``scenaug
+eval`` and the serial trainer, which loads its own learner's weights whenever
+the policy version changes, exactly as an actor does. Evaluation uses
+``act(obs, deterministic=True)``: the policy alone, no noise and no guide.
 
     agent = make_agent(cfg, layout, seed)
-    agent.load_weights(weights)                      # name -> float32 array, from the wire
-    decision = agent.decide(obs, warmup=False)       # (K, 2) actions and (K,) controllers
-    agent.episodes_started(np.array([3]))            # world 3 began a new episode
+    agent.load_weights(algorithm.policy_weights())
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -31,43 +21,10 @@ import torch
 
 from scenaug.actors.pid import pid_action
 from scenaug.common.augment import ObsLayout
+from scenaug.common.agent import Agent, Decision, controllers
 from scenaug.common.config import Config, WarmupConfig
 from scenaug.common.networks import Policy, build_policy, load_policy_weights
 from scenaug.common.wire.vocabulary import Controller
-
-
-class Decision(NamedTuple):
-    """What a rollout executes in K worlds, and who chose it."""
-
-    action: npt.NDArray[np.float32]
-    """(K, 2) normalised (v, ω) in [-1, 1]."""
-    controller: npt.NDArray[np.int32]
-    """(K,) :class:`Controller` values."""
-
-
-class Agent(Protocol):
-    """The acting side of an algorithm (see the module docstring)."""
-
-    def load_weights(self, weights: Mapping[str, np.ndarray]) -> None:
-        """Load published weights; raises WeightsError when they do not fit."""
-        ...
-
-    def act(self, obs: npt.NDArray[np.floating], deterministic: bool) -> np.ndarray:
-        """The policy's own action(s) for obs (dim,) or (N, dim): tanh(μ) when deterministic."""
-        ...
-
-    def decide(self, obs: npt.NDArray[np.floating], warmup: bool) -> Decision:
-        """The training-time actions for K worlds (exploration, guides, switches)."""
-        ...
-
-    def episodes_started(self, worlds: npt.NDArray[np.intp]) -> None:
-        """Reset whatever per-episode state these worlds hold (noise processes, held switches)."""
-        ...
-
-
-def controllers(k: int, who: Controller) -> npt.NDArray[np.int32]:
-    """K copies of one controller, as the ``controller`` column wants them."""
-    return np.full(k, int(who), dtype=np.int32)
 
 
 class SACAgent:

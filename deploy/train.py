@@ -28,6 +28,7 @@ import time
 from typing import TextIO
 
 
+from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.rollout import Rollout
@@ -78,7 +79,6 @@ class SerialTrainer:
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
         self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
-        self.agent = self.algo.agent(cfg.warmup)
         self.replay = make_replay(cfg, self.layout, seed)
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0
@@ -102,6 +102,11 @@ class SerialTrainer:
         envs = BatchedNavEnv(
             1, env_cfg, self.cfg.augment, seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes)
         )
+        # The agent acts as an actor's would: built from the config, loaded with
+        # the learner's weights whenever the policy version moves (_sync_agent).
+        self.agent = make_agent(self.cfg, self.layout, derive_seed(self.cfg.train.seed, "trainer-agent", self.episodes))
+        self._agent_version = -1
+        self._sync_agent()
         self.rollout = Rollout(envs, self.agent)
         self.current_map = env_cfg.map
         self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
@@ -137,6 +142,11 @@ class SerialTrainer:
             self.replay.load_state_dict(state["replay"])
         log.info("resumed at %d env steps, %d updates", self.env_steps, self.algo.updates)
 
+    def _sync_agent(self) -> None:
+        if self._agent_version != self.algo.policy_version:
+            self.agent.load_weights(self.algo.policy_weights())
+            self._agent_version = self.algo.policy_version
+
     # ---- the loop ----------------------------------------------------
     def warmup(self) -> bool:
         return self.episodes < self.cfg.warmup.pid_episodes
@@ -144,6 +154,7 @@ class SerialTrainer:
     def train_step(self) -> None:
         """One env step plus the updates it makes due."""
         warm = self.warmup()
+        self._sync_agent()
         tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
         cols = tr.columns
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
@@ -168,6 +179,7 @@ class SerialTrainer:
             self._build_rollout()
 
     def evaluate(self) -> EvalReport:
+        self._sync_agent()
         report = evaluate(lambda obs: self.agent.act(obs, deterministic=True), self.cfg.env)
         self.last_report = report
         record = {"env_steps": self.env_steps, "updates": self.algo.updates, "mean": report.mean_score,

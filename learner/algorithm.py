@@ -7,12 +7,13 @@ drive every method through :class:`Algorithm` and nothing else:
     replay = make_replay(cfg, layout, seed)
     algo.observe(columns, source)          # every transition, as it is stored
     metrics = train_on(algo, replay, cfg)  # one update: sample, step, priorities back
-    weights = algo.policy_weights()        # what actors load (actors/agent.py)
-    agent = algo.agent(cfg.warmup)         # in-process acting on the live networks
+    weights = algo.policy_weights()        # what the agent of algo.name loads
     state = algo.state_dict(); algo.load_state_dict(state)
 
-The acting half lives in :mod:`scenaug.actors.agent`; an algorithm's
-``policy_weights`` are exactly what its agent's ``load_weights`` takes.
+The acting half is the :class:`~scenaug.common.agent.Agent` that
+``scenaug.actors.agent.make_agent`` builds for ``algorithm.name``: the
+learner never imports actors/ (nor they it); the two meet in the weights'
+wire format, ``policy_weights()`` being exactly what ``load_weights`` takes.
 """
 
 from __future__ import annotations
@@ -21,9 +22,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from scenaug.actors.agent import Agent
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, WarmupConfig
+from scenaug.common.config import Config
 from scenaug.common.networks import ACTION_DIM
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
@@ -64,10 +64,6 @@ class Algorithm(Protocol):
 
     def policy_weights(self) -> dict[str, np.ndarray]:
         """Name -> float32 array: everything the agent needs to act."""
-        ...
-
-    def agent(self, warmup: WarmupConfig) -> Agent:
-        """An agent that acts with this algorithm's live networks (no copies)."""
         ...
 
     def state_dict(self) -> dict[str, Any]: ...

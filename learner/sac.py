@@ -47,9 +47,8 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.actors.agent import SACAgent
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig, WarmupConfig
+from scenaug.common.config import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
@@ -161,10 +160,6 @@ class SACBase:
     def observe(self, columns: TransitionColumns, source: str) -> dict[str, float]:
         """SAC learns from replay alone."""
         return {}
-
-    def agent(self, warmup: WarmupConfig) -> SACAgent:
-        """Acting on the live policy with the learner's own acting generator."""
-        return SACAgent(self.policy, self.act_gen, self.layout, warmup)
 
     @property
     def alpha(self) -> float:
