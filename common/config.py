@@ -167,8 +167,9 @@ class SACConfig:
     tau: float = 0.005
     policy_delay: int = 2
     """The policy updates on every policy_delay-th critic update (TD3-style)."""
-    target_update_every: int = 1
-    """The target V moves on every this-many-th critic update; the authors' code uses 2."""
+    target_update_every: int = 2
+    """The target net (delayed SAC: V; SAC-v2: the twin Qs) moves on every this-many-th critic
+    update. 2 is the authors' code; 1 moves it on every update, as SB3 and CleanRL do."""
     device: Device = "cpu"
     """'auto' picks CUDA when available."""
     impl: SACImpl = "fused"
@@ -343,7 +344,7 @@ class Config:
         )
 
 
-PRESETS = ("sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2")
+PRESETS = ("sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2", "sacv2_sr", "sacv2_saug")
 
 
 def preset_path(name: str) -> Path:

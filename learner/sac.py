@@ -231,6 +231,7 @@ class SACBase:
             "act_gen": self.act_gen.get_state(),
             "auto_alpha": self.cfg.auto_alpha,
             "impl": self.IMPL,
+            "algorithm": self.name,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -238,6 +239,8 @@ class SACBase:
         (other network widths, auto_alpha setting or sac.impl). A checkpoint
         without "impl" predates the choice and comes from the fused learner."""
         try:
+            if state.get("algorithm", self.name) != self.name:
+                raise CheckpointError(f"sac: checkpoint is of algorithm {state['algorithm']!r}, config has {self.name!r}")
             if bool(state["auto_alpha"]) != self.cfg.auto_alpha:
                 raise CheckpointError(
                     f"sac: checkpoint has auto_alpha={state['auto_alpha']}, config has {self.cfg.auto_alpha}"

@@ -201,8 +201,10 @@ def test_blueprint_views_match_what_the_processes_logged(launched: tuple[Path, R
 
 def test_dead_viewer_falls_back_to_save_and_training_goes_on(tmp_path: Path) -> None:
     url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
-    argv = ["train", "--config", "sac_saug", "--steps", "300", *TINY, "--run-dir", str(tmp_path / "runs"),
-            "--run-id", "dead-viewer", "--rerun", "connect", url]  # fmt: skip
+    # One update per step after the warm-up: the learner's losses are logged (at 100 updates)
+    # whatever the length of the first policy episode.
+    argv = ["train", "--config", "sac_saug", "--steps", "300", *TINY, "--set", "schedule.mode=ratio",
+            "--run-dir", str(tmp_path / "runs"), "--run-id", "dead-viewer", "--rerun", "connect", url]  # fmt: skip
     done = _run(argv, tmp_path, timeout_s=90)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     fallback = [line for line in done.stderr.splitlines() if line.startswith("scenaug monitor:")]

@@ -17,8 +17,10 @@ import time
 import numpy as np
 import torch
 
+from scenaug.actors.agent import make_agent
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig, ScheduleConfig
+from scenaug.common.config import NetworkConfig, SACConfig, ScheduleConfig, load_config
+from scenaug.learner.algorithm import make_algorithm, train_on
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
@@ -82,3 +84,41 @@ def test_delayed_sac_learns_point_goal() -> None:
     elapsed = time.perf_counter() - start
     assert before < 0.5
     assert after >= 0.9, f"success {after:.2f} after {learner.updates} updates ({elapsed:.0f} s)"
+
+
+def test_sac_v2_learns_point_goal() -> None:
+    """SAC-v2 through the protocol and its agent reaches ≥ 90% of random goals
+    after 3,000 steps (the delayed-SAC test of test_learning.py, same task)."""
+    torch.set_num_threads(1)
+    cfg = load_config(None, ["algorithm.name=sac_v2", "sac.policy_delay=1", "sac.lr=1e-3", "sac.alpha=0.01", "network.hidden_units=64"])
+    algo = make_algorithm(cfg, LAYOUT, seed=0)
+    agent = make_agent(cfg, LAYOUT, seed=1)
+    replay = ReplayBuffer(LAYOUT.dim, 2, 20_000, seed=0)
+    env, rng = PointGoal(1), np.random.default_rng(2)
+
+    def success_rate(episodes: int, seed: int) -> float:
+        agent.load_weights(algo.policy_weights())
+        probe, wins = PointGoal(seed), 0
+        for _ in range(episodes):
+            obs, done, timeout = probe.reset(), False, False
+            while not (done or timeout):
+                obs, _, done, timeout = probe.step(agent.act(obs, deterministic=True))
+            wins += done
+        return wins / episodes
+
+    before = success_rate(50, seed=100)
+    obs = env.reset()
+    for _ in range(3000):
+        if len(replay) < 200:
+            action = rng.uniform(-1, 1, 2)
+        else:
+            agent.load_weights(algo.policy_weights())
+            action = agent.decide(obs[None], warmup=False).action[0]
+        nxt, reward, done, timeout = env.step(action)
+        replay.add(obs, action, reward, nxt, done)
+        obs = env.reset() if (done or timeout) else nxt
+        if len(replay) >= 200:
+            train_on(algo, replay, 100)
+    after = success_rate(100, seed=200)
+    assert before < 0.5
+    assert after >= 0.9, f"success {after:.2f} after {algo.updates} updates"

@@ -106,7 +106,7 @@ def test_update_optimises_exactly_the_hand_losses(layout, make_batch, net_kw, sa
 
 
 def test_policy_updates_every_second_call_and_target_moves_by_tau(layout, small_net, make_batch) -> None:  # noqa: ANN001
-    cfg = SACConfig(tau=0.05, lr=1e-2)
+    cfg = SACConfig(tau=0.05, lr=1e-2, target_update_every=1)
     learner = DelayedSAC(layout, small_net, cfg, seed=0)
     flags = []
     for k in range(6):
@@ -183,10 +183,11 @@ def test_update_on_cuda(layout, small_net, make_batch) -> None:  # noqa: ANN001 
 
 @pytest.mark.parametrize("impl", ["fused", "autograd"])
 def test_target_v_moves_on_every_nth_critic_update(layout, small_net, make_batch, impl: str) -> None:  # noqa: ANN001
-    """``sac.target_update_every=2`` restores the authors' period (the default 1 moves it every update)."""
+    """The default ``sac.target_update_every=2`` is the authors' period (1 moves it on every update)."""
     from scenaug.learner.sac import make_sac
 
-    sac = make_sac(layout, small_net, SACConfig(impl=impl, target_update_every=2), seed=3)
+    assert SACConfig().target_update_every == 2
+    sac = make_sac(layout, small_net, SACConfig(impl=impl), seed=3)
     moved = []
     for i in range(6):
         before = [p.clone() for p in sac.v_targ.parameters()]
