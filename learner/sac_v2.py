@@ -65,7 +65,7 @@ class SACv2:
         self._q_params: list[torch.Tensor] = list(self.q.parameters())
         self._q_targ_params: list[torch.Tensor] = list(self.q_targ.parameters())
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
-        self.critic_opt = make_adam(self._q_params, sac_cfg.lr)
+        self.critic_opt = make_adam(list(self.q.parameters()), sac_cfg.lr)
         self.policy_opt = make_adam(list(self.policy.parameters()), sac_cfg.lr)
         self.alpha_opt = make_adam([self.log_alpha], sac_cfg.lr) if sac_cfg.auto_alpha else None
         self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
