@@ -69,6 +69,10 @@ def add_transport_arguments(parser: argparse.ArgumentParser, listen: bool = Fals
     else:
         connect_help = "learner/router endpoint (runtime.connect)"
     parser.add_argument("--connect", default=None, help=connect_help)
+    parser.add_argument(
+        "--connect-timeout", type=float, default=None, metavar="SECONDS",
+        help="fail if the router does not answer within SECONDS (default: wait, saying so every few seconds)",
+    )  # fmt: skip
     parser.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file layered under the flags")
 
 

@@ -17,6 +17,9 @@ so the last messages and the recording's footer are written. The body returns a
 from __future__ import annotations
 
 import argparse
+import logging
+import os
+import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +31,7 @@ from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import config_from_args
 from scenaug.common.runs import RunPaths
-from scenaug.common.transport import Mode, Transport, open_transport
+from scenaug.common.transport import Mode, Transport, open_when_reachable
 from scenaug.common.wire.vocabulary import Role
 
 
@@ -67,12 +70,32 @@ def run_role(
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)
+    abandoned_open = False
     try:
         if transport is None:
             return int(body(RoleContext(cfg, run_dir, stop, monitor, None)))
-        with open_transport(cfg.runtime, transport, getattr(args, "zenoh", ())) as session:
+        session = open_when_reachable(
+            cfg.runtime, transport, getattr(args, "zenoh", ()), stop=stop,
+            timeout_s=getattr(args, "connect_timeout", None),
+        )  # fmt: skip
+        if session is None:  # stopped while waiting for the router
+            abandoned_open = True
+            return int(Status.INTERRUPTED)
+        with session:
             return int(body(RoleContext(cfg, run_dir, stop, monitor, session)))
     finally:
         monitor.close()
         if after is not None:
             after(cfg, run_dir)
+        if abandoned_open:
+            _exit_now(int(Status.INTERRUPTED))
+
+
+def _exit_now(code: int) -> None:
+    """Leave at once: a zenoh open that never reached its router cannot be
+    cancelled, and tearing the interpreter down around it takes seconds. The
+    monitor is closed and nothing else was started, so nothing is lost."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

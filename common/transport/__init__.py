@@ -9,8 +9,11 @@ that serial runs and unit tests of higher layers never start zenoh's runtime.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from typing import Literal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Literal, TextIO
 
 from scenaug.common.config import RuntimeConfig
 from scenaug.common.transport.base import (
@@ -43,6 +46,7 @@ __all__ = [
     "Transport",
     "TransportError",
     "open_transport",
+    "open_when_reachable",
 ]
 
 
@@ -53,3 +57,64 @@ def open_transport(runtime: RuntimeConfig, mode: Mode, overrides: Iterable[str] 
     from scenaug.common.transport.zenoh import ZenohTransport
 
     return ZenohTransport.from_runtime(runtime, mode, overrides)
+
+
+REMIND_EVERY_S = 5.0
+"""How often a client that waits for its router says so again."""
+
+
+def _say_on(stream: TextIO) -> Callable[[str], None]:
+    return lambda line: print(line, file=stream, flush=True)
+
+
+def open_when_reachable(
+    runtime: RuntimeConfig,
+    mode: Mode,
+    overrides: Iterable[str] = (),
+    *,
+    stop: threading.Event,
+    timeout_s: float | None = None,
+    say: Callable[[str], None] | None = None,
+    remind_every_s: float = REMIND_EVERY_S,
+) -> Transport | None:
+    """:func:`open_transport`, with the wait for a router made visible and interruptible.
+
+    A client's open blocks until its router answers, inside zenoh, where Python
+    signal handlers never run: a typo in ``--connect`` used to look like a
+    frozen tool that ignored Ctrl-C. Here the open runs in a worker thread;
+    the calling thread says "waiting for the learner at ..." after half a
+    second, again every ``remind_every_s``, and returns None as soon as
+    ``stop`` is set (Ctrl-C, SIGTERM). ``timeout_s`` turns the wait into a
+    TransportError naming the endpoint. A router (the learner) opens at once.
+    """
+    if mode == "router":
+        return open_transport(runtime, mode, overrides)
+    tell = say or _say_on(sys.stderr)
+    opened: list[Transport] = []
+    failed: list[BaseException] = []
+    done = threading.Event()
+
+    def opener() -> None:
+        try:
+            opened.append(open_transport(runtime, mode, overrides))
+        except BaseException as exc:  # re-raised in the caller's thread
+            failed.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=opener, name="transport-open", daemon=True).start()
+    start = time.monotonic()
+    next_say = start + 0.5
+    while not done.wait(0.05):
+        now = time.monotonic()
+        if stop.is_set():
+            return None
+        if timeout_s is not None and now - start >= timeout_s:
+            raise TransportError(f"no learner answered at {runtime.connect} within {timeout_s:g} s (--connect-timeout)")
+        if now >= next_say:
+            waited = f" ({now - start:.0f} s so far)" if now - start >= remind_every_s else ""
+            tell(f"waiting for the learner at {runtime.connect}{waited}; Ctrl-C stops")
+            next_say = now + remind_every_s
+    if failed:
+        raise failed[0]
+    return opened[0]
