@@ -24,7 +24,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.method_config import AlgorithmConfig, DDPGConfig, PretrainConfig
+from scenaug.common.method_config import (
+    AlgorithmConfig,
+    DDPGConfig,
+    PretrainConfig,
+    ReplayConfig,
+    ScheduleConfig,
+)
 from scenaug.common.typed_config import (
     build_dataclass,
     check_choices,
@@ -34,7 +40,6 @@ from scenaug.common.typed_config import (
 from scenaug.common.typed_config import check as _check
 
 RewardKind = Literal["sparse", "dense"]
-ScheduleMode = Literal["episode_end", "ratio"]
 Device = Literal["cpu", "cuda", "auto"]
 SACImpl = Literal["fused", "autograd"]
 RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
@@ -185,32 +190,23 @@ class SACConfig:
         _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1", self.policy_delay)
         _check(self.target_update_every >= 1, "sac.target_update_every", "must be >= 1", self.target_update_every)
+        if self.device == "cuda":
+            _check_cuda()
 
 
-@dataclass(frozen=True)
-class ReplayConfig:
-    capacity: int = 500_000
-    min_size: int = 1_000
-    """No update runs before the buffer holds this many transitions."""
-    save_with_checkpoint: bool = False
-    """Include the replay buffer in checkpoints (large, but a resume then loses nothing)."""
-
-    def __post_init__(self) -> None:
-        _check(self.capacity > 0, "replay.capacity", "must be > 0", self.capacity)
-        _check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]", self.min_size)
-
-
-@dataclass(frozen=True)
-class ScheduleConfig:
-    """When updates run: the paper's T updates at episode end, or a fixed ratio."""
-
-    mode: ScheduleMode = "episode_end"
-    updates_per_step: float = 1.0
-    """Updates per env step in 'ratio' mode (serial trainer; the distributed learner uses limiter.target_ratio)."""
-
-    def __post_init__(self) -> None:
-        check_choices(self, "schedule.")
-        _check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0", self.updates_per_step)
+def _check_cuda() -> None:
+    """sac.device = 'cuda' must be usable here: say so when the config loads, not in a
+    traceback at the first tensor (torch is imported lazily: the robot extra has none)."""
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - a torch-free install never trains
+        return
+    if not torch.cuda.is_available():
+        why = "this torch build has no CUDA" if not torch.backends.cuda.is_built() else "no CUDA device is visible"
+        raise ConfigError(
+            f"sac.device: 'cuda' is not available here ({why}; torch {torch.__version__}); "
+            "use sac.device=cpu, or auto to take CUDA when there is one"
+        )
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@ how a model is chosen. Re-exported by :mod:`scenaug.common.config`, which
 groups every section in :class:`~scenaug.common.config.Config`.
 
 * ``[algorithm]``: which learner/agent pair runs (delayed SAC, SAC-v2, DDPG_SG).
+* ``[replay]``, ``[schedule]``: what the learner keeps and when it updates.
 * ``[pretrain]``: SAC_PreT's first stage (another map for a number of env steps).
 * ``[validation]``: the seeded start/goal pairs on the training map that
   ``best.pt`` is chosen on, so that model selection never sees the test tasks.
@@ -16,6 +17,7 @@ from typing import Literal
 from scenaug.common.typed_config import check, check_choices
 
 AlgorithmName = Literal["delayed_sac", "sac_v2", "ddpg_sg"]
+ScheduleMode = Literal["episode_end", "ratio"]
 
 
 @dataclass(frozen=True)
@@ -74,3 +76,29 @@ class PretrainConfig:
     def __post_init__(self) -> None:
         check(self.steps >= 0, "pretrain.steps", "must be >= 0", self.steps)
         check(bool(self.map) == (self.steps > 0), "pretrain.map", "pretrain.map and pretrain.steps go together")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    capacity: int = 500_000
+    min_size: int = 1_000
+    """No update runs before the buffer holds this many transitions."""
+    save_with_checkpoint: bool = False
+    """Include the replay buffer in checkpoints (large, but a resume then loses nothing)."""
+
+    def __post_init__(self) -> None:
+        check(self.capacity > 0, "replay.capacity", "must be > 0", self.capacity)
+        check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]", self.min_size)
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """When updates run: the paper's T updates at episode end, or a fixed ratio."""
+
+    mode: ScheduleMode = "episode_end"
+    updates_per_step: float = 1.0
+    """Updates per env step in 'ratio' mode (serial trainer; the distributed learner uses limiter.target_ratio)."""
+
+    def __post_init__(self) -> None:
+        check_choices(self, "schedule.")
+        check(self.updates_per_step > 0, "schedule.updates_per_step", "must be > 0", self.updates_per_step)
