@@ -66,6 +66,24 @@ class Rollout:
         self.episodes = 0
         self.recent: deque[EpisodeSummary] = deque(maxlen=success_window)
 
+    def switch_envs(self, envs: BatchedNavEnv) -> None:
+        """Go on in ``envs`` (a stage switch: the next stage's map), keeping the counters.
+
+        The episodes in progress end here, unfinished: their transitions so far
+        are valid (a cut episode bootstraps, as a timeout does), but no
+        EpisodeSummary is made for them. The new worlds' episodes take the next
+        episode ids, so ids stay unique within the incarnation."""
+        if envs.k != self.envs.k:
+            raise ValueError(f"switch_envs: {envs.k} worlds, this rollout steps {self.envs.k}")
+        self.envs = envs
+        self.obs = envs.reset()
+        k = envs.k
+        self.agent.episodes_started(np.arange(k))
+        self.episode_id = np.arange(self._next_episode, self._next_episode + k, dtype=np.int64)
+        self._next_episode += k
+        self.step_in_episode[:] = 0
+        self.returns[:] = 0.0
+
     def success_rate(self) -> float:
         if not self.recent:
             return 0.0

@@ -12,6 +12,12 @@ per actor with ``--set``). Its random streams derive from the run seed and the
 actor id, so the same (seed, id) replays the same rho and start/goal streams.
 A learner crash never kills an actor: zenoh reconnects by itself, transitions
 are held while the learner is gone, and credit restarts with the new learner.
+
+A staged run (SAC_PreT, :mod:`scenaug.common.stages`) is driven by the learner:
+the actor waits for its first Control, acts on the stage it announces, and
+rebuilds its worlds on the next stage's map when the announced stage changes
+(episode ids go on; the worlds' seeds derive from (seed, actor id, stage)).
+Transitions taken before it saw the switch are sent as usual: valid data.
 """
 
 from __future__ import annotations
@@ -31,12 +37,14 @@ from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config
+from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
+from scenaug.common.stages import Stage, Stages, stage_seed
 from scenaug.common.transport import Transport
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Stats
@@ -64,9 +72,11 @@ class ActorService:
         self.incarnation = self.identity.incarnation
         self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
-        self.envs = BatchedNavEnv(
-            cfg.runtime.worlds_per_actor, cfg.env, cfg.augment, seed=derive_seed(seed, "actor", actor_id)
-        )
+        self.stages = Stages.from_config(cfg)
+        self.stage = self.stages[0]
+        """The stage this actor acts in (the learner's, once its Control has arrived)."""
+        self.envs = self._make_envs(self.stage)
+        self.env_steps_by_map: dict[str, int] = {}
         self.layout = self.envs.layout
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         self.agent = make_agent(cfg, self.layout, derive_seed(seed, "actor", actor_id, "policy"))
@@ -80,6 +90,32 @@ class ActorService:
         """(learner generation, version) of the newest weights loaded."""
         self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
         self.summary_dir = summary_dir
+
+    def _make_envs(self, stage: Stage) -> BatchedNavEnv:
+        seed = stage_seed(self.cfg.train.seed, stage, "actor", self.actor_id)
+        env_cfg = stage.env_config(self.cfg.env)
+        return BatchedNavEnv(self.cfg.runtime.worlds_per_actor, env_cfg, self.cfg.augment, seed=seed)
+
+    def _follow_stage(self, control: ControlState) -> bool:
+        """Act on the learner's stage; False while a staged run has heard no Control yet
+        (a late joiner must not send one stage's map into another)."""
+        if not self.stages.staged:
+            return True
+        if control.control is None and not control.wait_for_control(timeout_s=0.2):
+            return False
+        if control.stage != self.stage.index:
+            self._enter_stage(control.stage)
+        return True
+
+    def _enter_stage(self, index: int) -> None:
+        try:
+            stage = self.stages[index]
+        except IndexError as err:
+            raise ConfigError(f"actor {self.actor_id}: the learner announces {err}") from None
+        log.info("actor %s: %s from env step %d", self.actor_id, self.stages.describe(stage), self.rollout.env_steps)
+        self.stage, self.envs = stage, self._make_envs(stage)
+        self.rollout.switch_envs(self.envs)
+        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), self.envs)
 
     @property
     def sent(self) -> int:
@@ -108,6 +144,8 @@ class ActorService:
             last_t, last_steps = time.monotonic(), 0
             while not stop.is_set() and not control.stop:
                 control.check()
+                if not self._follow_stage(control):
+                    continue
                 if weights.update():
                     self.weight_loads += 1
                     self.policy_version_seen = (weights.generation, weights.version)
@@ -116,6 +154,7 @@ class ActorService:
                 warmup = control.warmup or weights.version < 0
                 steps = self.rollout.step(warmup, weights.version)
                 sink.add(steps.columns, weights.generation)
+                self.env_steps_by_map[self.stage.map] = self.env_steps_by_map.get(self.stage.map, 0) + steps.count
                 for ep in steps.finished:
                     self.rho_by_world.setdefault(str(ep.world), []).append(ep.rho)
                     self.telemetry.episode(ep, self.rollout.env_steps, weights.learner_updates)
@@ -154,6 +193,8 @@ class ActorService:
             "policy_generation": self.policy_version_seen[0],
             "policy_version": self.policy_version_seen[1],
             "rho_by_world": self.rho_by_world,
+            "stage": self.stage.index,
+            "env_steps_by_map": self.env_steps_by_map,
         }), "the actor summary")
 
     def _publish_stats(self, weights: WeightClient, steps_per_s: float) -> None:
@@ -165,6 +206,7 @@ class ActorService:
             "actor/sent": self.sent,
             "actor/incarnation": self.incarnation,
             "actor/policy_version": weights.version,
+            "actor/stage": self.stage.index,
             "actor/policy_version_seen_at": weights.seen_at,
             "actor/credit_wait_s": self.sink.credit_wait_s if self.sink is not None else 0.0,
             "actor/pending": self.sink.pending if self.sink is not None else 0,

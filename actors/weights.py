@@ -189,6 +189,16 @@ class ControlState:
     def stop(self) -> bool:
         return self.control.stop if self.control is not None else False
 
+    @property
+    def stage(self) -> int:
+        """The run's stage the learner announces (0 before its first Control)."""
+        return self.control.stage if self.control is not None else 0
+
+    def wait_for_control(self, timeout_s: float) -> bool:
+        """Block until a first Control has arrived (or timeout); True once one has."""
+        with self.changed:
+            return self.changed.wait_for(lambda: self.control is not None, timeout=timeout_s)
+
     def describe(self) -> str:
         with self.changed:
             return (

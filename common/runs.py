@@ -31,10 +31,11 @@ from scenaug.common.errors import CheckpointError, ConfigError, RunDirError
 log = logging.getLogger(__name__)
 
 
-FINGERPRINT_SECTIONS = ("env", "network")
+FINGERPRINT_SECTIONS = ("env", "network", "pretrain")
 """The sections every process of a run must share: ``env`` fixes what a stored
 transition means (observation layout, LiDAR, reward, dynamics), ``network`` whether
-an actor can act with the learner's weights. ``augment`` is left out on purpose:
+an actor can act with the learner's weights, ``pretrain`` which map each stage
+runs on (Control announces a stage by index). ``augment`` is left out on purpose:
 a fleet may mix rho ranges per actor (``launch --actor-set``), and each
 transition carries its own rho."""
 
@@ -58,8 +59,8 @@ def config_fingerprint(cfg: Config) -> str:
 def config_mismatch(sender: str, theirs: str, learners: str) -> str:
     """The one line both sides print when a process runs another config than the learner."""
     return (
-        f"{sender}: config fingerprint {theirs!r} differs from the learner's {learners!r} (env or network "
-        "config); start every process with the learner's --config and --set"
+        f"{sender}: config fingerprint {theirs!r} differs from the learner's {learners!r} (env, network "
+        "or pretrain config); start every process with the learner's --config and --set"
     )
 
 

@@ -12,14 +12,16 @@ paper, per env step::
     every train.eval_interval steps: score the 8 tasks deterministically
     every train.checkpoint_interval steps: atomic checkpoint
 
-SAC_PreT: the first ``pretrain.steps`` run on ``pretrain.map``,
-the rest on ``env.map`` (same networks and replay).
+SAC_PreT (:mod:`scenaug.common.stages`): env steps ``0 .. pretrain.steps - 1``
+run on ``pretrain.map``, the rest on ``env.map``; one world, so the switch
+falls exactly at ``pretrain.steps``. The same networks, optimisers and counters
+go on; the replay is kept or emptied per ``pretrain.keep_replay``
+(:class:`~scenaug.learner.stages.StageTracker`).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import sys
@@ -48,6 +50,7 @@ from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_su
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
+from scenaug.learner.stages import StageTracker
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.train")
@@ -88,15 +91,13 @@ class SerialTrainer:
         self.last_metrics: dict[str, float] = {}
         if resume:
             self._restore()
+        # After the restore: the stage follows from the counters (mid stage, or at the boundary).
+        self.stages = StageTracker.for_config(cfg, self.env_steps, self.replay, monitor)
         self._build_rollout()
 
     # ---- pieces ------------------------------------------------------
-    def _map_now(self) -> str:
-        pre = self.cfg.pretrain
-        return pre.map if pre.map and self.env_steps < pre.steps else self.cfg.env.map
-
     def _build_rollout(self) -> None:
-        env_cfg = dataclasses.replace(self.cfg.env, map=self._map_now())
+        env_cfg = self.stages.current.env_config(self.cfg.env)
         # Seeded by the episode count, so a resumed run replays what a fresh
         # run from the same counters would have done.
         envs = BatchedNavEnv(
@@ -174,9 +175,8 @@ class SerialTrainer:
         self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
         if due and self.monitor is not None and self.algo.updates % 100 < due:
             log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
-        if self._map_now() != self.current_map:
-            log.info("pre-training on %s done: training on %s", self.current_map, self._map_now())
-            self._build_rollout()
+        if self.stages.advance(self.env_steps, self.algo.updates) is not None:
+            self._build_rollout()  # what a resume at this step builds, so both go on identically
 
     def evaluate(self) -> EvalReport:
         self._sync_agent()

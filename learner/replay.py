@@ -173,6 +173,14 @@ class ReplayBuffer:
         c_obs, c_act, c_rew, c_next, c_done = self._cols
         return Batch(rows[:, c_obs], rows[:, c_act], rows[:, c_rew], rows[:, c_next], rows[:, c_done])
 
+    def clear(self) -> None:
+        """Forget every stored transition (a stage switch with ``pretrain.keep_replay = false``).
+
+        The sampling RNG is not reset: it stays one stream over the whole run, and
+        its state is in :meth:`state_dict`, so a resumed run still samples bit for bit."""
+        self._ptr = 0
+        self._size = 0
+
     def update_priorities(self, rows: np.ndarray, priorities: np.ndarray) -> None:
         """Uniform replay keeps no priorities (its samples carry no rows, so the
         training loop never calls this)."""

@@ -9,7 +9,7 @@ module is the worker loop that ties them to ingest, the limiter and SAC::
         drain transitions  -> Ingest (validate, exactly-once, replay)
         updates the limiter allows -> DelayedSAC.update
         every K updates    -> publish PolicyWeights (and keep them for policy/latest)
-        every tick         -> Control (warm-up flag, credit, stop), Stats
+        every tick         -> Control (warm-up flag, stage, credit, stop), Stats
         every period       -> atomic checkpoint
 
 The learner is the zenoh router (``--listen``), or a client of one (``--connect``).
@@ -54,6 +54,7 @@ from scenaug.learner.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
+from scenaug.learner.stages import StageTracker
 from scenaug.learner.telemetry import log_learner
 
 log = logging.getLogger("scenaug.learner")
@@ -94,6 +95,7 @@ class LearnerService:
         )
         if state is not None:
             self._restore(state)
+        self.stages = StageTracker.for_config(cfg, self.ingest.inserted, self.replay, monitor, self.limiter.pause)
 
     # ---- checkpoints -------------------------------------------------
     def _state(self) -> dict[str, object]:
@@ -160,15 +162,10 @@ class LearnerService:
 
     def _control(self, stop: bool, final: bool = False) -> None:
         msg = Control(
-            learner_generation=self.generation,
-            learner_session=self.session,
-            policy_version=self.policy_version,
-            warmup=self.warmup(),
-            stop=stop,
-            final=final,
-            config_fingerprint=self.fingerprint,
-            credit=self.fleet.grants(self.limiter, budget_spent=self._budget_spent()),
-        )
+            learner_generation=self.generation, learner_session=self.session, policy_version=self.policy_version,
+            warmup=self.warmup(), stop=stop, final=final, config_fingerprint=self.fingerprint,
+            stage=self.stages.current.index, credit=self.fleet.grants(self.limiter, budget_spent=self._budget_spent()),
+        )  # fmt: skip
         self.transport.publish(self.topics.control, self.codec.encode(msg))
 
     def _on_stats(self, key: str, payload: bytes) -> None:
@@ -203,6 +200,7 @@ class LearnerService:
             "learner/generation": self.generation,
             "learner/best_score": best if np.isfinite(best) else -1.0,
             **self.keeper.stats(),
+            **self.stages.stats(),
         }
         for reason, n in self.ingest.rejections.by_reason().items():
             out[f"learner/rejected/{reason}"] = n
@@ -271,6 +269,7 @@ class LearnerService:
         last = (time.monotonic(), self.algo.updates, self.ingest.inserted)
         while not stop.is_set():
             self._drain(self._sub, block=not self.limiter.can_update())
+            self.stages.advance(self.ingest.inserted, self.algo.updates)  # a switch empties replay if so configured
             accepted_mark.update(self.ingest.inserted, len(self.replay))
             self._maybe_start_training()
             self._train()

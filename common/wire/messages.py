@@ -41,12 +41,16 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bump on any incompatible change; receivers reject every other version.
-2: position-based credit keyed by incarnation tags; config fingerprints."""
+2: position-based credit keyed by incarnation tags; config fingerprints.
+3: transitions carry the controller that chose them.
+4: Control carries the run's ``stage`` (SAC_PreT: actors move to the next stage's map)."""
 
 
 F64 = np.dtype("<f8")
+MAX_STAGE = 255
+"""Control.stage's bound; a receiver also checks it against its own config's stages."""
 MetricValue = float | int | str | bool
 
 
@@ -209,7 +213,7 @@ class Control(Message):
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
         "warmup": "scalar", "stop": "scalar", "final": "scalar", "config_fingerprint": "scalar",
-        "credit": "credit",
+        "stage": "scalar", "credit": "credit",
     }  # fmt: skip
     learner_generation: str
     learner_session: str
@@ -225,6 +229,9 @@ class Control(Message):
     and exits (``stop`` comes earlier, when the actors must pause)."""
     config_fingerprint: str
     """The learner's config fingerprint: an actor on another config stops with a clear error."""
+    stage: int = 0
+    """Index of the run's current stage (:class:`~scenaug.common.stages.Stages`, the same
+    on both sides: ``pretrain`` is fingerprinted); actors act on that stage's map."""
     credit: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -236,6 +243,7 @@ class Control(Message):
         check_bool("stop", self.stop)
         check_bool("final", self.final)
         check_str("config_fingerprint", self.config_fingerprint)
+        check_int("stage", self.stage, 0, MAX_STAGE)
         if not isinstance(self.credit, dict):
             raise MessageError(Reason.FIELD, "credit: expected a dict")
         for tag, limit in self.credit.items():

@@ -8,6 +8,7 @@ subprocesses side by side.
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import os
@@ -19,9 +20,12 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.common.config import Config, load_config
+from scenaug.actors.agent import make_agent
+from scenaug.common.config import Config, MonitorConfig, load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.maps import eval_tasks
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.monitor.sinks import read_recording
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.train import SerialTrainer
 from scenaug.learner.checkpoint import load_checkpoint
@@ -160,21 +164,98 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path: Path) -> None:
     assert paths_of(cfg).eval_log.read_text() == log  # no second evaluation at step 40
 
 
-def test_sac_pret_trains_on_env4_then_env1(tmp_path: Path) -> None:
-    cfg = tiny(tmp_path, "pretrain.steps=30", "train.steps=60", preset="sac_pret")
+def _pret(tmp_path: Path, *extra: str) -> Config:
+    """SAC_PreT with a 30-step stage 1 of a 60-step run (one world: one env step per train_step)."""
+    return tiny(tmp_path, "pretrain.steps=30", "train.steps=60", *extra, preset="sac_pret")
+
+
+def test_sac_pret_switches_at_the_configured_step_as_one_event(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    cfg = _pret(tmp_path)
     assert cfg.pretrain.map == "env4" and cfg.env.map == "env1"
-    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    monitor = Monitor.open(MonitorConfig(rerun="save"), "r", paths_of(cfg).root, "trainer", "trainer")
+    trainer = SerialTrainer(cfg, paths_of(cfg), monitor=monitor, out=io.StringIO())
     maps = []
-    while trainer.env_steps < 60:
-        maps.append(trainer.rollout.envs.map_spec.name)
+    with caplog.at_level("INFO", "scenaug.stages"):
+        while trainer.env_steps < 60:
+            maps.append(trainer.rollout.envs.map_spec.name)
+            trainer.train_step()
+    monitor.close()
+    assert maps == ["env4"] * 30 + ["env1"] * 30  # transitions 0..29 on Env4, 30.. on Env1
+    assert trainer.current_map == "env1" and trainer.stages.switches == 1
+    [line] = [r.getMessage() for r in caplog.records]
+    assert line.startswith("stage 2/2 (main, env1) at 30 env steps")
+    rows = read_recording(paths_of(cfg).root / "rerun" / "trainer.rrd").rows
+    assert [r["TextLog:text"] for r in rows["/learner/log"]] == [[line]]
+    assert [r["Scalars:scalars"] for r in rows["/learner/stage"]] == [[1.0]]
+
+
+def test_networks_optimisers_and_counters_carry_over_the_switch(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = _pret(tmp_path, "pretrain.steps=45", "train.steps=70")
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    algo, replay = trainer.algo, trainer.replay
+    seen: dict[str, object] = {}
+    advance = trainer.stages.advance
+
+    def spy(env_steps: int, learner_step: int) -> object:  # the state just before the switch
+        if env_steps == 45:
+            seen["state"] = copy.deepcopy(trainer.algo.state_dict())
+            seen["counters"] = (trainer.env_steps, trainer.episodes, algo.updates, algo.policy_version, len(replay))
+        return advance(env_steps, learner_step)
+
+    monkeypatch.setattr(trainer.stages, "advance", spy)
+    while trainer.env_steps < 45:
         trainer.train_step()
-        if trainer.env_steps == 15:
-            trainer.save()
-            assert SerialTrainer(cfg, paths_of(cfg), resume=True).current_map == "env4"
-    assert maps == ["env4"] * 30 + ["env1"] * 30
-    assert trainer.current_map == "env1"
-    trainer.save()
-    assert SerialTrainer(cfg, paths_of(cfg), resume=True).rollout.envs.map_spec.name == "env1"
+    assert trainer.current_map == "env1" and trainer.algo is algo and trainer.replay is replay
+    assert algo.updates > 0 and seen["state"]["optim"]["state"], "stage 1 trained (moments to carry)"  # type: ignore[index]
+    assert state_equal(seen["state"], algo.state_dict())  # weights, targets, optimisers, alpha, RNGs
+    counters = (trainer.env_steps, trainer.episodes, algo.updates, algo.policy_version, len(replay))
+    assert counters == seen["counters"]
+    # The rebuilt agent acts with the trained policy (not fresh weights).
+    loaded = make_agent(cfg, trainer.layout, seed=0)
+    loaded.load_weights(algo.policy_weights())
+    obs = trainer.rollout.obs
+    assert np.array_equal(trainer.agent.act(obs, deterministic=True), loaded.act(obs, deterministic=True))
+    updates = algo.updates
+    while trainer.env_steps < 70:
+        assert not trainer.warmup()  # the PID warm-up is not repeated
+        trainer.train_step()
+    assert algo.updates > updates
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_replay_is_kept_or_emptied_at_the_switch(keep: bool, tmp_path: Path) -> None:
+    cfg = _pret(tmp_path, f"pretrain.keep_replay={str(keep).lower()}")
+    trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    while trainer.env_steps < 30:
+        trainer.train_step()
+    assert len(trainer.replay) == (30 if keep else 0)
+    updates = trainer.algo.updates
+    while trainer.env_steps < 45:
+        trainer.train_step()
+    assert len(trainer.replay) == (45 if keep else 15)
+    if not keep:  # below replay.min_size = 16: no update until Env1 refills it
+        assert trainer.algo.updates == updates
+
+
+@pytest.mark.parametrize(("at", "stage"), [(15, 0), (30, 1), (45, 1)])
+def test_resume_in_stage_one_at_the_boundary_and_in_stage_two(at: int, stage: int, tmp_path: Path) -> None:
+    cfg = _pret(tmp_path, "replay.save_with_checkpoint=true")
+    first = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
+    while first.env_steps < at:
+        first.train_step()
+    first.save()
+    again = SerialTrainer(cfg, paths_of(cfg), resume=True, out=io.StringIO())
+    assert again.env_steps == at and again.stages.current.index == stage
+    assert again.rollout.envs.map_spec.name == ("env4", "env1")[stage] == again.current_map
+    assert len(again.replay) == len(first.replay) and state_equal(again.algo.state_dict(), first.algo.state_dict())
+    maps = []
+    while again.env_steps < 60:
+        maps.append(again.rollout.envs.map_spec.name)
+        again.train_step()
+    assert maps == ["env4"] * max(0, 30 - at) + ["env1"] * (60 - max(at, 30))
+    assert again.stages.switches == (1 if at < 30 else 0)  # a resume in stage 2 switches nothing
 
 
 def test_interrupted_run_saves_a_resumable_checkpoint(tmp_path: Path) -> None:
