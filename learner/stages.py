@@ -51,6 +51,8 @@ class StageTracker:
         self.current: Stage = stages.at(env_steps)
         self.switches = 0
         """Switches this process made (not those before a resume)."""
+        self.switched_at = -1
+        """Env steps at this process's last switch (-1: none yet)."""
 
     @classmethod
     def for_config(
@@ -71,6 +73,7 @@ class StageTracker:
             return None
         old, self.current = self.current, stage
         self.switches += 1
+        self.switched_at = env_steps
         dropped = 0
         if not self.stages.keep_replay:
             dropped = len(self.replay)

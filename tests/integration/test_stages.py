@@ -2,8 +2,9 @@
 
 Learner and two actors in one process over real zenoh on loopback (as in
 test_smoke.py), with a tiny ``pretrain.steps``: the learner switches once,
-its Control moves both actors onto Env1, and a learner resumed from the final
-checkpoint is in stage 2 without switching again.
+keeping or emptying its replay per ``pretrain.keep_replay``, its Control moves
+both actors onto Env1, and a learner resumed from the final checkpoint is in
+stage 2 without switching again.
 """
 
 from __future__ import annotations
@@ -28,12 +29,13 @@ PRETRAIN = 300
 BUDGET = 900
 
 
+@pytest.mark.parametrize("keep", [True, False])
 def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
+    keep: bool, tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     endpoint = loopback(free_port())
     cfg = load_config("sac_pret", [
-        f"pretrain.steps={PRETRAIN}", f"train.steps={BUDGET}", "warmup.pid_episodes=2", "replay.min_size=64",
+        f"pretrain.steps={PRETRAIN}", f"pretrain.keep_replay={str(keep).lower()}", f"train.steps={BUDGET}", "warmup.pid_episodes=2", "replay.min_size=64",
         "limiter.tolerance=100", "env.max_steps=60", "env.scale_max_steps_with_rho=false",
         "runtime.publish_every_updates=20", f'runtime.connect="{endpoint}"', f'runtime.listen="{endpoint}"',
     ])  # fmt: skip
@@ -77,7 +79,13 @@ def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
     assert learner.stages.switches == 1 and learner.stages.current.index == 1
     switches = [r.getMessage() for r in caplog.records if r.name == "scenaug.stages"]
     assert len(switches) == 1 and switches[0].startswith("stage 2/2 (main, env1) at ")
-    assert len(learner.replay) == learner.ingest.inserted  # keep_replay = true: Env4's transitions stay
+    switched_at = learner.stages.switched_at
+    assert switched_at >= PRETRAIN
+    if keep:  # Env4's transitions stay
+        assert len(learner.replay) == learner.ingest.inserted
+    else:  # emptied at the switch; what came after it (late Env4 steps included) is kept, and trained on
+        assert len(learner.replay) == learner.ingest.inserted - switched_at
+        assert learner.limiter.started and learner.algo.updates > 0
     # Every actor took its first transitions on Env4 and moved to Env1 once the learner said so;
     # nothing is lost at the switch: what they took on Env4 after it was still accepted.
     on_env4 = 0
