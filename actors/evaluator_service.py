@@ -1,11 +1,12 @@
-"""`scenaug evaluator`: scores the learner's latest weights on the 8 fixed tasks.
+"""`scenaug evaluator`: scores the learner's latest weights on the 8 fixed tasks
+and on the validation suite (:mod:`scenaug.actors.validation`).
 
 It follows the weights like an actor does and runs :func:`evaluate` (the
 deterministic policy tanh(mu), rho = 1, T_max steps) whenever the learner has
 taken in ``train.eval_interval`` more transitions (env steps) since the last
 evaluation, plus once
 more on the learner's final weights when the run stops. Each result is
-published on ``eval`` (the learner keeps the best checkpoint by mean score),
+published on ``eval`` (the learner keeps the best checkpoint by validation score),
 printed as a table, and logged to the monitor.
 """
 
@@ -21,6 +22,7 @@ import numpy as np
 from scenaug.actors.agent import make_agent
 from scenaug.actors.evaluate import EvalReport, evaluate
 from scenaug.actors.telemetry import log_eval
+from scenaug.actors.validation import validation_tasks
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config
@@ -48,7 +50,10 @@ FINAL_WEIGHTS_WAIT_S = 60.0
 (a learner that dies in between must not keep the evaluator forever)."""
 
 
-def report_message(report: EvalReport, version: int, generation: str, updates: int, env_steps: int) -> EvalResult:
+def report_message(
+    report: EvalReport, validation: EvalReport, version: int, generation: str, updates: int, env_steps: int
+) -> EvalResult:
+    """The wire message of one evaluation: the test tasks' report and the validation suite's."""
     return EvalResult(
         policy_version=version,
         learner_generation=generation or "none",
@@ -61,6 +66,9 @@ def report_message(report: EvalReport, version: int, generation: str, updates: i
         mean_steps=np.array([float(r.steps) for r in report.results], dtype=np.float64),
         outcomes=tuple(r.outcome for r in report.results),
         trajectories={r.key: r.trajectory.astype(np.float32) for r in report.results},
+        validation_names=tuple(r.key for r in validation.results),
+        validation_scores=np.array([r.score for r in validation.results], dtype=np.float64),
+        validation_mean=validation.mean_score,
     )
 
 
@@ -72,16 +80,23 @@ class EvaluatorService:
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
         self.evaluated: list[EvalResult] = []
+        self.validation = validation_tasks(cfg.env, cfg.validation)
 
     def evaluate_now(self, weights: WeightClient) -> EvalResult:
         t0 = time.monotonic()
-        report = evaluate(lambda obs: self.agent.act(obs, deterministic=True), self.cfg.env)
-        msg = report_message(report, weights.version, weights.generation, weights.learner_updates, weights.env_steps)
+        act = lambda obs: self.agent.act(obs, deterministic=True)  # noqa: E731
+        report = evaluate(act, self.cfg.env)
+        validation = evaluate(act, self.cfg.env, self.validation)
+        msg = report_message(
+            report, validation, weights.version, weights.generation, weights.learner_updates, weights.env_steps
+        )
         self.transport.publish(self.topics.eval, self.codec.encode(msg))
         self.evaluated.append(msg)
         print(
             f"eval at {weights.env_steps} env steps, {weights.learner_updates} updates (policy v{weights.version}, "
-            f"{time.monotonic() - t0:.1f}s):\n{report.table()}",
+            f"{time.monotonic() - t0:.1f}s):\n{report.table()}\n"
+            f"validation ({len(validation.results)} tasks on {self.cfg.env.map}): mean {validation.mean_score:.3f}, "
+            f"success {validation.success_rate:.0%}",
             flush=True,
         )
         if self.monitor is not None:

@@ -10,7 +10,7 @@ code as ``scenaug train --config <method>``), seeded, under
 and the trainer's own output in train.log. While it runs this prints one line
 per evaluation (the eval curve, every ``--eval-every`` steps); at the end a
 table per method: training success rate over the last 100 training episodes
-(the PID warm-up episodes count while fewer than 100 policy episodes ran), the mean score S on all 8 tasks (final and best), wall time, milliseconds per
+(the PID warm-up episodes count while fewer than 100 policy episodes ran), the mean score S on all 8 tasks (final, and the mean of the last 5 evaluations), wall time, milliseconds per
 learner update (``DelayedSAC.update`` alone) and env steps per second
 excluding updates and evaluations (replay sampling counts as env time).
 
@@ -120,7 +120,8 @@ def train_one(method: str, args: argparse.Namespace, stamp: str, stop: Any) -> d
         "train_window": len(recent),
         "final_mean_score": final["mean_score"] if final else None,
         "final_tasks_solved": final["tasks_solved"] if final else None,
-        "best_mean_score": max((p["mean_score"] for p in timing.curve), default=None),
+        # Never the best over evaluations: that selects on the test tasks (learner/selection.py).
+        "last5_mean_score": sum(p["mean_score"] for p in timing.curve[-5:]) / len(timing.curve[-5:]) if timing.curve else None,
         "final_scores": trainer.last_report.scores() if trainer.last_report else {},
         "wall_s": wall,
         "update_s": timing.update_s,
@@ -133,7 +134,7 @@ def train_one(method: str, args: argparse.Namespace, stamp: str, stop: Any) -> d
 
 def summary_table(results: list[dict[str, Any]]) -> str:
     head = (f"{'method':<9} {'steps':>8} {'episodes':>8} {'updates':>8} {'train succ':>14} "
-            f"{'S final':>8} {'S best':>7} {'solved':>6} {'wall s':>8} {'ms/upd':>7} {'env st/s':>8}")
+            f"{'S final':>8} {'S last5':>7} {'solved':>6} {'wall s':>8} {'ms/upd':>7} {'env st/s':>8}")
     rows = [head, "-" * len(head)]
     for r in results:
         fmt = lambda v, spec: format(v, spec) if v is not None else "-"  # noqa: E731
@@ -141,7 +142,7 @@ def summary_table(results: list[dict[str, Any]]) -> str:
         solved = f"{r['final_tasks_solved']}/8" if r["final_tasks_solved"] is not None else "-"
         rows.append(
             f"{r['method']:<9} {r['env_steps']:>8d} {r['episodes']:>8d} {r['updates']:>8d} {succ:>14} "
-            f"{fmt(r['final_mean_score'], '+.3f'):>8} {fmt(r['best_mean_score'], '+.3f'):>7} {solved:>6} "
+            f"{fmt(r['final_mean_score'], '+.3f'):>8} {fmt(r['last5_mean_score'], '+.3f'):>7} {solved:>6} "
             f"{r['wall_s']:>8.0f} {fmt(r['ms_per_update'], '.2f'):>7} {fmt(r['env_steps_per_s'], '.0f'):>8}"
         )
     return "\n".join(rows)

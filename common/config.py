@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.method_config import AlgorithmConfig, DDPGConfig, PretrainConfig
+from scenaug.common.method_config import AlgorithmConfig, DDPGConfig, PretrainConfig, ValidationConfig
 from scenaug.common.typed_config import (
     build_dataclass,
     check_choices,
@@ -325,6 +325,7 @@ class Config:
     warmup: WarmupConfig = field(default_factory=WarmupConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)

@@ -74,3 +74,49 @@ class PretrainConfig:
     def __post_init__(self) -> None:
         check(self.steps >= 0, "pretrain.steps", "must be >= 0", self.steps)
         check(bool(self.map) == (self.steps > 0), "pretrain.map", "pretrain.map and pretrain.steps go together")
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """The validation suite on the training map that ``best.pt`` is chosen on.
+
+    ``tasks`` seeded start/goal pairs in the free space of ``env.map`` (the map
+    the run is finally trained on; SAC_PreT's too), none near an Env1 test
+    task, scored like the test tasks at every evaluation. Selecting on them
+    keeps the 8 reported tasks out of model selection.
+
+    Why 16 tasks: S is in [-1, 1] and its spread over tasks is about 0.8, so
+    the standard error of the mean is about 0.8 / sqrt(N): 0.28 with 8 tasks,
+    0.2 with 16, 0.14 with 32. 16 tells apart policies whose mean S differs by
+    about 0.4 (two standard errors), which is what picking a checkpoint among
+    evaluations needs, while costing at most twice the 8 test tasks. Most
+    validation tasks are shorter than the test tasks (``max_distance_m``),
+    and a crash ends an episode early, so in practice it costs less: only
+    timeouts run the full ``env.eval_max_steps``.
+    """
+
+    tasks: int = 16
+    """Number of start/goal pairs (names ``val/00``, ``val/01``, ...)."""
+    seed: int = 0
+    """Seeds the suite, independently of ``train.seed``: runs with different
+    seeds are selected on the same tasks, so their best.pt are comparable."""
+    min_distance_m: float = 3.0
+    """Shortest straight start-goal distance (shorter tasks say little)."""
+    max_distance_m: float = 8.0
+    """Longest straight start-goal distance (keeps an evaluation affordable)."""
+    clearance_margin_m: float = 0.1
+    """Start and goal are clear of every obstacle by the robot radius plus this."""
+    min_test_separation_m: float = 0.5
+    """No task has both its start and its goal within this of a test task's."""
+
+    def __post_init__(self) -> None:
+        check(self.tasks > 0, "validation.tasks", "must be > 0", self.tasks)
+        check(self.seed >= 0, "validation.seed", "must be >= 0", self.seed)
+        check(self.min_distance_m > 0, "validation.min_distance_m", "must be > 0", self.min_distance_m)
+        check(
+            self.max_distance_m >= self.min_distance_m, "validation.max_distance_m",
+            "must be >= validation.min_distance_m", self.max_distance_m,
+        )  # fmt: skip
+        check(self.clearance_margin_m >= 0, "validation.clearance_margin_m", "must be >= 0", self.clearance_margin_m)
+        check(self.min_test_separation_m >= 0, "validation.min_test_separation_m", "must be >= 0",
+              self.min_test_separation_m)  # fmt: skip

@@ -2,11 +2,12 @@
 
     runs/<run_id>/
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
-        best.pt              the policy with the best mean eval score (and its scores)
+        best.pt              the policy with the best validation score (and its test scores)
         policy_version       highest policy version announced (so a resume continues after it)
         credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
         accepted             transitions accepted so far (so a resume can say what a crash lost)
-        eval.jsonl           one line per evaluation
+        eval.jsonl           one line per evaluation (test tasks and validation suite)
+        summary.json         the reported figures: final, last-5 mean, best validation
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)
 """

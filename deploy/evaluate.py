@@ -1,6 +1,6 @@
 """`scenaug eval`: score a saved policy on the 8 tasks, offline.
 
-Takes any checkpoint the tool writes: ``best.pt`` (the best evaluated policy),
+Takes any checkpoint the tool writes: ``best.pt`` (the policy best on validation),
 or a learner or serial-trainer ``checkpoint.pt``. The env settings come from
 the config stored in the checkpoint, so a policy is scored in the world it was
 trained for; ``--set`` overrides them (e.g. ``--set env.eval_max_steps=1200``).
@@ -51,7 +51,8 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Agent, 
         agent.load_weights({k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
     except WeightsError as err:
         raise CheckpointError(f"{path}: {err}") from err
-    meta: dict[str, Any] = {k: state[k] for k in ("policy_version", "learner_updates", "mean_score", "env_steps") if k in state}
+    keys = ("policy_version", "learner_updates", "validation_mean", "mean_score", "env_steps")
+    meta: dict[str, Any] = {k: state[k] for k in keys if k in state}
     return agent, cfg, meta
 
 

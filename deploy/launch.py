@@ -31,7 +31,7 @@ from scenaug.common.runargs import add_run_arguments, config_from_args
 from scenaug.common.runs import describe_os_error, run_paths
 from scenaug.common.transport import Subscription, Transport, open_transport
 from scenaug.common.wire.topics import Topics
-from scenaug.deploy.monitoring import finish_recordings, launch_notice, summary_table
+from scenaug.deploy.monitoring import finish_recordings, launch_notice, run_summary_lines, summary_table
 from scenaug.deploy.supervisor import ChildSpec, Supervisor
 
 log = logging.getLogger("scenaug.launch")
@@ -266,6 +266,9 @@ def run(args: argparse.Namespace) -> int:
     print()
     if board.last_eval is not None:
         print(summary_table(board.last_eval, cfg))
+        figures = run_summary_lines(paths)  # the learner's summary.json: final and last-5 means
+        if figures:
+            print(figures)
     bad = {n: c for n, c in codes.items() if c not in (0, None, -15, 130)}
     if bad:
         print(f"children that failed: {bad}; see {paths.logs}", file=sys.stderr)

@@ -13,6 +13,7 @@ children stop; the serial trainer: after ``monitor.close()``)::
     if line:
         print(line)
     print(summary_table(last_eval, cfg))     # EvalResult (launcher) ...
+    print(run_summary_lines(paths) or "")    # ... then summary.json's figures (the learner wrote it)
     print(report_summary_table(report, cfg)) # ... or EvalReport (serial trainer)
 
 Nothing here stops a run: a failed merge becomes the returned line. The
@@ -43,6 +44,7 @@ __all__ = [
     "launch_notice",
     "open_command",
     "report_summary_table",
+    "run_summary_lines",
     "summary_rows",
     "summary_table",
 ]
@@ -201,7 +203,23 @@ def summary_table(result: EvalResult, cfg: Config) -> str:
         cfg.env,
     )
     title = f"final evaluation (policy v{result.policy_version}, {result.learner_updates} updates):"
-    return render_summary_table(rows, title=title)
+    validation = (f"validation S {result.validation_mean:+.3f} over {len(result.validation_names)} tasks "
+                  "on the training map (best.pt is chosen on it)")  # fmt: skip
+    return render_summary_table(rows, title=title) + "\n" + validation
+
+
+def run_summary_lines(paths: RunPaths) -> str | None:
+    """The reported figures of a run's ``summary.json`` (final, last-5 mean, best.pt's
+    validation score) as console lines, or None when the run wrote none."""
+    import json
+
+    from scenaug.learner.selection import SUMMARY_FILE, RunSummary, summary_lines
+
+    try:
+        data = json.loads((paths.root / SUMMARY_FILE).read_text())
+        return summary_lines(RunSummary(**data))
+    except (OSError, ValueError, TypeError):
+        return None
 
 
 def report_summary_table(report: EvalReport, cfg: Config, title: str | None = None) -> str:

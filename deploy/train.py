@@ -9,7 +9,8 @@ paper, per env step::
     a = PID(s) for the first warmup.pid_episodes episodes, else a ~ pi(.|s_i)
     store (s_i, a_i, r_i, s'_i, d_i)
     run the updates the schedule asks for (T at episode end, or a ratio)
-    every train.eval_interval steps: score the 8 tasks deterministically
+    every train.eval_interval steps: score the 8 tasks and the validation
+        suite deterministically; best.pt when validation improves (deploy/serial_eval.py)
     every train.checkpoint_interval steps: atomic checkpoint
 
 SAC_PreT: the first ``pretrain.steps`` run on ``pretrain.map``,
@@ -30,7 +31,7 @@ from typing import TextIO
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
 from scenaug.common.augment import ObsLayout
@@ -45,6 +46,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
+from scenaug.deploy.serial_eval import SerialSelection
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
@@ -86,8 +88,10 @@ class SerialTrainer:
         self.evals: list[dict[str, object]] = []
         self.last_report: EvalReport | None = None
         self.last_metrics: dict[str, float] = {}
+        self.selection = SerialSelection(cfg, self.paths)
         if resume:
             self._restore()
+            self.selection.restore(self.evals)
         self._build_rollout()
 
     # ---- pieces ------------------------------------------------------
@@ -180,14 +184,17 @@ class SerialTrainer:
 
     def evaluate(self) -> EvalReport:
         self._sync_agent()
-        report = evaluate(lambda obs: self.agent.act(obs, deterministic=True), self.cfg.env)
+        report, validation, record = self.selection.evaluate(
+            lambda obs: self.agent.act(obs, deterministic=True),
+            self.env_steps, self.algo.updates, self.algo.policy_version, self.algo.policy_weights,
+        )  # fmt: skip
         self.last_report = report
-        record = {"env_steps": self.env_steps, "updates": self.algo.updates, "mean": report.mean_score,
-                  "scores": report.scores()}
         self.evals.append(record)
         with self.paths.eval_log.open("a") as f:
             f.write(json.dumps(record) + "\n")
-        print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}", file=self.out, flush=True)
+        print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
+              f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
+              f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip
         if self.monitor is not None:
             log_eval(self.monitor, self.algo.updates, report)
         return report
@@ -234,6 +241,7 @@ class SerialTrainer:
         if self.last_report is not None:
             title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
             print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
+            print(self.selection.finish(self.evals), file=self.out)
         print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
               f"{self.algo.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
         return Status.SUCCESS

@@ -2,15 +2,21 @@
 
 The evaluator publishes an :class:`EvalResult` per scored policy version. The
 transport thread only decodes and queues it; the main loop appends it to
-``runs/<run>/eval.jsonl`` and, when it beats the best so far in this
-generation, writes ``best.pt`` with the policy that *earned* the score (the
-publisher keeps recent versions' tensors), not the learner's state by the time
-the result arrived. A disk that cannot take either costs that file, not the run.
+``runs/<run>/eval.jsonl`` and, when its *validation* mean beats the best so
+far in this generation, writes ``best.pt`` with the policy that *earned* the
+score (the publisher keeps recent versions' tensors), not the learner's state
+by the time the result arrived. The test tasks never choose
+(:mod:`scenaug.learner.selection`). After each result it rewrites
+``summary.json`` from the whole ``eval.jsonl``, so the reported figures
+(final and last-5 test means) cover a resumed run's history too. A disk that
+cannot take a file costs that file, not the run.
 
     evals = Evaluations(cfg, paths, codec, publisher, rejections)
+    evals.load_state_dict(checkpoint)       # only with --resume: the best validation score
     transport.subscribe(topics.eval, evals.on_eval)
     evals.handle()                          # main loop
     evals.final_seen.wait(0.2)              # the final weights have been scored
+    checkpoint.update(evals.state_dict())
 """
 
 from __future__ import annotations
@@ -19,16 +25,18 @@ import json
 import logging
 import threading
 from collections import deque
+from collections.abc import Mapping
+from typing import Any
 
-import numpy as np
 
-from scenaug.common.config import Config, to_dict
+from scenaug.common.config import Config
 from scenaug.common.errors import SchemaError
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
 from scenaug.learner.checkpoint import save_checkpoint
 from scenaug.learner.publisher import WeightPublisher
+from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
 
 log = logging.getLogger("scenaug.learner")
 
@@ -38,7 +46,8 @@ class Evaluations:
         self, cfg: Config, paths: RunPaths, codec: Codec, publisher: WeightPublisher, rejections: RejectionCounter
     ) -> None:
         self.cfg, self.paths, self.codec, self.publisher, self.rejections = cfg, paths, codec, publisher, rejections
-        self.best_score = -float("inf")
+        self.best_validation = -float("inf")
+        """The validation mean of best.pt's policy (this generation's selection score)."""
         self.final_seen = threading.Event()
         """Set when the evaluator has scored the newest published version."""
         self._queue: deque[EvalResult] = deque()
@@ -60,8 +69,35 @@ class Evaluations:
         while self._queue:
             result = self._queue.popleft()
             self._append(result)
-            if result.learner_generation == self.publisher.generation and result.mean_score > self.best_score:
+            if result.learner_generation == self.publisher.generation and result.validation_mean > self.best_validation:
                 self._save_best(result)
+            self._write_summary()
+
+    def state_dict(self) -> dict[str, float]:
+        """What a learner checkpoint keeps of the selection."""
+        return {"best_validation": self.best_validation}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Resume the selection. A checkpoint from before validation holds only a
+        best *test* score, which must not gate the choice: start afresh then."""
+        if "best_validation" in state:
+            self.best_validation = float(state["best_validation"])
+        else:
+            log.warning("checkpoint has no validation score (older than model selection on validation); "
+                        "best.pt will be replaced by the next evaluation")  # fmt: skip
+
+    def _write_summary(self) -> None:
+        try:
+            records = read_eval_log(self.paths.eval_log)
+        except (OSError, ValueError) as exc:
+            log.error("summary not written: %s", exc)
+            return
+        points = [
+            EvalPoint(int(r["env_steps"]), float(r["mean_score"]), float(r["validation"]))
+            for r in records if "validation" in r
+        ]  # fmt: skip
+        if points:
+            write_summary(self.paths.root / SUMMARY_FILE, summarize(points))
 
     def _append(self, result: EvalResult) -> None:
         line = json.dumps({
@@ -70,6 +106,8 @@ class Evaluations:
             "env_steps": result.env_steps,
             "mean_score": result.mean_score,
             "scores": dict(zip(result.task_names, map(float, result.scores))),
+            "validation": result.validation_mean,
+            "validation_scores": dict(zip(result.validation_names, map(float, result.validation_scores))),
         })  # fmt: skip
         try:
             with self.paths.eval_log.open("a") as f:
@@ -83,20 +121,15 @@ class Evaluations:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
             return
         try:
-            save_checkpoint(self.paths.best_checkpoint, {
-                "kind": "scenaug-policy",
-                "policy": {k: np.array(v) for k, v in tensors.items()},
-                "policy_version": result.policy_version,
-                "learner_updates": result.learner_updates,
-                "env_steps": result.env_steps,
-                "learner_generation": result.learner_generation,
-                "mean_score": result.mean_score,
-                "scores": dict(zip(result.task_names, map(float, result.scores))),
-                "config": to_dict(self.cfg),
-            })  # fmt: skip
+            save_checkpoint(self.paths.best_checkpoint, policy_checkpoint(
+                self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
+                validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
+                test_scores=dict(zip(result.task_names, map(float, result.scores))),
+                learner_updates=result.learner_updates, learner_generation=result.learner_generation,
+            ))  # fmt: skip
         except OSError as exc:  # a full disk costs best.pt, not the run
             log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
             return
-        self.best_score = result.mean_score
-        log.info("new best mean score %.3f at policy v%d: %s", result.mean_score, result.policy_version,
+        self.best_validation = result.validation_mean
+        log.info("new best validation score %.3f at policy v%d: %s", result.validation_mean, result.policy_version,
                  self.paths.best_checkpoint)  # fmt: skip

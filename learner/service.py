@@ -105,7 +105,7 @@ class LearnerService:
             "ingest": self.ingest.state_dict(),
             "generation": self.generation,
             "policy_version": self.policy_version,
-            "best_score": self.evals.best_score,
+            **self.evals.state_dict(),
             "config": to_dict(self.cfg),
         }
         if self.cfg.replay.save_with_checkpoint:
@@ -133,7 +133,7 @@ class LearnerService:
             # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
             self.limiter.pause()
         self.publisher.resume_from(int(state["policy_version"]))
-        self.evals.best_score = float(state["best_score"])
+        self.evals.load_state_dict(state)
         loss = resume_loss(
             read_accepted_mark(self.paths.accepted_mark), self.generation, self.ingest.inserted,
             "replay" in state, self.paths.accepted_mark,
@@ -184,7 +184,7 @@ class LearnerService:
             self.publisher.note_loaded(stats.sender_id, version, seen)
 
     def stats(self) -> dict[str, float | int | str]:
-        best = self.evals.best_score
+        best = self.evals.best_validation
         out: dict[str, float | int | str] = {
             "learner/updates": self.algo.updates,
             "learner/inserted": self.ingest.inserted,
@@ -201,7 +201,7 @@ class LearnerService:
             "learner/rejected": self.ingest.rejections.total,
             "learner/duplicates": self.ingest.duplicates,
             "learner/generation": self.generation,
-            "learner/best_score": best if np.isfinite(best) else -1.0,
+            "learner/best_validation": best if np.isfinite(best) else -1.0,
             **self.keeper.stats(),
         }
         for reason, n in self.ingest.rejections.by_reason().items():

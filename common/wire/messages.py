@@ -41,9 +41,12 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bump on any incompatible change; receivers reject every other version.
-2: position-based credit keyed by incarnation tags; config fingerprints."""
+2: position-based credit keyed by incarnation tags; config fingerprints.
+3: transitions carry the controller that chose them.
+4: EvalResult carries the validation suite's scores (best.pt is chosen on
+them, never on the test tasks), so an old evaluator cannot feed selection."""
 
 
 F64 = np.dtype("<f8")
@@ -270,16 +273,22 @@ class Stats(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class EvalResult(Message):
-    """Scores of the deterministic policy at ``policy_version`` on each evaluation task."""
+    """Scores of the deterministic policy at ``policy_version`` on each evaluation task.
+
+    ``task_names`` .. ``outcomes`` are the 8 test tasks, reported and never
+    selected on; ``validation_*`` is the validation suite on the training map,
+    which the learner chooses ``best.pt`` on.
+    """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "policy_version": "scalar", "learner_generation": "scalar", "learner_updates": "scalar", "env_steps": "scalar",
         "task_names": "str_tuple", "outcomes": "str_tuple",
         "scores": "array", "mean_score": "scalar", "success_rate": "array", "mean_steps": "array",
         "trajectories": "array_dict",
+        "validation_names": "str_tuple", "validation_scores": "array", "validation_mean": "scalar",
     }  # fmt: skip
     WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {
-        "scores": F64, "success_rate": F64, "mean_steps": F64, "trajectories": F32,
+        "scores": F64, "success_rate": F64, "mean_steps": F64, "trajectories": F32, "validation_scores": F64,
     }  # fmt: skip
     policy_version: int
     learner_generation: str
@@ -294,6 +303,11 @@ class EvalResult(Message):
     mean_steps: npt.NDArray[np.float64]
     outcomes: tuple[str, ...]
     """Per task: reached, collided or timeout."""
+    validation_names: tuple[str, ...]
+    """The validation tasks (``val/00``, ...), in validation_scores order."""
+    validation_scores: npt.NDArray[np.float64]
+    validation_mean: float
+    """Mean S over the validation suite: the model-selection score."""
     trajectories: dict[str, FloatArray] = field(default_factory=dict)
     """Optional monitoring data, e.g. ``"env1_0/xy"`` -> (T, 2) float32."""
 
@@ -316,6 +330,12 @@ class EvalResult(Message):
             if outcome not in OUTCOMES:
                 raise MessageError(Reason.VALUE, f"outcomes: {outcome!r} is not one of {', '.join(OUTCOMES)}")
         check_float("mean_score", self.mean_score)
+        if not isinstance(self.validation_names, tuple) or not self.validation_names:
+            raise MessageError(Reason.FIELD, "validation_names: expected a non-empty tuple")
+        for name in self.validation_names:
+            check_str("validation_names item", name)
+        check_array("validation_scores", self.validation_scores, F64, (len(self.validation_names),), finite=True)
+        check_float("validation_mean", self.validation_mean)
         check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
 
 

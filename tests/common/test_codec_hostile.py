@@ -47,6 +47,7 @@ def make_eval() -> EvalResult:
         policy_version=3, learner_generation="g", learner_updates=10, env_steps=12, task_names=("t0", "t1"),
         scores=np.zeros(2), mean_score=0.0, success_rate=np.ones(2), mean_steps=np.full(2, 5.0),
         outcomes=("reached", "timeout"), trajectories={"t0/xy": np.zeros((3, 2), np.float32)},
+        validation_names=("val/00",), validation_scores=np.zeros(1), validation_mean=0.0,
     )  # fmt: skip
 
 

@@ -123,6 +123,7 @@ def test_control_stats_eval_round_trip() -> None:
         policy_version=9, learner_generation="g", learner_updates=2000, env_steps=2100, task_names=names, scores=np.linspace(0, 1, 8),
         mean_score=0.5, success_rate=np.ones(8), mean_steps=np.full(8, 120.0), outcomes=("reached",) * 8,
         trajectories={"env0/xy": np.zeros((5, 2), np.float32)},
+        validation_names=("val/00", "val/01"), validation_scores=np.array([0.25, -1.0]), validation_mean=-0.375,
     )  # fmt: skip
     back = decode(encode(ev), EvalResult)
     assert back.task_names == names and np.array_equal(back.scores, ev.scores)

@@ -122,7 +122,7 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     inode = ckpt.stat().st_ino
     trainer.save()
     assert ckpt.stat().st_ino != inode
-    assert sorted(p.name for p in ckpt.parent.iterdir()) == ["checkpoint.pt", "eval.jsonl"]
+    assert sorted(p.name for p in ckpt.parent.iterdir()) == ["best.pt", "checkpoint.pt", "eval.jsonl", "summary.json"]
 
 
 def test_resume_restores_counters_and_weights_and_updates_bit_identically(tmp_path: Path) -> None:
@@ -245,3 +245,68 @@ def test_stale_checkpoint_temp_files_are_removed_at_start(tmp_path: Path, caplog
         SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
     assert not any(p.exists() for p in stale)
     assert f"removed 2 stale temporary checkpoint file(s) in {root}" in caplog.text
+
+
+# ---- model selection on the validation suite (deploy/serial_eval.py) ----------------------------
+
+
+class RecordingTrainer(SerialTrainer):
+    """Keeps the policy weights each evaluation scored, to compare best.pt against."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.scored: list[dict[str, np.ndarray]] = []
+
+    def evaluate(self):  # type: ignore[no-untyped-def]
+        report = super().evaluate()
+        self.scored.append({k: v.copy() for k, v in self.algo.policy_weights().items()})
+        return report
+
+
+def test_every_eval_scores_the_validation_suite_and_best_pt_holds_its_best(tmp_path: Path) -> None:
+    # Short validation tasks that a 40-step cap can reach, so that the scores can differ.
+    cfg = tiny(tmp_path, "train.steps=160", "env.eval_max_steps=40", "validation.min_distance_m=0.5",
+               "validation.max_distance_m=1.5")  # fmt: skip
+    out = io.StringIO()
+    trainer = RecordingTrainer(cfg, paths_of(cfg), out=out)
+    assert trainer.run() == Status.SUCCESS
+    records = [json.loads(line) for line in paths_of(cfg).eval_log.read_text().splitlines()]
+    assert len(records) == len(trainer.scored) == 4
+    for rec in records:
+        assert list(rec["scores"]) == TASK_KEYS  # the test tasks keep their keys
+        assert list(rec["validation_scores"]) == [f"val/{i:02d}" for i in range(16)]
+        assert rec["validation"] == pytest.approx(np.mean(list(rec["validation_scores"].values())))
+    i = max(range(4), key=lambda k: (records[k]["validation"], -k))  # the first of the best on validation
+    best = load_checkpoint(paths_of(cfg).best_checkpoint)
+    assert best["kind"] == "scenaug-policy" and best["selected_on"] == "validation"
+    assert best["validation_mean"] == pytest.approx(records[i]["validation"])
+    assert best["mean_score"] == pytest.approx(records[i]["mean"]) and best["env_steps"] == records[i]["env_steps"]
+    assert state_equal({k: np.asarray(v) for k, v in best["policy"].items()}, trainer.scored[i])
+    summary = json.loads((paths_of(cfg).root / "summary.json").read_text())
+    assert summary["final_test_mean"] == pytest.approx(records[-1]["mean"])
+    assert summary["last5_test_mean"] == pytest.approx(np.mean([r["mean"] for r in records]))
+    assert summary["best_validation_env_steps"] == records[i]["env_steps"]
+    text = out.getvalue()
+    assert "mean test S of the last 4 evaluations" in text and "best.pt (chosen on validation)" in text
+
+
+def test_selection_follows_validation_when_the_test_tasks_disagree(tmp_path: Path) -> None:
+    """Scripted policies: stop (-1 everywhere), the PID guide (some short validation
+    tasks reached), stop again. Only the PID evaluation may write best.pt."""
+    from scenaug.actors.pid import pid_action
+    from scenaug.common.augment import ObsLayout
+    from scenaug.deploy.serial_eval import SerialSelection
+
+    cfg = tiny(tmp_path, "env.eval_max_steps=60", "validation.min_distance_m=0.5", "validation.max_distance_m=1.5")
+    sel = SerialSelection(cfg, paths_of(cfg).ensure())
+    layout = ObsLayout.from_env(cfg.env)
+    stop = lambda obs: np.array([-1.0, 0.0], np.float32)  # noqa: E731
+    guide = lambda obs: pid_action(obs, layout, cfg.warmup)  # noqa: E731
+    weights = [{"w": np.full(2, float(k), np.float32)} for k in range(3)]
+    recs = [sel.evaluate(act, 100 * k, k, k, lambda k=k: weights[k])[2] for k, act in enumerate([stop, guide, stop])]
+    assert recs[0]["validation"] == recs[2]["validation"] == -1.0 < recs[1]["validation"]  # type: ignore[operator]
+    best = load_checkpoint(paths_of(cfg).best_checkpoint)
+    assert best["policy_version"] == 1 and np.array_equal(np.asarray(best["policy"]["w"]), weights[1]["w"])
+    again = SerialSelection(cfg, paths_of(cfg))
+    again.restore(recs)  # a resumed run does not overwrite best.pt with a worse policy
+    assert again.best_validation == recs[1]["validation"]

@@ -229,15 +229,17 @@ def test_summary_table_reports_score_success_collisions_and_time() -> None:
         scores=np.array([0.5, -1.0, -1.0]), mean_score=-0.5, success_rate=np.array([1.0, 0.0, 0.0]),
         mean_steps=np.array([200.0, 37.0, float(cfg.env.eval_max_steps)]),
         outcomes=("reached", "collided", "timeout"),
+        validation_names=("val/00", "val/01"), validation_scores=np.array([0.5, 0.0]), validation_mean=0.25,
     )  # fmt: skip
     lines = summary_table(result, cfg).splitlines()
     assert lines[0] == "final evaluation (policy v4, 900 updates):"
     assert lines[1].split() == ["task", "score", "success", "collisions", "time", "[s]"]
-    rows = {line.split()[0]: line.split()[1:] for line in lines[3:-2]}
+    rows = {line.split()[0]: line.split()[1:] for line in lines[3:-3]}
     assert rows["env1/task1"] == ["0.500", "100%", "0%", f"{200 * cfg.env.control_period_s:.1f}"]
     assert rows["env1/task2"] == ["-1.000", "0%", "100%", "-"]  # the evaluator said it collided
     assert rows["env2/task1"] == ["-1.000", "0%", "0%", "-"]  # the evaluator said it timed out
-    assert lines[-1].split() == ["mean", "-0.500", "33%", "33%", f"{200 * cfg.env.control_period_s:.1f}"]
+    assert lines[-2].split() == ["mean", "-0.500", "33%", "33%", f"{200 * cfg.env.control_period_s:.1f}"]
+    assert lines[-1] == "validation S +0.250 over 2 tasks on the training map (best.pt is chosen on it)"
 
 
 def test_finish_recordings_only_when_something_was_saved(tmp_path: Path) -> None:

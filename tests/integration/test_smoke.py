@@ -7,9 +7,12 @@ shows here before the multi-process tests spend a minute starting children.
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
+
+import pytest
 
 from scenaug.actors.evaluator_service import EvaluatorService
 from scenaug.actors.service import ActorService
@@ -17,6 +20,7 @@ from scenaug.common.config import load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
 from scenaug.common.transport.zenoh import ZenohTransport
+from scenaug.learner.checkpoint import load_checkpoint
 from scenaug.learner.service import LearnerService
 
 from .conftest import free_port, loopback
@@ -69,3 +73,14 @@ def test_learner_actor_and_evaluator_in_one_process(tmp_path: Path) -> None:
     assert learner.ingest.rejections.total == 0 and learner.algo.updates > 0
     assert evaluator.evaluated, "the evaluator scored nothing"
     assert evaluator.evaluated[-1].policy_version == learner.policy_version  # the final weights were scored
+    # Model selection on the validation suite: every result carries it, best.pt holds the best of them.
+    ours = [r for r in evaluator.evaluated if r.learner_generation == learner.generation]
+    assert all(len(r.validation_names) == cfg.validation.tasks for r in ours)
+    best = load_checkpoint(paths.best_checkpoint)
+    assert best["selected_on"] == "validation"
+    assert best["validation_mean"] == pytest.approx(max(r.validation_mean for r in ours))
+    assert learner.evals.best_validation == pytest.approx(best["validation_mean"])
+    records = [json.loads(line) for line in paths.eval_log.read_text().splitlines()]
+    summary = json.loads((paths.root / "summary.json").read_text())
+    assert summary["evaluations"] == len(records) and summary["final_test_mean"] == records[-1]["mean_score"]
+    assert records[-1]["validation"] == summary["final_validation_mean"]

@@ -1,0 +1,139 @@
+"""The validation suite: seeded start/goal pairs on the training map for model selection.
+
+``best.pt`` must not be chosen on the 8 reported test tasks, or the reported
+generalization is flattered by the selection. The suite is drawn in the free
+space of the map the run is finally trained on (``env.map``; SAC_PreT's
+Env1 too), with the same sampler the training episodes use
+(:meth:`World.sample_free`), from a stream derived from ``validation.seed``::
+
+    tasks = validation_tasks(cfg.env, cfg.validation)    # [("env1", Task("val/00", ...)), ...]
+    report = evaluate(act, cfg.env, tasks)
+
+Every task is feasible: start and goal are clear of obstacles by the robot
+radius plus a margin, their distance is within bounds, and the goal lies in
+the start's connected part of the free space (a grid flood fill at the robot
+radius, so no task is impossible by construction). No task has both its start
+and its goal within ``min_test_separation_m`` of a test task's on that map.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from functools import lru_cache
+
+import numpy as np
+
+from scenaug.actors.world import World
+from scenaug.common.config import EnvConfig, ValidationConfig
+from scenaug.common.errors import MapError
+from scenaug.common.maps import MapSpec, Task, load_map
+from scenaug.common.seeding import derive_rng
+
+GRID_CELL_M = 0.05
+"""Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""
+MAX_DRAWS_PER_TASK = 500
+"""Start/goal pairs tried per task before the map is declared too cluttered for the bounds."""
+
+
+def validation_tasks(env_cfg: EnvConfig, val_cfg: ValidationConfig) -> list[tuple[str, Task]]:
+    """The suite as (map name, task) pairs, the form :func:`evaluate` takes.
+
+    Deterministic in (``env.map``, ``validation``, ``env.robot_radius_m``);
+    cached, since the serial trainer and the evaluator ask once per run but
+    tests ask often.
+    """
+    return list(_suite(env_cfg.map, env_cfg.robot_radius_m, val_cfg))
+
+
+@lru_cache(maxsize=8)
+def _suite(map_name: str, radius_m: float, val_cfg: ValidationConfig) -> tuple[tuple[str, Task], ...]:
+    spec = load_map(map_name, radius_m)
+    world = World(spec, EnvConfig(map=map_name, robot_radius_m=radius_m))
+    reach = Reachability(spec, radius_m)
+    rng = derive_rng(val_cfg.seed, "validation", spec.name)
+    clear = radius_m + val_cfg.clearance_margin_m
+    tasks: list[Task] = []
+    for i in range(val_cfg.tasks):
+        tasks.append(_draw_task(f"val/{i:02d}", world, reach, rng, clear, val_cfg))
+    return tuple((map_name, t) for t in tasks)
+
+
+def _draw_task(
+    name: str, world: World, reach: Reachability, rng: np.random.Generator, clear: float, val_cfg: ValidationConfig
+) -> Task:
+    """One feasible task, distinct from the map's test tasks (rejection sampling)."""
+    for _ in range(MAX_DRAWS_PER_TASK):
+        start = world.sample_free(rng, clear)
+        goal = world.sample_free(rng, clear, avoid=start, min_avoid_dist=val_cfg.min_distance_m)
+        yaw = float(rng.uniform(-math.pi, math.pi))  # drawn every try: one stream, whatever is rejected
+        if math.dist(start, goal) > val_cfg.max_distance_m or not reach.connected(start, goal):
+            continue
+        task = Task(name, start, yaw, goal)
+        if not near_test_task(task, world.spec, val_cfg.min_test_separation_m):
+            return task
+    raise MapError(
+        f"map {world.spec.name}: no validation task with start-goal distance in "
+        f"[{val_cfg.min_distance_m}, {val_cfg.max_distance_m}] m found in {MAX_DRAWS_PER_TASK} draws"
+    )
+
+
+def near_test_task(task: Task, spec: MapSpec, within_m: float) -> bool:
+    """Whether ``task`` repeats one of the map's test tasks: both its start and
+    its goal within ``within_m`` of that task's (either way round)."""
+    for test in spec.tasks:
+        same = math.dist(task.start_xy, test.start_xy) < within_m and math.dist(task.goal_xy, test.goal_xy) < within_m
+        swapped = math.dist(task.start_xy, test.goal_xy) < within_m and math.dist(task.goal_xy, test.start_xy) < within_m
+        if same or swapped:
+            return True
+    return False
+
+
+class Reachability:
+    """Connected parts of the free space for a disc of ``radius_m``, on a grid.
+
+    A cell is free when its centre's clearance exceeds the radius; 4-connected
+    free cells form the parts. Two points are connected when their cells lie
+    in one part: a task whose goal is walled off from its start is rejected.
+    """
+
+    def __init__(self, spec: MapSpec, radius_m: float, cell_m: float = GRID_CELL_M) -> None:
+        xmin, ymin, xmax, ymax = spec.bounds
+        self.origin, self.cell_m = (xmin, ymin), cell_m
+        nx, ny = max(1, int((xmax - xmin) / cell_m)), max(1, int((ymax - ymin) / cell_m))
+        xs = xmin + (np.arange(nx) + 0.5) * cell_m
+        ys = ymin + (np.arange(ny) + 0.5) * cell_m
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        free = (spec.clearance(np.stack([gx.ravel(), gy.ravel()], axis=1)) > radius_m).reshape(nx, ny)
+        self.labels = _label_parts(free)
+
+    def _cell(self, xy: tuple[float, float]) -> tuple[int, int]:
+        nx, ny = self.labels.shape
+        i = int((xy[0] - self.origin[0]) / self.cell_m)
+        j = int((xy[1] - self.origin[1]) / self.cell_m)
+        return min(max(i, 0), nx - 1), min(max(j, 0), ny - 1)
+
+    def connected(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        la, lb = self.labels[self._cell(a)], self.labels[self._cell(b)]
+        return bool(la >= 0 and la == lb)
+
+
+def _label_parts(free: np.ndarray) -> np.ndarray:
+    """Label 4-connected components of ``free`` (-1 where not free); a BFS, since
+    the grid is small (160 x 160 on Env1) and scipy is not a dependency."""
+    labels = np.full(free.shape, -1, dtype=np.int32)
+    nx, ny = free.shape
+    part = 0
+    for seed in zip(*np.nonzero(free)):
+        if labels[seed] >= 0:
+            continue
+        labels[seed] = part
+        queue = deque([seed])
+        while queue:
+            i, j = queue.popleft()
+            for ni, nj in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+                if 0 <= ni < nx and 0 <= nj < ny and free[ni, nj] and labels[ni, nj] < 0:
+                    labels[ni, nj] = part
+                    queue.append((ni, nj))
+        part += 1
+    return labels

@@ -1,0 +1,114 @@
+"""The serial trainer's evaluations: test tasks, validation suite, ``best.pt``, ``summary.json``.
+
+At every evaluation the policy is scored on the 8 test tasks (reported) and
+on the validation suite of the training map (:mod:`scenaug.actors.validation`),
+and ``best.pt`` is rewritten when the validation mean beats the best so far,
+by the rule the learner service follows (:mod:`scenaug.learner.selection`).
+The test tasks never choose::
+
+    sel = SerialSelection(cfg, paths)
+    sel.restore(evals)                          # a resumed run: its eval history
+    report, validation, record = sel.evaluate(act, env_steps, updates, policy_version, algo.policy_weights)
+    print(sel.finish(evals))                    # end of run: summary.json and its lines
+
+An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
+``validation`` (the mean) and ``validation_scores``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from scenaug.actors.evaluate import ActFn, EvalReport, evaluate
+from scenaug.actors.validation import validation_tasks
+from scenaug.common.config import Config
+from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.learner.selection import (
+    SUMMARY_FILE,
+    EvalPoint,
+    RunSummary,
+    policy_checkpoint,
+    summarize,
+    summary_lines,
+    write_summary,
+)
+
+log = logging.getLogger("scenaug.train")
+
+Record = dict[str, object]
+
+
+def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
+    """The serial eval.jsonl records as selection sees them (records without a
+    validation score, from before it existed, take no part)."""
+    return [
+        EvalPoint(int(r["env_steps"]), float(r["mean"]), float(r["validation"]))  # type: ignore[call-overload, arg-type]
+        for r in records if "validation" in r
+    ]  # fmt: skip
+
+
+class SerialSelection:
+    """Scores both suites, keeps ``best.pt`` on validation, writes the run's summary."""
+
+    def __init__(self, cfg: Config, paths: RunPaths) -> None:
+        self.cfg, self.paths = cfg, paths
+        self.tasks = validation_tasks(cfg.env, cfg.validation)
+        self.best_validation = -float("inf")
+
+    def restore(self, records: Sequence[Mapping[str, object]]) -> None:
+        """The best validation mean of a resumed run's history (best.pt already holds it)."""
+        points = eval_points(records)
+        self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
+
+    def evaluate(
+        self,
+        act: ActFn,
+        env_steps: int,
+        updates: int,
+        policy_version: int,
+        weights: Callable[[], Mapping[str, np.ndarray]],
+    ) -> tuple[EvalReport, EvalReport, Record]:
+        """Score ``act`` on the test tasks and the validation suite; save best.pt if it
+        is the best on validation so far. ``weights`` gives the policy that acted."""
+        report = evaluate(act, self.cfg.env)
+        validation = evaluate(act, self.cfg.env, self.tasks)
+        record: Record = {
+            "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
+            "validation": validation.mean_score, "validation_scores": validation.scores(),
+        }  # fmt: skip
+        if validation.mean_score > self.best_validation:
+            self._save_best(weights(), policy_version, env_steps, updates, report, validation)
+        return report, validation, record
+
+    def _save_best(
+        self,
+        weights: Mapping[str, np.ndarray],
+        policy_version: int,
+        env_steps: int,
+        updates: int,
+        report: EvalReport,
+        validation: EvalReport,
+    ) -> None:
+        state = policy_checkpoint(
+            self.cfg, weights, policy_version=policy_version, env_steps=env_steps,
+            validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
+        )  # fmt: skip
+        try:
+            save_checkpoint(self.paths.best_checkpoint, state)
+        except OSError as exc:  # a full disk costs best.pt, not the run
+            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
+            return
+        self.best_validation = validation.mean_score
+
+    def finish(self, records: Sequence[Mapping[str, object]]) -> str:
+        """Write ``summary.json`` from the run's eval history; its console lines."""
+        points = eval_points(records)
+        if not points:
+            return ""
+        summary: RunSummary = summarize(points)
+        write_summary(self.paths.root / SUMMARY_FILE, summary)
+        return summary_lines(summary)

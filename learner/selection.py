@@ -1,0 +1,152 @@
+"""Model selection on the validation suite, and the figures a run reports.
+
+Both trainers (the serial one and the learner service) keep ``best.pt`` by
+the same rule and report the same figures, so that their runs compare:
+
+* ``best.pt`` holds the policy of the evaluation with the highest
+  *validation* mean S (the first of equals); the test tasks never choose.
+* The reported test figures are the final policy's mean S and the mean of
+  the last :data:`LAST_K` evaluations' test means, never a maximum over
+  evaluations, which would select on the test tasks.
+
+    points = [EvalPoint(env_steps, test_mean, validation_mean), ...]   # one per evaluation
+    summary = summarize(points)
+    write_summary(paths.root / "summary.json", summary)
+    print(summary_lines(summary))
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from scenaug.common.config import Config, to_dict
+from scenaug.common.runs import write_text_safely
+
+LAST_K = 5
+"""The reported mean covers this many final evaluations: one evaluation of 8
+tasks is noisy, and averaging the last few is the figure that does not select."""
+SUMMARY_FILE = "summary.json"
+
+
+class EvalPoint(NamedTuple):
+    """One evaluation as selection and reporting see it."""
+
+    env_steps: int
+    test_mean: float
+    """Mean S over the 8 test tasks."""
+    validation_mean: float
+    """Mean S over the validation suite (the selection score)."""
+
+
+class RunSummary(NamedTuple):
+    """The figures a run reports (``summary.json``); means of S."""
+
+    evaluations: int
+    final_env_steps: int
+    final_test_mean: float
+    """The final policy on the 8 test tasks."""
+    last5_test_mean: float
+    """Mean of the last LAST_K evaluations' test means (fewer if fewer were run)."""
+    final_validation_mean: float
+    best_validation_mean: float
+    """The best.pt policy's validation mean."""
+    best_validation_env_steps: int
+    best_validation_test_mean: float
+    """The best.pt policy's test mean: chosen without looking at it, so an honest figure."""
+
+
+def best_index(points: Sequence[EvalPoint]) -> int:
+    """The evaluation best.pt holds: highest validation mean, the earliest of equals."""
+    if not points:
+        raise ValueError("no evaluations to select from")
+    return max(range(len(points)), key=lambda i: (points[i].validation_mean, -i))
+
+
+def summarize(points: Sequence[EvalPoint]) -> RunSummary:
+    """The reported figures of a run's evaluations, in the order they were made."""
+    if not points:
+        raise ValueError("no evaluations to summarize")
+    final, best = points[-1], points[best_index(points)]
+    return RunSummary(
+        evaluations=len(points),
+        final_env_steps=final.env_steps,
+        final_test_mean=final.test_mean,
+        last5_test_mean=float(np.mean([p.test_mean for p in points[-LAST_K:]])),
+        final_validation_mean=final.validation_mean,
+        best_validation_mean=best.validation_mean,
+        best_validation_env_steps=best.env_steps,
+        best_validation_test_mean=best.test_mean,
+    )
+
+
+def summary_lines(summary: RunSummary) -> str:
+    """The run's reported figures as console lines (under the final table)."""
+    k = min(LAST_K, summary.evaluations)
+    return "\n".join([
+        f"final policy ({summary.final_env_steps} env steps): test S {summary.final_test_mean:+.3f}, "
+        f"validation S {summary.final_validation_mean:+.3f}",
+        f"mean test S of the last {k} evaluations: {summary.last5_test_mean:+.3f}",
+        f"best.pt (chosen on validation): validation S {summary.best_validation_mean:+.3f} at "
+        f"{summary.best_validation_env_steps} env steps, test S {summary.best_validation_test_mean:+.3f}",
+    ])  # fmt: skip
+
+
+def write_summary(path: Path, summary: RunSummary) -> bool:
+    """``runs/<run>/summary.json`` for the study tooling; a failed write is one log line."""
+    return write_text_safely(path, json.dumps(summary._asdict(), indent=1, sort_keys=True), "the run summary")
+
+
+def read_eval_log(path: Path) -> list[dict[str, Any]]:
+    """The records of ``eval.jsonl`` (none if it is missing); a torn last line
+    (a crash mid-append) is skipped, any other bad line raises ValueError."""
+    if not path.is_file():
+        return []
+    lines = path.read_text().splitlines()
+    records: list[dict[str, Any]] = []
+    for i, line in enumerate(lines):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            if i == len(lines) - 1:
+                break
+            raise ValueError(f"{path}: line {i + 1} is not JSON: {exc}") from exc
+    return records
+
+
+def policy_checkpoint(
+    cfg: Config,
+    policy: Mapping[str, np.ndarray],
+    *,
+    policy_version: int,
+    env_steps: int,
+    validation_scores: Mapping[str, float],
+    test_scores: Mapping[str, float],
+    **extra: object,
+) -> dict[str, object]:
+    """The ``best.pt`` state (kind "scenaug-policy"), the same from either trainer.
+
+    ``validation_mean`` is what chose it; ``mean_score`` and ``scores`` are the
+    test tasks', kept for ``scenaug eval`` and people, never compared.
+    """
+    validation_mean = float(np.mean(list(validation_scores.values())))
+    test_mean = float(np.mean(list(test_scores.values())))
+    assert math.isfinite(validation_mean) and math.isfinite(test_mean), "scores are checked finite upstream"
+    return {
+        "kind": "scenaug-policy",
+        "policy": {k: np.array(v) for k, v in policy.items()},
+        "policy_version": policy_version,
+        "env_steps": env_steps,
+        "selected_on": "validation",
+        "validation_mean": validation_mean,
+        "validation_scores": dict(validation_scores),
+        "mean_score": test_mean,
+        "scores": dict(test_scores),
+        "config": to_dict(cfg),
+        **extra,
+    }
