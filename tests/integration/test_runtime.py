@@ -217,6 +217,7 @@ def test_update_to_data_ratio_stays_within_tolerance(budget_run: BudgetRun) -> N
 def test_budget_run_ends_cleanly(budget_run: BudgetRun) -> None:
     assert budget_run.rc == 0, budget_run.output[-3000:]
     assert "final evaluation" in budget_run.output
+    assert "best.pt (chosen on validation)" in budget_run.output  # the learner's summary.json, printed
     assert len(budget_run.pids_seen) >= 4
     assert not [p for p in budget_run.pids_seen if pid_running(p)]
     # Actors and the evaluator told to stop by the learner exit 0 and are not restarted.
