@@ -21,7 +21,7 @@ import numpy as np
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.evaluate import EvalReport, evaluate
-from scenaug.actors.telemetry import log_eval
+from scenaug.actors.telemetry import log_eval, log_validation
 from scenaug.actors.validation import validation_tasks
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
@@ -101,6 +101,7 @@ class EvaluatorService:
         )
         if self.monitor is not None:
             log_eval(self.monitor, weights.learner_updates, report)
+            log_validation(self.monitor, weights.learner_updates, validation)
         return msg
 
     def run(self, stop: threading.Event) -> Status:

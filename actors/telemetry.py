@@ -132,3 +132,9 @@ def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
         f"eval at {learner_step} updates: mean score {report.mean_score:+.3f}, success {report.success_rate:.0%}",
         scope="evaluator",
     )
+
+
+def log_validation(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
+    """The validation suite's mean S (the model-selection score) beside the test tasks' mean."""
+    if monitor.enabled:
+        monitor.scalars({"evaluator/validation/mean": report.mean_score}, learner_step=learner_step, scope="evaluator")

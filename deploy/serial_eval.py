@@ -45,10 +45,14 @@ Record = dict[str, object]
 def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
     """The serial eval.jsonl records as selection sees them (records without a
     validation score, from before it existed, take no part)."""
-    return [
-        EvalPoint(int(r["env_steps"]), float(r["mean"]), float(r["validation"]))  # type: ignore[call-overload, arg-type]
-        for r in records if "validation" in r
-    ]  # fmt: skip
+    return [EvalPoint(int(_number(r, "env_steps")), _number(r, "mean"), _number(r, "validation"))
+            for r in records if "validation" in r]  # fmt: skip
+
+
+def _number(record: Mapping[str, object], key: str) -> float:
+    value = record[key]
+    assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
+    return float(value)
 
 
 class SerialSelection:

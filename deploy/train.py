@@ -33,7 +33,7 @@ from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
-from scenaug.actors.telemetry import ActorTelemetry, log_eval
+from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
@@ -197,6 +197,7 @@ class SerialTrainer:
               f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip
         if self.monitor is not None:
             log_eval(self.monitor, self.algo.updates, report)
+            log_validation(self.monitor, self.algo.updates, validation)
         return report
 
     def progress_line(self, steps_per_s: float) -> str:

@@ -73,7 +73,8 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         name="Learning",
     )
     evaluation = rrb.Vertical(
-        _series("eval score per task (and mean)", "evaluator/score"),
+        _series("eval score per task (and mean); validation mean (selects best.pt)", "evaluator/score",
+                "evaluator/validation"),  # fmt: skip
         rrb.Grid(*(rrb.Spatial2DView(name=f"map {m}", origin=f"/maps/{m}") for m in map_names), name="maps"),
         row_shares=[1, 2],
         name="Evaluation",

@@ -113,7 +113,8 @@ def test_expected_entity_paths_from_every_role(launched: tuple[Path, Recording, 
         "imagined/scan", "imagined/rays", "imagined/robot", "imagined/goal",
     )}  # fmt: skip
     tasks = eval_tasks()
-    evaluator = {f"/evaluator/score/{t.name}" for _, t in tasks} | {"/evaluator/score/mean", "/evaluator/log"}
+    evaluator = {f"/evaluator/score/{t.name}" for _, t in tasks} | {"/evaluator/score/mean", "/evaluator/log",
+                                                                     "/evaluator/validation/mean"}
     maps = {f"/maps/{m}/eval/{t.name.removeprefix(m + '/')}" for m, t in tasks}
     maps |= {f"/maps/{m}/{p}" for m in map_names() for p in ("obstacles", "bounds", "tasks/starts", "tasks/goals")}
     missing = (learner | actors | evaluator | maps) - set(rows)
