@@ -30,6 +30,7 @@ from scenaug.common.method_config import (
     PretrainConfig,
     ReplayConfig,
     ScheduleConfig,
+    ValidationConfig,
 )
 from scenaug.common.typed_config import (
     build_dataclass,
@@ -321,6 +322,7 @@ class Config:
     warmup: WarmupConfig = field(default_factory=WarmupConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)
