@@ -17,6 +17,7 @@ so the last messages and the recording's footer are written. The body returns a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import sys
@@ -29,6 +30,7 @@ import torch
 from scenaug.common.config import Config
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.run_lock import RunLock
 from scenaug.common.runargs import config_from_args
 from scenaug.common.runs import RunPaths
 from scenaug.common.transport import Mode, Transport, open_when_reachable
@@ -62,11 +64,29 @@ def run_role(
     paths: Callable[[Config], RunPaths],
     transport: Mode | None,
     after: Callable[[Config, RunPaths], None] | None = None,
+    lock: bool = False,
 ) -> int:
     """Run ``body`` inside the shell and return its exit code; ``after`` runs once the
-    monitor is closed (e.g. to merge the recordings it wrote)."""
+    monitor is closed (e.g. to merge the recordings it wrote). ``lock``: the role
+    writes the run directory and holds its :class:`RunLock` (learner, trainer)."""
     cfg = config_from_args(args)
     run_dir = paths(cfg)
+    with contextlib.ExitStack() as held:
+        if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
+            held.enter_context(RunLock(run_dir.root, role.value))
+        return _run_body(args, cfg, run_dir, role, ident, body, transport, after)
+
+
+def _run_body(
+    args: argparse.Namespace,
+    cfg: Config,
+    run_dir: RunPaths,
+    role: Role,
+    ident: str,
+    body: Callable[[RoleContext], Status],
+    transport: Mode | None,
+    after: Callable[[Config, RunPaths], None] | None,
+) -> int:
     stop = install_stop_handlers()
     torch.set_num_threads(1)
     monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)

@@ -268,5 +268,5 @@ def run(args: argparse.Namespace) -> int:
     return run_role(
         args, Role.TRAINER, "trainer", body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=args.resume), args.resume),  # before the monitor writes
-        transport=None, after=_print_recordings,
+        transport=None, after=_print_recordings, lock=True,
     )  # fmt: skip

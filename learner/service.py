@@ -393,4 +393,4 @@ def run(args: argparse.Namespace) -> int:
         log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
         return LearnerService(ctx.cfg, ctx.paths, ctx.network, args.resume, ctx.monitor).run(ctx.stop)
 
-    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, args.resume), transport=mode)
+    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, args.resume), transport=mode, lock=True)
