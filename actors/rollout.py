@@ -64,6 +64,8 @@ class Rollout:
         self.returns = np.zeros(k)
         self.env_steps = 0
         self.episodes = 0
+        self.controller_steps = np.zeros(len(Controller), dtype=np.int64)
+        """Env steps taken so far by each :class:`Controller` (indexed by its value)."""
         self.recent: deque[EpisodeSummary] = deque(maxlen=success_window)
 
     def switch_envs(self, envs: BatchedNavEnv) -> None:
@@ -111,6 +113,7 @@ class Rollout:
             policy_version=np.where(by_policy, policy_version, -1),
             controller=decision.controller,
         ))
+        self.controller_steps += np.bincount(decision.controller, minlength=len(Controller))[: len(Controller)]
         self.returns += reward
         self.step_in_episode += 1
         self.env_steps += k

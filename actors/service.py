@@ -34,7 +34,7 @@ from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
-from scenaug.actors.telemetry import ActorTelemetry
+from scenaug.actors.telemetry import ActorTelemetry, controller_shares
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config import Config
 from scenaug.common.errors import ConfigError
@@ -89,6 +89,7 @@ class ActorService:
         self.policy_version_seen: tuple[str, int] = ("", -1)
         """(learner generation, version) of the newest weights loaded."""
         self.telemetry = ActorTelemetry(monitor or Monitor.off(), self.envs)
+        self._controller_steps_reported = self.rollout.controller_steps.copy()
         self.summary_dir = summary_dir
 
     def _make_envs(self, stage: Stage) -> BatchedNavEnv:
@@ -211,6 +212,9 @@ class ActorService:
             "actor/credit_wait_s": self.sink.credit_wait_s if self.sink is not None else 0.0,
             "actor/pending": self.sink.pending if self.sink is not None else 0,
         }
+        steps = self.rollout.controller_steps.copy()
+        metrics.update(controller_shares(steps - self._controller_steps_reported))  # who acted this period
+        self._controller_steps_reported = steps
         stats = Stats(role="actor", sender_id=self.actor_id, metrics=metrics)
         self.transport.publish(self.topics.stats("actor", self.actor_id), self.codec.encode(stats))
         self.telemetry.stats(metrics, self.rollout.env_steps, weights.learner_updates)

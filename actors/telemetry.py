@@ -33,9 +33,21 @@ from scenaug.actors.rollout import EpisodeSummary
 from scenaug.common.augment import simulated_radius
 from scenaug.common.maps import MapSpec, load_map
 from scenaug.common.monitor.recording import Monitor, Scope
+from scenaug.common.wire.vocabulary import Controller
 
 NAMESPACE = "actor/"
 """An actor's metrics, and only those, start with this."""
+
+
+def controller_shares(steps: np.ndarray) -> dict[str, float]:
+    """``actor/controller/<label>``: the share of ``steps`` (env steps per
+    :class:`Controller` over a stats period) each controller took; all 0 for an empty period.
+
+    >>> controller_shares(np.array([3, 1, 0]))
+    {'actor/controller/policy': 0.75, 'actor/controller/pid': 0.25, 'actor/controller/oa': 0.0}
+    """
+    total = int(steps.sum())
+    return {f"{NAMESPACE}controller/{c.label}": float(steps[c]) / total if total else 0.0 for c in Controller}
 
 
 def log_map(monitor: Monitor, spec: MapSpec) -> None:

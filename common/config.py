@@ -342,7 +342,9 @@ class Config:
         )
 
 
-PRESETS = ("sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2", "sacv2_sr", "sacv2_saug")
+PRESETS = (
+    "sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2", "sacv2_sr", "sacv2_saug", "ddpg_sg",
+)
 
 
 def preset_path(name: str) -> Path:

@@ -33,33 +33,74 @@ class AlgorithmConfig:
 
 @dataclass(frozen=True)
 class DDPGConfig:
-    """DDPG_SG's own learning hyper-parameters (Xie et al. 2020, the published code's values)."""
+    """DDPG_SG's own hyper-parameters (Xie et al. 2020; defaults are the published code's values)."""
 
     actor_lr: float = 1e-4
+    """Adam step size of the deterministic actor μ_θ."""
     critic_lr: float = 1e-3
+    """Adam step size of the critic Q_φ."""
     gamma: float = 0.99
+    """Discount of the critic's TD target (and of the switch's episode return)."""
     tau: float = 0.001
+    """Polyak rate of both target networks, applied on every update."""
     batch_size: int = 32
+    """Minibatch size of one update."""
     ou_sigma: float = 0.1
     """Volatility of the Ornstein-Uhlenbeck exploration noise."""
     ou_theta: float = 0.2
     """Mean-reversion rate of the OU noise."""
     ou_dt: float = 0.1
+    """Time step of the OU process (the code's DELTA)."""
+    noise_end_steps: int = 100_000
+    """OU noise is added while the run's env-step count is below this (the code's NOISE_MAX_STEP)."""
     per_alpha: float = 0.6
     """Prioritized replay: priority = min(|TD error| + eps, 1) ** alpha."""
     per_beta: float = 0.4
     """Initial importance-sampling exponent; grows by per_beta_increment per sample to 1."""
     per_beta_increment: float = 0.001
+    """Added to the IS exponent at every ``sample`` call (capped at 1)."""
     per_epsilon: float = 0.01
+    """Added to |TD error| so that no transition's priority is zero."""
+    switch_lr: float = 1e-3
+    """Adam step size of the switch and its baselines (the code shares the critic's rate)."""
+    baseline_rate: float = 10.0
+    """Weight of the baselines' squared-error loss in the switch objective (the code's baseline_rate)."""
+    baseline_hidden: int = 500
+    """Width of the two sigmoid layers of the data-dependent baseline b_x(s) (the code's n_hidden)."""
+    control_variance: bool = True
+    """Subtract the learned baselines from the return (false: plain REINFORCE, the code's flag)."""
+    switch_hold_steps: int = 5
+    """The switch decides on steps t with t % hold == 0 and its choice holds in between (LASER_HIST + 2)."""
+    switch_decay_start_steps: int = 70_000
+    """Until this many env steps the switch's choice is always executed."""
+    switch_decay_end_steps: int = 80_000
+    """From here on only the policy acts; in between the choice is executed with a linearly falling probability."""
+    oa_threshold_m: float = 1.2
+    """The obstacle-avoidance controller turns when the nearest frontal range is under this (imagined m)."""
+    max_episode_steps: int = 2_000
+    """The switch's episode buffers drop an episode longer than this (no unbounded memory)."""
+    idle_source_steps: int = 20_000
+    """Drop a source's unfinished episodes after this many observed transitions without news from it."""
 
     def __post_init__(self) -> None:
-        for key in ("actor_lr", "critic_lr", "ou_sigma", "ou_theta", "ou_dt", "per_epsilon"):
+        for key in ("actor_lr", "critic_lr", "ou_sigma", "ou_theta", "ou_dt", "per_epsilon", "switch_lr", "oa_threshold_m"):
             check(getattr(self, key) > 0, f"ddpg.{key}", "must be > 0", getattr(self, key))
         check(0.0 <= self.gamma < 1.0, "ddpg.gamma", "must be in [0, 1)", self.gamma)
         check(0.0 < self.tau <= 1.0, "ddpg.tau", "must be in (0, 1]", self.tau)
         check(self.batch_size > 0, "ddpg.batch_size", "must be > 0", self.batch_size)
         check(0.0 <= self.per_alpha <= 1.0, "ddpg.per_alpha", "must be in [0, 1]", self.per_alpha)
         check(0.0 <= self.per_beta <= 1.0, "ddpg.per_beta", "must be in [0, 1]", self.per_beta)
+        check(self.per_beta_increment >= 0, "ddpg.per_beta_increment", "must be >= 0", self.per_beta_increment)
+        check(self.noise_end_steps >= 0, "ddpg.noise_end_steps", "must be >= 0", self.noise_end_steps)
+        check(self.baseline_rate >= 0, "ddpg.baseline_rate", "must be >= 0", self.baseline_rate)
+        check(self.baseline_hidden > 0, "ddpg.baseline_hidden", "must be > 0", self.baseline_hidden)
+        check(self.switch_hold_steps > 0, "ddpg.switch_hold_steps", "must be > 0", self.switch_hold_steps)
+        check(self.switch_decay_start_steps >= 0, "ddpg.switch_decay_start_steps", "must be >= 0",
+              self.switch_decay_start_steps)
+        check(self.switch_decay_end_steps > self.switch_decay_start_steps, "ddpg.switch_decay_end_steps",
+              "must be > switch_decay_start_steps", self.switch_decay_end_steps)
+        check(self.max_episode_steps > 0, "ddpg.max_episode_steps", "must be > 0", self.max_episode_steps)
+        check(self.idle_source_steps > 0, "ddpg.idle_source_steps", "must be > 0", self.idle_source_steps)
 
 
 @dataclass(frozen=True)

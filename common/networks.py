@@ -251,13 +251,13 @@ def build_policy(layout: ObsLayout, cfg: NetworkConfig) -> Policy:
     return Policy(layout, cfg).eval()
 
 
-def policy_weights(policy: Policy) -> dict[str, np.ndarray]:
+def policy_weights(policy: nn.Module) -> dict[str, np.ndarray]:
     """Every tensor of the policy (parameters and the obs-scale buffer) as float32
     numpy, keyed by state-dict name: the wire format of weights, nothing pickled."""
     return {k: v.detach().to("cpu", torch.float32).numpy().copy() for k, v in policy.state_dict().items()}
 
 
-def load_policy_weights(policy: Policy, weights: dict[str, np.ndarray]) -> None:
+def load_policy_weights(policy: nn.Module, weights: dict[str, np.ndarray]) -> None:
     """Validate then copy weights into ``policy``; nothing is copied on error.
 
     Raises WeightsError naming the bad tensor: a missing or unexpected name, a

@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING
 
 import rerun.blueprint as rrb
 
+from scenaug.common.wire.vocabulary import Controller
+
 if TYPE_CHECKING:
     from scenaug.common.monitor.recording import Monitor
 
@@ -60,6 +62,7 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         _series("alpha, mean Q, entropy", "learner/alpha", "learner/q/mean", "learner/policy/entropy"),
         _series("learner throughput", "learner/updates_per_s", "learner/ingest_per_s"),
         _series("replay size", "learner/replay_size"),
+        _series("DDPG_SG: share of stored steps by controller", *(f"learner/switch/{c.label}" for c in Controller)),
         _series(
             "UTD: actual vs target; limiter blocked",
             "learner/utd_ratio",
@@ -87,6 +90,7 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         _series("episode length", "actor/episode/length"),
         _series("health: policy version, credit wait [s], pending", "actor/policy_version", "actor/credit_wait_s",
                 "actor/pending"),  # fmt: skip
+        _series("who acted: share of steps (policy, PID, OA)", "actor/controller"),
         name="Actors",
     )
     live = rrb.Vertical(
