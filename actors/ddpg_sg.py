@@ -158,10 +158,11 @@ class DDPGSGAgent:
         x = np.asarray(obs, dtype=np.float32)
         k = x.shape[0]
         self._resize(k)
+        p_forced = forced_probability(self.env_steps, self.cfg)
         due = self.step[:k] % self.cfg.switch_hold_steps == 0
-        if due.any():
+        if due.any() and p_forced > 0.0:  # past the decay's end the switch's choice never runs
             self.choice[:k][due] = self._sample_switch(x[due])
-        forced = self.rng.random(k) < forced_probability(self.env_steps, self.cfg)
+        forced = self.rng.random(k) < p_forced
         executed = np.where(forced, self.choice[:k], int(Controller.POLICY)).astype(np.int32)
         action = self.actor.act(x)
         for who, guide in ((Controller.PID, self._pid), (Controller.OBSTACLE_AVOIDANCE, self._oa)):
