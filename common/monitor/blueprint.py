@@ -62,7 +62,6 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         _series("alpha, mean Q, entropy", "learner/alpha", "learner/q/mean", "learner/policy/entropy"),
         _series("learner throughput", "learner/updates_per_s", "learner/ingest_per_s"),
         _series("replay size", "learner/replay_size"),
-        _series("DDPG_SG: share of stored steps by controller", *(f"learner/switch/{c.label}" for c in Controller)),
         _series(
             "UTD: actual vs target; limiter blocked",
             "learner/utd_ratio",
@@ -90,7 +89,7 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         _series("episode length", "actor/episode/length"),
         _series("health: policy version, credit wait [s], pending", "actor/policy_version", "actor/credit_wait_s",
                 "actor/pending"),  # fmt: skip
-        _series("who acted: share of steps (policy, PID, OA)", "actor/controller"),
+        _series("who acted: share of steps (policy, PID, OA)", *(f"actor/controller/{c.label}" for c in Controller)),
         name="Actors",
     )
     live = rrb.Vertical(

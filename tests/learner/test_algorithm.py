@@ -25,6 +25,7 @@ CASES = {
     "delayed_sac/autograd": ["algorithm.name=delayed_sac", "sac.impl=autograd"],
     "sac_v2/fixed_alpha": ["algorithm.name=sac_v2", "sac.policy_delay=1"],
     "sac_v2/auto_alpha": ["algorithm.name=sac_v2", "sac.policy_delay=1", "sac.auto_alpha=true", "sac.alpha=1.0"],
+    "ddpg_sg": ["algorithm.name=ddpg_sg"],
 }
 
 
@@ -55,7 +56,8 @@ def test_update_returns_its_metric_names_and_counts(case: str, layout, make_batc
         assert all(np.isfinite(v) for v in metrics.values()), metrics
         versions.append(algo.policy_version)
     assert algo.updates == 4 and versions == sorted(versions) and versions[-1] >= 2
-    assert algo.priorities() is None and algo.observe is not None
+    prioritized = cfg.algorithm.name == "ddpg_sg"  # DDPG_SG's replay wants |TD errors| back
+    assert (algo.priorities() is None) is not prioritized and algo.observe is not None
 
 
 def test_the_agent_acts_with_the_published_weights(case: str, layout, make_batch) -> None:  # noqa: ANN001
