@@ -3,6 +3,7 @@ prioritized replay and the switch, end to end through the CLI, and a resume."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -11,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from scenaug.actors.agent import make_agent
+from scenaug.actors.batched import BatchedNavEnv
 from scenaug.common.config import load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
@@ -58,3 +61,32 @@ def test_serial_trainer_resumes_ddpg_sg(tmp_path: Path) -> None:
     assert second.algo.updates == first.algo.updates and second.env_steps == 100
     assert isinstance(second.replay, PrioritizedReplay) and second.replay.beta == first.replay.beta
     assert second.run() == Status.SUCCESS and second.algo.updates == first.algo.updates + 60
+
+
+def test_serial_ddpg_sg_learns_to_reach_goals_in_an_empty_room(tmp_path: Path) -> None:
+    """5000 guided steps in an empty 6 x 6 m room with goals within 1.5 m per axis, then the
+    deterministic policy alone (no switch, no noise) drives 16 fresh episodes: most must reach.
+
+    Faster learning than Xie's defaults so that it fits a test (τ 0.01 and actor rate 1e-3
+    instead of 0.001 and 1e-4, the dense reward, 64-unit networks). Measured: the untrained
+    policy reaches 1 of these 16, the trained one 16 of 16 (~45 s on a loaded 2-core machine);
+    with Xie's τ and rates, 4000 steps also left it at 1 of 16."""
+    room = tmp_path / "empty.json"
+    room.write_text(json.dumps({"name": "empty", "bounds": [0, 0, 6, 6], "obstacles": [], "tasks": []}))
+    cfg = load_config("ddpg_sg", [
+        f'env.map="{room}"', "env.goal_window_m=3.0", "env.max_steps=60", "env.reward=dense", "replay.min_size=200",
+        "network.hidden_units=64", "ddpg.tau=0.01", "ddpg.actor_lr=1e-3", "train.steps=5000",
+        "train.eval_interval=1000000", "train.checkpoint_interval=1000000", f'train.run_dir="{tmp_path}"',
+    ])  # fmt: skip
+    trainer = SerialTrainer(cfg, RunPaths(tmp_path, "learn"))
+    while trainer.env_steps < cfg.train.steps:
+        trainer.train_step()
+    agent = make_agent(cfg, trainer.layout, seed=0)
+    agent.load_weights(trainer.algo.policy_weights())
+    envs = BatchedNavEnv(16, cfg.env, cfg.augment, seed=123)
+    obs, outcome = envs.reset(), [""] * 16
+    for _ in range(cfg.env.max_steps):
+        obs, _, _, _, info = envs.step(agent.act(obs, deterministic=True))
+        for i in np.flatnonzero(info["done"]):
+            outcome[i] = outcome[i] or info["outcome"][i]
+    assert outcome.count("reached") >= 12, outcome
