@@ -102,6 +102,11 @@ class PrioritizedReplay(ReplayBuffer):
         top = float(self._tree.values(np.arange(before)).max()) if before else MAX_PRIORITY
         self._tree.set((ptr + np.arange(written)) % self.capacity, top if top > 0 else MAX_PRIORITY)
 
+    def clear(self) -> None:
+        """Forget every transition and its priority; β keeps its schedule (it counts samples)."""
+        super().clear()
+        self._tree = SumTree(self.capacity)
+
     def sample(self, batch_size: int) -> Batch:
         """B stratified draws ∝ priority, with IS weights normalised by the largest (β grows first)."""
         if self._size == 0:

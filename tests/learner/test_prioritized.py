@@ -103,3 +103,13 @@ def test_a_uniform_replay_state_is_refused() -> None:
 def test_update_rejects_rows_never_written() -> None:
     with pytest.raises(ValueError, match="rows"):
         filled(4, capacity=8).update_priorities(np.array([6]), np.array([0.5]))
+
+
+def test_clear_forgets_the_priorities_too() -> None:
+    replay = filled(6, capacity=8)
+    replay.update_priorities(np.arange(6), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 5.0]))
+    replay.clear()
+    assert len(replay) == 0
+    replay.add_batch(np.zeros((2, 3)), np.zeros((2, 2)), np.array([7.0, 8.0]), np.zeros((2, 3)), np.zeros(2))
+    rows = np.concatenate([np.asarray(replay.sample(16).rows) for _ in range(20)])
+    assert set(rows.tolist()) == {0, 1} and 0.4 < float(np.mean(rows)) < 0.6  # old row 5's mass is gone
