@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING
 
 import rerun.blueprint as rrb
 
+from scenaug.common.wire.vocabulary import Controller
+
 if TYPE_CHECKING:
     from scenaug.common.monitor.recording import Monitor
 
@@ -87,6 +89,7 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
         _series("episode length", "actor/episode/length"),
         _series("health: policy version, credit wait [s], pending", "actor/policy_version", "actor/credit_wait_s",
                 "actor/pending"),  # fmt: skip
+        _series("who acted: share of steps (policy, PID, OA)", *(f"actor/controller/{c.label}" for c in Controller)),
         name="Actors",
     )
     live = rrb.Vertical(
