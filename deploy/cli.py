@@ -30,6 +30,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
     "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks"),
+    "export": ("scenaug.deploy.robot.export", "write a checkpoint's deterministic policy as ONNX (runs without torch)"),
+    "drive": ("scenaug.deploy.robot.drive", "drive a ROS 2 robot over zenoh with an exported ONNX policy"),
+    "sim-robot": ("scenaug.deploy.robot.sim_robot", "one simulated robot speaking ROS 2 (CDR) over zenoh"),
     "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
 }
 

@@ -1,0 +1,304 @@
+"""`scenaug drive --policy policy.onnx --connect tcp/ROBOT:7447`: the policy as a ROS 2 node over zenoh.
+
+No ROS and no torch: LaserScan, Odometry and PoseStamped come in as CDR on the
+keys ``zenoh-bridge-ros2dds`` (or ``rmw_zenoh``) uses, onnxruntime runs the
+exported policy, and a Twist goes out on ``cmd_vel``. Per control step::
+
+    sectors = pool(scan)                                   by angle, any LiDAR (scan.py)
+    d, phi  = goal in the robot frame, from odometry       (both in the odometry frame)
+    obs     = [sectors, d, phi, v_odom, w_odom]            clipped as in training
+    (v, w)  = policy(obs)  -> cmd_vel
+
+It stops (publishes zero velocity) and logs why: while there is no goal, when
+the scan or the odometry is older than ``--stale-after-s``, on the goal
+(within the reach distance), and on Ctrl-C/SIGTERM. A malformed message is
+one log line and is skipped; a scan that does not cover the trained field of
+view ends the node with one error line, since no later scan of that LiDAR
+can be better.
+
+The core (:class:`Controller`) is pure: a clock value and the latest inputs in,
+a command out; :class:`DriveNode` is the shell (transport, loop, signals).
+"""
+
+from __future__ import annotations
+
+import argparse
+import enum
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from scenaug.common.config import RuntimeConfig
+from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.transport import Transport, open_transport
+from scenaug.deploy.robot.cdr import CdrError, Goal, Odom, RosKeys, Scan, decode_goal, decode_odom, decode_scan, encode_twist
+from scenaug.deploy.robot.policy import OnnxPolicy
+from scenaug.deploy.robot.scan import SectorPooler
+
+if TYPE_CHECKING:  # rerun is imported only when --rerun asks for the view
+    from scenaug.common.monitor.robot import DriveView
+
+log = logging.getLogger("scenaug.drive")
+
+MIN_HOLD = 0.75
+"""Fraction of the control period a command is held at least, however fast scans come."""
+
+
+class StopReason(enum.StrEnum):
+    NO_GOAL = "no goal yet"
+    NO_SCAN = "no scan yet"
+    NO_ODOM = "no odometry yet"
+    STALE_SCAN = "scan stale"
+    STALE_ODOM = "odometry stale"
+    REACHED = "goal reached"
+    INTERRUPTED = "interrupted"
+    FAILED = "the node is failing"
+
+
+class Command(NamedTuple):
+    v: float
+    w: float
+    stop: StopReason | None
+    """Why the command is zero, or None while driving."""
+    detail: str = ""
+    obs: npt.NDArray[np.float32] | None = None
+    sectors: npt.NDArray[np.float32] | None = None
+
+
+@dataclass
+class Inputs:
+    """The latest message of each topic and its arrival time (monotonic); written by transport threads."""
+
+    scan: Scan | None = None
+    scan_at: float = -math.inf
+    odom: Odom | None = None
+    odom_at: float = -math.inf
+    goal: Goal | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    new_scan: threading.Event = field(default_factory=threading.Event)
+
+
+def goal_polar(odom: Odom, goal: Goal) -> tuple[float, float]:
+    """Goal distance and angle in the robot frame, angle in [-pi, pi) (``world.goal_polar``)."""
+    dx, dy = goal.x - odom.x, goal.y - odom.y
+    phi = math.atan2(dy, dx) - odom.yaw
+    return math.hypot(dx, dy), (phi + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Controller:
+    """The drive node's pure core: ``step(now, inputs)`` -> the command to publish."""
+
+    def __init__(self, policy: OnnxPolicy, stale_after_s: float, reach_m: float) -> None:
+        self.policy, self.stale_after_s, self.reach_m = policy, stale_after_s, reach_m
+        self.pooler = SectorPooler(policy.info.lidar)
+        self.reached_goal: Goal | None = None
+
+    def step(self, now: float, scan: Scan | None, scan_at: float, odom: Odom | None, odom_at: float,
+             goal: Goal | None) -> Command:
+        if scan is None:
+            return Command(0.0, 0.0, StopReason.NO_SCAN)
+        sectors = self.pooler.pool(scan)  # ScanGeometryError: the LiDAR cannot serve this policy
+        if now - scan_at > self.stale_after_s:
+            return Command(0.0, 0.0, StopReason.STALE_SCAN, f"{now - scan_at:.2f} s since the last scan")
+        if odom is None:
+            return Command(0.0, 0.0, StopReason.NO_ODOM)
+        if now - odom_at > self.stale_after_s:
+            return Command(0.0, 0.0, StopReason.STALE_ODOM, f"{now - odom_at:.2f} s since the last odometry")
+        if goal is None:
+            return Command(0.0, 0.0, StopReason.NO_GOAL)
+        d, phi = goal_polar(odom, goal)
+        if goal == self.reached_goal or d < self.reach_m:
+            self.reached_goal = goal
+            return Command(0.0, 0.0, StopReason.REACHED, f"({goal.x:.2f}, {goal.y:.2f}), {d:.3f} m away")
+        obs = np.concatenate([sectors, np.array([d, phi, odom.v, odom.w], dtype=np.float32)]).astype(np.float32)
+        _, (v, w) = self.policy.act(obs)
+        return Command(v, w, None, f"goal {d:.2f} m at {math.degrees(phi):.0f} deg", obs, sectors)
+
+
+@dataclass(frozen=True)
+class DriveSettings:
+    keys: RosKeys
+    period_s: float
+    stale_after_s: float
+    reach_m: float
+
+
+class DriveNode:
+    """Subscribes, runs the controller once per scan (at most once per ``MIN_HOLD`` period, at
+    least once per period), publishes cmd_vel; ``run(stop)`` returns the exit status."""
+
+    def __init__(self, transport: Transport, policy: OnnxPolicy, settings: DriveSettings, view: DriveView | None = None) -> None:
+        self.transport, self.settings, self.view = transport, settings, view
+        self.controller = Controller(policy, settings.stale_after_s, settings.reach_m)
+        self.inputs = Inputs()
+        self.malformed = 0
+        self.latencies_s: list[float] = []
+        self._stopped_for: StopReason | None = None
+        self._goal_frame_warned = False
+
+    # --- transport threads -------------------------------------------------------------
+    def _bad(self, exc: CdrError) -> None:
+        self.malformed += 1
+        if self.malformed <= 10 or self.malformed % 100 == 0:
+            log.warning("skipped a malformed message (%d so far): %s", self.malformed, exc)
+
+    def on_scan(self, _key: str, payload: bytes) -> None:
+        try:
+            scan = decode_scan(payload)
+        except CdrError as exc:
+            return self._bad(exc)
+        with self.inputs.lock:
+            self.inputs.scan, self.inputs.scan_at = scan, time.monotonic()
+        self.inputs.new_scan.set()
+
+    def on_odom(self, _key: str, payload: bytes) -> None:
+        try:
+            odom = decode_odom(payload)
+        except CdrError as exc:
+            return self._bad(exc)
+        with self.inputs.lock:
+            self.inputs.odom, self.inputs.odom_at = odom, time.monotonic()
+
+    def on_goal(self, _key: str, payload: bytes) -> None:
+        try:
+            goal = decode_goal(payload)
+        except CdrError as exc:
+            return self._bad(exc)
+        with self.inputs.lock:
+            if goal == self.inputs.goal:
+                return  # the same goal again (a republishing sender): nothing new
+            self.inputs.goal = goal
+            odom = self.inputs.odom
+        log.info("new goal (%.2f, %.2f) in frame %r", goal.x, goal.y, goal.frame_id)
+        if odom is not None and goal.frame_id and odom.frame_id and goal.frame_id != odom.frame_id and not self._goal_frame_warned:
+            self._goal_frame_warned = True
+            log.warning("goal frame %r is not the odometry frame %r: its coordinates are read as odometry ones",
+                        goal.frame_id, odom.frame_id)
+
+    # --- the loop ------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> Status:
+        keys, period = self.settings.keys, self.settings.period_s
+        cmd = self.transport.declare_publisher(keys.cmd_vel)
+        for key, callback in ((keys.scan, self.on_scan), (keys.odom, self.on_odom), (keys.goal, self.on_goal)):
+            self.transport.subscribe(key, callback, capacity=4)
+        log.info("drive: scan %s, odom %s, goal %s -> cmd_vel %s, every %.2f s", keys.scan, keys.odom, keys.goal,
+                 keys.cmd_vel, period)
+        last_cmd = -math.inf
+        try:
+            while not stop.is_set():
+                # Act on each new scan, but hold a command for most of a period (the policy was
+                # trained with actions held for one), and act at least once a period without scans.
+                wait_s = last_cmd + MIN_HOLD * period - time.monotonic()
+                if wait_s > 0.0:
+                    stop.wait(wait_s)
+                    continue
+                fresh = self.inputs.new_scan.wait(timeout=max(0.0, last_cmd + period - time.monotonic()))
+                if stop.is_set():
+                    break
+                now = time.monotonic()
+                self.inputs.new_scan.clear()
+                with self.inputs.lock:
+                    i = self.inputs
+                    args = (i.scan, i.scan_at, i.odom, i.odom_at, i.goal)
+                command = self.controller.step(now, *args)
+                cmd.put(encode_twist(command.v, command.w))
+                last_cmd = time.monotonic()
+                if fresh and command.stop is None:
+                    self.latencies_s.append(last_cmd - args[1])
+                self._report(command, args[0])
+        except BaseException as exc:  # e.g. a scan the policy cannot use: stop the robot, then say why
+            cmd.put(encode_twist(0.0, 0.0))
+            self._log_stop(Command(0.0, 0.0, StopReason.FAILED, str(exc).splitlines()[0] if str(exc) else type(exc).__name__))
+            raise
+        cmd.put(encode_twist(0.0, 0.0))  # the last word on cmd_vel is always a stop
+        self._log_stop(Command(0.0, 0.0, StopReason.INTERRUPTED, "shutting down"))
+        self._summary()
+        return Status.INTERRUPTED
+
+    def _report(self, command: Command, scan: Scan | None) -> None:
+        if command.stop is None:
+            if self._stopped_for is not None:
+                log.info("driving: %s", command.detail)
+            self._stopped_for = None
+        else:
+            self._log_stop(command)
+        if self.view is not None:
+            self._show(command, scan)
+
+    def _show(self, command: Command, scan: Scan | None) -> None:
+        assert self.view is not None
+        angles = None if scan is None else scan.angle_min + scan.angle_increment * np.arange(scan.ranges.size)
+        goal_xy = None
+        if command.obs is not None:
+            d, phi = float(command.obs[-4]), float(command.obs[-3])
+            goal_xy = (d * math.cos(phi), d * math.sin(phi))
+        self.view.step(angles, None if scan is None else scan.ranges, command.sectors, goal_xy, command.v, command.w,
+                       command.stop.value if command.stop else "")
+
+    def _log_stop(self, command: Command) -> None:
+        if command.stop is not self._stopped_for:
+            assert command.stop is not None
+            log.info("stop: %s%s", command.stop.value, f" ({command.detail})" if command.detail else "")
+            self._stopped_for = command.stop
+
+    def _summary(self) -> None:
+        if self.latencies_s:
+            ms = np.percentile(np.array(self.latencies_s) * 1e3, [50, 99])
+            log.info("drive loop latency (scan arrival -> cmd_vel): p50 %.2f ms, p99 %.2f ms over %d commands",
+                     ms[0], ms[1], len(self.latencies_s))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help="the ONNX file written by `scenaug export`")
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the robot's zenoh router or bridge")
+    parser.add_argument("--zenoh-config", default="", help="zenoh JSON5 file layered under the flags")
+    parser.add_argument("--zenoh", action="append", default=[], metavar="KEY:VALUE", help="zenoh config override")
+    add_ros_arguments(parser)
+    parser.add_argument("--period-s", type=float, default=None, help="control period (default: the training one)")
+    parser.add_argument("--stale-after-s", type=float, default=0.5, help="stop when scan or odometry is older")
+    parser.add_argument("--reach-m", type=float, default=None, help="goal reach distance (default: the training tolerance)")
+    parser.add_argument("--rerun", nargs="+", default=None, metavar="SINK",
+                        help="live view: spawn | save DIR | connect URL")
+
+
+def add_ros_arguments(parser: argparse.ArgumentParser) -> None:
+    """Key format, prefix and topic names (shared with sim-robot)."""
+    parser.add_argument("--key-format", choices=("bridge", "rmw_zenoh"), default="bridge",
+                        help="zenoh-bridge-ros2dds keys (<prefix>/<topic>) or rmw_zenoh's (<domain>/<topic>/<type>/<hash>)")
+    parser.add_argument("--key-prefix", default="", help="prefix of every topic key, e.g. the bridge's namespace")
+    parser.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID (rmw_zenoh keys)")
+    for name, default in (("scan", "scan"), ("odom", "odom"), ("goal", "goal_pose"), ("cmd", "cmd_vel")):
+        parser.add_argument(f"--{name}-topic", default=default, help=f"topic name (default {default})")
+
+
+def ros_keys(args: argparse.Namespace) -> RosKeys:
+    return RosKeys(args.key_format, args.key_prefix, args.domain_id, args.scan_topic, args.odom_topic,
+                   args.goal_topic, args.cmd_topic)
+
+
+def run(args: argparse.Namespace) -> int:
+    stop = install_stop_handlers()
+    policy = OnnxPolicy.load(args.policy)
+    info = policy.info
+    settings = DriveSettings(ros_keys(args), args.period_s or info.control_period_s, args.stale_after_s,
+                             info.goal_tolerance_m if args.reach_m is None else args.reach_m)
+    log.info("policy %s: %s, version %d, LiDAR %g deg / %d sectors, v_max %.2f, w_max %.2f", args.policy,
+             info.method.get("name"), info.policy_version, info.lidar.fov_deg, info.lidar.sectors, info.v_max, info.w_max)
+    view: DriveView | None = None
+    if args.rerun:
+        from scenaug.common.monitor.robot import DriveView
+
+        view = DriveView.open(args.rerun, info.lidar.fov_deg, info.lidar.sectors)
+    runtime = RuntimeConfig(connect=args.connect, zenoh_config=args.zenoh_config)
+    try:
+        with open_transport(runtime, "client", args.zenoh) as transport:
+            return int(DriveNode(transport, policy, settings, view).run(stop))
+    finally:
+        if view is not None:
+            view.close()

@@ -1,0 +1,149 @@
+"""The drive node: its pure controller, and the real process against a fake robot over zenoh."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from robot_testing import Procs, free_port, loopback, wait_for
+
+from scenaug.common.transport.zenoh import ZenohTransport
+from scenaug.deploy.robot import cdr
+from scenaug.deploy.robot.cdr import Goal, Odom, RosKeys, Scan
+from scenaug.deploy.robot.drive import Controller, StopReason
+from scenaug.deploy.robot.policy import OnnxPolicy
+from scenaug.deploy.robot.scan import ScanGeometryError
+
+STEP = math.radians(270) / 1080
+
+
+def open_scan(beams: int = 1080, fov_deg: float = 270.0, r: float = 3.0) -> Scan:
+    step = math.radians(fov_deg) / beams
+    return Scan(time.time(), "laser", -math.radians(fov_deg) / 2 + step / 2, step, 0.0, 5.0, np.full(beams, r, np.float32))
+
+
+def test_controller_stops_for_each_reason_and_drives_otherwise(onnx_path: Path) -> None:
+    ctl = Controller(OnnxPolicy.load(onnx_path), stale_after_s=0.5, reach_m=0.2)
+    scan, odom, goal = open_scan(), Odom(0.0, "odom", 1.0, 1.0, 0.0, 0.0, 0.0), Goal(0.0, "odom", 3.0, 1.0)
+    assert ctl.step(10.0, None, 0.0, odom, 10.0, goal).stop is StopReason.NO_SCAN
+    assert ctl.step(10.0, scan, 9.0, odom, 10.0, goal).stop is StopReason.STALE_SCAN
+    assert ctl.step(10.0, scan, 10.0, odom, 9.0, goal).stop is StopReason.STALE_ODOM
+    assert ctl.step(10.0, scan, 10.0, odom, 10.0, None).stop is StopReason.NO_GOAL
+    driving = ctl.step(10.0, scan, 10.0, odom, 10.0, goal)
+    assert driving.stop is None and driving.obs is not None and driving.v > 0.0
+    assert driving.obs[30:].tolist() == pytest.approx([2.0, 0.0, 0.0, 0.0])  # goal 2 m straight ahead, at rest
+    near = Odom(0.0, "odom", 2.9, 1.0, 0.0, 0.0, 0.0)
+    assert ctl.step(10.0, scan, 10.0, near, 10.0, goal).stop is StopReason.REACHED
+    # A reached goal stays reached (no creeping back when odometry jitters), until a new one comes.
+    assert ctl.step(10.0, scan, 10.0, odom, 10.0, goal).stop is StopReason.REACHED
+    assert ctl.step(10.0, scan, 10.0, odom, 10.0, Goal(1.0, "odom", 3.0, 1.0)).stop is None
+
+
+def test_controller_goal_angle_is_in_the_robot_frame(onnx_path: Path) -> None:
+    ctl = Controller(OnnxPolicy.load(onnx_path), stale_after_s=0.5, reach_m=0.2)
+    odom = Odom(0.0, "odom", 1.0, 1.0, math.pi / 2, 0.3, 0.1)  # facing +y
+    cmd = ctl.step(0.0, open_scan(), 0.0, odom, 0.0, Goal(0.0, "odom", 0.0, 1.0))  # goal 1 m to the robot's left
+    assert cmd.obs is not None and cmd.obs[30:].tolist() == pytest.approx([1.0, math.pi / 2, 0.3, 0.1], abs=1e-6)
+
+
+def test_controller_refuses_a_scan_narrower_than_training(onnx_path: Path) -> None:
+    ctl = Controller(OnnxPolicy.load(onnx_path), stale_after_s=0.5, reach_m=0.2)
+    with pytest.raises(ScanGeometryError, match="does not cover the trained 270 deg"):
+        ctl.step(0.0, open_scan(720, 180.0), 0.0, None, 0.0, None)
+
+
+class FakeRobot:
+    """The test as a robot behind the bridge: a router that publishes odometry and (while
+    ``scanning``) scans every 0.1 s, the goal every 0.5 s, and records every cmd_vel."""
+
+    def __init__(self, port: int) -> None:
+        self.keys = RosKeys()
+        self.transport = ZenohTransport.open("router", listen=[loopback(port)])
+        self.cmds: list[tuple[float, float, float]] = []
+        self.transport.subscribe(self.keys.cmd_vel, self._on_cmd)
+        self.scanning = threading.Event()
+        self.scanning.set()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._publish, daemon=True)
+        self.thread.start()
+
+    def _on_cmd(self, _key: str, payload: bytes) -> None:
+        self.cmds.append((time.monotonic(), *cdr.decode_twist(payload)))
+
+    def _publish(self) -> None:
+        goal = cdr.encode_goal(Goal(1.0, "odom", 4.0, 1.0))
+        n = 0
+        while not self.stop.wait(0.1):  # the robot's own sensor clock
+            self.transport.publish(self.keys.odom, cdr.encode_odom(Odom(time.time(), "odom", 1.0, 1.0, 0.0, 0.0, 0.0)))
+            if self.scanning.is_set():
+                self.transport.publish(self.keys.scan, cdr.encode_scan(open_scan()))
+            if n % 5 == 0:
+                self.transport.publish(self.keys.goal, goal)
+            n += 1
+
+    def moving_since(self, t: float) -> bool:
+        return any(v > 0.0 for at, v, _ in self.cmds if at > t)
+
+    def stopped_since(self, t: float) -> bool:
+        later = [(v, w) for at, v, w in self.cmds if at > t]
+        return bool(later) and later[-1] == (0.0, 0.0)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.transport.close()
+
+
+@pytest.fixture
+def robot() -> Iterator[tuple[FakeRobot, int]]:
+    port = free_port()
+    fake = FakeRobot(port)
+    try:
+        yield fake, port
+    finally:
+        fake.close()
+
+
+def test_drive_stops_when_scans_stop_skips_bad_payloads_and_stops_on_ctrl_c(
+    robot: tuple[FakeRobot, int], onnx_path: Path, tmp_path: Path
+) -> None:
+    fake, port = robot
+    with Procs(tmp_path) as procs:
+        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", loopback(port),
+                                      "--stale-after-s", "0.5"], robot_install=True)
+        wait_for(lambda: fake.moving_since(0.0), 60, "the drive node to command motion")
+        # Scans stop: within the timeout (plus a period) the node commands zero and says why.
+        t_stop = time.monotonic()
+        fake.scanning.clear()
+        drive.wait_output("stop: scan stale", 10)
+        wait_for(lambda: fake.stopped_since(t_stop), 5, "a zero cmd_vel after the scans stopped")
+        assert time.monotonic() - t_stop < 3.0
+        # Garbage on the scan key: one log line, and the node goes on.
+        fake.transport.publish(fake.keys.scan, b"\x00\x01\x00\x00garbage")
+        drive.wait_output("skipped a malformed message", 10)
+        fake.scanning.set()
+        t_back = time.monotonic()
+        drive.wait_output("driving:", 10)
+        wait_for(lambda: fake.moving_since(t_back), 10, "motion once scans are back")
+        # Ctrl-C: a last zero command, the reason logged, exit status 130.
+        t_int = time.monotonic()
+        assert drive.interrupt() == 130
+        assert fake.stopped_since(t_int) or wait_for(lambda: fake.stopped_since(t_int), 5, "the final stop")
+        out = drive.output()
+        assert "stop: interrupted" in out and "drive loop latency" in out and "Traceback" not in out
+
+
+def test_drive_refuses_a_lidar_that_cannot_cover_the_trained_fov(onnx_path: Path, tmp_path: Path) -> None:
+    port = free_port()
+    with ZenohTransport.open("router", listen=[loopback(port)]) as transport, Procs(tmp_path) as procs:
+        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", loopback(port)], robot_install=True)
+        narrow = cdr.encode_scan(open_scan(720, 180.0))
+        wait_for(lambda: transport.publish("scan", narrow) or drive.popen.poll() is not None, 60, "the drive node to refuse")
+        assert drive.popen.wait(timeout=10) == 2
+        lines = [ln for ln in drive.output().splitlines() if "error" in ln]
+        assert lines == [lines[0]] and "does not cover the trained 270 deg field of view" in lines[0]

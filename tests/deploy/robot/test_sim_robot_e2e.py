@@ -1,0 +1,36 @@
+"""End to end over real zenoh: `scenaug sim-robot` and `scenaug drive` as two processes.
+
+The commands are the README's "On a ROS 2 robot" ones, with the simulator standing
+in for the robot and its bridge, and the drive node run without torch.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from robot_testing import GOAL, START, Procs, free_port, loopback
+
+
+
+def sim_robot_argv(port: int, *extra: str) -> list[str]:
+    return ["sim-robot", "--map", "env3", "--listen", loopback(port), "--start", *map(str, START),
+            "--goal", *map(str, GOAL), *extra]
+
+
+@pytest.mark.parametrize("lidar", [[], ["--lidar-beams", "720"], ["--lidar-beams", "360", "--lidar-fov-deg", "360"]],
+                         ids=["1080-270", "720-270", "360-360"])
+def test_the_exported_policy_drives_the_sim_robot_to_its_goal(onnx_path: Path, tmp_path: Path, lidar: list[str]) -> None:
+    port = free_port()
+    with Procs(tmp_path) as procs:
+        robot = procs.start("sim-robot", sim_robot_argv(port, *lidar))
+        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", loopback(port)], robot_install=True)
+        robot.wait_output("reached goal (2.50, 1.20)", 60)
+        drive.wait_output("stop: goal reached", 10)
+        assert "collided" not in robot.output()
+        assert drive.interrupt() == 130 and robot.interrupt() == 130
+    steps = int(re.search(r"reached goal .* after (\d+) steps", robot.output()).group(1))  # type: ignore[union-attr]
+    print(f"e2e ({' '.join(lidar) or '1080 beams, 270 deg'}): goal reached after {steps} control steps")
+    out = drive.output()
+    assert "Traceback" not in out + robot.output() and "stop: interrupted" in out
