@@ -48,6 +48,8 @@ log = logging.getLogger("scenaug.drive")
 
 MIN_HOLD = 0.75
 """Fraction of the control period a command is held at least, however fast scans come."""
+GRACE = 1.25
+"""Without a new scan, a command (a stop, once stale) goes out every GRACE control periods."""
 
 
 class StopReason(enum.StrEnum):
@@ -138,7 +140,8 @@ class DriveNode:
         self.controller = Controller(policy, settings.stale_after_s, settings.reach_m)
         self.inputs = Inputs()
         self.malformed = 0
-        self.latencies_s: list[float] = []
+        self.latencies_s: list[tuple[float, float]] = []
+        """(scan arrival -> cmd_vel, scan taken by the loop -> cmd_vel) of each policy command."""
         self._stopped_for: StopReason | None = None
         self._goal_frame_warned = False
 
@@ -189,16 +192,17 @@ class DriveNode:
             self.transport.subscribe(key, callback, capacity=4)
         log.info("drive: scan %s, odom %s, goal %s -> cmd_vel %s, every %.2f s", keys.scan, keys.odom, keys.goal,
                  keys.cmd_vel, period)
-        last_cmd = -math.inf
+        last_cmd = last_fresh = -math.inf
         try:
             while not stop.is_set():
-                # Act on each new scan, but hold a command for most of a period (the policy was
-                # trained with actions held for one), and act at least once a period without scans.
-                wait_s = last_cmd + MIN_HOLD * period - time.monotonic()
+                # Act on each new scan, but hold a command made on a scan for most of a period (the
+                # policy was trained with actions held for one); without scans, act once a period
+                # (plus a grace for the scans' jitter, so a late scan does not cost a spare command).
+                wait_s = last_fresh + MIN_HOLD * period - time.monotonic()
                 if wait_s > 0.0:
                     stop.wait(wait_s)
                     continue
-                fresh = self.inputs.new_scan.wait(timeout=max(0.0, last_cmd + period - time.monotonic()))
+                fresh = self.inputs.new_scan.wait(timeout=max(0.0, last_cmd + GRACE * period - time.monotonic()))
                 if stop.is_set():
                     break
                 now = time.monotonic()
@@ -209,8 +213,10 @@ class DriveNode:
                 command = self.controller.step(now, *args)
                 cmd.put(encode_twist(command.v, command.w))
                 last_cmd = time.monotonic()
-                if fresh and command.stop is None:
-                    self.latencies_s.append(last_cmd - args[1])
+                if fresh:
+                    last_fresh = last_cmd
+                    if command.stop is None:
+                        self.latencies_s.append((last_cmd - args[1], last_cmd - now))
                 self._report(command, args[0])
         except BaseException as exc:  # e.g. a scan the policy cannot use: stop the robot, then say why
             cmd.put(encode_twist(0.0, 0.0))
@@ -249,9 +255,10 @@ class DriveNode:
 
     def _summary(self) -> None:
         if self.latencies_s:
-            ms = np.percentile(np.array(self.latencies_s) * 1e3, [50, 99])
-            log.info("drive loop latency (scan arrival -> cmd_vel): p50 %.2f ms, p99 %.2f ms over %d commands",
-                     ms[0], ms[1], len(self.latencies_s))
+            ms = np.percentile(np.array(self.latencies_s) * 1e3, [50, 99], axis=0)
+            log.info("drive loop latency over %d commands: scan arrival -> cmd_vel p50 %.2f ms, p99 %.2f ms "
+                     "(a scan sooner than %.2f periods after the last command waits); policy step -> cmd_vel "
+                     "p50 %.2f ms, p99 %.2f ms", len(self.latencies_s), ms[0, 0], ms[1, 0], MIN_HOLD, ms[0, 1], ms[1, 1])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
