@@ -21,19 +21,23 @@ def sim_robot_argv(port: int, *extra: str) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    "lidar,rerun",
-    [([], True), (["--lidar-beams", "720"], False), (["--lidar-beams", "360", "--lidar-fov-deg", "360"], False)],
-    ids=["1080-270-rerun", "720-270", "360-360"],
+    "lidar,keys,rerun",
+    [
+        ([], [], True),
+        (["--lidar-beams", "720"], ["--key-format", "rmw_zenoh", "--domain-id", "7"], False),
+        (["--lidar-beams", "360", "--lidar-fov-deg", "360"], ["--key-prefix", "robot1"], False),
+    ],
+    ids=["1080-270-rerun", "720-270-rmw_zenoh", "360-360-prefix"],
 )
 def test_the_exported_policy_drives_the_sim_robot_to_its_goal(
-    onnx_path: Path, tmp_path: Path, lidar: list[str], rerun: bool
+    onnx_path: Path, tmp_path: Path, lidar: list[str], keys: list[str], rerun: bool
 ) -> None:
     port = free_port()
     view = ["--rerun", "save", str(tmp_path / "view")] if rerun else []
     with Procs(tmp_path) as procs:
-        robot = procs.start("sim-robot", sim_robot_argv(port, *lidar))
+        robot = procs.start("sim-robot", sim_robot_argv(port, *lidar, *keys))
         # Without rerun the drive node runs as on a robot: torch, pymunk, gymnasium, rerun unimportable.
-        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", loopback(port), *view],
+        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", loopback(port), *keys, *view],
                             robot_install=not rerun)
         robot.wait_output("reached goal (2.50, 1.20)", 60)
         drive.wait_output("stop: goal reached", 10)
