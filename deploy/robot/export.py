@@ -40,6 +40,8 @@ log = logging.getLogger("scenaug.export")
 EXPORTABLE = ("delayed_sac", "sac_v2")
 """Algorithms whose policy is the squashed-Gaussian ``networks.Policy``."""
 OPSET = 17
+SCORE_KEYS = ("policy_version", "env_steps", "selected_on", "validation_mean", "validation_scores", "mean_score", "scores")
+"""What a checkpoint says about the policy's scores (best.pt: validation suite and test tasks)."""
 OBS_NAMES = "r_0 .. r_{N-1} (min-pooled LiDAR sectors, m, clockwise-most first), d_goal (m), phi_goal (rad, robot frame), v (m/s), w (rad/s)"
 METADATA_KEYS = (
     "scenaug/format", "scenaug/observation", "scenaug/v_max", "scenaug/w_max", "scenaug/lidar",
@@ -64,7 +66,7 @@ def read_checkpoint(path: Path) -> tuple[dict[str, np.ndarray], Config, dict[str
     if not isinstance(tensors, dict):
         raise CheckpointError(f"{path}: holds no policy weights")
     weights: dict[str, np.ndarray] = {str(k): np.asarray(v.numpy() if hasattr(v, "numpy") else v, dtype=np.float32) for k, v in tensors.items()}
-    meta: dict[str, Any] = {k: state[k] for k in ("policy_version", "mean_score", "scores", "env_steps") if k in state}
+    meta: dict[str, Any] = {k: state[k] for k in SCORE_KEYS if k in state}
     evals = json.loads(state["evals"]) if isinstance(state.get("evals"), str) else []
     if evals and "mean_score" not in meta:  # a serial trainer's checkpoint: its last evaluation
         meta.update({"mean_score": evals[-1].get("mean"), "scores": evals[-1].get("scores")})
@@ -141,7 +143,7 @@ def metadata(cfg: Config, meta: dict[str, Any]) -> dict[str, str]:
         "fov_deg": env.lidar_fov_deg, "beams": env.lidar_beams, "sectors": env.pooled_beams,
         "range_m": env.lidar_range_m, "no_return_m": env.lidar_no_return_m or env.lidar_range_m,
     }
-    scores = {k: meta[k] for k in ("mean_score", "scores", "env_steps") if k in meta}
+    scores = {k: meta[k] for k in SCORE_KEYS if k in meta and k != "policy_version"}
     return {
         "scenaug/format": FORMAT,
         "scenaug/observation": json.dumps(observation),
@@ -163,7 +165,7 @@ def save_policy_checkpoint(path: Path, weights: dict[str, np.ndarray], cfg: Conf
     from scenaug.learner.checkpoint import save_checkpoint
 
     state: dict[str, Any] = {"kind": "scenaug-policy", "policy": weights, "config": to_dict(cfg)}
-    state.update({k: meta[k] for k in ("policy_version", "mean_score", "scores", "env_steps") if meta.get(k) is not None})
+    state.update({k: meta[k] for k in SCORE_KEYS if meta.get(k) is not None})
     save_checkpoint(path, state)
 
 
