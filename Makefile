@@ -3,8 +3,11 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# The CPU build of torch lies on this machine's disk; pinning it first keeps pip
-# from pulling multi-GB CUDA wheels to satisfy a looser requirement.
+# Pinning torch first keeps pip from pulling multi-GB CUDA wheels to satisfy a
+# looser requirement. Where the CPU wheel of this pin is not already on disk (it
+# is on the project's build machines), get the CPU build from PyTorch's index:
+#   make venv TORCH_PIN="torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu"
+# or pick another build with TORCH_PIN (e.g. a CUDA wheel on a GPU machine).
 TORCH_PIN ?= torch==2.13.0
 
 .PHONY: run test typecheck bench venv clean
@@ -14,7 +17,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "$(TORCH_PIN)"
+	$(PY) -m pip install --quiet $(TORCH_PIN)
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 

@@ -287,4 +287,4 @@ def load_policy_weights(policy: nn.Module, weights: dict[str, np.ndarray]) -> No
         raise WeightsError("policy weights: 'obs_scale' differs: actor and learner use different observation limits")
     with torch.no_grad():
         for name, target in own.items():
-            target.copy_(torch.from_numpy(weights[name]))
+            target.copy_(torch.tensor(weights[name]))  # a copy: arrays from the wire are read-only

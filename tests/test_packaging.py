@@ -15,10 +15,12 @@ def test_wheel_has_one_top_level_package_and_its_data(tmp_path: Path) -> None:
     # Build from a copy: setuptools writes build/ beside the sources.
     src = tmp_path / "src"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "runs", "build", "*.egg-info", "__pycache__"))
-    subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path), str(src)],
-        check=True, capture_output=True, cwd=tmp_path,
+    built = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "--no-build-isolation", "-w", str(tmp_path), str(src)],
+        check=True, capture_output=True, text=True, cwd=tmp_path,
     )
+    noise = [line.strip() for line in (built.stdout + built.stderr).splitlines() if "BuildBackendWarning" in line]
+    assert not noise, noise  # no "Package would be ignored", no deprecated license table
     (wheel,) = tmp_path.glob("scenaug-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import math
 
 import numpy as np
@@ -141,6 +143,22 @@ def test_weights_round_trip_gives_identical_actions() -> None:
     weights = policy_weights(src)
     assert all(isinstance(v, np.ndarray) and v.dtype == np.float32 for v in weights.values())
     load_policy_weights(dst, weights)
+    obs = np.full((3, LAYOUT.dim), 0.5, np.float32)
+    np.testing.assert_array_equal(src.act(obs, True), dst.act(obs, True))
+
+
+def test_read_only_weights_from_the_wire_load_without_a_warning() -> None:
+    """The codec hands out read-only arrays; loading them used to print torch's
+    'NumPy array is not writable' warning in every actor log."""
+    src, dst = Policy(LAYOUT, NetworkConfig()), build_policy(LAYOUT, NetworkConfig())
+    frozen = {}
+    for name, arr in policy_weights(src).items():
+        view = np.frombuffer(arr.tobytes(), dtype=np.float32).reshape(arr.shape)  # as the wire decodes
+        assert not view.flags.writeable
+        frozen[name] = view
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_policy_weights(dst, frozen)
     obs = np.full((3, LAYOUT.dim), 0.5, np.float32)
     np.testing.assert_array_equal(src.act(obs, True), dst.act(obs, True))
 
