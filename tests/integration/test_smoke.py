@@ -8,22 +8,16 @@ shows here before the multi-process tests spend a minute starting children.
 from __future__ import annotations
 
 import json
-import threading
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from scenaug.actors.evaluator_service import EvaluatorService
-from scenaug.actors.service import ActorService
 from scenaug.common.config import load_config
-from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
-from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.learner.checkpoint import load_checkpoint
-from scenaug.learner.service import LearnerService
 
 from .conftest import free_port, loopback
+from .in_process import InProcessFleet
 
 BUDGET = 600
 
@@ -36,39 +30,11 @@ def test_learner_actor_and_evaluator_in_one_process(tmp_path: Path) -> None:
         f'runtime.connect="{endpoint}"', f'runtime.listen="{endpoint}"',
     ])  # fmt: skip
     paths = RunPaths(tmp_path, "smoke")
-    stop = threading.Event()
-    results: dict[str, Status | BaseException] = {}
-
-    def role(name: str, body: Callable[[], Status]) -> threading.Thread:
-        def target() -> None:
-            try:
-                results[name] = body()
-            except BaseException as exc:  # reported by the assertion below
-                results[name] = exc
-                stop.set()
-
-        thread = threading.Thread(target=target, name=name, daemon=True)
-        thread.start()
-        return thread
-
-    with (
-        ZenohTransport.open("router", [endpoint]) as router,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as actor_session,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as eval_session,
-    ):
-        learner = LearnerService(cfg, paths, router, resume=False)
-        actor = ActorService(cfg, "smoke", "a0", actor_session, summary_dir=paths.root / "actors")
-        evaluator = EvaluatorService(cfg, "smoke", eval_session)
-        threads = [
-            role("evaluator", lambda: evaluator.run(stop)),
-            role("actor", lambda: actor.run(stop)),
-            role("learner", lambda: learner.run(stop)),
-        ]
-        threads[2].join(timeout=120)
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
-    assert results == {"learner": Status.SUCCESS, "actor": Status.SUCCESS, "evaluator": Status.SUCCESS}, results
+    with InProcessFleet(cfg, paths, endpoint) as fleet:
+        fleet.run(timeout_s=120)
+    fleet.assert_all_succeeded()
+    learner, (actor,), evaluator = fleet.learner, fleet.actors, fleet.evaluator
+    assert evaluator is not None
     assert learner.ingest.inserted == actor.sink.sent >= BUDGET
     assert learner.ingest.rejections.total == 0 and learner.algo.updates > 0
     assert evaluator.evaluated, "the evaluator scored nothing"

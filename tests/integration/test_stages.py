@@ -10,20 +10,15 @@ stage 2 without switching again.
 from __future__ import annotations
 
 import logging
-import threading
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from scenaug.actors.service import ActorService
 from scenaug.common.config import load_config
-from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
-from scenaug.common.transport.zenoh import ZenohTransport
-from scenaug.learner.service import LearnerService
 
 from .conftest import free_port, loopback, read_json
+from .in_process import InProcessFleet
 
 PRETRAIN = 300
 BUDGET = 900
@@ -40,40 +35,11 @@ def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
         "runtime.publish_every_updates=20", f'runtime.connect="{endpoint}"', f'runtime.listen="{endpoint}"',
     ])  # fmt: skip
     paths = RunPaths(tmp_path, "pret")
-    stop = threading.Event()
-    results: dict[str, Status | BaseException] = {}
-
-    def role(name: str, body: Callable[[], Status]) -> threading.Thread:
-        def target() -> None:
-            try:
-                results[name] = body()
-            except BaseException as exc:  # reported by the assertion below
-                results[name] = exc
-                stop.set()
-
-        thread = threading.Thread(target=target, name=name, daemon=True)
-        thread.start()
-        return thread
-
-    with (
-        caplog.at_level(logging.INFO, "scenaug"),
-        ZenohTransport.open("router", [endpoint]) as router,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as a0_session,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as a1_session,
-    ):
-        learner = LearnerService(cfg, paths, router, resume=False)
-        actors = [
-            ActorService(cfg, "pret", ident, session, summary_dir=paths.root / "actors")
-            for ident, session in (("a0", a0_session), ("a1", a1_session))
-        ]
-        threads = [role(a.actor_id, lambda a=a: a.run(stop)) for a in actors]  # type: ignore[misc]
-        threads.append(role("learner", lambda: learner.run(stop)))
-        threads[-1].join(timeout=120)
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
-        resumed = LearnerService(cfg, paths, router, resume=True)
-    assert results == {"learner": Status.SUCCESS, "a0": Status.SUCCESS, "a1": Status.SUCCESS}, results
+    with caplog.at_level(logging.INFO, "scenaug"), InProcessFleet(cfg, paths, endpoint, ("a0", "a1"), evaluator=False) as fleet:
+        fleet.run(timeout_s=120)
+        resumed = fleet.learner_again()
+    fleet.assert_all_succeeded()
+    learner, actors = fleet.learner, fleet.actors
     assert learner.ingest.inserted >= BUDGET and learner.ingest.rejections.total == 0
     # One switch, logged once, at the first drain that took the learner past PRETRAIN.
     assert learner.stages.switches == 1 and learner.stages.current.index == 1
