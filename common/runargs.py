@@ -26,7 +26,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_config: str = "sa
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="override one config value (repeatable), e.g. --set augment.max_scale=2.5",
+        help="override one config value (repeatable), e.g. --set augment.max_scale=2.5; "
+        "every key, its value and docstring: `scenaug config show [PRESET]`",
     )
     parser.add_argument("--seed", type=int, default=None, help="run seed (train.seed)")
     parser.add_argument("--run-id", default=None, help="run id (train.run_id); fresh when empty")

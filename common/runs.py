@@ -6,7 +6,12 @@
         policy_version       highest policy version announced (so a resume continues after it)
         credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
         accepted             transitions accepted so far (so a resume can say what a crash lost)
+        config.toml          the resolved config, as run (--config runs/<run>/config.toml reruns it)
         eval.jsonl           one line per evaluation (test tasks and validation suite)
+        eval.csv             the same, one row per evaluation (common/monitor/eval_csv.py)
+        metrics.csv          every scalar of the learner (or trainer) and the actors, long format
+                             (common/monitor/metrics_csv.py)
+        plots/*.png          learning curves, written by `scenaug plot RUN`
         summary.json         the reported figures: final, last-5 mean, best validation
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)

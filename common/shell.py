@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import torch
 
 from scenaug.common.config import Config
+from scenaug.common.config_file import write_config_toml
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.run_lock import RunLock
@@ -74,6 +75,7 @@ def run_role(
     with contextlib.ExitStack() as held:
         if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
             held.enter_context(RunLock(run_dir.root, role.value))
+            write_config_toml(cfg, run_dir.root)  # the run's writer records what it runs (config.toml)
         return _run_body(args, cfg, run_dir, role, ident, body, transport, after)
 
 

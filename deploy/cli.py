@@ -33,13 +33,18 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "export": ("scenaug.deploy.robot.export", "write a checkpoint's deterministic policy as ONNX (runs without torch)"),
     "drive": ("scenaug.deploy.robot.drive", "drive a ROS 2 robot over zenoh with an exported ONNX policy"),
     "sim-robot": ("scenaug.deploy.robot.sim_robot", "one simulated robot speaking ROS 2 (CDR) over zenoh"),
+    "config": ("scenaug.deploy.config_cli", "print every config key with its value and docstring (config show)"),
+    "plot": ("scenaug.deploy.plot", "write PNG learning curves of a run (eval scores, success rate, losses)"),
     "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scenaug", description=__doc__.splitlines()[0])
-    parser.add_argument("--log-level", default=os.environ.get("SCENAUG_LOG", "INFO"))
+    parser.add_argument(
+        "--log-level", default=os.environ.get("SCENAUG_LOG", "INFO"), metavar="LEVEL",
+        help="logging level: DEBUG, INFO, WARNING or ERROR (default: $SCENAUG_LOG, else INFO); before COMMAND",
+    )  # fmt: skip
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)

@@ -41,6 +41,7 @@ from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
+from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, run_paths
@@ -192,6 +193,7 @@ class SerialTrainer:
         self.evals.append(record)
         with self.paths.eval_log.open("a") as f:
             f.write(json.dumps(record) + "\n")
+        write_eval_csv(self.paths.root, self.evals)
         print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
               f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
               f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip

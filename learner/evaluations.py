@@ -31,6 +31,7 @@ from typing import Any
 
 from scenaug.common.config import Config
 from scenaug.common.errors import SchemaError
+from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
@@ -98,6 +99,7 @@ class Evaluations:
         ]  # fmt: skip
         if points:
             write_summary(self.paths.root / SUMMARY_FILE, summarize(points))
+        write_eval_csv(self.paths.root, records)
 
     def _append(self, result: EvalResult) -> None:
         line = json.dumps({

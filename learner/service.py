@@ -55,7 +55,7 @@ from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
 from scenaug.learner.stages import StageTracker
-from scenaug.learner.telemetry import log_learner
+from scenaug.learner.telemetry import log_learner, tabulate_fleet_stats
 
 log = logging.getLogger("scenaug.learner")
 CONTROL_PERIOD_S = 0.05
@@ -175,6 +175,8 @@ class LearnerService:
         except SchemaError as err:
             self.ingest.rejections.record(self.topics.sender(key), err)
             return
+        if self.monitor is not None:
+            tabulate_fleet_stats(self.monitor, stats)
         seen = stats.metrics.get("actor/policy_version_seen_at")
         version = stats.metrics.get("actor/policy_version")
         if isinstance(seen, float) and isinstance(version, int):

@@ -8,6 +8,7 @@ the batches ingested since the last call go as a histogram at ``learner/policy_l
 Call sequence (the learner, once per stats period; the serial trainer with ``scope="learner"``)::
 
     log_learner(monitor, stats, sac.updates, ingest.policy_lag)
+    tabulate_fleet_stats(monitor, stats_message)   # each Stats an actor sends: into metrics.csv
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from scenaug.common.monitor.recording import Monitor, Scope
+from scenaug.common.wire.messages import Stats
 
 NAMESPACE = "learner/"
 """The learner's metrics, and only those, start with this."""
@@ -61,3 +63,25 @@ def log_learner(
     counts = policy_lag_counts(policy_lags)
     if counts.size:
         monitor.histogram(POLICY_LAG, counts, learner_step=learner_step, scope=scope)
+
+
+def tabulate_fleet_stats(monitor: Monitor, stats: Stats) -> None:
+    """Add another process's numeric ``<role>/...`` stats to the run's metrics.csv, under their own names.
+
+    Actors log to rerun themselves, but only the learner writes the run
+    directory, so their scalars reach ``metrics.csv`` through the learner. The
+    steps are the actor's own: ``<role>/env_steps`` and the ``<role>/policy_version``
+    it acts with (the ``learner_step`` it logs in rerun). The learner's own stats
+    are left out: :func:`log_learner` adds them.
+    """
+    table = monitor.table
+    if table is None or stats.role == "learner":
+        return
+    prefix, metrics = f"{stats.role}/", stats.metrics
+    values = {k: float(v) for k, v in metrics.items() if k.startswith(prefix) and isinstance(v, (int, float))}
+    table.add(stats.role, stats.sender_id, values, learner_step=_step(metrics.get(prefix + "policy_version")),
+              env_step=_step(metrics.get(prefix + "env_steps")))  # fmt: skip
+
+
+def _step(value: object) -> int | None:
+    return int(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None

@@ -61,8 +61,9 @@ class EpisodeBatch:
         path: Callable[[str], str],
         learner_step: int | None,
         env_step: int | None,
-    ) -> None:
-        """Hold one episode's metrics (by name) plus the windowed success rate, stamped now.
+    ) -> dict[str, float]:
+        """Hold one episode's metrics (by name) plus the windowed success rate, stamped now;
+        return them by name (for metrics.csv).
 
         :param path: the entity path of a metric name (the Monitor's naming rule).
         """
@@ -70,6 +71,7 @@ class EpisodeBatch:
         named = {**values, SUCCESS_RATE: sum(self._outcomes) / len(self._outcomes)}
         by_path = {path(name): float(v) for name, v in named.items()}
         self._rows.append(_Row(by_path, learner_step, env_step, time.time()))
+        return named
 
     def due(self) -> bool:
         """Whether ``EPISODE_BATCH_S`` has passed since the last send."""

@@ -72,12 +72,13 @@ import rerun as rr
 from scenaug.common.config import MonitorConfig
 from scenaug.common.wire.vocabulary import Outcome, Role
 from scenaug.common.monitor.episodes import EpisodeBatch
+from scenaug.common.monitor.metrics_csv import METRICS_FILE, MetricsCsv
 from scenaug.common.monitor.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, SERVING_ROLES, MonitorError, SinkChoice
 from scenaug.common.monitor.sinks import attach_sink, merge_recordings, probe_grpc_url
 from scenaug.common.monitor.view import WorldView, WorldViewPainter, outline_strips, paint_eval_trajectories, paint_map
 
 __all__ = ["APP_ID", "DEFAULT_GRPC_PORT", "DEFAULT_WEB_PORT", "Monitor", "MonitorError", "SinkChoice", "WorldView"]
-__all__ += ["merge_recordings", "probe_grpc_url"]
+__all__ += ["MetricsCsv", "merge_recordings", "probe_grpc_url"]
 
 APP_ID = "scenaug"
 Scope = Literal["learner", "actor", "evaluator"]
@@ -108,8 +109,11 @@ class Monitor:
         world_view_every_steps: int = 50,
         world_view_min_period_s: float = WORLD_VIEW_MIN_PERIOD_S,
         success_window: int = 100,
+        table: MetricsCsv | None = None,
     ) -> None:
         self._rec = rec
+        self.table = table
+        """``runs/<run>/metrics.csv``, fed every scalar logged here (the run's writer only; else None)."""
         self.sink = sink
         self.role = role
         self.ident = ident
@@ -163,20 +167,16 @@ class Monitor:
         if cfg.rerun != "off":
             rec = rr.RecordingStream(APP_ID, recording_id=run_id, send_properties=role in SERVING_ROLES)
             sink = attach_sink(rec, cfg, Path(run_dir), role, str(ident), grpc_port, web_port, connect_wait_s, serve_wait_s)
-        return cls(
-            rec,
-            sink,
-            role=role,
-            ident=str(ident),
-            world_view_every_steps=cfg.world_view_every_steps,
-            world_view_min_period_s=world_view_min_period_s,
-        )
+        # The roles that write the run directory keep its metrics.csv, whatever the rerun sink.
+        table = MetricsCsv(Path(run_dir) / METRICS_FILE) if role in SERVING_ROLES else None
+        return cls(rec, sink, role=role, ident=str(ident), world_view_every_steps=cfg.world_view_every_steps,
+                   world_view_min_period_s=world_view_min_period_s, table=table)  # fmt: skip
 
     # --- clocks -----------------------------------------------------------------------------
     @property
     def enabled(self) -> bool:
-        """False when the sink is ``off`` or the monitor is closed: callers may skip work."""
-        return self._rec is not None and not self._closed
+        """False when nothing is kept (rerun ``off``, no metrics.csv) or the monitor is closed: callers may skip work."""
+        return (self._rec is not None or self.table is not None) and not self._closed
 
     @property
     def recording(self) -> rr.RecordingStream | None:
@@ -240,6 +240,7 @@ class Monitor:
         """
         if self._episodes:
             self._episodes.send(self._rec if self.enabled else None)
+        self._tabulate(values, learner_step, env_step, scope)
         rec = self._stamp(learner_step, env_step)
         if rec is None:
             return
@@ -274,15 +275,19 @@ class Monitor:
             f"actor/episode/outcome/{outcome}": 1.0,
         }
         scope = scope or "actor"
-        self._episodes.add(
-            values,
-            reached=outcome == "reached",
-            path=lambda name: self.metric_path(name, scope),
-            learner_step=self._learner_step,
-            env_step=self._env_step,
-        )
+        named = self._episodes.add(values, reached=outcome == "reached", path=lambda name: self.metric_path(name, scope),
+                                   learner_step=self._learner_step, env_step=self._env_step)  # fmt: skip
+        self._tabulate(named, None, None, scope)
         if self._episodes.due():
             self._episodes.send(self._rec)
+
+    def _tabulate(self, values: Mapping[str, float], learner_step: int | None, env_step: int | None,
+                  scope: Scope | None) -> None:
+        """Add ``values`` to metrics.csv (when this process keeps it), stamped like the rerun rows."""
+        if self.table is not None and not self._closed:
+            self._advance(learner_step, env_step)
+            scope = scope or _ROLE_SCOPE[self.role]
+            self.table.add(scope, self.ident, values, learner_step=self._learner_step, env_step=self._env_step)
 
     def histogram(
         self,
@@ -359,7 +364,7 @@ class Monitor:
     def world_view_due(self, env_step: int) -> bool:
         """True when a world view should be drawn now (at most every ``world_view_every_steps``
         env steps and ``world_view_min_period_s``; see :meth:`WorldViewPainter.due`)."""
-        return self.enabled and self._painter.due(env_step)
+        return self._rec is not None and not self._closed and self._painter.due(env_step)
 
     def world_view(
         self, *, env_step: int | None = None, learner_step: int | None = None, **fields: Any
@@ -378,6 +383,8 @@ class Monitor:
             return
         self._episodes.send(self._rec)
         self._closed = True
+        if self.table is not None:
+            self.table.close()
         if self._rec is not None:
             try:
                 self._rec.flush(timeout_sec=10.0)

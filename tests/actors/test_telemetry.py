@@ -124,7 +124,7 @@ def test_log_learner_keeps_the_names_and_survives_odd_lags(tmp_path: Path) -> No
     assert not any(p.startswith(("/learner/generation", "/loss")) for p in rows)  # a string; outside the namespace
 
 
-def test_monitoring_off_writes_nothing(tmp_path: Path) -> None:
+def test_monitoring_off_writes_no_recording_only_the_learners_metrics_csv(tmp_path: Path) -> None:
     envs = BatchedNavEnv(1, EnvConfig(), AugmentConfig(), seed=0)
     off = MonitorConfig(rerun="off")
     with Monitor.open(off, RUN_ID, tmp_path, "actor", "0") as actor_mon, Monitor.open(off, RUN_ID, tmp_path, "learner") as mon:
@@ -132,5 +132,5 @@ def test_monitoring_off_writes_nothing(tmp_path: Path) -> None:
         obs = envs.reset()
         tel.step(0, 0, obs)
         log_learner(mon, {"learner/loss/q1": 1.0}, 0, [1])
-        assert not actor_mon.enabled and not mon.enabled
-    assert list(tmp_path.iterdir()) == []
+        assert not actor_mon.enabled and mon.recording is None
+    assert [p.name for p in tmp_path.iterdir()] == ["metrics.csv"]  # the run writer's table, whatever the sink

@@ -12,10 +12,13 @@ Three fleets are shared by the tests (each started once, in a module-scoped fixt
 
 from __future__ import annotations
 
+import csv
 import datetime as dt
+import json
 import os
 import re
 import signal
+import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -34,6 +37,7 @@ from scenaug.common.wire.messages import SCHEMA_VERSION, Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
 
 from .conftest import (
+    CLI,
     Proc,
     Processes,
     StatsProbe,
@@ -227,6 +231,27 @@ def test_budget_run_ends_cleanly(budget_run: BudgetRun) -> None:
         "actor-1": 0,
         "evaluator": 0,
     }
+
+
+def test_the_learner_keeps_the_runs_tables_and_they_plot(budget_run: BudgetRun) -> None:
+    """config.toml, metrics.csv (the learner's scalars and the actors' stats) and eval.csv, then `scenaug plot`."""
+    root = budget_run.run_root
+    cfg = load_config(root / "config.toml")
+    assert (cfg.train.steps, cfg.train.seed, cfg.warmup.pid_episodes, cfg.limiter.tolerance) == (BUDGET, SEED, 5, 150)
+    with (root / "metrics.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    names = {(r["role"], r["id"], r["name"]) for r in rows}
+    assert {("learner", "learner", "learner/loss/q1"), ("learner", "learner", "learner/inserted")} <= names
+    for actor in ("actor-0", "actor-1"):
+        assert ("actor", actor, "actor/steps_per_s") in names
+    assert all(r["env_step"] for r in rows if r["role"] == "actor")
+    records = [json.loads(line) for line in (root / "eval.jsonl").read_text().splitlines()]
+    with (root / "eval.csv").open(newline="") as f:
+        evals = list(csv.DictReader(f))
+    assert records and [float(r["evaluator/score/mean"]) for r in evals] == [r["mean_score"] for r in records]
+    assert [int(r["policy_version"]) for r in evals] == [r["policy_version"] for r in records]
+    out = subprocess.run([*CLI, "plot", str(root)], check=True, capture_output=True, text=True, timeout=120).stdout
+    assert [Path(p).name for p in out.split()] == ["eval_score.png", "success_rate.png", "losses.png"]
 
 
 # ---- a running fleet: bad input, a dead actor, SIGTERM -------------------------------------

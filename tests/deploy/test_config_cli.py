@@ -1,0 +1,53 @@
+"""`scenaug config show` and the help that points to it, through the real console script."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+
+from scenaug.common.config import load_config, to_dict
+from scenaug.common.config_file import config_docs
+
+CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
+
+
+def _run(*argv: str) -> str:
+    return subprocess.run([*CLI, *argv], check=True, capture_output=True, text=True, timeout=120).stdout
+
+
+def _flat(data: dict[str, object], prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for key, value in data.items():
+        out |= _flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {prefix + key: value}
+    return out
+
+
+def test_config_show_prints_every_key_under_its_docstring_and_reads_back() -> None:
+    text = _run("config", "show", "sac_saug", "--set", "augment.max_scale=2.5")
+    cfg = load_config("sac_saug", ["augment.max_scale=2.5"])
+    assert load_config(tomllib.loads(text)) == cfg
+    lines = text.splitlines()
+    docs = config_docs()
+    section = ""
+    seen: set[str] = set()
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            section = line.strip("[]") + "."
+        elif " = " in line and not line.startswith("#"):
+            key = section + line.split(" = ")[0]
+            seen.add(key)
+            doc = docs.get(key)
+            if doc:  # the docstring's lines, as comments, right above the key
+                above = lines[i - len(doc.splitlines()) : i]
+                assert above == [f"# {d}".rstrip() for d in doc.splitlines()], key
+    assert seen == set(_flat(to_dict(cfg)))
+    assert "# M in Eq. 12: rho ~ U[1, M] for an augmented episode.\nmax_scale = 2.5" in text
+
+
+def test_help_points_to_config_show_and_explains_log_level() -> None:
+    for cmd in ("train", "learner", "launch"):
+        assert "scenaug config show" in " ".join(_run(cmd, "--help").split()), cmd
+    top = " ".join(_run("--help").split())
+    assert "--log-level LEVEL logging level: DEBUG, INFO, WARNING or ERROR" in top
+    assert "config" in top and "plot" in top
