@@ -150,3 +150,26 @@ def config_docs(cls: type = Config, prefix: str = "") -> Docs:
                 docs[prefix + f.name] = own
             docs.update(config_docs(section, f"{prefix}{f.name}."))
     return docs
+
+
+def shown_docs(cls: type = Config) -> dict[str, str]:
+    """:func:`config_docs`, plus the allowed values of each ``Literal`` key (what `config show` prints).
+
+    >>> shown_docs()["env.reward"].splitlines()[-1]
+    "one of: 'sparse', 'dense'"
+    """
+    docs = dict(config_docs(cls))
+    for key, allowed in _literal_keys(cls).items():
+        choices = "one of: " + ", ".join(map(repr, allowed))
+        docs[key] = f"{docs[key]}\n{choices}" if key in docs else choices
+    return docs
+
+
+def _literal_keys(cls: type, prefix: str = "") -> dict[str, tuple[object, ...]]:
+    out: dict[str, tuple[object, ...]] = {}
+    for name, hint in typing.get_type_hints(cls).items():
+        if typing.get_origin(hint) is typing.Literal:
+            out[prefix + name] = typing.get_args(hint)
+        elif isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            out |= _literal_keys(hint, f"{prefix}{name}.")
+    return out

@@ -1,6 +1,7 @@
 """`scenaug config show [PRESET]`: every config key with its value and docstring.
 
-The output is TOML, each key under its docstring as a comment, so it is both
+The output is TOML, each key under its docstring (and, for a key with a fixed
+set of values, the values allowed) as a comment, so it is both
 the reference of the options and a starting point for one's own file::
 
     scenaug config show sac_saug > mine.toml     # edit, then
@@ -16,7 +17,7 @@ import argparse
 import sys
 
 from scenaug.common.config import PRESETS, load_config
-from scenaug.common.config_file import config_docs, config_toml
+from scenaug.common.config_file import config_toml, shown_docs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,5 +36,5 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.source, args.overrides)
     shown = args.source or "the built-in defaults"
     sys.stdout.write(f"# scenaug config: {shown}{''.join(' --set ' + o for o in args.overrides)}\n\n")
-    sys.stdout.write(config_toml(cfg, config_docs()))
+    sys.stdout.write(config_toml(cfg, shown_docs()))
     return 0

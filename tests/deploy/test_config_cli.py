@@ -7,7 +7,7 @@ import sys
 import tomllib
 
 from scenaug.common.config import load_config, to_dict
-from scenaug.common.config_file import config_docs
+from scenaug.common.config_file import config_docs, shown_docs
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 
@@ -28,7 +28,7 @@ def test_config_show_prints_every_key_under_its_docstring_and_reads_back() -> No
     cfg = load_config("sac_saug", ["augment.max_scale=2.5"])
     assert load_config(tomllib.loads(text)) == cfg
     lines = text.splitlines()
-    docs = config_docs()
+    docs, shown = config_docs(), shown_docs()
     section = ""
     seen: set[str] = set()
     for i, line in enumerate(lines):
@@ -37,12 +37,14 @@ def test_config_show_prints_every_key_under_its_docstring_and_reads_back() -> No
         elif " = " in line and not line.startswith("#"):
             key = section + line.split(" = ")[0]
             seen.add(key)
-            doc = docs.get(key)
-            if doc:  # the docstring's lines, as comments, right above the key
+            doc = shown.get(key)
+            if doc:  # the docstring's lines (then the allowed values), as comments, right above the key
                 above = lines[i - len(doc.splitlines()) : i]
                 assert above == [f"# {d}".rstrip() for d in doc.splitlines()], key
+                assert doc.startswith(docs.get(key, "")), key
     assert seen == set(_flat(to_dict(cfg)))
     assert "# M in Eq. 12: rho ~ U[1, M] for an augmented episode.\nmax_scale = 2.5" in text
+    assert "# 'sparse' (+reach, crash) or 'dense' (sparse plus dense_coef * progress).\n# one of: 'sparse', 'dense'\n" in text
 
 
 def test_help_points_to_config_show_and_explains_log_level() -> None:
