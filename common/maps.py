@@ -15,6 +15,11 @@ File format (all lengths in metres, angles in degrees)::
         {"type": "polygon", "points": [[x, y], ...]}],
      "tasks": [{"name": "task1", "start": [x, y], "yaw_deg": 0, "goal": [x, y]}]}
 
+Every key outside this format is an error naming the file, the object and
+the closest known key (a misspelt ``"angle"`` must not give an unrotated wall),
+and every task's start and goal must lie inside the bounds and clear of the
+obstacles by more than the robot radius.
+
 A circle is stored as the regular polygon inscribed in it (``sides`` vertices):
 the physics world and the LiDAR then hold exactly the same shape.
 
@@ -28,8 +33,10 @@ the physics world and the LiDAR then hold exactly the same shape.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -149,8 +156,31 @@ def _polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- parsing
 
 
+# The keys each object of a map file may hold. A key outside these is an error,
+# as in configs (typed_config.build_dataclass): a misspelt "angle" for
+# "angle_deg" would otherwise give an axis-aligned wall without a word.
+_TOP_KEYS = ("name", "description", "bounds", "obstacles", "tasks")
+_OBSTACLE_KEYS = {
+    "rect": ("type", "center", "size", "angle_deg"),
+    "circle": ("type", "center", "radius", "sides"),
+    "polygon": ("type", "points"),
+}
+_ANY_OBSTACLE_KEYS = tuple(dict.fromkeys(k for keys in _OBSTACLE_KEYS.values() for k in keys))
+_TASK_KEYS = ("name", "start", "yaw_deg", "goal")
+
+
 def _fail(src: str, where: str, msg: str) -> MapError:
     return MapError(f"map file {src}: {where}: {msg}")
+
+
+def _check_keys(src: str, where: str, item: dict[str, Any], known: tuple[str, ...]) -> None:
+    """Raise on the first key that ``known`` lacks, suggesting the closest known key."""
+    for key in item:
+        if key in known:
+            continue
+        close = difflib.get_close_matches(str(key), known, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise _fail(src, where, f"unknown key {key!r}{hint} (known keys: {', '.join(known)})")
 
 
 def _number(src: str, where: str, value: Any) -> float:
@@ -186,6 +216,8 @@ def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
     if not isinstance(item, dict):
         raise _fail(src, where, "expected an object")
     kind = item.get("type")
+    # With an unknown type, any key of any type is allowed: the type's own error names the problem.
+    _check_keys(src, where, item, _OBSTACLE_KEYS.get(kind, _ANY_OBSTACLE_KEYS))
     if kind == "rect":
         cx, cy = _xy(src, f"{where}.center", item.get("center"))
         w, h = _xy(src, f"{where}.size", item.get("size"))
@@ -221,6 +253,7 @@ def _task(src: str, map_name: str, i: int, item: Any) -> Task:
     where = f"tasks[{i}]"
     if not isinstance(item, dict):
         raise _fail(src, where, "expected an object")
+    _check_keys(src, where, item, _TASK_KEYS)
     name = item.get("name", f"task{i + 1}")
     if not isinstance(name, str) or not name:
         raise _fail(src, f"{where}.name", "expected a non-empty string")
@@ -235,6 +268,7 @@ def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Ma
     """Validate a decoded map file; ``src`` names the file in error messages."""
     if not isinstance(data, dict):
         raise _fail(src, "top level", "expected a JSON object")
+    _check_keys(src, "top level", data, _TOP_KEYS)
     name = data.get("name", Path(src).stem)
     if not isinstance(name, str) or not name:
         raise _fail(src, "name", "expected a non-empty string")
@@ -265,15 +299,31 @@ def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Ma
     )
     for i, task in enumerate(tasks):
         for label, xy in (("start", task.start_xy), ("goal", task.goal_xy)):
-            gap = float(spec.clearance(np.array([xy]))[0])
-            if gap <= robot_radius_m:
-                raise _fail(
-                    src,
-                    f"tasks[{i}].{label}",
-                    f"{xy} is {gap:.3f} m from an obstacle or wall; it must be more than "
-                    f"the robot radius {robot_radius_m} m",
-                )
+            problem = _placement_problem(spec, xy, robot_radius_m)
+            if problem:
+                raise _fail(src, f"tasks[{i}].{label}", problem)
     return spec
+
+
+def _placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
+    """Why the full-size robot cannot stand at ``xy`` ("" if it can).
+
+    Outside the bounds or inside an obstacle the signed clearance is negative,
+    and "-12.000 m from an obstacle" would hide which it is, so those say so."""
+    xmin, ymin, xmax, ymax = spec.bounds
+    if not (xmin < xy[0] < xmax and ymin < xy[1] < ymax):
+        return f"{xy} is outside the map (bounds [{xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}])"
+    pts = np.array([xy], dtype=np.float64)
+    for k, poly in enumerate(spec.obstacles):
+        if _polygon_signed_distance(np.array(poly), pts)[0] <= 0:
+            return f"{xy} is inside obstacles[{k}]"
+    gap = float(spec.clearance(pts)[0])
+    if gap <= robot_radius_m:
+        return (
+            f"{xy} is {gap:.3f} m from an obstacle or wall; it must be more than "
+            f"the robot radius {robot_radius_m} m"
+        )
+    return ""
 
 
 def _builtin_path(name: str) -> Path:
@@ -303,6 +353,13 @@ def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -
     except json.JSONDecodeError as exc:
         raise MapError(f"map file {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
     return parse_map(data, str(path), robot_radius_m)
+
+
+def check_maps(names: Iterable[str], robot_radius_m: float = ROBOT_RADIUS_M) -> None:
+    """Load each named map once and drop it: a role calls this on its config before
+    it creates anything, so that a bad map is one MapError line and no empty run folder."""
+    for name in dict.fromkeys(names):
+        load_map(name, robot_radius_m)
 
 
 def eval_tasks(robot_radius_m: float = ROBOT_RADIUS_M) -> list[tuple[str, Task]]:

@@ -30,10 +30,12 @@ import torch
 from scenaug.common.config import Config
 from scenaug.common.config_file import write_config_toml
 from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.maps import check_maps
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.run_lock import RunLock
 from scenaug.common.runargs import config_from_args
 from scenaug.common.runs import RunPaths
+from scenaug.common.stages import Stages
 from scenaug.common.transport import Mode, Transport, open_when_reachable
 from scenaug.common.wire.vocabulary import Role
 
@@ -71,6 +73,8 @@ def run_role(
     monitor is closed (e.g. to merge the recordings it wrote). ``lock``: the role
     writes the run directory and holds its :class:`RunLock` (learner, trainer)."""
     cfg = config_from_args(args)
+    # A bad map is a config error: one line, and before paths() creates runs/<run>/.
+    check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)
     run_dir = paths(cfg)
     with contextlib.ExitStack() as held:
         if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
