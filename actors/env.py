@@ -15,7 +15,13 @@ With rho = 1 (augmentation off, or evaluation) this is the plain env.
     obs, r, terminated, truncated, info = env.step(env.action_space.sample())
     # terminated: reached or collided; truncated: timeout (not a terminal state)
 
-This module is only the gymnasium face (spaces, reset options, the
+Rendering (:mod:`scenaug.actors.render`) draws the real world the env steps,
+with the robot at its simulated size; ``render_fps`` is 1 / control period::
+
+    env = RecordVideo(gymnasium.make("scenaug/Nav-v0", render_mode="rgb_array"), "videos")
+    env = NavEnv(render_mode="human")              # needs pygame and a display
+
+This module is only the gymnasium face (spaces, reset options, rendering, the
 attributes the live view reads); the per-robot episode logic lives in
 :mod:`scenaug.actors.episode`, which the batched env runs too.
 """
@@ -37,9 +43,11 @@ from scenaug.actors.episode import (
     resolve_configs,
     step_info,
 )
+from scenaug.actors.render import Frame, MapCanvas, Scene
 from scenaug.actors.robot import Pose
+from scenaug.actors.viewer import HumanWindow
 from scenaug.actors.world import LidarBackend, World
-from scenaug.common.augment import ObsLayout
+from scenaug.common.augment import ObsLayout, simulated_radius
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.maps import MapSpec
@@ -53,9 +61,14 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
     (evaluation: rho = 1 unless forced, cap = eval_max_steps).
     Exposes ``layout``, ``rho``, ``pose``, ``goal``, ``world``, ``map_spec``,
     ``last_scan`` (the raw 1080-range real scan) and ``episode``.
+
+    ``render_mode``: None, ``"rgb_array"`` (``render()`` returns the frame) or
+    ``"human"`` (a pygame window, drawn at every reset and step).
     """
 
-    metadata = {"render_modes": [], "render_fps": 5}
+    # render_fps is the control rate, so a recorded video plays in real time; an
+    # instance with another control_period_s carries its own (see __init__).
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1.0 / EnvConfig.control_period_s}
 
     def __init__(
         self,
@@ -66,8 +79,11 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         augment: bool | None = None,
         evaluation: bool = False,
         lidar_backend: LidarBackend = "numpy",
+        render_mode: str | None = None,
     ) -> None:
         super().__init__()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
         self.env_cfg, self.augment_cfg, self.map_spec = resolve_configs(
             env_cfg, augment_cfg, map, reward, augment
         )
@@ -80,6 +96,16 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.episode: Episode | None = None
         self.last_scan = np.full(self.env_cfg.lidar_beams, self.env_cfg.lidar_range_m)
+        self.metadata = {**NavEnv.metadata, "render_fps": 1.0 / self.env_cfg.control_period_s}
+        self.render_mode = render_mode
+        self._trail: list[tuple[float, float]] = []
+        self._canvas: MapCanvas | None = None
+        self._window: HumanWindow | None = None
+        if render_mode == "human":  # open now: no pygame or no display fails here, not mid-episode
+            canvas = self._frames()
+            self._window = HumanWindow(
+                (canvas.width, canvas.height), self.metadata["render_fps"], f"scenaug {self.map_spec.name}"
+            )
 
     # The live view and the evaluator read these.
     @property
@@ -116,6 +142,8 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self.last_scan = self.world.scan(np.array([self.episode.pose]))[0]
         obs = observe(self.episode, self.last_scan, self.layout, self.world.pool_window)
+        self._trail = [self.episode.pose[:2]]
+        self._show()
         return obs, step_info(self.episode)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -127,4 +155,53 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         self.last_scan = self.world.scan(np.array([ep.pose]))[0]
         obs = observe(ep, self.last_scan, self.layout, self.world.pool_window)
         reward, terminated, truncated = finish_step(ep, d_prev, self.env_cfg)
+        self._trail.append(ep.pose[:2])
+        self._show()
         return obs, reward, terminated, truncated, step_info(ep)
+
+    # ------------------------------------------------------------ rendering
+
+    def render(self) -> Frame | None:
+        """The current frame for ``"rgb_array"``; None otherwise ("human" draws in reset and step)."""
+        if self.render_mode is None:
+            gym.logger.warn("NavEnv.render() without a render_mode; make the env with render_mode='rgb_array'")
+            return None
+        if self.render_mode == "human":
+            self._show()
+            return None
+        return self._frames().draw(self._scene())
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+        super().close()
+
+    def _frames(self) -> MapCanvas:
+        if self._canvas is None:
+            self._canvas = MapCanvas(self.map_spec)
+        return self._canvas
+
+    def _show(self) -> None:
+        if self._window is not None:
+            self._window.show(self._frames().draw(self._scene()))
+
+    def _scene(self) -> Scene | None:
+        """The episode as the renderer sees it: the real world, the robot at r / rho."""
+        ep = self.episode
+        if ep is None:
+            return None
+        lidar = self.world.lidar
+        return Scene(
+            pose=ep.pose,
+            radius_m=simulated_radius(self.env_cfg.robot_radius_m, ep.rho),
+            goal=ep.goal,
+            goal_radius_m=self.env_cfg.goal_tolerance_m / ep.rho,
+            ranges=self.last_scan,
+            beam_angles=np.asarray(lidar.angles, dtype=np.float64),
+            max_range_m=lidar.no_return,  # a miss reads no_return (<= max range): no return drawn
+            rho=ep.rho,
+            steps=ep.steps,
+            max_steps=ep.cap,
+            outcome=ep.outcome.value,
+            trail=np.array(self._trail, dtype=np.float64).reshape(-1, 2),
+        )

@@ -217,7 +217,7 @@ def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
         raise _fail(src, where, "expected an object")
     kind = item.get("type")
     # With an unknown type, any key of any type is allowed: the type's own error names the problem.
-    _check_keys(src, where, item, _OBSTACLE_KEYS.get(kind, _ANY_OBSTACLE_KEYS))
+    _check_keys(src, where, item, _OBSTACLE_KEYS.get(str(kind), _ANY_OBSTACLE_KEYS))
     if kind == "rect":
         cx, cy = _xy(src, f"{where}.center", item.get("center"))
         w, h = _xy(src, f"{where}.size", item.get("size"))
