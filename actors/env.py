@@ -60,7 +60,8 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
     ``{"rho": float}`` forces rho, ``{"evaluation": bool}`` overrides the mode
     (evaluation: rho = 1 unless forced, cap = eval_max_steps).
     Exposes ``layout``, ``rho``, ``pose``, ``goal``, ``world``, ``map_spec``,
-    ``last_scan`` (the raw 1080-range real scan) and ``episode``.
+    ``last_scan`` (the raw 1080-range real scan), ``episode``, and for drawing
+    ``scene()`` and ``canvas`` (:mod:`scenaug.actors.render`).
 
     ``render_mode``: None, ``"rgb_array"`` (``render()`` returns the frame) or
     ``"human"`` (a pygame window, drawn at every reset and step).
@@ -102,10 +103,8 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         self._canvas: MapCanvas | None = None
         self._window: HumanWindow | None = None
         if render_mode == "human":  # open now: no pygame or no display fails here, not mid-episode
-            canvas = self._frames()
-            self._window = HumanWindow(
-                (canvas.width, canvas.height), self.metadata["render_fps"], f"scenaug {self.map_spec.name}"
-            )
+            size_wh = (self.canvas.width, self.canvas.height)
+            self._window = HumanWindow(size_wh, self.metadata["render_fps"], f"scenaug {self.map_spec.name}")
 
     # The live view and the evaluator read these.
     @property
@@ -169,23 +168,25 @@ class NavEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self._show()
             return None
-        return self._frames().draw(self._scene())
+        return self.canvas.draw(self.scene())
 
     def close(self) -> None:
         if self._window is not None:
             self._window.close()
         super().close()
 
-    def _frames(self) -> MapCanvas:
+    @property
+    def canvas(self) -> MapCanvas:
+        """The pixel geometry of this env's frames (built at the first frame)."""
         if self._canvas is None:
             self._canvas = MapCanvas(self.map_spec)
         return self._canvas
 
     def _show(self) -> None:
         if self._window is not None:
-            self._window.show(self._frames().draw(self._scene()))
+            self._window.show(self.canvas.draw(self.scene()))
 
-    def _scene(self) -> Scene | None:
+    def scene(self) -> Scene | None:
         """The episode as the renderer sees it: the real world, the robot at r / rho."""
         ep = self.episode
         if ep is None:

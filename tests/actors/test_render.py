@@ -37,7 +37,7 @@ def frame_at(task: Task, rho: float = 1.0, **env_kwargs: object) -> tuple[NavEnv
 
 
 def pixel(env: NavEnv, frame: np.ndarray, xy: tuple[float, float]) -> tuple[int, ...]:
-    px, py = np.rint(env._frames().to_px(np.array(xy))[0]).astype(int)
+    px, py = np.rint(env.canvas.to_px(np.array(xy))[0]).astype(int)
     return tuple(int(c) for c in frame[py, px])
 
 
@@ -99,7 +99,7 @@ def robot_pixels(frame: np.ndarray) -> int:
 def test_robot_is_drawn_at_its_simulated_size_and_heading() -> None:
     env, full = frame_at(OPEN, rho=1.0)
     _, half = frame_at(OPEN, rho=2.0)
-    r_px = env.env_cfg.robot_radius_m * env._frames().px_per_m
+    r_px = env.env_cfg.robot_radius_m * env.canvas.px_per_m
     assert robot_pixels(full) == pytest.approx(math.pi * r_px**2, rel=0.15)
     assert robot_pixels(full) / robot_pixels(half) == pytest.approx(4.0, rel=0.25)  # r / rho
     x, y = OPEN.start_xy
@@ -114,7 +114,7 @@ def test_robot_is_drawn_at_its_simulated_size_and_heading() -> None:
 def test_the_scan_drawn_is_the_one_the_simulated_robot_reads() -> None:
     env, frame = frame_at(OPEN, rho=2.0)
     assert pixel(env, frame, (6.0, 0.0)) == render.HIT  # the wall straight ahead
-    scene = env._scene()
+    scene = env.scene()
     assert scene is not None
     ends, hits = render.hit_points(scene)
     returns = env.last_scan < env.world.lidar.no_return
@@ -131,12 +131,12 @@ def test_goal_and_rho_are_in_the_frame() -> None:
     env, plain = frame_at(OPEN, rho=1.0)
     _, augmented = frame_at(OPEN, rho=2.5)
     assert pixel(env, plain, OPEN.goal_xy) == render.GOAL
-    scene = env._scene()
+    scene = env.scene()
     assert scene is not None
     top, second = caption("env1", scene)
     assert top == "env1   step 0/200   running" and "rho = 1 (no augmentation)" in second
     env.reset(seed=0, options={"task": OPEN, "rho": 2.5})
-    scene = env._scene()
+    scene = env.scene()
     assert scene is not None
     assert "rho = 2.50: robot radius 0.080 m here; the policy sees a world 2.50x larger" in caption("env1", scene)[1]
     rows = slice(0, render.CAPTION_PX)
@@ -159,7 +159,7 @@ def test_human_mode_shows_each_frame_in_a_pygame_window(monkeypatch: pytest.Monk
         for act in (lambda: env.reset(seed=0, options={"task": OPEN}), lambda: env.step(FORWARD)):
             act()  # each draws the window by itself (gymnasium's "human" contract)
             shown = pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
-            np.testing.assert_array_equal(shown, env._frames().draw(env._scene()))
+            np.testing.assert_array_equal(shown, env.canvas.draw(env.scene()))
         assert env.render() is None
     finally:
         env.close()
