@@ -21,7 +21,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
+# How long it takes depends on the machine and its load (5.7 to 8.5 min on 2 busy
+# cores): the launcher measures it and says so once training is steady.
 run: $(STAMP)
+	@echo "make run: learner, 2 actors and the evaluator on an 80000-step budget; the expected duration follows once training is steady. Ctrl-C stops (and prints how to resume)."
 	$(VENV)/bin/scenaug launch --actors 2 --config sac_saug --steps 80000 --rerun save
 
 test: $(STAMP) typecheck

@@ -7,7 +7,11 @@ client to draw a live status line, and prints the eval table at the end. Its
 children's output goes to ``runs/<run>/logs/<role>.log``; ``launch.json``
 beside it lists their pids and restarts (for people and tests alike).
 
-Ctrl-C or SIGTERM stops every child within 5 s and leaves no orphans.
+Ctrl-C or SIGTERM stops every child within 5 s and leaves no orphans; a child
+the launcher stops or has to kill is not reported as failed, and the run ends
+with the command that resumes it. A child that fails on its own is quoted from
+its log (deploy/reports.py). Once training is steady the launcher says how long
+the budget will take at the measured speed (deploy/progress.py).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from scenaug.common.config import Config, RuntimeConfig
@@ -28,26 +33,33 @@ from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult, Stats
 from scenaug.common.runargs import add_run_arguments, config_from_args
-from scenaug.common.runs import describe_os_error, run_paths
+from scenaug.common.runs import RunPaths, describe_os_error, run_paths
 from scenaug.common.transport import Subscription, Transport, open_transport
 from scenaug.common.wire.topics import Topics
 from scenaug.deploy.monitoring import finish_recordings, launch_notice, run_summary_lines, summary_table
-from scenaug.deploy.supervisor import ChildSpec, Supervisor
+from scenaug.deploy.progress import Progress
+from scenaug.deploy.reports import Snapshot, checkpoint_files, failure_lines, resume_hint, saved_line, stop_notes
+from scenaug.deploy.supervisor import ChildExit, ChildSpec, Supervisor
 
 log = logging.getLogger("scenaug.launch")
+STOP_GRACE_S = 4.5
+"""How long children get to stop after the launcher's SIGTERM before it kills them
+(within the 5 s the launcher promises; the learner checkpoints in it)."""
 
 
-def _number(metrics: dict[str, object], key: str, default: float = 0.0) -> float:
+def _number(metrics: Mapping[str, object], key: str, default: float = 0.0) -> float:
     """A numeric stat for the status line (a missing or non-numeric one reads ``default``)."""
     value = metrics.get(key, default)
     return float(value) if isinstance(value, (int, float)) else default
 
 
 class Board:
-    """The latest stats of every process and the latest eval, for the display."""
+    """The latest stats of every process and the latest eval, for the display;
+    the learner's step counter also feeds ``progress`` (budget, share done, ETA)."""
 
-    def __init__(self, topics: Topics, codec: Codec) -> None:
+    def __init__(self, topics: Topics, codec: Codec, budget: int = 0) -> None:
         self.topics, self.codec = topics, codec
+        self.progress = Progress(budget)
         self.stats: dict[tuple[str, str], dict[str, object]] = {}
         self.last_eval: EvalResult | None = None
         self.evals = 0
@@ -60,6 +72,16 @@ class Board:
             return
         with self.lock:
             self.stats[(msg.role, msg.sender_id)] = dict(msg.metrics)
+        if (msg.role, msg.sender_id) == ("learner", "learner"):
+            m = msg.metrics
+            training = not m.get("learner/warmup") and _number(m, "learner/updates") > 0
+            self.progress.sample(time.monotonic(), int(_number(m, "learner/inserted")), training)
+
+    def learner_steps(self) -> int | None:
+        """The learner's last ``learner/inserted``, or None if no stats came."""
+        with self.lock:
+            learner = self.stats.get(("learner", "learner"))
+        return None if learner is None else int(_number(learner, "learner/inserted"))
 
     def on_eval(self, _key: str, payload: bytes) -> None:
         try:
@@ -81,7 +103,7 @@ class Board:
         n_actors = sum(1 for k in alive if k.startswith("actor"))
         score = f"{ev.mean_score:+.3f}" if ev is not None else "  -   "
         return (
-            f"steps {int(_number(learner, 'learner/inserted')):>7d} | env {steps_per_s:6.0f}/s | "
+            f"steps {self.progress.status()} | env {steps_per_s:6.0f}/s | "
             f"upd {_number(learner, 'learner/updates_per_s', 0.0):5.0f}/s "
             f"UTD {_number(learner, 'learner/utd_ratio', 0.0):.2f}/{_number(learner, 'learner/utd_target', 1.0):.2f} | "
             f"ep {int(_number(learner, 'learner/episodes')):>5d} "
@@ -175,9 +197,8 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
             extra += ["--set", item]
         specs.append(ChildSpec(f"actor-{i}", child_argv("actor", args, run_id, extra), restart=True))
     if not args.no_evaluator:
-        specs.append(
-            ChildSpec("evaluator", child_argv("evaluator", args, run_id, ["--connect", endpoint]), restart=True)
-        )
+        argv = child_argv("evaluator", args, run_id, ["--connect", endpoint])
+        specs.append(ChildSpec("evaluator", argv, restart=True, expendable=True))
     return specs
 
 
@@ -187,7 +208,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--worlds", type=int, default=None, help="worlds per actor (runtime.worlds_per_actor)")
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
     parser.add_argument("--listen", default=None, help="learner endpoint (runtime.listen)")
-    parser.add_argument("--resume", action="store_true", help="resume the learner of --run-id")
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="continue --run-id: the learner resumes runs/<run-id>/checkpoint.pt, actors and the evaluator join it",
+    )  # fmt: skip
     parser.add_argument(
         "--actor-set",
         action="append",
@@ -196,29 +220,101 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="override for one actor only, e.g. actor-1:augment.max_scale=2.0 (repeatable)",
     )
     parser.add_argument("--no-evaluator", action="store_true", help="do not start the evaluator")
-    parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument("--quiet", action="store_true", help="no live status line (the expected duration is still said once)")
 
 
-def _write_status(path: Path, sup: Supervisor, failing: bool = False) -> bool:
-    """Rewrite launch.json; True if written. A full disk (say, a learner's checkpoint
-    filling it) must not end the run: the first failure is logged (``failing`` says
-    it already was), the next success says so."""
-    tmp = path.with_suffix(".tmp")
-    names = sup.alive()
-    try:
-        tmp.write_text(json.dumps({
-            "pid": os.getpid(),
-            "children": {n: {"pid": sup.pid(n), "alive": a, "restarts": sup.restarts()[n]} for n, a in names.items()},
-        }))
-        os.replace(tmp, path)
-    except OSError as exc:
-        if not failing:
-            log.error("could not write %s: %s", path, describe_os_error(exc))
-        tmp.unlink(missing_ok=True)
-        return False
-    if failing:
-        log.info("%s written again", path)
-    return True
+class StatusFile:
+    """launch.json: the children's pids, liveness and restarts, for people and tests.
+
+    A full disk (say, a learner's checkpoint filling it) must not end the run: the
+    first failed write is logged, the next success says so."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.failing = False
+
+    def write(self, sup: Supervisor) -> None:
+        tmp = self.path.with_suffix(".tmp")
+        names, restarts = sup.alive(), sup.restarts()
+        children = {n: {"pid": sup.pid(n), "alive": a, "restarts": restarts[n]} for n, a in names.items()}
+        try:
+            tmp.write_text(json.dumps({"pid": os.getpid(), "children": children}))
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            if not self.failing:
+                log.error("could not write %s: %s", self.path, describe_os_error(exc))
+            tmp.unlink(missing_ok=True)
+            self.failing = True
+            return
+        if self.failing:
+            log.info("%s written again", self.path)
+        self.failing = False
+
+
+def launch_argv(argv: list[str]) -> list[str]:
+    """The arguments after ``launch`` in a ``scenaug [--log-level L] launch ...`` command line."""
+    rest = argv[1:]
+    while rest and rest[0].startswith("--log-level"):
+        rest = rest[1:] if "=" in rest[0] else rest[2:]
+    return rest[1:] if rest and rest[0] == "launch" else rest
+
+
+def _status_of_learner(code: int) -> Status:
+    """The launcher's exit status when the learner ended the run: 2 (a config or
+    input error: a restart cannot fix it) is passed on, for service managers."""
+    if code == 0:
+        return Status.SUCCESS
+    return Status.USER_ERROR if code == Status.USER_ERROR else Status.FAILURE
+
+
+def _announce(board: Board, quiet: bool, tty: bool) -> None:
+    """The expected duration, once training is steady (even under --quiet: it is one line)."""
+    notice = board.progress.announcement()
+    if notice:
+        print(("\n" if tty and not quiet else "") + notice, flush=True)
+
+
+def _supervise(args: argparse.Namespace, sup: Supervisor, board: Board, status_file: StatusFile,
+               stop: threading.Event) -> Status:  # fmt: skip
+    """Poll the children, keep launch.json and the display current, until the learner ends or a stop."""
+    next_line = time.monotonic() + 1.0
+    tty = sys.stdout.isatty()
+    while not stop.wait(0.1):
+        code = sup.poll()
+        status_file.write(sup)
+        if code is not None:
+            return _status_of_learner(code)
+        _announce(board, args.quiet, tty)
+        if not args.quiet and time.monotonic() >= next_line:
+            line = board.line(sup.alive())
+            print(f"\r{line}\033[K" if tty else line, end="" if tty else "\n", flush=True)  # K: clear the rest
+            next_line = time.monotonic() + (1.0 if tty else 10.0)
+    return Status.INTERRUPTED
+
+
+def _report(
+    status: Status, ends: dict[str, ChildExit], board: Board, cfg: Config, paths: RunPaths, before: Snapshot
+) -> None:
+    """The end of the console output: the eval table, what failed and why, what was saved, how to go on."""
+    print()
+    if board.last_eval is not None:
+        print(summary_table(board.last_eval, cfg, final=status is Status.SUCCESS))
+        figures = run_summary_lines(paths)  # the learner's summary.json: final and last-5 means
+        if figures:
+            print(figures)
+    for line in stop_notes(ends, STOP_GRACE_S):
+        print(line)
+    failures = failure_lines(ends, paths.logs)
+    if failures:
+        print("\n".join(failures), file=sys.stderr, flush=True)
+    recordings = finish_recordings(cfg, paths)
+    if recordings:
+        print(recordings, flush=True)
+    saved = saved_line(paths, before)
+    if saved:
+        print(saved)
+    if status is Status.INTERRUPTED or (status is Status.FAILURE and saved):
+        print(resume_hint(paths, launch_argv(sys.argv), board.learner_steps(), cfg.train.steps), flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -229,51 +325,25 @@ def run(args: argparse.Namespace) -> int:
     run_id = paths.run_id
     specs = build_children(args, cfg, run_id)  # validates --actor-set before anything is written
     paths.ensure()
+    checkpoints_before = checkpoint_files(paths)  # what this launch writes is news; what was there is not
     stop = install_stop_handlers()
     sup = Supervisor(paths.logs)
     for spec in specs:
         sup.add(spec)
-    topics = Topics(run_id)
-    board = Board(topics, Codec())
+    board = Board(Topics(run_id), Codec(), budget=cfg.train.steps)
     endpoint = args.listen or cfg.runtime.listen
     print(f"scenaug launch: run {run_id}, {args.actors} actor(s), learner on {endpoint}; logs in {paths.logs}", flush=True)
     notice = launch_notice(cfg, paths)
     if notice:
         print(notice, flush=True)
-    status = Status.SUCCESS
     sup.start_all()
     watcher = BoardFeed(board, dataclasses.replace(cfg.runtime, connect=endpoint), args.zenoh)
-    status_written = True
+    status_file = StatusFile(paths.root / "launch.json")
     try:
-        next_line = time.monotonic() + 1.0
-        tty = sys.stdout.isatty()
-        while not stop.wait(0.1):
-            code = sup.poll()
-            status_written = _write_status(paths.root / "launch.json", sup, failing=not status_written)
-            if code is not None:
-                status = Status.SUCCESS if code == 0 else Status.FAILURE
-                break
-            if not args.quiet and time.monotonic() >= next_line:
-                line = board.line(sup.alive())
-                print(("\r" + line) if tty else line, end="" if tty else "\n", flush=True)
-                next_line = time.monotonic() + (1.0 if tty else 10.0)
-        else:
-            status = Status.INTERRUPTED
+        status = _supervise(args, sup, board, status_file, stop)
     finally:
-        codes = sup.stop(timeout_s=4.5)
-        _write_status(paths.root / "launch.json", sup, failing=not status_written)
+        ends = sup.stop(timeout_s=STOP_GRACE_S)
+        status_file.write(sup)
         watcher.close()
-    print()
-    if board.last_eval is not None:
-        print(summary_table(board.last_eval, cfg))
-        figures = run_summary_lines(paths)  # the learner's summary.json: final and last-5 means
-        if figures:
-            print(figures)
-    bad = {n: c for n, c in codes.items() if c not in (0, None, -15, 130)}
-    if bad:
-        print(f"children that failed: {bad}; see {paths.logs}", file=sys.stderr)
-    recordings = finish_recordings(cfg, paths)
-    if recordings:
-        print(recordings, flush=True)
-    print(f"run {run_id}: checkpoints in {paths.root}")
+    _report(status, ends, board, cfg, paths, checkpoints_before)
     return int(status)

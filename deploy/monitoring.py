@@ -45,12 +45,13 @@ __all__ = [
     "open_command",
     "report_summary_table",
     "run_summary_lines",
+    "shown_path",
     "summary_rows",
     "summary_table",
 ]
 
 
-def _shown(path: Path) -> str:
+def shown_path(path: Path) -> str:
     """``path`` relative to the working directory when it lies below it (shorter to copy)."""
     try:
         return str(path.resolve().relative_to(Path.cwd().resolve()))
@@ -65,8 +66,8 @@ def open_command(rrd: Path) -> str:
     is on PATH only in an activated venv, so the command names it by path.
     """
     exe = Path(sys.executable).with_name("rerun")
-    viewer = _shown(exe) if exe.is_file() and os.access(exe, os.X_OK) else f"{_shown(Path(sys.executable))} -m rerun"
-    return f"{viewer} {_shown(rrd)}"
+    viewer = shown_path(exe) if exe.is_file() and os.access(exe, os.X_OK) else f"{shown_path(Path(sys.executable))} -m rerun"
+    return f"{viewer} {shown_path(rrd)}"
 
 
 def launch_notice(cfg: Config, paths: RunPaths) -> str | None:
@@ -79,7 +80,7 @@ def launch_notice(cfg: Config, paths: RunPaths) -> str | None:
     mon = cfg.monitor
     from scenaug.common.monitor.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, probe_grpc_url
 
-    folder = _shown(paths.root / "rerun")
+    folder = shown_path(paths.root / "rerun")
     if mon.rerun == "connect":
         url = mon.rerun_url or f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
         why = probe_grpc_url(url)
@@ -118,9 +119,9 @@ def finish_recordings(cfg: Config, paths: RunPaths) -> str | None:
     try:
         merged = merge_recordings(paths.root, paths.run_id)
     except MonitorError as exc:
-        return f"rerun: could not merge the {len(parts)} recordings in {_shown(paths.root / 'rerun')} ({exc})"
+        return f"rerun: could not merge the {len(parts)} recordings in {shown_path(paths.root / 'rerun')} ({exc})"
     return (
-        f"rerun: merged {len(parts)} recording(s) into {_shown(merged)}; "
+        f"rerun: merged {len(parts)} recording(s) into {shown_path(merged)}; "
         f"open it with: {open_command(merged)}  (headless: add --web-viewer and browse to the URL it prints)"
     )
 
@@ -193,8 +194,11 @@ def summary_rows(
     return rows
 
 
-def summary_table(result: EvalResult, cfg: Config) -> str:
-    """The launcher's final table from the last :class:`EvalResult`: score, success, collisions, time."""
+def summary_table(result: EvalResult, cfg: Config, final: bool = True) -> str:
+    """The launcher's table from the last :class:`EvalResult`: score, success, collisions, time.
+
+    ``final`` False (a stopped run): titled as the last evaluation before the stop,
+    since it scores an earlier policy than the one the checkpoint holds."""
     rows = summary_rows(
         result.task_names,
         [float(x) for x in result.scores],
@@ -202,7 +206,8 @@ def summary_table(result: EvalResult, cfg: Config) -> str:
         [float(n) for n in result.mean_steps],
         cfg.env,
     )
-    title = f"final evaluation (policy v{result.policy_version}, {result.learner_updates} updates):"
+    which = "final evaluation" if final else "last evaluation before the stop"
+    title = f"{which} (policy v{result.policy_version}, {result.learner_updates} updates):"
     validation = (f"validation S {result.validation_mean:+.3f} over {len(result.validation_names)} tasks "
                   "on the training map (best.pt is chosen on it)")  # fmt: skip
     return render_summary_table(rows, title=title) + "\n" + validation

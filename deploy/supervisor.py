@@ -10,11 +10,18 @@ and carry PR_SET_PDEATHSIG, so even a SIGKILLed launcher leaves no orphans.
     sup.add(ChildSpec("learner", argv, restart=False))
     sup.start_all()
     while sup.poll() is None: ...
-    sup.stop()
+    for end in sup.stop().values():     # ChildExit: code, how it ended, where its log starts
+        if end.failed: ...
+
+An exit the launcher caused is not a failure: a child that stops after its
+SIGTERM (0, 130, or killed by SIGTERM itself) was *stopped*, and one still
+running when the grace period ends is SIGKILLed and reported as *killed*, for
+the launcher to say so in words, not as a failed exit code -9.
 """
 
 from __future__ import annotations
 
+import enum
 import functools
 import logging
 import os
@@ -26,6 +33,7 @@ from pathlib import Path
 from typing import IO
 
 from scenaug.common.lifecycle import Status, die_with_parent
+from scenaug.deploy.child_logs import error_lines
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +47,51 @@ class ChildSpec:
     Exit code 0 means the learner told the child to stop: it is not restarted."""
     essential: bool = False
     """The run ends when this child exits (the learner)."""
+    expendable: bool = False
+    """Killing it on a stop loses nothing (the evaluator: an evaluation cut short is only
+    a score not yet reported), so a kill after the grace period is not worth a warning."""
+
+
+class Ending(enum.StrEnum):
+    """How a child's last process ended."""
+
+    EXITED = "exited"
+    """On its own, before the launcher asked (0: the learner told it to stop)."""
+    STOPPED = "stopped"
+    """After the launcher's SIGTERM."""
+    KILLED = "killed"
+    """SIGKILLed by the launcher: still running when the grace period ended."""
+
+
+CLEAN_STOP_CODES = frozenset({0, int(Status.INTERRUPTED), -signal.SIGTERM, -signal.SIGINT})
+"""Exit codes of a child that obeyed a stop: its own status, or the signal's default action."""
+
+
+@dataclass(frozen=True)
+class ChildExit:
+    """The end of one child: its exit code, how it came about, and where in its log
+    file (byte offset) the output of that last start begins."""
+
+    name: str
+    code: int
+    ending: Ending
+    log_path: Path
+    log_offset: int
+    restarts: int
+    expendable: bool = False
+
+    @property
+    def failed(self) -> bool:
+        """A failure is the child's own doing: a kill or stop by the launcher is not."""
+        if self.ending is Ending.KILLED:
+            return False
+        if self.ending is Ending.STOPPED:
+            return self.code not in CLEAN_STOP_CODES
+        return self.code != 0
+
+    def error_lines(self) -> list[str]:
+        """The lines of its log that say why it failed (see :mod:`scenaug.deploy.child_logs`)."""
+        return error_lines(self.log_path, self.log_offset)
 
 
 @dataclass
@@ -53,6 +106,8 @@ class _Child:
     finished: bool = False
     next_start: float = 0.0
     started_at: float = 0.0
+    log_offset: int = 0
+    """Size of the log file when the current process started: its output begins there."""
     exit_codes: list[int] = field(default_factory=list)
 
 
@@ -71,7 +126,9 @@ class Supervisor:
         self.log_dir = log_dir
         self.backoff_s = backoff_s
         self.max_backoff_s = max_backoff_s
-        self.env = {**os.environ, **(env or {})}
+        # Unbuffered, so a log shows what a child printed before it died, and the
+        # launcher can quote it.
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self._children: dict[str, _Child] = {}
         self._stopped = False
 
@@ -81,7 +138,8 @@ class Supervisor:
     def _start(self, child: _Child) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         if child.log_file is None:
-            child.log_file = open(self.log_dir / f"{child.spec.name}.log", "ab", buffering=0)
+            child.log_file = open(self.log_path(child.spec.name), "ab", buffering=0)
+        child.log_offset = child.log_file.seek(0, os.SEEK_END)
         child.proc = subprocess.Popen(
             child.spec.argv,
             stdin=subprocess.DEVNULL,
@@ -93,6 +151,14 @@ class Supervisor:
         )
         child.started_at = time.monotonic()
         log.info("started %s (pid %d)", child.spec.name, child.proc.pid)
+
+    def log_path(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
+    def last_error(self, name: str) -> str:
+        """The last error line of the child's current (or last) process, or ''."""
+        lines = error_lines(self.log_path(name), self._children[name].log_offset, max_lines=1)
+        return lines[-1] if lines else ""
 
     def start_all(self) -> None:
         for child in self._children.values():
@@ -129,7 +195,8 @@ class Supervisor:
             if code == Status.USER_ERROR:
                 # A config or input error (the CLI's exit 2) does not go away on a restart.
                 child.finished = True
-                log.error("%s exited with %d (a config or input error; see its log): not restarted", child.spec.name, code)
+                log.error("%s exited with %d (a config or input error): not restarted: %s",
+                          child.spec.name, code, self.last_error(child.spec.name))  # fmt: skip
             elif child.spec.restart and not self._stopped and code != 0:
                 # A child that ran for a while earns a fresh backoff.
                 if now - child.started_at > 30.0:
@@ -138,34 +205,54 @@ class Supervisor:
                 child.backoff_level += 1
                 child.restarts += 1
                 child.next_start = now + delay
-                log.warning("%s exited with %d; restarting in %.1fs", child.spec.name, code, delay)
+                log.warning("%s exited with %d; restarting in %.1fs; its last error: %s",
+                            child.spec.name, code, delay, self.last_error(child.spec.name) or "-")  # fmt: skip
                 child.proc = None
             else:
                 child.finished = True
                 log.info("%s exited with %d", child.spec.name, code)
         return None
 
-    def stop(self, timeout_s: float = 4.5) -> dict[str, int | None]:
-        """SIGTERM every child, wait, then SIGKILL what is left. Idempotent."""
+    def stop(self, timeout_s: float = 4.5) -> dict[str, ChildExit]:
+        """SIGTERM every child at once, wait until ``timeout_s``, then SIGKILL what is left.
+
+        All at once, not in order: each role stops on its own (the learner drains and
+        checkpoints, actors flush, the evaluator leaves), so a sequence would only add
+        the grace periods up. Idempotent. A child waiting to be restarted is reported
+        with its last exit code.
+        """
         self._stopped = True
-        procs = {n: c.proc for n, c in self._children.items() if c.proc is not None}
-        for proc in procs.values():
-            if proc.poll() is None:
+        signalled: set[str] = set()
+        for name, child in self._children.items():
+            if child.proc is not None and child.proc.poll() is None:
                 try:
-                    proc.send_signal(signal.SIGTERM)
+                    child.proc.send_signal(signal.SIGTERM)
+                    signalled.add(name)
                 except ProcessLookupError:  # pragma: no cover - raced with exit
                     pass
         deadline = time.monotonic() + timeout_s
-        codes: dict[str, int | None] = {}
-        for name, proc in procs.items():
+        ends: dict[str, ChildExit] = {}
+        for name, child in self._children.items():
+            ending = Ending.STOPPED if name in signalled else Ending.EXITED
+            if child.proc is None:
+                if child.exit_codes:
+                    ends[name] = self._exit(child, child.exit_codes[-1], Ending.EXITED)
+                continue
             try:
-                codes[name] = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                code = child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                log.warning("%s did not stop in time: killing", name)
-                proc.kill()
-                codes[name] = proc.wait()
+                ending = Ending.KILLED
+                how = log.info if child.spec.expendable else log.warning
+                how("%s did not stop within %.1f s: killing it", name, timeout_s)
+                child.proc.kill()
+                code = child.proc.wait()
+            ends[name] = self._exit(child, code, ending)
         for child in self._children.values():
             if child.log_file is not None:
                 child.log_file.close()
                 child.log_file = None
-        return codes
+        return ends
+
+    def _exit(self, child: _Child, code: int, ending: Ending) -> ChildExit:
+        name = child.spec.name
+        return ChildExit(name, code, ending, self.log_path(name), child.log_offset, child.restarts, child.spec.expendable)

@@ -96,8 +96,8 @@ def budget_run(tmp_path_factory: pytest.TempPathFactory) -> BudgetRun:
     run_id, ep = "budget", loopback(free_port())
     argv = [
         "launch", "--actors", "2", "--worlds", "2", "--steps", str(BUDGET), "--listen", ep, *FAST,
-        "--set", "train.eval_interval=500", "--run-dir", str(root), "--run-id", run_id, "--quiet",
-    ]  # fmt: skip
+        "--set", "train.eval_interval=500", "--run-dir", str(root), "--run-id", run_id,
+    ]  # fmt: skip (no --quiet: the status line and the expected duration are checked)
     run_root = root / run_id
     pids_seen: set[int] = set()
     with Processes() as procs:
@@ -252,6 +252,15 @@ def test_the_learner_keeps_the_runs_tables_and_they_plot(budget_run: BudgetRun) 
     assert [int(r["policy_version"]) for r in evals] == [r["policy_version"] for r in records]
     out = subprocess.run([*CLI, "plot", str(root)], check=True, capture_output=True, text=True, timeout=120).stdout
     assert [Path(p).name for p in out.split()] == ["eval_score.png", "success_rate.png", "losses.png"]
+
+
+def test_budget_run_shows_budget_share_eta_and_expected_duration(budget_run: BudgetRun) -> None:
+    out = budget_run.output
+    assert re.search(rf"^steps +\d+/{BUDGET} +\d+% ETA ", out, re.MULTILINE), out[-3000:]
+    expected = re.search(rf"^expected to reach the {BUDGET}-step budget in about \d+ (s|min) "
+                         r"\(at (\d+) env steps/s; the status line keeps the ETA\)$", out, re.MULTILINE)  # fmt: skip
+    assert expected and int(expected.group(2)) > 0, out[-3000:]
+    assert f"run {budget_run.run_root.name}: checkpoint " in out and "resume with" not in out
 
 
 # ---- a running fleet: bad input, a dead actor, SIGTERM -------------------------------------
@@ -433,7 +442,7 @@ def test_sigterm_stops_every_child_within_5s(fleet: Fleet) -> None:
         "every child to exit after SIGTERM",
     )
     assert fleet.launcher.wait(10) == 130
-    assert "did not stop in time" not in fleet.launcher.output()
+    assert "did not stop within" not in fleet.launcher.output()
 
 
 def test_ctrl_c_stops_every_child_within_5s(tmp_path: Path) -> None:

@@ -1,0 +1,123 @@
+"""How far a launched run is through its budget, and when it will get there.
+
+The launcher sees the learner's ``learner/inserted`` (transitions accepted, i.e.
+env steps of the whole fleet) once per stats message. Speed depends on the
+machine and its load (``make run`` took 5.7 to 8.5 min on 2 shared cores), so the
+expected duration is measured, not promised::
+
+    progress = Progress(budget=80_000)
+    progress.sample(time.monotonic(), inserted, training=not warmup)   # every learner stats message
+    line = progress.announcement()      # once steady: "expected to reach ... in about 6 min (at 212 ...)"
+    progress.status()                   # "4263/80000 5% ETA 6 min", for the status line
+
+Warm-up (PID episodes, no updates) runs much faster than training, where the
+update-to-data limiter paces the actors to the learner; so the rate is measured
+from the first sample with training on, and the ETA comes only from then.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+STEADY_S = 10.0
+"""Training time measured before the expected duration is announced."""
+SHORT_RUN_S = 2.0
+SHORT_RUN_FRACTION = 0.2
+"""A short run (tests, smoke runs) may end before STEADY_S: it is announced once
+SHORT_RUN_S have passed and this fraction of what was left is done."""
+WINDOW_S = 60.0
+"""The ETA follows the rate of the last minute, so a change of load shows."""
+
+
+def format_duration(seconds: float) -> str:
+    """``"40 s"``, ``"6 min"``, ``"1 h 05 min"``: what a person reads at a glance."""
+    if seconds < 90:
+        return f"{max(1, round(seconds))} s"
+    minutes = round(seconds / 60)
+    if minutes < 90:
+        return f"{minutes} min"
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+class Progress:
+    """Budget, share done and ETA of a run from samples of its step counter.
+
+    ``budget`` 0 means unbounded (train.steps = 0): no share, no ETA. Thread-safe:
+    the stats callback samples, the display loop reads.
+    """
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self._lock = threading.Lock()
+        self._samples: deque[tuple[float, int]] = deque()
+        self._steady_since: tuple[float, int] | None = None
+        self._announced = False
+        self.steps = 0
+
+    def sample(self, now: float, steps: int, training: bool) -> None:
+        """One reading of the step counter at monotonic time ``now``."""
+        with self._lock:
+            self.steps = steps
+            if not training:
+                return
+            if self._steady_since is None:
+                self._steady_since = (now, steps)
+            self._samples.append((now, steps))
+            while len(self._samples) > 2 and now - self._samples[0][0] > WINDOW_S:
+                self._samples.popleft()
+
+    def rate(self) -> float | None:
+        """Steps per second over the window, or None before two training samples."""
+        with self._lock:
+            return self._rate()
+
+    def _rate(self) -> float | None:
+        if len(self._samples) < 2:
+            return None
+        (t0, s0), (t1, s1) = self._samples[0], self._samples[-1]
+        return (s1 - s0) / (t1 - t0) if t1 > t0 and s1 > s0 else None
+
+    def eta_s(self) -> float | None:
+        """Seconds until the budget is reached at the current rate (None: unbounded or unmeasured)."""
+        with self._lock:
+            return self._eta_s()
+
+    def _eta_s(self) -> float | None:
+        rate = self._rate()
+        if self.budget <= 0 or rate is None:
+            return None
+        return max(0.0, self.budget - self.steps) / rate
+
+    def _steady(self) -> bool:
+        if self._steady_since is None or not self._samples:
+            return False
+        t0, s0 = self._steady_since
+        t1, s1 = self._samples[-1]
+        if t1 - t0 >= STEADY_S:
+            return True
+        left = self.budget - s0
+        return t1 - t0 >= SHORT_RUN_S and left > 0 and (s1 - s0) >= SHORT_RUN_FRACTION * left
+
+    def announcement(self) -> str | None:
+        """The one line saying how long the rest will take, the first time it can be said; else None."""
+        with self._lock:
+            if self._announced or self.budget <= 0 or self.steps >= self.budget or not self._steady():
+                return None
+            rate, eta = self._rate(), self._eta_s()
+            if rate is None or eta is None:
+                return None
+            self._announced = True
+        return (f"expected to reach the {self.budget}-step budget in about {format_duration(eta)} "
+                f"(at {rate:.0f} env steps/s; the status line keeps the ETA)")  # fmt: skip
+
+    def status(self) -> str:
+        """``"4263/80000   5% ETA 6 min"``, ``"80012/80000 100% finishing"`` (bounded) or ``"4263"`` (unbounded)."""
+        with self._lock:
+            steps, eta = self.steps, self._eta_s()
+        if self.budget <= 0:
+            return f"{steps:>7d}"
+        if steps >= self.budget:  # the learner waits for the actors' last batches and the final eval
+            return f"{steps:>7d}/{self.budget} 100% finishing"
+        shown = format_duration(eta) if eta is not None else "-"
+        return f"{steps:>7d}/{self.budget} {steps / self.budget:4.0%} ETA {shown}"
