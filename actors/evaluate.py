@@ -11,6 +11,8 @@ otherwise. The serial trainer and the evaluator service both call
 
 from __future__ import annotations
 
+import threading
+
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -98,11 +100,25 @@ def run_task(act: ActFn, env_cfg: EnvConfig, map_name: str, task: Task) -> TaskR
     )
 
 
+class EvaluationStopped(Exception):
+    """``stop`` was set between two tasks: the evaluation was cut short and scores nothing."""
+
+
 def evaluate(
     act: ActFn,
     env_cfg: EnvConfig,
     tasks: Sequence[tuple[str, Task]] | None = None,
+    stop: threading.Event | None = None,
 ) -> EvalReport:
-    """Run every task (the 8 paper tasks by default) and collect the scores."""
+    """Run every task (the 8 paper tasks by default) and collect the scores.
+
+    With ``stop``, the event is checked before each task, so that a process
+    asked to stop does so within one episode instead of after the whole suite
+    (raises EvaluationStopped; a partial report would be a wrong score)."""
     chosen = list(tasks) if tasks is not None else eval_tasks(env_cfg.robot_radius_m)
-    return EvalReport(tuple(run_task(act, env_cfg, m, t) for m, t in chosen))
+    results: list[TaskResult] = []
+    for map_name, task in chosen:
+        if stop is not None and stop.is_set():
+            raise EvaluationStopped(f"stopped after {len(results)} of {len(chosen)} tasks")
+        results.append(run_task(act, env_cfg, map_name, task))
+    return EvalReport(tuple(results))

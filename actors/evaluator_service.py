@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from scenaug.actors.agent import make_agent
-from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.evaluate import EvalReport, EvaluationStopped, evaluate
 from scenaug.actors.telemetry import log_eval, log_validation
 from scenaug.actors.validation import validation_tasks
 from scenaug.actors.weights import ControlState, WeightClient
@@ -82,11 +82,17 @@ class EvaluatorService:
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)
 
-    def evaluate_now(self, weights: WeightClient) -> EvalResult:
+    def evaluate_now(self, weights: WeightClient, stop: threading.Event | None = None) -> EvalResult | None:
+        """Score the current weights on the test tasks and the validation suite and
+        publish the result; None when ``stop`` cut the evaluation short."""
         t0 = time.monotonic()
         act = lambda obs: self.agent.act(obs, deterministic=True)  # noqa: E731
-        report = evaluate(act, self.cfg.env)
-        validation = evaluate(act, self.cfg.env, self.validation)
+        try:
+            report = evaluate(act, self.cfg.env, stop=stop)
+            validation = evaluate(act, self.cfg.env, self.validation, stop=stop)
+        except EvaluationStopped as cut:
+            log.info("evaluation of policy v%d cut short by the stop (%s): nothing published", weights.version, cut)
+            return None
         msg = report_message(
             report, validation, weights.version, weights.generation, weights.learner_updates, weights.env_steps
         )
@@ -135,7 +141,7 @@ class EvaluatorService:
                         self.evaluate_now(weights)
                     break
                 if weights.version >= 0 and weights.env_steps >= next_at and current != last_version:
-                    self.evaluate_now(weights)
+                    self.evaluate_now(weights, stop)
                     last_version = current
                     next_at = (weights.env_steps // interval + 1) * interval
         return Status.INTERRUPTED if stop.is_set() else Status.SUCCESS

@@ -80,7 +80,7 @@ def test_cuda_on_a_cpu_build_is_the_launchers_one_line(tmp_path: Path) -> None:
 def test_ctrl_c_mid_evaluation_is_clean_and_the_resume_hint_works(tmp_path: Path) -> None:
     run_id, ep = "ci", loopback(free_port())
     # Every weight version is due for evaluation, and an evaluation plays 3000 validation
-    # episodes: the evaluator is mid-evaluation for a long while, and cannot stop in the grace period.
+    # episodes: the evaluator is mid-evaluation for a long while, and must stop within an episode.
     slow_eval = ["--set", "train.eval_interval=1", "--set", "validation.tasks=3000"]
     argv = ["launch", "--actors", "1", "--steps", "50000", "--listen", ep, *FAST, *slow_eval,
             "--run-dir", str(tmp_path), "--run-id", run_id, "--quiet"]  # fmt: skip
@@ -94,7 +94,9 @@ def test_ctrl_c_mid_evaluation_is_clean_and_the_resume_hint_works(tmp_path: Path
         assert launcher.wait(15) == 130, launcher.output()[-3000:]
         out = launcher.output()
         assert "failed" not in out, out[-3000:]
-        assert "evaluator was still busy 4.5 s after the stop: killed (an evaluation cut short loses nothing)" in out
+        assert "still busy" not in out and "killed" not in out, out[-3000:]  # the evaluator stopped in time
+        evaluator_log = (tmp_path / run_id / "logs" / "evaluator.log").read_text()
+        assert "cut short by the stop" in evaluator_log, evaluator_log[-2000:]
         assert f"run {run_id}: checkpoint {tmp_path / run_id / 'checkpoint.pt'}" in out
         hint = next(ln for ln in out.splitlines() if "; resume with: " in ln)
         assert hint.startswith("interrupted at ") and " steps of 50000; " in hint
