@@ -14,10 +14,21 @@ from scenaug.common.config import PRESETS, Config, load_config
 from scenaug.common.errors import ConfigError
 
 
+class DefaultPreset(str):
+    """The ``--config`` default: a plain preset name that remembers it was not
+    typed, so that ``--resume`` keeps the run's saved config unless ``--config``
+    is given (see :mod:`scenaug.common.resume`)."""
+
+
+def given_preset(args: argparse.Namespace) -> bool:
+    """Whether ``--config`` was given on the command line (not left at its default)."""
+    return not isinstance(args.config, DefaultPreset)
+
+
 def add_run_arguments(parser: argparse.ArgumentParser, default_config: str = "sac_saug") -> None:
     parser.add_argument(
         "--config",
-        default=default_config,
+        default=DefaultPreset(default_config),
         help=f"preset ({', '.join(PRESETS)}) or path to a TOML file (default {default_config})",
     )
     parser.add_argument(
@@ -79,6 +90,11 @@ def add_transport_arguments(parser: argparse.ArgumentParser, listen: bool = Fals
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """Preset/file, then --set, then the spelled-out flags (flags win)."""
+    return load_config(str(args.config), explicit_overrides(args))
+
+
+def explicit_overrides(args: argparse.Namespace) -> list[str]:
+    """--set, then the spelled-out flags and --rerun, as ``section.key=value`` texts."""
     overrides = list(args.overrides)
     for flag, key in FLAG_KEYS.items():
         value = getattr(args, flag, None)
@@ -92,4 +108,4 @@ def config_from_args(args: argparse.Namespace) -> Config:
         overrides.append(f'monitor.rerun="{rerun[0]}"')
         if len(rerun) == 2:
             overrides.append(f"monitor.rerun_url={json.dumps(rerun[1])}")
-    return load_config(args.config, overrides)
+    return overrides

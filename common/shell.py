@@ -6,7 +6,8 @@ Each role's ``run(args)`` is one call::
         return run_role(args, "actor", args.actor_id, lambda ctx: ActorService(ctx...).run(ctx.stop),
                         paths=lambda cfg: run_paths(cfg.train, joining="actor").ensure(), transport="client")
 
-and the shell does, in order: the config from the command line, the run paths
+and the shell does, in order: the config from the command line (with ``--resume``,
+the run's saved config plus the given changes: :mod:`scenaug.common.resume`), the run paths
 (checked before anything opens), SIGINT/SIGTERM handlers, one torch thread,
 the monitor, the transport (a zenoh session, or none for the serial trainer),
 then the body; and on the way out it closes the transport before the monitor,
@@ -32,8 +33,8 @@ from scenaug.common.config_file import write_config_toml
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.maps import check_maps
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.resume import role_config
 from scenaug.common.run_lock import RunLock
-from scenaug.common.runargs import config_from_args
 from scenaug.common.runs import RunPaths
 from scenaug.common.stages import Stages
 from scenaug.common.transport import Mode, Transport, open_when_reachable
@@ -72,7 +73,7 @@ def run_role(
     """Run ``body`` inside the shell and return its exit code; ``after`` runs once the
     monitor is closed (e.g. to merge the recordings it wrote). ``lock``: the role
     writes the run directory and holds its :class:`RunLock` (learner, trainer)."""
-    cfg = config_from_args(args)
+    cfg = role_config(args)
     # A bad map is a config error: one line, and before paths() creates runs/<run>/.
     check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)
     run_dir = paths(cfg)

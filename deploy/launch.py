@@ -32,7 +32,8 @@ from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult, Stats
-from scenaug.common.runargs import add_run_arguments, config_from_args
+from scenaug.common.resume import add_resume_arguments, role_config
+from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, describe_os_error, run_paths
 from scenaug.common.transport import Subscription, Transport, open_transport
 from scenaug.common.wire.topics import Topics
@@ -185,8 +186,9 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
     learner_extra = ["--listen", endpoint]
     if args.steps is not None:
         learner_extra += ["--steps", str(args.steps)]
-    if args.resume:
-        learner_extra.append("--resume")
+    if args.resume:  # the learner resumes the run this launcher resolved (and checks the config again)
+        learner_extra += ["--resume", str(Path(cfg.train.run_dir) / run_id)]
+        learner_extra += ["--force-config"] if args.force_config else []
     specs = [ChildSpec("learner", child_argv("learner", args, run_id, learner_extra), essential=True)]
     per_actor = actor_overrides(args.actor_set, args.actors)
     for i in range(args.actors):
@@ -208,10 +210,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--worlds", type=int, default=None, help="worlds per actor (runtime.worlds_per_actor)")
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
     parser.add_argument("--listen", default=None, help="learner endpoint (runtime.listen)")
-    parser.add_argument(
-        "--resume", action="store_true",
-        help="continue --run-id: the learner resumes runs/<run-id>/checkpoint.pt, actors and the evaluator join it",
-    )  # fmt: skip
+    add_resume_arguments(parser, "the run's learner")
     parser.add_argument(
         "--actor-set",
         action="append",
@@ -320,8 +319,8 @@ def _report(
 def run(args: argparse.Namespace) -> int:
     if args.actors < 0:
         raise ConfigError(f"--actors {args.actors}: must be >= 0")
-    cfg = config_from_args(args)
-    paths = run_paths(cfg.train, resume=args.resume)
+    cfg = role_config(args)
+    paths = run_paths(cfg.train, resume=bool(args.resume))
     run_id = paths.run_id
     specs = build_children(args, cfg, run_id)  # validates --actor-set before anything is written
     paths.ensure()

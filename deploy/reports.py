@@ -90,15 +90,16 @@ def saved_line(paths: RunPaths, before: Snapshot) -> str | None:
 
 
 def _without_run_flags(argv: Iterable[str]) -> list[str]:
-    """``argv`` less ``--resume`` and ``--run-id X`` (the hint puts its own)."""
+    """``argv`` less ``--resume [RUN_DIR]`` and ``--run-id X`` (the hint puts its own)."""
     out: list[str] = []
-    skip = False
+    skip = after_resume = False
     for arg in argv:
-        if skip:
-            skip = False
-        elif arg == "--run-id":
-            skip = True
-        elif arg != "--resume" and not arg.startswith("--run-id="):
+        if skip or (after_resume and not arg.startswith("-")):  # --resume's optional RUN_DIR
+            skip = after_resume = False
+        elif arg in ("--run-id", "--resume"):
+            skip, after_resume = arg == "--run-id", arg == "--resume"
+        elif not arg.startswith(("--run-id=", "--resume=")):
+            after_resume = False
             out.append(arg)
     return out
 

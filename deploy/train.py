@@ -43,6 +43,7 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
@@ -233,7 +234,7 @@ class SerialTrainer:
                 next_line = now + (1.0 if tty else 10.0)
         if stop.is_set():
             self.save()
-            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume --run-id {self.paths.run_id}",
+            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
                   file=self.out)
             return Status.INTERRUPTED
         # The final eval goes before the final save, so the checkpoint's eval
@@ -253,7 +254,7 @@ class SerialTrainer:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
-    parser.add_argument("--resume", action="store_true", help="continue runs/<run-id>/checkpoint.pt")
+    add_resume_arguments(parser, "a serial run")
 
 
 def _print_recordings(cfg: Config, paths: RunPaths) -> None:
@@ -263,12 +264,14 @@ def _print_recordings(cfg: Config, paths: RunPaths) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    resume = bool(args.resume)  # True, or the run directory it names
+
     def body(ctx: RoleContext) -> Status:
         show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
-        return SerialTrainer(ctx.cfg, ctx.paths, args.resume, ctx.monitor).run(ctx.stop)
+        return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
 
     return run_role(
         args, Role.TRAINER, "trainer", body,
-        paths=lambda cfg: _writable(run_paths(cfg.train, resume=args.resume), args.resume),  # before the monitor writes
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
         transport=None, after=_print_recordings, lock=True,
     )  # fmt: skip

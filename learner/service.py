@@ -35,6 +35,7 @@ from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import RunPaths, config_fingerprint, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
@@ -378,7 +379,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     add_transport_arguments(parser, listen=True)
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
-    parser.add_argument("--resume", action="store_true", help="continue from runs/<run>/checkpoint.pt")
+    add_resume_arguments(parser, "the learner")
 
 
 def _learner_paths(cfg: Config, resume: bool) -> RunPaths:
@@ -393,6 +394,6 @@ def run(args: argparse.Namespace) -> int:
     def body(ctx: RoleContext) -> Status:
         where = ctx.cfg.runtime.connect if args.connect else ctx.cfg.runtime.listen
         log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
-        return LearnerService(ctx.cfg, ctx.paths, ctx.network, args.resume, ctx.monitor).run(ctx.stop)
+        return LearnerService(ctx.cfg, ctx.paths, ctx.network, bool(args.resume), ctx.monitor).run(ctx.stop)
 
-    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, args.resume), transport=mode, lock=True)
+    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)

@@ -266,7 +266,7 @@ def test_interrupted_run_saves_a_resumable_checkpoint(tmp_path: Path) -> None:
     stop.set()
     out = io.StringIO()
     assert SerialTrainer(cfg, paths_of(cfg), out=out).run(stop) == Status.INTERRUPTED
-    assert "resume with --resume --run-id r" in out.getvalue()
+    assert f"resume with --resume {paths_of(cfg).root}" in out.getvalue()
     assert SerialTrainer(cfg, paths_of(cfg), resume=True).env_steps == 0
 
 

@@ -1,0 +1,184 @@
+"""``--resume``: continue a run with the config it was started with.
+
+Every checkpoint stores ``"config": to_dict(cfg)``. A resume rebuilds the run
+from that, not from the preset's defaults, so that resuming a 3,000-step run
+does not carry on towards the preset's 1,000,000 steps. What the command line
+gives on top is applied as a visible diff::
+
+    plan = resume_plan(args)          # reads runs/<run>/checkpoint.pt's config
+    print(plan.describe())            # "resuming runs/t1 with its saved config (sac_saug, 3000 steps)"
+    cfg = plan.cfg                    # saved config + the explicitly given keys
+
+Which given keys count:
+
+* ``--set`` and the spelled-out flags (``--steps``, ``--seed``, ``--rerun``, ...):
+  each key they name, always.
+* ``--config PRESET|FILE``: the keys where that config differs from the saved
+  one, except the harmless keys below (a preset's default ``train.steps`` must
+  not replace the run's budget; use ``--steps`` to extend it).
+
+A change is *harmless* when it leaves what the run learns from and how it
+learns untouched (:data:`HARMLESS_KEYS`): the budget and its intervals, where
+the run's files go, the runtime plumbing and monitoring. Anything else (env,
+network, pretrain, i.e. the config fingerprint; the algorithm and its
+hyper-parameters; augmentation; replay, schedule, warm-up, limiter, validation;
+the seed and the method's name) changes the data, and needs ``--force-config``:
+the results would no longer belong to the saved config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
+
+from scenaug.common.config import Config, load_config, to_dict
+from scenaug.common.errors import CheckpointError, ConfigError
+from scenaug.common.runargs import config_from_args, explicit_overrides, given_preset
+from scenaug.common.typed_config import parse_override
+
+HARMLESS_KEYS = ("train.steps", "train.eval_interval", "train.checkpoint_interval", "monitor.", "runtime.")
+"""Keys (or ``section.`` prefixes) a resume applies without ``--force-config``:
+they change how long the run goes on, how often it is scored and saved, and
+the plumbing, never what it learns from."""
+
+LOCATION_KEYS = ("train.run_dir", "train.run_id")
+"""Where the run lives: set from ``--resume RUN_DIR`` (or ``--run-id``), never a diff."""
+
+
+def add_resume_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--resume [RUN_DIR]`` and ``--force-config`` for a role that writes a run."""
+    parser.add_argument(
+        "--resume", nargs="?", const=True, default=None, metavar="RUN_DIR",
+        help=f"continue {what} from RUN_DIR/checkpoint.pt (e.g. runs/t1), or from --run-id's, with its saved config",
+    )  # fmt: skip
+    parser.add_argument(
+        "--force-config", action="store_true",
+        help="with --resume: apply --config/--set changes to data-changing keys (env, network, augment, ...)",
+    )  # fmt: skip
+
+
+def is_harmless(key: str) -> bool:
+    return any(key == h or (h.endswith(".") and key.startswith(h)) for h in HARMLESS_KEYS)
+
+
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"train": {"steps": 3}}`` -> ``{"train.steps": 3}`` (the ``--set`` spelling)."""
+    out: dict[str, Any] = {}
+    for name, value in data.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{name}."))
+        else:
+            out[f"{prefix}{name}"] = value
+    return out
+
+
+def _unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for name in parents:
+            node = node.setdefault(name, {})
+        node[leaf] = value
+    return out
+
+
+class Change(NamedTuple):
+    """One key a resume changes."""
+
+    key: str
+    saved: Any
+    given: Any
+
+    def text(self) -> str:
+        return f"{self.key}: {json.dumps(self.saved)} → {json.dumps(self.given)}"
+
+
+@dataclass(frozen=True)
+class ResumePlan:
+    """The resumed run's config, and what the command line changed in it."""
+
+    cfg: Config
+    root: Path
+    changes: tuple[Change, ...]
+
+    def describe(self) -> str:
+        """The resume line, then one line per changed key."""
+        head = f"resuming {self.root} with its saved config ({self.cfg.name}, {self.cfg.train.steps} steps)"
+        if not self.changes:
+            return head
+        return "\n".join([f"{head}; changed:", *(f"  {c.text()}" for c in self.changes)])
+
+
+def run_root(args: argparse.Namespace, given: Config) -> Path:
+    """runs/<run>/ from ``--resume RUN_DIR``, else from --run-dir/--run-id (or their ``--set``)."""
+    if isinstance(args.resume, str):
+        root = Path(args.resume)
+        if given.train.run_id and given.train.run_id != root.name:
+            raise ConfigError(f"--resume {args.resume} and --run-id {given.train.run_id}: name one run")
+        return root
+    if not given.train.run_id:
+        raise ConfigError("--resume needs the run: --resume runs/<run-id>, or --resume --run-id <run-id>")
+    return Path(given.train.run_dir) / given.train.run_id
+
+
+def read_saved_config(checkpoint: Path) -> dict[str, Any]:
+    """The config a checkpoint was saved with. Memory-mapped: the tensors (a
+    replay can be gigabytes) are not read, the role's restore reads them later."""
+    if not checkpoint.is_file():
+        raise CheckpointError(f"{checkpoint}: no checkpoint to resume from")
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=True, mmap=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
+        raise CheckpointError(f"checkpoint {checkpoint}: corrupt or not a checkpoint ({type(exc).__name__})") from exc
+    saved = state.get("config") if isinstance(state, dict) else None
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"checkpoint {checkpoint}: holds no saved config to resume with")
+    return saved
+
+
+def resume_plan(args: argparse.Namespace) -> ResumePlan:
+    """Saved config + explicitly given keys; ConfigError if a data-changing key
+    changes without ``--force-config``."""
+    given = config_from_args(args)
+    root = run_root(args, given)
+    saved = flatten(read_saved_config(root / "checkpoint.pt"))
+    offered = flatten(to_dict(given))
+    explicit = {".".join(parse_override(o)[0]) for o in explicit_overrides(args)}
+    from_preset = set(offered) if given_preset(args) else set()
+    merged = dict(saved)
+    for key, value in offered.items():
+        if key in LOCATION_KEYS or (key in saved and saved[key] == value):
+            continue
+        if key in explicit or (key in from_preset and not is_harmless(key)):
+            merged[key] = value
+    merged["train.run_dir"], merged["train.run_id"] = str(root.parent), root.name
+    try:
+        cfg = load_config(_unflatten(merged))
+    except ConfigError as exc:
+        raise ConfigError(f"{root}: its saved config does not load with this version ({exc})") from exc
+    changes = tuple(Change(k, saved.get(k), v) for k, v in flatten(to_dict(cfg)).items()
+                    if k not in LOCATION_KEYS and saved.get(k) != v)  # fmt: skip
+    refused = [c for c in changes if not is_harmless(c.key)]
+    if refused and not getattr(args, "force_config", False):
+        shown = "; ".join(c.text() for c in refused[:4]) + (f"; and {len(refused) - 4} more" if len(refused) > 4 else "")
+        raise ConfigError(
+            f"resume of {root} would change what the run learns from ({shown}); "
+            "pass --force-config to resume anyway, or start a new run"
+        )
+    return ResumePlan(cfg, root, changes)
+
+
+def role_config(args: argparse.Namespace) -> Config:
+    """A role's config: the command line's, or with ``--resume`` the run's saved one
+    plus the given changes, said so on stdout (the shell and the launcher)."""
+    if not getattr(args, "resume", None):
+        return config_from_args(args)
+    plan = resume_plan(args)
+    print(plan.describe(), flush=True)
+    return plan.cfg
