@@ -5,7 +5,8 @@ It follows the weights like an actor does and runs :func:`evaluate` (the
 deterministic policy tanh(mu), rho = 1, T_max steps) whenever the learner has
 taken in ``train.eval_interval`` more transitions (env steps) since the last
 evaluation, plus once
-more on the learner's final weights when the run stops. Each result is
+more on the learner's final weights when the run stops; never weights that no
+update has trained (the PID warm-up: :mod:`scenaug.common.eval_gate`). Each result is
 published on ``eval`` (the learner keeps the best checkpoint by validation score),
 printed as a table, and logged to the monitor.
 """
@@ -26,6 +27,7 @@ from scenaug.actors.validation import validation_tasks
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config
+from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
@@ -81,6 +83,7 @@ class EvaluatorService:
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)
+        self._warmup_notice_said = False
 
     def evaluate_now(self, weights: WeightClient) -> EvalResult:
         t0 = time.monotonic()
@@ -103,6 +106,18 @@ class EvaluatorService:
             log_eval(self.monitor, weights.learner_updates, report)
             log_validation(self.monitor, weights.learner_updates, validation)
         return msg
+
+    def worth_scoring(self, weights: WeightClient, fresh: bool) -> bool:
+        """Score these weights? Only published ones not scored yet (``fresh``) that an
+        update has trained (common/eval_gate.py); a skip for warm-up is said once."""
+        if weights.version < 0 or not fresh:
+            return False
+        if is_trained(weights.learner_updates):
+            return True
+        if not self._warmup_notice_said:
+            print(f"{WARMUP_NOTICE} (policy v{weights.version} at {weights.env_steps} env steps)", flush=True)
+            self._warmup_notice_said = True
+        return False
 
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
@@ -131,10 +146,10 @@ class EvaluatorService:
                     behind = control.control is not None and control.control.policy_version > weights.version
                     if (behind or not final) and time.monotonic() - stop_seen < FINAL_WEIGHTS_WAIT_S:
                         continue  # the learner trains on what was in flight, then publishes its final policy
-                    if weights.version >= 0 and current != last_version:
+                    if self.worth_scoring(weights, fresh=current != last_version):
                         self.evaluate_now(weights)
                     break
-                if weights.version >= 0 and weights.env_steps >= next_at and current != last_version:
+                if weights.env_steps >= next_at and self.worth_scoring(weights, fresh=current != last_version):
                     self.evaluate_now(weights)
                     last_version = current
                     next_at = (weights.env_steps // interval + 1) * interval

@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 
 import torch
 
-from scenaug.common.config import Config, load_config, to_dict
+from scenaug.common.config import Config, TrainConfig, load_config, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.runargs import config_from_args, explicit_overrides, given_preset
 from scenaug.common.typed_config import parse_override
@@ -115,16 +115,28 @@ class ResumePlan:
         return "\n".join([f"{head}; changed:", *(f"  {c.text()}" for c in self.changes)])
 
 
-def run_root(args: argparse.Namespace, given: Config) -> Path:
+def run_root(args: argparse.Namespace) -> Path:
     """runs/<run>/ from ``--resume RUN_DIR``, else from --run-dir/--run-id (or their ``--set``)."""
+    run_dir, run_id = _location(args)
     if isinstance(args.resume, str):
         root = Path(args.resume)
-        if given.train.run_id and given.train.run_id != root.name:
-            raise ConfigError(f"--resume {args.resume} and --run-id {given.train.run_id}: name one run")
+        if run_id and run_id != root.name:
+            raise ConfigError(f"--resume {args.resume} and run id {run_id!r} (--run-id): name one run")
+        if getattr(args, "run_dir", None) and Path(run_dir).resolve() != root.parent.resolve():
+            raise ConfigError(f"--resume {args.resume} and --run-dir {run_dir}: name one run")
         return root
-    if not given.train.run_id:
+    if not run_id:
         raise ConfigError("--resume needs the run: --resume runs/<run-id>, or --resume --run-id <run-id>")
-    return Path(given.train.run_dir) / given.train.run_id
+    return Path(run_dir) / run_id
+
+
+def _location(args: argparse.Namespace) -> tuple[str, str]:
+    """(run_dir, run_id) as the command line says: flags and --set, else the
+    --config file's, else the defaults (the rest of the config waits for the saved one)."""
+    base = load_config(str(args.config)).train if given_preset(args) else TrainConfig()
+    texts = {".".join(path): o.parsed if isinstance(o.parsed, str) else o.raw
+             for path, o in map(parse_override, explicit_overrides(args))}  # fmt: skip
+    return str(texts.get("train.run_dir", base.run_dir)), str(texts.get("train.run_id", base.run_id))
 
 
 def read_saved_config(checkpoint: Path) -> dict[str, Any]:
@@ -145,23 +157,25 @@ def read_saved_config(checkpoint: Path) -> dict[str, Any]:
 def resume_plan(args: argparse.Namespace) -> ResumePlan:
     """Saved config + explicitly given keys; ConfigError if a data-changing key
     changes without ``--force-config``."""
-    given = config_from_args(args)
-    root = run_root(args, given)
-    saved = flatten(read_saved_config(root / "checkpoint.pt"))
-    offered = flatten(to_dict(given))
-    explicit = {".".join(parse_override(o)[0]) for o in explicit_overrides(args)}
-    from_preset = set(offered) if given_preset(args) else set()
+    root = run_root(args)
+    saved_dict = read_saved_config(root / "checkpoint.pt")
+    try:
+        load_config(saved_dict)
+    except ConfigError as exc:
+        raise ConfigError(f"{root}: its saved config does not load with this version ({exc})") from exc
+    overrides = explicit_overrides(args)
+    given = load_config(str(args.config) if given_preset(args) else saved_dict, overrides)
+    saved, offered = flatten(saved_dict), flatten(to_dict(given))
+    explicit = {".".join(parse_override(o)[0]) for o in overrides}
     merged = dict(saved)
     for key, value in offered.items():
         if key in LOCATION_KEYS or (key in saved and saved[key] == value):
             continue
-        if key in explicit or (key in from_preset and not is_harmless(key)):
+        # A preset's harmless keys (its default budget) never replace the run's; --set and flags do.
+        if key in explicit or not is_harmless(key):
             merged[key] = value
     merged["train.run_dir"], merged["train.run_id"] = str(root.parent), root.name
-    try:
-        cfg = load_config(_unflatten(merged))
-    except ConfigError as exc:
-        raise ConfigError(f"{root}: its saved config does not load with this version ({exc})") from exc
+    cfg = load_config(_unflatten(merged))
     changes = tuple(Change(k, saved.get(k), v) for k, v in flatten(to_dict(cfg)).items()
                     if k not in LOCATION_KEYS and saved.get(k) != v)  # fmt: skip
     refused = [c for c in changes if not is_harmless(c.key)]
@@ -182,3 +196,10 @@ def role_config(args: argparse.Namespace) -> Config:
     plan = resume_plan(args)
     print(plan.describe(), flush=True)
     return plan.cfg
+
+
+def pinned_overrides(cfg: Config) -> list[str]:
+    """``--set`` texts that rebuild ``cfg`` on top of any preset: how the launcher hands
+    a resumed config to its children (an actor on the preset's defaults would be
+    refused by the learner's config fingerprint)."""
+    return [f"{key}={json.dumps(value)}" for key, value in flatten(to_dict(cfg)).items()]

@@ -32,7 +32,7 @@ from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult, Stats
-from scenaug.common.resume import add_resume_arguments, role_config
+from scenaug.common.resume import add_resume_arguments, pinned_overrides, role_config
 from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, describe_os_error, run_paths
 from scenaug.common.transport import Subscription, Transport, open_transport
@@ -320,6 +320,8 @@ def run(args: argparse.Namespace) -> int:
     if args.actors < 0:
         raise ConfigError(f"--actors {args.actors}: must be >= 0")
     cfg = role_config(args)
+    if args.resume:  # every child runs the resumed config, not the preset's defaults
+        args = argparse.Namespace(**{**vars(args), "overrides": pinned_overrides(cfg)})
     paths = run_paths(cfg.train, resume=bool(args.resume))
     run_id = paths.run_id
     specs = build_children(args, cfg, run_id)  # validates --actor-set before anything is written

@@ -25,6 +25,7 @@ import numpy as np
 from scenaug.actors.evaluate import ActFn, EvalReport, evaluate
 from scenaug.actors.validation import validation_tasks
 from scenaug.common.config import Config
+from scenaug.common.eval_gate import is_trained
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.learner.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
@@ -43,10 +44,11 @@ Record = dict[str, object]
 
 
 def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
-    """The serial eval.jsonl records as selection sees them (records without a
-    validation score, from before it existed, take no part)."""
+    """The serial eval.jsonl records as selection sees them. Records without a
+    validation score (from before it existed) take no part, nor do scores of an
+    untrained policy (0 updates: older runs evaluated during the PID warm-up)."""
     return [EvalPoint(int(_number(r, "env_steps")), _number(r, "mean"), _number(r, "validation"))
-            for r in records if "validation" in r]  # fmt: skip
+            for r in records if "validation" in r and is_trained(int(_number(r, "updates")))]  # fmt: skip
 
 
 def _number(record: Mapping[str, object], key: str) -> float:

@@ -39,6 +39,7 @@ from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
+from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.eval_csv import write_eval_csv
@@ -93,6 +94,7 @@ class SerialTrainer:
         self.evals: list[dict[str, object]] = []
         self.last_report: EvalReport | None = None
         self.last_metrics: dict[str, float] = {}
+        self._warmup_notice_said = False
         self.selection = SerialSelection(cfg, self.paths)
         if resume:
             self._restore()
@@ -203,6 +205,16 @@ class SerialTrainer:
             log_validation(self.monitor, self.algo.updates, validation)
         return report
 
+    def evaluate_if_trained(self) -> EvalReport | None:
+        """Evaluate, unless no update has trained the policy yet (common/eval_gate.py):
+        then say so, once, and record nothing."""
+        if is_trained(self.algo.updates):
+            return self.evaluate()
+        if not self._warmup_notice_said:
+            print(f"\n{WARMUP_NOTICE} (at {self.env_steps} steps)", file=self.out, flush=True)
+            self._warmup_notice_said = True
+        return None
+
     def progress_line(self, steps_per_s: float) -> str:
         ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
         phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
@@ -221,7 +233,7 @@ class SerialTrainer:
         while self.env_steps < cfg.steps and not stop.is_set():
             self.train_step()
             if self.env_steps % cfg.eval_interval == 0:
-                self.evaluate()
+                self.evaluate_if_trained()
             if self.env_steps % cfg.checkpoint_interval == 0:
                 self.save()
             now = time.monotonic()
@@ -240,7 +252,7 @@ class SerialTrainer:
         # The final eval goes before the final save, so the checkpoint's eval
         # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
-            self.evaluate()
+            self.evaluate_if_trained()
         self.save()
         if self.last_report is not None:
             title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"

@@ -31,6 +31,7 @@ from typing import Any
 
 from scenaug.common.config import Config
 from scenaug.common.errors import SchemaError
+from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
@@ -69,6 +70,9 @@ class Evaluations:
         """Record every queued result; keep best.pt up to date (the main loop)."""
         while self._queue:
             result = self._queue.popleft()
+            if not is_trained(result.learner_updates):  # an untrained policy's scores are no result
+                log.info("ignored an evaluation of policy v%d: no update yet (PID warm-up)", result.policy_version)
+                continue
             self._append(result)
             if result.learner_generation == self.publisher.generation and result.validation_mean > self.best_validation:
                 self._save_best(result)
@@ -95,7 +99,7 @@ class Evaluations:
             return
         points = [
             EvalPoint(int(r["env_steps"]), float(r["mean_score"]), float(r["validation"]))
-            for r in records if "validation" in r
+            for r in records if "validation" in r and is_trained(int(r.get("learner_updates", 1)))
         ]  # fmt: skip
         if points:
             write_summary(self.paths.root / SUMMARY_FILE, summarize(points))

@@ -33,6 +33,7 @@ import numpy as np
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
+from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import add_resume_arguments
@@ -317,7 +318,7 @@ class LearnerService:
     def _await_final_eval(self, stop: threading.Event, timeout_s: float = 180.0) -> None:
         """Keep the router up until the evaluator has scored the final weights
         (the launcher prints that table), unless no evaluator is present."""
-        if self.policy_version < 0:
+        if self.policy_version < 0 or not is_trained(self.algo.updates):  # nothing the evaluator scores
             return
         self.evals.final_seen.clear()
         self.publish_weights()  # the final weights, whatever K divides

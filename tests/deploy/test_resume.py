@@ -15,7 +15,6 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.config import load_config, to_dict
-from scenaug.common.resume import is_harmless
 from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 
 TINY = [
@@ -100,7 +99,7 @@ def test_force_config_applies_a_data_change_and_says_so(run_t1: Path) -> None:
 
 def test_resume_names_one_run(run_t1: Path) -> None:
     both = _cli(run_t1, "train", "--resume", "runs/t1", "--run-id", "t2")
-    assert both.returncode == 2 and "--resume runs/t1 and --run-id t2: name one run" in both.stderr
+    assert both.returncode == 2 and "--resume runs/t1 and run id 't2' (--run-id): name one run" in both.stderr, both.stderr
 
 
 def test_learner_resume_takes_a_run_dir_and_refuses_a_data_change(tmp_path: Path) -> None:
@@ -114,8 +113,36 @@ def test_learner_resume_takes_a_run_dir_and_refuses_a_data_change(tmp_path: Path
 
 
 def test_harmless_keys_are_the_budget_intervals_and_plumbing() -> None:
+    from scenaug.common.resume import is_harmless  # here, so that the CLI tests also run against older code
+
     assert all(map(is_harmless, ["train.steps", "train.eval_interval", "runtime.listen", "monitor.rerun"]))
     assert not any(map(is_harmless, ["train.seed", "name", "algorithm.name", "augment.enabled", "env.map", "sac.lr"]))
+
+
+def test_launch_resume_refuses_a_data_change_and_pins_the_saved_config_for_its_children(
+    run_t1: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The launcher resolves the resume once; its children run exactly the resumed config."""
+    import argparse
+
+    from scenaug.common.resume import pinned_overrides, role_config
+    from scenaug.deploy.cli import build_parser
+    from scenaug.deploy.launch import build_children
+
+    refused = _cli(run_t1, "launch", "--resume", "runs/t1", "--set", "augment.probability=0.9")
+    assert refused.returncode == 2 and "augment.probability: 0.5 → 0.9" in refused.stderr, refused.stderr
+    assert not (run_t1 / "runs/t1/logs").exists()  # no child was started
+
+    saved = load_checkpoint(run_t1 / "runs/t1/checkpoint.pt")["config"]
+    assert load_config("sac_sr", pinned_overrides(load_config(saved))) == load_config(saved)
+    monkeypatch.chdir(run_t1)
+    monkeypatch.setattr(sys, "argv", ["scenaug", "launch"])  # build_parser adds the chosen command's options
+    args = build_parser().parse_args(["launch", "--resume", "runs/t1", "--steps", "80"])
+    cfg = role_config(args)
+    args = argparse.Namespace(**{**vars(args), "overrides": pinned_overrides(cfg)})
+    learner, actor = build_children(args, cfg, "t1")[:2]
+    assert learner.argv[-4:] == ["--steps", "80", "--resume", "runs/t1"]
+    assert "network.hidden_units=16" in actor.argv and "train.steps=80" in actor.argv
 
 
 def test_launch_resume_hint_drops_the_resumed_run_dir() -> None:

@@ -37,9 +37,13 @@ def transport() -> Iterator[ZenohTransport]:
         yield t
 
 
-def result(version: int, generation: str, test: list[float], val: list[float]) -> EvalResult:
+def result(
+    version: int, generation: str, test: list[float], val: list[float], updates: int | None = None
+) -> EvalResult:
+    """A trained policy's result (``10 * (version + 1)`` updates unless ``updates`` says)."""
     return EvalResult(
-        policy_version=version, learner_generation=generation, learner_updates=10 * version,
+        policy_version=version, learner_generation=generation,
+        learner_updates=10 * (version + 1) if updates is None else updates,
         env_steps=100 * (version + 1), task_names=TESTS, scores=np.array(test), mean_score=float(np.mean(test)),
         success_rate=np.zeros(2), mean_steps=np.full(2, 50.0), outcomes=("timeout", "timeout"),
         validation_names=VALS, validation_scores=np.array(val), validation_mean=float(np.mean(val)),
@@ -77,6 +81,18 @@ def test_best_pt_is_chosen_on_validation_not_on_the_test_tasks(tmp_path: Path, t
     assert summary["final_test_mean"] == 0.5
     assert summary["last5_test_mean"] == pytest.approx(np.mean([0.9, -1.0, 0.5]))
     assert (summary["best_validation_mean"], summary["best_validation_env_steps"]) == (pytest.approx(0.4), 200)
+
+
+def test_an_untrained_policys_result_is_no_result(tmp_path: Path, transport: ZenohTransport) -> None:
+    """An evaluator from before common/eval_gate.py scores the PID warm-up's weights (0 updates):
+    neither eval.jsonl, best.pt nor summary.json takes them."""
+    evals, pub, codec, paths = make_evals(tmp_path, transport)
+    pub.publish({"w": np.zeros(3, np.float32)}, learner_updates=0, env_steps=100)
+    evals.on_eval("k", codec.encode(result(0, "gen", [0.9, 0.9], [0.9, 0.9, 0.9], updates=0)))
+    evals.handle()
+    assert not paths.eval_log.exists() and not paths.best_checkpoint.exists()
+    assert not (paths.root / "summary.json").exists() and evals.best_validation == -float("inf")
+    assert evals.final_seen.is_set()  # still the answer the learner waits for
 
 
 def test_resume_keeps_the_best_validation_score(tmp_path: Path, transport: ZenohTransport) -> None:
