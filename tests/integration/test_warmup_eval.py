@@ -3,8 +3,6 @@ ends in the PID warm-up has the evaluator score nothing, and the learner records
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -12,15 +10,12 @@ from typing import Any
 import pytest
 
 from scenaug.actors.evaluator_service import EvaluatorService
-from scenaug.actors.service import ActorService
 from scenaug.common.config import load_config
 from scenaug.common.eval_gate import WARMUP_NOTICE
-from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
-from scenaug.common.transport.zenoh import ZenohTransport
-from scenaug.learner.service import LearnerService
 
 from .conftest import free_port, loopback
+from .in_process import InProcessFleet
 
 
 def _weights(version: int, updates: int) -> Any:
@@ -47,39 +42,11 @@ def test_run_ending_in_warmup_is_not_evaluated(tmp_path: Path, capsys: pytest.Ca
         f'runtime.listen="{endpoint}"',
     ])  # fmt: skip
     paths = RunPaths(tmp_path, "warm")
-    stop = threading.Event()
-    results: dict[str, Status | BaseException] = {}
-
-    def role(name: str, body: Callable[[], Status]) -> threading.Thread:
-        def target() -> None:
-            try:
-                results[name] = body()
-            except BaseException as exc:  # reported by the assertion below
-                results[name] = exc
-                stop.set()
-
-        thread = threading.Thread(target=target, name=name, daemon=True)
-        thread.start()
-        return thread
-
-    with (
-        ZenohTransport.open("router", [endpoint]) as router,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as actor_session,
-        ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=10) as eval_session,
-    ):
-        learner = LearnerService(cfg, paths, router, resume=False)
-        actor = ActorService(cfg, "warm", "a0", actor_session, summary_dir=paths.root / "actors")
-        evaluator = EvaluatorService(cfg, "warm", eval_session)
-        threads = [
-            role("evaluator", lambda: evaluator.run(stop)),
-            role("actor", lambda: actor.run(stop)),
-            role("learner", lambda: learner.run(stop)),
-        ]
-        threads[2].join(timeout=120)
-        for thread in threads[:2]:
-            thread.join(timeout=30)  # they stop on the learner's final Control
-        stop.set()
-    assert results == {"learner": Status.SUCCESS, "actor": Status.SUCCESS, "evaluator": Status.SUCCESS}, results
+    with InProcessFleet(cfg, paths, endpoint) as fleet:
+        fleet.run(timeout_s=120)
+    fleet.assert_all_succeeded()
+    learner, evaluator = fleet.learner, fleet.evaluator
+    assert evaluator is not None
     assert learner.algo.updates == 0 and learner.warmup()
     assert evaluator.evaluated == []
     assert not paths.eval_log.exists() and not (paths.root / "summary.json").exists()
