@@ -147,7 +147,8 @@ def read_saved_config(checkpoint: Path) -> dict[str, Any]:
     try:
         state = torch.load(checkpoint, map_location="cpu", weights_only=True, mmap=True)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
-        raise CheckpointError(f"checkpoint {checkpoint}: corrupt or not a checkpoint ({type(exc).__name__})") from exc
+        detail = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise CheckpointError(f"checkpoint {checkpoint}: corrupt or not a checkpoint ({detail})") from exc
     saved = state.get("config") if isinstance(state, dict) else None
     if not isinstance(saved, dict):
         raise CheckpointError(f"checkpoint {checkpoint}: holds no saved config to resume with")

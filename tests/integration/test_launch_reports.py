@@ -35,7 +35,8 @@ def _launch_to_its_end(tmp_path: Path, argv: list[str], timeout_s: float = 90) -
         return launcher.wait(5), launcher.output()
 
 
-def test_corrupt_checkpoint_is_quoted_from_the_learners_log(tmp_path: Path) -> None:
+def test_corrupt_checkpoint_is_one_line_before_any_child_starts(tmp_path: Path) -> None:
+    """The launcher reads the run's saved config first (common/resume.py), so it says so itself."""
     run_root = tmp_path / "cc"
     run_root.mkdir()
     (run_root / "checkpoint.pt").write_text("not a checkpoint")
@@ -44,9 +45,8 @@ def test_corrupt_checkpoint_is_quoted_from_the_learners_log(tmp_path: Path) -> N
         "--run-dir", str(tmp_path), "--run-id", "cc", "--resume", "--quiet",
     ])  # fmt: skip
     assert rc == 2, out[-3000:]
-    assert "learner failed (exit 2: a config or input error):" in out
-    assert f"  learner | scenaug learner: error: checkpoint {run_root / 'checkpoint.pt'}: corrupt" in out
-    assert "actor-0 failed" not in out  # stopped by the launcher, not failed
+    assert f"scenaug launch: error: checkpoint {run_root / 'checkpoint.pt'}: corrupt" in out
+    assert not (run_root / "logs").exists()  # no child was started
     assert "checkpoints in" not in out and "run cc: checkpoint" not in out
     assert "resume with" not in out
 
