@@ -39,10 +39,12 @@ from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
+from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
@@ -92,6 +94,7 @@ class SerialTrainer:
         self.evals: list[dict[str, object]] = []
         self.last_report: EvalReport | None = None
         self.last_metrics: dict[str, float] = {}
+        self._warmup_notice_said = False
         self.selection = SerialSelection(cfg, self.paths)
         if resume:
             self._restore()
@@ -202,6 +205,16 @@ class SerialTrainer:
             log_validation(self.monitor, self.algo.updates, validation)
         return report
 
+    def evaluate_if_trained(self) -> EvalReport | None:
+        """Evaluate, unless no update has trained the policy yet (common/eval_gate.py):
+        then say so, once, and record nothing."""
+        if is_trained(self.algo.updates):
+            return self.evaluate()
+        if not self._warmup_notice_said:
+            print(f"\n{WARMUP_NOTICE} (at {self.env_steps} steps)", file=self.out, flush=True)
+            self._warmup_notice_said = True
+        return None
+
     def progress_line(self, steps_per_s: float) -> str:
         ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
         phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
@@ -220,7 +233,7 @@ class SerialTrainer:
         while self.env_steps < cfg.steps and not stop.is_set():
             self.train_step()
             if self.env_steps % cfg.eval_interval == 0:
-                self.evaluate()
+                self.evaluate_if_trained()
             if self.env_steps % cfg.checkpoint_interval == 0:
                 self.save()
             now = time.monotonic()
@@ -233,13 +246,13 @@ class SerialTrainer:
                 next_line = now + (1.0 if tty else 10.0)
         if stop.is_set():
             self.save()
-            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume --run-id {self.paths.run_id}",
+            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
                   file=self.out)
             return Status.INTERRUPTED
         # The final eval goes before the final save, so the checkpoint's eval
         # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
-            self.evaluate()
+            self.evaluate_if_trained()
         self.save()
         if self.last_report is not None:
             title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
@@ -253,7 +266,7 @@ class SerialTrainer:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
-    parser.add_argument("--resume", action="store_true", help="continue runs/<run-id>/checkpoint.pt")
+    add_resume_arguments(parser, "a serial run")
 
 
 def _print_recordings(cfg: Config, paths: RunPaths) -> None:
@@ -263,12 +276,14 @@ def _print_recordings(cfg: Config, paths: RunPaths) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    resume = bool(args.resume)  # True, or the run directory it names
+
     def body(ctx: RoleContext) -> Status:
         show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
-        return SerialTrainer(ctx.cfg, ctx.paths, args.resume, ctx.monitor).run(ctx.stop)
+        return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
 
     return run_role(
         args, Role.TRAINER, "trainer", body,
-        paths=lambda cfg: _writable(run_paths(cfg.train, resume=args.resume), args.resume),  # before the monitor writes
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
         transport=None, after=_print_recordings, lock=True,
     )  # fmt: skip

@@ -33,8 +33,10 @@ import numpy as np
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError, SchemaError
+from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
+from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import RunPaths, config_fingerprint, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
@@ -316,7 +318,7 @@ class LearnerService:
     def _await_final_eval(self, stop: threading.Event, timeout_s: float = 180.0) -> None:
         """Keep the router up until the evaluator has scored the final weights
         (the launcher prints that table), unless no evaluator is present."""
-        if self.policy_version < 0:
+        if self.policy_version < 0 or not is_trained(self.algo.updates):  # nothing the evaluator scores
             return
         self.evals.final_seen.clear()
         self.publish_weights()  # the final weights, whatever K divides
@@ -378,7 +380,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     add_transport_arguments(parser, listen=True)
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
-    parser.add_argument("--resume", action="store_true", help="continue from runs/<run>/checkpoint.pt")
+    add_resume_arguments(parser, "the learner")
 
 
 def _learner_paths(cfg: Config, resume: bool) -> RunPaths:
@@ -393,6 +395,6 @@ def run(args: argparse.Namespace) -> int:
     def body(ctx: RoleContext) -> Status:
         where = ctx.cfg.runtime.connect if args.connect else ctx.cfg.runtime.listen
         log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
-        return LearnerService(ctx.cfg, ctx.paths, ctx.network, args.resume, ctx.monitor).run(ctx.stop)
+        return LearnerService(ctx.cfg, ctx.paths, ctx.network, bool(args.resume), ctx.monitor).run(ctx.stop)
 
-    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, args.resume), transport=mode, lock=True)
+    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)
