@@ -153,7 +153,7 @@ class EvaluatorService:
                     if (behind or not final) and time.monotonic() - stop_seen < FINAL_WEIGHTS_WAIT_S:
                         continue  # the learner trains on what was in flight, then publishes its final policy
                     if self.worth_scoring(weights, fresh=current != last_version):
-                        self.evaluate_now(weights)
+                        self.evaluate_now(weights, stop)
                     break
                 if weights.env_steps >= next_at and self.worth_scoring(weights, fresh=current != last_version):
                     self.evaluate_now(weights, stop)
