@@ -22,6 +22,7 @@ torch.set_num_threads(1)
 TINY = [
     "env.max_steps=20", "env.eval_max_steps=30", "warmup.pid_episodes=1", "replay.min_size=16",
     "sac.batch_size=16", "network.hidden_units=16", "train.eval_interval=60", "train.steps=60",
+    "schedule.mode=ratio",  # updates from the first step after the warm-up: the policy is scored (never untrained)
 ]  # fmt: skip
 
 
