@@ -7,7 +7,7 @@ module is the worker loop that ties them to ingest, the limiter and SAC::
 
     while not stopping:
         drain transitions  -> Ingest (validate, exactly-once, replay)
-        updates the limiter allows -> DelayedSAC.update
+        updates the limiter allows -> train_on: sample, Algorithm.update, priorities back
         every K updates    -> publish PolicyWeights (and keep them for policy/latest)
         every tick         -> Control (warm-up flag, stage, credit, stop), Stats
         every period       -> atomic checkpoint
