@@ -10,6 +10,7 @@ stage 2 without switching again.
 from __future__ import annotations
 
 import logging
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -17,7 +18,7 @@ import pytest
 from scenaug.common.config import load_config
 from scenaug.common.runs import RunPaths
 
-from .conftest import free_port, loopback, read_json
+from .conftest import CLI, free_port, loopback, read_json
 from .in_process import InProcessFleet
 
 PRETRAIN = 300
@@ -66,3 +67,19 @@ def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
     # A resumed learner recomputes its stage from its counters: stage 2, no second switch.
     assert resumed.stages.current.index == 1 and resumed.stages.switches == 0
     assert resumed.stats()["learner/stage"] == 1
+
+
+def test_scenaug_launch_runs_the_pretraining_stage(tmp_path: Path) -> None:
+    """The real command: `scenaug launch --config sac_pret` used to skip pre-training (the
+    actors trained on Env1 from the start, with no warning); now they start on Env4."""
+    argv = [*CLI, "launch", "--actors", "1", "--no-evaluator", "--config", "sac_pret", "--steps", "900",
+            "--set", f"pretrain.steps={PRETRAIN}", "--set", "warmup.pid_episodes=2", "--set", "replay.min_size=64",
+            "--set", "limiter.tolerance=100", "--set", "env.max_steps=60", "--listen", loopback(free_port()),
+            "--run-dir", str(tmp_path), "--run-id", "launched", "--quiet"]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (summary_path,) = (tmp_path / "launched" / "actors").glob("actor-0-*.json")
+    summary = read_json(summary_path)
+    assert summary["stage"] == 1 and summary["env_steps_by_map"]["env4"] >= PRETRAIN
+    assert summary["env_steps_by_map"]["env1"] > 0
+    assert "stage 2/2 (main, env1)" in (tmp_path / "launched" / "logs" / "learner.log").read_text()
