@@ -31,7 +31,7 @@ class Status(enum.IntEnum):
 
 
 def install_stop_handlers(stop: threading.Event | None = None) -> threading.Event:
-    """Route SIGINT/SIGTERM to ``stop``; a second signal exits immediately."""
+    """Route SIGINT/SIGTERM (and SIGHUP, unless ignored) to ``stop``; a second signal exits immediately."""
     event = stop or threading.Event()
 
     def handler(signum: int, _frame: FrameType | None) -> None:
@@ -43,6 +43,10 @@ def install_stop_handlers(stop: threading.Event | None = None) -> threading.Even
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    # A closed terminal (SIGHUP) stops the run as cleanly as Ctrl-C, reports included;
+    # under nohup (SIGHUP ignored) it stays ignored, as the user asked.
+    if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
+        signal.signal(signal.SIGHUP, handler)
     return event
 
 

@@ -71,3 +71,26 @@ def test_the_wait_is_repeated_and_connect_timeout_makes_it_a_clear_failure(tmp_p
     assert rc == Status.USER_ERROR
     errors = [line for line in err.splitlines() if "error:" in line]
     assert errors == [f"scenaug actor: error: no learner answered at {endpoint} within 6 s (--connect-timeout)"]
+
+
+def test_a_hangup_stops_like_ctrl_c_unless_nohup_ignores_it(tmp_path: Path) -> None:
+    """A closed terminal (SIGHUP) is a clean stop; a process started under nohup keeps running."""
+    endpoint = loopback(free_port())
+    proc = _client("actor", endpoint, tmp_path)
+    ignoring = subprocess.Popen(
+        [*CLI, "actor", "--actor-id", "a1", "--connect", endpoint, "--run-id", "nobody", "--run-dir", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),  # what nohup does
+    )  # fmt: skip
+    try:
+        _first_line_with(proc, WAITING)
+        _first_line_with(ignoring, WAITING)
+        proc.send_signal(signal.SIGHUP)
+        ignoring.send_signal(signal.SIGHUP)
+        assert proc.wait(timeout=10) == Status.INTERRUPTED
+        again = _first_line_with(ignoring, WAITING)  # still there, reminding 5 s later
+        assert "s so far" in again and ignoring.poll() is None
+    finally:
+        for p in (proc, ignoring):
+            p.kill()
+            p.communicate()
