@@ -12,6 +12,7 @@ Training follows the serial loop: ratio schedule, one update per step.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 import time
 
 import numpy as np
@@ -54,12 +55,13 @@ class PointGoal:
         return self._obs(), float(reward), bool(reached), self.t >= MAX_STEPS
 
 
-def _success_rate(learner: DelayedSAC, episodes: int, seed: int) -> float:
+def _success_rate(act: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int) -> float:
+    """Share of ``episodes`` fresh goals that ``act`` (a deterministic policy) reaches."""
     env, wins = PointGoal(seed), 0
     for _ in range(episodes):
         obs, done, timeout = env.reset(), False, False
         while not (done or timeout):
-            obs, _, done, timeout = env.step(learner.act(obs, deterministic=True))
+            obs, _, done, timeout = env.step(act(obs))
         wins += done
     return wins / episodes
 
@@ -71,7 +73,7 @@ def test_delayed_sac_learns_point_goal() -> None:
     replay = ReplayBuffer(LAYOUT.dim, 2, 20_000, seed=0)
     sched = UpdateSchedule(ScheduleConfig(mode="ratio", updates_per_step=1.0), min_replay=200)
     env, rng = PointGoal(1), np.random.default_rng(2)
-    before = _success_rate(learner, 50, seed=100)
+    before = _success_rate(lambda obs: learner.act(obs, deterministic=True), 50, seed=100)
     obs = env.reset()
     for step in range(3000):
         action = rng.uniform(-1, 1, 2) if len(replay) < 200 else learner.act(obs)
@@ -80,7 +82,7 @@ def test_delayed_sac_learns_point_goal() -> None:
         obs = env.reset() if (done or timeout) else nxt
         for _ in range(sched.on_step(len(replay))):
             learner.update(replay.sample(100))
-    after = _success_rate(learner, 100, seed=200)
+    after = _success_rate(lambda obs: learner.act(obs, deterministic=True), 100, seed=200)
     elapsed = time.perf_counter() - start
     assert before < 0.5
     assert after >= 0.9, f"success {after:.2f} after {learner.updates} updates ({elapsed:.0f} s)"
@@ -98,13 +100,7 @@ def test_sac_v2_learns_point_goal() -> None:
 
     def success_rate(episodes: int, seed: int) -> float:
         agent.load_weights(algo.policy_weights())
-        probe, wins = PointGoal(seed), 0
-        for _ in range(episodes):
-            obs, done, timeout = probe.reset(), False, False
-            while not (done or timeout):
-                obs, _, done, timeout = probe.step(agent.act(obs, deterministic=True))
-            wins += done
-        return wins / episodes
+        return _success_rate(lambda obs: agent.act(obs, deterministic=True), episodes, seed)
 
     before = success_rate(50, seed=100)
     obs = env.reset()
