@@ -9,6 +9,7 @@ The test tasks never choose::
     sel = SerialSelection(cfg, paths)
     sel.restore(evals)                          # a resumed run: its eval history
     report, validation, record = sel.evaluate(act, env_steps, updates, policy_version, algo.policy_weights)
+    record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
 An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
@@ -82,13 +83,26 @@ class SerialSelection:
         is the best on validation so far. ``weights`` gives the policy that acted."""
         report = evaluate(act, self.cfg.env)
         validation = evaluate(act, self.cfg.env, self.tasks)
+        return report, validation, self.record(report, validation, env_steps, updates, policy_version, weights)
+
+    def record(
+        self,
+        report: EvalReport,
+        validation: EvalReport,
+        env_steps: int,
+        updates: int,
+        policy_version: int,
+        weights: Callable[[], Mapping[str, np.ndarray]],
+    ) -> Record:
+        """The eval.jsonl record of scores already computed (a multi-seed run scores
+        every member in one batched pass); saves best.pt if validation is the best so far."""
         record: Record = {
             "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
             "validation": validation.mean_score, "validation_scores": validation.scores(),
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)
-        return report, validation, record
+        return record
 
     def _save_best(
         self,

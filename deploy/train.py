@@ -37,8 +37,7 @@ from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, to_dict
-from scenaug.common.errors import CheckpointError
+from scenaug.common.config import Config
 from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
@@ -52,6 +51,7 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.serial_eval import SerialSelection
+from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
@@ -66,6 +66,12 @@ def _writable(paths: RunPaths, resume: bool) -> RunPaths:
     if not resume:
         return paths.ensure()
     return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
+
+
+def crossed(before: int, after: int, interval: int) -> bool:
+    """Whether a step from ``before`` to ``after`` env steps passed a multiple of
+    ``interval`` (with W worlds a step adds W, so ``after % interval`` can skip it)."""
+    return after // interval > before // interval
 
 
 class SerialTrainer:
@@ -109,8 +115,9 @@ class SerialTrainer:
         # Seeded by the episode count, so a resumed run replays what a fresh
         # run from the same counters would have done.
         envs = BatchedNavEnv(
-            1, env_cfg, self.cfg.augment, seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes)
-        )
+            self.cfg.runtime.worlds_per_actor, env_cfg, self.cfg.augment,
+            seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes),
+        )  # fmt: skip
         # The agent acts as an actor's would: built from the config, loaded with
         # the learner's weights whenever the policy version moves (_sync_agent).
         self.agent = make_agent(self.cfg, self.layout, derive_seed(self.cfg.train.seed, "trainer-agent", self.episodes))
@@ -121,34 +128,22 @@ class SerialTrainer:
         self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
 
     def _state(self) -> dict[str, object]:
-        state: dict[str, object] = {
-            "kind": "scenaug-serial",
-            "algorithm": self.algo.state_dict(),
-            "policy": self.algo.policy_weights(),
-            "schedule": self.schedule.state_dict(),
-            "env_steps": self.env_steps,
-            "episodes": self.episodes,
-            "evals": json.dumps(self.evals),
-            "config": to_dict(self.cfg),
-        }
-        if self.cfg.replay.save_with_checkpoint:
-            state["replay"] = self.replay.state_dict()
-        return state
+        replay = self.replay.state_dict() if self.cfg.replay.save_with_checkpoint else None
+        return trainer_state(
+            algorithm=self.algo.state_dict(), policy=self.algo.policy_weights(), schedule=self.schedule.state_dict(),
+            env_steps=self.env_steps, episodes=self.episodes, evals=self.evals, cfg=self.cfg, replay=replay,
+        )  # fmt: skip
 
     def save(self) -> None:
         save_checkpoint(self.paths.checkpoint, self._state())
 
     def _restore(self) -> None:
-        state = load_checkpoint(self.paths.checkpoint)
-        if state.get("kind") != "scenaug-serial":
-            raise CheckpointError(f"{self.paths.checkpoint}: not a serial-trainer checkpoint")
-        self.algo.load_state_dict(state["algorithm"])
-        self.schedule.load_state_dict(state["schedule"])
-        self.env_steps = int(state["env_steps"])
-        self.episodes = int(state["episodes"])
-        self.evals = json.loads(str(state["evals"]))
-        if "replay" in state:
-            self.replay.load_state_dict(state["replay"])
+        saved = read_trainer_state(load_checkpoint(self.paths.checkpoint), self.paths.checkpoint)
+        self.algo.load_state_dict(saved.algorithm)
+        self.schedule.load_state_dict(saved.schedule)
+        self.env_steps, self.episodes, self.evals = saved.env_steps, saved.episodes, saved.evals
+        if saved.replay is not None:
+            self.replay.load_state_dict(saved.replay)
         log.info("resumed at %d env steps, %d updates", self.env_steps, self.algo.updates)
 
     def _sync_agent(self) -> None:
@@ -169,7 +164,8 @@ class SerialTrainer:
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
         observed = self.algo.observe(cols, "trainer")
         self.env_steps += tr.count
-        due = 0 if warm else self.schedule.on_step(len(self.replay))
+        # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
+        due = 0 if warm else sum(self.schedule.on_step(len(self.replay)) for _ in range(tr.count))
         for ep in tr.finished:
             self.episodes += 1
             if not warm:
@@ -231,10 +227,11 @@ class SerialTrainer:
         next_line = last_t + 1.0
         rates = TrainerRates()
         while self.env_steps < cfg.steps and not stop.is_set():
+            before = self.env_steps
             self.train_step()
-            if self.env_steps % cfg.eval_interval == 0:
+            if crossed(before, self.env_steps, cfg.eval_interval):
                 self.evaluate_if_trained()
-            if self.env_steps % cfg.checkpoint_interval == 0:
+            if crossed(before, self.env_steps, cfg.checkpoint_interval):
                 self.save()
             now = time.monotonic()
             rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
