@@ -20,13 +20,26 @@ Per-world info (arrays of length K, describing the step just taken):
 
 World k draws its episodes from ``gymnasium.utils.seeding.np_random(derive_seed(seed, k))``,
 so it replays exactly ``NavEnv().reset(seed=derive_seed(seed, k))`` and its successors.
+``world_seeds`` replaces that derivation with one explicit seed per world: the
+multi-seed trainer (:mod:`scenaug.actors.members`) puts K runs' worlds in one
+env, run k's worlds seeded as ``world_seeds_of(seed_k, W)``, as its own env would be.
+
+Evaluation runs fixed tasks instead, without auto-reset (:mod:`scenaug.actors.evaluate_members`)::
+
+    envs = BatchedNavEnv(len(tasks), env_cfg, AugmentConfig(enabled=False), evaluation=True)
+    obs = envs.start_tasks(tasks)                        # world i on tasks[i], rho = 1
+    running = np.arange(envs.k)
+    obs_r, reward, terminated, truncated, info = envs.step_worlds(running, actions)   # (n, 2) actions
+    # a world whose episode ended is done: leave it out of the next step_worlds
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from scenaug.actors.episode import (
@@ -42,8 +55,14 @@ from scenaug.actors.world import World
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
-from scenaug.common.maps import MapSpec
+from scenaug.common.maps import MapSpec, Task
 from scenaug.common.seeding import derive_seed
+from scenaug.common.wire.vocabulary import Outcome
+
+
+def world_seeds_of(seed: int, k: int) -> list[int]:
+    """The seed of each of K worlds of an env built with ``seed``: world i <- derive_seed(seed, i)."""
+    return [derive_seed(seed, i) for i in range(k)]
 
 
 class BatchedNavEnv:
@@ -57,15 +76,19 @@ class BatchedNavEnv:
         seed: int = 0,
         evaluation: bool = False,
         map: str | MapSpec | None = None,  # noqa: A002 - same keyword as NavEnv
+        world_seeds: Sequence[int] | None = None,
     ) -> None:
         if k <= 0:
             raise ValueError(f"k must be > 0, got {k}")
+        seeds = world_seeds_of(seed, k) if world_seeds is None else [int(s) for s in world_seeds]
+        if len(seeds) != k:
+            raise ValueError(f"world_seeds: {len(seeds)} seeds for {k} worlds")
         self.k = k
         self.env_cfg, self.augment_cfg, self.map_spec = resolve_configs(env_cfg, augment_cfg, map, None, None)
         self.evaluation = evaluation
         self.world = World(self.map_spec, self.env_cfg)
         self.layout = ObsLayout.from_env(self.env_cfg)
-        self.rngs = [seeding.np_random(derive_seed(seed, i))[0] for i in range(k)]
+        self.rngs = [seeding.np_random(s)[0] for s in seeds]
         self.episodes: list[Episode] = []
         self.last_scans = np.full((k, self.env_cfg.lidar_beams), self.env_cfg.lidar_range_m)
 
@@ -86,35 +109,63 @@ class BatchedNavEnv:
         self.last_scans = self.world.scan(np.array([ep.pose for ep in self.episodes]))
         return self._observe(self.episodes, self.last_scans)
 
+    def start_tasks(self, tasks: Sequence[Task]) -> np.ndarray:
+        """World i starts ``tasks[i]`` at rho = 1, as ``NavEnv.reset(options={"task": tasks[i],
+        "rho": 1.0})`` does (with the evaluation cap when built with ``evaluation=True``);
+        returns obs (K, 34). Step these episodes with :meth:`step_worlds`: they do not auto-reset."""
+        if len(tasks) != self.k:
+            raise ValueError(f"start_tasks: {len(tasks)} tasks for {self.k} worlds")
+        self.episodes = [
+            new_episode(self.world, rng, self.env_cfg, self.augment_cfg, self.evaluation, task=task, rho=1.0)
+            for rng, task in zip(self.rngs, tasks)
+        ]
+        self.last_scans = self.world.scan(np.array([ep.pose for ep in self.episodes]))
+        return self._observe(self.episodes, self.last_scans)
+
+    def _checked(self, actions: np.ndarray, worlds: Sequence[int]) -> list[np.ndarray]:
+        """Validated actions, one per world in ``worlds``; an ActionError names the world."""
+        acts = np.asarray(actions)
+        if acts.shape != (len(worlds), 2):
+            raise ActionError(f"actions have shape {acts.shape}, expected ({len(worlds)}, 2)")
+        checked = []
+        for j, i in enumerate(worlds):
+            try:
+                checked.append(check_action(acts[j]))
+            except ActionError as exc:
+                raise ActionError(f"world {i}: {exc}") from None
+        return checked
+
+    def _advance(
+        self, worlds: Sequence[int], checked: list[np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One control period of each world in ``worlds``: (reward, terminated, truncated, info)."""
+        n = len(worlds)
+        reward = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        eps = [self.episodes[i] for i in worlds]
+        for j, (ep, a) in enumerate(zip(eps, checked)):
+            d_prev, _ = advance(self.world, ep, a, self.env_cfg)
+            reward[j], terminated[j], truncated[j] = finish_step(ep, d_prev, self.env_cfg)
+        info: dict[str, Any] = {
+            "rho": np.array([ep.rho for ep in eps]),
+            "outcome": [ep.outcome.value for ep in eps],
+            "goal_dist_real": np.array([ep.d_real for ep in eps]),
+            "goal_dist_imagined": np.array([ep.d_imagined for ep in eps]),
+            "steps": np.array([ep.steps for ep in eps]),
+            "max_steps": np.array([ep.cap for ep in eps]),
+            "done": terminated | truncated,
+        }
+        return reward, terminated, truncated, info
+
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self.episodes:
             raise RuntimeError("call reset() before step()")
-        acts = np.asarray(actions)
-        if acts.shape != (self.k, 2):
-            raise ActionError(f"actions have shape {acts.shape}, expected ({self.k}, 2)")
-        checked = []
-        for i in range(self.k):
-            try:
-                checked.append(check_action(acts[i]))
-            except ActionError as exc:
-                raise ActionError(f"world {i}: {exc}") from None
-        reward = np.zeros(self.k)
-        terminated = np.zeros(self.k, dtype=bool)
-        truncated = np.zeros(self.k, dtype=bool)
-        for i, (ep, a) in enumerate(zip(self.episodes, checked)):
-            d_prev, _ = advance(self.world, ep, a, self.env_cfg)
-            reward[i], terminated[i], truncated[i] = finish_step(ep, d_prev, self.env_cfg)
-        info: dict[str, Any] = {
-            "rho": self.rhos,
-            "outcome": [ep.outcome.value for ep in self.episodes],
-            "goal_dist_real": np.array([ep.d_real for ep in self.episodes]),
-            "goal_dist_imagined": np.array([ep.d_imagined for ep in self.episodes]),
-            "steps": np.array([ep.steps for ep in self.episodes]),
-            "max_steps": np.array([ep.cap for ep in self.episodes]),
-        }
-        done = terminated | truncated
+        every = range(self.k)
+        reward, terminated, truncated, info = self._advance(every, self._checked(actions, every))
+        done = info["done"]
         # Outcomes are known before the scan, so the final poses of ended
         # episodes and the start poses of their successors share one LiDAR call.
         ended = [i for i in range(self.k) if done[i]]
@@ -129,6 +180,29 @@ class BatchedNavEnv:
         self.last_scans = scans[: self.k].copy()
         for j, i in enumerate(ended):
             self.last_scans[i] = scans[self.k + j]
-        info["done"] = done
         info["final_obs"] = final_obs
         return next_obs, reward, terminated, truncated, info
+
+    def step_worlds(
+        self, worlds: npt.ArrayLike, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step only ``worlds`` (distinct indices of running episodes) with ``actions``
+        (n, 2), and reset none: an episode that ends stays ended (evaluation runs each
+        task once). Returns obs (n, 34), reward, terminated, truncated and the per-world
+        info of :meth:`step` (without ``final_obs``: obs is the last observation), in the
+        order of ``worlds``; one LiDAR call scans all n poses."""
+        idx = [int(i) for i in np.asarray(worlds, dtype=np.int64).reshape(-1)]
+        if not idx:
+            raise ValueError("step_worlds: no worlds to step")
+        for i in idx:
+            if not 0 <= i < len(self.episodes):
+                raise ValueError(f"step_worlds: no world {i} (this env has {len(self.episodes)} started)")
+            if self.episodes[i].outcome is not Outcome.RUNNING:
+                raise RuntimeError(f"step_worlds: world {i}'s episode is over")
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"step_worlds: a world is listed twice in {idx}")
+        reward, terminated, truncated, info = self._advance(idx, self._checked(actions, idx))
+        eps = [self.episodes[i] for i in idx]
+        scans = self.world.scan(np.array([ep.pose for ep in eps]).reshape(-1, 3))
+        self.last_scans[idx] = scans
+        return self._observe(eps, scans), reward, terminated, truncated, info
