@@ -104,7 +104,7 @@ class MemberRollout:
         """New worlds on ``env_cfg``'s map, member k's seeded from ``env_seeds[k]``, acted
         on by ``agents[k]``; every member's counters and episode ids start again from 0."""
         if not agents or len(agents) != len(env_seeds):
-            raise ValueError(f"members: {len(agents)} agents for {len(env_seeds)} env seeds (need one each, at least one)")
+            raise ValueError(f"members: {len(agents)} agents for {len(env_seeds)} env seeds (one each, at least one)")
         w = self.worlds
         seeds = [s for seed in env_seeds for s in world_seeds_of(int(seed), w)]
         self.envs = BatchedNavEnv(len(seeds), env_cfg, self.augment_cfg, world_seeds=seeds)

@@ -88,22 +88,48 @@ def _rng_from_array(words: np.ndarray) -> np.random.Generator:
     return rng
 
 
+def row_width(obs_dim: int, act_dim: int) -> int:
+    """Floats in one stored row ``[obs | act | rew | next_obs | done]``."""
+    return 2 * obs_dim + act_dim + 2
+
+
+def batch_of(rows: torch.Tensor, obs_dim: int, act_dim: int) -> Batch:
+    """The Batch whose fields are column views of gathered rows (..., width): one
+    minibatch (B, width), or one per member (K, B, width) with a leading member axis."""
+    o, a = obs_dim, act_dim
+    obs, act, rew = rows[..., :o], rows[..., o : o + a], rows[..., o + a]
+    return Batch(obs, act, rew, rows[..., o + a + 1 : 2 * o + a + 1], rows[..., 2 * o + a + 1])
+
+
 class ReplayBuffer:
     """Ring buffer with uniform, seeded sampling.
 
     Call sequence: ``add`` / ``add_batch`` as transitions arrive, ``sample(B)``
     per update, ``state_dict()`` into a checkpoint, ``load_state_dict`` on resume.
+
+    ``table`` lends the rows' storage, a (capacity, width) float32 array the
+    buffer writes into: one member's plane of a
+    :class:`~scenaug.learner.stacked_replay.StackedReplay`. By default the
+    buffer allocates its own.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int = 500_000, seed: int = 0) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, capacity: int = 500_000, seed: int = 0, table: np.ndarray | None = None
+    ) -> None:
         if obs_dim <= 0 or act_dim <= 0 or capacity <= 0:
             raise ValueError("obs_dim, act_dim and capacity must be > 0")
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
         o, a = obs_dim, act_dim
         # Column slices of a row: obs, act, rew, next_obs, done.
         self._cols = (slice(0, o), slice(o, o + a), o + a, slice(o + a + 1, 2 * o + a + 1), 2 * o + a + 1)
-        self.width = 2 * o + a + 2
-        self._table = np.zeros((capacity, self.width), dtype=np.float32)
+        self.width = row_width(o, a)
+        if table is None:
+            table = np.zeros((capacity, self.width), dtype=np.float32)
+        elif table.shape != (capacity, self.width) or table.dtype != np.float32:
+            raise ValueError(
+                f"replay table: shape {table.shape}, dtype {table.dtype}; expected ({capacity}, {self.width}) float32"
+            )
+        self._table = table
         self._ptr = 0
         self._size = 0
         self._rng = np.random.default_rng(seed)
@@ -164,14 +190,16 @@ class ReplayBuffer:
         self._ptr = int((self._ptr + n) % self.capacity)
         self._size = min(self._size + n, self.capacity)
 
-    def sample(self, batch_size: int) -> Batch:
-        """Uniform sample with replacement of ``batch_size`` stored transitions."""
+    def draw_rows(self, batch_size: int) -> npt.NDArray[np.int64]:
+        """The rows ``sample(batch_size)`` gathers: uniform with replacement over the stored ones."""
         if self._size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = self._rng.integers(0, self._size, size=batch_size)
-        rows = torch.from_numpy(self._table[idx])
-        c_obs, c_act, c_rew, c_next, c_done = self._cols
-        return Batch(rows[:, c_obs], rows[:, c_act], rows[:, c_rew], rows[:, c_next], rows[:, c_done])
+        return self._rng.integers(0, self._size, size=batch_size)
+
+    def sample(self, batch_size: int) -> Batch:
+        """Uniform sample with replacement of ``batch_size`` stored transitions."""
+        rows = torch.from_numpy(self._table[self.draw_rows(batch_size)])
+        return batch_of(rows, self.obs_dim, self.act_dim)
 
     def clear(self) -> None:
         """Forget every stored transition (a stage switch with ``pretrain.keep_replay = false``).

@@ -49,7 +49,8 @@ def test_task_worlds_run_each_task_as_navenv_evaluates_it_and_stop_when_done() -
         for j, i in enumerate(running):
             o, r, t1, t2, single = singles[i].step(acts[j])
             np.testing.assert_array_equal(obs[j], o)
-            assert (rew[j], te[j], tr[j], info["outcome"][j], info["steps"][j]) == (r, t1, t2, single["outcome"], single["steps"])
+            got = (rew[j], te[j], tr[j], info["outcome"][j], info["steps"][j])
+            assert got == (r, t1, t2, single["outcome"], single["steps"])
             assert envs.episodes[i].pose == singles[i].pose
         running = [i for j, i in enumerate(running) if not info["done"][j]]
         steps += 1

@@ -25,17 +25,19 @@ from scenaug.common.stages import Stages
 from scenaug.common.wire.vocabulary import Controller
 
 S = 4
+Weights = dict[str, np.ndarray]
 
 
-def serial_rollout(cfg: Config, env_cfg: EnvConfig, seed: int, episodes: int, weights: dict[str, np.ndarray]) -> Rollout:
+def serial_rollout(cfg: Config, env_cfg: EnvConfig, seed: int, episodes: int, weights: Weights) -> Rollout:
     """The rollout of run ``seed``'s serial trainer built after ``episodes`` episodes."""
-    envs = BatchedNavEnv(cfg.runtime.worlds_per_actor, env_cfg, cfg.augment, seed=derive_seed(seed, "trainer", episodes))
+    w = cfg.runtime.worlds_per_actor
+    envs = BatchedNavEnv(w, env_cfg, cfg.augment, seed=derive_seed(seed, "trainer", episodes))
     agent = make_agent(cfg, ObsLayout.from_env(env_cfg), derive_seed(seed, "trainer-agent", episodes))
     agent.load_weights(weights)
     return Rollout(envs, agent)
 
 
-def member_weights(cfg: Config, k: int) -> dict[str, np.ndarray]:
+def member_weights(cfg: Config, k: int) -> Weights:
     torch.manual_seed(100 + k)
     return policy_weights(build_policy(ObsLayout.from_env(cfg.env), cfg.network))
 
@@ -58,7 +60,7 @@ def test_each_member_replays_its_serial_run_through_warmup_policy_and_episode_en
     episodes0 = [24, 30, 37]  # each member built at its own episode count (a resume)
     seeds = [S + k for k in range(3)]
     members = MemberRollout.for_trainer(cfg, cfg.env, seeds, episodes0)
-    singles = [serial_rollout(cfg, cfg.env, s, e, member_weights(cfg, k)) for k, (s, e) in enumerate(zip(seeds, episodes0))]
+    singles = [serial_rollout(cfg, cfg.env, seeds[k], episodes0[k], member_weights(cfg, k)) for k in range(3)]
     for k, agent in enumerate(members.agents):
         agent.load_weights(member_weights(cfg, k))
     assert (members.members, members.worlds, members.envs.k) == (3, 2, 6)
@@ -102,7 +104,8 @@ def test_members_with_different_warmup_flags_act_differently_in_the_same_step() 
 
 
 def test_a_map_switch_gives_the_episodes_of_serial_rollouts_rebuilt_there() -> None:
-    cfg = load_config("sac_pret", ["runtime.worlds_per_actor=2", "env.max_steps=20", "env.scale_max_steps_with_rho=false"])
+    overrides = ["runtime.worlds_per_actor=2", "env.max_steps=20", "env.scale_max_steps_with_rho=false"]
+    cfg = load_config("sac_pret", overrides)
     first, second = Stages.from_config(cfg)
     seeds, episodes = [S, S + 1, S + 2], [0, 3, 9]
     members = MemberRollout.for_trainer(cfg, first.env_config(cfg.env), seeds, episodes)
@@ -114,8 +117,9 @@ def test_a_map_switch_gives_the_episodes_of_serial_rollouts_rebuilt_there() -> N
             episodes[k] += len(step.finished)
     assert episodes != [0, 3, 9]
     # The stage switch: what SerialTrainer._build_rollout builds at this step, per member.
-    members.rebuild(cfg, second.env_config(cfg.env), seeds, episodes)
-    singles = [serial_rollout(cfg, second.env_config(cfg.env), s, e, member_weights(cfg, k)) for k, (s, e) in enumerate(zip(seeds, episodes))]
+    stage_two = second.env_config(cfg.env)
+    members.rebuild(cfg, stage_two, seeds, episodes)
+    singles = [serial_rollout(cfg, stage_two, seeds[k], episodes[k], member_weights(cfg, k)) for k in range(3)]
     for k, agent in enumerate(members.agents):
         agent.load_weights(member_weights(cfg, k))
     assert members.map_name == "env1"
