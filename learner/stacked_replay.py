@@ -123,10 +123,19 @@ class StackedReplay:
         """Store N transitions of member ``member`` (as :meth:`ReplayBuffer.add_batch`)."""
         self._member(member).add_batch(obs, act, rew, next_obs, done)
 
-    def sample(self, batch_size: int) -> Batch:
+    def sample(self, batch_size: int, active: np.ndarray | None = None) -> Batch:
         """B rows of every member, member m's drawn by its own generator: one gather into
-        (K, B, width), the Batch fields column views of it (obs (K, B, D), rew (K, B), ...)."""
-        rows = np.stack([m.draw_rows(batch_size) for m in self.members])  # (K, B)
+        (K, B, width), the Batch fields column views of it (obs (K, B, D), rew (K, B), ...).
+
+        ``active`` (bool (K,), None: all) names the members that train on this sample: only
+        they draw, so a member still in its warm-up keeps its stream exactly where its
+        single run's is (its rows are row 0, which the learner leaves unused)."""
+        if active is None:
+            rows = np.stack([m.draw_rows(batch_size) for m in self.members])  # (K, B)
+        else:
+            rows = np.zeros((len(self.members), batch_size), dtype=np.int64)
+            for m in np.flatnonzero(active):
+                rows[m] = self.members[m].draw_rows(batch_size)
         members = np.arange(len(self.members))[:, None]
         return batch_of(torch.from_numpy(self._table[members, rows]), self.obs_dim, self.act_dim)
 
