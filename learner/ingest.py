@@ -4,19 +4,25 @@ Every payload on ``transitions/<actor>`` goes through :meth:`Ingest.accept`:
 
 1. decode and validate the whole message (any failure: counted per sender
    and reason, logged once, nothing reaches replay);
-2. check that it comes from the actor its key names, and from a process on
-   this learner's config (the fingerprint of the sections that shape the data);
+2. check that it comes from the actor its key names (reason ``sender``), and
+   from a process on this learner's config, the fingerprint of the sections
+   that shape the data (reason ``config``);
 3. exactly-once: transition k of a batch is identified by (actor id,
    incarnation, first_seq + k). Per identity the learner keeps the next
    sequence number it expects; a batch that starts below it is a duplicate
-   and is rejected whole, one that starts above it is accepted and the gap is
-   counted (data an actor sent to a learner that died before checkpointing).
-   A batch that reaches beyond the credit granted to its identity is
-   rejected: nobody can jump an identity's sequence numbers ahead;
+   and is rejected whole (reason ``duplicate``), one that starts above it is
+   accepted and the gap is counted (data an actor sent to a learner that died
+   before checkpointing). A batch that reaches beyond the credit granted to
+   its identity is rejected (reason ``sequence``): nobody can jump an
+   identity's sequence numbers ahead;
 4. insert into replay and count episodes ended (for the fleet-wide warm-up).
 
-The transport never calls the replay buffer directly, so the same code is used
-by the service and by the tests without zenoh.
+Every payload offered is either returned (stored whole) or counted once in
+``rejections`` under one :class:`~scenaug.common.wire.checks.Reason`, so
+accepted + rejected = offered; the learner's stats show them as
+``learner/rejected/<reason>``. The transport never calls the replay buffer
+directly, so the same code is used by the service and by the tests without
+zenoh (tests/learner/test_ingest_fuzz.py drives it with hostile streams).
 """
 
 from __future__ import annotations
@@ -100,7 +106,7 @@ class Ingest:
 
     def _check_sender(self, sender: str, batch: TransitionBatch) -> None:
         if batch.actor_id != sender:
-            raise MessageError(Reason.VALUE, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}")
+            raise MessageError(Reason.SENDER, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}")
         if self.config_fingerprint is not None and batch.config_fingerprint != self.config_fingerprint:
             raise MessageError(Reason.CONFIG, config_mismatch(sender, batch.config_fingerprint, self.config_fingerprint))
 
@@ -108,7 +114,7 @@ class Ingest:
         if batch.first_seq < state.next_seq:
             self.duplicates += 1
             raise MessageError(
-                Reason.VALUE,
+                Reason.DUPLICATE,
                 f"first_seq: {batch.first_seq} already received from {ident} (expected {state.next_seq})",
             )
         end = batch.first_seq + batch.count

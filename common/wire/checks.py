@@ -42,6 +42,10 @@ class Reason(str, Enum):
     """A decoder or validator raised something unexpected: counted, and a gap to fix."""
     SEQUENCE = "sequence"
     """Sequence numbers beyond the credit the learner granted that identity."""
+    DUPLICATE = "duplicate"
+    """Sequence numbers the learner already received from that identity (a resend)."""
+    SENDER = "sender"
+    """A batch naming another actor than the key it was published on."""
     CONFIG = "config"
     """Sent by a process whose config fingerprint differs from the receiver's."""
 

@@ -213,7 +213,7 @@ class Codec:
             )
         body = read_message(data, self._limits)
         version = body.pop("schema_version", None)
-        if version != SCHEMA_VERSION:
+        if type(version) is not int or version != SCHEMA_VERSION:  # 5.0 == 5 passed the bare comparison
             raise MessageError(
                 Reason.VERSION, f"schema_version: got {version!r}, this build speaks {SCHEMA_VERSION}"
             )

@@ -123,6 +123,10 @@ class TransitionBatch(TransitionColumns, Message):
             raise MessageError(Reason.VALUE, "policy_version: below -1")
         if not (self.rho > 0).all():
             raise MessageError(Reason.VALUE, "rho: must be > 0")
+        if (np.abs(self.action) > 1.0).any():
+            # Actors clip every action to [-1, 1] (actors/rollout.py) and tanh bounds the policy's:
+            # anything beyond is no action, and replay stores what passes here.
+            raise MessageError(Reason.VALUE, "action: must be in [-1, 1]")
         if self.controller.min() < 0 or self.controller.max() >= len(Controller):
             raise MessageError(Reason.VALUE, f"controller: must be in [0, {len(Controller)})")
         if (self.terminal & self.truncated).any():

@@ -68,7 +68,10 @@ def read_message(data: bytes, limits: WireLimits) -> dict[Any, Any]:
         body = walk.value(0)
     except MessageError:
         raise  # a SchemaError is a ValueError too
-    except msgpack.OutOfData as exc:
+    except (msgpack.OutOfData, msgpack.BufferFull) as exc:
+        # The unpacker's buffer may hold the whole payload (max_buffer_size=len(data)), so
+        # it is full only when a header announces more bytes than the payload has: b"\xde"
+        # alone (a map16 head missing its length) raised BufferFull, which was `internal`.
         raise MessageError(Reason.TRUNCATED, f"truncated: {len(data)} bytes end mid-message") from exc
     except ValueError as exc:  # msgpack's FormatError, StackError, str limits; UnicodeDecodeError
         if "exceeds max_" in str(exc):

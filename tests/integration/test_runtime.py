@@ -350,7 +350,7 @@ def test_bad_input_is_rejected_counted_and_training_goes_on(fleet: Fleet) -> Non
         "type": codec.encode(Stats(role="actor", sender_id=fake, metrics={"x": 1.0})),
         "nonfinite": nan_batch(codec, fake),
         "oversized": b"\x00" * (MAX_MESSAGE_BYTES + 1),
-        "value": spoofed_batch(codec, "actor-0"),  # impersonates actor-0 on another key
+        "sender": spoofed_batch(codec, "actor-0"),  # impersonates actor-0 on another key
     }
     before = fleet.probe.learner()
     since = time.time()

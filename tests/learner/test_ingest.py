@@ -50,7 +50,7 @@ def test_duplicate_rejected_whole_and_gap_counted(ingest: Ingest) -> None:
     assert ingest.identities[("a0", "i1")].gaps == 6
     # A new incarnation of the same actor starts its own sequence.
     assert ingest.accept("a0", codec.encode(batch(inc="i2", first_seq=0))) is not None
-    assert ingest.rejections.total == 2
+    assert ingest.rejections.by_reason() == {"duplicate": 2} and ingest.duplicates == 2
 
 
 @pytest.mark.parametrize(
@@ -80,7 +80,7 @@ def test_nan_and_wrong_sender_rejected(ingest: Ingest) -> None:
     assert ingest.accept("a0", bytes(bad)) is None
     assert ingest.accept("someone-else", good) is None
     assert len(ingest.replay) == 0
-    assert ingest.rejections.by_reason() == {"nonfinite": 1, "value": 1}
+    assert ingest.rejections.by_reason() == {"nonfinite": 1, "sender": 1}
 
 
 def test_policy_lag_and_state_round_trip(ingest: Ingest) -> None:
