@@ -1,0 +1,103 @@
+"""Hypothesis strategies for every wire message: valid instances, drawn field by field.
+
+Unlike :func:`wirefuzz.valid_message` (seeded, for the bulk loops), these let
+hypothesis search and shrink: ids of any printable text up to MAX_ID_CHARS, every
+finite float32 / float64, counters up to 2**64 - 1, empty maps, 0-d tensors::
+
+    @given(msg=MESSAGES[Control])
+    def test_...(msg: Control) -> None: ...
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from wirefuzz import ACT_DIM, OBS_DIM
+
+from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_SEQ
+from scenaug.common.wire.columns import TransitionColumns
+from scenaug.common.wire.messages import MAX_STAGE, Control, EvalResult, Message, PolicyWeights, Stats, TransitionBatch
+from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
+
+U64 = 2**64 - 1
+ids = st.text(st.characters(exclude_categories=["Cs"]), min_size=1, max_size=MAX_ID_CHARS)
+"""Any id a sender may use: 1..128 characters, no lone surrogates (they have no UTF-8)."""
+counters = st.integers(0, U64)
+f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+f64 = st.floats(allow_nan=False, allow_infinity=False)
+
+
+def f32_array(shape: Any) -> st.SearchStrategy[np.ndarray]:
+    """Finite float32 arrays; a drawn fill value plus a few drawn elements keeps (8, 34) cheap."""
+    return hnp.arrays(np.dtype("<f4"), shape, elements=f32, fill=f32)
+
+
+@st.composite
+def transition_batches(draw: st.DrawFn, max_rows: int = 8) -> TransitionBatch:
+    n = draw(st.integers(1, max_rows))
+    terminal = draw(hnp.arrays(np.bool_, n))
+    columns = TransitionColumns.of(
+        episode_id=draw(hnp.arrays(np.int64, n)),
+        step=draw(hnp.arrays(np.int32, n, elements=st.integers(0, 2**31 - 1))),
+        rho=draw(hnp.arrays(np.float32, n, elements=st.floats(0, exclude_min=True, allow_infinity=False, width=32))),
+        policy_version=draw(hnp.arrays(np.int64, n, elements=st.integers(-1, 2**63 - 1))),
+        observation=draw(f32_array((n, OBS_DIM))),
+        action=draw(hnp.arrays(np.float32, (n, ACT_DIM), elements=st.floats(-1, 1, width=32))),  # the full range
+        reward=draw(f32_array(n)),
+        next_observation=draw(f32_array((n, OBS_DIM))),
+        terminal=terminal,
+        truncated=draw(hnp.arrays(np.bool_, n)) & ~terminal,
+        controller=draw(hnp.arrays(np.int32, n, elements=st.sampled_from([int(c) for c in Controller]))),
+    )
+    return TransitionBatch.trusted(
+        columns, actor_id=draw(ids), incarnation=draw(ids), batch_seq=draw(counters),
+        first_seq=draw(st.integers(0, MAX_SEQ)), config_fingerprint=draw(ids),
+        policy_generation=draw(st.just("") | ids),
+    )  # fmt: skip
+
+
+tensor_maps = st.dictionaries(ids, f32_array(hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=4)), max_size=4)
+
+policy_weights = st.builds(
+    PolicyWeights, version=counters, learner_generation=ids, learner_session=ids, learner_updates=counters,
+    env_steps=counters, tensors=tensor_maps.filter(bool),
+)  # fmt: skip
+
+controls = st.builds(
+    Control, learner_generation=ids, learner_session=ids, policy_version=st.integers(-1, U64), warmup=st.booleans(),
+    stop=st.booleans(), final=st.booleans(), config_fingerprint=ids, stage=st.integers(0, MAX_STAGE),
+    credit=st.dictionaries(ids, st.integers(0, MAX_SEQ), max_size=6),
+)  # fmt: skip
+
+stats = st.builds(
+    Stats, role=st.sampled_from(ROLES), sender_id=ids,
+    metrics=st.dictionaries(ids, st.integers(-(2**63), U64) | f64 | st.text(max_size=40), max_size=8),
+)  # fmt: skip
+
+
+@st.composite
+def eval_results(draw: st.DrawFn) -> EvalResult:
+    n, m = draw(st.integers(1, 8)), draw(st.integers(1, 4))
+
+    def vector(k: int) -> np.ndarray:
+        return draw(hnp.arrays(np.dtype("<f8"), k, elements=f64))
+
+    return EvalResult(
+        policy_version=draw(st.integers(-1, U64)), learner_generation=draw(st.just("") | ids),
+        learner_updates=draw(counters), env_steps=draw(counters),
+        task_names=tuple(draw(st.lists(ids, min_size=n, max_size=n))), scores=vector(n), mean_score=draw(f64),
+        success_rate=vector(n), mean_steps=vector(n),
+        outcomes=tuple(draw(st.lists(st.sampled_from(OUTCOMES), min_size=n, max_size=n))),
+        trajectories=draw(tensor_maps), validation_names=tuple(draw(st.lists(ids, min_size=m, max_size=m))),
+        validation_scores=vector(m), validation_mean=draw(f64),
+    )  # fmt: skip
+
+
+MESSAGES: dict[type[Message], st.SearchStrategy[Any]] = {
+    TransitionBatch: transition_batches(), PolicyWeights: policy_weights, Control: controls, Stats: stats,
+    EvalResult: eval_results(),
+}  # fmt: skip
+"""A strategy of valid instances for every wire message type."""
