@@ -44,6 +44,7 @@ bench: $(STAMP)
 	$(PY) bench/transport.py
 	$(PY) bench/scaling.py
 	$(PY) bench/monitor.py
+	$(PY) bench/fuzz_wire.py --seconds 60
 	@echo "bench/learn.py (training curves, ~20 min) runs separately: $(PY) bench/learn.py"
 
 clean:
