@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -147,6 +148,7 @@ def run_atheris(seed: int, tally: Tally, seconds: float) -> None:
         if time.monotonic() >= tally.deadline:
             tally.report("atheris", rig)
             sys.stdout.flush()
+            shutil.rmtree(seeds, ignore_errors=True)  # the corpus libFuzzer grew: a run's scratch
             os._exit(1 if tally.crashes else 0)
         one_input(data, tally, rig)
 
