@@ -45,7 +45,7 @@ class Tally:
     """What one run saw: executions, crashes (with their inputs kept), rejection reasons."""
 
     def __init__(self, seconds: float, crash_dir: Path) -> None:
-        self.deadline = time.monotonic() + seconds
+        self.seconds = seconds
         self.started = time.monotonic()
         self.crash_dir = crash_dir
         self.execs = 0
@@ -54,6 +54,10 @@ class Tally:
         self.crashes: Counter[str] = Counter()
         self.decode: Counter[str] = Counter()
         self.ingest: Counter[str] = Counter()
+
+    def over(self) -> bool:
+        """Whether ``seconds`` of fuzzing have passed (imports and setup do not count)."""
+        return self.first_exec is not None and time.monotonic() >= self.first_exec + self.seconds
 
     def crash(self, data: bytes, exc: BaseException) -> None:
         line = traceback.format_exception_only(type(exc), exc)[-1].strip()[:160]
@@ -97,7 +101,7 @@ def one_input(data: bytes, tally: Tally, rig: Any) -> None:
 
 
 def run_seeded(seed: int, tally: Tally) -> Any:
-    """The test suite's seeded loops until the deadline: rig steps and decode edits, interleaved."""
+    """The test suite's seeded loops for ``seconds``: rig steps and decode edits, interleaved."""
     from ingestfuzz import IngestRig
     from wireedits import mutate_tree
     from wirefuzz import CODEC, MESSAGE_TYPES, corpus, decoded, derive_rng, mutate_bytes, packed, receive, valid_message
@@ -105,7 +109,7 @@ def run_seeded(seed: int, tally: Tally) -> Any:
     rig = IngestRig(seed)
     rng, others = derive_rng(seed, "fuzz", "bench"), corpus(seed)
     tally.first_exec = time.monotonic()
-    while time.monotonic() < tally.deadline:
+    while not tally.over():
         for _ in range(50):
             before = rig.offered
             try:
@@ -127,7 +131,8 @@ def run_seeded(seed: int, tally: Tally) -> Any:
 
 
 def run_atheris(seed: int, tally: Tally, seconds: float) -> None:
-    """libFuzzer until the deadline; reports and exits from inside the loop (atheris.Fuzz never returns)."""
+    """libFuzzer for ``seconds`` (a backstop of twice that in -max_total_time); reports and exits from
+    inside the loop, since atheris.Fuzz never returns."""
     import atheris
 
     with atheris.instrument_imports(include=TARGETS):
@@ -145,7 +150,7 @@ def run_atheris(seed: int, tally: Tally, seconds: float) -> None:
         (seeds / f"seed-{i:03d}").write_bytes(payload)
 
     def test_one(data: bytes) -> None:
-        if time.monotonic() >= tally.deadline:
+        if tally.over():
             tally.report("atheris", rig)
             sys.stdout.flush()
             shutil.rmtree(seeds, ignore_errors=True)  # the corpus libFuzzer grew: a run's scratch
@@ -165,7 +170,7 @@ def run_atheris(seed: int, tally: Tally, seconds: float) -> None:
         except Exception:  # noqa: BLE001 - not a message we can edit: mutate its bytes
             return bytes(atheris.Mutate(data, max_size))
 
-    argv = [sys.argv[0], f"-max_total_time={int(seconds) + 30}", "-max_len=20000", f"-seed={seed + 1}",
+    argv = [sys.argv[0], f"-max_total_time={2 * int(seconds) + 60}", "-max_len=20000", f"-seed={seed + 1}",
             "-rss_limit_mb=4096", str(seeds)]  # fmt: skip
     atheris.Setup(argv, test_one, custom_mutator=mutate)
     atheris.Fuzz()
