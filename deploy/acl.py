@@ -5,7 +5,9 @@ The shipped ``deploy/zenoh/secure-router.json5`` lets every actor share the
 This command writes the recommended set-up instead: each actor id is its own
 user, allowed to publish only ``transitions/<id>``, ``stats/actor/<id>`` and its
 own liveliness token, and only the learner receives transitions (they carry
-each incarnation, the secret that lets a client speak as that actor)::
+each incarnation, the secret that lets a client speak as that actor). Each
+``--viewers`` user (default: one, ``viewer``) may subscribe to the run's stats
+and do nothing else: no publishing, no queries, no other key::
 
     scenaug secure-router --actors b-0,b-1 --out secrets/router.json5 --credentials secrets/credentials.txt
     scenaug learner --zenoh-config secrets/router.json5 --listen tls/0.0.0.0:7447 ...
@@ -32,6 +34,9 @@ LISTEN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "livel
 SHARED_KEYS = ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", "scenaug/*/stats/**",
                "scenaug/*/eval", "scenaug/*/alive/**"]  # fmt: skip
 """What every authenticated client may receive: everything but the transitions."""
+VIEWER_KEYS = ["scenaug/*/stats/**"]
+"""All a viewer may subscribe to and receive: the metrics every process publishes."""
+RESERVED = ("learner", "evaluator")
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
@@ -42,12 +47,23 @@ def _own_keys(role: str, sender_id: str) -> list[str]:
     return [f"scenaug/*/stats/{role}/{sender_id}", f"scenaug/*/alive/{role}/{sender_id}/*"]
 
 
-def access_control(actor_ids: list[str]) -> dict[str, Any]:
-    """Deny by default; each role and each actor may publish only its own keys."""
+def _check_accounts(actor_ids: list[str], viewers: list[str]) -> None:
     for actor in actor_ids:
         validate_id(actor, "actor id")
-        if actor in ("learner", "evaluator"):
+        if actor in RESERVED:
             raise ConfigError(f"actor id {actor!r}: that name is the {actor}'s account")
+    for viewer in viewers:
+        validate_id(viewer, "viewer")
+        if viewer in RESERVED or viewer in actor_ids:
+            owner = f"the {viewer}'s" if viewer in RESERVED else "an actor's"
+            raise ConfigError(f"viewer {viewer!r}: that name is {owner} account (name the viewers with --viewers)")
+
+
+def access_control(actor_ids: list[str], viewers: list[str] | None = None) -> dict[str, Any]:
+    """Deny by default; each role and each actor may publish only its own keys, and
+    each viewer (default ``["viewer"]``) may only subscribe to and receive the stats."""
+    viewers = ["viewer"] if viewers is None else viewers
+    _check_accounts(actor_ids, viewers)
     rules = [
         _rule("everyone-receive", "egress", RECEIVE, SHARED_KEYS),
         _rule("everyone-listen", "ingress", LISTEN, ["scenaug/**"]),
@@ -70,10 +86,17 @@ def access_control(actor_ids: list[str]) -> dict[str, Any]:
         policies.append({"rules": [f"actor-{actor}-publish"], "subjects": [f"actor-{actor}"]})
         everyone.append(f"actor-{actor}")
     policies.insert(0, {"rules": ["everyone-receive", "everyone-listen"], "subjects": everyone})
+    if viewers:
+        rules += [_rule("viewer-listen", "ingress", ["declare_subscriber"], VIEWER_KEYS),
+                  _rule("viewer-receive", "egress", ["put"], VIEWER_KEYS)]  # fmt: skip
+        subjects.append({"id": "viewers", "usernames": viewers})
+        policies.append({"rules": ["viewer-listen", "viewer-receive"], "subjects": ["viewers"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
-def router_config(actor_ids: list[str], credentials: str, certificate: str, key: str, listen: str) -> dict[str, Any]:
+def router_config(
+    actor_ids: list[str], credentials: str, certificate: str, key: str, listen: str, viewers: list[str] | None = None
+) -> dict[str, Any]:
     """The whole router config: TLS listener, passwords, and :func:`access_control`."""
     return {
         "mode": "router",
@@ -83,7 +106,7 @@ def router_config(actor_ids: list[str], credentials: str, certificate: str, key:
             "link": {"tls": {"listen_certificate": certificate, "listen_private_key": key}},
             "auth": {"usrpwd": {"dictionary_file": credentials}},
         },
-        "access_control": access_control(actor_ids),
+        "access_control": access_control(actor_ids, viewers),
     }
 
 
@@ -103,6 +126,8 @@ def update_credentials(path: Path, users: list[str]) -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--actors", required=True, help="comma-separated actor ids, each its own account")
+    parser.add_argument("--viewers", default="viewer",
+                        help="comma-separated read-only accounts that may only watch the stats (default: viewer; '' for none)")  # fmt: skip
     parser.add_argument("--out", required=True, help="where to write the router config (JSON, valid JSON5)")
     parser.add_argument("--credentials", default="secrets/credentials.txt", help="password file to create or extend")
     parser.add_argument("--certificate", default="certs/router.crt", help="the router's TLS certificate")
@@ -110,15 +135,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", default="tls/127.0.0.1:7447", help="the router's endpoint")
 
 
+def _names(text: str) -> list[str]:
+    return [a.strip() for a in text.split(",") if a.strip()]
+
+
 def run(args: argparse.Namespace) -> int:
-    actors = [a.strip() for a in args.actors.split(",") if a.strip()]
+    actors, viewers = _names(args.actors), _names(args.viewers)
     if not actors:
         raise ConfigError("--actors: name at least one actor id")
-    config = router_config(actors, args.credentials, args.certificate, args.key, args.listen)
+    config = router_config(actors, args.credentials, args.certificate, args.key, args.listen, viewers)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(config, indent=2) + "\n")
-    added = update_credentials(Path(args.credentials), ["learner", "evaluator", *actors])
-    print(f"wrote {out} ({len(actors)} actor accounts); passwords added to {args.credentials} for: "
+    added = update_credentials(Path(args.credentials), [*RESERVED, *actors, *viewers])
+    print(f"wrote {out} ({len(actors)} actor, {len(viewers)} viewer accounts); passwords added to {args.credentials} for: "
           f"{', '.join(added) or 'nobody (all present)'}")  # fmt: skip
     return 0

@@ -7,10 +7,13 @@ with endpoints, the password file and certificate paths overridden per test.
 
 from __future__ import annotations
 
+import os
+import re
 import shutil
 import socket
 import stat
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -19,6 +22,8 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.errors import ConfigError
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Subscription, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
@@ -29,7 +34,7 @@ DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 ROUTER_CONF = str(DEPLOY / "secure-router.json5")
 CLIENT_CONF = str(DEPLOY / "secure-client.json5")
 WAIT_S = 10.0
-PASSWORDS = {"learner": "pw-learner-1", "actor": "pw-actor-1", "evaluator": "pw-eval-1"}
+PASSWORDS = {"learner": "pw-learner-1", "actor": "pw-actor-1", "evaluator": "pw-eval-1", "viewer": "pw-view-1"}
 TOPICS = Topics("sec")
 NO_TLS = "transport/link/tls:{}"  # drop the certificate paths for the tcp/ tests
 
@@ -170,6 +175,86 @@ def test_acl_only_the_learner_answers_policy_latest(
     assert replies == [b"real"]
 
 
+def watch_joins(client: ZenohTransport, awaited: str) -> tuple[list[str], threading.Event]:
+    """Every liveliness key that joins, as ``client`` sees them, and an event set once ``awaited`` has."""
+    joined: list[str] = []
+    seen = threading.Event()
+
+    def on_join(key: str) -> None:
+        joined.append(key)
+        if key == awaited:
+            seen.set()
+
+    client.watch_liveliness(TOPICS.all_alive(), on_join, lambda _k: None)
+    return joined, seen
+
+
+def test_acl_each_role_reports_only_as_itself(secure_router: str, opened: list[ZenohTransport]) -> None:
+    """The shared actor account may not publish the learner's stats nor hold the learner's
+    presence token (an actor would take that token for a new learner session)."""
+    learner = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
+    actor = open_client(secure_router, "actor", PASSWORDS["actor"], opened)
+    own_key = TOPICS.alive("actor", "a0", "t0")
+    joined, own_token = watch_joins(learner, own_key)
+    with learner.subscribe(TOPICS.all_stats, capacity=1024) as sub:
+        wait_for(sub, b"ready", lambda: actor.publish(TOPICS.stats("actor", "a0"), b"ready"))
+        actor.publish(TOPICS.stats("learner", "learner"), b"forged learner stats")
+        actor.publish(TOPICS.stats("evaluator", "evaluator"), b"forged evaluator stats")
+        actor.publish(TOPICS.stats("actor", "a0"), b"control")
+        seen = wait_for(sub, b"control")
+    assert b"forged learner stats" not in seen and b"forged evaluator stats" not in seen
+    actor.liveliness_token(TOPICS.alive("learner", "learner", "forged"))
+    actor.liveliness_token(own_key)  # declared after the forged one, on the same link
+    assert own_token.wait(WAIT_S)
+    assert TOPICS.alive("learner", "learner", "forged") not in joined
+
+
+def settle(client: ZenohTransport, publisher: ZenohTransport) -> None:
+    """Return once the router has handled every message ``client`` sent so far: a fresh
+    subscription of its delivers (one link, handled in order)."""
+    with client.subscribe(TOPICS.all_stats) as fresh:
+        wait_for(fresh, b"mark", lambda: publisher.publish(TOPICS.stats("learner", "learner"), b"mark"))
+
+
+def test_a_viewer_receives_the_stats_and_sends_nothing(secure_router: str, opened: list[ZenohTransport]) -> None:
+    learner = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
+    viewer = open_client(secure_router, "viewer", PASSWORDS["viewer"], opened)
+    watcher = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
+    mark = TOPICS.alive("learner", "learner", "mark")
+    joined, marked = watch_joins(watcher, mark)
+    denied = [viewer.subscribe(key) for key in (TOPICS.policy, TOPICS.control, TOPICS.everything)]
+    with viewer.subscribe(TOPICS.all_stats) as view, watcher.subscribe(TOPICS.everything, capacity=1024) as watch:
+        wait_for(view, b"stats", lambda: learner.publish(TOPICS.stats("learner", "learner"), b"stats"))
+        learner.publish(TOPICS.policy, b"not for viewers")
+        learner.publish(TOPICS.control, b"not for viewers")
+        learner.publish(TOPICS.stats("learner", "learner"), b"after")
+        assert set(wait_for(view, b"after")) <= {b"stats", b"after"}  # the puts before it came on the same links
+        assert [sub.recv(timeout_s=0.0) for sub in denied[:2]] == [None, None]
+        # `**` itself is denied; the session hands it what its stats subscription brings in.
+        assert {item.key for item in iter(lambda: denied[2].recv(timeout_s=0.0), None)} <= {
+            TOPICS.stats("learner", "learner")
+        }
+        assert b"not for viewers" in wait_for(watch, b"after")  # the learner's account receives them
+        keys = [TOPICS.policy, TOPICS.control, TOPICS.eval, TOPICS.transitions("a0"), TOPICS.stats("learner", "learner")]
+        for key in keys:
+            viewer.publish(key, b"from the viewer")
+        viewer.liveliness_token(TOPICS.alive("actor", "a0", "viewer"))
+        viewer.declare_queryable(TOPICS.policy_latest, lambda _k: b"from the viewer")
+        settle(viewer, learner)
+        learner.publish(TOPICS.stats("learner", "learner"), b"last")
+        assert b"from the viewer" not in wait_for(watch, b"last")
+    learner.liveliness_token(mark)  # after the viewer's token was handled: it would have come first
+    assert marked.wait(WAIT_S) and TOPICS.alive("actor", "a0", "viewer") not in joined
+    learner.declare_queryable(TOPICS.policy_latest, lambda _k: b"weights")
+    deadline = time.monotonic() + WAIT_S
+    while watcher.get(TOPICS.policy_latest, timeout_s=0.5) != [b"weights"] and time.monotonic() < deadline:
+        pass  # until the learner's queryable has propagated
+    for _ in range(3):  # the viewer's own queryable answers nobody else
+        assert watcher.get(TOPICS.policy_latest, timeout_s=0.5) == [b"weights"]
+    fresh = open_client(secure_router, "viewer", PASSWORDS["viewer"], opened)
+    assert fresh.get(TOPICS.policy_latest, timeout_s=0.5) == []  # and a viewer may not query
+
+
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make a test cert")
 def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[ZenohTransport]) -> None:
     ca, key, cert = make_certificates(tmp_path)
@@ -196,6 +281,47 @@ def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[Zenoh
         open_client(plain, "actor", PASSWORDS["actor"], opened, timeout_s=1.0)
 
 
+def viewer_snippet(replacements: dict[str, str]) -> str:
+    """deploy/README.md's viewer snippet, as written there, with this test's addresses and paths."""
+    section = (DEPLOY.parent / "README.md").read_text().split("### A read-only view", 1)[1]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    assert match, "no python block under 'A read-only view'"
+    code = match.group(1)
+    for old, new in replacements.items():
+        assert code.count(old) == 1, f"the snippet no longer has {old!r}"
+        code = code.replace(old, new)
+    return code
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make a test cert")
+def test_the_readme_viewer_snippet_reads_the_stats(credentials: Path, tmp_path: Path, opened: list[ZenohTransport]) -> None:
+    ca, key, cert = make_certificates(tmp_path)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    router = ZenohTransport.open("router", [endpoint], [], ROUTER_CONF, [
+        f'transport/auth/usrpwd/dictionary_file:"{credentials}"',
+        f'transport/link/tls/listen_certificate:"{cert}"',
+        f'transport/link/tls/listen_private_key:"{key}"',
+    ])  # fmt: skip
+    opened.append(router)
+    code = viewer_snippet({"certs/ca.crt": str(ca), "tls/192.168.1.10:7447": endpoint, '"exp1"': '"sec"'})
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=DEPLOY.parents[1], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "SCENAUG_VIEWER_PASSWORD": PASSWORDS["viewer"]})  # fmt: skip
+    stats = Codec().encode(Stats(role="learner", sender_id="learner", metrics={"learner/updates": 3, "learner/inserted": 96}))
+    deadline = time.monotonic() + 60
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            router.publish(TOPICS.stats("learner", "learner"), stats)  # the learner's stats, once a second in a run
+            try:
+                proc.wait(timeout=0.1)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out, err = proc.communicate(timeout=10)
+    assert (proc.returncode, out) == (0, "updates 3, transitions 96\n"), err[-2000:]
+
+
 # ---- per-actor accounts (`scenaug secure-router`) ------------------------------------------
 # Issue 8 item 4: with the shared ``actor`` account any client could publish on
 # ``transitions/a0`` and read every actor's incarnation.
@@ -210,7 +336,7 @@ def fleet(tmp_path: Path) -> Iterator[dict[str, ZenohTransport]]:
     assert main(["secure-router", "--actors", "a0,a1", "--out", str(conf), "--credentials", str(creds)]) == 0
     assert stat.S_IMODE(creds.stat().st_mode) == 0o600
     passwords = dict(line.split(":", 1) for line in creds.read_text().splitlines())
-    assert set(passwords) == {"learner", "evaluator", "a0", "a1"}
+    assert set(passwords) == {"learner", "evaluator", "a0", "a1", "viewer"}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sessions = {"router": ZenohTransport.open("router", [endpoint], [], str(conf), [NO_TLS])}
     try:
@@ -262,3 +388,8 @@ def test_bad_actor_ids_are_refused() -> None:
     acl = access_control(["x"])
     actor_rule = next(r for r in acl["rules"] if r["id"] == "actor-x-publish")
     assert actor_rule["key_exprs"][0] == "scenaug/*/transitions/x"
+    with pytest.raises(ConfigError, match="viewer 'x': that name is an actor's account"):
+        access_control(["x"], ["x"])
+    with pytest.raises(ConfigError, match="viewer 'evaluator': that name is the evaluator's account"):
+        access_control(["x"], ["evaluator"])
+    assert "viewers" not in {s["id"] for s in access_control(["x"], [])["subjects"]}
