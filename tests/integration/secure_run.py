@@ -18,9 +18,10 @@ receiver would take, were it delivered: what stops it is the ACL alone.
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -110,6 +111,8 @@ class SecureRun:
     feed: Probe | None = None
     feed_sub: int = 0
     probes: list[Probe] = field(default_factory=list)
+    started: Iterator[int] = field(default_factory=itertools.count)
+    """Numbers the probes' log files."""
     topics: Topics = field(default_factory=lambda: Topics(RUN_ID))
 
     @classmethod
@@ -151,7 +154,7 @@ class SecureRun:
         None for no credentials at all."""
         user = None if role is None else self.accounts.users.get(role, role)  # else a user the router lacks
         pw = password if password is not None or user is None else self.accounts.passwords.get(user, "")
-        name = f"probe-{len(self.probes)}-{role or 'anonymous'}"
+        name = f"probe-{next(self.started)}-{role or 'anonymous'}"
         probe = Probe.start(endpoint or self.endpoint, self.ca if ca else None, user, pw or "",
                             self.tmp / f"{name}.log", in_ns(self.link.client_ns), open_timeout_s)  # fmt: skip
         self.probes.append(probe)
@@ -237,8 +240,15 @@ def start_runs(link: NamespaceLink, tmp: Path, routers: tuple[Router, ...], proc
     ports: set[int] = set()
     while len(ports) < len(routers):
         ports.add(free_port_in(link.server_ns, SERVER_ADDR))
-    runs = [SecureRun.launch(link, tmp / r, r, procs, tls, port) for r, port in zip(routers, sorted(ports))]
-    return {r: run.ready() for r, run in zip(routers, runs)}
+    runs: list[SecureRun] = []
+    try:
+        for router, port in zip(routers, sorted(ports)):
+            runs.append(SecureRun.launch(link, tmp / router, router, procs, tls, port))
+        return {router: run.ready() for router, run in zip(routers, runs)}
+    except BaseException:  # the caller gets nothing to close: end the probes here (procs ends the learners)
+        for run in runs:
+            run.close()
+        raise
 
 
 # ---- forgeries: payloads each receiver would take ----------------------------------

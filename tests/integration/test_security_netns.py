@@ -108,9 +108,9 @@ def test_an_actor_account_cannot_give_actors_forged_weights(run: SecureRun) -> N
             real.learner_session
         ]
     actor = run.start_actor()  # joins while the forged queryable stands: its only source of weights is a query
-    first = run.wait(lambda: [s for s in run.stats_of("actor", ACTOR_ID) if s["actor/env_steps"] > 0], 60,
-                     "the real actor acting")[0]  # fmt: skip
-    assert first["actor/policy_version"] == real.version
+    loaded = run.wait(lambda: [s for s in run.stats_of("actor", ACTOR_ID) if s["actor/policy_version"] >= 0], 60,
+                      "the real actor to load weights")[0]  # fmt: skip
+    assert loaded["actor/policy_version"] == real.version
     intruder.put(t.policy, forged)  # now the actor's subscription surely stands
     settled = run.settle(intruder, "actor")
     later = run.wait(lambda: run.stats_of("actor", ACTOR_ID, settled)[1:2], 20, "two more actor stats")
