@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) bench/scaling.py
 	$(PY) bench/monitor.py
 	$(PY) bench/fuzz_wire.py --seconds 60
+	$(PY) bench/replay_log.py
 	@echo "bench/learn.py (training curves, ~20 min) runs separately: $(PY) bench/learn.py"
 
 clean:

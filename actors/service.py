@@ -11,7 +11,8 @@ The actor samples its own rho every episode from its (P, M) (``augment.*``, set
 per actor with ``--set``). Its random streams derive from the run seed and the
 actor id, so the same (seed, id) replays the same rho and start/goal streams.
 A learner crash never kills an actor: zenoh reconnects by itself, transitions
-are held while the learner is gone, and credit restarts with the new learner.
+are held while the learner is gone, credit restarts with the new learner, and
+what the learner had not acknowledged as on disk is sent again (actors/unacked.py).
 
 A staged run (SAC_PreT, :mod:`scenaug.common.stages`) is driven by the learner:
 the actor waits for its first Control, acts on the stage it announces, and
@@ -139,6 +140,7 @@ class ActorService:
             sink = self.sink = TransitionSink(
                 self.transport, t, self.codec, control, self.identity, self.fingerprint,
                 self.cfg.runtime.transition_batch, stop, on_wait=lambda: self._publish_stats(weights, 0.0),
+                unacked_max_rows=self.cfg.runtime.unacked_max_rows,
             )
             log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
             next_stats = time.monotonic() + STATS_PERIOD_S
@@ -187,6 +189,8 @@ class ActorService:
             "actor_id": self.actor_id,
             "incarnation": self.incarnation,
             "sent": self.sent,
+            "resent": self.sink.resent if self.sink is not None else 0,
+            "acked": self.sink.control.acked if self.sink is not None else 0,
             "batches": self.batches,
             "env_steps": self.rollout.env_steps,
             "episodes": self.rollout.episodes,
@@ -211,6 +215,8 @@ class ActorService:
             "actor/policy_version_seen_at": weights.seen_at,
             "actor/credit_wait_s": self.sink.credit_wait_s if self.sink is not None else 0.0,
             "actor/pending": self.sink.pending if self.sink is not None else 0,
+            "actor/unacked": self.sink.unacked.rows if self.sink is not None else 0,
+            "actor/resent": self.sink.resent if self.sink is not None else 0,
         }
         steps = self.rollout.controller_steps.copy()
         metrics.update(controller_shares(steps - self._controller_steps_reported))  # who acted this period

@@ -11,13 +11,17 @@ knows nothing else about sending. The sink:
 * waits for credit (learner present, rate limiter allows) rather than drop,
   saying every 5 s why it waits, and calling ``on_wait`` so that the actor's
   health stays visible while it is throttled;
+* keeps every batch it sent until the learner acknowledges it as on disk
+  (:mod:`scenaug.actors.unacked`, at most ``unacked_max_rows``: beyond, it waits
+  too), and resends from the acknowledged position, in order, whenever a learner
+  (re)appears (:class:`~scenaug.actors.weights.ControlState` rewinds);
 * sends everything held before the first transition of a new policy
   generation, so one generation per batch is exact;
 * on shutdown (:meth:`close`), hands over what it holds if the learner takes it
   before a deadline.
 
-    sink = TransitionSink(transport, topics, codec, control, identity, fingerprint, 256, stop)
-    sink.add(steps.columns, weights.generation)   # per step; may wait for credit
+    sink = TransitionSink(transport, topics, codec, control, identity, fingerprint, 256, stop, unacked_max_rows=16384)
+    sink.add(steps.columns, weights.generation)   # per step; may resend, may wait for credit or acks
     sink.close()                                  # final flush, bounded by FINAL_FLUSH_S
 """
 
@@ -29,6 +33,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 
+from scenaug.actors.unacked import UnackedBuffer
 from scenaug.actors.weights import ControlState
 from scenaug.common.runs import Identity
 from scenaug.common.transport import Transport
@@ -65,6 +70,15 @@ class ColumnQueue:
             self._chunks.append((tag, columns))
             self._rows += columns.count
 
+    def head(self, n: int) -> int:
+        """How many rows :meth:`take` of ``n`` returns (the oldest rows of one tag, up to ``n``)."""
+        tag, got = self._chunks[0][0], 0
+        for chunk_tag, chunk in self._chunks:
+            if chunk_tag != tag or got >= n:
+                break
+            got += chunk.count
+        return min(got, n)
+
     def take(self, n: int) -> tuple[str, TransitionColumns]:
         """Remove and return (tag, up to ``n`` oldest rows of that tag); the queue must not be empty."""
         tag = self._chunks[0][0]
@@ -95,6 +109,7 @@ class TransitionSink:
         batch_size: int,
         stop: threading.Event,
         on_wait: Callable[[], None] | None = None,
+        unacked_max_rows: int = 16_384,
     ) -> None:
         if batch_size <= 0:
             raise ValueError(f"batch_size must be > 0, got {batch_size}")
@@ -102,12 +117,19 @@ class TransitionSink:
         self.key = topics.transitions(identity.actor_id)
         self.fingerprint, self.batch_size = config_fingerprint, batch_size
         self.stop, self.on_wait = stop, on_wait
-        self.sent = 0
+        self.unacked = UnackedBuffer(unacked_max_rows)
+        self.resent = 0
+        """Transitions published again (to a learner that may not hold them)."""
         self.batches = 0
         self.credit_wait_s = 0.0
         self._queue = ColumnQueue()
         self._generation = ""
         """The policy generation of the transitions added last."""
+
+    @property
+    def sent(self) -> int:
+        """Transitions published, each counted once however often it was resent."""
+        return self.unacked.end
 
     @property
     def pending(self) -> int:
@@ -138,42 +160,73 @@ class TransitionSink:
             self.flush(deadline=time.monotonic() + timeout_s)
 
     def _send(self, force: bool, deadline: float | None) -> None:
-        while len(self._queue) >= self.batch_size or (force and len(self._queue) > 0):
-            n = min(self.batch_size, len(self._queue))
-            if not self._wait_for_credit(n, deadline):
+        """Resend what a (re)appeared learner may not hold, then send the full batches held
+        (all with ``force``); each waits for credit, a new one also for room to keep it."""
+        control, unacked = self.control, self.unacked
+        while True:
+            unacked.release(min(control.acked, control.position))
+            resending = control.position < unacked.end
+            if resending:
+                n = unacked.slice(control.position, self.batch_size)[1].count
+            elif len(self._queue) >= self.batch_size or (force and len(self._queue) > 0):
+                n = self._queue.head(self.batch_size)
+            else:
                 return
-            generation, columns = self._queue.take(n)
-            self._publish(columns, generation)
+            room = None if resending else (lambda acked, n=n: unacked.has_room(n, acked))
+            if not self._wait_for_credit(n, deadline, room):
+                return
+            if resending:
+                self._resend()
+            else:
+                self._send_new(n)
 
-    def _wait_for_credit(self, n: int, deadline: float | None) -> bool:
-        """Block until ``n`` more may be sent; False when giving up (stop, or the deadline)."""
+    def _resend(self) -> None:
+        position = self.control.position
+        if position >= self.unacked.end:
+            return
+        generation, columns = self.unacked.slice(position, self.batch_size)
+        if self.control.claim(position, columns.count):  # else rewound meanwhile: the loop looks again
+            self._publish(columns, generation, position)
+            self.resent += columns.count
+
+    def _send_new(self, n: int) -> None:
+        first_seq = self.unacked.end
+        if not self.control.claim(first_seq, n):  # rewound meanwhile: resend first
+            return
+        generation, columns = self._queue.take(n)
+        self._publish(columns, generation, first_seq)
+        self.unacked.push(first_seq, generation, columns)
+
+    def _wait_for_credit(self, n: int, deadline: float | None, room: Callable[[int], bool] | None) -> bool:
+        """Block until ``n`` more may be sent and ``room(acked)``; False when giving up (stop, or the deadline)."""
         control = self.control
         t0 = time.monotonic()
         next_note = t0 + NOTE_EVERY_S
-        while not control.may_send(n):
+        while not (control.may_send(n) and (room is None or room(control.acked))):
             if control.stop or (self.stop.is_set() if deadline is None else time.monotonic() >= deadline):
                 return False
-            control.wait_for_credit(n, timeout_s=CREDIT_POLL_S)
+            control.wait_for_credit(n, timeout_s=CREDIT_POLL_S, room=room)
             now = time.monotonic()
             if now >= next_note:  # throttled, not stuck: say why, keep health visible
-                log.info("waiting %.0fs to send %d transitions: %s", now - t0, n, control.describe())
+                log.info(
+                    "waiting %.0fs to send %d transitions: %s; %d sent and not acknowledged (runtime.unacked_max_rows %d)",
+                    now - t0, n, control.describe(), self.unacked.rows, self.unacked.max_rows,
+                )  # fmt: skip
                 if self.on_wait is not None:
                     self.on_wait()
                 next_note = now + NOTE_EVERY_S
         self.credit_wait_s += time.monotonic() - t0
         return True
 
-    def _publish(self, columns: TransitionColumns, generation: str) -> None:
+    def _publish(self, columns: TransitionColumns, generation: str, first_seq: int) -> None:
         batch = TransitionBatch.trusted(
             columns,
             actor_id=self.identity.actor_id,
             incarnation=self.identity.incarnation,
             batch_seq=self.batches,
-            first_seq=self.control.position,
+            first_seq=first_seq,
             policy_generation=generation,
             config_fingerprint=self.fingerprint,
         )
         self.transport.publish(self.key, self.codec.encode(batch))
-        self.control.record_sent(columns.count)
-        self.sent += columns.count
         self.batches += 1

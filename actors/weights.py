@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 
 from scenaug.actors.agent import Agent
 from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
@@ -112,9 +113,15 @@ class ControlState:
     learner on another config is refused with
     :class:`~scenaug.common.errors.ConfigError` at the next :meth:`check`.
 
+    ``acked`` is the learner's acknowledgement (``Control.acked``): the transitions
+    below it are on its disk. Whenever a learner appears (a new session, or the same
+    one back after an outage) the position rewinds to ``acked``, in the same step as
+    the session change, so that everything sent since is sent again, in order (the
+    sink keeps it: :mod:`scenaug.actors.unacked`); the learner stores each once.
+
         with ControlState(transport, topics, codec, identity, window, fingerprint) as control:
             while not control.may_send(n): control.wait_for_credit(n, timeout_s=0.2)
-            publish(batch(first_seq=control.position)); control.record_sent(n)
+            if control.claim(first_seq, n): publish(batch(first_seq))   # first_seq: control.position
     """
 
     def __init__(
@@ -130,7 +137,12 @@ class ControlState:
         self.learner_alive = False
         self.session = ""
         self.position = 0
-        """Sequence number of the next transition to send (this incarnation's count so far)."""
+        """Sequence number of the next transition to send (below ``sent_end`` after a rewind)."""
+        self.sent_end = 0
+        """Sequence number after the last transition ever sent: this incarnation's count."""
+        self.acked = 0
+        """The learner holds every transition below this on disk (``Control.acked``)."""
+        self.rewinds = 0
         self.limit = initial_window
         self.mismatch: str | None = None
         self._handles: list[Subscription | Handle] = []
@@ -152,11 +164,15 @@ class ControlState:
         session = self.topics.parse_alive(key)[2]
         with self.changed:
             if alive and session != self.session:
-                # A new learner process: it learns this incarnation's position from the first batch.
+                # A new learner process: resend what it may not hold; it learns this
+                # incarnation's position from the first batch, and mirrors the window.
                 self.session = session
+                self._rewind()
                 self.limit = self.position + self.initial_window
             elif not alive and session != self.session:
                 return  # an old session's token, gone after its successor appeared
+            elif alive and not self.learner_alive:
+                self._rewind()  # back after an outage: what was sent into it may be lost
             self.learner_alive = alive
             self.changed.notify_all()
         log.info("learner %s", "present" if alive else "gone: holding transitions until it returns")
@@ -173,6 +189,9 @@ class ControlState:
             limit = msg.credit.get(self.tag)
             if limit is not None and msg.learner_session == self.session:
                 self.limit = limit
+            acked = msg.acked.get(self.tag, 0)
+            if self.acked < acked <= self.sent_end:  # never beyond what this incarnation sent
+                self.acked = acked
             self.control = msg
             self.changed.notify_all()
 
@@ -203,17 +222,33 @@ class ControlState:
         with self.changed:
             return (
                 f"learner {'present' if self.learner_alive else 'absent'}, session {self.session or '-'}, "
-                f"at transition {self.position} of {self.limit} granted"
+                f"at transition {self.position} of {self.limit} granted, {self.acked} acknowledged"
             )
 
     def may_send(self, n: int) -> bool:
         return self.learner_alive and self.mismatch is None and self.position + n <= self.limit
 
-    def wait_for_credit(self, n: int, timeout_s: float) -> bool:
-        """Block until ``n`` more transitions may be sent (or timeout / stop)."""
-        with self.changed:
-            return self.changed.wait_for(lambda: self.may_send(n) or self.stop, timeout=timeout_s) and not self.stop
+    def wait_for_credit(self, n: int, timeout_s: float, room: Callable[[int], bool] | None = None) -> bool:
+        """Block until ``n`` more transitions may be sent and, if given, ``room(acked)`` holds
+        (the sink's buffer of unacknowledged transitions; or timeout / stop)."""
 
-    def record_sent(self, n: int) -> None:
+        def ready() -> bool:
+            return self.may_send(n) and (room is None or room(self.acked))
+
         with self.changed:
+            return self.changed.wait_for(lambda: ready() or self.stop, timeout=timeout_s) and not self.stop
+
+    def claim(self, first_seq: int, n: int) -> bool:
+        """Take the ``n`` positions from ``first_seq`` to send, if that is still the position
+        and credit allows (a learner appearing in between rewinds it: then False)."""
+        with self.changed:
+            if self.position != first_seq or not self.may_send(n):
+                return False
             self.position += n
+            self.sent_end = max(self.sent_end, self.position)
+            return True
+
+    def _rewind(self) -> None:
+        if self.position > self.acked:
+            self.position = self.acked
+            self.rewinds += 1

@@ -280,8 +280,13 @@ class RuntimeConfig:
     """Stop the learner cleanly (summary written, exit 1) after this many consecutive
     failed checkpoint writes (a full or failing disk); 0 keeps training and retrying."""
     max_message_bytes: int = 16 * 1024 * 1024
+    unacked_max_rows: int = 16_384
+    """Sent transitions an actor keeps until the learner acknowledges them as persisted, to
+    resend them to a restarted learner; when full the actor waits, it never drops one
+    (314 bytes a transition with the 34-value observation: 5 MB at the default)."""
 
     def __post_init__(self) -> None:
+        _check(self.unacked_max_rows > 0, "runtime.unacked_max_rows", "must be > 0", self.unacked_max_rows)
         _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
         _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
         _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
@@ -333,6 +338,11 @@ class Config:
             self.runtime.transition_batch <= self.limiter.credit_batch,
             "runtime.transition_batch",
             f"must be <= limiter.credit_batch ({self.limiter.credit_batch}): an actor batch must fit one credit grant",
+        )
+        _check(
+            self.runtime.unacked_max_rows >= self.runtime.transition_batch,
+            "runtime.unacked_max_rows",
+            f"must be >= runtime.transition_batch ({self.runtime.transition_batch}): an actor must hold one batch",
         )
         needed = (self.limiter.target_ratio * self.limiter.credit_batch + 1) / 2
         _check(

@@ -125,11 +125,31 @@ class ReplayConfig:
     min_size: int = 1_000
     """No update runs before the buffer holds this many transitions."""
     save_with_checkpoint: bool = False
-    """Include the replay buffer in checkpoints (large, but a resume then loses nothing)."""
+    """Also put the replay buffer in every checkpoint (large). The serial trainer's way to
+    keep its replay across a resume. Deprecated for the distributed learner: with
+    ``persist`` (the default) the learner's resume rebuilds the replay from the replay
+    log, and a replay in the checkpoint is loaded only when there is no log."""
+    persist: bool = True
+    """Distributed learner: append every accepted transition, with its (identity, sequence
+    number), to the replay log ``runs/<run>/replay/`` (learner/replay_log.py) and acknowledge
+    to each actor only what is on disk, so that a kill -9 loses nothing: ``--resume``
+    rebuilds the replay (its newest ``capacity`` rows) from the log, and the actors resend
+    what was not acknowledged. Disk: under ``capacity + chunk_rows`` rows of
+    ``4 * (2 * obs + act + 2) + 20`` bytes (308 B with the 34-value observation: 159 MB at
+    the default capacity). False: acknowledged on arrival, lost with the process."""
+    fsync_period_s: float = 1.0
+    """How often the replay log is fsynced and acknowledged (``persist``): an actor holds up
+    to this long of transitions (at most ``runtime.unacked_max_rows``) until then."""
+    chunk_rows: int = 16_384
+    """Rows per chunk file of the replay log; a chunk is deleted whole once every row in it
+    is older than the newest ``capacity`` (and than the last checkpoint). A log keeps the
+    chunk size it was created with."""
 
     def __post_init__(self) -> None:
         check(self.capacity > 0, "replay.capacity", "must be > 0", self.capacity)
         check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]", self.min_size)
+        check(self.fsync_period_s > 0, "replay.fsync_period_s", "must be > 0", self.fsync_period_s)
+        check(self.chunk_rows > 0, "replay.chunk_rows", "must be > 0", self.chunk_rows)
 
 
 @dataclass(frozen=True)

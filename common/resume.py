@@ -41,7 +41,9 @@ from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.runargs import config_from_args, explicit_overrides, given_preset
 from scenaug.common.typed_config import parse_override
 
-HARMLESS_KEYS = ("train.steps", "train.eval_interval", "train.checkpoint_interval", "monitor.", "runtime.")
+HARMLESS_KEYS = (
+    "train.steps", "train.eval_interval", "train.checkpoint_interval", "monitor.", "runtime.", "replay.fsync_period_s",
+)  # fmt: skip
 """Keys (or ``section.`` prefixes) a resume applies without ``--force-config``:
 they change how long the run goes on, how often it is scored and saved, and
 the plumbing, never what it learns from."""

@@ -6,6 +6,8 @@
         policy_version       highest policy version announced (so a resume continues after it)
         credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
         accepted             transitions accepted so far (so a resume can say what a crash lost)
+        replay/              the replay log: every accepted transition, fsynced chunk files
+                             (learner/replay_log.py; a resume rebuilds the replay from it)
         config.toml          the resolved config, as run (--config runs/<run>/config.toml reruns it)
         eval.jsonl           one line per evaluation (test tasks and validation suite)
         eval.csv             the same, one row per evaluation (common/monitor/eval_csv.py)
@@ -153,6 +155,11 @@ class RunPaths:
     def accepted_mark(self) -> Path:
         """How many transitions the learner had accepted (survives a crash)."""
         return self.root / "accepted"
+
+    @property
+    def replay_log(self) -> Path:
+        """The learner's replay log (``replay.persist``): what it stored survives a crash."""
+        return self.root / "replay"
 
     @property
     def eval_log(self) -> Path:

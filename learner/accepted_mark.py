@@ -1,8 +1,9 @@
 """A durable count of what the learner has accepted, so a crash's loss can be told.
 
 A checkpoint records ``ingest.inserted`` only every ``runtime.checkpoint_period_s``;
-what was accepted after it dies with a SIGKILLed learner (the actors never resend
-it: the resumed learner counts it as gaps). This one-line file,
+without the replay log (``replay.persist = false``) what was accepted after it dies
+with a SIGKILLed learner (the resumed learner counts it as gaps); with it, the mark
+checks that the log gave everything back. This one-line file,
 ``runs/<run>/accepted`` = ``<inserted> <replay size> <generation>``, is rewritten
 (temp + rename, no fsync: it survives a killed process, not a power loss)
 whenever the learner loop has accepted more, so that ``--resume`` can say how
@@ -63,15 +64,23 @@ class AcceptedMark:
 
 
 def resume_loss(
-    record: AcceptedRecord | None, generation: str, ck_inserted: int, replay_restored: bool, mark_path: Path
+    record: AcceptedRecord | None, generation: str, inserted: int, replay_restored: bool, mark_path: Path,
+    from_log: bool = False,
 ) -> str:
-    """The part of the resume log line that says what the crash lost, honestly."""
+    """The part of the resume log line that says what the crash lost, honestly ("" for nothing).
+
+    ``inserted``: what the resumed learner counts, the checkpoint's transitions plus, with
+    ``from_log``, those its replay log holds after them (learner/persistence.py)."""
     parts = []
     if record is None or record.generation != generation:
-        parts.append(f"transitions accepted after the last checkpoint, if any, are lost (no record in {mark_path})")
-    else:
-        parts.append(f"{max(0, record.inserted - ck_inserted)} transitions accepted after the last checkpoint are lost")
+        if not from_log:
+            parts.append(f"transitions accepted after the last checkpoint, if any, are lost (no record in {mark_path})")
+    elif from_log and record.inserted > inserted:
+        parts.append(f"{record.inserted - inserted} transitions accepted before the crash are not in the replay log "
+                     "(lost with the page cache); the actors resend those they had no acknowledgement for")  # fmt: skip
+    elif not from_log:
+        parts.append(f"{max(0, record.inserted - inserted)} transitions accepted after the last checkpoint are lost")
     if not replay_restored:
         size = f"of {record.replay_size} transitions " if record is not None and record.generation == generation else ""
-        parts.append(f"the replay {size}was not saved (set replay.save_with_checkpoint=true to keep it)")
+        parts.append(f"the replay {size}was not saved (set replay.persist=true to keep it)")
     return "; ".join(parts)

@@ -10,7 +10,7 @@ durable reservations on disk before any actor can see them (see
     transport.watch_liveliness(topics.all_alive("actor"), fleet.on_token(True), fleet.on_token(False))
     fleet.apply_events()                       # main loop
     credit = fleet.grants(limiter, budget_spent=False)  # -> Control.credit
-    fleet.on_received(batch)                   # after ingest accepted it
+    Ingest(..., on_position=fleet.credit.on_received)   # every batch within credit, duplicates too
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from pathlib import Path
 from scenaug.common.errors import CheckpointError
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runs import Identity, PublicIdentity, atomic_write_text, describe_os_error
-from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.runs import PublicIdentity, atomic_write_text, describe_os_error
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.rate_limiter import RateLimiter
@@ -104,9 +103,6 @@ class Fleet:
         if self._reservations_failing:
             log.warning("credit reservations %s written again", self.reservations)
         self._reservations_failing = False
-
-    def on_received(self, batch: TransitionBatch) -> None:
-        self.credit.on_received(Identity(batch.actor_id, batch.incarnation).public, batch.first_seq, batch.count)
 
     def restore(self) -> None:
         """Take over the reservations of the crashed session (on ``--resume``)."""

@@ -8,16 +8,18 @@ Every payload on ``transitions/<actor>`` goes through :meth:`Ingest.accept`:
    from a process on this learner's config, the fingerprint of the sections
    that shape the data (reason ``config``);
 3. exactly-once: transition k of a batch is identified by (actor id,
-   incarnation, first_seq + k). Per identity the learner keeps the next
-   sequence number it expects; a batch that starts below it is a duplicate
-   and is rejected whole (reason ``duplicate``), one that starts above it is
-   accepted and the gap is counted (data an actor sent to a learner that died
-   before checkpointing). A batch that reaches beyond the credit granted to
-   its identity is rejected (reason ``sequence``): nobody can jump an
-   identity's sequence numbers ahead;
-4. insert into replay and count episodes ended (for the fleet-wide warm-up).
+   incarnation, first_seq + k). A batch that reaches beyond the credit granted
+   to its identity is rejected (reason ``sequence``): nobody can jump an
+   identity's sequence numbers ahead. Per identity the learner keeps the next
+   sequence number it expects: a batch that ends at or below it is a duplicate
+   and is rejected whole (reason ``duplicate``); one that straddles it (an actor
+   resending what it was not acknowledged, see :mod:`scenaug.learner.persistence`)
+   keeps only its rows from there on; one that starts above it is accepted and
+   the gap is counted (data lost in flight);
+4. insert into replay, hand the stored rows to ``on_stored`` (the replay log)
+   and count episodes ended (for the fleet-wide warm-up).
 
-Every payload offered is either returned (stored whole) or counted once in
+Every payload offered is either returned (its new rows stored) or counted once in
 ``rejections`` under one :class:`~scenaug.common.wire.checks.Reason`, so
 accepted + rejected = offered; the learner's stats show them as
 ``learner/rejected/<reason>``. The transport never calls the replay buffer
@@ -29,18 +31,23 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from scenaug.common.errors import SchemaError
 from scenaug.common.wire.codec import Codec, RejectionCounter
+from scenaug.common.wire.columns import COLUMNS, IntArray
 from scenaug.common.wire.messages import MessageError, Reason, TransitionBatch
 from scenaug.common.runs import Identity, PublicIdentity, config_mismatch
 from scenaug.learner.algorithm import Replay
 
 CreditBound = Callable[[PublicIdentity], int]
 """The furthest position (first_seq + n) an identity may reach: the credit ledger's bound."""
+PositionHook = Callable[[PublicIdentity, int, int], None]
+"""Told (identity, first_seq, n) of every batch within credit, duplicates too: the credit ledger's ``on_received``."""
+StoredHook = Callable[[Identity, TransitionBatch], None]
+"""Told each batch once its rows (those not stored before) are in replay: the replay log's."""
 
 log = logging.getLogger(__name__)
 
@@ -64,12 +71,16 @@ class Ingest:
     """None: no credit check (tests of the accounting alone)."""
     augmenting: bool = True
     """The learner's augment.enabled: augmented data is then expected, else noted once per actor."""
+    on_position: PositionHook | None = None
+    on_stored: StoredHook | None = None
     rejections: RejectionCounter = field(default_factory=RejectionCounter)
     identities: dict[Identity, IdentityState] = field(default_factory=dict)
     episodes_done: int = 0
     inserted: int = 0
     duplicates: int = 0
     """Batches rejected because their sequence numbers were already received."""
+    duplicate_rows: int = 0
+    """Transitions received again and not stored (whole duplicates and the stored head of a straddling batch)."""
     policy_lag: list[int] = field(default_factory=list)
     """Per-batch (newest published version - version that acted); drained by stats."""
     _noted_augmenting: set[str] = field(default_factory=set)
@@ -80,8 +91,11 @@ class Ingest:
             batch = self.codec.decode(payload, TransitionBatch)
             self._check_sender(sender, batch)
             ident = Identity(batch.actor_id, batch.incarnation)
+            self._check_credit(ident, batch)
+            if self.on_position is not None:  # credit counts every position that arrived
+                self.on_position(ident.public, batch.first_seq, batch.count)
             state = self.identities.get(ident, IdentityState())
-            self._check_sequence(ident, state, batch)
+            batch = self._new_rows(ident, state, batch)
         except SchemaError as err:
             self.rejections.record(sender, err)
             return None
@@ -92,6 +106,8 @@ class Ingest:
         self.replay.add_batch(
             batch.observation, batch.action, batch.reward, batch.next_observation, batch.terminal
         )
+        if self.on_stored is not None:
+            self.on_stored(ident, batch)
         n = batch.count
         state.next_seq = batch.first_seq + n
         state.accepted += n
@@ -110,13 +126,7 @@ class Ingest:
         if self.config_fingerprint is not None and batch.config_fingerprint != self.config_fingerprint:
             raise MessageError(Reason.CONFIG, config_mismatch(sender, batch.config_fingerprint, self.config_fingerprint))
 
-    def _check_sequence(self, ident: Identity, state: IdentityState, batch: TransitionBatch) -> None:
-        if batch.first_seq < state.next_seq:
-            self.duplicates += 1
-            raise MessageError(
-                Reason.DUPLICATE,
-                f"first_seq: {batch.first_seq} already received from {ident} (expected {state.next_seq})",
-            )
+    def _check_credit(self, ident: Identity, batch: TransitionBatch) -> None:
         end = batch.first_seq + batch.count
         if self.credit_bound is not None and end > (bound := self.credit_bound(ident.public)):
             raise MessageError(
@@ -124,6 +134,34 @@ class Ingest:
                 f"first_seq: {batch.first_seq} + {batch.count} from {ident.actor_id} reaches {end}, "
                 f"beyond the {bound} its credit allows",
             )
+
+    def _new_rows(self, ident: Identity, state: IdentityState, batch: TransitionBatch) -> TransitionBatch:
+        """``batch`` less the rows already stored; MessageError when none is new."""
+        stored = state.next_seq - batch.first_seq
+        if stored <= 0:
+            return batch
+        self.duplicate_rows += min(stored, batch.count)
+        if stored >= batch.count:
+            self.duplicates += 1
+            raise MessageError(
+                Reason.DUPLICATE,
+                f"first_seq: {batch.first_seq} + {batch.count} already received from {ident} (expected {state.next_seq})",
+            )
+        rest = {name: getattr(batch, name)[stored:] for name in COLUMNS}
+        return replace(batch, first_seq=state.next_seq, **rest)
+
+    def count_stored(self, ident: Identity, seqs: IntArray, episodes_ended: int) -> None:
+        """Rows of ``ident`` this learner stored before a crash (sequence numbers ``seqs``,
+        ascending), read back from its replay log: counted as if accepted now, not stored again."""
+        if not len(seqs):
+            return
+        state = self.identities.setdefault(ident, IdentityState())
+        previous_end = np.concatenate([[state.next_seq], seqs[:-1] + 1])
+        state.gaps += int(np.maximum(seqs - previous_end, 0).sum())
+        state.next_seq = max(state.next_seq, int(seqs[-1]) + 1)
+        state.accepted += len(seqs)
+        self.inserted += len(seqs)
+        self.episodes_done += episodes_ended
 
     def _note_augmentation(self, sender: str, batch: TransitionBatch) -> None:
         """augment.* may differ per actor (a mixed fleet), so it is not in the fingerprint;

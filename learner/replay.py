@@ -93,12 +93,30 @@ def row_width(obs_dim: int, act_dim: int) -> int:
     return 2 * obs_dim + act_dim + 2
 
 
+RowSlices = tuple[slice, slice, int, slice, int]
+"""Where obs, act, rew, next_obs and done sit in a replay row."""
+
+
+def row_slices(obs_dim: int, act_dim: int) -> RowSlices:
+    """The one layout of a replay row ``[obs | act | rew | next_obs | done]`` (of
+    :func:`row_width`): the buffer's table, :func:`batch_of` and the replay log's records share it."""
+    o, a = obs_dim, act_dim
+    return slice(0, o), slice(o, o + a), o + a, slice(o + a + 1, 2 * o + a + 1), 2 * o + a + 1
+
+
+def pack_rows(
+    obs: np.ndarray, act: np.ndarray, rew: np.ndarray, next_obs: np.ndarray, done: np.ndarray
+) -> npt.NDArray[np.float32]:
+    """N transitions as N float32 replay rows (the layout of :func:`row_slices`)."""
+    cols = [obs, act, np.asarray(rew)[:, None], next_obs, np.asarray(done)[:, None]]
+    return np.concatenate([np.asarray(c, dtype=np.float32) for c in cols], axis=1)
+
+
 def batch_of(rows: torch.Tensor, obs_dim: int, act_dim: int) -> Batch:
     """The Batch whose fields are column views of gathered rows (..., width): one
     minibatch (B, width), or one per member (K, B, width) with a leading member axis."""
-    o, a = obs_dim, act_dim
-    obs, act, rew = rows[..., :o], rows[..., o : o + a], rows[..., o + a]
-    return Batch(obs, act, rew, rows[..., o + a + 1 : 2 * o + a + 1], rows[..., 2 * o + a + 1])
+    obs, act, rew, next_obs, done = row_slices(obs_dim, act_dim)
+    return Batch(rows[..., obs], rows[..., act], rows[..., rew], rows[..., next_obs], rows[..., done])
 
 
 class ReplayBuffer:
@@ -119,10 +137,8 @@ class ReplayBuffer:
         if obs_dim <= 0 or act_dim <= 0 or capacity <= 0:
             raise ValueError("obs_dim, act_dim and capacity must be > 0")
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
-        o, a = obs_dim, act_dim
-        # Column slices of a row: obs, act, rew, next_obs, done.
-        self._cols = (slice(0, o), slice(o, o + a), o + a, slice(o + a + 1, 2 * o + a + 1), 2 * o + a + 1)
-        self.width = row_width(o, a)
+        self._cols = row_slices(obs_dim, act_dim)
+        self.width = row_width(obs_dim, act_dim)
         if table is None:
             table = np.zeros((capacity, self.width), dtype=np.float32)
         elif table.shape != (capacity, self.width) or table.dtype != np.float32:

@@ -19,16 +19,12 @@ Nothing it receives can end it: a bad payload is a counted rejection.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import math
 import secrets
 import threading
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
@@ -38,7 +34,7 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import RunPaths, config_fingerprint, run_paths, write_text_safely
+from scenaug.common.runs import RunPaths, config_fingerprint, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Mode, Subscription, Transport
@@ -54,8 +50,10 @@ from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet import Fleet
 from scenaug.learner.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.persistence import ReplayPersistence
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
+from scenaug.learner.report import learner_stats, write_learner_summary
 from scenaug.learner.stages import StageTracker
 from scenaug.learner.telemetry import log_learner, tabulate_fleet_stats
 
@@ -82,22 +80,29 @@ class LearnerService:
         self.replay = make_replay(cfg, self.layout, seed)
         credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
         self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor)
-        self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled)
+        self.persist = ReplayPersistence(cfg.replay, paths.replay_log, self.layout.dim, 2)
+        self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled,
+                             on_position=credit.on_received, on_stored=self.persist.on_stored)  # fmt: skip
         self.limiter = RateLimiter.from_config(cfg.limiter)
         state = self._load_resume_state() if resume else None
+        self.persist.open(state)
         self.generation = str(state["generation"]) if state else secrets.token_hex(4)
         self.session = secrets.token_hex(4)
         self.publisher = WeightPublisher(
             transport, self.topics, self.codec, paths.version_mark, self.generation, self.session
         )
         self.evals = Evaluations(cfg, paths, self.codec, self.publisher, self.ingest.rejections)
-        self._metrics: dict[str, float] = {}
+        self.metrics: dict[str, float] = {}
         self.keeper = CheckpointKeeper(
             self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )
         if state is not None:
             self._restore(state)
-        self.stages = StageTracker.for_config(cfg, self.ingest.inserted, self.replay, monitor, self.limiter.pause)
+        self.stages = StageTracker.for_config(cfg, self.ingest.inserted, self.replay, monitor, self._replay_cleared)
+
+    def _replay_cleared(self) -> None:
+        self.limiter.pause()
+        self.persist.on_clear()
 
     # ---- checkpoints -------------------------------------------------
     def _state(self) -> dict[str, object]:
@@ -111,13 +116,16 @@ class LearnerService:
             "policy_version": self.policy_version,
             **self.evals.state_dict(),
             "config": to_dict(self.cfg),
+            "replay_log": self.persist.checkpoint_state(),  # commits the log: it holds what this counts
         }
         if self.cfg.replay.save_with_checkpoint:
             state["replay"] = self.replay.state_dict()
         return state
 
     def save(self, path: Path | None = None) -> None:
-        save_checkpoint(path or self.paths.checkpoint, self._state())
+        state = self._state()
+        save_checkpoint(path or self.paths.checkpoint, state)
+        self.persist.saved(state)
 
     def _load_resume_state(self) -> dict[str, Any]:
         state = load_checkpoint(self.paths.checkpoint)
@@ -130,7 +138,8 @@ class LearnerService:
         self.limiter.load_state_dict(state["limiter"])
         self.ingest.load_state_dict(state["ingest"])
         self.fleet.restore()
-        if "replay" in state:
+        restored = self.persist.catch_up(state, self.ingest, self.replay, self.limiter)
+        if "replay" in state and not restored.from_log:
             self.replay.load_state_dict(state["replay"])
         if len(self.replay) < self.cfg.replay.min_size:
             # No replay in the checkpoint: refill before training, with inserts unthrottled,
@@ -140,7 +149,7 @@ class LearnerService:
         self.evals.load_state_dict(state)
         loss = resume_loss(
             read_accepted_mark(self.paths.accepted_mark), self.generation, self.ingest.inserted,
-            "replay" in state, self.paths.accepted_mark,
+            "replay" in state or restored.from_log, self.paths.accepted_mark, restored.from_log,
         )  # fmt: skip
         (log.warning if loss else log.info)(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s%s",
@@ -163,10 +172,11 @@ class LearnerService:
         return 0 < self.cfg.train.steps <= self.ingest.inserted
 
     def _control(self, stop: bool, final: bool = False) -> None:
+        credit = self.fleet.grants(self.limiter, budget_spent=self._budget_spent())
         msg = Control(
             learner_generation=self.generation, learner_session=self.session, policy_version=self.policy_version,
             warmup=self.warmup(), stop=stop, final=final, config_fingerprint=self.fingerprint,
-            stage=self.stages.current.index, credit=self.fleet.grants(self.limiter, budget_spent=self._budget_spent()),
+            stage=self.stages.current.index, credit=credit, acked=self.persist.acked(credit),
         )  # fmt: skip
         self.transport.publish(self.topics.control, self.codec.encode(msg))
 
@@ -185,46 +195,7 @@ class LearnerService:
             self.publisher.note_loaded(stats.sender_id, version, seen)
 
     def stats(self) -> dict[str, float | int | str]:
-        best = self.evals.best_validation
-        out: dict[str, float | int | str] = {
-            "learner/updates": self.algo.updates,
-            "learner/inserted": self.ingest.inserted,
-            "learner/episodes": self.ingest.episodes_done,
-            "learner/replay_size": len(self.replay),
-            "learner/utd_ratio": self.limiter.actual_ratio(),
-            "learner/utd_target": self.limiter.target_ratio,
-            "learner/utd_offset_inserts": self.limiter.offset_inserts,
-            "learner/utd_tolerance": self.limiter.tolerance,
-            "learner/limiter_blocked_s": self.limiter.learner_blocked_s,
-            "learner/policy_version": self.policy_version,
-            "learner/actors_alive": self.fleet.actors_alive,
-            "learner/warmup": int(self.warmup()),
-            "learner/rejected": self.ingest.rejections.total,
-            "learner/duplicates": self.ingest.duplicates,
-            "learner/generation": self.generation,
-            "learner/best_validation": best if np.isfinite(best) else -1.0,
-            **self.keeper.stats(),
-            **self.stages.stats(),
-        }
-        for reason, n in self.ingest.rejections.by_reason().items():
-            out[f"learner/rejected/{reason}"] = n
-        for ident, n in self.ingest.accepted_by_identity().items():
-            out[f"learner/accepted/{ident}"] = n
-        out.update(self._lag_and_latency())
-        for k, v in self._metrics.items():
-            if math.isfinite(v):
-                out[k] = float(v)
-            else:  # a diverged loss must show, not break the stats message
-                out["learner/nonfinite_metrics"] = int(out.get("learner/nonfinite_metrics", 0)) + 1
-        return out
-
-    def _lag_and_latency(self) -> dict[str, float | int]:
-        lag, out = self.ingest.policy_lag, self.publisher.latency_stats()
-        if lag:
-            out["learner/policy_lag_mean"] = float(np.mean(lag))
-            out["learner/policy_lag_min"] = int(np.min(lag))
-            out["learner/policy_lag_max"] = int(np.max(lag))
-        return out
+        return learner_stats(self)
 
     def _publish_stats(self, dt: float, updates: int, inserted: int) -> None:
         stats = self.stats()
@@ -259,6 +230,7 @@ class LearnerService:
             self._drain_until_quiet()
             self.evals.handle()
             self.keeper.save()
+            self.persist.close()
             self.write_summary()
             log.info(
                 "learner done: %d updates, %d transitions, %d episodes, %d rejected",
@@ -275,6 +247,7 @@ class LearnerService:
             self._drain(self._sub, block=not self.limiter.can_update())
             self.stages.advance(self.ingest.inserted, self.algo.updates)  # a switch empties replay if so configured
             accepted_mark.update(self.ingest.inserted, len(self.replay))
+            self.persist.tick()  # fsync the replay log when due: what it holds is acknowledged
             self._maybe_start_training()
             self._train()
             now = time.monotonic()
@@ -341,13 +314,7 @@ class LearnerService:
                 last = time.monotonic()
 
     def write_summary(self) -> None:
-        """runs/<run>/learner_summary.json: the final counters, for people and tests."""
-        summary: dict[str, object] = {k: v for k, v in self.stats().items() if not k.startswith("learner/loss/")}
-        summary["learner/accepted_by_identity"] = self.ingest.accepted_by_identity()
-        summary["learner/gaps"] = {str(ident): s.gaps for ident, s in self.ingest.identities.items()}
-        summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in self.ingest.rejections.counts.items()}
-        text = json.dumps(summary, indent=1, sort_keys=True)
-        write_text_safely(self.paths.root / "learner_summary.json", text, "the learner summary")
+        write_learner_summary(self)
 
     def _drain(self, sub: Subscription, block: bool) -> None:
         for i in range(MAX_MESSAGES_PER_TICK):
@@ -361,8 +328,7 @@ class LearnerService:
             batch = self.ingest.accept(sender, item.payload, self.policy_version)
             if batch is not None:
                 self.limiter.record_inserts(batch.count)
-                self.fleet.on_received(batch)
-                self._metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
+                self.metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)
@@ -373,7 +339,7 @@ class LearnerService:
             if self.algo.updates % self.cfg.runtime.publish_every_updates == 0:
                 self.publish_weights()
         if n:
-            self._metrics.update(metrics)
+            self.metrics.update(metrics)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

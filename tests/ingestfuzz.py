@@ -210,8 +210,12 @@ class IngestRig:
         if kind == "resend" and stream.payloads:
             self.offer(stream.actor_id, pick(rng, stream.payloads), frozenset({"duplicate"}), kind)
         elif kind == "overlap" and nxt > 0:
-            batch, _ = self._batch(stream, nxt - 1 - int(rng.integers(min(nxt, 40))), rng)
-            self.offer(stream.actor_id, CODEC.encode(batch), frozenset({"duplicate"}), kind)
+            # A resend from before what is stored: a duplicate, unless it reaches past it (an
+            # actor resending what it had no acknowledgement for), whose new rows are stored.
+            batch, expect = self._batch(stream, nxt - 1 - int(rng.integers(min(nxt, 40))), rng)
+            if batch.first_seq + batch.count <= nxt:
+                expect = frozenset({"duplicate"})
+            self.offer(stream.actor_id, CODEC.encode(batch), expect, kind)
         elif kind == "gap":
             batch, expect = self._batch(stream, nxt + 1 + int(rng.integers(100)), rng)
             self.offer(stream.actor_id, CODEC.encode(batch), expect, kind)

@@ -41,13 +41,15 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Bump on any incompatible change; receivers reject every other version.
 2: position-based credit keyed by incarnation tags; config fingerprints.
 3: transitions carry the controller that chose them.
 4: Control carries the run's ``stage`` (SAC_PreT: actors move to the next stage's map).
 5: EvalResult carries the validation suite's scores (best.pt is chosen on
-them, never on the test tasks), so an old evaluator cannot feed selection."""
+them, never on the test tasks), so an old evaluator cannot feed selection.
+6: Control acknowledges, per incarnation tag, the transitions the learner has on disk
+(``acked``); actors keep and resend the rest, and nothing else could release them."""
 
 
 F64 = np.dtype("<f8")
@@ -214,12 +216,16 @@ class Control(Message):
     it survives lost or repeated messages, and lost transitions cannot make
     the two sides disagree. Keyed by the tag, so that no incarnation (the
     secret that lets a client publish as that actor) is ever broadcast.
+
+    ``acked[tag] = position``: the learner has that incarnation's transitions
+    below ``position`` on disk (``replay.persist``; without it, in replay), so
+    the actor may forget them; it keeps the rest, to resend to a restarted learner.
     """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
         "warmup": "scalar", "stop": "scalar", "final": "scalar", "config_fingerprint": "scalar",
-        "stage": "scalar", "credit": "credit",
+        "stage": "scalar", "credit": "credit", "acked": "credit",
     }  # fmt: skip
     learner_generation: str
     learner_session: str
@@ -239,6 +245,7 @@ class Control(Message):
     """Index of the run's current stage (:class:`~scenaug.common.stages.Stages`, the same
     on both sides: ``pretrain`` is fingerprinted); actors act on that stage's map."""
     credit: dict[str, int] = field(default_factory=dict)
+    acked: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._check_version()
@@ -250,11 +257,13 @@ class Control(Message):
         check_bool("final", self.final)
         check_str("config_fingerprint", self.config_fingerprint)
         check_int("stage", self.stage, 0, MAX_STAGE)
-        if not isinstance(self.credit, dict):
-            raise MessageError(Reason.FIELD, "credit: expected a dict")
-        for tag, limit in self.credit.items():
-            check_str("credit key", tag)
-            check_int(f"credit[{tag!r}]", limit, 0, MAX_SEQ)
+        for name in ("credit", "acked"):
+            positions = getattr(self, name)
+            if not isinstance(positions, dict):
+                raise MessageError(Reason.FIELD, f"{name}: expected a dict")
+            for tag, position in positions.items():
+                check_str(f"{name} key", tag)
+                check_int(f"{name}[{tag!r}]", position, 0, MAX_SEQ)
 
 
 

@@ -11,7 +11,7 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -72,17 +72,35 @@ class Learner:
     def __init__(self, transport: Transport) -> None:
         self.transport = transport
         self.sub: Subscription = transport.subscribe(TOPICS.transitions(IDENTITY.actor_id))
+        self.session = SESSION
         self.token = transport.liveliness_token(TOPICS.alive("learner", "learner", SESSION))
 
     def grant(self, control: ControlState, limit: int) -> None:
         """Publish credit up to ``limit`` until the actor's ControlState has it."""
-        msg = Control(learner_generation="gen", learner_session=SESSION, policy_version=-1, warmup=True,
-                      stop=False, final=False, config_fingerprint="fp", credit={IDENTITY.public.tag: limit})  # fmt: skip
+        self._control(control, lambda: control.limit == limit, credit={IDENTITY.public.tag: limit})
+
+    def ack(self, control: ControlState, position: int) -> None:
+        """Acknowledge the actor's transitions below ``position`` until its ControlState has it."""
+        self._control(control, lambda: control.acked == position, acked={IDENTITY.public.tag: position})
+
+    def _control(self, control: ControlState, arrived: Callable[[], bool], **fields: dict[str, int]) -> None:
+        msg = Control(learner_generation="gen", learner_session=self.session, policy_version=-1, warmup=True,
+                      stop=False, final=False, config_fingerprint="fp", **fields)  # type: ignore[arg-type]  # fmt: skip
         deadline = time.monotonic() + WAIT_S
-        while control.limit != limit:
+        while not arrived():
             assert time.monotonic() < deadline, "the control message never arrived"
             self.transport.publish(TOPICS.control, CODEC.encode(msg))
             time.sleep(0.05)
+
+    def restart(self, control: ControlState, session: str) -> None:
+        """The learner process dies (its token goes) and a new one, ``session``, appears."""
+        self.token.close()
+        deadline = time.monotonic() + WAIT_S
+        while control.learner_alive:
+            assert time.monotonic() < deadline, "the actor never saw the learner go"
+            time.sleep(0.02)
+        self.session = session
+        self.token = self.transport.liveliness_token(TOPICS.alive("learner", "learner", session))
 
     def receive(self, n: int) -> list[TransitionBatch]:
         out = []
@@ -192,3 +210,49 @@ def test_without_a_learner_it_holds_and_the_final_flush_ends_at_its_deadline(
         assert 0.35 <= time.monotonic() - t0 < 3.0
         assert (sink.sent, sink.pending, control.position) == (0, 5, 0)
     assert learner.nothing_more()
+
+
+def _sent_rows(batches: list[TransitionBatch]) -> list[tuple[int, list[int]]]:
+    return [(b.first_seq, b.episode_id.tolist()) for b in batches]
+
+
+def test_a_full_unacked_buffer_blocks_until_the_learner_acknowledges(wire: tuple[Learner, ZenohTransport]) -> None:
+    """Credit allows 100, but only 8 sent transitions may wait for an acknowledgement: the
+    actor blocks (holding its rows, dropping none) until the learner has some on disk."""
+    learner, client = wire
+    stop = threading.Event()
+    with _control(client, window=100) as control:
+        _wait_alive(control)
+        sink = _sink(client, control, stop, unacked_max_rows=8)
+        sink.add(rows(0, 8), "")
+        adder = threading.Thread(target=sink.add, args=(rows(8, 4), ""))
+        adder.start()
+        assert [b.first_seq for b in learner.receive(2)] == [0, 4]
+        assert learner.nothing_more() and adder.is_alive()  # full: 8 held, none acknowledged
+        assert (sink.sent, sink.pending, sink.unacked.rows) == (8, 4, 8)
+        learner.ack(control, 4)
+        adder.join(WAIT_S)
+        assert not adder.is_alive()
+        assert _sent_rows(learner.receive(1)) == [(8, [8, 9, 10, 11])]
+        assert (sink.sent, sink.unacked.start, sink.unacked.rows, sink.resent) == (12, 4, 8, 0)
+
+
+def test_after_a_learner_restart_the_unacknowledged_are_resent_in_order(wire: tuple[Learner, ZenohTransport]) -> None:
+    learner, client = wire
+    stop = threading.Event()
+    with _control(client, window=100) as control:
+        _wait_alive(control)
+        sink = _sink(client, control, stop)
+        sink.add(rows(0, 12), "")
+        assert [b.first_seq for b in learner.receive(3)] == [0, 4, 8]
+        learner.ack(control, 4)  # the dying learner had 0..3 on disk
+        learner.restart(control, "s2")
+        adder = threading.Thread(target=sink.add, args=(rows(12, 4), ""))
+        adder.start()
+        adder.join(WAIT_S)
+        assert not adder.is_alive()
+        got = learner.receive(3)
+        assert _sent_rows(got) == [(4, [4, 5, 6, 7]), (8, [8, 9, 10, 11]), (12, [12, 13, 14, 15])]
+        assert [b.batch_seq for b in got] == [3, 4, 5]  # each message its own number
+        assert learner.nothing_more()
+        assert (sink.sent, sink.resent, control.position, control.rewinds) == (16, 8, 16, 1)

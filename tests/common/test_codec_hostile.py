@@ -56,7 +56,7 @@ SAMPLES: list[Message] = [
     PolicyWeights(version=1, learner_generation="g", learner_session="s", learner_updates=2, env_steps=3,
                   tensors={"pi.w": np.ones((2, 3), np.float32), "pi.b": np.zeros(3, np.float32)}),
     Control(learner_generation="g", learner_session="s", policy_version=1, warmup=False, stop=False, final=False,
-            config_fingerprint="fp", credit={"t0": 64, "t1": 128}),
+            config_fingerprint="fp", credit={"t0": 64, "t1": 128}, acked={"t0": 32}),
     Stats(role="learner", sender_id="learner", metrics={"learner/loss": 0.5, "n": 3, "s": "x"}),
     make_eval(),
 ]  # fmt: skip

@@ -114,7 +114,7 @@ def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
 
 def test_control_stats_eval_round_trip() -> None:
     ctl = Control(learner_generation="g", learner_session="s1", policy_version=4, warmup=True, stop=False, final=False,
-                  config_fingerprint="fp", credit={"9f2c": 640})  # fmt: skip
+                  config_fingerprint="fp", credit={"9f2c": 640}, acked={"9f2c": 512})  # fmt: skip
     assert decode(encode(ctl), Control) == ctl
     stats = Stats(role="learner", sender_id="learner", metrics={"learner/loss/q1": 0.5, "n": 3, "s": "x"})
     assert decode(encode(stats), Stats) == stats
@@ -132,6 +132,20 @@ def test_control_stats_eval_round_trip() -> None:
 
 
 # ---- rejections --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "acked, match",
+    [([1, 2], "acked: expected a map"), ({"t": -1}, r"acked\['t'\]: -1 is below 0"), ({"t": "9"}, r"acked\['t'\]"),
+     ({"": 3}, "acked key")],
+)  # fmt: skip
+def test_control_acked_positions_are_checked(acked: object, match: str) -> None:
+    """The acknowledgements an actor forgets its transitions by: a tag -> position map of ints >= 0."""
+    body = body_of(Control(learner_generation="g", learner_session="s", policy_version=-1, warmup=True, stop=False,
+                           final=False, config_fingerprint="fp"))  # fmt: skip
+    assert body["acked"] == {}
+    with pytest.raises(MessageError, match=match):
+        decode(pack({**body, "acked": acked}), Control)
 
 
 def rejects(data: bytes, reason: Reason, match: str, **kwargs) -> None:

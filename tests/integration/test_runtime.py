@@ -546,7 +546,6 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
             )
             assert m["learner/generation"] == state["generation"]
             assert m["learner/updates"] >= ck_updates
-            assert m["learner/duplicates"] == 0
             probe.wait_for(
                 lambda: (
                     probe.learner(since=t_kill).get("learner/policy_version", -1)
@@ -570,15 +569,16 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
                 actor_follows, 60, "the same actor incarnation to load newer weights"
             )
             assert actor.running() and learner2.running()
-            assert "resumed" in learner2.output()
-            # The crash's loss is told, with real numbers (the accepted high-water mark).
-            lost = re.search(
-                r"resumed .*; (\d+) transitions accepted after the last checkpoint are lost; "
-                r"the replay of (\d+) transitions was not saved \(set replay.save_with_checkpoint=true",
+            assert "resumed" in learner2.output() and " lost" not in learner2.output()
+            # Nothing accepted is lost: the replay log gives back the replay and what came after
+            # the checkpoint, with real numbers (at least what the stats said before the kill).
+            rebuilt = re.search(
+                r"replay rebuilt from the replay log .*: (\d+) transitions \(rows \d+-\d+\); "
+                r"(\d+) accepted after the checkpoint counted in",
                 learner2.output(),
             )
-            assert lost, learner2.output()[-3000:]
-            after, replay = int(lost.group(1)), int(lost.group(2))
+            assert rebuilt, learner2.output()[-3000:]
+            replay, after = int(rebuilt.group(1)), int(rebuilt.group(2))
             assert after >= seen_inserted - ck_inserted
             assert replay == ck_inserted + after  # one learner, capacity not reached: replay = accepted
             assert "learner gone" in actor.output()

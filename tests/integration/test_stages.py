@@ -64,8 +64,10 @@ def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
         on_env4 += steps["env4"]
     assert on_env4 >= PRETRAIN
     assert sum(a.sent for a in actors) == learner.ingest.inserted
-    # A resumed learner recomputes its stage from its counters: stage 2, no second switch.
+    # A resumed learner recomputes its stage from its counters: stage 2, no second switch;
+    # its replay, rebuilt from the replay log, is the one the learner ended with (emptied or not).
     assert resumed.stages.current.index == 1 and resumed.stages.switches == 0
+    assert len(resumed.replay) == len(learner.replay) and resumed.ingest.inserted == learner.ingest.inserted
     assert resumed.stats()["learner/stage"] == 1
 
 

@@ -6,6 +6,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from scenaug.common.runs import Identity
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.learner.ingest import Ingest
@@ -40,17 +41,38 @@ def test_accepts_in_order_and_counts_episodes(ingest: Ingest) -> None:
     assert ingest.accepted_by_identity() == {"a0:i1": 8}
 
 
-def test_duplicate_rejected_whole_and_gap_counted(ingest: Ingest) -> None:
+def test_duplicate_rejected_whole_straddler_trimmed_and_gap_counted(ingest: Ingest) -> None:
     codec = ingest.codec
+    stored: list[tuple[int, list[float]]] = []
+    ingest.on_stored = lambda _ident, b: stored.append((b.first_seq, b.observation[:, 0].tolist()))
     ingest.accept("a0", codec.encode(batch(first_seq=0)))
     assert ingest.accept("a0", codec.encode(batch(first_seq=0))) is None
-    assert ingest.accept("a0", codec.encode(batch(first_seq=2))) is None  # overlaps
-    assert len(ingest.replay) == 4
+    assert (ingest.duplicates, ingest.duplicate_rows) == (1, 4)
+    # A resend that straddles what is stored (rows 2..5, 2 and 3 stored): only 4 and 5 are new.
+    resent = batch(first_seq=2)
+    kept = ingest.accept("a0", codec.encode(resent))
+    assert kept is not None and (kept.first_seq, kept.count) == (4, 2)
+    assert kept.observation.tolist() == resent.observation[2:].tolist()
+    assert len(ingest.replay) == 6 and ingest.inserted == 6 and ingest.duplicate_rows == 6
     assert ingest.accept("a0", codec.encode(batch(first_seq=10))) is not None
-    assert ingest.identities[("a0", "i1")].gaps == 6
+    assert ingest.identities[("a0", "i1")].gaps == 4
     # A new incarnation of the same actor starts its own sequence.
     assert ingest.accept("a0", codec.encode(batch(inc="i2", first_seq=0))) is not None
-    assert ingest.rejections.by_reason() == {"duplicate": 2} and ingest.duplicates == 2
+    assert ingest.rejections.by_reason() == {"duplicate": 1} and ingest.duplicates == 1
+    assert [first for first, _ in stored] == [0, 4, 10, 0]  # each row handed to the replay log once
+    assert stored[1][1] == resent.observation[2:, 0].tolist()
+
+
+def test_rows_read_back_from_the_replay_log_count_as_accepted(ingest: Ingest) -> None:
+    """A resumed learner counts in what its replay log holds after the checkpoint: the next
+    resend of those rows is a duplicate, and the gaps are those of the rows' numbers."""
+    ingest.accept("a0", ingest.codec.encode(batch(first_seq=0)))
+    ingest.count_stored(Identity("a0", "i1"), np.array([4, 5, 6, 7, 10, 11]), episodes_ended=1)
+    state = ingest.identities[("a0", "i1")]
+    assert (state.next_seq, state.accepted, state.gaps) == (12, 10, 2)
+    assert (ingest.inserted, ingest.episodes_done) == (10, 1)
+    assert ingest.accept("a0", ingest.codec.encode(batch(first_seq=10, n=2))) is None  # stored before the crash
+    assert len(ingest.replay) == 4  # counted, not stored again
 
 
 @pytest.mark.parametrize(
