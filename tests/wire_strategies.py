@@ -70,6 +70,7 @@ controls = st.builds(
     Control, learner_generation=ids, learner_session=ids, policy_version=st.integers(-1, U64), warmup=st.booleans(),
     stop=st.booleans(), final=st.booleans(), config_fingerprint=ids, stage=st.integers(0, MAX_STAGE),
     credit=st.dictionaries(ids, st.integers(0, MAX_SEQ), max_size=6),
+    acked=st.dictionaries(ids, st.integers(0, MAX_SEQ), max_size=6),
 )  # fmt: skip
 
 stats = st.builds(

@@ -120,6 +120,7 @@ def valid_control(rng: np.random.Generator) -> Control:
         warmup=bool(rng.random() < 0.5), stop=bool(rng.random() < 0.2), final=bool(rng.random() < 0.1),
         config_fingerprint=FINGERPRINT, stage=int(rng.integers(0, MAX_STAGE + 1)),
         credit={ident(rng): int(rng.integers(0, MAX_SEQ)) for _ in range(int(rng.integers(6)))},
+        acked={ident(rng): int(rng.integers(0, MAX_SEQ)) for _ in range(int(rng.integers(6)))},
     )  # fmt: skip
 
 
