@@ -103,6 +103,8 @@ class ReplayLog:
         self._fd = -1
         self._part = 0
         """The open chunk's number."""
+        self._index_stale = False
+        """index.json lags a clear that could not be written at once."""
 
     # ---- opening -------------------------------------------------------
     @classmethod
@@ -248,6 +250,8 @@ class ReplayLog:
         self._write_queued()
         if self.error is not None:
             raise OSError(self.error.errno, f"replay log: {self.queued} records not written", str(self.directory))
+        if self.end == self.committed and not self._index_stale:
+            return dict(self.durable)  # nothing new since the last commit
         positions = dict(self.positions)
         os.fsync(self._fd)
         self.fsyncs += 1
@@ -263,6 +267,7 @@ class ReplayLog:
         try:
             self._write_index()
         except OSError as exc:
+            self._index_stale = True
             log.warning("replay log %s: the clear goes with the next commit: %s", self.directory, describe_os_error(exc))
         self._drop_old_chunks()
 
@@ -321,7 +326,7 @@ class ReplayLog:
         }  # fmt: skip
         atomic_write_text(self.directory / INDEX, json.dumps(index), fsync=True)
         fsync_dir(self.directory)
-        self._table_durable = len(table)
+        self._table_durable, self._index_stale = len(table), False
 
     # ---- reading -------------------------------------------------------
     @property

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +141,32 @@ def test_another_row_width_is_refused_with_one_line(tmp_path: Path) -> None:
     open_log(tmp_path / "replay").close()
     with pytest.raises(CheckpointError, match="rows of 6 values; this learner writes format 1, rows of 9"):
         ReplayLog.open(tmp_path / "replay", 9, 8, 1000)
+
+
+def test_a_full_disk_holds_the_rows_in_order_acknowledges_nothing_and_writes_them_once_there_is_room(
+    tmpfs: Callable[[str], Path], caplog: pytest.LogCaptureFixture
+) -> None:
+    disk = tmpfs("256k")
+    log = open_log(disk / "replay", chunk_rows=100_000)
+    fill(log, [(A, 0, 8)])
+    assert log.commit() == {A: 8}
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+    try:
+        with pytest.raises(OSError, match="No space left"):  # take every block left
+            while True:
+                os.write(fd, b"\0" * 4096)
+    finally:
+        os.close(fd)
+    with caplog.at_level(logging.ERROR, logger="scenaug.learner"):
+        for k in range(1, 40):  # 39 batches of 8 rows: more than the page's worth that fit
+            fill(log, [(A, 8 * k, 8)])
+    assert log.error is not None and log.queued > 0
+    assert any("write failed: No space left on device" in r.getMessage() for r in caplog.records)
+    with pytest.raises(OSError, match="records not written"):
+        log.commit()
+    assert log.durable == {A: 8}  # nothing more is acknowledged while rows are held
+    filler.unlink()
+    assert log.commit() == {A: 320} and log.error is None and log.queued == 0
+    log.close()
+    assert read_back(open_log(disk / "replay", chunk_rows=100_000))[1] == [(0, s) for s in range(320)]
