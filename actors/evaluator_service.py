@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from scenaug.actors.agent import make_agent
+from scenaug.actors.config_client import join_run
 from scenaug.actors.evaluate import EvalReport, EvaluationStopped, evaluate
 from scenaug.actors.telemetry import log_eval, log_validation
 from scenaug.actors.validation import validation_tasks
@@ -39,7 +40,7 @@ from scenaug.common.runs import (
     run_paths,
 )
 from scenaug.common.seeding import derive_seed
-from scenaug.common.shell import run_role
+from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Transport
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import EvalResult
@@ -173,8 +174,8 @@ def _evaluator_paths(cfg: Config) -> RunPaths:
 
 
 def run(args: argparse.Namespace) -> int:
-    return run_role(
-        args, Role.EVALUATOR, "evaluator",
-        lambda ctx: EvaluatorService(ctx.cfg, ctx.paths.run_id, ctx.network, ctx.monitor).run(ctx.stop),
-        paths=_evaluator_paths, transport="client",
-    )  # fmt: skip
+    def body(ctx: RoleContext) -> Status:
+        cfg = join_run(ctx, args, Role.EVALUATOR, "evaluator")  # the learner's config, or its own checked
+        return Status.INTERRUPTED if cfg is None else EvaluatorService(cfg, ctx.paths.run_id, ctx.network, ctx.monitor).run(ctx.stop)
+
+    return run_role(args, Role.EVALUATOR, "evaluator", body, paths=_evaluator_paths, transport="client")

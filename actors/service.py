@@ -33,6 +33,7 @@ from pathlib import Path
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.config_client import join_run
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry, controller_shares
@@ -236,9 +237,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     def body(ctx: RoleContext) -> Status:
         log.info("actor %s for run %s: connecting to %s", args.actor_id, ctx.paths.run_id, ctx.cfg.runtime.connect)
-        service = ActorService(
-            ctx.cfg, ctx.paths.run_id, args.actor_id, ctx.network, ctx.monitor, ctx.paths.root / "actors"
-        )
+        cfg = join_run(ctx, args, Role.ACTOR, args.actor_id)  # the learner's config, or its own checked
+        if cfg is None:
+            return Status.INTERRUPTED
+        service = ActorService(cfg, ctx.paths.run_id, args.actor_id, ctx.network, ctx.monitor, ctx.paths.root / "actors")
         return service.run(ctx.stop)
 
     return run_role(

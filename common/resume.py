@@ -39,7 +39,7 @@ import torch
 from scenaug.common.config import Config, TrainConfig, load_config, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.runargs import config_from_args, explicit_overrides, given_preset
-from scenaug.common.typed_config import parse_override
+from scenaug.common.typed_config import flatten, parse_override, unflatten
 
 HARMLESS_KEYS = (
     "train.steps", "train.eval_interval", "train.checkpoint_interval", "monitor.", "runtime.", "replay.fsync_period_s",
@@ -66,28 +66,6 @@ def add_resume_arguments(parser: argparse.ArgumentParser, what: str) -> None:
 
 def is_harmless(key: str) -> bool:
     return any(key == h or (h.endswith(".") and key.startswith(h)) for h in HARMLESS_KEYS)
-
-
-def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"train": {"steps": 3}}`` -> ``{"train.steps": 3}`` (the ``--set`` spelling)."""
-    out: dict[str, Any] = {}
-    for name, value in data.items():
-        if isinstance(value, dict):
-            out.update(flatten(value, f"{prefix}{name}."))
-        else:
-            out[f"{prefix}{name}"] = value
-    return out
-
-
-def _unflatten(flat: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in flat.items():
-        *parents, leaf = key.split(".")
-        node = out
-        for name in parents:
-            node = node.setdefault(name, {})
-        node[leaf] = value
-    return out
 
 
 class Change(NamedTuple):
@@ -178,7 +156,7 @@ def resume_plan(args: argparse.Namespace) -> ResumePlan:
         if key in explicit or not is_harmless(key):
             merged[key] = value
     merged["train.run_dir"], merged["train.run_id"] = str(root.parent), root.name
-    cfg = load_config(_unflatten(merged))
+    cfg = load_config(unflatten(merged))
     changes = tuple(Change(k, saved.get(k), v) for k, v in flatten(to_dict(cfg)).items()
                     if k not in LOCATION_KEYS and saved.get(k) != v)  # fmt: skip
     refused = [c for c in changes if not is_harmless(c.key)]

@@ -68,7 +68,7 @@ def config_mismatch(sender: str, theirs: str, learners: str) -> str:
     """The one line both sides print when a process runs another config than the learner."""
     return (
         f"{sender}: config fingerprint {theirs!r} differs from the learner's {learners!r} (env, network "
-        "or pretrain config); start every process with the learner's --config and --set"
+        "or pretrain config); start it with only --connect and --run-id to use the learner's config"
     )
 
 

@@ -137,3 +137,26 @@ def merge_override(data: dict[str, Any], path: list[str], value: Any) -> None:
             raise ConfigError(f"{'.'.join(path)}: {part} is not a section")
         node = child
     node[path[-1]] = value
+
+
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"train": {"steps": 3}}`` -> ``{"train.steps": 3}`` (the ``--set`` spelling)."""
+    out: dict[str, Any] = {}
+    for name, value in data.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{name}."))
+        else:
+            out[f"{prefix}{name}"] = value
+    return out
+
+
+def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    """The inverse of :func:`flatten`: ``{"train.steps": 3}`` -> ``{"train": {"steps": 3}}``."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        node = out
+        for name in parents:
+            node = node.setdefault(name, {})
+        node[leaf] = value
+    return out

@@ -30,9 +30,11 @@ from scenaug.common.wire.topics import validate_id
 
 RECEIVE = ["put", "delete", "query", "reply", "declare_subscriber", "declare_queryable",
            "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
+CONFIG_KEYS = ["scenaug/*/config", "scenaug/*/config/join/*/*"]
+"""The served config and the join requests: everyone asks, only the learner answers."""
 LISTEN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
 SHARED_KEYS = ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", "scenaug/*/stats/**",
-               "scenaug/*/eval", "scenaug/*/alive/**"]  # fmt: skip
+               "scenaug/*/eval", "scenaug/*/alive/**", *CONFIG_KEYS]  # fmt: skip
 """What every authenticated client may receive: everything but the transitions."""
 VIEWER_KEYS = ["scenaug/*/stats/**"]
 """All a viewer may subscribe to and receive: the metrics every process publishes."""
@@ -69,7 +71,8 @@ def access_control(actor_ids: list[str], viewers: list[str] | None = None) -> di
         _rule("everyone-listen", "ingress", LISTEN, ["scenaug/**"]),
         _rule("learner-receive-transitions", "egress", RECEIVE, ["scenaug/*/transitions/*"]),
         _rule("learner-publish", "ingress", ["put", "declare_queryable", "reply", "liveliness_token"],
-              ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", *_own_keys("learner", "learner")]),
+              ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", *CONFIG_KEYS,
+               *_own_keys("learner", "learner")]),
         _rule("evaluator-publish", "ingress", ["put", "liveliness_token"],
               ["scenaug/*/eval", *_own_keys("evaluator", "evaluator")]),
     ]  # fmt: skip

@@ -45,6 +45,7 @@ from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.config_server import ConfigServer
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet import Fleet
@@ -84,13 +85,12 @@ class LearnerService:
         self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled,
                              on_position=credit.on_received, on_stored=self.persist.on_stored)  # fmt: skip
         self.limiter = RateLimiter.from_config(cfg.limiter)
+        self.config_server = ConfigServer(cfg, self.topics, self.codec, self.ingest.rejections)  # the served config
         state = self._load_resume_state() if resume else None
         self.persist.open(state)
         self.generation = str(state["generation"]) if state else secrets.token_hex(4)
         self.session = secrets.token_hex(4)
-        self.publisher = WeightPublisher(
-            transport, self.topics, self.codec, paths.version_mark, self.generation, self.session
-        )
+        self.publisher = WeightPublisher(transport, self.topics, self.codec, paths.version_mark, self.generation, self.session)
         self.evals = Evaluations(cfg, paths, self.codec, self.publisher, self.ingest.rejections)
         self.metrics: dict[str, float] = {}
         self.keeper = CheckpointKeeper(
@@ -215,6 +215,7 @@ class LearnerService:
             self.transport.subscribe(t.eval, self.evals.on_eval),
             self.transport.subscribe(t.all_stats, self._on_stats),
             self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
+            self.config_server.serve(self.transport),
             self.transport.liveliness_token(t.alive("learner", "learner", self.session)),
             self.transport.watch_liveliness(
                 t.all_alive("evaluator"),

@@ -13,6 +13,7 @@ Typical use::
             item = sub.recv(timeout_s=1.0)                    # Received | None
         transport.publish(topics.policy, payload)             # reliable, blocking
         replies = transport.get(topics.policy_latest, timeout_s=2.0)
+        replies = transport.get(topics.config_join("actor", "a3"), payload=request)  # a request
 
 Subscriptions are bounded FIFOs that never drop: when the consumer falls
 behind, the producer blocks (zenoh's ``FifoChannel`` + ``CongestionControl.BLOCK``,
@@ -38,6 +39,9 @@ Callback = Callable[[str, bytes], None]
 """Called with (key, payload) for each sample, on a transport thread."""
 QueryHandler = Callable[[str], "bytes | None"]
 """Called with the query's key expression; returns the reply payload, or None for no reply."""
+RequestHandler = Callable[[str, bytes], "bytes | None"]
+"""Called with the query's key expression and its payload (b"" when none); returns the
+reply payload, or None for no reply (a request/response exchange, e.g. joining a run)."""
 KeyCallback = Callable[[str], None]
 
 DEFAULT_CAPACITY = 256
@@ -201,8 +205,13 @@ class Transport(Protocol):
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Handle: ...
 
-    def get(self, key_expr: str, timeout_s: float = 2.0) -> list[bytes]:
-        """Ask every matching queryable; the replies that came within ``timeout_s``."""
+    def answer_requests(self, key_expr: str, handler: RequestHandler) -> Handle:
+        """A queryable on ``key_expr`` (wildcards allowed) whose handler also gets the query's
+        payload; it replies on the query's own key."""
+        ...
+
+    def get(self, key_expr: str, timeout_s: float = 2.0, payload: bytes | None = None) -> list[bytes]:
+        """Ask every matching queryable (with ``payload``, if given); the replies that came within ``timeout_s``."""
         ...
 
     def liveliness_token(self, key: str) -> Handle:

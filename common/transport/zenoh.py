@@ -40,6 +40,7 @@ from scenaug.common.transport.base import (
     KeyCallback,
     QueryHandler,
     Received,
+    RequestHandler,
     Subscription,
     TransportError,
 )
@@ -228,24 +229,32 @@ class ZenohTransport:
         return sub
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Handle:
+        return self._queryable(key, lambda query_key, _payload: handler(query_key), reply_on_query_key=False)
+
+    def answer_requests(self, key_expr: str, handler: RequestHandler) -> Handle:
+        return self._queryable(key_expr, handler, reply_on_query_key=True)
+
+    def _queryable(self, key: str, handler: RequestHandler, reply_on_query_key: bool) -> Handle:
         def on_query(query: zenoh.Query) -> None:
             with query:  # finalises the query (the getter stops waiting) when done
+                query_key = str(query.selector.key_expr)
+                payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
-                    reply = handler(str(query.selector.key_expr))
+                    reply = handler(query_key, payload)
                 except Exception:  # a worker-thread top: log, answer nothing
                     log.exception("queryable %s failed", key)
                     return
                 if reply is not None:
-                    query.reply(key, reply)
+                    query.reply(query_key if reply_on_query_key else key, reply)
 
         queryable = self.session.declare_queryable(key, on_query, complete=True)
         handle = Handle(queryable.undeclare)
         self._own(handle)
         return handle
 
-    def get(self, key_expr: str, timeout_s: float = 2.0) -> list[bytes]:
+    def get(self, key_expr: str, timeout_s: float = 2.0, payload: bytes | None = None) -> list[bytes]:
         replies = []
-        for reply in self.session.get(key_expr, timeout=timeout_s):
+        for reply in self.session.get(key_expr, timeout=timeout_s, payload=payload):
             if reply.ok is not None:
                 replies.append(reply.ok.payload.to_bytes())
             elif reply.err is not None:

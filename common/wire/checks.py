@@ -14,6 +14,7 @@ array's exact dtype and shape) is written once and names the field it failed on;
 from __future__ import annotations
 
 import math
+import re
 from enum import Enum
 from typing import Any
 
@@ -108,6 +109,51 @@ def check_float(name: str, value: Any) -> None:
         raise MessageError(Reason.FIELD, f"{name}: expected a number, got {type(value).__name__}")
     if not math.isfinite(value):
         raise MessageError(Reason.NONFINITE, f"{name}: {value} is not finite")
+
+
+MAX_TEXT_CHARS = 1024
+"""A config value or a verdict's line (a map path, a key with both values) fits in this."""
+MAX_CONFIG_KEYS = 512
+"""More keys than any config has (about 120): a bigger map is no config."""
+_CONFIG_KEY = re.compile(r"[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)?")
+
+
+def check_text(name: str, value: Any, allow_empty: bool = False) -> None:
+    """A printable string of at most :data:`MAX_TEXT_CHARS` (it may reach a log line or stderr)."""
+    if not isinstance(value, str):
+        raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
+    if (not value and not allow_empty) or len(value) > MAX_TEXT_CHARS or not value.isprintable():
+        raise MessageError(Reason.VALUE, f"{name}: must be {int(not allow_empty)}..{MAX_TEXT_CHARS} printable characters")
+
+
+def check_texts(name: str, values: Any, max_items: int) -> None:
+    """A tuple of at most ``max_items`` :func:`check_text` strings."""
+    if not isinstance(values, tuple) or len(values) > max_items:
+        raise MessageError(Reason.FIELD, f"{name}: expected a tuple of at most {max_items} texts")
+    for text in values:
+        check_text(f"{name} item", text)
+
+
+def check_config_values(name: str, values: Any) -> None:
+    """A flat config in ``--set`` spelling: ``{"env.reward": "sparse", ...}``, each value a
+    bool, an int, a finite float or a string. Whether the keys and values make a valid
+    :class:`~scenaug.common.config.Config` is for the receiver to say (the wire knows no config)."""
+    if not isinstance(values, dict) or not values:
+        raise MessageError(Reason.FIELD, f"{name}: expected a non-empty map of config keys")
+    if len(values) > MAX_CONFIG_KEYS:
+        raise MessageError(Reason.VALUE, f"{name}: {len(values)} keys, more than {MAX_CONFIG_KEYS}")
+    for key, value in values.items():
+        check_str(f"{name} key", key)
+        if not _CONFIG_KEY.fullmatch(key):
+            raise MessageError(Reason.VALUE, f"{name} key {key[:40]!r}: not a section.key name")
+        if isinstance(value, str):
+            check_text(f"{name}[{key!r}]", value, allow_empty=True)
+        elif isinstance(value, bool):
+            continue
+        elif isinstance(value, int):
+            check_int(f"{name}[{key!r}]", value, -MAX_SEQ, MAX_SEQ)
+        else:
+            check_float(f"{name}[{key!r}]", value)
 
 
 def check_tensors(name: str, tensors: Any, dtype: np.dtype[Any]) -> None:

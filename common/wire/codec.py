@@ -32,12 +32,15 @@ import numpy as np
 from scenaug.common.errors import SchemaError
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     Message,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )
@@ -51,7 +54,8 @@ DEFAULT_MAX_BYTES = 16 * 1024 * 1024
 """Same default as RuntimeConfig.max_message_bytes."""
 
 _TYPES: dict[str, type[Message]] = {
-    cls.__name__: cls for cls in (TransitionBatch, PolicyWeights, Control, Stats, EvalResult)
+    cls.__name__: cls
+    for cls in (TransitionBatch, PolicyWeights, Control, Stats, EvalResult, RunConfig, ConfigJoin, JoinVerdict)
 }
 
 _KIND_DEPTH = {"scalar": 1, "array": 2, "array_dict": 3, "str_tuple": 1, "credit": 2}

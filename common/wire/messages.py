@@ -5,18 +5,16 @@ Every message is a frozen dataclass with a ``schema_version``; the codec in
 each, with arrays as ``[dtype, shape, raw little-endian bytes]``. Nothing is
 pickled, so a hostile payload can at worst be rejected, never executed.
 
-The codec builds every received message through its constructor, which checks
-it. An actor builds its :class:`TransitionBatch` with
-:meth:`TransitionBatch.trusted` instead, so a transition is checked once, by the
-receiver whose checks are the ones that protect it, not also on every send; the
-other messages are small, and checking them twice costs nothing.
+The codec builds every received message through its constructor, which checks it.
+An actor builds its :class:`TransitionBatch` with :meth:`TransitionBatch.trusted`
+instead, so a transition is checked once, by the receiver whose checks protect it,
+not also on every send; the other messages are small, checking them twice costs nothing.
 
 Every received payload is validated whole before anything is returned: wrong
-version, type, field set, dtype, shape, a NaN or infinity, an oversized or a
-garbage payload raise :class:`MessageError` (a
-:class:`~scenaug.common.errors.SchemaError`) whose ``reason`` says which rule
-failed and whose message names the field. The learner counts rejections per
-sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
+version, type, field set, dtype, shape, a NaN or infinity, an oversized or a garbage
+payload raise :class:`MessageError` (a :class:`~scenaug.common.errors.SchemaError`)
+whose ``reason`` says which rule failed and whose message names the field. The
+learner counts rejections per sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
 """
 
 from __future__ import annotations
@@ -33,15 +31,18 @@ from scenaug.common.wire.checks import (
     Reason,
     check_array,
     check_bool,
+    check_config_values,
     check_float,
     check_int,
     check_str,
     check_tensors,
+    check_text,
+    check_texts,
 )
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 """Bump on any incompatible change; receivers reject every other version.
 2: position-based credit keyed by incarnation tags; config fingerprints.
 3: transitions carry the controller that chose them.
@@ -49,7 +50,8 @@ SCHEMA_VERSION = 6
 5: EvalResult carries the validation suite's scores (best.pt is chosen on
 them, never on the test tasks), so an old evaluator cannot feed selection.
 6: Control acknowledges, per incarnation tag, the transitions the learner has on disk
-(``acked``); actors keep and resend the rest, and nothing else could release them."""
+(``acked``); actors keep and resend the rest, and nothing else could release them.
+7: the served config (RunConfig, ConfigJoin, JoinVerdict), one source of truth for a run's config."""
 
 
 F64 = np.dtype("<f8")
@@ -266,8 +268,6 @@ class Control(Message):
                 check_int(f"{name}[{tag!r}]", position, 0, MAX_SEQ)
 
 
-
-
 @dataclass(frozen=True, kw_only=True)
 class Stats(Message):
     """Flat metrics of one process (``metrics`` names use slash namespaces)."""
@@ -359,7 +359,55 @@ class EvalResult(Message):
         check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
 
 
+@dataclass(frozen=True, kw_only=True)
+class RunConfig(Message):
+    """The run's config served on ``config``: every key in ``--set`` spelling (``{"env.reward":
+    "sparse", ...}``) and its fingerprint, which the receiver recomputes (common/served_config.py)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"fingerprint": "scalar", "values": "scalar"}
+    fingerprint: str
+    values: dict[str, bool | int | float | str]
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_str("fingerprint", self.fingerprint)
+        check_config_values("values", self.values)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConfigJoin(Message):
+    """A join request on ``config/join/<role>/<id>``: the config the sender would run with,
+    and ``source``, its ``--config`` ("" when it took the learner's)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"source": "scalar", "values": "scalar"}
+    source: str
+    values: dict[str, bool | int | float | str]
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_text("source", self.source, allow_empty=True)
+        check_config_values("values", self.values)
+
+
+@dataclass(frozen=True, kw_only=True)
+class JoinVerdict(Message):
+    """The learner's answer to a ConfigJoin: accepted, or refused with one text per differing key."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"accepted": "scalar", "fingerprint": "scalar", "differences": "str_tuple"}
+    accepted: bool
+    fingerprint: str
+    differences: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_bool("accepted", self.accepted)
+        check_str("fingerprint", self.fingerprint)
+        check_texts("differences", self.differences, 64)
+        if self.accepted == bool(self.differences):
+            raise MessageError(Reason.VALUE, "differences: a refusal names its keys, an acceptance none")
+
+
 __all__ = [
-    "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
-    "TransitionBatch",
+    "SCHEMA_VERSION", "ConfigJoin", "Control", "EvalResult", "JoinVerdict", "Message", "MessageError",
+    "PolicyWeights", "Reason", "RunConfig", "Stats", "TransitionBatch",
 ]  # fmt: skip

@@ -12,6 +12,10 @@ and an ACL can grant per-run rights with one ``scenaug/*/...`` rule::
     'scenaug/run1/alive/actor/actor-3/9f2c'
     >>> t.parse_alive("scenaug/run1/alive/actor/actor-3/9f2c")
     ('actor', 'actor-3', '9f2c')
+    >>> t.config_join("actor", "actor-3")
+    'scenaug/run1/config/join/actor/actor-3'
+    >>> t.parse_config_join("scenaug/run1/config/join/actor/actor-3")
+    ('actor', 'actor-3')
 
 Ids are single key chunks: they may not contain the zenoh wildcard and
 separator characters, so an actor cannot name itself ``*`` and receive or
@@ -89,6 +93,20 @@ class Topics:
         return f"{self.prefix}/policy/latest"
 
     @property
+    def config(self) -> str:
+        """The learner's queryable that answers with the run's config (a RunConfig)."""
+        return f"{self.prefix}/config"
+
+    def config_join(self, role: str, sender_id: str) -> str:
+        """Where an actor or evaluator asks to join (a ConfigJoin; the answer is a JoinVerdict)."""
+        return f"{self.prefix}/config/join/{validate_role(role)}/{validate_id(sender_id)}"
+
+    @property
+    def all_config_joins(self) -> str:
+        """What the learner answers join requests on."""
+        return f"{self.prefix}/config/join/*/*"
+
+    @property
     def control(self) -> str:
         return f"{self.prefix}/control"
 
@@ -128,6 +146,11 @@ class Topics:
         """``(role, id, tag)`` of a liveliness key."""
         role, sender_id, tag = self._tail(key, "alive", 3)
         return role, sender_id, tag
+
+    def parse_config_join(self, key: str) -> tuple[str, str]:
+        """``(role, id)`` of a join request's key (ConfigError for any other key)."""
+        role, sender_id = self._tail(key, "config/join", 2)
+        return validate_role(role), validate_id(sender_id)
 
     def parse_stats(self, key: str) -> tuple[str, str]:
         role, sender_id = self._tail(key, "stats", 2)

@@ -15,11 +15,14 @@ from scenaug.common.errors import SchemaError
 from scenaug.common.wire.codec import Codec, RejectionCounter, decode, encode
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )
@@ -129,6 +132,48 @@ def test_control_stats_eval_round_trip() -> None:
     assert back.task_names == names and np.array_equal(back.scores, ev.scores)
     assert back.outcomes == ("reached",) * 8
     assert back.trajectories["env0/xy"].shape == (5, 2)
+
+
+def test_config_messages_round_trip() -> None:
+    values = {"name": "sac_saug", "env.reward": "sparse", "env.w_max": 1.5707963267948966, "env.max_steps": 200,
+              "augment.enabled": True, "pretrain.map": ""}  # fmt: skip
+    served = RunConfig(fingerprint="fp", values=values)
+    back = decode(encode(served), RunConfig)
+    assert back == served and type(back.values["env.max_steps"]) is int and type(back.values["env.w_max"]) is float
+    join = ConfigJoin(source="", values=values)
+    assert decode(encode(join), ConfigJoin) == join
+    verdict = JoinVerdict(accepted=False, fingerprint="fp", differences=('env.reward: "dense" (learner) vs "sparse" (a3)',))
+    assert decode(encode(verdict), JoinVerdict) == verdict
+    assert decode(encode(JoinVerdict(accepted=True, fingerprint="fp")), JoinVerdict).differences == ()
+
+
+@pytest.mark.parametrize(
+    ("values", "reason", "match"),
+    [
+        ({}, Reason.FIELD, "values: expected a non-empty map"),
+        ({"env": {"reward": "dense"}}, Reason.FIELD, "values\\['env'\\]: expected a number, got dict"),
+        ({"env.reward": ["dense"]}, Reason.FIELD, "expected a number, got list"),
+        ({"env.w_max": float("nan")}, Reason.NONFINITE, "values\\['env.w_max'\\]: nan is not finite"),
+        ({"env.reward": "dense\nrm -rf"}, Reason.VALUE, "printable"),
+        ({"env.reward": "x" * 2000}, Reason.VALUE, "printable"),
+        ({"Env.reward": "dense"}, Reason.VALUE, "not a section.key name"),
+        ({"env.reward.deep": "dense"}, Reason.VALUE, "not a section.key name"),
+        ({"env.seed": 2**63}, Reason.VALUE, "is above"),
+        ({f"env.k{i}": i for i in range(600)}, Reason.VALUE, "600 keys, more than 512"),
+    ],
+)
+def test_rejects_bad_config_values(values: dict, reason: Reason, match: str) -> None:
+    body = {"schema_version": SCHEMA_VERSION, "type": "RunConfig", "fingerprint": "fp", "values": values}
+    rejects(pack(body), reason, match)
+
+
+def test_rejects_inconsistent_verdicts() -> None:
+    body = {"schema_version": SCHEMA_VERSION, "type": "JoinVerdict", "fingerprint": "fp"}
+    rejects(pack({**body, "accepted": True, "differences": ["env.reward"]}), Reason.VALUE, "an acceptance none")
+    rejects(pack({**body, "accepted": False, "differences": []}), Reason.VALUE, "a refusal names its keys")
+    rejects(pack({**body, "accepted": 1, "differences": []}), Reason.FIELD, "accepted: expected a bool")
+    rejects(pack({**body, "accepted": False, "differences": ["x"] * 65}), Reason.FIELD, "at most 64")
+    rejects(pack({**body, "accepted": False, "differences": ["\x1b[2J"]}), Reason.VALUE, "printable")
 
 
 # ---- rejections --------------------------------------------------------------------------

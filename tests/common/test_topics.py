@@ -51,3 +51,13 @@ def test_parsing() -> None:
     for bad in ["scenaug/other/transitions/a", "scenaug/r/transitions/a/b", "scenaug/r/policy"]:
         with pytest.raises(ConfigError, match="not a transitions key"):
             t.actor_from_transitions_key(bad)
+
+
+def test_config_keys_and_join_requests() -> None:
+    t = Topics("r")
+    assert (t.config, t.all_config_joins) == ("scenaug/r/config", "scenaug/r/config/join/*/*")
+    assert t.parse_config_join(t.config_join("evaluator", "evaluator")) == ("evaluator", "evaluator")
+    for bad in ["scenaug/r/config/join/*/*", "scenaug/r/config/join/actor/*", "scenaug/r/config/join/robot/a",
+                "scenaug/r/config/join/actor", "scenaug/other/config/join/actor/a"]:  # fmt: skip
+        with pytest.raises(ConfigError):
+            t.parse_config_join(bad)

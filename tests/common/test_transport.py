@@ -170,6 +170,26 @@ def test_queryable_answers_latest(router: ZenohTransport, client: ZenohTransport
     assert client.get("scenaug/t/silent", timeout_s=0.5) == []
 
 
+def test_a_request_queryable_gets_the_payload_and_answers_on_the_querys_key(
+    router: ZenohTransport, client: ZenohTransport
+) -> None:
+    seen: list[tuple[str, bytes]] = []
+
+    def answer(key: str, payload: bytes) -> bytes | None:
+        seen.append((key, payload))
+        return None if payload == b"quiet" else key.encode() + b"|" + payload
+
+    router.answer_requests("scenaug/t/config/join/*/*", answer)
+    deadline = time.monotonic() + WAIT_S
+    replies: list[bytes] = []
+    while not replies and time.monotonic() < deadline:
+        replies = client.get("scenaug/t/config/join/actor/a3", timeout_s=1.0, payload=b"request")
+    assert replies == [b"scenaug/t/config/join/actor/a3|request"]
+    assert client.get("scenaug/t/config/join/actor/a4", timeout_s=1.0) == [b"scenaug/t/config/join/actor/a4|"]
+    assert client.get("scenaug/t/config/join/actor/a5", timeout_s=0.5, payload=b"quiet") == []
+    assert seen[-2:] == [("scenaug/t/config/join/actor/a4", b""), ("scenaug/t/config/join/actor/a5", b"quiet")]
+
+
 def test_liveliness_history_and_clean_leave(router: ZenohTransport, client: ZenohTransport) -> None:
     token = client.liveliness_token("scenaug/t/alive/actor/a0")
     joined, left = threading.Event(), threading.Event()

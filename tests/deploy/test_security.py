@@ -255,6 +255,26 @@ def test_a_viewer_receives_the_stats_and_sends_nothing(secure_router: str, opene
     assert fresh.get(TOPICS.policy_latest, timeout_s=0.5) == []  # and a viewer may not query
 
 
+def test_acl_only_the_learner_serves_the_config_and_answers_joins(
+    secure_router: str, opened: list[ZenohTransport]
+) -> None:
+    """An actor asks for the config and to join (a query with a payload) and gets the
+    learner's answers; its own answers to either are denied at the router."""
+    learner = open_client(secure_router, "learner", PASSWORDS["learner"], opened)
+    actor = open_client(secure_router, "actor", PASSWORDS["actor"], opened)
+    evaluator = open_client(secure_router, "evaluator", PASSWORDS["evaluator"], opened)
+    actor.declare_queryable(TOPICS.config, lambda _k: b"forged config")
+    actor.answer_requests(TOPICS.all_config_joins, lambda _k, _p: b"forged verdict")
+    learner.declare_queryable(TOPICS.config, lambda _k: b"config")
+    learner.answer_requests(TOPICS.all_config_joins, lambda _k, payload: b"verdict for " + payload)
+    deadline = time.monotonic() + WAIT_S
+    replies: list[bytes] = []
+    while b"config" not in replies and time.monotonic() < deadline:
+        replies = evaluator.get(TOPICS.config, timeout_s=1.0)
+    assert replies == [b"config"]
+    assert evaluator.get(TOPICS.config_join("evaluator", "evaluator"), payload=b"mine") == [b"verdict for mine"]
+
+
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make a test cert")
 def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[ZenohTransport]) -> None:
     ca, key, cert = make_certificates(tmp_path)
@@ -378,6 +398,18 @@ def test_an_actor_holds_only_its_own_presence(fleet: dict[str, ZenohTransport]) 
         time.sleep(0.05)
     assert T.alive("actor", "a1", "t1") in seen
     assert T.alive("actor", "a0", "forged") not in seen
+
+
+def test_per_actor_accounts_join_through_the_learner_only(fleet: dict[str, ZenohTransport]) -> None:
+    fleet["a1"].answer_requests(T.all_config_joins, lambda _k, _p: b"forged verdict")
+    fleet["learner"].declare_queryable(T.config, lambda _k: b"config")
+    fleet["learner"].answer_requests(T.all_config_joins, lambda key, payload: key.encode() + b" " + payload)
+    deadline = time.monotonic() + WAIT_S
+    replies: list[bytes] = []
+    while not replies and time.monotonic() < deadline:
+        replies = fleet["a0"].get(T.config, timeout_s=1.0)
+    assert replies == [b"config"]
+    assert fleet["a0"].get(T.config_join("actor", "a0"), payload=b"{}") == [T.config_join("actor", "a0").encode() + b" {}"]
 
 
 def test_bad_actor_ids_are_refused() -> None:
