@@ -88,14 +88,17 @@ def test_actor_id_with_a_colon_streams_past_its_first_window(tmp_path: Path) -> 
 
 def test_an_actor_on_another_config_is_refused_on_both_sides(tmp_path: Path) -> None:
     """Issue 8 item 5: a learner used to store transitions of actors on any config (here
-    a 10 m LiDAR range), silently; the actor drove the PID guide for the whole run."""
+    a 10 m LiDAR range), silently; the actor drove the PID guide for the whole run.
+    Since the served config (issue 12) it is refused at join, naming the key on both sides."""
     with Processes() as procs:
         ep, learner, actors = start_fleet(procs, tmp_path, "mismatch", ["good"])
         common = [*FAST, "--run-dir", str(tmp_path), "--run-id", "mismatch", "--set", "env.lidar_range_m=10"]
         odd = procs.start("odd", ["actor", "--connect", ep, "--actor-id", "odd", *common], tmp_path)
         with StatsProbe(ep, "mismatch") as probe:
             assert odd.wait(60) == 2, odd.output()[-2000:]
-            assert "config fingerprint" in odd.output() and "differs from the learner's" in odd.output()
+            named = "env.lidar_range_m: 5.0 (learner) vs 10.0 (odd)"
+            assert named in odd.output() and "refused by the learner of run mismatch" in odd.output()
+            assert [line for line in learner.output().splitlines() if named in line], learner.output()[-2000:]
             probe.wait_for(
                 lambda: accepted_by(probe.learner(), "good") > 0 and probe.learner().get("learner/updates", 0) > 0,
                 90,
