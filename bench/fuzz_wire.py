@@ -4,7 +4,7 @@
     .venv/bin/python bench/fuzz_wire.py --seconds 60 --engine seeded --seed 3
 
 Every input goes through the real receive path: ``Codec.decode`` as each of the
-five message types, then the learner's ``Ingest.accept`` into a real
+message types (wirefuzz.MESSAGE_TYPES), then the learner's ``Ingest.accept`` into a real
 ReplayBuffer, with the invariants of tests/ingestfuzz.py checked after every
 payload (accepted + rejected = offered, each rejection counted once with its
 reason, replay rows finite, done in {0, 1}, actions in [-1, 1]). A *crash* is any

@@ -25,14 +25,12 @@ from scenaug.common.errors import ConfigError, ScenaugError, SchemaError
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.served_config import JoinPlan, config_from_values, plan_join, refusal_line, run_config_message
 from scenaug.common.transport import Transport
-from scenaug.common.wire.checks import MAX_TEXT_CHARS
+from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
 
 log = logging.getLogger("scenaug.learner")
-MAX_DIFFERENCES = 64
-"""Differing keys a verdict names (JoinVerdict's bound)."""
 
 
 def _fit(text: str) -> str:

@@ -17,9 +17,20 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from wirefuzz import ACT_DIM, OBS_DIM
 
-from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_SEQ
+from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_SEQ, MAX_TEXT_CHARS
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.messages import MAX_STAGE, Control, EvalResult, Message, PolicyWeights, Stats, TransitionBatch
+from scenaug.common.wire.messages import (
+    MAX_STAGE,
+    ConfigJoin,
+    Control,
+    EvalResult,
+    JoinVerdict,
+    Message,
+    PolicyWeights,
+    RunConfig,
+    Stats,
+    TransitionBatch,
+)
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
 U64 = 2**64 - 1
@@ -97,8 +108,23 @@ def eval_results(draw: st.DrawFn) -> EvalResult:
     )  # fmt: skip
 
 
+texts = st.text(st.characters(exclude_categories=["C", "Zl", "Zp", "Zs"]) | st.just(" "), max_size=MAX_TEXT_CHARS)
+"""Printable text (a config value, a verdict's line): what check_text allows, the empty string included."""
+config_values = st.dictionaries(
+    st.from_regex(r"[a-z_][a-z0-9_]{0,15}(\.[a-z_][a-z0-9_]{0,15})?", fullmatch=True),
+    st.booleans() | st.integers(-MAX_SEQ, MAX_SEQ) | f64 | texts, min_size=1, max_size=12,
+)  # fmt: skip
+
+run_configs = st.builds(RunConfig, fingerprint=ids, values=config_values)
+config_joins = st.builds(ConfigJoin, source=texts, values=config_values)
+join_verdicts = st.builds(JoinVerdict, accepted=st.just(True), fingerprint=ids) | st.builds(
+    JoinVerdict, accepted=st.just(False), fingerprint=ids,
+    differences=st.lists(texts.filter(bool), min_size=1, max_size=MAX_DIFFERENCES).map(tuple),
+)  # fmt: skip
+
+
 MESSAGES: dict[type[Message], st.SearchStrategy[Any]] = {
     TransitionBatch: transition_batches(), PolicyWeights: policy_weights, Control: controls, Stats: stats,
-    EvalResult: eval_results(),
+    EvalResult: eval_results(), RunConfig: run_configs, ConfigJoin: config_joins, JoinVerdict: join_verdicts,
 }  # fmt: skip
 """A strategy of valid instances for every wire message type."""

@@ -29,7 +29,7 @@ from scenaug.common.wire.vocabulary import Controller
 # ---- lists and maps of the other messages ----------------------------------------------
 
 EMPTY = {"task_names": only("field"), "validation_names": only("field"), "outcomes": only("shape"),
-         "tensors": only("value")}  # fmt: skip
+         "tensors": only("value"), "values": only("field"), "differences": only("value")}  # fmt: skip
 
 
 def empty_container(rng: np.random.Generator, body: Body, cls: type[Message]) -> Reasons:
@@ -41,7 +41,7 @@ def empty_container(rng: np.random.Generator, body: Body, cls: type[Message]) ->
 
 def list_length(rng: np.random.Generator, body: Body, cls: type[Message]) -> Reasons:
     """One more task name, validation name or outcome than the arrays beside it have."""
-    name = pick_or_skip(rng, fields_of(body, cls, "str_tuple"))
+    name = pick_or_skip(rng, [n for n in fields_of(body, cls, "str_tuple") if n != "differences"])  # no arrays beside
     body[name].append("reached" if name == "outcomes" else ident(rng))
     return only("shape")
 

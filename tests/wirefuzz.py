@@ -16,7 +16,7 @@ structural edits of the decoded tree are in :mod:`wiretree` and :mod:`wireedits`
 
     >>> rng = derive_rng(0, "doctest")
     >>> [type(valid_message(rng, cls)).__name__ == cls.__name__ for cls in MESSAGE_TYPES]
-    [True, True, True, True, True]
+    [True, True, True, True, True, True, True, True]
 """
 
 from __future__ import annotations
@@ -28,17 +28,20 @@ import msgpack
 import numpy as np
 
 from scenaug.common.seeding import derive_rng
-from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_SEQ
+from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_SEQ, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.messages import (
     MAX_STAGE,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     Message,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )
@@ -49,7 +52,9 @@ __all__ = ["derive_rng"]
 OBS_DIM, ACT_DIM = 34, 2
 CODEC = Codec(OBS_DIM, ACT_DIM)
 FINGERPRINT = "f00dfeedcafebeef"
-MESSAGE_TYPES: tuple[type[Message], ...] = (TransitionBatch, PolicyWeights, Control, Stats, EvalResult)
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    TransitionBatch, PolicyWeights, Control, Stats, EvalResult, RunConfig, ConfigJoin, JoinVerdict,
+)  # fmt: skip
 MAX_ROWS = 32
 """Rows of a generated batch: small, so that 10k batches take seconds."""
 
@@ -148,9 +153,48 @@ def valid_eval(rng: np.random.Generator) -> EvalResult:
     )  # fmt: skip
 
 
+_KEY_CHARS = "abcdefghijklmnopqrstuvwxyz_0123456789"
+
+
+def config_key(rng: np.random.Generator) -> str:
+    """A ``section.key`` (or a bare ``name``) as a flat config spells it."""
+    def word() -> str:
+        return pick(rng, _KEY_CHARS[:27]) + "".join(pick(rng, _KEY_CHARS) for _ in range(int(rng.integers(12))))
+    return word() if rng.random() < 0.1 else f"{word()}.{word()}"
+
+
+def config_values(rng: np.random.Generator) -> dict[str, bool | int | float | str]:
+    """1..40 flat config values of every kind, at least one float (the nonfinite edits need one);
+    strings up to MAX_TEXT_CHARS (a map path), some empty."""
+    values: dict[str, bool | int | float | str] = {config_key(rng): float(rng.normal(0, 10))}
+    for _ in range(int(rng.integers(40))):
+        kind = int(rng.integers(4))
+        value: bool | int | float | str = (
+            bool(rng.random() < 0.5) if kind == 0 else int(rng.integers(-MAX_SEQ, MAX_SEQ)) if kind == 1
+            else float(rng.normal(0, 1e6)) if kind == 2
+            else pick(rng, ["", ident(rng), "x" * int(rng.integers(MAX_TEXT_CHARS + 1))])
+        )  # fmt: skip
+        values[config_key(rng)] = value
+    return values
+
+
+def valid_run_config(rng: np.random.Generator) -> RunConfig:
+    return RunConfig(fingerprint=pick(rng, [FINGERPRINT, ident(rng)]), values=config_values(rng))
+
+
+def valid_config_join(rng: np.random.Generator) -> ConfigJoin:
+    return ConfigJoin(source=pick(rng, ["", "sac_saug", ident(rng)]), values=config_values(rng))
+
+
+def valid_join_verdict(rng: np.random.Generator) -> JoinVerdict:
+    refused = tuple(f"{config_key(rng)}: {ident(rng)} (learner) vs {ident(rng)} (a0)"
+                    for _ in range(int(rng.integers(MAX_DIFFERENCES + 1))))  # fmt: skip
+    return JoinVerdict(accepted=not refused, fingerprint=pick(rng, [FINGERPRINT, ident(rng)]), differences=refused)
+
+
 _BUILDERS: dict[type[Message], Callable[[np.random.Generator], Message]] = {
     TransitionBatch: valid_batch, PolicyWeights: valid_weights, Control: valid_control, Stats: valid_stats,
-    EvalResult: valid_eval,
+    EvalResult: valid_eval, RunConfig: valid_run_config, ConfigJoin: valid_config_join, JoinVerdict: valid_join_verdict,
 }  # fmt: skip
 
 

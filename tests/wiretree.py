@@ -135,7 +135,9 @@ def entry_type(rng: np.random.Generator, body: Body, cls: type[Message]) -> Reas
     key = pick(rng, list(body[name]))
     value = body[name][key]
     metric = name == "metrics"  # a metric may be a str, a float or an int, so only these are wrong
-    body[name][key] = pick(rng, [None, True, [1], {}, b"x"]) if metric else _other_type(rng, value)
+    setting = name == "values"  # a config value may also be a bool
+    body[name][key] = (pick(rng, [None, True, [1], {}, b"x"]) if metric else pick(rng, [None, [1], {}, b"x"]) if setting
+                       else _other_type(rng, value))  # fmt: skip
     return only("field")
 
 
@@ -156,7 +158,9 @@ def too_many_values(rng: np.random.Generator, body: Body, cls: type[Message]) ->
 
 # ---- strings and integers --------------------------------------------------------------
 
-ALLOW_EMPTY = {"policy_generation", "learner_generation"}
+ALLOW_EMPTY = {"policy_generation", "learner_generation", "source"}
+TEXTS = {"source", "differences"}
+"""Texts, not ids: up to MAX_TEXT_CHARS, which an id too long is not."""
 
 
 def keyed_of(body: Body, cls: type[Message]) -> list[str]:
@@ -167,7 +171,8 @@ def keyed_of(body: Body, cls: type[Message]) -> list[str]:
 def _set_str(rng: np.random.Generator, body: Body, cls: type[Message], value: str, allow: set[str]) -> Reasons:
     """Put ``value`` into a str field, a list item or a map key (chosen at random)."""
     scalar = [n for n in scalars_of(body, cls, str) if n not in allow]
-    where = pick_or_skip(rng, [*(("s", n) for n in scalar), *(("t", n) for n in fields_of(body, cls, "str_tuple")),
+    lists = [n for n in fields_of(body, cls, "str_tuple") if n not in allow and body[n]]
+    where = pick_or_skip(rng, [*(("s", n) for n in scalar), *(("t", n) for n in lists),
                         *(("k", n) for n in keyed_of(body, cls))])  # fmt: skip
     kind, name = where
     if kind == "s":
@@ -181,7 +186,7 @@ def _set_str(rng: np.random.Generator, body: Body, cls: type[Message], value: st
 
 
 def long_string(rng: np.random.Generator, body: Body, cls: type[Message]) -> Reasons:
-    return _set_str(rng, body, cls, too_long(rng), set())
+    return _set_str(rng, body, cls, too_long(rng), TEXTS)
 
 
 def empty_string(rng: np.random.Generator, body: Body, cls: type[Message]) -> Reasons:
@@ -258,8 +263,9 @@ def float_paths(body: Body, cls: type[Message]) -> list[Path]:
     for name in fields_of(body, cls, "array_dict"):
         paths.extend((name, k) for k, raw in body[name].items() if raw[2])
     paths.extend((n, None) for n in scalars_of(body, cls, float))
-    if isinstance(body.get("metrics"), dict):
-        paths.extend(("metrics", k) for k, v in body["metrics"].items() if type(v) is float)
+    for name in ("metrics", "values"):  # Stats' metrics, a config's values
+        if isinstance(body.get(name), dict):
+            paths.extend((name, k) for k, v in body[name].items() if type(v) is float)
     return paths
 
 

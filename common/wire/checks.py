@@ -126,12 +126,19 @@ def check_text(name: str, value: Any, allow_empty: bool = False) -> None:
         raise MessageError(Reason.VALUE, f"{name}: must be {int(not allow_empty)}..{MAX_TEXT_CHARS} printable characters")
 
 
-def check_texts(name: str, values: Any, max_items: int) -> None:
-    """A tuple of at most ``max_items`` :func:`check_text` strings."""
-    if not isinstance(values, tuple) or len(values) > max_items:
-        raise MessageError(Reason.FIELD, f"{name}: expected a tuple of at most {max_items} texts")
-    for text in values:
-        check_text(f"{name} item", text)
+MAX_DIFFERENCES = 64
+"""Differing keys a JoinVerdict may name."""
+
+
+def check_verdict(accepted: Any, differences: Any) -> None:
+    """A JoinVerdict's outcome: a refusal names 1..:data:`MAX_DIFFERENCES` keys (texts), an acceptance none."""
+    check_bool("accepted", accepted)
+    if not isinstance(differences, tuple) or len(differences) > MAX_DIFFERENCES:
+        raise MessageError(Reason.FIELD, f"differences: expected a tuple of at most {MAX_DIFFERENCES} texts")
+    for text in differences:
+        check_text("differences item", text)
+    if accepted == bool(differences):
+        raise MessageError(Reason.VALUE, "differences: a refusal names its keys, an acceptance none")
 
 
 def check_config_values(name: str, values: Any) -> None:

@@ -37,7 +37,7 @@ from scenaug.common.wire.checks import (
     check_str,
     check_tensors,
     check_text,
-    check_texts,
+    check_verdict,
 )
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
@@ -361,8 +361,7 @@ class EvalResult(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig(Message):
-    """The run's config served on ``config``: every key in ``--set`` spelling (``{"env.reward":
-    "sparse", ...}``) and its fingerprint, which the receiver recomputes (common/served_config.py)."""
+    """The run's config on ``config`` in ``--set`` spelling, and its fingerprint (checked by common/served_config.py)."""
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {"fingerprint": "scalar", "values": "scalar"}
     fingerprint: str
@@ -400,11 +399,8 @@ class JoinVerdict(Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        check_bool("accepted", self.accepted)
         check_str("fingerprint", self.fingerprint)
-        check_texts("differences", self.differences, 64)
-        if self.accepted == bool(self.differences):
-            raise MessageError(Reason.VALUE, "differences: a refusal names its keys, an acceptance none")
+        check_verdict(self.accepted, self.differences)
 
 
 __all__ = [

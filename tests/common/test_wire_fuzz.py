@@ -1,4 +1,4 @@
-"""Fuzzing the decoder and validator of every wire message (issue 12): 12,000 seeded payloads
+"""Fuzzing the decoder and validator of every wire message (issue 12): 19,200 seeded payloads
 and a few hundred hypothesis examples, 0 crashes, every rejection with the reason its edit causes.
 
 A crash is any exception other than MessageError out of ``Codec.decode``, or a
@@ -22,11 +22,19 @@ from wireedits import TREE_EDITS, applicable_edits, mutate_tree
 from wiretree import BAD_VERSIONS, NANS_F8, float_paths, poison
 
 from scenaug.common.wire.codec import RejectionCounter
-from scenaug.common.wire.messages import Control, Message, MessageError, Reason, TransitionBatch
+from scenaug.common.wire.messages import (
+    SCHEMA_VERSION,
+    Control,
+    JoinVerdict,
+    Message,
+    MessageError,
+    Reason,
+    TransitionBatch,
+)
 
 FUZZ_SEED = 12
 PER_TYPE = 2_400
-"""Seeded payloads per message type: 12,000 in all, half tree edits and half byte edits."""
+"""Seeded payloads per message type: 19,200 in all (8 types), half tree edits and half byte edits."""
 FUZZ = settings(derandomize=True, database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 """Deterministic in CI: derandomized, no example database."""
 NAMES = [cls.__name__ for cls in MESSAGE_TYPES]
@@ -92,7 +100,7 @@ def test_nan_and_inf_in_every_float_field_and_array_are_nonfinite_rejections(cls
     rng = derive_rng(FUZZ_SEED, "fuzz", "nonfinite", cls.__name__)
     payload = CODEC.encode(valid_message(rng, cls))
     paths = float_paths(decoded(payload), cls)
-    assert paths or cls is Control  # Control carries no float
+    assert paths or cls in (Control, JoinVerdict)  # they carry no float
     for path in paths:
         for value in map(float, NANS_F8):  # quiet, negative, signalling NaN; +inf, -inf
             body = decoded(payload)
@@ -123,9 +131,9 @@ def test_a_lone_map_header_is_a_truncated_rejection(payload: bytes) -> None:
     assert info.value.reason is Reason.TRUNCATED and str(info.value) == f"truncated: {len(payload)} bytes end mid-message"
 
 
-@pytest.mark.parametrize("version", [5.0, float(2**53 + 5) - 2**53])
+@pytest.mark.parametrize("version", [float(SCHEMA_VERSION), float(2**53 + SCHEMA_VERSION) - 2**53])
 def test_a_schema_version_that_only_compares_equal_is_refused(version: object) -> None:
-    """``5.0 == 5``: a float version used to pass the version check."""
+    """``6.0 == 6``: a float version used to pass the version check."""
     rng = derive_rng(FUZZ_SEED, "fuzz", "version")
     body = decoded(CODEC.encode(valid_message(rng, TransitionBatch)))
     body["schema_version"] = version
