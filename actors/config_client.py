@@ -108,31 +108,51 @@ def own_config(served: Config, args: argparse.Namespace, shell_cfg: Config) -> C
 
 
 def join_run(ctx: RoleContext, args: argparse.Namespace, role: Role, sender_id: str) -> Config | None:
-    """Fetch the learner's config, join with this process's own, return what to run with."""
-    topics, run_id = Topics(ctx.paths.run_id), ctx.paths.run_id
+    """Fetch the learner's config, join with this process's own, return what to run with
+    (None: stopped while waiting)."""
+    run_id = ctx.paths.run_id
     codec = Codec(max_bytes=ctx.cfg.runtime.max_message_bytes)
-    queries = LearnerQueries(ctx.network, topics, ctx.cfg.runtime.connect, ctx.stop, getattr(args, "connect_timeout", None))
-    reply = queries.ask(topics.config, None, "to serve its config")
-    if reply is None:
+    queries = LearnerQueries(ctx.network, Topics(run_id), ctx.cfg.runtime.connect, ctx.stop, getattr(args, "connect_timeout", None))
+    served = fetch_served(queries, codec)
+    if served is None:
         return None
-    served = served_config(decode_reply(codec, reply, RunConfig, f"the config served for run {run_id}"), run_id)
     own = own_config(served, args, ctx.cfg)
     plan = plan_join(served, own)
     request = ConfigJoin(source=str(args.config) if given_preset(args) else "", values=flat_values(own))
-    reply = queries.ask(topics.config_join(role.value, sender_id), codec.encode(request), "to answer its join request")
-    if reply is None:
+    verdict = ask_to_join(queries, codec, request, role, sender_id, config_fingerprint(served))
+    if verdict is None:
         return None
-    verdict = decode_reply(codec, reply, JoinVerdict, f"the learner's answer to the join of run {run_id}")
-    if verdict.fingerprint != config_fingerprint(served):
-        raise ConfigError(f"the learner's answer to the join of run {run_id}: fingerprint {verdict.fingerprint!r} "
-                          f"is not its served config's")  # fmt: skip
     texts = verdict.differences or plan.texts(sender_id)
-    if texts:  # the learner refused (or answered for a config this process differs from)
+    if texts:  # the learner refused (or accepted a config this process differs in: trust neither)
         raise ConfigError(refusal_line(role.value, sender_id, run_id, texts))
     cfg = plan.effective()
     check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)  # a map path is per host
     log.info("%s", describe(plan, served, args))
     return cfg
+
+
+def fetch_served(queries: LearnerQueries, codec: Codec) -> Config | None:
+    """The learner's config, built and checked against its fingerprint (ConfigError if not)."""
+    run_id = queries.topics.run_id
+    reply = queries.ask(queries.topics.config, None, "to serve its config")
+    if reply is None:
+        return None
+    return served_config(decode_reply(codec, reply, RunConfig, f"the config served for run {run_id}"), run_id)
+
+
+def ask_to_join(
+    queries: LearnerQueries, codec: Codec, request: ConfigJoin, role: Role, sender_id: str, fingerprint: str
+) -> JoinVerdict | None:
+    """The learner's verdict on ``request``; ConfigError if it is garbled or for another config."""
+    what = f"the learner's answer to the join of run {queries.topics.run_id}"
+    key = queries.topics.config_join(role.value, sender_id)
+    reply = queries.ask(key, codec.encode(request), "to answer its join request")
+    if reply is None:
+        return None
+    verdict = decode_reply(codec, reply, JoinVerdict, what)
+    if verdict.fingerprint != fingerprint:
+        raise ConfigError(f"{what}: fingerprint {verdict.fingerprint!r} is not its served config's ({fingerprint!r})")
+    return verdict
 
 
 def describe(plan: JoinPlan, served: Config, args: argparse.Namespace) -> str:

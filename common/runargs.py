@@ -17,7 +17,8 @@ from scenaug.common.errors import ConfigError
 class DefaultPreset(str):
     """The ``--config`` default: a plain preset name that remembers it was not
     typed, so that ``--resume`` keeps the run's saved config unless ``--config``
-    is given (see :mod:`scenaug.common.resume`)."""
+    is given (see :mod:`scenaug.common.resume`), and an actor or evaluator runs
+    the learner's served config (see :mod:`scenaug.actors.config_client`)."""
 
 
 def given_preset(args: argparse.Namespace) -> bool:
