@@ -1,6 +1,6 @@
 """One source of truth for a run's config: what a joining actor or evaluator may differ in.
 
-The learner serves its config (a :class:`~scenaug.common.wire.messages.RunConfig` on
+The learner serves its config (a :class:`~scenaug.common.wire.config_messages.RunConfig` on
 ``scenaug/<run>/config``). A process that joins the run takes it, or brings its own;
 either way the learner checks it key by key when it asks to join
 (``config/join/<role>/<id>``), and both sides say the same one line on a refusal::
@@ -24,8 +24,9 @@ Every key falls in one :class:`KeyClass` (:func:`key_class`, the most specific e
   (what and when the evaluator scores; ``best.pt`` is chosen on it) and ``train.seed``
   (the root of every actor's random streams: the run is reproducible from it).
 * ``OVERRIDE``: meant to differ per process, kept and recorded: ``augment.*`` (a mixed
-  fleet; every transition carries its rho), ``runtime.worlds_per_actor`` and
-  ``runtime.transition_batch`` (this host's CPU and link).
+  fleet; every transition carries its rho), ``runtime.worlds_per_actor``,
+  ``runtime.transition_batch`` and ``runtime.unacked_max_rows`` (this host's CPU,
+  link and memory: what it holds until the learner acknowledges it).
 * ``HOST``: where this process runs and what it shows, never compared nor recorded:
   ``runtime.listen``/``connect``/``zenoh_config``, ``monitor.*``, ``train.run_dir``
   and ``train.run_id``.
@@ -51,9 +52,7 @@ from scenaug.common.errors import ConfigError
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.typed_config import flatten, unflatten
 from scenaug.common.wire.checks import MAX_TEXT_CHARS
-from scenaug.common.wire.messages import RunConfig
-
-ConfigValue = bool | int | float | str
+from scenaug.common.wire.config_messages import ConfigValue, RunConfig
 
 
 class KeyClass(str, Enum):
@@ -73,7 +72,8 @@ KEY_CLASSES: dict[str, KeyClass] = {
     **dict.fromkeys(("env.", "network.", "pretrain.", "algorithm.", "warmup.", "validation."), KeyClass.MATCH),
     **dict.fromkeys(("train.seed", "train.eval_interval"), KeyClass.MATCH),
     **dict.fromkeys((f"ddpg.{k}" for k in _DDPG_ACTING), KeyClass.MATCH),
-    **dict.fromkeys(("augment.", "runtime.worlds_per_actor", "runtime.transition_batch"), KeyClass.OVERRIDE),
+    **dict.fromkeys(("augment.", "runtime.worlds_per_actor", "runtime.transition_batch", "runtime.unacked_max_rows"),
+                    KeyClass.OVERRIDE),  # fmt: skip
     **dict.fromkeys(("runtime.listen", "runtime.connect", "runtime.zenoh_config", "monitor."), KeyClass.HOST),
     **dict.fromkeys(("train.run_dir", "train.run_id"), KeyClass.HOST),
     **dict.fromkeys(("name", "sac.", "ddpg.", "replay.", "schedule.", "limiter."), KeyClass.LEARNER),

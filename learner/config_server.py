@@ -27,7 +27,7 @@ from scenaug.common.served_config import JoinPlan, config_from_values, plan_join
 from scenaug.common.transport import Transport
 from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.messages import ConfigJoin, JoinVerdict
+from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
 
 log = logging.getLogger("scenaug.learner")

@@ -76,5 +76,6 @@ def write_learner_summary(svc: LearnerService) -> None:
     summary["learner/accepted_by_identity"] = svc.ingest.accepted_by_identity()
     summary["learner/gaps"] = {str(ident): s.gaps for ident, s in svc.ingest.identities.items()}
     summary["learner/rejections"] = {f"{s}|{r}": n for (s, r), n in svc.ingest.rejections.counts.items()}
+    summary["learner/joins"] = svc.config_server.joins()  # per actor: the config it came with, its overrides
     text = json.dumps(summary, indent=1, sort_keys=True)
     write_text_safely(svc.paths.root / "learner_summary.json", text, "the learner summary")

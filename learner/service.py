@@ -90,7 +90,9 @@ class LearnerService:
         self.persist.open(state)
         self.generation = str(state["generation"]) if state else secrets.token_hex(4)
         self.session = secrets.token_hex(4)
-        self.publisher = WeightPublisher(transport, self.topics, self.codec, paths.version_mark, self.generation, self.session)
+        self.publisher = WeightPublisher(
+            transport, self.topics, self.codec, paths.version_mark, self.generation, self.session
+        )
         self.evals = Evaluations(cfg, paths, self.codec, self.publisher, self.ingest.rejections)
         self.metrics: dict[str, float] = {}
         self.keeper = CheckpointKeeper(

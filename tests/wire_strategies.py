@@ -19,15 +19,13 @@ from wirefuzz import ACT_DIM, OBS_DIM
 
 from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_SEQ, MAX_TEXT_CHARS
 from scenaug.common.wire.columns import TransitionColumns
+from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
     MAX_STAGE,
-    ConfigJoin,
     Control,
     EvalResult,
-    JoinVerdict,
     Message,
     PolicyWeights,
-    RunConfig,
     Stats,
     TransitionBatch,
 )

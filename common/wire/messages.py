@@ -31,13 +31,10 @@ from scenaug.common.wire.checks import (
     Reason,
     check_array,
     check_bool,
-    check_config_values,
     check_float,
     check_int,
     check_str,
     check_tensors,
-    check_text,
-    check_verdict,
 )
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
@@ -51,7 +48,8 @@ SCHEMA_VERSION = 7
 them, never on the test tasks), so an old evaluator cannot feed selection.
 6: Control acknowledges, per incarnation tag, the transitions the learner has on disk
 (``acked``); actors keep and resend the rest, and nothing else could release them.
-7: the served config (RunConfig, ConfigJoin, JoinVerdict), one source of truth for a run's config."""
+7: the served config, one source of truth for a run's config (RunConfig, ConfigJoin, JoinVerdict:
+:mod:`scenaug.common.wire.config_messages`, on this base and version)."""
 
 
 F64 = np.dtype("<f8")
@@ -359,51 +357,7 @@ class EvalResult(Message):
         check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
 
 
-@dataclass(frozen=True, kw_only=True)
-class RunConfig(Message):
-    """The run's config on ``config`` in ``--set`` spelling, and its fingerprint (checked by common/served_config.py)."""
-
-    WIRE_KINDS: ClassVar[dict[str, str]] = {"fingerprint": "scalar", "values": "scalar"}
-    fingerprint: str
-    values: dict[str, bool | int | float | str]
-
-    def __post_init__(self) -> None:
-        self._check_version()
-        check_str("fingerprint", self.fingerprint)
-        check_config_values("values", self.values)
-
-
-@dataclass(frozen=True, kw_only=True)
-class ConfigJoin(Message):
-    """A join request on ``config/join/<role>/<id>``: the config the sender would run with,
-    and ``source``, its ``--config`` ("" when it took the learner's)."""
-
-    WIRE_KINDS: ClassVar[dict[str, str]] = {"source": "scalar", "values": "scalar"}
-    source: str
-    values: dict[str, bool | int | float | str]
-
-    def __post_init__(self) -> None:
-        self._check_version()
-        check_text("source", self.source, allow_empty=True)
-        check_config_values("values", self.values)
-
-
-@dataclass(frozen=True, kw_only=True)
-class JoinVerdict(Message):
-    """The learner's answer to a ConfigJoin: accepted, or refused with one text per differing key."""
-
-    WIRE_KINDS: ClassVar[dict[str, str]] = {"accepted": "scalar", "fingerprint": "scalar", "differences": "str_tuple"}
-    accepted: bool
-    fingerprint: str
-    differences: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        self._check_version()
-        check_str("fingerprint", self.fingerprint)
-        check_verdict(self.accepted, self.differences)
-
-
 __all__ = [
-    "SCHEMA_VERSION", "ConfigJoin", "Control", "EvalResult", "JoinVerdict", "Message", "MessageError",
-    "PolicyWeights", "Reason", "RunConfig", "Stats", "TransitionBatch",
+    "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
+    "TransitionBatch",
 ]  # fmt: skip

@@ -22,10 +22,10 @@ from wireedits import TREE_EDITS, applicable_edits, mutate_tree
 from wiretree import BAD_VERSIONS, NANS_F8, float_paths, poison
 
 from scenaug.common.wire.codec import RejectionCounter
+from scenaug.common.wire.config_messages import JoinVerdict
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
     Control,
-    JoinVerdict,
     Message,
     MessageError,
     Reason,
@@ -133,7 +133,7 @@ def test_a_lone_map_header_is_a_truncated_rejection(payload: bytes) -> None:
 
 @pytest.mark.parametrize("version", [float(SCHEMA_VERSION), float(2**53 + SCHEMA_VERSION) - 2**53])
 def test_a_schema_version_that_only_compares_equal_is_refused(version: object) -> None:
-    """``6.0 == 6``: a float version used to pass the version check."""
+    """``7.0 == 7`` (SCHEMA_VERSION as a float): a float version used to pass the version check."""
     rng = derive_rng(FUZZ_SEED, "fuzz", "version")
     body = decoded(CODEC.encode(valid_message(rng, TransitionBatch)))
     body["schema_version"] = version

@@ -14,7 +14,7 @@ import pytest
 from scenaug.common.config import load_config
 from scenaug.common.served_config import flat_values, refusal_line, served_config
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.messages import ConfigJoin, JoinVerdict, RunConfig
+from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.config_server import ConfigServer
 
