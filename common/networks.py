@@ -65,6 +65,26 @@ def _init_linear_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int) -> None
         bias.uniform_(-bound, bound)
 
 
+def draw_dropout_words(
+    n_words: int, generator: torch.Generator | None, device: torch.device, out: torch.Tensor | None = None
+) -> torch.Tensor:
+    """⌈n_words / 4⌉ uniform int64 draws (4 random 16-bit words each) from
+    ``generator``, into ``out`` when given: the one RNG call of
+    ``Policy.dropout_masks``, shared with the learners that stack many seeds and
+    must consume each seed's generator exactly as the single learner does."""
+    return torch.randint(
+        -(2**63), 2**63 - 1, (-(-n_words // 4),), dtype=torch.int64, device=device, generator=generator, out=out
+    )
+
+
+def dropout_masks_from_words(words: torch.Tensor, n_words: int, dropout: float) -> torch.Tensor:
+    """Masks (..., n_words) of 0 or 1/keep from ``draw_dropout_words`` output
+    (..., ⌈n_words / 4⌉): a unit is kept when its word is below round(keep * 2^16)."""
+    keep = 1.0 - dropout
+    bits = words.view(torch.int16)[..., :n_words].float()  # exact; a float compare is ~4x an int16 one
+    return bits.lt_(round(keep * 65536) - 32768).mul_(1.0 / keep)
+
+
 class Policy(nn.Module):
     """Squashed Gaussian policy a = tanh(μ_θ(s) + σ_θ(s) ⊙ ζ), ζ ~ N(0, I).
 
@@ -113,14 +133,9 @@ class Policy(nn.Module):
         """
         if self.dropout <= 0.0:
             return None
-        keep = 1.0 - self.dropout
         n_words = len(self.hidden) * batch * self.units
-        device = self.obs_scale.device
-        bits = torch.randint(
-            -(2**63), 2**63 - 1, (-(-n_words // 4),), dtype=torch.int64, device=device, generator=generator
-        ).view(torch.int16)[:n_words]
-        masks = torch.where(bits < round(keep * 65536) - 32768, 1.0 / keep, 0.0)
-        return masks.view(len(self.hidden), batch, self.units)
+        words = draw_dropout_words(n_words, generator, self.obs_scale.device)
+        return dropout_masks_from_words(words, n_words, self.dropout).view(len(self.hidden), batch, self.units)
 
     @staticmethod
     def squash(mu: torch.Tensor, log_std: torch.Tensor, zeta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
