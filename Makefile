@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]" || echo "bench extra not fully installable; peers will be skipped"
 	$(PY) bench/env.py
 	$(PY) bench/learner.py
+	$(PY) bench/stacked_update.py
 	$(PY) bench/transport.py
 	$(PY) bench/scaling.py
 	$(PY) bench/monitor.py

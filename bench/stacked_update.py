@@ -10,7 +10,13 @@ policy dropout 0.1, as in the sac_saug preset), batches pre-sampled from a
 replay buffer (the update alone is timed). Other processes share this machine,
 so the contenders run interleaved in rounds, each for one time slice per
 round; a figure is the median over rounds, and the ratio is the median of
-the per-round ratios to the single learner's round.
+the per-round ratios to the single learner's round. Beside the wall-clock
+rate, the rate per CPU-second of this process (``time.process_time``, all its
+threads) says how much of a core each contender needs, whatever the load.
+
+On a loaded machine set OMP_WAIT_POLICY=PASSIVE for the 2-thread rows: with
+spinning OpenMP workers, a thread that waits on a descheduled peer burns its
+slice, and both contenders drop to a few updates/s.
 """
 
 from __future__ import annotations
@@ -70,29 +76,39 @@ def _contenders(layout: ObsLayout, replay: ReplayBuffer, members: list[int]) -> 
     return out
 
 
-def _time(contenders: dict[str, tuple[Callable[[], None], int]], rounds: int, slice_s: float) -> dict[str, list[float]]:
+Rates = dict[str, list[tuple[float, float]]]
+"""contender → per round (member-updates per wall second, per CPU second)."""
+
+
+def _time(contenders: dict[str, tuple[Callable[[], None], int]], rounds: int, slice_s: float) -> Rates:
     """Member-updates/s of every contender per round, the contenders interleaved."""
-    rates: dict[str, list[float]] = {name: [] for name in contenders}
+    rates: Rates = {name: [] for name in contenders}
     for fn, _ in contenders.values():  # warm-up: allocator, lazy init
         for _ in range(5):
             fn()
     for _ in range(rounds):
         for name, (fn, members) in contenders.items():
-            calls, t0 = 0, time.perf_counter()
+            calls, t0, c0 = 0, time.perf_counter(), time.process_time()
             while (elapsed := time.perf_counter() - t0) < slice_s or calls < 2:
                 fn()
                 calls += 1
-            rates[name].append(calls * members / elapsed)
+            cpu = time.process_time() - c0
+            rates[name].append((calls * members / elapsed, calls * members / cpu))
     return rates
 
 
-def _report(threads: int, rates: dict[str, list[float]]) -> None:
+def _report(threads: int, rates: Rates) -> None:
     base = rates["single"]
-    print(f"threads {threads}: member-updates/s (median of rounds, min-max), and vs the single learner")
+    print(f"threads {threads}: member-updates/s, median of rounds (min-max); per CPU-second; both vs the single learner")
     for name, values in rates.items():
-        ratio = statistics.median(v / b for v, b in zip(values, base))
-        spread = f"{min(values):.0f}-{max(values):.0f}"
-        print(f"  {name:14s} {statistics.median(values):8.0f}  ({spread:>11s})  {ratio:5.2f}x single")
+        wall, cpu = [v[0] for v in values], [v[1] for v in values]
+        ratio = statistics.median(v[0] / b[0] for v, b in zip(values, base))
+        cpu_ratio = statistics.median(v[1] / b[1] for v, b in zip(values, base))
+        spread = f"{min(wall):.0f}-{max(wall):.0f}"
+        print(
+            f"  {name:14s} {statistics.median(wall):7.0f} ({spread:>9s}) {ratio:5.2f}x"
+            f"   per CPU-s {statistics.median(cpu):7.0f} {cpu_ratio:5.2f}x"
+        )
 
 
 def main() -> None:

@@ -77,12 +77,16 @@ def draw_dropout_words(
     )
 
 
-def dropout_masks_from_words(words: torch.Tensor, n_words: int, dropout: float) -> torch.Tensor:
+def dropout_masks_from_words(
+    words: torch.Tensor, n_words: int, dropout: float, out: torch.Tensor | None = None
+) -> torch.Tensor:
     """Masks (..., n_words) of 0 or 1/keep from ``draw_dropout_words`` output
-    (..., ⌈n_words / 4⌉): a unit is kept when its word is below round(keep * 2^16)."""
+    (..., ⌈n_words / 4⌉), into float32 ``out`` when given: a unit is kept when
+    its word is below round(keep * 2^16)."""
     keep = 1.0 - dropout
-    bits = words.view(torch.int16)[..., :n_words].float()  # exact; a float compare is ~4x an int16 one
-    return bits.lt_(round(keep * 65536) - 32768).mul_(1.0 / keep)
+    bits = words.view(torch.int16)[..., :n_words]
+    masks = bits.float() if out is None else out.copy_(bits)  # exact; a float compare is ~4x an int16 one
+    return masks.lt_(round(keep * 65536) - 32768).mul_(1.0 / keep)
 
 
 class Policy(nn.Module):

@@ -44,7 +44,7 @@ from scenaug.learner.replay import Batch
 from scenaug.learner.sac import DelayedSAC, SACBase, sac_targets
 from scenaug.learner.stacked_adam import StackedAdam
 from scenaug.learner.stacked_base import StackedBase
-from scenaug.learner.stacked_passes import StackedCritic, StackedPolicy, stacked_value
+from scenaug.learner.stacked_passes import StackedCritic, StackedPolicy, Workspace, stacked_value
 
 
 class StackedForward(NamedTuple):
@@ -89,8 +89,9 @@ class StackedSAC(StackedBase):
         assert isinstance(single, DelayedSAC)
         cfg, k, device = self.net_cfg, self.members, self.device
         units = [cfg.hidden_units] * cfg.hidden_layers
-        self.pol = StackedPolicy(k, [self.layout.dim, *units], ACTION_DIM, cfg.leaky_relu_slope, device)
-        self.critic = StackedCritic(k, self.layout.dim, ACTION_DIM, units, cfg.leaky_relu_slope, device)
+        self.ws = Workspace(device)
+        self.pol = StackedPolicy(k, [self.layout.dim, *units], ACTION_DIM, cfg.leaky_relu_slope, self.ws)
+        self.critic = StackedCritic(k, self.layout.dim, ACTION_DIM, units, cfg.leaky_relu_slope, self.ws)
         self._v_src = self.critic.v_views()
         self.v_targ = [torch.zeros(v.shape, device=device) for v in self._v_src]
         self._alpha_grad = torch.zeros(k, device=device)
@@ -130,12 +131,13 @@ class StackedSAC(StackedBase):
         """The network outputs and targets of one update for noise (masks, ζ); under no_grad."""
         s, a, r, s2, d = batch.transitions
         cfg, net, alpha = self.cfg, self.net_cfg, self._alpha_now()
-        x = s * self.obs_scale
+        x = torch.mul(s, self.obs_scale, out=self.ws("x", *s.shape))
         mu, log_std, policy_saved = self.pol.forward(x, masks, net.log_std_min, net.log_std_max)
         a_new, log_prob = Policy.squash(mu, log_std, zeta)  # ã ~ π_θk(·|s), log π(ã|s): (K, B, A), (K, B)
         values, q_new, critic_saved = self.critic.forward(x, a, a_new)  # (3, K, B), (2, K, B)
         min_q_new = q_new.amin(0)
-        v_next = stacked_value(s2 * self.obs_scale, self.v_targ, net.leaky_relu_slope)
+        x2 = torch.mul(s2, self.obs_scale, out=self.ws("x2", *s2.shape))
+        v_next = stacked_value(x2, self.v_targ, net.leaky_relu_slope, self.ws)
         q_target, v_target = sac_targets(r, d, v_next, min_q_new, log_prob, cfg.gamma, alpha)
         err = values - torch.stack([q_target, q_target, v_target])
         return StackedForward(

@@ -95,7 +95,8 @@ class StackedBase:
         self.gens = [torch.Generator(self.device) for _ in self.seeds]
         self.act_gens = [torch.Generator(self.device) for _ in self.seeds]
         self._updates = np.zeros(self.members, dtype=np.int64)
-        self._noise: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._noise: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        """(dropout words, ζ, masks) buffers of the last batch size, reused by every update."""
         singles = [self.SINGLE(layout, net_cfg, sac_cfg, seed) for seed in self.seeds]
         self._allocate(singles[0])
         self._shells = [self._build_shells(k) for k in range(self.members)]
@@ -237,8 +238,9 @@ class StackedBase:
         n_words = cfg.hidden_layers * batch_size * cfg.hidden_units
         if self._noise is None or self._noise[1].shape[1] != batch_size:
             words = torch.zeros((k, -(-n_words // 4)), dtype=torch.int64, device=self.device)
-            self._noise = words, torch.zeros((k, batch_size, ACTION_DIM), device=self.device)
-        words, zeta = self._noise
+            zeta = torch.zeros((k, batch_size, ACTION_DIM), device=self.device)
+            self._noise = words, zeta, torch.empty((k, n_words), device=self.device)
+        words, zeta, masks = self._noise
         dropout = cfg.policy_dropout > 0.0
         for m in np.flatnonzero(active).tolist():
             if dropout:
@@ -246,7 +248,7 @@ class StackedBase:
             torch.randn((batch_size, ACTION_DIM), generator=self.gens[m], device=self.device, out=zeta[m])
         if not dropout:
             return None, zeta
-        masks = dropout_masks_from_words(words, n_words, cfg.policy_dropout)
+        dropout_masks_from_words(words, n_words, cfg.policy_dropout, out=masks)
         return masks.view(k, cfg.hidden_layers, batch_size, cfg.hidden_units), zeta
 
     def _alpha_now(self) -> float | torch.Tensor:
