@@ -14,14 +14,18 @@ the per-round ratios to the single learner's round. Beside the wall-clock
 rate, the rate per CPU-second of this process (``time.process_time``, all its
 threads) says how much of a core each contender needs, whatever the load.
 
-On a loaded machine set OMP_WAIT_POLICY=PASSIVE for the 2-thread rows: with
-spinning OpenMP workers, a thread that waits on a descheduled peer burns its
-slice, and both contenders drop to a few updates/s.
+OMP_WAIT_POLICY defaults to PASSIVE here (set it to override): on a loaded
+machine, spinning OpenMP workers that wait on a descheduled peer burn their
+slices, and at 2 threads both contenders drop to a few updates/s.
 """
 
 from __future__ import annotations
 
-import argparse
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch starts OpenMP
+
+import argparse  # noqa: E402
 import statistics
 import time
 from collections.abc import Callable
@@ -123,7 +127,7 @@ def main() -> None:
     replay = _replay(layout)
     for threads in args.threads:
         torch.set_num_threads(threads)
-        print("machine:", machine_line("torch"), f"| {threads} thread(s)")
+        print("machine:", machine_line("torch"), f"| {threads} thread(s), OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}")
         _report(threads, _time(_contenders(layout, replay, args.members), args.rounds, args.slice_s))
     print("machine:", machine_line("torch"))
 

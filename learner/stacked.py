@@ -1,9 +1,10 @@
 """K independent delayed-SAC learners in one: the update of ``scenaug.learner.sac``
 for seeds s_0, …, s_{K-1} at once, stacked along a leading member axis.
 
-Why: at batch 100 and 100 units a single update is mostly per-op overhead on
-a CPU, so K runs of a multi-seed study (``scenaug train --seeds K``) cost far
-less as one batched update than as K processes. Member k is exactly the
+Why: a multi-seed study (``scenaug train --seeds K``) runs K learners; one
+update of all K pays the per-op cost of the small layers (batch 100, 100
+units) once instead of K times, and runs each kernel K times larger
+(bench/stacked_update.py has the figures). Member k is exactly the
 single learner of seed s_k (``DelayedSAC(layout, net_cfg, sac_cfg, s_k)``):
 the same initial networks, noise, schedule and Adam; members share nothing
 but the kernels. For member k and its own batch {(s_kj, a_kj, r_kj, s'_kj, d_kj)}:
