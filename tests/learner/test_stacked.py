@@ -19,6 +19,7 @@ from scenaug.learner.sac import DelayedSAC, SACBase, make_sac
 from scenaug.learner.stacked import StackedSAC, make_stacked_sac
 from scenaug.learner.stacked_base import StackedBase
 from scenaug.learner.stacked_reference import StackedAutogradSAC
+from scenaug.learner.stacked_replay import StackedReplay
 
 IMPLS = ["fused", "autograd"]
 NETS = ("policy", "q", "v", "v_targ")
@@ -235,6 +236,24 @@ def test_member_policy_is_a_live_view_for_acting_and_weights(layout, small_net, 
         np.testing.assert_allclose(weights[name], want[name], atol=1e-5)
     fresh = Policy(layout, small_net)
     load_policy_weights(fresh, weights)  # the wire format actors load
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_a_stacked_replay_sample_trains_like_its_contiguous_copy(layout, small_net, make_batch, impl) -> None:  # noqa: ANN001
+    """StackedReplay's batches are column views of one (K, B, width) gather."""
+    replay = StackedReplay(2, layout.dim, 2, 64, seeds=[1, 2])
+    for m in range(2):
+        b = make_batch(layout, 64, seed=m)
+        replay.add_batch(m, b.obs.numpy(), b.act.numpy(), b.rew.numpy(), b.next_obs.numpy(), b.done.numpy() > 0)
+    cfg = SACConfig(impl=impl)
+    views, copies = (make_stacked_sac(layout, small_net, cfg, [3, 4]) for _ in range(2))
+    for step in range(4):
+        batch = replay.sample(16, np.array([True, step != 1]))
+        assert not batch.obs.is_contiguous()
+        active = np.array([True, step != 1])
+        assert views.update(batch, active) == copies.update(Batch(*(t.contiguous() for t in batch.transitions)), active)
+    for k in range(2):
+        _assert_same(views.member_state_dict(k), copies.member_state_dict(k))
 
 
 def test_bad_batch_or_active_raise_one_line_errors(layout, small_net, make_batch) -> None:  # noqa: ANN001
