@@ -63,8 +63,7 @@ class Plan(NamedTuple):
 def _bind(module: nn.Module, views: Sequence[torch.Tensor]) -> None:
     """Make ``module``'s parameters (in ``parameters()`` order) the given views."""
     params = list(module.parameters())
-    if len(params) != len(views):  # pragma: no cover - an internal layout bug
-        raise AssertionError(f"{type(module).__name__}: {len(params)} parameters, {len(views)} views")
+    assert len(params) == len(views), (type(module).__name__, len(params), len(views))
     for p, view in zip(params, views):
         assert p.shape == view.shape, (type(module).__name__, p.shape, view.shape)
         p.data = view
@@ -125,12 +124,14 @@ class StackedBase:
     # --- members --------------------------------------------------------------
 
     def _build_shells(self, k: int) -> dict[str, nn.Module]:
-        shells: dict[str, nn.Module] = {
-            "policy": Policy(self.layout, self.net_cfg).eval(),
-            "q": TwinQ(self.layout, self.net_cfg),
-            "v": ValueNet(self.layout, self.net_cfg),
-            "v_targ": ValueNet(self.layout, self.net_cfg),
-        }
+        """Member k's four modules, their parameters views of the stacked tensors."""
+        with torch.random.fork_rng(devices=[]):  # their own init is overwritten: leave the global RNG alone
+            shells: dict[str, nn.Module] = {
+                "policy": Policy(self.layout, self.net_cfg).eval(),
+                "q": TwinQ(self.layout, self.net_cfg),
+                "v": ValueNet(self.layout, self.net_cfg),
+                "v_targ": ValueNet(self.layout, self.net_cfg),
+            }
         views = self._member_views(k)
         for name, module in shells.items():
             module.to(self.device)

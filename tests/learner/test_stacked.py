@@ -268,6 +268,16 @@ def test_bad_batch_or_active_raise_one_line_errors(layout, small_net, make_batch
         StackedSAC(layout, small_net, SACConfig(), [])
 
 
+@pytest.mark.parametrize("impl", IMPLS)
+def test_building_and_training_leave_the_global_rng_alone(layout, small_net, make_batch, impl) -> None:  # noqa: ANN001
+    torch.manual_seed(0)
+    before = torch.random.get_rng_state()
+    stacked = make_stacked_sac(layout, small_net, SACConfig(impl=impl), [0, 1])
+    stacked.update(_stack([make_batch(layout, 8)] * 2))
+    stacked.load_member_state_dict(0, stacked.member_state_dict(1))
+    assert torch.equal(torch.random.get_rng_state(), before)
+
+
 def test_make_stacked_sac_follows_sac_impl(layout, small_net) -> None:  # noqa: ANN001
     assert type(make_stacked_sac(layout, small_net, SACConfig(), [0])) is StackedSAC
     assert type(make_stacked_sac(layout, small_net, SACConfig(impl="autograd"), [0])) is StackedAutogradSAC
