@@ -1,6 +1,7 @@
 """Member-updates/s of K delayed-SAC learners stacked in one (StackedSAC) against one DelayedSAC.
 
     .venv/bin/python bench/stacked_update.py [--members 1 2 5 10 20] [--threads 1 2] [--rounds 7] [--slice-s 0.3]
+                                             [--evict-mib 0]
 
 The baseline is the single learner's ``DelayedSAC.update`` (``sac.impl =
 "fused"``), measured in the same run; the contender is ``StackedSAC.update``
@@ -84,20 +85,30 @@ Rates = dict[str, list[tuple[float, float]]]
 """contender → per round (member-updates per wall second, per CPU second)."""
 
 
-def _time(contenders: dict[str, tuple[Callable[[], None], int]], rounds: int, slice_s: float) -> Rates:
-    """Member-updates/s of every contender per round, the contenders interleaved."""
+def _time(
+    contenders: dict[str, tuple[Callable[[], None], int]], rounds: int, slice_s: float, evict_mib: int
+) -> Rates:
+    """Member-updates/s of every contender per round, the contenders interleaved.
+
+    With ``evict_mib``, that many MiB are written between two update calls (not
+    timed), as a training loop's env steps would between its updates: each
+    update then starts with cold caches instead of the last update's data."""
     rates: Rates = {name: [] for name in contenders}
+    scratch = torch.zeros(evict_mib * (1 << 18)) if evict_mib else None
     for fn, _ in contenders.values():  # warm-up: allocator, lazy init
         for _ in range(5):
             fn()
     for _ in range(rounds):
         for name, (fn, members) in contenders.items():
-            calls, t0, c0 = 0, time.perf_counter(), time.process_time()
-            while (elapsed := time.perf_counter() - t0) < slice_s or calls < 2:
+            calls, wall, cpu, t_end = 0, 0.0, 0.0, time.perf_counter() + slice_s
+            while time.perf_counter() < t_end or calls < 2:
+                if scratch is not None:
+                    scratch.add_(1.0)
+                t0, c0 = time.perf_counter(), time.process_time()
                 fn()
+                wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
                 calls += 1
-            cpu = time.process_time() - c0
-            rates[name].append((calls * members / elapsed, calls * members / cpu))
+            rates[name].append((calls * members / wall, calls * members / cpu))
     return rates
 
 
@@ -121,6 +132,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch.set_num_threads values")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--slice-s", type=float, default=0.3, help="seconds per contender per round")
+    ap.add_argument("--evict-mib", type=int, default=0, help="MiB written between updates (cold caches, as in a loop)")
     args = ap.parse_args()
     torch.manual_seed(0)
     layout = ObsLayout(30, 5.0, 10.0, 0.5, np.pi / 2)
@@ -128,7 +140,9 @@ def main() -> None:
     for threads in args.threads:
         torch.set_num_threads(threads)
         print("machine:", machine_line("torch"), f"| {threads} thread(s), OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}")
-        _report(threads, _time(_contenders(layout, replay, args.members), args.rounds, args.slice_s))
+        if args.evict_mib:
+            print(f"  {args.evict_mib} MiB written between two updates (untimed): caches cold at every update")
+        _report(threads, _time(_contenders(layout, replay, args.members), args.rounds, args.slice_s, args.evict_mib))
     print("machine:", machine_line("torch"))
 
 

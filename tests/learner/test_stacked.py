@@ -3,6 +3,7 @@ single learner of its seed, members share nothing, and their states convert."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -61,7 +62,7 @@ def _assert_same(a: Any, b: Any, path: str = "") -> None:
 
 
 def _pair(impl: str, layout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seeds: list[int]):  # noqa: ANN001, ANN202
-    cfg = SACConfig(**{**sac_cfg.__dict__, "impl": impl})
+    cfg = dataclasses.replace(sac_cfg, impl=impl)
     return make_stacked_sac(layout, net_cfg, cfg, seeds), [make_sac(layout, net_cfg, cfg, s) for s in seeds]
 
 
@@ -81,7 +82,7 @@ def test_each_member_equals_the_single_learner_of_its_seed(layout, make_batch, i
     net_cfg = NetworkConfig(**net_kw)
     assert net_cfg.policy_dropout > 0
     stacked, singles = _pair(impl, layout, net_cfg, SACConfig(**sac_kw), SEEDS)
-    start = [_layout(s.state_dict(), clone=True) for s in singles]  # a single's state dict holds live views
+    start = [_map_tensors(s.state_dict(), torch.clone) for s in singles]  # a single's state dict holds live views
     for k, single in enumerate(singles):
         _assert_nets_close(stacked.member_state_dict(k), start[k], atol=0.0)
     for step in range(20):
@@ -169,15 +170,18 @@ def test_member_state_dict_is_a_single_learners_and_both_go_on_identically(layou
     _assert_nets_close(stacked.member_state_dict(2), single.state_dict())
 
 
-def _layout(state: Any, clone: bool = False) -> Any:
-    """A state dict with every tensor replaced by its (shape, dtype, device), or by a copy."""
+def _map_tensors(state: Any, fn: Any) -> Any:
+    """A nested state dict with ``fn`` applied to every tensor."""
     if isinstance(state, dict):
-        return {key: _layout(value, clone) for key, value in state.items()}
+        return {key: _map_tensors(value, fn) for key, value in state.items()}
     if isinstance(state, list):
-        return [_layout(value, clone) for value in state]
-    if isinstance(state, torch.Tensor):
-        return state.detach().clone() if clone else (tuple(state.shape), state.dtype, state.device)
-    return state
+        return [_map_tensors(value, fn) for value in state]
+    return fn(state) if isinstance(state, torch.Tensor) else state
+
+
+def _layout(state: Any) -> Any:
+    """A state dict with every tensor replaced by its (shape, dtype, device)."""
+    return _map_tensors(state, lambda t: (tuple(t.shape), t.dtype, t.device))
 
 
 @pytest.mark.parametrize("impl", IMPLS)
