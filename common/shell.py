@@ -69,10 +69,12 @@ def run_role(
     transport: Mode | None,
     after: Callable[[Config, RunPaths], None] | None = None,
     lock: bool = False,
+    monitored: bool = True,
 ) -> int:
     """Run ``body`` inside the shell and return its exit code; ``after`` runs once the
     monitor is closed (e.g. to merge the recordings it wrote). ``lock``: the role
-    writes the run directory and holds its :class:`RunLock` (learner, trainer)."""
+    writes the run directory and holds its :class:`RunLock` (learner, trainer).
+    ``monitored=False``: the body opens its own monitors (a multi-seed trainer, one per member)."""
     cfg = role_config(args)
     # A bad map is a config error: one line, and before paths() creates runs/<run>/.
     check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)
@@ -81,7 +83,7 @@ def run_role(
         if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
             held.enter_context(RunLock(run_dir.root, role.value))
             write_config_toml(cfg, run_dir.root)  # the run's writer records what it runs (config.toml)
-        return _run_body(args, cfg, run_dir, role, ident, body, transport, after)
+        return _run_body(args, cfg, run_dir, role, ident, body, transport, after, monitored)
 
 
 def _run_body(
@@ -93,10 +95,14 @@ def _run_body(
     body: Callable[[RoleContext], Status],
     transport: Mode | None,
     after: Callable[[Config, RunPaths], None] | None,
+    monitored: bool,
 ) -> int:
     stop = install_stop_handlers()
     torch.set_num_threads(1)
-    monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)
+    if monitored:
+        monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)
+    else:
+        monitor = Monitor.off(role.value, ident)
     abandoned_open = False
     try:
         if transport is None:

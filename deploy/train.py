@@ -43,13 +43,15 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.resume import add_resume_arguments
+from scenaug.common.errors import ConfigError
+from scenaug.common.resume import add_resume_arguments, run_root
 from scenaug.common.runargs import add_run_arguments
 from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
+from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.serial_eval import SerialSelection
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
@@ -263,6 +265,11 @@ class SerialTrainer:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
+    parser.add_argument(
+        "--seeds", type=int, default=None, metavar="K",
+        help="train K independent runs, seeds S..S+K-1 (S = --seed), stacked in one process (delayed SAC); "
+        "each member writes runs/<run>/seed-<s>/",
+    )  # fmt: skip
     add_resume_arguments(parser, "a serial run")
 
 
@@ -272,8 +279,23 @@ def _print_recordings(cfg: Config, paths: RunPaths) -> None:
         print(line, flush=True)
 
 
+def _stacked_seeds(args: argparse.Namespace) -> list[int] | None:
+    """The saved seeds of a resumed multi-seed run, or None; ConfigError when --seeds contradicts them."""
+    if not args.resume:
+        return None
+    saved = read_members_file(run_root(args))
+    if saved is None and args.seeds not in (None, 1):
+        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} is a single run; resume it without --seeds")
+    if saved is not None and args.seeds is not None and args.seeds != len(saved):
+        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} holds {len(saved)} seeds {saved}")
+    return saved
+
+
 def run(args: argparse.Namespace) -> int:
     resume = bool(args.resume)  # True, or the run directory it names
+    saved_seeds = _stacked_seeds(args)
+    if saved_seeds is not None or (args.seeds or 1) > 1:
+        return _run_stacked(args, resume, saved_seeds)
 
     def body(ctx: RoleContext) -> Status:
         show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
@@ -283,4 +305,25 @@ def run(args: argparse.Namespace) -> int:
         args, Role.TRAINER, "trainer", body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
         transport=None, after=_print_recordings, lock=True,
+    )  # fmt: skip
+
+
+def _run_stacked(args: argparse.Namespace, resume: bool, saved_seeds: list[int] | None) -> int:
+    """``--seeds K``: K runs in one process (deploy/multiseed.py), each member monitored on its own."""
+    from scenaug.deploy.multiseed import MultiSeedTrainer
+
+    seeds: list[int] = []
+
+    def body(ctx: RoleContext) -> Status:
+        seeds.extend(saved_seeds or member_seeds(ctx.cfg.train.seed, int(args.seeds)))
+        return MultiSeedTrainer(ctx.cfg, ctx.paths, seeds, resume, sys.stdout).run(ctx.stop)
+
+    def after(cfg: Config, paths: RunPaths) -> None:
+        for seed in seeds:
+            _print_recordings(cfg, RunPaths(paths.root, member_dir_name(seed)))
+
+    return run_role(
+        args, Role.TRAINER, "trainer", body,
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),
+        transport=None, after=after, lock=True, monitored=False,
     )  # fmt: skip
