@@ -34,7 +34,8 @@ import numpy as np
 
 from scenaug.actors.agent import SACAgent
 from scenaug.actors.evaluate import EvalReport
-from scenaug.actors.members import MemberRollout, evaluate_members
+from scenaug.actors.evaluate_members import evaluate_members
+from scenaug.actors.members import MemberRollout, trainer_agent_seed, trainer_env_seed
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
@@ -51,6 +52,7 @@ from scenaug.deploy.members import (
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.stacked import make_stacked_sac
+from scenaug.learner.replay import row_width
 from scenaug.learner.stacked_replay import StackedReplay, check_replay_memory
 from scenaug.learner.stages import StageTracker
 from scenaug.learner.telemetry import log_learner
@@ -71,7 +73,7 @@ class MultiSeedTrainer:
         remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         k = len(seeds)
-        check_replay_memory(k, cfg.replay.capacity, self.layout.dim, ACTION_DIM)
+        check_replay_memory(k, cfg.replay.capacity, row_width(self.layout.dim, ACTION_DIM))  # before any directory
         self.members = [Member.create(self.cfg, s, i, paths.root, open_member_monitor(self.cfg, s, paths.root))
                         for i, s in enumerate(seeds)]  # fmt: skip
         self.learner = make_stacked_sac(self.layout, cfg.network, cfg.sac, [derive_seed(s, "learner") for s in seeds])
@@ -96,16 +98,14 @@ class MultiSeedTrainer:
     def _agent(self, member: Member) -> SACAgent:
         """Member's agent, seeded as a single run seeds its own; it acts with the
         stacked learner's current weights (views, no copy: always the latest)."""
-        gen = torch.Generator().manual_seed(derive_seed(member.seed, "trainer-agent", member.episodes))
+        gen = torch.Generator().manual_seed(trainer_agent_seed(member.seed, member.episodes))
         return SACAgent(self.learner.member_policy(member.index), gen, self.layout, self.cfg.warmup)
 
     def _build_rollout(self) -> None:
         env_cfg = self.stages.current.env_config(self.cfg.env)
         agents = [self._agent(m) for m in self.members]
-        self.rollout = MemberRollout(
-            env_cfg, self.cfg.augment, self.cfg.runtime.worlds_per_actor,
-            [derive_seed(m.seed, "trainer", m.episodes) for m in self.members], agents,
-        )  # fmt: skip
+        env_seeds = [trainer_env_seed(m.seed, m.episodes) for m in self.members]
+        self.rollout = MemberRollout(env_cfg, self.cfg.augment, agents, env_seeds, self.cfg.runtime.worlds_per_actor)
         self.current_map = env_cfg.map
         self.telemetry = [ActorTelemetry(m.monitor, self.rollout.envs, scope="actor") for m in self.members]
 

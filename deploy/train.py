@@ -33,6 +33,7 @@ from typing import TextIO
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.members import trainer_agent_seed, trainer_env_seed
 from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
@@ -118,11 +119,11 @@ class SerialTrainer:
         # run from the same counters would have done.
         envs = BatchedNavEnv(
             self.cfg.runtime.worlds_per_actor, env_cfg, self.cfg.augment,
-            seed=derive_seed(self.cfg.train.seed, "trainer", self.episodes),
+            seed=trainer_env_seed(self.cfg.train.seed, self.episodes),
         )  # fmt: skip
         # The agent acts as an actor's would: built from the config, loaded with
         # the learner's weights whenever the policy version moves (_sync_agent).
-        self.agent = make_agent(self.cfg, self.layout, derive_seed(self.cfg.train.seed, "trainer-agent", self.episodes))
+        self.agent = make_agent(self.cfg, self.layout, trainer_agent_seed(self.cfg.train.seed, self.episodes))
         self._agent_version = -1
         self._sync_agent()
         self.rollout = Rollout(envs, self.agent)
