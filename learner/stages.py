@@ -20,13 +20,22 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from typing import Protocol
 
 from scenaug.common.config import Config
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.stages import Stage, Stages
-from scenaug.learner.algorithm import Replay
 
 log = logging.getLogger("scenaug.stages")
+
+
+
+class ClearableReplay(Protocol):
+    """What a stage switch uses of a replay (a single run's, or a multi-seed run's stacked one)."""
+
+    def __len__(self) -> int: ...
+    def clear(self) -> None: ...
+
 
 STAGE_METRIC = "learner/stage"
 """The current stage's index, as a learner metric (stats, rerun, the run's CSV)."""
@@ -39,7 +48,7 @@ class StageTracker:
         self,
         stages: Stages,
         env_steps: int,
-        replay: Replay,
+        replay: ClearableReplay,
         monitor: Monitor | None = None,
         on_clear: Callable[[], None] | None = None,
     ) -> None:
@@ -56,7 +65,7 @@ class StageTracker:
 
     @classmethod
     def for_config(
-        cls, cfg: Config, env_steps: int, replay: Replay, monitor: Monitor | None = None,
+        cls, cfg: Config, env_steps: int, replay: ClearableReplay, monitor: Monitor | None = None,
         on_clear: Callable[[], None] | None = None,
     ) -> StageTracker:
         """The tracker of ``cfg``'s stages (:meth:`Stages.from_config`)."""
