@@ -95,7 +95,9 @@ def test_every_process_logs_into_one_recording(launched: tuple[Path, Recording, 
     parts = sorted(p.name for p in (root / "rerun").glob("*.rrd"))
     assert {"learner.rrd", "evaluator.rrd", *(f"{a}.rrd" for a in ACTORS)} <= set(parts), parts
     assert reader.recordings == [("scenaug", RUN_ID)]
-    assert reader.blueprints == ["scenaug"]  # sent by the learner
+    # Sent by the learner, once per change of the live fleet (actors that join apart give one each).
+    assert reader.blueprints and set(reader.blueprints) == {"scenaug"}, reader.blueprints
+    assert len(reader.blueprints) <= len(ACTORS)
 
 
 def test_expected_entity_paths_from_every_role(launched: tuple[Path, Recording, Rows]) -> None:
