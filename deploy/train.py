@@ -11,7 +11,9 @@ paper, per env step::
     run the updates the schedule asks for (T at episode end, or a ratio)
     every train.eval_interval steps: score the 8 tasks and the validation
         suite deterministically; best.pt when validation improves (deploy/serial_eval.py)
-    every train.checkpoint_interval steps: atomic checkpoint
+    every train.checkpoint_interval steps: atomic checkpoint; a failed write (full or
+        read-only disk) is one error line, the last good checkpoint is kept and the write
+        retried (learner/keeper.py); runtime.max_checkpoint_failures > 0 stops cleanly
 
 SAC_PreT (:mod:`scenaug.common.stages`): env steps ``0 .. pretrain.steps - 1``
 run on ``pretrain.map``, the rest on ``env.map``; one world, so the switch
@@ -47,7 +49,7 @@ from scenaug.common.monitor.recording import Monitor
 from scenaug.common.errors import ConfigError
 from scenaug.common.resume import add_resume_arguments, run_root
 from scenaug.common.runargs import add_run_arguments
-from scenaug.common.runs import RunPaths, run_paths
+from scenaug.common.runs import RunPaths, describe_os_error, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
@@ -56,6 +58,7 @@ from scenaug.deploy.members import member_dir_name, member_seeds, read_members_f
 from scenaug.deploy.serial_eval import SerialSelection
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.stages import StageTracker
@@ -105,6 +108,9 @@ class SerialTrainer:
         self.last_metrics: dict[str, float] = {}
         self._warmup_notice_said = False
         self.selection = SerialSelection(cfg, self.paths)
+        self.keeper = CheckpointKeeper(
+            self.save, self.paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
+        )
         if resume:
             self._restore()
             self.selection.restore(self.evals)
@@ -193,8 +199,11 @@ class SerialTrainer:
         )  # fmt: skip
         self.last_report = report
         self.evals.append(record)
-        with self.paths.eval_log.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        try:
+            with self.paths.eval_log.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+        except OSError as exc:  # a full disk costs the log line, not the run
+            log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
         write_eval_csv(self.paths.root, self.evals)
         print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
               f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
@@ -234,8 +243,10 @@ class SerialTrainer:
             self.train_step()
             if crossed(before, self.env_steps, cfg.eval_interval):
                 self.evaluate_if_trained()
-            if crossed(before, self.env_steps, cfg.checkpoint_interval):
-                self.save()
+            # After a failed write, retry when the keeper says (doubling delays), not every interval.
+            due = self.keeper.due() if self.keeper.failing else crossed(before, self.env_steps, cfg.checkpoint_interval)
+            if due and not self.keeper.save() and self.keeper.exhausted:
+                return self._give_up()
             now = time.monotonic()
             rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
             if now >= next_line:
@@ -245,7 +256,7 @@ class SerialTrainer:
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
                 next_line = now + (1.0 if tty else 10.0)
         if stop.is_set():
-            self.save()
+            self.keeper.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
                   file=self.out)
             return Status.INTERRUPTED
@@ -253,7 +264,7 @@ class SerialTrainer:
         # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
             self.evaluate_if_trained()
-        self.save()
+        self.keeper.save()
         if self.last_report is not None:
             title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
             print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
@@ -261,6 +272,13 @@ class SerialTrainer:
         print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
               f"{self.algo.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
         return Status.SUCCESS
+
+    def _give_up(self) -> Status:
+        """runtime.max_checkpoint_failures consecutive failed writes: stop, summary written."""
+        log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
+                  self.keeper.failures)  # fmt: skip
+        print(self.selection.finish(self.evals), file=self.out)
+        return Status.FAILURE
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -5,8 +5,9 @@ live incarnation a *limit*: it may send the transitions numbered below it. A
 position, not a count, so that both sides agree whatever was lost or repeated:
 
 * ``received`` is the highest position that arrived (``first_seq + n``); a batch
-  lost in an outage leaves a gap in the data (counted by ingest), not in the
-  credit accounts.
+  lost in an outage leaves no gap in the credit accounts, nor in the data: the
+  actor rewinds to its acknowledged position when the session comes back and
+  sends the rest again (``actors/unacked.py``).
 * An incarnation starts with an implicit ``initial_window`` (limit = window), so
   a joining actor sends its first batch without waiting for a round trip. In a
   new learner session (a resume) an actor starts an implicit window at its

@@ -11,6 +11,7 @@ durable reservations on disk before any actor can see them (see
     fleet.apply_events()                       # main loop
     credit = fleet.grants(limiter, budget_spent=False)  # -> Control.credit
     Ingest(..., on_position=fleet.credit.on_received)   # every batch within credit, duplicates too
+    transport.subscribe(topics.all_stats, fleet.hearing(on_stats))  # heartbeats (learner/silence.py)
 """
 
 from __future__ import annotations
@@ -22,13 +23,16 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from scenaug.common.errors import CheckpointError
+from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runs import PublicIdentity, atomic_write_text, describe_os_error
+from scenaug.common.transport import Callback
 from scenaug.common.wire.topics import Topics
+from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.rate_limiter import RateLimiter
+from scenaug.learner.silence import SilenceWatch
 
 log = logging.getLogger("scenaug.learner")
 
@@ -40,6 +44,8 @@ class Fleet:
         self.credit, self.reservations, self.topics, self.monitor = credit, reservations, topics, monitor
         self.alive: set[PublicIdentity] = set()
         self.evaluator_alive = threading.Event()
+        self.silence = SilenceWatch()
+        """Its token appearing and its stats heartbeat are an actor's signs of life: its gaps go in the log."""
         self._lock = threading.Lock()
         self._events: deque[tuple[PublicIdentity, bool]] = deque()
         self._reservations_failing = False
@@ -56,10 +62,25 @@ class Fleet:
             n = len(self.alive)
         if joined:
             log.info("actor %s joined (%d alive)", who.actor_id, n)
+            self.silence.heard(who.actor_id)
         else:
             log.warning("actor %s gone (%d alive)", who.actor_id, n)
         if self.monitor is not None:
             self.monitor.text(f"actor {who.actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
+
+    def hearing(self, on_stats: Callback) -> Callback:
+        """``on_stats``, after noting that an actor's stats key was heard from (its heartbeat)."""
+
+        def heard(key: str, payload: bytes) -> None:
+            try:
+                role, sender_id = self.topics.parse_stats(key)
+            except ConfigError:
+                role = sender_id = ""
+            if role == Role.ACTOR:
+                self.silence.heard(sender_id)
+            on_stats(key, payload)
+
+        return heard
 
     def actor_ids(self) -> set[str]:
         with self._lock:
@@ -73,6 +94,7 @@ class Fleet:
     # ---- the main loop -------------------------------------------------
     def apply_events(self) -> None:
         """Apply queued joins and leaves to the credit; tell the monitor who is live."""
+        self.silence.tick()
         with self._lock:
             events, self._events = list(self._events), deque()
         for who, joined in events:

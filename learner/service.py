@@ -215,7 +215,7 @@ class LearnerService:
         with (
             self.transport.subscribe(t.all_transitions, capacity=1024) as sub,
             self.transport.subscribe(t.eval, self.evals.on_eval),
-            self.transport.subscribe(t.all_stats, self._on_stats),
+            self.transport.subscribe(t.all_stats, self.fleet.hearing(self._on_stats)),
             self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
             self.config_server.serve(self.transport),
             self.transport.liveliness_token(t.alive("learner", "learner", self.session)),

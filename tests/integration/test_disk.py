@@ -3,6 +3,12 @@
 * a learner whose checkpoints no longer fit (a 2 MiB tmpfs) keeps training, flags it
   in its stats and keeps the last good checkpoint; with runtime.max_checkpoint_failures
   it stops cleanly with a summary instead;
+* a run directory that turns read-only while a learner trains: one error line per failed
+  checkpoint, the last good one byte for byte intact, training goes on, and the first write
+  once it is writable again succeeds;
+* the serial trainer likewise: a read-only run directory costs checkpoints, eval.jsonl,
+  best.pt and the summary, one line each, and the run finishes; on a full disk with
+  runtime.max_checkpoint_failures it stops cleanly;
 * a run directory that cannot be written is one error line at start;
 * temp files of interrupted checkpoint writes are removed at start;
 * an actor told to stop exits 0 even when its summary cannot be written.
@@ -10,9 +16,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import re
 import signal
-from collections.abc import Callable
+import subprocess
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -23,6 +32,25 @@ from .conftest import Processes, StatsProbe, free_port, loopback, read_json, wai
 FAST = ["--seed", "7", "--set", "warmup.pid_episodes=5", "--set", "replay.min_size=200", "--set", "limiter.tolerance=150"]
 BIG_NET = ["--set", "network.hidden_units=160"]
 """About 1.2 MB per learner checkpoint: the first fits a 2 MiB tmpfs, a second copy does not."""
+
+
+@contextmanager
+def read_only(directory: Path) -> Iterator[None]:
+    """Make ``directory`` read-only for every open from now on (a read-only bind mount of it
+    over itself; files already open, such as the run lock, stay writable); undone on exit."""
+    done = subprocess.run(["mount", "--bind", str(directory), str(directory)], capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot bind-mount here: {done.stderr.strip() or done.returncode}")
+    try:
+        done = subprocess.run(["mount", "-o", "remount,bind,ro", str(directory)], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        yield
+    finally:
+        subprocess.run(["umount", str(directory)], check=False)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture
@@ -48,12 +76,13 @@ def test_full_disk_learner_keeps_training_flags_it_and_keeps_the_last_checkpoint
             assert learner.running(), learner.output()[-3000:]
             assert m["learner/checkpoint_failing"] == 1
             assert load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+            kept = digest(checkpoint)  # the last good one: no write fits any more
         learner.send(signal.SIGTERM)
         assert learner.wait(30) == 130
     out = learner.output()
     assert re.search(rf"checkpoint {re.escape(str(checkpoint))} failed: No space left on device \(errno 28, ENOSPC\)", out)
     assert "Traceback" not in out
-    assert load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+    assert load_checkpoint(checkpoint)["kind"] == "scenaug-learner" and digest(checkpoint) == kept
     assert not list((small_tmpfs / run_id).glob(".checkpoint.pt.*.tmp"))
     summary = read_json(small_tmpfs / run_id / "learner_summary.json")
     assert summary is not None and summary["learner/checkpoint_failing"] == 1
@@ -74,6 +103,84 @@ def test_learner_stops_cleanly_after_max_checkpoint_failures(tmp_path: Path, sma
     assert "Traceback" not in out
     summary = read_json(small_tmpfs / run_id / "learner_summary.json")
     assert summary is not None and summary["learner/checkpoint_failures"] >= 2
+
+
+def test_learner_keeps_training_while_its_run_dir_is_read_only_and_writes_again_after(tmp_path: Path) -> None:
+    run_id, ep = "ro", loopback(free_port())
+    root, checkpoint = tmp_path / "runs" / run_id, tmp_path / "runs" / run_id / "checkpoint.pt"
+    argv = ["learner", "--listen", ep, "--steps", "0", *FAST, "--set", "runtime.checkpoint_period_s=0.5",
+            "--run-dir", str(tmp_path / "runs"), "--run-id", run_id]  # fmt: skip
+    actor_dir = tmp_path / "actor-side"  # its summary elsewhere: only the learner's writes fail
+    with Processes() as procs:
+        learner = procs.start("learner", argv, tmp_path)
+        procs.start("actor", ["actor", "--connect", ep, "--actor-id", "a0", *FAST, "--run-dir", str(actor_dir),
+                              "--run-id", run_id], tmp_path)  # fmt: skip
+        with StatsProbe(ep, run_id) as probe:
+            probe.wait_for(lambda: checkpoint.exists() and probe.learner().get("learner/updates", 0) > 0, 90,
+                           "training and a first checkpoint")  # fmt: skip
+            with read_only(root):
+                kept = digest(checkpoint)  # no write can land after the remount
+                failing = probe.wait_for(
+                    lambda: m if (m := probe.learner()).get("learner/checkpoint_failures", 0) >= 2 else None,
+                    30, "two failed checkpoints",
+                )  # fmt: skip
+                probe.wait_for(lambda: probe.learner().get("learner/updates", 0) > failing["learner/updates"],
+                               30, "updates while checkpoints fail")  # fmt: skip
+                assert digest(checkpoint) == kept and load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+            wait_for(lambda: "written again after" in learner.output(), 30, "a checkpoint once writable again")
+        assert digest(checkpoint) != kept and load_checkpoint(checkpoint)["kind"] == "scenaug-learner"
+        learner.send(signal.SIGTERM)
+        assert learner.wait(30) == 130, learner.output()[-3000:]
+    out = learner.output()
+    line = rf"checkpoint {re.escape(str(checkpoint))} failed: Read-only file system \(errno 30, EROFS\); the last good"
+    assert re.search(line, out), out[-3000:]
+    assert "Traceback" not in out
+
+
+SERIAL = ["train", "--seed", "7", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
+          "--set", "validation.tasks=2", "--set", "env.eval_max_steps=200"]  # fmt: skip
+
+
+def test_serial_trainer_finishes_when_its_run_dir_turns_read_only(tmp_path: Path) -> None:
+    run_id = "serial-ro"
+    root, checkpoint = tmp_path / "runs" / run_id, tmp_path / "runs" / run_id / "checkpoint.pt"
+    argv = [*SERIAL, "--steps", "1200", "--set", "train.checkpoint_interval=200", "--set", "train.eval_interval=1200",
+            "--run-dir", str(tmp_path / "runs"), "--run-id", run_id]  # fmt: skip
+    with Processes() as procs:
+        trainer = procs.start("train", argv, tmp_path)
+        wait_for(lambda: checkpoint.exists() or not trainer.running(), 120, "the first checkpoint")
+        with read_only(root):
+            kept = digest(checkpoint)
+            wait_for(lambda: not trainer.running(), 180, "the run to finish")
+            rc = trainer.wait(5)
+            assert digest(checkpoint) == kept
+    out = trainer.output()
+    assert rc == 0, out[-3000:]
+    assert load_checkpoint(checkpoint)["kind"] == "scenaug-serial"
+    errno = r"Read-only file system \(errno 30, EROFS\)"
+    assert re.search(rf"checkpoint {re.escape(str(checkpoint))} failed: {errno}; the last good", out), out[-3000:]
+    for what in (rf"could not append to \S+/eval\.jsonl: {errno}", rf"best checkpoint \S+/best\.pt failed: {errno}",
+                 rf"could not write the run summary \S+/summary\.json: {errno}"):  # fmt: skip
+        assert re.search(what, out), (what, out[-3000:])
+    assert f"run {run_id}: 1200 steps" in out and "Traceback" not in out
+
+
+def test_serial_trainer_stops_cleanly_after_max_checkpoint_failures(tmp_path: Path, small_tmpfs: Path) -> None:
+    # The first checkpoint (about 1.4 MB) fits the 2 MiB disk; the second one's temp file beside it does not.
+    run_id = "serial-full"
+    checkpoint = small_tmpfs / run_id / "checkpoint.pt"
+    argv = [*SERIAL, "--steps", "5000", "--set", "train.checkpoint_interval=200", "--set", "train.eval_interval=100000",
+            "--set", "runtime.max_checkpoint_failures=2", "--run-dir", str(small_tmpfs), "--run-id", run_id]  # fmt: skip
+    with Processes() as procs:
+        trainer = procs.start("train", argv, tmp_path)
+        wait_for(lambda: not trainer.running(), 180, "the trainer to give up on checkpoints")
+        rc = trainer.wait(5)
+    out = trainer.output()
+    assert rc == 1, out[-3000:]
+    assert len(re.findall(r"failed: No space left on device \(errno 28, ENOSPC\); the last good", out)) == 2
+    assert "stopping: 2 consecutive checkpoint failures (runtime.max_checkpoint_failures)" in out
+    assert "Traceback" not in out
+    assert load_checkpoint(checkpoint)["env_steps"] == 200
 
 
 @pytest.mark.parametrize("role", ["learner", "actor"])

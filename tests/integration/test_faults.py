@@ -1,18 +1,15 @@
-"""Faults that once broke a running fleet, each replayed with real processes on loopback.
+"""Faults that once broke a running fleet, each replayed with real processes on loopback
+(a learner stalled past the zenoh lease is test_backpressure.py's):
 
-* a learner stalled past the zenoh lease (SIGSTOP, then SIGCONT): both sides see the
-  other leave and come back, and training must resume within seconds;
 * an actor id containing ``:`` must stream past its first credit window;
 * an actor on another config must be refused, on both sides.
 """
 
 from __future__ import annotations
 
-import os
-import signal
 from pathlib import Path
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback, wait_for
+from .conftest import Proc, Processes, StatsProbe, free_port, loopback
 
 FAST = [
     "--seed", "11",
@@ -39,37 +36,6 @@ def accepted_by(metrics: dict[str, object], actor_id: str) -> int:
     """Transitions the learner accepted from every incarnation of ``actor_id``."""
     prefix = f"learner/accepted/{actor_id}:"
     return sum(int(v) for k, v in metrics.items() if k.startswith(prefix) and isinstance(v, int))
-
-
-def test_fleet_resumes_after_the_learner_stalls_past_the_lease(tmp_path: Path) -> None:
-    """Issue 8 item 1: a SIGSTOPped learner used to wedge training for good (credit deadlock)."""
-    with Processes() as procs:
-        ep, learner, actors = start_fleet(procs, tmp_path, "stall", ["a0", "a1"])
-        with StatsProbe(ep, "stall") as probe:
-            probe.wait_for(
-                lambda: probe.learner().get("learner/updates", 0) > 0
-                and all(accepted_by(probe.learner(), a) > 0 for a in actors),
-                90,
-                "training with both actors",
-            )
-            learner.send(signal.SIGSTOP)
-            try:
-                # Stalled past the lease: every actor sees the learner leave (an event in its log).
-                for proc in actors.values():
-                    wait_for(lambda p=proc: "learner gone" in p.output(), 40, f"{proc.name} to see the learner gone")
-            finally:
-                os.kill(learner.pid, signal.SIGCONT)
-            before = probe.learner()
-            wait_for(lambda: "gone" in learner.output(), 20, "the learner to see the actors gone")
-
-            def resumed() -> bool:
-                now = probe.learner()
-                return all(accepted_by(now, a) >= accepted_by(before, a) + 256 for a in actors) and (
-                    now.get("learner/updates", 0) > before.get("learner/updates", 0)
-                )
-
-            probe.wait_for(resumed, 30, "both actors to stream and the learner to train after the stall")
-            assert learner.running() and all(p.running() for p in actors.values())
 
 
 def test_actor_id_with_a_colon_streams_past_its_first_window(tmp_path: Path) -> None:

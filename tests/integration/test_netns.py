@@ -10,6 +10,7 @@ over the veth link. Skipped, with the reason, where namespaces cannot be made
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -139,18 +140,29 @@ def test_actor_in_another_namespace_trains_with_the_learner(namespaces: Link, tm
     assert "actor remote-0 joined" in learner.output()
 
 
-OUTAGE_S = 15.0
+OUTAGE_S = 10.0
 OUTAGE_BUDGET = 4000
+STREAMING = ["--set", "limiter.target_ratio=0.1", "--set", "limiter.credit_batch=512"]
+"""Credit in chunks of 512 and one update per 10 transitions (the insert cap out of reach):
+the actor always holds hundreds of transitions of credit, so at the cut it goes on
+publishing them into the dead link."""
 
 
-def test_the_fleet_resumes_after_a_15s_link_outage(namespaces: Link, tmp_path: Path) -> None:
-    """Issue 8 item 1: an outage longer than the zenoh lease used to wedge the credit for good.
+def silences(log: str, actor_id: str) -> list[float]:
+    """The learner's "actor <id> silent for N s, back" lines (learner/silence.py), in seconds."""
+    return [float(s) for s in re.findall(rf"actor {re.escape(actor_id)} silent for ([0-9.]+) s, back", log)]
 
-    The link goes down once training runs; after both sides have seen the other leave, and
-    15 s in all, it comes back, and the run must still spend its budget. Batches lost with
-    the link are counted as gaps, so accepted + gaps = sent."""
+
+@pytest.mark.slow  # about 45 s: the fleet's start, the 10 s outage and the rest of the budget
+def test_a_10s_link_outage_loses_nothing_and_the_learner_logs_the_gap(namespaces: Link, tmp_path: Path) -> None:
+    """Issue 12: the veth link goes down for 10 s (and until both sides have seen the other
+    leave) while the actor streams. What it sent into the dead link is lost with the zenoh
+    session; when the learner comes back the actor rewinds to what was acknowledged and sends
+    the rest again (actors/unacked.py), so every transition is stored once: sent = accepted,
+    no gap, none twice. (Issue 8 item 1, the outage that wedged the credit for good, is
+    covered on the way: the budget is spent.)"""
     common = [
-        "--seed", "5", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
+        "--seed", "5", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100", *STREAMING,
         "--run-dir", str(tmp_path), "--run-id", "outage",
     ]  # fmt: skip
     run_root = tmp_path / "outage"
@@ -165,9 +177,15 @@ def test_the_fleet_resumes_after_a_15s_link_outage(namespaces: Link, tmp_path: P
             time.sleep(max(0.0, OUTAGE_S - (time.monotonic() - t_down)))  # the outage's length, not a wait
         finally:
             must("-n", namespaces.learner_ns, "link", "set", namespaces.learner_dev, "up")
+        outage_s = time.monotonic() - t_down
         assert learner.running(), learner.output()[-3000:]
         wait_for(lambda: not learner.running(), 90, "the learner to spend its budget after the outage")
         summary, sent, ident = finish_pair(learner, actor, run_root)
     assert summary["learner/inserted"] >= OUTAGE_BUDGET
-    assert summary["learner/accepted_by_identity"][ident] + summary["learner/gaps"][ident] == sent["sent"]
+    assert summary["learner/accepted_by_identity"] == {ident: sent["sent"]}
+    assert summary["learner/gaps"][ident] == 0
+    assert sent["resent"] > 0  # it rewound to the acknowledged position when the learner came back
+    assert summary["learner/duplicate_rows"] <= sent["resent"]  # what it had already: only resent rows
+    gaps = silences(learner.output(), "remote-0")
+    assert len(gaps) == 1 and outage_s <= gaps[0] <= outage_s + 30, (gaps, outage_s)
     assert learner.output().count("actor remote-0 joined") >= 2  # it came back, same incarnation
