@@ -12,13 +12,23 @@ Loading uses ``torch.load(weights_only=True)``: nothing is unpickled.
 
     save_checkpoint(run_dir / "learner.pt", {"sac": sac.state_dict(), "replay": replay.state_dict()})
     state = load_checkpoint(run_dir / "learner.pt")
+
+A crash between the temp file and the rename is the one moment the atomicity is for, and
+too short to hit by chance, so tests and ``bench/chaos.py`` land a SIGKILL there through
+:data:`HOLD_ENV` (unset in normal runs: one environment lookup per checkpoint)::
+
+    SCENAUG_HOLD_BEFORE_RENAME=/tmp/arm scenaug learner ...   # the process to be killed
+    Path("/tmp/arm").write_text("checkpoint.pt")               # arm: hold the next checkpoint.pt write
+    wait for /tmp/arm.held, then SIGKILL                        # it names the target and the temp file
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import pickle  # only for its exception type: nothing is ever unpickled
+import signal
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -27,8 +37,16 @@ import numpy as np
 import torch
 
 from scenaug.common.errors import CheckpointError
+from scenaug.common.runs import atomic_write_text
 
 log = logging.getLogger(__name__)
+
+HOLD_ENV = "SCENAUG_HOLD_BEFORE_RENAME"
+"""Tests and benches only: a path ``ARM``. While the file ``ARM`` exists, the next checkpoint
+write whose target is named in it (any target when it is empty) stops between its fsynced
+temp file and the rename: it deletes ``ARM``, writes ``ARM.held`` (JSON: ``target``,
+``temp``) and SIGSTOPs its own process, for the caller to SIGKILL it there (or SIGCONT it:
+the write then completes)."""
 
 
 def _to_storable(obj: Any, where: str) -> Any:
@@ -58,6 +76,8 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
             torch.save(storable, f)
             f.flush()
             os.fsync(f.fileno())
+        if HOLD_ENV in os.environ:
+            _hold_before_rename(Path(os.environ[HOLD_ENV]), path, Path(tmp))
         os.replace(tmp, path)
     except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
@@ -72,6 +92,19 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def _hold_before_rename(arm: Path, target: Path, tmp: Path) -> None:
+    """See :data:`HOLD_ENV`: announce the held write, then stop this process."""
+    try:
+        wanted = arm.read_text().strip()
+    except FileNotFoundError:
+        return  # not armed
+    if wanted and wanted != target.name:
+        return
+    arm.unlink()
+    atomic_write_text(arm.with_name(arm.name + ".held"), json.dumps({"target": str(target), "temp": str(tmp)}))
+    os.kill(os.getpid(), signal.SIGSTOP)
 
 
 def _os_error_in(exc: BaseException) -> OSError | None:

@@ -30,13 +30,13 @@ from typing import Any
 
 
 from scenaug.common.config import Config
-from scenaug.common.errors import SchemaError
+from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
-from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
 
@@ -84,12 +84,34 @@ class Evaluations:
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Resume the selection. A checkpoint from before validation holds only a
-        best *test* score, which must not gate the choice: start afresh then."""
+        best *test* score, which must not gate the choice: start afresh then.
+
+        A learner that died after best.pt improved and before its next checkpoint left a
+        best.pt better than the checkpoint's score: that one is what the next policy must
+        beat, else a worse policy would replace it (this generation's best.pt only)."""
         if "best_validation" in state:
             self.best_validation = float(state["best_validation"])
         else:
             log.warning("checkpoint has no validation score (older than model selection on validation); "
                         "best.pt will be replaced by the next evaluation")  # fmt: skip
+        on_disk = self._best_on_disk()
+        if on_disk is not None and on_disk > self.best_validation:
+            log.info("best.pt (validation %.3f) is newer than the checkpoint (%.3f): the selection continues from it",
+                     on_disk, self.best_validation)  # fmt: skip
+            self.best_validation = on_disk
+
+    def _best_on_disk(self) -> float | None:
+        """best.pt's validation score, if it is this generation's and loads."""
+        if not self.paths.best_checkpoint.exists():
+            return None
+        try:
+            best = load_checkpoint(self.paths.best_checkpoint)
+        except CheckpointError as err:
+            log.warning("%s; the next evaluation replaces it", err)
+            return None
+        if best.get("learner_generation") != self.publisher.generation or "validation_mean" not in best:
+            return None
+        return float(best["validation_mean"])
 
     def _write_summary(self) -> None:
         try:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +13,7 @@ import torch
 
 from scenaug.common.config import ScheduleConfig, SACConfig
 from scenaug.common.errors import CheckpointError
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.checkpoint import HOLD_ENV, load_checkpoint, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
@@ -106,3 +108,42 @@ def test_failed_write_keeps_the_old_checkpoint(tmp_path: Path, monkeypatch: pyte
     monkeypatch.undo()
     assert load_checkpoint(path) == {"v": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
+
+
+def test_the_hold_leaves_writes_alone_unless_armed_for_their_target(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    arm, path = tmp_path / "arm", tmp_path / "checkpoint.pt"
+    monkeypatch.setenv(HOLD_ENV, str(arm))
+    save_checkpoint(path, {"v": 1})  # set but not armed
+    arm.write_text("best.pt")
+    save_checkpoint(path, {"v": 2})  # armed for another target
+    assert load_checkpoint(path) == {"v": 2} and arm.read_text() == "best.pt"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arm", "checkpoint.pt"]
+
+
+def test_an_armed_hold_stops_the_writer_between_the_temp_file_and_the_rename(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A forked writer stops itself (waitpid sees it stopped: no polling) with the new state
+    complete in its temp file and the old one in place; SIGCONT lets the rename happen."""
+    arm, path = tmp_path / "arm", tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"v": 1})
+    monkeypatch.setenv(HOLD_ENV, str(arm))
+    arm.write_text("checkpoint.pt")
+    pid = os.fork()
+    if pid == 0:  # the writer
+        code = 1
+        try:
+            save_checkpoint(path, {"v": 2})
+            code = 0
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, os.WUNTRACED)
+    assert os.WIFSTOPPED(status), f"the writer did not stop (status {status})"  # else it has ended, reaped
+    try:
+        temp = Path(json.loads((tmp_path / "arm.held").read_text())["temp"])
+        assert load_checkpoint(path) == {"v": 1} and load_checkpoint(temp) == {"v": 2} and not arm.exists()
+    finally:
+        os.kill(pid, signal.SIGCONT)
+        _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    assert load_checkpoint(path) == {"v": 2} and not temp.exists()

@@ -112,6 +112,41 @@ def test_resume_keeps_the_best_validation_score(tmp_path: Path, transport: Zenoh
     assert summary["evaluations"] == 2 and summary["final_test_mean"] == 1.0  # the whole eval.jsonl
 
 
+def test_a_best_pt_newer_than_the_checkpoint_is_not_replaced_by_a_worse_policy_after_a_crash(
+    tmp_path: Path, transport: ZenohTransport
+) -> None:
+    """A learner SIGKILLed after best.pt improved and before its next checkpoint resumes with
+    the checkpoint's (older, lower) best score; best.pt on disk holds a better one, which
+    the resumed selection must still have to beat (bench/chaos.py: best.pt never goes back)."""
+    evals, pub, codec, paths = make_evals(tmp_path, transport)
+    pub.publish({"w": np.zeros(3, np.float32)}, learner_updates=10, env_steps=100)
+    pub.publish({"w": np.ones(3, np.float32)}, learner_updates=20, env_steps=200)
+    evals.on_eval("k", codec.encode(result(0, "gen", [0.0, 0.0], [0.2, 0.2, 0.2])))
+    evals.handle()
+    checkpointed = evals.state_dict()  # the last checkpoint: best 0.2
+    evals.on_eval("k", codec.encode(result(1, "gen", [0.0, 0.0], [0.6, 0.6, 0.6])))
+    evals.handle()  # best.pt: v1 at 0.6, then the kill
+    resumed, pub2, _, _ = make_evals(tmp_path, transport)
+    pub2.resume_from(1)
+    resumed.load_state_dict(checkpointed)
+    assert resumed.best_validation == pytest.approx(0.6)
+    pub2.publish({"w": np.full(3, 2.0, np.float32)}, learner_updates=30, env_steps=300)
+    resumed.on_eval("k", codec.encode(result(2, "gen", [1.0, 1.0], [0.4, 0.4, 0.4])))  # better than 0.2, not 0.6
+    resumed.handle()
+    assert load_checkpoint(paths.best_checkpoint)["policy_version"] == 1
+
+
+def test_another_generations_best_pt_does_not_gate_the_resumed_selection(tmp_path: Path, transport: ZenohTransport) -> None:
+    evals, pub, codec, paths = make_evals(tmp_path, transport)
+    pub.publish({"w": np.zeros(3, np.float32)}, learner_updates=10, env_steps=100)
+    evals.on_eval("k", codec.encode(result(0, "gen", [0.0, 0.0], [0.6, 0.6, 0.6])))
+    evals.handle()
+    other = Evaluations(Config(), paths, codec, WeightPublisher(transport, Topics("r"), codec, paths.version_mark,
+                                                               "other-gen", "s"), RejectionCounter())  # fmt: skip
+    other.load_state_dict({"best_validation": 0.1})
+    assert other.best_validation == pytest.approx(0.1)
+
+
 def test_a_checkpoint_without_a_validation_score_starts_the_selection_afresh(
     tmp_path: Path, transport: ZenohTransport, caplog: pytest.LogCaptureFixture
 ) -> None:
