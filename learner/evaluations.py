@@ -12,7 +12,7 @@ by the time the result arrived. The test tasks never choose
 cannot take a file costs that file, not the run.
 
     evals = Evaluations(cfg, paths, codec, publisher, rejections)
-    evals.load_state_dict(checkpoint)       # only with --resume: the best validation score
+    evals.load_state_dict(checkpoint)       # only with --resume: the best validation score (best.pt's if newer)
     transport.subscribe(topics.eval, evals.on_eval)
     evals.handle()                          # main loop
     evals.final_seen.wait(0.2)              # the final weights have been scored
