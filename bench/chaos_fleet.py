@@ -22,7 +22,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -84,10 +83,6 @@ class Child:
     def running(self) -> bool:
         return self.popen is not None and self.popen.poll() is None
 
-    def signal(self, sig: int) -> None:
-        if self.running():
-            os.kill(self.pid, sig)
-
     def kill(self) -> int | None:
         """SIGKILL the process group and reap it; its exit code (None if never started)."""
         if self.popen is None:
@@ -117,7 +112,6 @@ class FleetFeed(StatsHistory):
         super().__init__(clock=time.time)
         topics = Topics(run_id)
         self.evaluator_joins: list[float] = []
-        self._lock = threading.Lock()
         self.transport = ZenohTransport.open("client", connect=[endpoint], connect_timeout_s=120)
         self.transport.subscribe(topics.all_stats, self.on_stats)
         self.transport.watch_liveliness(topics.all_alive(EVALUATOR), self._joined, lambda _k: None)
