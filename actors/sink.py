@@ -203,7 +203,10 @@ class TransitionSink:
         t0 = time.monotonic()
         next_note = t0 + NOTE_EVERY_S
         while not (control.may_send(n) and (room is None or room(control.acked))):
-            if control.stop or (self.stop.is_set() if deadline is None else time.monotonic() >= deadline):
+            # A learner on another config never grants: give up, and the actor loop's control.check() says why.
+            if control.stop or control.mismatch is not None or (
+                self.stop.is_set() if deadline is None else time.monotonic() >= deadline
+            ):
                 return False
             control.wait_for_credit(n, timeout_s=CREDIT_POLL_S, room=room)
             now = time.monotonic()

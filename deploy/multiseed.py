@@ -44,13 +44,14 @@ from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.networks import ACTION_DIM
-from scenaug.common.runs import RunPaths
+from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.seeding import derive_seed
 from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.stacked import make_stacked_sac
 from scenaug.learner.replay import row_width
 from scenaug.learner.stacked_replay import StackedReplay, check_replay_memory
@@ -83,6 +84,9 @@ class MultiSeedTrainer:
             self._restore()
         else:
             write_members_file(paths.root, seeds)
+        self.keeper = CheckpointKeeper(
+            self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
+        )  # a full or read-only disk: one line per failed write, the last good checkpoint kept
         self.stages = StageTracker.for_config(self.cfg, self.env_steps, self.replay, self.members[0].monitor)
         self._build_rollout()
 
@@ -210,8 +214,11 @@ class MultiSeedTrainer:
                                     lambda: self.learner.policy_weights(k))  # fmt: skip
         m.last_report = report
         m.evals.append(record)
-        with m.paths.eval_log.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        try:
+            with m.paths.eval_log.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+        except OSError as exc:  # a full disk costs the log line, not the run
+            log.error("could not append to %s: %s", m.paths.eval_log, describe_os_error(exc))
         write_eval_csv(m.paths.root, m.evals)
         if m.monitor.enabled:
             log_eval(m.monitor, updates, report)
@@ -247,8 +254,12 @@ class MultiSeedTrainer:
             self.train_step()
             if crossed(before, self.env_steps, cfg.eval_interval):
                 self.evaluate()
-            if crossed(before, self.env_steps, cfg.checkpoint_interval):
-                self.save()
+            due = self.keeper.due() if self.keeper.failing else crossed(before, self.env_steps, cfg.checkpoint_interval)
+            if due and not self.keeper.save() and self.keeper.exhausted:
+                log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
+                          self.keeper.failures)  # fmt: skip
+                self._finish()
+                return Status.FAILURE
             now = time.monotonic()
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
@@ -257,12 +268,12 @@ class MultiSeedTrainer:
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
                 next_line = now + (1.0 if tty else 10.0)
         if stop.is_set():
-            self.save()
+            self.keeper.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)
             return Status.INTERRUPTED
         if any(not m.evals or m.evals[-1]["env_steps"] != self.env_steps for m in self.members):
             self.evaluate()
-        self.save()
+        self.keeper.save()
         self._finish()
         return Status.SUCCESS
 

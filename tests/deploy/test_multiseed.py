@@ -159,3 +159,22 @@ def test_cli_trains_and_resumes_k_seeds_and_refuses_what_does_not_fit(tmp_path: 
     huge = _cli(tmp_path, "--seeds", "50", "--set", "replay.capacity=100000000", "--run-id", "h")
     assert huge.returncode != 0 and "replay.capacity" in huge.stderr
     assert len([line for line in huge.stderr.strip().splitlines() if line.strip()]) == 1, huge.stderr
+
+
+def test_a_failed_checkpoint_write_is_one_line_and_stops_as_configured(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The run's checkpoint.pt cannot be replaced (a directory stands there, as a real
+    OSError at the rename): one error line, the members' own checkpoints still written,
+    and with runtime.max_checkpoint_failures = 1 a clean stop with FAILURE."""
+    cfg = tiny(tmp_path, "train.steps=80", "runtime.max_checkpoint_failures=1")
+    trainer = stacked(cfg, [0, 1])
+    blocker = tmp_path / "r" / "checkpoint.pt"
+    blocker.mkdir()
+    (blocker / "keep").write_text("not a checkpoint")
+    with caplog.at_level("ERROR"):
+        assert trainer.run() == Status.FAILURE
+    failed = [r for r in caplog.records if "checkpoint" in r.getMessage() and "failed" in r.getMessage()]
+    assert len(failed) == 1, [r.getMessage() for r in caplog.records]
+    assert trainer.env_steps == 40  # stopped at the first checkpoint interval, not at the budget
+    assert (tmp_path / "r" / "seed-1" / "checkpoint.pt").is_file()
