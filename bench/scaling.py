@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -68,45 +69,46 @@ class StatsFeed(StatsHistory):
 
 
 class Fleet:
-    """A learner and N actors as child processes (own process groups), stopped on exit."""
+    """A learner, N actors and optionally the evaluator as child processes (own
+    process groups), stopped on exit. ``fast`` shortens the warm-up (3 PID
+    episodes, 100 transitions in replay); ``keep`` leaves the run directory."""
 
-    def __init__(self, actors: int, extra: list[str], worlds: int = 1) -> None:
-        self.dir = tempfile.TemporaryDirectory(prefix="scenaug-bench-")
+    def __init__(
+        self, actors: int, extra: list[str], worlds: int = 1, *, evaluator: bool = False, fast: bool = True,
+        keep: bool = False,
+    ) -> None:
+        self.root, self.keep = Path(tempfile.mkdtemp(prefix="scenaug-bench-")), keep
         self.run_id, self.endpoint = "bench", free_endpoint()
-        common = [*FAST, *extra, "--run-dir", self.dir.name, "--run-id", self.run_id]
+        common = [*(FAST if fast else []), *extra, "--run-dir", str(self.root), "--run-id", self.run_id]
         self.actor_ids = [f"actor-{i}" for i in range(actors)]
+        self.names = ["learner", *self.actor_ids] + (["evaluator"] if evaluator else [])
         self.procs: list[subprocess.Popen[bytes]] = []
         argvs = [["learner", "--listen", self.endpoint, "--steps", "0", *common]]
         for a in self.actor_ids:
-            argvs.append(
-                [
-                    "actor",
-                    "--connect",
-                    self.endpoint,
-                    "--actor-id",
-                    a,
-                    "--worlds",
-                    str(worlds),
-                    *common,
-                ]
-            )
-        with open(
-            Path(self.dir.name) / "fleet.log", "ab"
-        ) as log:  # the children keep their own copies
+            argvs.append(["actor", "--connect", self.endpoint, "--actor-id", a, "--worlds", str(worlds), *common])
+        if evaluator:
+            argvs.append(["evaluator", "--connect", self.endpoint, *common])
+        with open(self.root / "fleet.log", "ab") as log:  # the children keep their own copies
             for argv in argvs:
                 self.procs.append(
-                    subprocess.Popen(
-                        [*CLI, *argv],
-                        stdout=log,
-                        stderr=subprocess.STDOUT,
-                        start_new_session=True,
-                    )
+                    subprocess.Popen([*CLI, *argv], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
                 )
         self.feed = StatsFeed(self.endpoint, self.run_id)
 
     def learner(self) -> dict[str, Any]:
         series = self.feed.series("learner", "learner")
         return series[-1][1] if series else {}
+
+    def stop(self, name: str, timeout_s: float = 15.0) -> int:
+        """SIGTERM one child (by its name in ``names``) and wait for its exit code (killed if late)."""
+        proc = self.procs[self.names.index(name)]
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            return proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            return proc.wait()
 
     def close(self) -> None:
         self.feed.close()
@@ -120,7 +122,8 @@ class Fleet:
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-        self.dir.cleanup()
+        if not self.keep:
+            shutil.rmtree(self.root, ignore_errors=True)
 
     def __enter__(self) -> Self:
         return self

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import PolicyWeights
+from scenaug.common.wire.messages import PolicyWeights, Stats
 from scenaug.common.runs import atomic_write_text, describe_os_error
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Transport
@@ -90,20 +90,28 @@ class WeightPublisher:
         with self._lock:
             return next((t for v, t in self._times if v == version), None)
 
-    def note_loaded(self, actor_id: str, version: int, loaded_at: float) -> None:
-        """An actor's stats say when it loaded ``version`` (wall time): one latency
-        sample per (actor, version), not one per stats message."""
-        if self._loaded.get(actor_id) == version:
-            return
-        self._loaded[actor_id] = version
+    def note_stats(self, stats: Stats) -> dict[str, float]:
+        """An actor's Stats say when it loaded which version (wall time): one latency
+        sample per (actor, version), not one per stats message. Returns the new
+        sample as ``learner/broadcast_latency_ms`` (the learner logs every one, to
+        rerun and metrics.csv, where bench/soak.py reads them), or nothing."""
+        seen, version = stats.metrics.get("actor/policy_version_seen_at"), stats.metrics.get("actor/policy_version")
+        if not isinstance(seen, float) or not isinstance(version, int) or self._loaded.get(stats.sender_id) == version:
+            return {}
+        self._loaded[stats.sender_id] = version
         published = self.published_at(version)
-        if published is not None:
-            self.latency_s.append(max(0.0, loaded_at - published))
+        if published is None:  # older than the publish times kept
+            return {}
+        latency_s = max(0.0, seen - published)
+        self.latency_s.append(latency_s)
+        return {"learner/broadcast_latency_ms": latency_s * 1e3}
 
     def latency_stats(self) -> dict[str, float | int]:
+        """p50 and p99 (ms) over the recent samples (:attr:`latency_s`)."""
         if not self.latency_s:
             return {}
-        return {"learner/broadcast_latency_ms_p50": float(np.median(self.latency_s) * 1e3)}
+        p50, p99 = np.percentile(np.asarray(self.latency_s), [50, 99]) * 1e3
+        return {"learner/broadcast_latency_ms_p50": float(p50), "learner/broadcast_latency_ms_p99": float(p99)}
 
     def _read_mark(self) -> int:
         try:

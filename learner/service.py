@@ -189,12 +189,11 @@ class LearnerService:
         except SchemaError as err:
             self.ingest.rejections.record(self.topics.sender(key), err)
             return
+        latency = self.publisher.note_stats(stats)
         if self.monitor is not None:
             tabulate_fleet_stats(self.monitor, stats)
-        seen = stats.metrics.get("actor/policy_version_seen_at")
-        version = stats.metrics.get("actor/policy_version")
-        if isinstance(seen, float) and isinstance(version, int):
-            self.publisher.note_loaded(stats.sender_id, version, seen)
+            if latency:
+                self.monitor.scalars(latency, learner_step=self.algo.updates)
 
     def stats(self) -> dict[str, float | int | str]:
         return learner_stats(self)

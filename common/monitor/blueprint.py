@@ -69,7 +69,8 @@ def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.B
             "learner/limiter_blocked_s",
         ),
         rrb.BarChartView(name="policy lag [versions]", origin="/learner/policy_lag"),
-        _series("weight broadcast latency [ms]", "learner/broadcast_latency_ms_p50"),
+        _series("weight broadcast latency [ms]: each sample, p50, p99", "learner/broadcast_latency_ms",
+                "learner/broadcast_latency_ms_p50", "learner/broadcast_latency_ms_p99"),  # fmt: skip
         _series("rejected messages", "learner/rejected"),
         rrb.TextLogView(name="events", origin="/", contents=["+ /learner/log", "+ /evaluator/log"]),
         name="Learning",

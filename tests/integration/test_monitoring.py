@@ -104,7 +104,8 @@ def test_expected_entity_paths_from_every_role(launched: tuple[Path, Recording, 
     _, _, rows = launched
     learner = {f"/{name}" for name in METRIC_NAMES} | {f"/learner/{p}" for p in (
         "updates_per_s", "ingest_per_s", "replay_size", "utd_ratio", "utd_target", "limiter_blocked_s",
-        "rejected", "policy_lag", "broadcast_latency_ms_p50", "policy/updated", "updates", "policy_version",
+        "rejected", "policy_lag", "broadcast_latency_ms", "broadcast_latency_ms_p50", "broadcast_latency_ms_p99",
+        "policy/updated", "updates", "policy_version",
     )}  # fmt: skip
     actors = {f"/actor/{p}/{a}" for a in ACTORS for p in (
         "steps_per_s", "policy_version", "credit_wait_s", "pending", "env_steps", "episode/return",

@@ -1,4 +1,8 @@
-"""Weight publishing keeps going when its version mark cannot be written (a full disk)."""
+"""WeightPublisher (learner/publisher.py): the version mark, and broadcast-latency samples.
+
+Publishing keeps going when its version mark cannot be written (a full disk);
+latency samples are one per (actor, version).
+"""
 
 from __future__ import annotations
 
@@ -10,16 +14,42 @@ import pytest
 
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.messages import Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.publisher import WeightPublisher
+
+
+def _endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def test_one_latency_sample_per_actor_and_version(tmp_path: Path) -> None:
+    with ZenohTransport.open("router", [_endpoint()]) as transport:
+        pub = WeightPublisher(transport, Topics("r"), Codec(), tmp_path / "policy_version", "gen", "s1")
+        v = pub.publish({"w": np.ones(3, np.float32)}, learner_updates=0, env_steps=0)
+        published = pub.published_at(v)
+        assert published is not None
+
+        def stats(actor: str, version: int, loaded_after_s: float) -> Stats:
+            metrics = {"actor/policy_version": version, "actor/policy_version_seen_at": published + loaded_after_s}
+            return Stats(role="actor", sender_id=actor, metrics=metrics)
+
+        first = pub.note_stats(stats("a0", v, 0.004))
+        assert first == {"learner/broadcast_latency_ms": pytest.approx(4.0, abs=1e-3)}
+        assert pub.note_stats(stats("a0", v, 0.004)) == {}  # the same load, reported again a second later
+        assert pub.note_stats(stats("a1", v, 0.010)) == {"learner/broadcast_latency_ms": pytest.approx(10.0, abs=1e-3)}
+        assert pub.note_stats(stats("a0", v + 7, 0.001)) == {}  # never published here: no publish time
+        summary = pub.latency_stats()
+        assert summary["learner/broadcast_latency_ms_p50"] == pytest.approx(7.0, abs=1e-3)
+        assert 4.0 < summary["learner/broadcast_latency_ms_p99"] <= 10.0
 
 
 def test_an_unwritable_version_mark_is_logged_and_publishing_goes_on(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    endpoint = _endpoint()
     blocked = tmp_path / "a-file"
     blocked.write_text("not a directory")
     with ZenohTransport.open("router", [endpoint]) as transport:
