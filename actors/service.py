@@ -5,7 +5,8 @@ The loop, per step of all K worlds::
     weights.update()                     # newest policy, never blocking
     rollout.step(guide while warm-up)    # one vectorised LiDAR call
     sink.add(transitions, generation)    # actors/sink.py: buffer; per full batch,
-                                         # wait for credit (pause, never drop), publish
+                                         # wait for credit (pause, never drop), publish;
+                                         # weights that arrive meanwhile load in the wait
 
 The actor samples its own rho every episode from its (P, M) (``augment.*``, set
 per actor with ``--set``). Its random streams derive from the run seed and the
@@ -136,12 +137,13 @@ class ActorService:
         with (
             self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)),
             ControlState(self.transport, t, self.codec, self.identity, initial_window, self.fingerprint) as control,
-            WeightClient(self.transport, t, self.codec, self.agent) as weights,
+            WeightClient(self.transport, t, self.codec, self.agent, on_arrival=control.wake) as weights,
         ):
             sink = self.sink = TransitionSink(
                 self.transport, t, self.codec, control, self.identity, self.fingerprint,
                 self.cfg.runtime.transition_batch, stop, on_wait=lambda: self._publish_stats(weights, 0.0),
                 unacked_max_rows=self.cfg.runtime.unacked_max_rows,
+                while_waiting=lambda: self._load_weights(weights),
             )
             log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
             next_stats = time.monotonic() + STATS_PERIOD_S
@@ -150,9 +152,7 @@ class ActorService:
                 control.check()
                 if not self._follow_stage(control):
                     continue
-                if weights.update():
-                    self.weight_loads += 1
-                    self.policy_version_seen = (weights.generation, weights.version)
+                self._load_weights(weights)
                 if control.control is not None and control.control.policy_version > weights.version:
                     weights.query_latest(timeout_s=0.5)
                 warmup = control.warmup or weights.version < 0
@@ -178,6 +178,13 @@ class ActorService:
             self.actor_id, self.rollout.env_steps, self.rollout.episodes, self.sent, self.batches, self.incarnation,
         )
         return status
+
+    def _load_weights(self, weights: WeightClient) -> None:
+        """Newer weights into the acting policy, between steps or while waiting for credit
+        (the transitions held were acted already and keep their policy_version)."""
+        if weights.update():
+            self.weight_loads += 1
+            self.policy_version_seen = (weights.generation, weights.version)
 
     def _write_summary(self) -> bool:
         """runs/<run>/actors/<id>-<incarnation>.json: what this incarnation did,

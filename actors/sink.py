@@ -10,7 +10,9 @@ knows nothing else about sending. The sink:
   position (``first_seq``) so that the learner counts each transition once;
 * waits for credit (learner present, rate limiter allows) rather than drop,
   saying every 5 s why it waits, and calling ``on_wait`` so that the actor's
-  health stays visible while it is throttled;
+  health stays visible while it is throttled; every time the wait wakes
+  (:meth:`ControlState.wake`, or each poll) it calls ``while_waiting``, where
+  the actor loads weights that arrived meanwhile;
 * keeps every batch it sent until the learner acknowledges it as on disk
   (:mod:`scenaug.actors.unacked`, at most ``unacked_max_rows``: beyond, it waits
   too), and resends from the acknowledged position, in order, whenever a learner
@@ -110,13 +112,14 @@ class TransitionSink:
         stop: threading.Event,
         on_wait: Callable[[], None] | None = None,
         unacked_max_rows: int = 16_384,
+        while_waiting: Callable[[], None] | None = None,
     ) -> None:
         if batch_size <= 0:
             raise ValueError(f"batch_size must be > 0, got {batch_size}")
         self.transport, self.codec, self.control, self.identity = transport, codec, control, identity
         self.key = topics.transitions(identity.actor_id)
         self.fingerprint, self.batch_size = config_fingerprint, batch_size
-        self.stop, self.on_wait = stop, on_wait
+        self.stop, self.on_wait, self.while_waiting = stop, on_wait, while_waiting
         self.unacked = UnackedBuffer(unacked_max_rows)
         self.resent = 0
         """Transitions published again (to a learner that may not hold them)."""
@@ -209,6 +212,8 @@ class TransitionSink:
             ):
                 return False
             control.wait_for_credit(n, timeout_s=CREDIT_POLL_S, room=room)
+            if self.while_waiting is not None:
+                self.while_waiting()
             now = time.monotonic()
             if now >= next_note:  # throttled, not stuck: say why, keep health visible
                 log.info(

@@ -7,6 +7,12 @@ policy in well under a millisecond, so new weights never stall acting. A
 joining process asks ``policy/latest`` once, and again whenever the learner's
 control says a version exists that it has not seen (a missed broadcast).
 
+An actor spends most of a rate-limited run blocked on credit, not stepping
+(85 % of the time in a 2-actor soak, bench/soak.py). So new weights also wake
+that wait (``on_arrival`` = :meth:`ControlState.wake`) and the actor loads them
+there: the publish-to-load delay is then the delivery time, not the time until
+the next credit grant.
+
 :class:`ControlState` keeps the newest :class:`Control` and the learner's
 liveliness, and turns the learner's cumulative credit into "may I send n more".
 """
@@ -32,8 +38,14 @@ log = logging.getLogger(__name__)
 class WeightClient:
     """Keeps ``agent`` at the newest weights the learner published."""
 
-    def __init__(self, transport: Transport, topics: Topics, codec: Codec, agent: Agent) -> None:
+    def __init__(
+        self, transport: Transport, topics: Topics, codec: Codec, agent: Agent,
+        on_arrival: Callable[[], None] | None = None,
+    ) -> None:
+        """``on_arrival`` is called (on a transport thread) when newer weights than
+        those stashed arrive, so a loop that waits elsewhere can load them."""
         self.transport, self.topics, self.codec, self.agent = transport, topics, codec, agent
+        self.on_arrival = on_arrival
         self.version = -1
         self.generation = ""
         self.session = ""
@@ -64,8 +76,11 @@ class WeightClient:
             return
         with self._lock:
             newest = self._pending
-            if newest is None or self._is_newer(msg, newest.learner_generation, newest.learner_session, newest.version):
+            newer = newest is None or self._is_newer(msg, newest.learner_generation, newest.learner_session, newest.version)
+            if newer:
                 self._pending = msg
+        if newer and self.on_arrival is not None:
+            self.on_arrival()
 
     @staticmethod
     def _is_newer(msg: PolicyWeights, generation: str, session: str, version: int) -> bool:
@@ -145,6 +160,7 @@ class ControlState:
         self.rewinds = 0
         self.limit = initial_window
         self.mismatch: str | None = None
+        self._woken = False
         self._handles: list[Subscription | Handle] = []
 
     def __enter__(self) -> ControlState:
@@ -230,13 +246,23 @@ class ControlState:
 
     def wait_for_credit(self, n: int, timeout_s: float, room: Callable[[int], bool] | None = None) -> bool:
         """Block until ``n`` more transitions may be sent and, if given, ``room(acked)`` holds
-        (the sink's buffer of unacknowledged transitions; or timeout / stop)."""
+        (the sink's buffer of unacknowledged transitions), or timeout, stop or :meth:`wake`;
+        True when they may be sent."""
 
         def ready() -> bool:
             return self.may_send(n) and (room is None or room(self.acked))
 
         with self.changed:
-            return self.changed.wait_for(lambda: ready() or self.stop, timeout=timeout_s) and not self.stop
+            self.changed.wait_for(lambda: ready() or self.stop or self._woken, timeout=timeout_s)
+            self._woken = False
+            return ready() and not self.stop
+
+    def wake(self) -> None:
+        """End a :meth:`wait_for_credit` in progress now (any thread): the waiter has
+        something else to do first, such as loading new weights."""
+        with self.changed:
+            self._woken = True
+            self.changed.notify_all()
 
     def claim(self, first_seq: int, n: int) -> bool:
         """Take the ``n`` positions from ``first_seq`` to send, if that is still the position

@@ -1,4 +1,5 @@
-"""TransitionSink (actors/sink.py) over real zenoh: a router as the learner, a client as the actor.
+"""TransitionSink (actors/sink.py) over real zenoh: a router as the learner, a client as the actor
+(with its WeightClient where weights arrive during a wait for credit).
 
 No mocks: the "learner" is a router session holding a learner liveliness token,
 publishing Control and decoding what arrives on the actor's transitions key with
@@ -17,14 +18,18 @@ import numpy as np
 import pytest
 
 from scenaug.actors import sink as sink_module
+from scenaug.actors.agent import SACAgent, make_agent
 from scenaug.actors.sink import ColumnQueue, TransitionSink
-from scenaug.actors.weights import ControlState
+from scenaug.actors.weights import ControlState, WeightClient
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config import Config
+from scenaug.common.networks import policy_weights
 from scenaug.common.runs import Identity
 from scenaug.common.transport import Subscription, Transport
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.messages import Control, TransitionBatch
+from scenaug.common.wire.messages import Control, PolicyWeights, TransitionBatch
 from scenaug.common.wire.topics import Topics
 
 WAIT_S = 10.0
@@ -256,3 +261,41 @@ def test_after_a_learner_restart_the_unacknowledged_are_resent_in_order(wire: tu
         assert [b.batch_seq for b in got] == [3, 4, 5]  # each message its own number
         assert learner.nothing_more()
         assert (sink.sent, sink.resent, control.position, control.rewinds) == (16, 8, 16, 1)
+
+
+def test_weights_that_arrive_while_it_waits_for_credit_load_in_the_wait(
+    wire: tuple[Learner, ZenohTransport], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A throttled actor takes the learner's new weights before its next credit
+    grant: their arrival wakes the wait (ControlState.wake) and ``while_waiting``
+    loads them, with the transitions held still waiting."""
+    learner, client = wire
+    monkeypatch.setattr(sink_module, "CREDIT_POLL_S", 3600.0)  # only a wake ends a wait before the grant
+    cfg = Config()
+    agent = make_agent(cfg, ObsLayout.from_env(cfg.env), seed=0)
+    assert isinstance(agent, SACAgent)
+    published = {k: v + 1.0 if k.endswith(".weight") else v for k, v in policy_weights(agent.policy).items()}
+    msg = PolicyWeights(version=0, learner_generation="gen", learner_session=SESSION, learner_updates=1,
+                        env_steps=4, tensors=published)  # fmt: skip
+    stop = threading.Event()
+    with (
+        _control(client, window=4) as control,
+        WeightClient(client, TOPICS, CODEC, agent, on_arrival=control.wake) as weights,
+    ):
+        _wait_alive(control)
+        sink = _sink(client, control, stop, while_waiting=weights.update)
+        adder = threading.Thread(target=sink.add, args=(rows(0, 8), ""), daemon=True)
+        adder.start()
+        assert [b.first_seq for b in learner.receive(1)] == [0]  # the second batch waits for credit
+        deadline = time.monotonic() + WAIT_S
+        while weights.version != 0:  # re-sent until the client's subscription is known to the router
+            assert time.monotonic() < deadline, "the weights were not loaded while waiting for credit"
+            learner.transport.publish(TOPICS.policy, CODEC.encode(msg))
+            time.sleep(0.05)
+        assert adder.is_alive() and sink.pending == 4 and control.position == 4
+        loaded = policy_weights(agent.policy)
+        assert all(np.array_equal(loaded[k], published[k]) for k in published)
+        learner.grant(control, 8)
+        adder.join(WAIT_S)
+        assert not adder.is_alive()
+    assert [(b.first_seq, b.count) for b in learner.receive(1)] == [(4, 4)]
