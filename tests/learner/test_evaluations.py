@@ -104,8 +104,9 @@ def test_resume_keeps_the_best_validation_score(tmp_path: Path, transport: Zenoh
     resumed, pub2, _, _ = make_evals(tmp_path, transport)
     resumed.load_state_dict(evals.state_dict())
     pub2.resume_from(1)
-    pub2.publish({"w": np.full(3, 2.0, np.float32)}, learner_updates=20, env_steps=300)
-    resumed.on_eval("k", codec.encode(result(2, "gen", [1.0, 1.0], [0.5, 0.5, 0.5])))  # worse on validation
+    v = pub2.publish({"w": np.full(3, 2.0, np.float32)}, learner_updates=20, env_steps=300)
+    assert v > 1  # after every version announced before the resume
+    resumed.on_eval("k", codec.encode(result(v, "gen", [1.0, 1.0], [0.5, 0.5, 0.5])))  # worse on validation
     resumed.handle()
     assert load_checkpoint(paths.best_checkpoint)["policy_version"] == 0
     summary = json.loads((paths.root / "summary.json").read_text())

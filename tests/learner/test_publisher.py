@@ -1,7 +1,8 @@
 """WeightPublisher (learner/publisher.py): the version mark, and broadcast-latency samples.
 
 Publishing keeps going when its version mark cannot be written (a full disk);
-latency samples are one per (actor, version).
+the mark covers every version before that version goes out, so a learner
+killed at any put resumes after it; latency samples are one per (actor, version).
 """
 
 from __future__ import annotations
@@ -23,6 +24,31 @@ def _endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class MarkAtPut(ZenohTransport):
+    """Real zenoh that notes, at each put, the version the mark file on disk says."""
+
+    mark_path: Path
+    marks: list[int]
+
+    def publish(self, key: str, payload: bytes, *, block: bool = True) -> None:
+        self.marks.append(int(self.mark_path.read_text().split()[0]) if self.mark_path.exists() else -1)
+        super().publish(key, payload, block=block)
+
+
+def test_the_mark_covers_each_version_before_it_goes_out_and_a_resume_continues_past_it(tmp_path: Path) -> None:
+    mark = tmp_path / "policy_version"
+    tensors = {"w": np.ones(3, np.float32)}
+    with MarkAtPut.open("router", [_endpoint()]) as transport:
+        transport.mark_path, transport.marks = mark, []
+        pub = WeightPublisher(transport, Topics("r"), Codec(), mark, "gen", "s1")
+        announced = [pub.publish(tensors, learner_updates=i, env_steps=i) for i in range(4)]
+        assert announced == [0, 1, 2, 3]
+        assert all(m >= v for m, v in zip(transport.marks, announced, strict=True))  # a kill at any put is covered
+        resumed = WeightPublisher(transport, Topics("r"), Codec(), mark, "gen", "s2")
+        resumed.resume_from(checkpoint_version=1)  # the checkpoint is older than the last broadcasts
+        assert resumed.publish(tensors, learner_updates=5, env_steps=5) > max(announced)
 
 
 def test_one_latency_sample_per_actor_and_version(tmp_path: Path) -> None:
