@@ -1,13 +1,15 @@
 """Soak: the real learner, 2 actors and the evaluator under training load for N minutes.
 
-    .venv/bin/python bench/soak.py [--minutes 60] [--sample-s 30] [--settle-s 60] [--rerun save|off]
+    .venv/bin/python bench/soak.py [--minutes 60] [--sample-s 30] [--settle-s 120] [--rerun save|off]
                                    [--fast-warmup] [--keep] [--set section.key=value ...]
 
 A ``make run`` fleet (``--config sac_saug``, no budget) as real processes over
 real zenoh on a free loopback port (bench/scaling.py's ``Fleet``). The clock
 starts once training has begun and ``--settle-s`` more have passed (the
-"after warm-up" point); the soak then runs ``--minutes`` and reports, with the
-machine line (its load average explains most of the spread on a shared box):
+"after warm-up" point: by then the learner has written its first checkpoint and
+the evaluator has scored once, both one-off allocations); the soak then runs
+``--minutes`` and reports, with the load average beside every figure (it
+explains most of the spread on a shared box):
 
 * RSS, open file descriptors and threads of every process (psutil), after
   warm-up and at the end. The learner's replay is a lazily touched ring
@@ -126,6 +128,23 @@ def interval_line(prev: Sample, cur: Sample, lat: list[tuple[float, float]], t0:
     )
 
 
+def report_utd(samples: list[Sample]) -> None:
+    """UTD of every interval (updates / accepted transitions), and its range."""
+    ratios = []
+    for prev, cur in zip(samples, samples[1:]):
+        di = float(cur.learner.get("learner/inserted", 0)) - float(prev.learner.get("learner/inserted", 0))
+        du = float(cur.learner.get("learner/updates", 0)) - float(prev.learner.get("learner/updates", 0))
+        if di > 0:
+            ratios.append(du / di)
+    if ratios:
+        target = samples[-1].learner.get("learner/utd_target", "?")
+        print(
+            f"\n== UTD over time ({len(ratios)} intervals) ==\nper interval: min {min(ratios):.3f}, "
+            f"median {float(np.median(ratios)):.3f}, max {max(ratios):.3f} (target {target}); cumulative at the end "
+            f"{float(samples[-1].learner.get('learner/utd_ratio', 0)):.3f}"
+        )
+
+
 def row_bytes(sets: list[str]) -> int:
     """Bytes of one replay row ``[obs | act | rew | next_obs | done]`` (float32) for this config."""
     dim = ObsLayout.from_env(load_config("sac_saug", sets).env).dim
@@ -151,6 +170,14 @@ def report_processes(first: Sample, last: Sample, replay_row_bytes: int) -> None
         f"learner net of replay fill: {rows:.0f} rows x {replay_row_bytes} B = {replay_mb:.1f} MB; "
         f"RSS {a:.1f} -> {b - replay_mb:.1f} MB ({growth(a, b - replay_mb)})"
     )
+
+
+def report_recordings(run_root: Path) -> None:
+    """Sizes of the rerun recordings (``--rerun save``), beside the processes' RSS growth."""
+    files = sorted((run_root / "rerun").glob("*.rrd"))
+    if files:
+        sizes = " ".join(f"{f.stem} {f.stat().st_size / 2**20:.1f}" for f in files)
+        print(f"rerun recordings at the end, MB: {sizes}")
 
 
 def summaries(run_root: Path) -> tuple[dict[str, int], dict[str, int]]:
@@ -199,6 +226,7 @@ def soak(args: argparse.Namespace) -> None:
         print(f"training after {time.monotonic() - t_start:.0f} s; settling {args.settle_s:.0f} s", flush=True)
         time.sleep(args.settle_s)
         first = prev = take_sample(fleet)
+        print(f"after warm-up (first sample): load {' '.join(f'{x:.2f}' for x in psutil.getloadavg())}", flush=True)
         samples = [first]
         end = first.wall + args.minutes * 60
         while (now := time.time()) < end:
@@ -210,7 +238,9 @@ def soak(args: argparse.Namespace) -> None:
         last = samples[-1]
         stop_in_order(fleet)
         report_processes(first, last, row_bytes(args.set))
+        report_recordings(run_root)
         report_exactly_once(run_root)
+        report_utd(samples)
         lat = [ms for t, ms in latency_rows(run_root) if first.wall <= t <= last.wall]
         print(f"\n== weight broadcast latency under load, publish -> actor load, {args.minutes:g} min ==")
         print(percentiles(lat))
@@ -221,7 +251,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=60.0, help="soak length after warm-up and settling")
     parser.add_argument("--sample-s", type=float, default=30.0, help="seconds between samples")
-    parser.add_argument("--settle-s", type=float, default=60.0, help="wait after training starts before the first sample")
+    parser.add_argument("--settle-s", type=float, default=120.0, help="wait after training starts before the first sample")
     parser.add_argument("--rerun", choices=["save", "off"], default="save", help="monitoring sink (make run: save)")
     parser.add_argument("--fast-warmup", action="store_true", help="3 PID episodes instead of the preset's warm-up")
     parser.add_argument("--keep", action="store_true", help="keep the run directory")
