@@ -499,9 +499,10 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
         )
         with StatsProbe(ep, run_id) as probe:
             probe.wait_for(
-                lambda: probe.learner().get("learner/policy_version", -1) >= 2,
+                lambda: probe.learner().get("learner/policy_version", -1) >= 2
+                and "actor/incarnation" in probe.latest("actor", "actor-0"),  # its first stats can come later
                 90,
-                "training with published weights",
+                "training with published weights, and the actor's stats",
             )
             t_trained = time.time()
             wait_for(
