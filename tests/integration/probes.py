@@ -63,7 +63,7 @@ class Probe:
         if ca is not None:
             argv += ["--ca", str(ca)]
         if user is not None:
-            argv += ["--user", user, "--password", password]
+            argv += [f"--user={user}", f"--password={password}"]  # a generated password may start with "-"
         return cls(argv, log_path, open_timeout_s)
 
     def _read(self, stream: IO[bytes]) -> None:
