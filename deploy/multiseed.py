@@ -23,7 +23,6 @@ one env step, and ``--resume runs/<run>`` restores all K.
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import threading
@@ -42,10 +41,10 @@ from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
-from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.networks import ACTION_DIM
-from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
+from scenaug.deploy.serial_eval import log_record
 from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
@@ -213,13 +212,7 @@ class MultiSeedTrainer:
         record = m.selection.record(report, validation, m.env_steps, updates, self.learner.policy_version(k),
                                     lambda: self.learner.policy_weights(k))  # fmt: skip
         m.last_report = report
-        m.evals.append(record)
-        try:
-            with m.paths.eval_log.open("a") as f:
-                f.write(json.dumps(record) + "\n")
-        except OSError as exc:  # a full disk costs the log line, not the run
-            log.error("could not append to %s: %s", m.paths.eval_log, describe_os_error(exc))
-        write_eval_csv(m.paths.root, m.evals)
+        log_record(m.paths, m.evals, record)
         if m.monitor.enabled:
             log_eval(m.monitor, updates, report)
             log_validation(m.monitor, updates, validation)

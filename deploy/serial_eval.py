@@ -18,6 +18,7 @@ An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable, Mapping, Sequence
 
@@ -27,6 +28,7 @@ from scenaug.actors.evaluate import ActFn, EvalReport, evaluate
 from scenaug.actors.validation import validation_tasks
 from scenaug.common.config import Config
 from scenaug.common.eval_gate import is_trained
+from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.learner.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
@@ -56,6 +58,18 @@ def _number(record: Mapping[str, object], key: str) -> float:
     value = record[key]
     assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
     return float(value)
+
+
+def log_record(paths: RunPaths, evals: list[Record], record: Record) -> None:
+    """Add ``record`` to the run's history: ``evals``, a line of eval.jsonl and the
+    rewritten eval.csv. A full disk costs the log line (said once), not the run."""
+    evals.append(record)
+    try:
+        with paths.eval_log.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+    except OSError as exc:
+        log.error("could not append to %s: %s", paths.eval_log, describe_os_error(exc))
+    write_eval_csv(paths.root, evals)
 
 
 class SerialSelection:

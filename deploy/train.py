@@ -25,7 +25,6 @@ go on; the replay is kept or emptied per ``pretrain.keep_replay``
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 import threading
@@ -44,18 +43,17 @@ from scenaug.common.config import Config
 from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.blueprint import show_fleet
-from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.errors import ConfigError
 from scenaug.common.resume import add_resume_arguments, run_root
 from scenaug.common.runargs import add_run_arguments
-from scenaug.common.runs import RunPaths, describe_os_error, run_paths
+from scenaug.common.runs import RunPaths, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
-from scenaug.deploy.serial_eval import SerialSelection
+from scenaug.deploy.serial_eval import SerialSelection, log_record
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
@@ -198,13 +196,7 @@ class SerialTrainer:
             self.env_steps, self.algo.updates, self.algo.policy_version, self.algo.policy_weights,
         )  # fmt: skip
         self.last_report = report
-        self.evals.append(record)
-        try:
-            with self.paths.eval_log.open("a") as f:
-                f.write(json.dumps(record) + "\n")
-        except OSError as exc:  # a full disk costs the log line, not the run
-            log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
-        write_eval_csv(self.paths.root, self.evals)
+        log_record(self.paths, self.evals, record)
         print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
               f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
               f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip
