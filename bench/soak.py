@@ -17,7 +17,7 @@ explains most of the spread on a shared box):
   until the buffer is full; the learner's growth is also shown net of that
   (rows added x bytes per row). Target: growth < 5 %. With ``--rerun save``
   (``make run``'s sink) each process also grows with what it has written to its
-  ``.rrd``, about 0.8 byte per byte, outside Python's heap (rerun's SDK, cf.
+  ``.rrd``, 0.7 to 0.8 byte per byte, outside Python's heap (rerun's SDK, cf.
   rerun-io/rerun#12623): ``--rerun off`` isolates scenaug's own memory.
 * Sent against accepted transitions per actor: from the stats every sample
   (the difference is what is in flight), and exactly from the actors' and the
