@@ -62,6 +62,13 @@ class EvalReport:
     def scores(self) -> dict[str, float]:
         return {r.key: r.score for r in self.results}
 
+    def outcomes(self) -> dict[str, str]:
+        """Task key -> outcome (reached, collision, timeout): a -1 score does not say which."""
+        return {r.key: r.outcome for r in self.results}
+
+    def steps(self) -> dict[str, int]:
+        return {r.key: r.steps for r in self.results}
+
     def table(self) -> str:
         """A fixed-width table: one row per task, then the mean."""
         rows = [f"{'task':<18} {'score':>7} {'outcome':<9} {'steps':>5}"]

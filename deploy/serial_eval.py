@@ -13,13 +13,16 @@ The test tasks never choose::
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
 An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
-``validation`` (the mean) and ``validation_scores``.
+``validation`` (the mean) and ``validation_scores``; per task key also the
+``outcomes`` and ``steps`` (and ``validation_outcomes``, ``validation_steps``),
+which a study's results table needs, and ``wall_time`` (Unix seconds).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -113,6 +116,8 @@ class SerialSelection:
         record: Record = {
             "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
             "validation": validation.mean_score, "validation_scores": validation.scores(),
+            "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
+            "validation_steps": validation.steps(), "wall_time": time.time(),
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)

@@ -357,6 +357,12 @@ def test_every_eval_scores_the_validation_suite_and_best_pt_holds_its_best(tmp_p
         assert list(rec["scores"]) == TASK_KEYS  # the test tasks keep their keys
         assert list(rec["validation_scores"]) == [f"val/{i:02d}" for i in range(16)]
         assert rec["validation"] == pytest.approx(np.mean(list(rec["validation_scores"].values())))
+        for prefix, keys in (("", TASK_KEYS), ("validation_", list(rec["validation_scores"]))):
+            outcomes, steps = rec[f"{prefix}outcomes"], rec[f"{prefix}steps"]
+            scores = rec["scores" if not prefix else "validation_scores"]
+            assert list(outcomes) == list(steps) == keys  # a study's table needs both per task
+            for key in keys:  # a score is -1 exactly when the outcome is not "reached"
+                assert (outcomes[key] == "reached") == (scores[key] > -1.0) and 1 <= steps[key] <= 40
     i = max(range(4), key=lambda k: (records[k]["validation"], -k))  # the first of the best on validation
     best = load_checkpoint(paths_of(cfg).best_checkpoint)
     assert best["kind"] == "scenaug-policy" and best["selected_on"] == "validation"
