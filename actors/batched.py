@@ -24,6 +24,11 @@ so it replays exactly ``NavEnv().reset(seed=derive_seed(seed, k))`` and its succ
 multi-seed trainer (:mod:`scenaug.actors.members`) puts K runs' worlds in one
 env, run k's worlds seeded as ``world_seeds_of(seed_k, W)``, as its own env would be.
 
+``pinned`` (one flag per world; a mixed fleet, ``augment.pinned_fraction``) runs world k
+at rho = 1 on every episode, as ``augment.pinned`` does for all of them: the trainers pass
+``augment.pinned_worlds(cfg.augment, W)`` per run. A pinned world still draws its Eq. 12
+numbers, so with no world pinned every stream is the one an env built without ``pinned`` has.
+
 Evaluation runs fixed tasks instead, without auto-reset (:mod:`scenaug.actors.evaluate_members`)::
 
     envs = BatchedNavEnv(len(tasks), env_cfg, AugmentConfig(enabled=False), evaluation=True)
@@ -36,6 +41,7 @@ Evaluation runs fixed tasks instead, without auto-reset (:mod:`scenaug.actors.ev
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -77,6 +83,7 @@ class BatchedNavEnv:
         evaluation: bool = False,
         map: str | MapSpec | None = None,  # noqa: A002 - same keyword as NavEnv
         world_seeds: Sequence[int] | None = None,
+        pinned: Sequence[bool] | None = None,
     ) -> None:
         if k <= 0:
             raise ValueError(f"k must be > 0, got {k}")
@@ -89,6 +96,11 @@ class BatchedNavEnv:
         self.world = World(self.map_spec, self.env_cfg)
         self.layout = ObsLayout.from_env(self.env_cfg)
         self.rngs = [seeding.np_random(s)[0] for s in seeds]
+        flags = [False] * k if pinned is None else [bool(p) for p in pinned]
+        if len(flags) != k:
+            raise ValueError(f"pinned: {len(flags)} flags for {k} worlds")
+        self.world_augment = [replace(self.augment_cfg, pinned=True) if p else self.augment_cfg for p in flags]
+        """World k's augmentation: the env's, pinned at rho = 1 where ``pinned[k]``."""
         self.episodes: list[Episode] = []
         self.last_scans = np.full((k, self.env_cfg.lidar_beams), self.env_cfg.lidar_range_m)
 
@@ -97,7 +109,7 @@ class BatchedNavEnv:
         return np.array([ep.rho for ep in self.episodes])
 
     def _new(self, i: int) -> Episode:
-        return new_episode(self.world, self.rngs[i], self.env_cfg, self.augment_cfg, self.evaluation)
+        return new_episode(self.world, self.rngs[i], self.env_cfg, self.world_augment[i], self.evaluation)
 
     def _observe(self, eps: list[Episode], scans: np.ndarray) -> np.ndarray:
         w = self.world.pool_window

@@ -7,7 +7,8 @@ W worlds seeded as ``BatchedNavEnv(W, env_cfg, augment, seed=derive_seed(S+k,
 worlds are built), its agent ``make_agent(cfg, layout, derive_seed(S+k,
 "trainer-agent", e_k))``. What the members share is the stepping: all K·W
 worlds live in one :class:`BatchedNavEnv` on one map, so one LiDAR call scans
-every pose, and member k owns worlds ``k·W .. k·W + W - 1``::
+every pose, and member k owns worlds ``k·W .. k·W + W - 1`` (a mixed fleet pins the
+first round(pinned_fraction · W) of each member's, as its serial run pins its own)::
 
     rollout = MemberRollout.for_trainer(cfg, env_cfg, run_seeds=[S + k for k in range(K)], episodes=[0] * K)
     for k, agent in enumerate(rollout.agents):
@@ -38,7 +39,7 @@ import numpy as np
 from scenaug.actors.agent import Agent, make_agent
 from scenaug.actors.batched import BatchedNavEnv, world_seeds_of
 from scenaug.actors.rollout import EpisodeLedger, RolloutStep, WorldsStep, choose
-from scenaug.common.augment import ObsLayout
+from scenaug.common.augment import ObsLayout, pinned_worlds
 from scenaug.common.config import AugmentConfig, Config, EnvConfig
 from scenaug.common.seeding import derive_seed
 
@@ -107,7 +108,8 @@ class MemberRollout:
             raise ValueError(f"members: {len(agents)} agents for {len(env_seeds)} env seeds (one each, at least one)")
         w = self.worlds
         seeds = [s for seed in env_seeds for s in world_seeds_of(int(seed), w)]
-        self.envs = BatchedNavEnv(len(seeds), env_cfg, self.augment_cfg, world_seeds=seeds)
+        pinned = pinned_worlds(self.augment_cfg, w) * len(env_seeds)  # per member's W, as its serial run
+        self.envs = BatchedNavEnv(len(seeds), env_cfg, self.augment_cfg, world_seeds=seeds, pinned=pinned)
         self.agents = list(agents)
         self.ledgers = [EpisodeLedger(w, self.success_window) for _ in agents]
         self.obs = self.envs.reset()

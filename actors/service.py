@@ -9,7 +9,9 @@ The loop, per step of all K worlds::
                                          # weights that arrive meanwhile load in the wait
 
 The actor samples its own rho every episode from its (P, M) (``augment.*``, set
-per actor with ``--set``). Its random streams derive from the run seed and the
+per actor with ``--set``), or acts at rho = 1 always with ``augment.pinned`` (a mixed
+fleet: ``scenaug launch`` sets it on the first round(pinned_fraction · N) actors; an
+actor reads ``pinned_fraction`` itself never, since it knows no fleet size). Its random streams derive from the run seed and the
 actor id, so the same (seed, id) replays the same rho and start/goal streams.
 A learner crash never kills an actor: zenoh reconnects by itself, transitions
 are held while the learner is gone, credit restarts with the new learner, and
@@ -145,7 +147,8 @@ class ActorService:
                 unacked_max_rows=self.cfg.runtime.unacked_max_rows,
                 while_waiting=lambda: self._load_weights(weights),
             )
-            log.info("actor %s (incarnation %s) started with %d world(s)", self.actor_id, self.incarnation, self.envs.k)
+            log.info("actor %s (incarnation %s) started with %d world(s)%s", self.actor_id, self.incarnation, self.envs.k,
+                     ", pinned at rho = 1 (augment.pinned)" if self.cfg.augment.pinned else "")
             next_stats = time.monotonic() + STATS_PERIOD_S
             last_t, last_steps = time.monotonic(), 0
             while not stop.is_set() and not control.stop:

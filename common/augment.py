@@ -16,6 +16,15 @@ Observation layout (length ``pooled_beams + 4``, 34 by default)::
 
     [r_0 … r_{N-1}, d_goal, phi_goal, v, w]
 
+The goal-distance cap (``env.goal_distance_cap_m`` = c > 0, an ablation) clips the
+observed goal distance once more, after the rho scaling: d_goal = min(rho d_s, d_max, c).
+It lives in :meth:`ObsLayout.observed_upper`, the one bound that both the env's
+Eq. 10 (:func:`imagined_observation`) and the robot's clip (:func:`clip_observation`,
+what ``scenaug drive`` feeds the ONNX policy) read, so they cannot diverge.
+
+A mixed fleet (``augment.pinned_fraction``) pins some worlds or actors at rho = 1:
+:func:`pinned_count` says how many, :func:`pinned_worlds` which worlds of one run.
+
 No pymunk and no torch here: actors, learner and evaluation all agree on this.
 """
 
@@ -43,10 +52,18 @@ class ObsLayout:
     goal_dist_max: float
     v_max: float
     w_max: float
+    goal_dist_cap: float = 0.0
+    """``env.goal_distance_cap_m``: 0 = off. Bounds what the policy sees, not the normalisation."""
+
+    def __post_init__(self) -> None:
+        if not (self.goal_dist_cap >= 0.0 and math.isfinite(self.goal_dist_cap)):
+            raise ValueError(f"goal_dist_cap must be a finite number >= 0, got {self.goal_dist_cap!r}")
 
     @classmethod
     def from_env(cls, env: EnvConfig) -> ObsLayout:
-        return cls(env.pooled_beams, env.lidar_range_m, env.goal_dist_max_m, env.v_max, env.w_max)
+        return cls(
+            env.pooled_beams, env.lidar_range_m, env.goal_dist_max_m, env.v_max, env.w_max, env.goal_distance_cap_m
+        )
 
     @property
     def dim(self) -> int:
@@ -69,9 +86,14 @@ class ObsLayout:
         return self.pooled_beams + 3
 
     def upper_limits(self) -> np.ndarray:
-        """Magnitude limit of each entry: used for clipping (distance-dependent
-        entries) and for input normalisation in the networks (all entries)."""
+        """Magnitude limit of each entry, the networks' input normalisation (1 / limit);
+        without a goal-distance cap also the clip (see :meth:`observed_upper`)."""
         return self._upper.copy()
+
+    def observed_upper(self) -> np.ndarray:
+        """The largest value of each entry the policy sees: :meth:`upper_limits` with the
+        goal distance at min(d_max, goal_dist_cap) when the cap is on."""
+        return self._observed_upper.copy()
 
     def distance_mask(self) -> np.ndarray:
         """True for the distance-dependent entries s^dd that Eq. 10 scales."""
@@ -87,6 +109,13 @@ class ObsLayout:
         return lim
 
     @cached_property
+    def _observed_upper(self) -> np.ndarray:
+        lim = self._upper.copy()
+        if self.goal_dist_cap > 0.0:
+            lim[self.goal_dist] = min(self.goal_dist_max, self.goal_dist_cap)
+        return lim
+
+    @cached_property
     def _mask(self) -> np.ndarray:
         mask = np.zeros(self.dim, dtype=bool)
         mask[: self.pooled_beams] = True
@@ -96,7 +125,7 @@ class ObsLayout:
 
     @cached_property
     def _clip_limits(self) -> np.ndarray:
-        return self._upper[self._mask]
+        return self._observed_upper[self._mask]
 
     def lower_limits(self) -> np.ndarray:
         lim = -self.upper_limits()
@@ -107,15 +136,47 @@ class ObsLayout:
 
 
 def sample_rho(rng: np.random.Generator, cfg: AugmentConfig) -> float:
-    """Eq. 12: rho = 1 with probability 1 - P, else rho ~ U[1, M].
+    """Eq. 12: rho = 1 with probability 1 - P, else rho ~ U[1, M]; always 1 when pinned.
 
     Always draws two numbers so that the generator advances identically whether
-    or not augmentation is on, keeping other streams aligned across configs.
+    or not augmentation is on (or the world pinned), keeping other streams aligned
+    across configs.
     """
     eps, u = rng.random(2)
-    if not cfg.enabled or eps >= cfg.probability:
+    if not cfg.enabled or cfg.pinned or eps >= cfg.probability:
         return 1.0
     return float(1.0 + u * (cfg.max_scale - 1.0))
+
+
+def pinned_count(fraction: float, n: int) -> int:
+    """How many of n worlds (or actors) a mixed fleet pins: round(fraction * n), halves up
+    (Python's round() sends 0.5 to 0 and 1.5 to 2; here 0.5 -> 1, 1.5 -> 2).
+
+    >>> [pinned_count(0.5, n) for n in (1, 2, 3, 4)], pinned_count(0.0, 8), pinned_count(1.0, 3)
+    ([1, 1, 2, 2], 0, 3)
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"pinned fraction must be in [0, 1], got {fraction!r}")
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n}")
+    return min(n, math.floor(fraction * n + 0.5))
+
+
+def is_pinned(index: int, n: int, fraction: float) -> bool:
+    """World or actor ``index`` (0-based) of n is pinned at rho = 1 iff index < pinned_count.
+
+    >>> [is_pinned(i, 4, 0.5) for i in range(4)]
+    [True, True, False, False]
+    """
+    if not 0 <= index < n:
+        raise ValueError(f"index {index} is not one of {n} (0 .. {n - 1})")
+    return index < pinned_count(fraction, n)
+
+
+def pinned_worlds(cfg: AugmentConfig, worlds: int) -> list[bool]:
+    """Which of one run's W worlds are pinned in the trainers: all of them with
+    ``cfg.pinned``, else the first round(pinned_fraction * W)."""
+    return [cfg.pinned or is_pinned(w, worlds, cfg.pinned_fraction) for w in range(worlds)]
 
 
 def imagined_observation(real_obs: FloatArray, rho: float, layout: ObsLayout) -> np.ndarray:
@@ -132,6 +193,17 @@ def imagined_observation(real_obs: FloatArray, rho: float, layout: ObsLayout) ->
     out = obs.copy()
     out[..., mask] = np.minimum(obs[..., mask] * np.float32(rho), layout._clip_limits)  # noqa: SLF001
     return out
+
+
+def clip_observation(obs: FloatArray, layout: ObsLayout) -> np.ndarray:
+    """An observation from outside the env (a robot's sensors) clipped as the env's are:
+    every entry into [lower_limits, observed_upper], the goal-distance cap included
+    (float32; (dim,) or (..., dim)). Inside the env :func:`imagined_observation` applies
+    the same upper bound to the distance entries; the others never leave their limits there."""
+    x = np.asarray(obs, dtype=np.float32)
+    if x.shape[-1] != layout.dim:
+        raise ValueError(f"observation has {x.shape[-1]} entries, expected {layout.dim}")
+    return np.clip(x, layout.lower_limits(), layout._observed_upper)  # noqa: SLF001
 
 
 def real_velocity(v_imagined: float, w_imagined: float, rho: float) -> tuple[float, float]:

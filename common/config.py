@@ -32,6 +32,7 @@ from scenaug.common.method_config import (
     ScheduleConfig,
     ValidationConfig,
 )
+from scenaug.common.runtime_config import LimiterConfig, MonitorConfig, RuntimeConfig
 from scenaug.common.typed_config import (
     build_dataclass,
     check_choices,
@@ -43,7 +44,6 @@ from scenaug.common.typed_config import check as _check
 RewardKind = Literal["sparse", "dense"]
 Device = Literal["cpu", "cuda", "auto"]
 SACImpl = Literal["fused", "autograd"]
-RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,12 @@ class EnvConfig:
     w_max: float = math.pi / 2
     """Upper limit of |angular velocity|, rad/s."""
     goal_dist_max_m: float = 10.0
-    """Clip for the (imagined) goal distance in the observation (Eq. 10's T(s))."""
+    """Clip for the (imagined) goal distance in the observation (Eq. 10's T(s)); also its
+    input normalisation in the networks."""
+    goal_distance_cap_m: float = 0.0
+    """Ablation: clip the observed goal distance (after Eq. 10's rho scaling) at this value too,
+    so a farther goal looks like one this far; 0 = off. Applies in training, every evaluation
+    and the exported ONNX policy (``augment.ObsLayout``); the normalisation keeps goal_dist_max_m."""
     goal_tolerance_m: float = 0.2
     """The goal is reached when the imagined distance drops below this."""
     goal_window_m: float = 8.0
@@ -114,6 +119,7 @@ class EnvConfig:
         _check(self.v_max > 0, p + "v_max", "must be > 0", self.v_max)
         _check(self.w_max > 0, p + "w_max", "must be > 0", self.w_max)
         _check(self.goal_dist_max_m > 0, p + "goal_dist_max_m", "must be > 0", self.goal_dist_max_m)
+        _check(self.goal_distance_cap_m >= 0, p + "goal_distance_cap_m", "must be >= 0 (0 = off)", self.goal_distance_cap_m)
         _check(self.goal_tolerance_m > 0, p + "goal_tolerance_m", "must be > 0", self.goal_tolerance_m)
         _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0", self.goal_window_m)
         _check(self.max_steps > 0, p + "max_steps", "must be > 0", self.max_steps)
@@ -131,8 +137,18 @@ class AugmentConfig:
     """P in Eq. 12: an episode is augmented with this probability."""
     max_scale: float = 3.0
     """M in Eq. 12: rho ~ U[1, M] for an augmented episode."""
+    pinned_fraction: float = 0.0
+    """Ablation, a mixed fleet: this share of the worlds acts at rho = 1 always, the rest draw
+    Eq. 12. `scenaug train` (also --seeds K): world w of each run's W is pinned iff
+    w < round(f * W); `scenaug launch`: actor i of N iff i < round(f * N) (round half up), the
+    launcher setting augment.pinned on it. 0 = off."""
+    pinned: bool = False
+    """Pin every world of this process at rho = 1 (set per actor by `scenaug launch` from
+    pinned_fraction; give it to an actor you start yourself). A pinned world runs exactly as with
+    enabled = false: it still draws, and discards, its two Eq. 12 numbers every episode."""
 
     def __post_init__(self) -> None:
+        _check(0.0 <= self.pinned_fraction <= 1.0, "augment.pinned_fraction", "must be in [0, 1]", self.pinned_fraction)
         _check(0.0 <= self.probability <= 1.0, "augment.probability", "must be in [0, 1]", self.probability)
         _check(self.max_scale >= 1.0, "augment.max_scale", "must be >= 1", self.max_scale)
 
@@ -244,74 +260,6 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
-class LimiterConfig:
-    """Reverb-style rate limiter on updates per inserted transition."""
-
-    target_ratio: float = 1.0
-    """Target updates per inserted transition (the paper's one update per env step)."""
-    tolerance: float = 500.0
-    """Allowed drift, in updates, before one side waits for the other."""
-    credit_batch: int = 64
-    """Credit is granted to actors in chunks of this many transitions."""
-
-    def __post_init__(self) -> None:
-        _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0", self.target_ratio)
-        _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0", self.tolerance)
-        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0", self.credit_batch)
-
-
-@dataclass(frozen=True)
-class RuntimeConfig:
-    """Distributed runtime: transport, batching, publishing, supervision."""
-
-    listen: str = "tcp/127.0.0.1:7447"
-    """The learner's router endpoint."""
-    connect: str = "tcp/127.0.0.1:7447"
-    """Where actors and the evaluator connect."""
-    zenoh_config: str = ""
-    """Optional zenoh JSON5 config file layered under the fields above."""
-    transition_batch: int = 32
-    """Transitions per message from an actor."""
-    publish_every_updates: int = 50
-    """Broadcast policy weights every this many learner updates."""
-    worlds_per_actor: int = 1
-    checkpoint_period_s: float = 120.0
-    max_checkpoint_failures: int = 0
-    """Stop the learner cleanly (summary written, exit 1) after this many consecutive
-    failed checkpoint writes (a full or failing disk); 0 keeps training and retrying."""
-    max_message_bytes: int = 16 * 1024 * 1024
-    unacked_max_rows: int = 16_384
-    """Sent transitions an actor keeps until the learner acknowledges them as persisted, to
-    resend them to a restarted learner; when full the actor waits, it never drops one
-    (314 bytes a transition with the 34-value observation: 5 MB at the default)."""
-
-    def __post_init__(self) -> None:
-        _check(self.unacked_max_rows > 0, "runtime.unacked_max_rows", "must be > 0", self.unacked_max_rows)
-        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
-        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
-        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
-        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0", self.checkpoint_period_s)
-        _check(
-            self.max_checkpoint_failures >= 0, "runtime.max_checkpoint_failures", "must be >= 0",
-            self.max_checkpoint_failures,
-        )
-        _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0", self.max_message_bytes)
-
-
-@dataclass(frozen=True)
-class MonitorConfig:
-    rerun: RerunSink = "off"
-    rerun_url: str = ""
-    """Viewer or gRPC URL for rerun = 'connect'."""
-    world_view_every_steps: int = 50
-    """Subsample the live world view so logging stays under 5% of actor steps/s."""
-
-    def __post_init__(self) -> None:
-        check_choices(self, "monitor.")
-        _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0", self.world_view_every_steps)
-
-
-@dataclass(frozen=True)
 class Config:
     """The whole run. Sections map one-to-one onto TOML tables."""
 
@@ -354,6 +302,7 @@ class Config:
 
 PRESETS = (
     "sac_sr", "sac_dr", "sac_saug", "sac_pret", "sac_sr_v2", "sac_saug_v2", "sacv2_sr", "sacv2_saug", "ddpg_sg",
+    "sac_saug_mixed", "sac_sr_goalcap",
 )
 
 

@@ -12,6 +12,11 @@ the launcher stops or has to kill is not reported as failed, and the run ends
 with the command that resumes it. A child that fails on its own is quoted from
 its log (deploy/reports.py). Once training is steady the launcher says how long
 the budget will take at the measured speed (deploy/progress.py).
+
+A mixed fleet (``augment.pinned_fraction`` = f) pins actor i of N at rho = 1 iff
+i < round(f · N) (``augment.is_pinned``): the launcher gives that actor
+``--set augment.pinned=true``, so its pinning is in its own config and recorded by the
+learner with the other per-actor keys.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
+from scenaug.common.augment import is_pinned
 from scenaug.common.config import Config, RuntimeConfig
 from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
@@ -195,6 +201,8 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
         extra = ["--connect", endpoint, "--actor-id", f"actor-{i}"]
         if args.worlds is not None:
             extra += ["--worlds", str(args.worlds)]
+        if is_pinned(i, args.actors, cfg.augment.pinned_fraction):  # a mixed fleet; --actor-set still wins
+            extra += ["--set", "augment.pinned=true"]
         for item in per_actor.get(f"actor-{i}", []):
             extra += ["--set", item]
         specs.append(ChildSpec(f"actor-{i}", child_argv("actor", args, run_id, extra), restart=True))

@@ -38,7 +38,7 @@ from scenaug.actors.members import trainer_agent_seed, trainer_env_seed
 from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
-from scenaug.common.augment import ObsLayout
+from scenaug.common.augment import ObsLayout, pinned_worlds
 from scenaug.common.config import Config
 from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
@@ -121,9 +121,10 @@ class SerialTrainer:
         env_cfg = self.stages.current.env_config(self.cfg.env)
         # Seeded by the episode count, so a resumed run replays what a fresh
         # run from the same counters would have done.
+        worlds = self.cfg.runtime.worlds_per_actor
         envs = BatchedNavEnv(
-            self.cfg.runtime.worlds_per_actor, env_cfg, self.cfg.augment,
-            seed=trainer_env_seed(self.cfg.train.seed, self.episodes),
+            worlds, env_cfg, self.cfg.augment, seed=trainer_env_seed(self.cfg.train.seed, self.episodes),
+            pinned=pinned_worlds(self.cfg.augment, worlds),  # a mixed fleet: the first worlds at rho = 1
         )  # fmt: skip
         # The agent acts as an actor's would: built from the config, loaded with
         # the learner's weights whenever the policy version moves (_sync_agent).

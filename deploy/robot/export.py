@@ -138,6 +138,7 @@ def metadata(cfg: Config, meta: dict[str, Any]) -> dict[str, str]:
         "goal_angle": layout.goal_angle, "v": layout.v, "w": layout.w,
         "upper_limits": [float(u) for u in layout.upper_limits()],
         "lower_limits": [float(u) for u in layout.lower_limits()], "names": OBS_NAMES,
+        "goal_dist_cap": layout.goal_dist_cap,
     }
     lidar = {
         "fov_deg": env.lidar_fov_deg, "beams": env.lidar_beams, "sectors": env.pooled_beams,

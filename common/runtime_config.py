@@ -1,0 +1,83 @@
+"""Config sections of the process around the learning: the rate limiter, the distributed
+runtime (transport, batching, publishing, supervision) and the monitor. Re-exported by
+:mod:`scenaug.common.config`, which groups every section in
+:class:`~scenaug.common.config.Config`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from scenaug.common.typed_config import check as _check
+from scenaug.common.typed_config import check_choices
+
+RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
+
+
+@dataclass(frozen=True)
+class LimiterConfig:
+    """Reverb-style rate limiter on updates per inserted transition."""
+
+    target_ratio: float = 1.0
+    """Target updates per inserted transition (the paper's one update per env step)."""
+    tolerance: float = 500.0
+    """Allowed drift, in updates, before one side waits for the other."""
+    credit_batch: int = 64
+    """Credit is granted to actors in chunks of this many transitions."""
+
+    def __post_init__(self) -> None:
+        _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0", self.target_ratio)
+        _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0", self.tolerance)
+        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0", self.credit_batch)
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Distributed runtime: transport, batching, publishing, supervision."""
+
+    listen: str = "tcp/127.0.0.1:7447"
+    """The learner's router endpoint."""
+    connect: str = "tcp/127.0.0.1:7447"
+    """Where actors and the evaluator connect."""
+    zenoh_config: str = ""
+    """Optional zenoh JSON5 config file layered under the fields above."""
+    transition_batch: int = 32
+    """Transitions per message from an actor."""
+    publish_every_updates: int = 50
+    """Broadcast policy weights every this many learner updates."""
+    worlds_per_actor: int = 1
+    checkpoint_period_s: float = 120.0
+    max_checkpoint_failures: int = 0
+    """Stop the learner cleanly (summary written, exit 1) after this many consecutive
+    failed checkpoint writes (a full or failing disk); 0 keeps training and retrying."""
+    max_message_bytes: int = 16 * 1024 * 1024
+    unacked_max_rows: int = 16_384
+    """Sent transitions an actor keeps until the learner acknowledges them as persisted, to
+    resend them to a restarted learner; when full the actor waits, it never drops one
+    (314 bytes a transition with the 34-value observation: 5 MB at the default)."""
+
+    def __post_init__(self) -> None:
+        _check(self.unacked_max_rows > 0, "runtime.unacked_max_rows", "must be > 0", self.unacked_max_rows)
+        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
+        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
+        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
+        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0", self.checkpoint_period_s)
+        _check(
+            self.max_checkpoint_failures >= 0, "runtime.max_checkpoint_failures", "must be >= 0",
+            self.max_checkpoint_failures,
+        )
+        _check(self.max_message_bytes > 0, "runtime.max_message_bytes", "must be > 0", self.max_message_bytes)
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    rerun: RerunSink = "off"
+    rerun_url: str = ""
+    """Viewer or gRPC URL for rerun = 'connect'."""
+    world_view_every_steps: int = 50
+    """Subsample the live world view so logging stays under 5% of actor steps/s."""
+
+    def __post_init__(self) -> None:
+        check_choices(self, "monitor.")
+        _check(self.world_view_every_steps > 0, "monitor.world_view_every_steps", "must be > 0", self.world_view_every_steps)
