@@ -32,7 +32,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from scenaug.common.augment import is_pinned
+from scenaug.common.augment import is_pinned, pinning_warning
 from scenaug.common.config import Config, RuntimeConfig
 from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.lifecycle import Status, install_stop_handlers
@@ -197,6 +197,8 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
         learner_extra += ["--force-config"] if args.force_config else []
     specs = [ChildSpec("learner", child_argv("learner", args, run_id, learner_extra), essential=True)]
     per_actor = actor_overrides(args.actor_set, args.actors)
+    if args.actors and (warning := pinning_warning(cfg.augment, args.actors, "actors")) is not None:
+        log.warning("%s", warning)
     for i in range(args.actors):
         extra = ["--connect", endpoint, "--actor-id", f"actor-{i}"]
         if args.worlds is not None:

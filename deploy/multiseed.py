@@ -36,7 +36,7 @@ from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.evaluate_members import evaluate_members
 from scenaug.actors.members import MemberRollout, trainer_agent_seed, trainer_env_seed
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
-from scenaug.common.augment import ObsLayout
+from scenaug.common.augment import ObsLayout, pinning_warning
 from scenaug.common.config import Config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.eval_gate import is_trained
@@ -108,7 +108,10 @@ class MultiSeedTrainer:
         env_cfg = self.stages.current.env_config(self.cfg.env)
         agents = [self._agent(m) for m in self.members]
         env_seeds = [trainer_env_seed(m.seed, m.episodes) for m in self.members]
-        self.rollout = MemberRollout(env_cfg, self.cfg.augment, agents, env_seeds, self.cfg.runtime.worlds_per_actor)
+        worlds = self.cfg.runtime.worlds_per_actor
+        if (warning := pinning_warning(self.cfg.augment, worlds, "worlds per run")) is not None:
+            log.warning("%s", warning)
+        self.rollout = MemberRollout(env_cfg, self.cfg.augment, agents, env_seeds, worlds)
         self.current_map = env_cfg.map
         self.telemetry = [ActorTelemetry(m.monitor, self.rollout.envs, scope="actor") for m in self.members]
 

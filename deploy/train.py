@@ -38,7 +38,7 @@ from scenaug.actors.members import trainer_agent_seed, trainer_env_seed
 from scenaug.actors.evaluate import EvalReport
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
-from scenaug.common.augment import ObsLayout, pinned_worlds
+from scenaug.common.augment import ObsLayout, pinned_worlds, pinning_warning
 from scenaug.common.config import Config
 from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
@@ -122,6 +122,8 @@ class SerialTrainer:
         # Seeded by the episode count, so a resumed run replays what a fresh
         # run from the same counters would have done.
         worlds = self.cfg.runtime.worlds_per_actor
+        if (warning := pinning_warning(self.cfg.augment, worlds, "worlds per run")) is not None:
+            log.warning("%s", warning)
         envs = BatchedNavEnv(
             worlds, env_cfg, self.cfg.augment, seed=trainer_env_seed(self.cfg.train.seed, self.episodes),
             pinned=pinned_worlds(self.cfg.augment, worlds),  # a mixed fleet: the first worlds at rho = 1

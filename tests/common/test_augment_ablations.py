@@ -112,3 +112,12 @@ def test_the_ablation_presets_say_what_they_are() -> None:
     assert mixed.runtime.worlds_per_actor == 2 and augment.pinned_worlds(mixed.augment, 2) == [True, False]
     assert not goalcap.augment.enabled and goalcap.env.goal_distance_cap_m == pytest.approx(4 * math.sqrt(2), abs=1e-3)
     assert dataclasses.replace(goalcap.env, goal_distance_cap_m=0.0) == load_config("sac_sr").env
+
+
+def test_a_fraction_that_pins_none_or_all_is_warned_about() -> None:
+    mixed = load_config("sac_saug_mixed").augment
+    assert augment.pinning_warning(mixed, 1, "worlds per run") is not None  # round(0.5) = 1 of 1: all pinned
+    assert augment.pinning_warning(dataclasses.replace(mixed, pinned_fraction=0.2), 2, "actors") is not None  # none
+    assert augment.pinning_warning(mixed, 2, "worlds per run") is None
+    assert augment.pinning_warning(mixed, 4, "actors") is None
+    assert augment.pinning_warning(AugmentConfig(), 1, "actors") is None  # off: nothing to say

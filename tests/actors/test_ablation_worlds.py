@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.env import NavEnv
 from scenaug.actors.episode import new_episode
 from scenaug.actors.members import MemberRollout, trainer_env_seed
 from scenaug.actors.world import World
@@ -75,6 +76,7 @@ def assert_same_rollouts(a: BatchedNavEnv, b: BatchedNavEnv, steps: int, worlds:
         (oa, ra, ta, _, ia), (ob, rb, tb, _, ib) = a.step(acts), b.step(acts)
         np.testing.assert_array_equal(oa[worlds], ob[worlds])
         np.testing.assert_array_equal(ra[worlds], rb[worlds])
+        np.testing.assert_array_equal(ta[worlds], tb[worlds])
         np.testing.assert_array_equal(ia["final_obs"][worlds], ib["final_obs"][worlds])
         np.testing.assert_array_equal(a.rhos[worlds], b.rhos[worlds])
         ended += int(ia["done"][worlds].sum())
@@ -109,6 +111,9 @@ def test_every_world_observes_the_goal_distance_capped_and_nearer_goals_untouche
     assert seen["cap"][0, d] == np.float32(cap) and seen["plain"][0, d] == np.float32(10.0)  # 15 m away
     assert seen["cap"][1, d] == np.float32(3.0)
     np.testing.assert_array_equal(seen["cap"][1], seen["plain"][1])
+    single = NavEnv(goalcap.env, AugmentConfig(enabled=False), evaluation=True)  # actors/evaluate.py's env
+    for i, task in enumerate(far_and_near_tasks()):
+        np.testing.assert_array_equal(single.reset(options={"task": task})[0], seen["cap"][i])
     # In training the cap clips what rho scaled: 3 m at rho = 2.5 is seen at the cap, not at 7.5 m.
     rho_env = BatchedNavEnv(1, goalcap.env, AugmentConfig(enabled=True, probability=1.0))
     task = far_and_near_tasks()[1]
