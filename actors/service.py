@@ -11,8 +11,9 @@ The loop, per step of all K worlds::
 The actor samples its own rho every episode from its (P, M) (``augment.*``, set
 per actor with ``--set``), or acts at rho = 1 always with ``augment.pinned`` (a mixed
 fleet: ``scenaug launch`` sets it on the first round(pinned_fraction · N) actors; an
-actor reads ``pinned_fraction`` itself never, since it knows no fleet size). Its random streams derive from the run seed and the
-actor id, so the same (seed, id) replays the same rho and start/goal streams.
+actor never reads ``pinned_fraction`` itself, since it knows no fleet size). Its random
+streams derive from the run seed and the actor id, so the same (seed, id) replays the
+same rho and start/goal streams.
 A learner crash never kills an actor: zenoh reconnects by itself, transitions
 are held while the learner is gone, credit restarts with the new learner, and
 what the learner had not acknowledged as on disk is sent again (actors/unacked.py).

@@ -178,12 +178,13 @@ def pinning_warning(cfg: AugmentConfig, n: int, what: str) -> str | None:
     pins none or all of them: the mixed fleet asked for is then no mix at all.
 
     >>> pinning_warning(AugmentConfig(enabled=True, pinned_fraction=0.5), 1, "worlds per run")
-    'augment.pinned_fraction = 0.5 of 1 worlds per run pins 1 of them: no mixed fleet (use at least 2)'
+    'augment.pinned_fraction = 0.5 of 1 worlds per run pins 1: no mixed fleet (it needs 0 < round(f * n) < n)'
     """
     count = pinned_count(cfg.pinned_fraction, n)
     if not cfg.enabled or cfg.pinned or not 0.0 < cfg.pinned_fraction < 1.0 or 0 < count < n:
         return None
-    return f"augment.pinned_fraction = {cfg.pinned_fraction:g} of {n} {what} pins {count} of them: no mixed fleet (use at least 2)"
+    return (f"augment.pinned_fraction = {cfg.pinned_fraction:g} of {n} {what} pins {count}: "
+            "no mixed fleet (it needs 0 < round(f * n) < n)")
 
 
 def pinned_worlds(cfg: AugmentConfig, worlds: int) -> list[bool]:
