@@ -32,12 +32,7 @@ from scenaug.common.method_config import (
     ScheduleConfig,
     ValidationConfig,
 )
-from scenaug.common.typed_config import (
-    build_dataclass,
-    check_choices,
-    merge_override,
-    parse_override,
-)
+from scenaug.common.typed_config import build_dataclass, check_choices, merge_override, parse_override
 from scenaug.common.typed_config import check as _check
 
 RewardKind = Literal["sparse", "dense"]
@@ -233,6 +228,9 @@ class TrainConfig:
     """Evaluate the 8 tasks every this many env steps (transitions taken in by the learner when
     distributed: the evaluator scores the first weights published past each multiple)."""
     checkpoint_interval: int = 10_000
+    snapshot_interval: int = 0
+    """Keep the policy of the first evaluation at or past each multiple of this many env steps as
+    snapshots/policy-<env_steps>.pt (best.pt format; broad suites score them later); 0 = off."""
     run_dir: str = "runs"
     run_id: str = ""
     """Empty picks a fresh id at start."""
@@ -241,6 +239,7 @@ class TrainConfig:
         _check(self.steps >= 0, "train.steps", "must be >= 0", self.steps)
         _check(self.eval_interval > 0, "train.eval_interval", "must be > 0", self.eval_interval)
         _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0", self.checkpoint_interval)
+        _check(self.snapshot_interval >= 0, "train.snapshot_interval", "must be >= 0", self.snapshot_interval)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,8 @@ from scenaug.common.runargs import config_from_args, explicit_overrides, given_p
 from scenaug.common.typed_config import flatten, parse_override, unflatten
 
 HARMLESS_KEYS = (
-    "train.steps", "train.eval_interval", "train.checkpoint_interval", "monitor.", "runtime.", "replay.fsync_period_s",
+    "train.steps", "train.eval_interval", "train.checkpoint_interval", "train.snapshot_interval", "monitor.", "runtime.",
+    "replay.fsync_period_s",
 )  # fmt: skip
 """Keys (or ``section.`` prefixes) a resume applies without ``--force-config``:
 they change how long the run goes on, how often it is scored and saved, and

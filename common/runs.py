@@ -15,6 +15,7 @@
                              (common/monitor/metrics_csv.py)
         plots/*.png          learning curves, written by `scenaug plot RUN`
         summary.json         the reported figures: final, last-5 mean, best validation
+        snapshots/policy-<n>.pt  the policy at env step n (train.snapshot_interval; the best.pt format)
         logs/<child>.log     child output when started by `scenaug launch`
         rerun/*.rrd          per-process recordings (monitor.rerun = save)
 """
@@ -37,6 +38,8 @@ from scenaug.common.config import Config, TrainConfig, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError, RunDirError
 
 log = logging.getLogger(__name__)
+
+SNAPSHOT_DIR = "snapshots"
 
 
 FINGERPRINT_SECTIONS = ("env", "network", "pretrain")
@@ -168,6 +171,10 @@ class RunPaths:
     @property
     def logs(self) -> Path:
         return self.root / "logs"
+
+    def snapshot(self, env_steps: int) -> Path:
+        """The policy kept at ``env_steps`` (``train.snapshot_interval``), in the best.pt format."""
+        return self.root / SNAPSHOT_DIR / f"policy-{env_steps}.pt"
 
     def ensure(self) -> RunPaths:
         """Create runs/<run>/ and check that it takes writes, so that a read-only or

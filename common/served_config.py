@@ -77,7 +77,7 @@ KEY_CLASSES: dict[str, KeyClass] = {
     **dict.fromkeys(("runtime.listen", "runtime.connect", "runtime.zenoh_config", "monitor."), KeyClass.HOST),
     **dict.fromkeys(("train.run_dir", "train.run_id"), KeyClass.HOST),
     **dict.fromkeys(("name", "sac.", "ddpg.", "replay.", "schedule.", "limiter."), KeyClass.LEARNER),
-    **dict.fromkeys(("train.steps", "train.checkpoint_interval"), KeyClass.LEARNER),
+    **dict.fromkeys(("train.steps", "train.checkpoint_interval", "train.snapshot_interval"), KeyClass.LEARNER),
     **dict.fromkeys((f"runtime.{k}" for k in _LEARNER_RUNTIME), KeyClass.LEARNER),
 }
 """Exact keys and ``section.`` prefixes; an exact key beats its section."""

@@ -34,6 +34,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "drive": ("scenaug.deploy.robot.drive", "drive a ROS 2 robot over zenoh with an exported ONNX policy"),
     "sim-robot": ("scenaug.deploy.robot.sim_robot", "one simulated robot speaking ROS 2 (CDR) over zenoh"),
     "config": ("scenaug.deploy.config_cli", "print every config key with its value and docstring (config show)"),
+    "study": ("scenaug.deploy.study", "methods x seeds in packed, resumable processes; one results table"),
     "plot": ("scenaug.deploy.plot", "write PNG learning curves of a run (eval scores, success rate, losses)"),
     "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
 }

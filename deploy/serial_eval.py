@@ -16,6 +16,12 @@ An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
 ``validation`` (the mean) and ``validation_scores``; per task key also the
 ``outcomes`` and ``steps`` (and ``validation_outcomes``, ``validation_steps``),
 which a study's results table needs, and ``wall_time`` (Unix seconds).
+
+With ``train.snapshot_interval`` = I > 0, the first record at or past each
+multiple of I also keeps its policy as ``snapshots/policy-<env_steps>.pt`` (the
+best.pt format, ``scenaug eval`` loads it), so a study can score broad suites
+at several points of training: record n is kept when
+``env_steps_n // I > env_steps_{n-1} // I`` (env_steps_0 = 0).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -82,11 +89,14 @@ class SerialSelection:
         self.cfg, self.paths = cfg, paths
         self.tasks = validation_tasks(cfg.env, cfg.validation)
         self.best_validation = -float("inf")
+        self.last_env_steps = 0
+        """Env steps of the last record (0 before any): where the next snapshot is due."""
 
     def restore(self, records: Sequence[Mapping[str, object]]) -> None:
         """The best validation mean of a resumed run's history (best.pt already holds it)."""
         points = eval_points(records)
         self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
+        self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
 
     def evaluate(
         self,
@@ -121,7 +131,26 @@ class SerialSelection:
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)
+        interval = self.cfg.train.snapshot_interval
+        if interval > 0 and env_steps // interval > self.last_env_steps // interval:
+            state = self._policy_state(weights(), policy_version, env_steps, updates, report, validation)
+            self._save(self.paths.snapshot(env_steps), {**state, "wall_time": record["wall_time"]}, "snapshot")
+        self.last_env_steps = env_steps
         return record
+
+    def _policy_state(
+        self,
+        weights: Mapping[str, np.ndarray],
+        policy_version: int,
+        env_steps: int,
+        updates: int,
+        report: EvalReport,
+        validation: EvalReport,
+    ) -> dict[str, object]:
+        return policy_checkpoint(
+            self.cfg, weights, policy_version=policy_version, env_steps=env_steps,
+            validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
+        )  # fmt: skip
 
     def _save_best(
         self,
@@ -132,16 +161,19 @@ class SerialSelection:
         report: EvalReport,
         validation: EvalReport,
     ) -> None:
-        state = policy_checkpoint(
-            self.cfg, weights, policy_version=policy_version, env_steps=env_steps,
-            validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
-        )  # fmt: skip
+        state = self._policy_state(weights, policy_version, env_steps, updates, report, validation)
+        if self._save(self.paths.best_checkpoint, state, "best checkpoint"):
+            self.best_validation = validation.mean_score
+
+    def _save(self, path: Path, state: dict[str, object], what: str) -> bool:
+        """Write one policy file; a full disk costs that file (one error line), not the run."""
         try:
-            save_checkpoint(self.paths.best_checkpoint, state)
-        except OSError as exc:  # a full disk costs best.pt, not the run
-            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
-            return
-        self.best_validation = validation.mean_score
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_checkpoint(path, state)
+        except OSError as exc:
+            log.error("%s %s failed: %s", what, path, describe_os_error(exc))
+            return False
+        return True
 
     def finish(self, records: Sequence[Mapping[str, object]]) -> str:
         """Write ``summary.json`` from the run's eval history; its console lines."""

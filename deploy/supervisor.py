@@ -174,6 +174,11 @@ class Supervisor:
     def restarts(self) -> dict[str, int]:
         return {n: c.restarts for n, c in self._children.items()}
 
+    def finished(self) -> dict[str, int]:
+        """The children that ended for good (not to be restarted), with their last exit code;
+        ``add`` then ``poll`` starts a child later, so a caller can run a queue of them."""
+        return {n: c.exit_codes[-1] for n, c in self._children.items() if c.finished and c.exit_codes}
+
     def poll(self) -> int | None:
         """Restart what should be restarted; return an essential child's exit
         code once it has exited, else None."""

@@ -1,0 +1,247 @@
+"""A study's tidy results table, rebuilt from what its members wrote.
+
+Every row comes from a file a member run already keeps, so the table can be
+rebuilt at any time, after any resume, and is never the only copy of a result::
+
+    rows = study_rows(study_dir, study)          # study: the parsed study.json
+    write_results(study_dir, study)              # results.csv, atomically (deploy/results_table.py)
+    score_snapshots(study_dir, study, suites)    # the broad suites, once per snapshot (cached)
+
+Per member (``runs[i]["dir"]`` of study.json):
+
+* ``eval.jsonl``: suite ``paper8`` from ``scores``/``outcomes``/``steps`` (family =
+  the task's map), suite ``validation`` from the ``validation_*`` keys (family =
+  the training map, ``env.map``). SPL is 0 (no optimal length is stored with
+  these records); time_s = steps × ``env.control_period_s``; wall_s =
+  ``wall_time_n − wall_time_1`` of the member's history.
+* ``snapshots/policy-<n>.<suite>.json``: the per-episode scores of snapshot n on a
+  broad suite, written by :func:`score_snapshots` and valid while the snapshot
+  file is the one it scored (its size and mtime are kept in the cache).
+
+A resume replays from its checkpoint, so eval.jsonl can hold records of a
+branch that was lost (evaluated after the last checkpoint, before the crash),
+followed by the resumed run's records of the same steps. :func:`history`
+keeps what the resumed run says: a record whose env_steps is not past the
+previous one's rewinds the history to before it. Hence no duplicates.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import logging
+import threading
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from scenaug.common.config import load_config
+from scenaug.common.runs import SNAPSHOT_DIR, atomic_write_text
+from scenaug.common.wire.vocabulary import Outcome
+from scenaug.deploy.results_table import ResultRow, write_table
+
+log = logging.getLogger("scenaug.study")
+
+RESULTS_FILE = "results.csv"
+PAPER8, VALIDATION = "paper8", "validation"
+Record = Mapping[str, Any]
+
+
+def read_records(eval_log: Path) -> list[dict[str, Any]]:
+    """The complete JSON lines of an eval.jsonl (a line cut by a crash is left out)."""
+    try:
+        lines = eval_log.read_text().splitlines()
+    except OSError:
+        return []
+    out = []
+    for line in lines:
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and "env_steps" in record:
+            out.append(record)
+    return out
+
+
+def history(records: Iterable[Record]) -> list[Record]:
+    """The member's history as its last (resumed) run sees it: a record at env_steps e
+    drops every earlier record at e or later (they belong to a branch a resume replaced)."""
+    kept: list[Record] = []
+    for record in records:
+        while kept and int(kept[-1]["env_steps"]) >= int(record["env_steps"]):
+            kept.pop()
+        kept.append(record)
+    return kept
+
+
+@dataclass(frozen=True)
+class Member:
+    """One (method, seed) run of the study and what its rows need from its config."""
+
+    study: str
+    method: str
+    seed: int
+    root: Path
+    train_map: str
+    control_period_s: float
+
+    def row(self, env_steps: int, wall_s: float, suite: str, family: str, task: str, score: float,
+            outcome: str, spl: float, time_s: float) -> ResultRow:  # fmt: skip
+        success = outcome == Outcome.REACHED.value
+        return ResultRow(self.study, self.method, self.seed, env_steps, wall_s, suite, family, task, float(score),
+                         success, outcome, float(spl), float(time_s))  # fmt: skip
+
+
+def members(study_dir: Path, study: Mapping[str, Any]) -> list[Member]:
+    """The study's members that have started (their config.toml exists)."""
+    out = []
+    for run in study.get("runs", []):
+        root = study_dir / str(run["dir"])
+        if not (root / "config.toml").is_file():
+            continue
+        cfg = load_config(root / "config.toml")
+        out.append(Member(str(study["name"]), str(run["method"]), int(run["seed"]), root, cfg.env.map,
+                          cfg.env.control_period_s))  # fmt: skip
+    return out
+
+
+def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
+    """paper8 and validation rows of a member's history (records without outcomes are skipped)."""
+    kept = history(records)
+    if not kept:
+        return []
+    first_wall = float(kept[0].get("wall_time", 0.0))
+    rows: list[ResultRow] = []
+    for r in kept:
+        if "outcomes" not in r:
+            continue
+        steps, wall_s = int(r["env_steps"]), float(r.get("wall_time", first_wall)) - first_wall
+        for suite, prefix in ((PAPER8, ""), (VALIDATION, "validation_")):
+            outcomes, counts = r.get(f"{prefix}outcomes", {}), r.get(f"{prefix}steps", {})
+            for task, score in r.get(f"{prefix}scores", {}).items():
+                family = task.split("/", 1)[0] if suite == PAPER8 else member.train_map
+                rows.append(member.row(steps, wall_s, suite, family, task, score, str(outcomes[task]), 0.0,
+                                       int(counts[task]) * member.control_period_s))  # fmt: skip
+    return rows
+
+
+def snapshot_files(root: Path) -> list[tuple[int, Path]]:
+    """(env_steps, path) of a member's snapshots, in env-step order."""
+    found = []
+    for path in (root / SNAPSHOT_DIR).glob("policy-*.pt"):
+        tail = path.stem.removeprefix("policy-")
+        if tail.isdigit():
+            found.append((int(tail), path))
+    return sorted(found)
+
+
+def cache_path(snapshot: Path, suite: str) -> Path:
+    return snapshot.with_name(f"{snapshot.stem}.{suite}.json")
+
+
+def _identity(snapshot: Path) -> list[int]:
+    st = snapshot.stat()
+    return [st.st_size, st.st_mtime_ns]
+
+
+def read_cache(snapshot: Path, suite: str) -> dict[str, Any] | None:
+    """The cached scores of ``snapshot`` on ``suite``, or None (missing, stale or unreadable)."""
+    try:
+        data = json.loads(cache_path(snapshot, suite).read_text())
+        return data if data.get("snapshot") == _identity(snapshot) else None
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def snapshot_rows(member: Member, first_wall: float, suites: Sequence[str]) -> list[ResultRow]:
+    """The broad-suite rows of a member's snapshots that are scored already."""
+    rows = []
+    for env_steps, snapshot in snapshot_files(member.root):
+        for suite in suites:
+            data = read_cache(snapshot, suite)
+            if data is None:
+                continue
+            wall_s = float(data["wall_time"]) - first_wall
+            for e in data["episodes"]:
+                rows.append(member.row(env_steps, wall_s, suite, e["family"], e["task"], e["score"], e["outcome"],
+                                       e["spl"], e["time_s"]))  # fmt: skip
+    return rows
+
+
+def study_rows(study_dir: Path, study: Mapping[str, Any]) -> list[ResultRow]:
+    suites = [str(s) for s in study.get("suites", [])]
+    rows: list[ResultRow] = []
+    for member in members(study_dir, study):
+        records = read_records(member.root / "eval.jsonl")
+        rows += record_rows(member, records)
+        kept = history(records)
+        if kept and suites:
+            rows += snapshot_rows(member, float(kept[0].get("wall_time", 0.0)), suites)
+    return rows
+
+
+def write_results(study_dir: Path, study: Mapping[str, Any]) -> int:
+    """Rewrite ``results.csv`` from the members' files; the number of rows."""
+    rows = study_rows(study_dir, study)
+    write_table(study_dir / RESULTS_FILE, rows)
+    return len(rows)
+
+
+# ---- broad suites on the snapshots -----------------------------------------
+SUITE_MODULES = ("scenaug.actors.evaluate_suite", "scenaug.common.suites")
+
+
+def suites_available() -> bool:
+    """Whether batched suite evaluation is installed (``scenaug eval --suite``)."""
+    return all(importlib.util.find_spec(name) is not None for name in SUITE_MODULES)
+
+
+def score_snapshots(study_dir: Path, study: Mapping[str, Any], stop: threading.Event | None = None) -> int:
+    """Score every member's snapshots on the study's suites where no valid cache is; the
+    number of (snapshot, suite) pairs scored. Skips with one log line when the suite
+    evaluation is not installed; stops between pairs when ``stop`` is set."""
+    suites = [str(s) for s in study.get("suites", [])]
+    if not suites:
+        return 0
+    if not suites_available():
+        log.info("broad suites (%s) skipped: %s not installed", ",".join(suites), " / ".join(SUITE_MODULES))
+        return 0
+    done = 0
+    for member in members(study_dir, study):
+        for _, snapshot in snapshot_files(member.root):
+            for suite in suites:
+                if (stop is not None and stop.is_set()) or read_cache(snapshot, suite) is not None:
+                    continue
+                write_cache(snapshot, suite, score_on_suite(snapshot, suite))
+                done += 1
+    return done
+
+
+def write_cache(snapshot: Path, suite: str, scored: Mapping[str, Any]) -> None:
+    data = {"snapshot": _identity(snapshot), **scored}
+    atomic_write_text(cache_path(snapshot, suite), json.dumps(data) + "\n")
+
+
+def score_on_suite(snapshot: Path, suite_name: str) -> dict[str, Any]:
+    """One snapshot on one suite, batched over its episodes: its wall time and per-episode rows."""
+    import torch
+
+    from scenaug.actors.evaluate_suite import evaluate_suite
+    from scenaug.common.suites import load_suite
+    from scenaug.deploy.evaluate import load_policy
+    from scenaug.learner.checkpoint import load_checkpoint
+
+    agent, cfg, _ = load_policy(snapshot)
+    suite = load_suite(suite_name, robot_radius_m=cfg.env.robot_radius_m)
+    with torch.no_grad():
+        report = evaluate_suite(lambda obs: agent.act(obs, deterministic=True), cfg.env, suite)
+    families = {ep.task.name: ep.family for ep in suite.episodes}
+    episodes = [
+        {"task": r.key, "family": families.get(r.task_name, r.map_name), "score": float(r.score),
+         "outcome": str(r.outcome), "spl": float(r.spl), "time_s": float(r.time_s)}
+        for r in report.results
+    ]  # fmt: skip
+    wall_time = load_checkpoint(snapshot).get("wall_time", snapshot.stat().st_mtime)
+    return {"wall_time": float(wall_time), "episodes": episodes}
