@@ -17,7 +17,7 @@ ending in ``.parquet`` uses pyarrow, which is then required.
 from __future__ import annotations
 
 import csv
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import astuple, dataclass, fields
 from pathlib import Path
 from typing import get_type_hints
@@ -90,7 +90,7 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise ResultsTableError(f"{path}: no results table there")
-    raw = _read_parquet(path) if path.suffix == ".parquet" else _read_csv(path)
+    raw: Mapping[str, Sequence[object]] = _read_parquet(path) if path.suffix == ".parquet" else _read_csv(path)
     missing = [c for c in COLUMNS if c not in raw]
     if missing:
         raise ResultsTableError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(COLUMNS)}")
@@ -120,7 +120,7 @@ def _read_parquet(path: Path) -> Mapping[str, list[object]]:
     return pq.read_table(str(path)).to_pydict()
 
 
-def _typed(path: Path, column: str, values: list[object]) -> np.ndarray:
+def _typed(path: Path, column: str, values: Sequence[object]) -> np.ndarray:
     kind = _KINDS[column]
     try:
         if kind is bool:

@@ -160,7 +160,7 @@ class StudyRunner:
         return sum(len(g.seeds) for g in self.groups)
 
     def _queue(self) -> list[tuple[RunGroup, Action]]:
-        todo = []
+        todo: list[tuple[RunGroup, Action]] = []
         for g in self.groups:
             action = decide(group_facts(self.dir, g), self.plan.steps)
             if action is Action.DONE:
