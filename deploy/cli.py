@@ -36,6 +36,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "config": ("scenaug.deploy.config_cli", "print every config key with its value and docstring (config show)"),
     "study": ("scenaug.deploy.study", "methods x seeds in packed, resumable processes; one results table"),
     "plot": ("scenaug.deploy.plot", "write PNG learning curves of a run (eval scores, success rate, losses)"),
+    "report": ("scenaug.deploy.report", "a study's figures, Markdown table and headline (A − B with a bootstrap CI)"),
     "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
 }
 
