@@ -17,6 +17,7 @@ ending in ``.parquet`` uses pyarrow, which is then required.
 from __future__ import annotations
 
 import csv
+import gc
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import astuple, dataclass, fields
 from pathlib import Path
@@ -98,18 +99,25 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
 
 
 def _read_csv(path: Path) -> Mapping[str, list[str]]:
-    with path.open(newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise ResultsTableError(f"{path}: empty file, not a results table")
-        cols: dict[str, list[str]] = {h: [] for h in header}
-        for line, row in enumerate(reader, start=2):
-            if len(row) != len(header):
-                raise ResultsTableError(f"{path}:{line}: {len(row)} fields, the header has {len(header)}")
-            for h, v in zip(header, row):
-                cols[h].append(v)
-    return cols
+    # A paper-sized study has ~0.7M rows: the cyclic garbage collector, run on every few
+    # hundred new lists, would take more time than the parsing (none of these objects
+    # forms a cycle), so it is off while the rows are read and split into columns.
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        with path.open(newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise ResultsTableError(f"{path}: empty file, not a results table")
+            rows = list(reader)
+        bad = next((i for i, row in enumerate(rows) if len(row) != len(header)), None)
+        if bad is not None:
+            raise ResultsTableError(f"{path}:{bad + 2}: {len(rows[bad])} fields, the header has {len(header)}")
+        return {h: [row[i] for row in rows] for i, h in enumerate(header)}
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _read_parquet(path: Path) -> Mapping[str, list[object]]:
@@ -126,9 +134,12 @@ def _typed(path: Path, column: str, values: Sequence[object]) -> np.ndarray:
         if kind is bool:
             return np.array([v if isinstance(v, bool) else str(v) in ("True", "true", "1") for v in values], bool)
         if kind is int:
-            return np.array([int(str(v)) for v in values], dtype=np.int64)
+            return np.fromiter(map(int, values), dtype=np.int64, count=len(values))  # type: ignore[arg-type]
         if kind is float:
-            return np.array([float(str(v)) for v in values], dtype=np.float64)
+            return np.fromiter(map(float, values), dtype=np.float64, count=len(values))  # type: ignore[arg-type]
     except ValueError as exc:
         raise ResultsTableError(f"{path}: column {column}: {exc}") from None
-    return np.array([str(v) for v in values], dtype=str)
+    # Few distinct values (methods, suites, tasks): number them, then one numpy gather.
+    index = {v: i for i, v in enumerate(dict.fromkeys(values))}
+    codes = np.fromiter(map(index.__getitem__, values), dtype=np.int64, count=len(values))
+    return np.array([str(v) for v in index], dtype=str)[codes]
