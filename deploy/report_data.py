@@ -66,14 +66,19 @@ class Table:
 
     @classmethod
     def of(cls, columns: dict[str, np.ndarray]) -> Table:
-        keys = np.stack([columns["method"].astype(str), columns["seed"].astype(str), columns["suite"].astype(str)])
-        uniq, inverse = np.unique(keys, axis=1, return_inverse=True)
-        order = np.argsort(inverse.ravel(), kind="stable")
-        bounds = np.searchsorted(inverse.ravel()[order], np.arange(uniq.shape[1] + 1))
-        groups = {
-            (str(uniq[0, g]), int(uniq[1, g]), str(uniq[2, g])): order[bounds[g] : bounds[g + 1]]
-            for g in range(uniq.shape[1])
-        }
+        # One integer code per (method, seed, suite): (m * n_seeds + s) * n_suites + u.
+        methods, m = np.unique(columns["method"], return_inverse=True)
+        seeds, s = np.unique(columns["seed"], return_inverse=True)
+        suites, u = np.unique(columns["suite"], return_inverse=True)
+        code = (m.astype(np.int64) * seeds.size + s) * suites.size + u
+        order = np.argsort(code, kind="stable")
+        present, starts = np.unique(code[order], return_index=True)
+        ends = np.append(starts[1:], code.size)
+        groups: dict[tuple[str, int, str], np.ndarray] = {}
+        for g, a, b in zip(present.tolist(), starts.tolist(), ends.tolist()):
+            mi, rest = divmod(g, seeds.size * suites.size)
+            si, ui = divmod(rest, suites.size)
+            groups[(str(methods[mi]), int(seeds[si]), str(suites[ui]))] = order[a:b]
         return cls(columns, groups)
 
     @property

@@ -99,7 +99,7 @@ def learning_curves(table: Table, path: Path, seed: int = 0) -> Path | None:
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), frameon=False)
     fig.suptitle(f"paper8 score S over training: mean and 95% bootstrap CI over seeds ({seeds_phrase(counts)})")
-    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.92, hspace=0.3, wspace=0.2)
     return _save(fig, path)
 
 
@@ -148,8 +148,8 @@ def suite_summary(table: Table, path: Path, seed: int = 0) -> Path:
     plt = _pyplot()
     by_suite, by_family = suite_rows(table, seed)
     groups = [("per suite", by_suite)] + ([("per family", by_family)] if by_family else [])
-    heights = [max(2.0, 0.45 * len(rows) * max(1, len(table.methods)) ** 0.5 + 1.2) for _, rows in groups]
-    fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), max(heights)), squeeze=False)
+    height = max(3.5, max(0.45 * len(rows) * max(1, len(table.methods)) ** 0.5 for _, rows in groups) + 2.0)
+    fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), height), squeeze=False)
     colours = method_colours(table.methods)
     methods = table.methods
     for ax, (title, rows) in zip(axes[0], groups):
@@ -174,7 +174,7 @@ def suite_summary(table: Table, path: Path, seed: int = 0) -> Path:
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), frameon=False)
     counts = {m: max((row.per_method.get(m, (0, 0, 0, 0))[3] for row in by_suite), default=0) for m in methods}
     fig.suptitle(f"Final performance: mean over seeds and 95% bootstrap CI ({seeds_phrase(counts)})")
-    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    fig.subplots_adjust(left=0.16, right=0.98, bottom=1.1 / height, top=1 - 0.8 / height, wspace=0.45)
     return _save(fig, path)
 
 
@@ -206,5 +206,5 @@ def trajectories(maps: Sequence[MapSpec], paths: Sequence[Path2D], method: str, 
     fig.legend(handles=legend, loc="lower center", ncol=len(legend), frameon=False)
     who = f"seed {seeds[0]}" if len(seeds) == 1 else f"{len(seeds)} seeds overlaid"
     fig.suptitle(f"{method}: final policy on the paper8 tasks ({who}), paths coloured by outcome")
-    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.2, top=0.88, wspace=0.15)
     return _save(fig, path)

@@ -41,7 +41,7 @@ from scenaug.common.seeding import derive_seed
 CONFIDENCE = 0.95
 N_RESAMPLES = 9999
 """scipy's default; the curves' bands use fewer (:data:`BAND_RESAMPLES`)."""
-BAND_RESAMPLES = 2000
+BAND_RESAMPLES = 1000
 
 
 def _bootstrap(
