@@ -192,8 +192,11 @@ def trajectories(maps: Sequence[MapSpec], paths: Sequence[Path2D], method: str, 
         for p in (p for p in paths if p.map_name == spec.name):
             ax.plot(p.xy[:, 0], p.xy[:, 1], color=OUTCOME_COLOURS.get(p.outcome, "tab:blue"), lw=1.3, alpha=alpha)
             ax.plot(*p.xy[0], "o", color="black", ms=4)
-        for task in spec.tasks:
+        for task in spec.tasks:  # label start and goal alike, so each path's task is plain
+            label = task.name.split("/")[-1]
             ax.plot(*task.goal_xy, "*", color="tab:blue", ms=11)
+            ax.annotate(label, task.goal_xy, textcoords="offset points", xytext=(5, 5), fontsize=7)
+            ax.annotate(label, task.start_xy, textcoords="offset points", xytext=(5, -10), fontsize=7)
         ax.set_xlim(xmin - 0.2, xmax + 0.2)
         ax.set_ylim(ymin - 0.2, ymax + 0.2)
         ax.set_aspect("equal")

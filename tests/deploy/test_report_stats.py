@@ -1,0 +1,71 @@
+"""The report's statistics: bootstrap CIs over seeds, the headline sentence, IQM and P(A > B)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scenaug.common.seeding import derive_rng
+from scenaug.deploy.report_stats import compare, iqm, mean_ci, probability_of_improvement
+
+
+def _draw(i: int, effect: float) -> tuple[np.ndarray, np.ndarray]:
+    rng = derive_rng(11, "test-report-stats", i)
+    sr = 0.2 + rng.normal(0.0, 0.05, 5)
+    return 0.2 + effect + rng.normal(0.0, 0.05, 5), sr
+
+
+def test_a_known_effect_gives_a_sentence_saying_the_ci_excludes_zero() -> None:
+    saug, sr = _draw(0, 0.3)
+    c = compare(saug, sr, "sac_saug", "sac_sr")
+    assert c.diff == saug.mean() - sr.mean()
+    assert 0 < c.low < c.diff < c.high
+    assert c.sentence.startswith("sac_saug − sac_sr on unseen suites: +0.")
+    assert c.sentence.endswith("over 5 seeds each: sac_saug is ahead (CI excludes 0)")
+
+
+def test_the_interval_covers_the_true_effect_in_most_draws() -> None:
+    # Nominal 95%; with 5 seeds a bootstrap interval is narrower than that (about 87% in
+    # 100 draws here): a wrong centre or a per-episode (too narrow) interval falls far below.
+    draws = [_draw(i, 0.3) for i in range(40)]
+    covered = [c.low <= 0.3 <= c.high for c in (compare(a, b, "a", "b", seed=i) for i, (a, b) in enumerate(draws))]
+    assert np.mean(covered) >= 0.75
+
+
+def test_no_effect_says_no_detectable_difference() -> None:
+    rng = derive_rng(3, "test-report-stats-null")
+    a, b = rng.normal(0.2, 0.05, 5), rng.normal(0.2, 0.05, 5)
+    c = compare(a, b, "sac_saug", "sac_sr")
+    assert c.low < 0 < c.high
+    assert c.sentence.endswith("no detectable difference (CI includes 0)")
+
+
+def test_a_method_behind_is_named_as_the_one_ahead_is_not() -> None:
+    sr, saug = _draw(1, 0.3)  # swapped: saug is the lower one
+    c = compare(saug, sr, "sac_saug", "sac_sr")
+    assert c.high < 0 and c.sentence.endswith("sac_sr is ahead (CI excludes 0)")
+
+
+def test_fewer_than_two_seeds_gives_no_ci() -> None:
+    c = compare(np.array([0.5]), np.array([0.1, 0.2, 0.3]), "sac_saug", "sac_sr")
+    assert np.isnan(c.low) and not c.excludes_zero
+    assert c.sentence == (
+        "sac_saug − sac_sr on unseen suites: +0.300 over 1 and 3 seeds: no CI can be given with fewer than 2 seeds per method"
+    )
+
+
+def test_iqm_and_probability_of_improvement_by_hand() -> None:
+    assert iqm(np.array([0.0, 1.0, 2.0, 3.0, 100.0])) == 2.0  # one seed trimmed at each end
+    # pairs (1,0) win, (1,2) lose, (2,0) win, (2,2) tie: (1 + 0 + 1 + 0.5) / 4
+    assert probability_of_improvement(np.array([1.0, 2.0]), np.array([0.0, 2.0])) == 0.625
+
+
+def test_mean_ci_is_per_column_and_collapses_on_constant_seeds() -> None:
+    rng = derive_rng(5, "test-mean-ci")
+    x = np.stack([rng.normal(0.0, 0.1, 5), rng.normal(0.5, 0.1, 5), np.full(5, 0.7)], axis=1)
+    low, high = mean_ci(x)
+    assert low.shape == high.shape == (3,)
+    means = x.mean(axis=0)
+    assert np.all(low <= means) and np.all(means <= high)
+    assert high[0] < low[1]  # two columns 0.5 apart, seed noise 0.1: apart
+    assert low[2] == high[2] == 0.7  # every seed equal: BCa is undefined, the percentile interval is the point
+    assert np.isnan(mean_ci(x[:1])[0]).all()
