@@ -31,7 +31,7 @@ extrapolated and no score is interpolated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -63,6 +63,8 @@ class Table:
     columns: dict[str, np.ndarray]
     groups: dict[tuple[str, int, str], np.ndarray]
     """(method, seed, suite) -> its row indices."""
+    _late: dict[tuple[str, int, str, int, str | None], Late | None] = field(default_factory=dict, compare=False)
+    """:meth:`late`'s answers: the headline, the Markdown table and the suite figure ask alike."""
 
     @classmethod
     def of(cls, columns: dict[str, np.ndarray]) -> Table:
@@ -131,6 +133,12 @@ class Table:
     ) -> Late | None:
         """The seed's :class:`Late` figures on ``suite`` (its ``family`` only, if named);
         None if it has no evaluation there."""
+        key = (method, seed, suite, window, family)
+        if key not in self._late:
+            self._late[key] = self._compute_late(method, seed, suite, window, family)
+        return self._late[key]
+
+    def _compute_late(self, method: str, seed: int, suite: str, window: int, family: str | None) -> Late | None:
         _steps, per_eval = self.evaluations(method, seed, suite)
         c = self.columns
         if family is not None:

@@ -83,7 +83,7 @@ def learning_curves(table: Table, path: Path, seed: int = 0) -> Path | None:
             if not grid.size:
                 continue
             mean = values.mean(axis=0)
-            ax.plot(grid, mean, color=colours[method], lw=1.4, label=method)
+            ax.plot(grid, mean, color=colours[method], lw=1.1, label=method)
             low, high = mean_ci(values, seed=seed, n_resamples=BAND_RESAMPLES)
             if np.isfinite(low).any():
                 ax.fill_between(grid, low, high, color=colours[method], alpha=0.2, lw=0)
