@@ -68,7 +68,8 @@ def final_checkpoint(run_dir: Path) -> Path | None:
 
 
 def find_policies(study_dir: Path, all_seeds: bool = False) -> tuple[list[Policy], list[str]]:
-    """Each method's final policies (the lowest seed, or all), and one line per run without one."""
+    """Each method's final policies (the lowest seed that has one, or every seed's) and one
+    line per run (per method, for the lowest seed) that has none."""
     runs = read_study(study_dir)["runs"]
     assert isinstance(runs, list)
     by_method: dict[str, list[tuple[int, Path]]] = {}
@@ -79,12 +80,13 @@ def find_policies(study_dir: Path, all_seeds: bool = False) -> tuple[list[Policy
     found: list[Policy] = []
     missing: list[str] = []
     for method, members in sorted(by_method.items()):
-        for seed, run_dir in sorted(members)[: None if all_seeds else 1]:
-            ckpt = final_checkpoint(run_dir)
-            if ckpt is None:
-                missing.append(f"{method} seed {seed}: no checkpoint.pt or snapshot in {run_dir}")
-            else:
-                found.append(Policy(method, seed, ckpt))
+        have = [(seed, run_dir, final_checkpoint(run_dir)) for seed, run_dir in sorted(members)]
+        if all_seeds:
+            missing += [f"{method} seed {s}: no checkpoint.pt or snapshot in {d}" for s, d, c in have if c is None]
+        found_here = [Policy(method, s, c) for s, _d, c in have if c is not None]
+        if not all_seeds and not found_here:
+            missing.append(f"{method}: no seed has a checkpoint.pt or snapshot (looked in {have[0][1].parent})")
+        found += found_here if all_seeds else found_here[:1]  # the lowest seed that has one
     return found, missing
 
 

@@ -159,6 +159,10 @@ def test_missing_checkpoints_skip_the_trajectories_with_one_line(tmp_path: Path,
     out = capsys.readouterr().out
     assert f"trajectory figures skipped: no run in {root / 'study.json'} has a checkpoint" in out
     assert not list((root / "report").glob("trajectories-*.png"))
+    shutil.copy(POLICY, root / "runs" / "sac_sr" / "seed-1" / "checkpoint.pt")  # only a higher seed has one
+    policies, missing = find_policies(root)
+    assert [(p.method, p.seed) for p in policies] == [("sac_sr", 1)]
+    assert missing == [f"sac_saug: no seed has a checkpoint.pt or snapshot (looked in {root}/runs/sac_saug)"]
 
 
 def test_a_table_missing_a_column_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
