@@ -16,7 +16,10 @@ average, a success rate, ...):
                  probability of improvement on one task)
 
 Intervals come from :func:`scipy.stats.bootstrap` (BCa; the percentile
-interval where BCa is undefined, e.g. every seed equal). Each call takes a
+interval where BCa is undefined, e.g. every seed equal). With 5 seeds per
+method the two-sample interval covered a known effect in about 87% of 100
+simulated draws, not 95%: a bootstrap over so few seeds is optimistic, so a
+CI that only just excludes 0 is weak evidence. Each call takes a
 seed, so a report is the same every time it is made from the same table::
 
     lo, hi = mean_ci(per_seed, seed=0)                  # per_seed (n,) or (n, G): CI per column
