@@ -139,7 +139,7 @@ def markdown(name: str, table: Table, head: Headline, figures: list[Path], notes
             f"probability that a seed of {comp.a} beats a seed of {comp.b}: {comp.p_improvement:.2f}.",
             "- Seeds are the unit: a CI resamples seeds (BCa bootstrap, scipy.stats.bootstrap), never episodes;"
             " with 5 or fewer seeds such intervals cover the truth less often than their nominal 95%"
-            " (about 87% at 5 seeds in tests/deploy/test_report_stats.py's simulation).",
+            " (about 87% at 5 seeds in a 100-draw simulation).",
             "",
         ]
     lines += [f"![{p.stem}]({p.name})" for p in figures] + [""]
