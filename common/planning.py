@@ -1,0 +1,242 @@
+"""Shortest collision-free paths of a disc robot on a map: the SPL denominator.
+
+A suite stores, for every start/goal pair, the length of the shortest path
+that the full-size robot (a disc of radius r) can follow. That is the
+shortest path of a *point* in the configuration space: the map's bounds
+shrunk by r, minus every convex obstacle P_j grown by the disc,
+P_j ⊕ D(r). The shortest path in a polygonal domain bends only at reflex
+vertices of the free space, so it lies on the visibility graph whose nodes
+are the start, the goal and the vertices of the grown obstacles; Dijkstra
+(stdlib ``heapq``) finds it::
+
+    spec = load_map("env2")
+    length = shortest_path_length(spec, (0.5, 0.5), (7.4, 7.4), radius_m=0.2)   # metres, or None
+    path = shortest_path(spec, (0.5, 0.5), (7.4, 7.4), radius_m=0.2)            # [start, ..., goal]
+
+How close to the true length, and why. The grown obstacle P_j ⊕ D(r) has
+rounded corners. Here the disc is replaced by the regular N-gon Q_N
+circumscribed about it (N = ``ARC_SIDES`` = 32, vertices at radius
+r / cos(π / N)), so P_j ⊕ Q_N is a convex polygon that contains the true
+grown obstacle: every path found keeps the robot at least r from every
+obstacle, i.e. is feasible (conservative). It is also contained in the
+obstacle grown by r' = r / cos(π / N), so with L(ρ) the true shortest length
+at clearance ρ:  L(r) <= length <= L(r'). The derivative of L in the
+clearance is the total angle Θ the path turns around obstacles (the arcs
+grow by Θ·dρ; the tangents' changes cancel to first order), so
+length - L(r) <= Θ (r' - r) = Θ r (1 / cos(π / 32) - 1) ≈ 0.97 mm · Θ for
+r = 0.2 m: under 1 cm for any path turning less than 10 rad in total.
+The bounds [xmin + r, xmax - r] × [ymin + r, ymax - r] are exact.
+
+Pure numpy: no pymunk, so the suite builder and its tests run without the
+physics world. The graph between obstacle vertices depends only on
+(map, r) and is cached; a query adds its start and goal.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from scenaug.common.maps import MapSpec, Point
+
+ARC_SIDES = 32
+"""Sides of the polygon that stands for the robot's disc (see the module docstring)."""
+EPS_M = 1e-9
+"""Geometric tolerance: a segment touching a grown obstacle's boundary is free."""
+
+
+def inflate(poly: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> np.ndarray:
+    """The convex polygon P ⊕ Q_N (CCW, (V, 2)) for a convex CCW polygon P: every vertex of P
+    plus every vertex q_k = r / cos(π/N) · (cos 2πk/N, sin 2πk/N) of Q_N, convex hull."""
+    k = np.arange(sides)
+    ring = radius_m / math.cos(math.pi / sides) * np.stack([np.cos(2 * np.pi * k / sides), np.sin(2 * np.pi * k / sides)], 1)
+    return convex_hull((poly[:, None, :] + ring[None, :, :]).reshape(-1, 2))
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull (Andrew's monotone chain), collinear points dropped."""
+    pts = sorted(set(map(tuple, np.round(points, 12).tolist())))
+    if len(pts) < 3:
+        return np.array(pts, dtype=np.float64)
+
+    def cross(o: tuple[float, ...], a: tuple[float, ...], b: tuple[float, ...]) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple[float, ...]] = []
+    upper: list[tuple[float, ...]] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-14:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-14:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+
+
+class _Free:
+    """The configuration space of one (map, r): grown obstacles as half-planes n_h · x <= c_h
+    (unit outward normals, polygon j owning rows ``start[j]:start[j + 1]``) and the shrunk bounds."""
+
+    def __init__(self, spec: MapSpec, radius_m: float) -> None:
+        xmin, ymin, xmax, ymax = spec.bounds
+        self.box = (xmin + radius_m, ymin + radius_m, xmax - radius_m, ymax - radius_m)
+        self.polys = [inflate(np.asarray(p, dtype=np.float64), radius_m) for p in spec.obstacles]
+        normals, offsets, starts = [], [], [0]
+        for poly in self.polys:
+            e = np.roll(poly, -1, axis=0) - poly
+            n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]  # outward for CCW
+            normals.append(n)
+            offsets.append(np.einsum("vk,vk->v", n, poly))
+            starts.append(starts[-1] + len(poly))
+        self.normals = np.concatenate(normals) if normals else np.zeros((0, 2))
+        self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
+        self.starts = np.array(starts)
+
+    def free(self, pts: np.ndarray) -> np.ndarray:
+        """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
+        xmin, ymin, xmax, ymax = self.box
+        ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
+        ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
+        if len(self.polys):
+            f = pts @ self.normals.T - self.offsets  # (N, H): f < 0 inside half-plane h
+            inside = np.maximum.reduceat(f, self.starts[:-1], axis=1) < -EPS_M
+            ok &= ~inside.any(axis=1)
+        return ok
+
+    def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(E,) whether each segment a_e b_e (endpoints free) crosses no grown obstacle's interior.
+
+        Cyrus-Beck: on a_e + t d_e, half-plane h holds strictly where f_h(t) = α_eh + t β_eh < -ε;
+        the segment enters polygon j's interior iff max_h lower bound < min_h upper bound in [0, 1]."""
+        if not len(self.polys) or not len(a):
+            return np.ones(len(a), dtype=bool)
+        d = b - a
+        alpha = a @ self.normals.T - self.offsets + EPS_M  # (E, H); want alpha + t beta < 0
+        beta = d @ self.normals.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -alpha / beta
+        lo = np.where(beta < 0, t, np.where((beta == 0) & (alpha >= 0), np.inf, -np.inf))
+        hi = np.where(beta > 0, t, np.where((beta == 0) & (alpha >= 0), -np.inf, np.inf))
+        t_lo = np.maximum(np.maximum.reduceat(lo, self.starts[:-1], axis=1), 0.0)
+        t_hi = np.minimum(np.minimum.reduceat(hi, self.starts[:-1], axis=1), 1.0)
+        seg_len = np.maximum(np.linalg.norm(d, axis=1), EPS_M)
+        blocked = (t_hi - t_lo) * seg_len[:, None] > EPS_M
+        return ~blocked.any(axis=1)
+
+
+class _Graph:
+    """Visibility graph between the grown obstacles' free vertices, for one (map, r)."""
+
+    def __init__(self, spec: MapSpec, radius_m: float) -> None:
+        self.space = _Free(spec, radius_m)
+        verts, prev, nxt = [], [], []
+        for poly in self.space.polys:
+            verts.append(poly)
+            prev.append(np.roll(poly, 1, axis=0))
+            nxt.append(np.roll(poly, -1, axis=0))
+        all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
+        keep = self.space.free(all_v)
+        self.nodes = all_v[keep]
+        self.prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep]
+        self.next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep]
+        n = len(self.nodes)
+        self.adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+        if n < 2:
+            return
+        i, j = np.triu_indices(n, k=1)
+        cand = self._tangent(i, self.nodes[j]) & self._tangent(j, self.nodes[i])
+        i, j = i[cand], j[cand]
+        ok = self.space.clear(self.nodes[i], self.nodes[j])
+        for u, v in zip(i[ok].tolist(), j[ok].tolist()):
+            w = math.dist(self.nodes[u], self.nodes[v])
+            self.adj[u].append((v, w))
+            self.adj[v].append((u, w))
+
+    def _tangent(self, idx: np.ndarray, other: np.ndarray) -> np.ndarray:
+        """Whether the line from node idx_e to point other_e is tangent to the node's polygon there
+        (both polygon neighbours on one side): only such edges can lie on a shortest path."""
+        u = self.nodes[idx]
+        d = other - u
+
+        def side(p: np.ndarray) -> np.ndarray:
+            q = p - u
+            return d[:, 0] * q[:, 1] - d[:, 1] * q[:, 0]
+
+        return side(self.prev[idx]) * side(self.next[idx]) >= -1e-12
+
+    def links(self, p: np.ndarray) -> list[tuple[int, float]]:
+        """(node, distance) for every node visible from the free point p along a tangent."""
+        n = len(self.nodes)
+        if n == 0:
+            return []
+        idx = np.arange(n)
+        cand = idx[self._tangent(idx, np.broadcast_to(p, (n, 2)))]
+        ok = self.space.clear(np.broadcast_to(p, (len(cand), 2)), self.nodes[cand])
+        return [(int(k), math.dist(p, self.nodes[k])) for k in cand[ok]]
+
+
+@lru_cache(maxsize=32)
+def _graph(spec: MapSpec, radius_m: float) -> _Graph:
+    return _Graph(spec, radius_m)
+
+
+def shortest_path(spec: MapSpec, start: Point, goal: Point, radius_m: float) -> list[Point] | None:
+    """The shortest feasible path [start, corner, ..., goal] of a disc of ``radius_m``, or None
+    when the goal is unreachable or start or goal is itself in collision (see the module docstring)."""
+    if not (math.isfinite(radius_m) and radius_m > 0):
+        raise ValueError(f"shortest_path: radius_m must be finite and > 0, got {radius_m!r}")
+    graph = _graph(spec, float(radius_m))
+    s, g = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+    if not graph.space.free(np.stack([s, g])).all():
+        return None
+    if graph.space.clear(s[None], g[None])[0]:
+        return [(float(s[0]), float(s[1])), (float(g[0]), float(g[1]))]
+    n = len(graph.nodes)
+    goal_links = dict(graph.links(g))  # node -> distance to the goal
+    dist = {-1: 0.0}  # -1 is the start, n the goal
+    back: dict[int, int] = {}
+    heap: list[tuple[float, int]] = [(0.0, -1)]
+    while heap:
+        d_u, u = heapq.heappop(heap)
+        if u == n:
+            return _trace(back, graph.nodes, s, g)
+        if d_u > dist.get(u, math.inf):
+            continue
+        edges = graph.links(s) if u == -1 else graph.adj[u] + ([(n, goal_links[u])] if u in goal_links else [])
+        for v, w in edges:
+            if d_u + w < dist.get(v, math.inf) - 1e-15:
+                dist[v], back[v] = d_u + w, u
+                heapq.heappush(heap, (d_u + w, v))
+    return None
+
+
+def _trace(back: dict[int, int], nodes: np.ndarray, s: np.ndarray, g: np.ndarray) -> list[Point]:
+    n = len(nodes)
+    order, u = [], n
+    while u != -1:
+        order.append(u)
+        u = back[u]
+    pts = [s] + [nodes[k] for k in reversed(order[1:])] + [g]
+    return [(float(p[0]), float(p[1])) for p in pts]
+
+
+def path_length(path: list[Point]) -> float:
+    """Σ_i |p_{i+1} - p_i| of a polyline."""
+    return float(sum(math.dist(a, b) for a, b in zip(path, path[1:])))
+
+
+def shortest_path_length(spec: MapSpec, start: Point, goal: Point, radius_m: float) -> float | None:
+    """Length in metres of :func:`shortest_path`, or None when there is none.
+
+    >>> from scenaug.common.maps import MapSpec
+    >>> room = MapSpec("room", (0.0, 0.0, 4.0, 4.0), (), ())
+    >>> shortest_path_length(room, (1.0, 1.0), (3.0, 1.0), 0.2)
+    2.0
+    """
+    path = shortest_path(spec, start, goal, radius_m)
+    return None if path is None else path_length(path)
