@@ -29,6 +29,7 @@ from scenaug.common.config import EnvConfig, ValidationConfig
 from scenaug.common.errors import MapError
 from scenaug.common.maps import MapSpec, Task, load_map
 from scenaug.common.seeding import derive_rng
+from scenaug.common.suite_pairs import near_pair
 
 GRID_CELL_M = 0.05
 """Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""
@@ -81,12 +82,7 @@ def _draw_task(
 def near_test_task(task: Task, spec: MapSpec, within_m: float) -> bool:
     """Whether ``task`` repeats one of the map's test tasks: both its start and
     its goal within ``within_m`` of that task's (either way round)."""
-    for test in spec.tasks:
-        same = math.dist(task.start_xy, test.start_xy) < within_m and math.dist(task.goal_xy, test.goal_xy) < within_m
-        swapped = math.dist(task.start_xy, test.goal_xy) < within_m and math.dist(task.goal_xy, test.start_xy) < within_m
-        if same or swapped:
-            return True
-    return False
+    return any(near_pair(task, test, within_m) for test in spec.tasks)
 
 
 class Reachability:

@@ -173,14 +173,23 @@ def _fail(src: str, where: str, msg: str) -> MapError:
     return MapError(f"map file {src}: {where}: {msg}")
 
 
-def _check_keys(src: str, where: str, item: dict[str, Any], known: tuple[str, ...]) -> None:
-    """Raise on the first key that ``known`` lacks, suggesting the closest known key."""
+def unknown_key(item: dict[str, Any], known: tuple[str, ...]) -> str:
+    """"unknown key 'x'; did you mean 'y'? (known keys: ...)" for the first key of ``item``
+    that ``known`` lacks, or "" when there is none (map and suite files share it)."""
     for key in item:
         if key in known:
             continue
         close = difflib.get_close_matches(str(key), known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise _fail(src, where, f"unknown key {key!r}{hint} (known keys: {', '.join(known)})")
+        return f"unknown key {key!r}{hint} (known keys: {', '.join(known)})"
+    return ""
+
+
+def _check_keys(src: str, where: str, item: dict[str, Any], known: tuple[str, ...]) -> None:
+    """Raise on the first key that ``known`` lacks, suggesting the closest known key."""
+    problem = unknown_key(item, known)
+    if problem:
+        raise _fail(src, where, problem)
 
 
 def _number(src: str, where: str, value: Any) -> float:
@@ -299,13 +308,13 @@ def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Ma
     )
     for i, task in enumerate(tasks):
         for label, xy in (("start", task.start_xy), ("goal", task.goal_xy)):
-            problem = _placement_problem(spec, xy, robot_radius_m)
+            problem = placement_problem(spec, xy, robot_radius_m)
             if problem:
                 raise _fail(src, f"tasks[{i}].{label}", problem)
     return spec
 
 
-def _placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
+def placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
     """Why the full-size robot cannot stand at ``xy`` ("" if it can).
 
     Outside the bounds or inside an obstacle the signed clearance is negative,
