@@ -11,9 +11,9 @@ otherwise. The serial trainer and the evaluator service both call
 
 from __future__ import annotations
 
-import threading
-
 import dataclasses
+import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -29,6 +29,13 @@ ActFn = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class TaskResult:
+    """One evaluation episode and its metrics: S (``score``), ``success``, ``outcome``,
+    SPL (``spl``) and ``time_s``.
+
+    SPL_i = success_i · l*_i / max(l_i, l*_i), with l*_i the shortest feasible path
+    length (``optimal_length_m``, NaN when unknown, then SPL is NaN) and l_i the
+    driven path length Σ_t |p_{t+1} - p_t| over the trajectory."""
+
     map_name: str
     task_name: str
     score: float
@@ -36,6 +43,12 @@ class TaskResult:
     steps: int
     trajectory: np.ndarray = field(repr=False, compare=False)
     """(T + 1, 2) robot positions, start included."""
+    optimal_length_m: float = field(default=math.nan, compare=False)
+    """The task's shortest feasible path length (an input, like the trajectory not compared)."""
+    control_period_s: float = field(default=math.nan, compare=False)
+    """Seconds per step (``env.control_period_s``): time_s = steps · control_period_s."""
+    family: str = ""
+    """The suite's family of worlds (the map's name on the shipped maps); "" outside a suite."""
 
     @property
     def key(self) -> str:
@@ -45,6 +58,39 @@ class TaskResult:
     @property
     def success(self) -> bool:
         return self.outcome == Outcome.REACHED.value
+
+    @property
+    def path_length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.trajectory, axis=0), axis=1).sum())
+
+    @property
+    def spl(self) -> float:
+        if not math.isfinite(self.optimal_length_m):
+            return math.nan
+        return self.optimal_length_m / max(self.path_length_m, self.optimal_length_m) if self.success else 0.0
+
+    @property
+    def time_s(self) -> float:
+        return self.steps * self.control_period_s
+
+
+def task_result(
+    cfg: EnvConfig, map_name: str, task: Task, outcome: str, path: Sequence[np.ndarray],
+    optimal_length_m: float = math.nan, family: str = "",
+) -> TaskResult:
+    """The result of an ended episode of ``task`` whose robot went through ``path`` (T + 1 positions)."""
+    steps = len(path) - 1
+    return TaskResult(
+        map_name=map_name,
+        task_name=task.name,
+        score=score(outcome == Outcome.REACHED.value, steps, cfg.eval_max_steps),
+        outcome=outcome,
+        steps=steps,
+        trajectory=np.stack(path),
+        optimal_length_m=optimal_length_m,
+        control_period_s=cfg.control_period_s,
+        family=family,
+    )
 
 
 @dataclass(frozen=True)
@@ -58,6 +104,21 @@ class EvalReport:
     @property
     def success_rate(self) -> float:
         return float(np.mean([r.success for r in self.results])) if self.results else 0.0
+
+    @property
+    def mean_spl(self) -> float:
+        """Mean SPL over the episodes whose optimal length is known (NaN if none is)."""
+        known = [r.spl for r in self.results if math.isfinite(r.spl)]
+        return float(np.mean(known)) if known else math.nan
+
+    def share(self, outcome: Outcome) -> float:
+        """Fraction of the episodes that ended with ``outcome``."""
+        return float(np.mean([r.outcome == outcome.value for r in self.results])) if self.results else 0.0
+
+    def by_family(self) -> dict[str, EvalReport]:
+        """One report per family, in order of first appearance."""
+        families = dict.fromkeys(r.family for r in self.results)
+        return {f: EvalReport(tuple(r for r in self.results if r.family == f)) for f in families}
 
     def scores(self) -> dict[str, float]:
         return {r.key: r.score for r in self.results}
@@ -78,7 +139,9 @@ class EvalReport:
         return "\n".join(rows)
 
 
-def run_task(act: ActFn, env_cfg: EnvConfig, map_name: str, task: Task) -> TaskResult:
+def run_task(
+    act: ActFn, env_cfg: EnvConfig, map_name: str, task: Task, optimal_length_m: float = math.nan, family: str = ""
+) -> TaskResult:
     """One deterministic evaluation episode of ``task`` on ``map_name``."""
     from scenaug.actors.env import NavEnv  # local: keeps `import evaluate` cheap
 
@@ -96,15 +159,7 @@ def run_task(act: ActFn, env_cfg: EnvConfig, map_name: str, task: Task) -> TaskR
             outcome = str(info["outcome"])
             break
     env.close()
-    success = outcome == Outcome.REACHED.value
-    return TaskResult(
-        map_name=map_name,
-        task_name=task.name,
-        score=score(success, steps, cfg.eval_max_steps),
-        outcome=outcome,
-        steps=steps,
-        trajectory=np.stack(path),
-    )
+    return task_result(cfg, map_name, task, outcome, path, optimal_length_m, family)
 
 
 class EvaluationStopped(Exception):

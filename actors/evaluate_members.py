@@ -30,8 +30,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.evaluate import ActFn, EvalReport, EvaluationStopped, TaskResult
-from scenaug.common.augment import score
+from scenaug.actors.evaluate import ActFn, EvalReport, EvaluationStopped, TaskResult, task_result
 from scenaug.common.config import AugmentConfig, EnvConfig
 from scenaug.common.maps import Task, eval_tasks
 from scenaug.common.wire.vocabulary import Outcome
@@ -116,13 +115,4 @@ def _actions(acts: Sequence[ActFn], members: list[int], obs: np.ndarray, exact: 
 
 
 def _result(cfg: EnvConfig, map_name: str, copy: _Copy, outcome: str, path: list[np.ndarray]) -> TaskResult:
-    steps = len(path) - 1
-    success = outcome == Outcome.REACHED.value
-    return TaskResult(
-        map_name=map_name,
-        task_name=copy.task.name,
-        score=score(success, steps, cfg.eval_max_steps),
-        outcome=outcome,
-        steps=steps,
-        trajectory=np.stack(path),
-    )
+    return task_result(cfg, map_name, copy.task, outcome, path)
