@@ -1,8 +1,11 @@
-"""`scenaug maps`: list the maps, or draw one with its evaluation tasks.
+"""`scenaug maps`: list the maps and eval suites, draw a map, build suites.
 
     scenaug maps                              # name, size, obstacles, tasks
     scenaug maps show env1 --png env1.png     # picture of the map and its tasks
     scenaug maps show my_map.json --png my_map.png
+    scenaug maps suites                       # the shipped eval suites: episodes, families
+    scenaug maps build-suites                 # rewrite the shipped suites (seeded: same bytes)
+    scenaug maps build-suite my_map.json --name mine-50 --pairs 50 --seed 0 --out mine-50.json
 """
 
 from __future__ import annotations
@@ -13,13 +16,21 @@ from pathlib import Path
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, map_names
+from scenaug.common.suites import Suite, load_suite, suite_names, suites_dir
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", nargs="?", choices=("list", "show"), default="list")
-    parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show)")
+    parser.add_argument("action", nargs="?", choices=ACTIONS, default="list")
+    parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show, build-suite)")
     parser.add_argument("--png", type=Path, default=None, help="output picture (default: NAME.png)")
     parser.add_argument("--px-per-m", type=float, default=60.0, help="picture scale")
+    parser.add_argument("--out", type=Path, default=None, help="build-suites: folder (default: the shipped one); build-suite: file")
+    parser.add_argument("--suite-name", "--name", dest="suite_name", default=None, help="build-suite: the suite's name")
+    parser.add_argument("--pairs", type=int, default=50, help="build-suite: start/goal pairs")
+    parser.add_argument("--seed", type=int, default=0, help="build-suite: seed of the pairs")
+
+
+ACTIONS = ("list", "show", "suites", "build-suites", "build-suite")
 
 
 def describe(spec: MapSpec) -> str:
@@ -78,11 +89,38 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
     return path
 
 
+def describe_suite(suite: Suite) -> str:
+    families = suite.families()
+    shown = ", ".join(families[:4]) + (f", ... ({len(families)} families)" if len(families) > 4 else "")
+    return f"{suite.name:<12} {len(suite.episodes):>4} episodes  {shown:<26} {suite.description}"
+
+
+def _build(args: argparse.Namespace) -> int:
+    from scenaug.actors.suite_build import build_map_suite, build_shipped  # local: pulls in the world
+
+    if args.action == "build-suites":
+        for suite in build_shipped(args.out if args.out is not None else suites_dir()):
+            print(f"wrote {describe_suite(suite)}")
+        return 0
+    if not args.name or not args.suite_name:
+        raise MapError("maps build-suite: give a map (name or .json file) and --name for the suite")
+    out = args.out if args.out is not None else Path(f"{args.suite_name}.json")
+    suite = build_map_suite(args.name, args.suite_name, args.pairs, args.seed, out)
+    print(f"wrote {out}: {describe_suite(suite)}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.action == "list":
         for name in map_names():
             print(describe(load_map(name)))
         return 0
+    if args.action == "suites":
+        for name in suite_names():
+            print(describe_suite(load_suite(name)))
+        return 0
+    if args.action in ("build-suites", "build-suite"):
+        return _build(args)
     if not args.name:
         raise MapError(f"maps show: give a map name or file; known maps: {', '.join(map_names())}")
     spec = load_map(args.name)

@@ -23,13 +23,13 @@ from scenaug.common.lifecycle import Status
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("scenaug.actors.demo", "run one short demo episode and print what happened"),
-    "maps": ("scenaug.actors.maps_cli", "list the maps, or draw one with its tasks"),
+    "maps": ("scenaug.actors.maps_cli", "list the maps and eval suites, draw a map, build suites"),
     "train": ("scenaug.deploy.train", "serial trainer: env, replay and learner in one process"),
     "learner": ("scenaug.learner.service", "the learner service (zenoh router by default)"),
     "actor": ("scenaug.actors.service", "one actor process streaming transitions"),
     "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
-    "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks"),
+    "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks or eval suites"),
     "export": ("scenaug.deploy.robot.export", "write a checkpoint's deterministic policy as ONNX (runs without torch)"),
     "drive": ("scenaug.deploy.robot.drive", "drive a ROS 2 robot over zenoh with an exported ONNX policy"),
     "sim-robot": ("scenaug.deploy.robot.sim_robot", "one simulated robot speaking ROS 2 (CDR) over zenoh"),

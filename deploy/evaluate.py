@@ -1,4 +1,4 @@
-"""`scenaug eval`: score a saved policy on the 8 tasks, offline.
+"""`scenaug eval`: score a saved policy on the 8 tasks or on eval suites, offline.
 
 Takes any checkpoint the tool writes: ``best.pt`` (the policy best on validation),
 or a learner or serial-trainer ``checkpoint.pt``. The env settings come from
@@ -8,12 +8,21 @@ Nothing is unpickled: ``torch.load(weights_only=True)`` reads plain tensors.
 
     scenaug eval runs/<run>/best.pt
     scenaug eval runs/<run>/checkpoint.pt --json scores.json
+    scenaug eval runs/<run>/best.pt --suite env2-50 --suite paper8 --json rows.json
+    scenaug eval runs/<run>/best.pt --suite all          # every shipped suite (`scenaug maps suites`)
+
+With ``--suite`` (repeatable; a shipped name, ``all``, or a suite file), every
+suite's episodes run batched (:func:`scenaug.actors.evaluate_suite.evaluate_suite`;
+``--exact`` calls the policy one observation at a time, equal to the 8-task loop bit
+for bit), and a table per suite gives mean S, success, SPL and the collided and
+timeout shares, then the same per family; ``--json`` writes one row per episode.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +30,14 @@ import numpy as np
 import torch
 
 from scenaug.actors.agent import Agent, make_agent
-from scenaug.actors.evaluate import EvalReport, evaluate
+from scenaug.actors.evaluate import EvalReport, TaskResult, evaluate
+from scenaug.actors.evaluate_suite import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.deploy.monitoring import report_summary_table
+from scenaug.common.suites import load_suite, suite_names
+from scenaug.common.wire.vocabulary import Outcome
 from scenaug.learner.checkpoint import load_checkpoint
 
 KINDS = ("scenaug-policy", "scenaug-learner", "scenaug-serial")
@@ -67,21 +79,77 @@ def report_json(report: EvalReport) -> dict[str, Any]:
     }
 
 
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def episode_row(suite: str, r: TaskResult) -> dict[str, Any]:
+    """One episode as a JSON row (NaN, an unknown optimum's SPL, becomes null)."""
+    return {
+        "suite": suite, "family": r.family, "map": r.map_name, "task": r.key, "score": r.score,
+        "success": r.success, "outcome": r.outcome, "spl": _finite(r.spl), "time_s": r.time_s, "steps": r.steps,
+        "path_length_m": r.path_length_m, "optimal_length_m": _finite(r.optimal_length_m),
+    }
+
+
+def suite_table(reports: dict[str, EvalReport]) -> str:
+    """Per suite: episodes, mean S, success, mean SPL, collided and timeout shares; then per family."""
+    head = f"{'suite / family':<24} {'episodes':>8} {'mean S':>7} {'success':>8} {'SPL':>6} {'collided':>9} {'timeout':>8}"
+
+    def row(label: str, rep: EvalReport) -> str:
+        return (
+            f"{label:<24} {len(rep.results):>8d} {rep.mean_score:>7.3f} {rep.success_rate:>8.1%} {rep.mean_spl:>6.3f} "
+            f"{rep.share(Outcome.COLLIDED):>9.1%} {rep.share(Outcome.TIMEOUT):>8.1%}"
+        )
+
+    lines = [head]
+    for name, rep in reports.items():
+        lines.append(row(name, rep))
+        families = rep.by_family()
+        if len(families) > 1:
+            lines.extend(row(f"  {family}", sub) for family, sub in families.items())
+    return "\n".join(lines)
+
+
+def chosen_suites(names: list[str]) -> list[str]:
+    """``all`` expands to every shipped suite, in place; repeats are dropped."""
+    out: list[str] = []
+    for name in names:
+        out.extend(suite_names() if name == "all" else [name])
+    return list(dict.fromkeys(out))
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", type=Path, help="best.pt or checkpoint.pt of a run")
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
         help="override the saved config (repeatable), e.g. --set env.eval_max_steps=1200",
     )
-    parser.add_argument("--json", type=Path, default=None, help="also write scores and trajectories here")
+    parser.add_argument("--json", type=Path, default=None, help="also write scores and trajectories here (with --suite: one row per episode)")
+    parser.add_argument(
+        "--suite", dest="suites", action="append", default=[], metavar="NAME",
+        help="score an eval suite instead of the 8 tasks (repeatable; 'all' = every shipped suite; or a suite .json)",
+    )
+    parser.add_argument("--batch", type=int, default=DEFAULT_BATCH, help="episodes stepped together (with --suite)")
+    parser.add_argument("--exact", action="store_true", help="one policy call per observation: equal to the sequential loop bit for bit")
 
 
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     agent, cfg, meta = load_policy(args.checkpoint, args.overrides)
-    report = evaluate(lambda obs: agent.act(obs, deterministic=True), cfg.env)
+    suites = [load_suite(name, cfg.env.robot_radius_m) for name in chosen_suites(args.suites)]  # a bad name fails before any episode
     title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"
-    print(report_summary_table(report, cfg, title=title))
+    act = lambda obs: agent.act(obs, deterministic=True)  # noqa: E731
+    if not suites:
+        report = evaluate(act, cfg.env)
+        print(report_summary_table(report, cfg, title=title))
+        if args.json is not None:
+            args.json.write_text(json.dumps(report_json(report), indent=1))
+        return 0
+    reports = {s.name: evaluate_suite(act, cfg.env, s, batch=args.batch, exact=args.exact) for s in suites}
+    print(title)
+    print(suite_table(reports))
     if args.json is not None:
-        args.json.write_text(json.dumps(report_json(report), indent=1))
+        rows = [episode_row(name, r) for name, rep in reports.items() for r in rep.results]
+        args.json.write_text(json.dumps(rows, indent=1))
     return 0

@@ -46,3 +46,19 @@ def test_demo_prints_the_episode(capsys: pytest.CaptureFixture[str]) -> None:
         demo.run(parse(demo, ["--rho", "0.5"]))
     with pytest.raises(ConfigError):
         demo.run(parse(demo, ["--task", "9"]))
+
+
+def test_maps_suites_lists_the_shipped_suites(capsys: pytest.CaptureFixture[str]) -> None:
+    assert maps_cli.run(parse(maps_cli, ["suites"])) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert {"paper8", "env1-50", "validation"} <= set(lines)
+    assert " 50 episodes " in lines["env2-50"] and "env1, env2, env3, env4" in lines["paper8"]
+
+
+def test_maps_build_suite_on_a_users_map_is_seeded(tmp_path: Path) -> None:
+    argv = ["build-suite", "env4", "--name", "mine-6", "--pairs", "6", "--seed", "3", "--out"]
+    assert maps_cli.run(parse(maps_cli, [*argv, str(tmp_path / "a.json")])) == 0
+    assert maps_cli.run(parse(maps_cli, [*argv, str(tmp_path / "b.json")])) == 0
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    with pytest.raises(MapError, match="give a map .* and --name"):
+        maps_cli.run(parse(maps_cli, ["build-suite", "env4"]))
