@@ -25,7 +25,7 @@ def test_the_shipped_suites_are_listed() -> None:
         assert load_suite(name).name == name
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", suite_names())  # the generator's suites too, once they ship
 def test_every_stored_pair_is_clear_solvable_and_its_length_recomputes(name: str) -> None:
     suite = load_suite(name)
     clear = 0.2 + (MARGIN_M if name.endswith("-50") else 0.0)
