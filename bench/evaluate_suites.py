@@ -7,9 +7,9 @@ drives for hundreds of steps before it crashes or times out. Three ways over
 the same episodes: ``run_task`` (what ``evaluate`` loops over) one episode at a
 time (the reference), ``evaluate_suite(exact=True)`` (every episode stepped
 together, the policy called per observation; checked equal to the reference
-on every round), and ``evaluate_suite`` (one policy call per step on every
-running world; rounds differently, so its scores are shown beside the exact
-ones). One torch thread, as ``scenaug eval`` runs. Ways run in rotated order
+on every round), and ``evaluate_suite`` per suite as ``scenaug eval --suite`` runs it (one
+policy call per step on every running world of the suite; rounds differently,
+so its scores are shown beside the exact ones). One torch thread, as ``scenaug eval`` runs. Ways run in rotated order
 per round, the median is reported. Not a test: nothing asserts on speed.
 """
 
@@ -50,7 +50,7 @@ def main() -> int:
     ways: dict[str, Callable[[], EvalReport]] = {
         "sequential": lambda: EvalReport(tuple(run_task(act, cfg.env, e.map_name, e.task, e.optimal_length_m, e.family) for e in episodes)),
         "exact": lambda: evaluate_suite(act, cfg.env, episodes, exact=True),
-        "batched": lambda: evaluate_suite(act, cfg.env, episodes),
+        "batched": lambda: EvalReport(tuple(r for n in names for r in evaluate_suite(act, cfg.env, load_suite(n)).results)),
     }
     times: dict[str, list[float]] = {way: [] for way in ways}
     out: dict[str, EvalReport] = {}

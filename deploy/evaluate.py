@@ -146,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
         if args.json is not None:
             args.json.write_text(json.dumps(report_json(report), indent=1))
         return 0
+    # One batched pass per suite, not one over all: a batched policy call rounds by what else is
+    # in the block, so a suite scores the same whatever else is asked (and as `scenaug study` scores it).
     reports = {s.name: evaluate_suite(act, cfg.env, s, batch=args.batch, exact=args.exact) for s in suites}
     print(title)
     print(suite_table(reports))
