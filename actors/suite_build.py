@@ -68,7 +68,7 @@ def build_map_suite(
     tasks = draw_pairs(spec, pairs, derive_rng(seed, "suite", name), prefix=name, robot_radius_m=robot_radius_m, avoid=avoid)
     text = (
         f"{pairs} seeded start/goal pairs on {spec.name}: clear of obstacles by the robot radius + 0.1 m, "
-        "straight line blocked in at least 80%, distances spread over the map"
+        "the straight line through an obstacle in at least 80%, distances spread over the map"
     )
     return write_suite(out, name, text, seed, [(map_ref, family or spec.name, tasks)], robot_radius_m)
 

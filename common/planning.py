@@ -225,6 +225,17 @@ def _trace(back: dict[int, int], nodes: np.ndarray, s: np.ndarray, g: np.ndarray
     return [(float(p[0]), float(p[1])) for p in pts]
 
 
+def line_of_sight(spec: MapSpec, a: Point, b: Point) -> bool:
+    """Whether the segment a b crosses no obstacle's interior (a point's view, the robot's size
+    ignored; the bounds are convex, so a segment between points inside them stays inside)."""
+    return bool(_bare(spec).clear(np.asarray([a], dtype=np.float64), np.asarray([b], dtype=np.float64))[0])
+
+
+@lru_cache(maxsize=32)
+def _bare(spec: MapSpec) -> _Free:
+    return _Free(spec, 0.0)  # radius 0: the hull of each vertex's repeats is the obstacle itself
+
+
 def path_length(path: list[Point]) -> float:
     """Σ_i |p_{i+1} - p_i| of a polyline."""
     return float(sum(math.dist(a, b) for a, b in zip(path, path[1:])))

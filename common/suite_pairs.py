@@ -2,8 +2,9 @@
 
 A pair says something about navigation when its goal is not in plain sight:
 a straight drive would be a test of the controller, not of the policy's
-judgement. So most pairs are drawn with the straight line *blocked* for the
-full-size robot (its shortest feasible path bends), their straight distances
+judgement. So most pairs are drawn with the straight line *blocked*: it
+crosses an obstacle (:func:`~scenaug.common.planning.line_of_sight`), so the
+robot must go round; their straight distances
 are spread evenly from ``min_distance_m`` to ``max_distance_m`` (pair i draws
 its distance in the i-th of n equal bands), and every start and goal is
 clear of obstacles by the robot radius plus ``margin_m``::
@@ -26,7 +27,7 @@ import numpy as np
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, Point, Task
-from scenaug.common.planning import shortest_path_length
+from scenaug.common.planning import line_of_sight, shortest_path_length
 
 MAX_DRAWS_PER_PAIR = 20000
 """Draws tried for one pair before the map is declared unable to hold it."""
@@ -39,11 +40,6 @@ def near_pair(a: Task, b: Task, within_m: float) -> bool:
     same = math.dist(a.start_xy, b.start_xy) < within_m and math.dist(a.goal_xy, b.goal_xy) < within_m
     swapped = math.dist(a.start_xy, b.goal_xy) < within_m and math.dist(a.goal_xy, b.start_xy) < within_m
     return same or swapped
-
-
-def straight_blocked(spec: MapSpec, task: Task, length_m: float) -> bool:
-    """Whether the shortest feasible path (of length ``length_m``) is longer than the straight line."""
-    return length_m > math.dist(task.start_xy, task.goal_xy) + 1e-6
 
 
 def draw_pairs(
@@ -105,8 +101,9 @@ def _draw(
         task = Task(name, start, math.radians(yaw_deg), goal)
         if any(near_pair(task, other, within_m) for other in taken):
             continue
-        length = shortest_path_length(spec, start, goal, radius_m)
-        if length is None or (must_block and not straight_blocked(spec, task, length)):
+        if must_block and line_of_sight(spec, start, goal):
+            continue
+        if shortest_path_length(spec, start, goal, radius_m) is None:
             continue
         return task
     raise MapError(

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from scenaug.common.maps import BUILTIN_MAPS, MapSpec, Polygon, load_map
-from scenaug.common.planning import ARC_SIDES, path_length, shortest_path, shortest_path_length
+from scenaug.common.planning import ARC_SIDES, line_of_sight, path_length, shortest_path, shortest_path_length
 
 R = 0.2
 
@@ -81,3 +81,10 @@ def test_paths_on_the_shipped_maps_are_feasible_and_within_a_centimetre(map_name
 def test_bad_radius_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="radius_m must be finite and > 0"):
         shortest_path(room(), (0.0, 0.0), (1.0, 1.0), 0.0)
+
+
+def test_line_of_sight_ignores_the_robot_size() -> None:
+    spec = room(square(0.0, 0.0, 1.0))
+    assert not line_of_sight(spec, (-3.0, 0.0), (3.0, 0.0))  # through the square
+    assert line_of_sight(spec, (-3.0, 1.1), (3.0, 1.1))  # 0.1 m above it: seen, yet no robot passes
+    assert shortest_path_length(spec, (-3.0, 1.1), (3.0, 1.1), R) > 6.0

@@ -11,8 +11,8 @@ import pytest
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps import Task, eval_tasks, load_map, placement_problem
-from scenaug.common.planning import shortest_path_length
-from scenaug.common.suite_pairs import near_pair, straight_blocked
+from scenaug.common.planning import line_of_sight, shortest_path_length
+from scenaug.common.suite_pairs import near_pair
 from scenaug.common.suites import load_suite, suite_names, write_suite
 
 SHIPPED = ("paper8", "env1-50", "env2-50", "env3-50", "env4-50", "validation")
@@ -43,8 +43,9 @@ def test_fifty_pairs_per_map_mostly_blocked_and_spread_over_the_map(map_name: st
     suite = load_suite(f"{map_name}-50")
     spec = load_map(map_name)
     assert len(suite.episodes) == 50 and {ep.map_name for ep in suite.episodes} == {map_name}
-    blocked = [straight_blocked(spec, ep.task, ep.optimal_length_m) for ep in suite.episodes]
-    assert sum(blocked) >= 40  # the straight line blocked in at least 80% of the pairs
+    blocked = [not line_of_sight(spec, ep.task.start_xy, ep.task.goal_xy) for ep in suite.episodes]
+    assert sum(blocked) >= 40  # the straight line crosses an obstacle in at least 80% of the pairs
+    assert all(ep.optimal_length_m > math.dist(ep.task.start_xy, ep.task.goal_xy) for ep, b in zip(suite.episodes, blocked) if b)
     dists = sorted(math.dist(ep.task.start_xy, ep.task.goal_xy) for ep in suite.episodes)
     diagonal = math.hypot(*spec.size)
     assert dists[0] < 2.0 and dists[-1] > 0.6 * diagonal  # short and far goals
