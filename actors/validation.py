@@ -12,14 +12,13 @@ Env1 too), with the same sampler the training episodes use
 Every task is feasible: start and goal are clear of obstacles by the robot
 radius plus a margin, their distance is within bounds, and the goal lies in
 the start's connected part of the free space (a grid flood fill at the robot
-radius, so no task is impossible by construction). No task has both its start
+radius, ``common/reachability.py``, so no task is impossible by construction). No task has both its start
 and its goal within ``min_test_separation_m`` of a test task's on that map.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from functools import lru_cache
 
 import numpy as np
@@ -28,10 +27,9 @@ from scenaug.actors.world import World
 from scenaug.common.config import EnvConfig, ValidationConfig
 from scenaug.common.errors import MapError
 from scenaug.common.maps import MapSpec, Task, load_map
+from scenaug.common.reachability import Reachability
 from scenaug.common.seeding import derive_rng
 
-GRID_CELL_M = 0.05
-"""Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""
 MAX_DRAWS_PER_TASK = 500
 """Start/goal pairs tried per task before the map is declared too cluttered for the bounds."""
 
@@ -87,53 +85,3 @@ def near_test_task(task: Task, spec: MapSpec, within_m: float) -> bool:
         if same or swapped:
             return True
     return False
-
-
-class Reachability:
-    """Connected parts of the free space for a disc of ``radius_m``, on a grid.
-
-    A cell is free when its centre's clearance exceeds the radius; 4-connected
-    free cells form the parts. Two points are connected when their cells lie
-    in one part: a task whose goal is walled off from its start is rejected.
-    """
-
-    def __init__(self, spec: MapSpec, radius_m: float, cell_m: float = GRID_CELL_M) -> None:
-        xmin, ymin, xmax, ymax = spec.bounds
-        self.origin, self.cell_m = (xmin, ymin), cell_m
-        nx, ny = max(1, int((xmax - xmin) / cell_m)), max(1, int((ymax - ymin) / cell_m))
-        xs = xmin + (np.arange(nx) + 0.5) * cell_m
-        ys = ymin + (np.arange(ny) + 0.5) * cell_m
-        gx, gy = np.meshgrid(xs, ys, indexing="ij")
-        free = (spec.clearance(np.stack([gx.ravel(), gy.ravel()], axis=1)) > radius_m).reshape(nx, ny)
-        self.labels = _label_parts(free)
-
-    def _cell(self, xy: tuple[float, float]) -> tuple[int, int]:
-        nx, ny = self.labels.shape
-        i = int((xy[0] - self.origin[0]) / self.cell_m)
-        j = int((xy[1] - self.origin[1]) / self.cell_m)
-        return min(max(i, 0), nx - 1), min(max(j, 0), ny - 1)
-
-    def connected(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        la, lb = self.labels[self._cell(a)], self.labels[self._cell(b)]
-        return bool(la >= 0 and la == lb)
-
-
-def _label_parts(free: np.ndarray) -> np.ndarray:
-    """Label 4-connected components of ``free`` (-1 where not free); a BFS, since
-    the grid is small (160 x 160 on Env1) and scipy is not a dependency."""
-    labels = np.full(free.shape, -1, dtype=np.int32)
-    nx, ny = free.shape
-    part = 0
-    for seed in zip(*np.nonzero(free)):
-        if labels[seed] >= 0:
-            continue
-        labels[seed] = part
-        queue = deque([seed])
-        while queue:
-            i, j = queue.popleft()
-            for ni, nj in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-                if 0 <= ni < nx and 0 <= nj < ny and free[ni, nj] and labels[ni, nj] < 0:
-                    labels[ni, nj] = part
-                    queue.append((ni, nj))
-        part += 1
-    return labels
