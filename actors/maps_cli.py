@@ -1,25 +1,38 @@
-"""`scenaug maps`: list the maps, or draw one with its evaluation tasks.
+"""`scenaug maps`: list the maps, draw one with its tasks, generate worlds.
 
     scenaug maps                              # name, size, obstacles, tasks
     scenaug maps show env1 --png env1.png     # picture of the map and its tasks
     scenaug maps show my_map.json --png my_map.png
+    scenaug maps show generated/maze-003.json # a shipped generated world
+    scenaug maps generate --family maze --seed 3 --out mymaps [--png]
+    scenaug maps rebuild                      # the shipped 100 worlds and the generated-100 suite
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from importlib import resources
 from pathlib import Path
 
 from scenaug.common.errors import MapError
+from scenaug.common.mapgen import FAMILIES, generated_dir, write_world
+from scenaug.common.mapgen_suite import SUITE_NAME, build_generated_suite, write_shipped_maps
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, map_names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", nargs="?", choices=("list", "show"), default="list")
+    parser.add_argument("action", nargs="?", choices=("list", "show", "generate", "rebuild"), default="list")
     parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show)")
-    parser.add_argument("--png", type=Path, default=None, help="output picture (default: NAME.png)")
+    parser.add_argument("--png", nargs="?", type=Path, default=None, const=Path(""),
+                        help="output picture (show: default NAME.png; generate: --png draws next to the map)")
     parser.add_argument("--px-per-m", type=float, default=60.0, help="picture scale")
+    parser.add_argument("--family", choices=FAMILIES, help="generate: the map family")
+    parser.add_argument("--seed", type=int, default=0, help="generate: the world's seed (>= 0)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="generate: output folder (default .); rebuild: maps folder (default: the shipped one)")
+    parser.add_argument("--suite", type=Path, default=None,
+                        help=f"rebuild: the {SUITE_NAME} suite file (default: the shipped one; skipped with --out)")
 
 
 def describe(spec: MapSpec) -> str:
@@ -78,7 +91,36 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
     return path
 
 
+def generate(args: argparse.Namespace) -> int:
+    if args.family is None:
+        raise MapError(f"maps generate: give --family, one of {', '.join(FAMILIES)}")
+    path = write_world(args.family, args.seed, args.out if args.out is not None else Path("."))
+    spec = load_map(path)
+    print(f"wrote {path}: {describe(spec)}")
+    if args.png is not None:
+        print(f"wrote {draw(spec, path.with_suffix('.png'), args.px_per_m)}")
+    return 0
+
+
+def rebuild(args: argparse.Namespace) -> int:
+    """Rewrite the shipped worlds (or write them to --out) and the suite file."""
+    out = args.out if args.out is not None else generated_dir()
+    paths = write_shipped_maps(out)
+    print(f"wrote {len(paths)} worlds to {out}")
+    suite_path = args.suite
+    if suite_path is None and args.out is None:
+        suite_path = Path(str(resources.files("scenaug.common") / "suites")) / f"{SUITE_NAME}.json"
+    if suite_path is not None:
+        suite = build_generated_suite(suite_path)
+        print(f"wrote {suite_path} ({len(suite.episodes)} episodes)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.action == "generate":
+        return generate(args)
+    if args.action == "rebuild":
+        return rebuild(args)
     if args.action == "list":
         for name in map_names():
             print(describe(load_map(name)))
@@ -86,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.name:
         raise MapError(f"maps show: give a map name or file; known maps: {', '.join(map_names())}")
     spec = load_map(args.name)
-    out = args.png if args.png is not None else Path(f"{spec.name}.png")
+    out = args.png if args.png not in (None, Path("")) else Path(f"{spec.name}.png")
     draw(spec, out, args.px_per_m)
     print(f"wrote {out} ({spec.name}: {len(spec.obstacles)} obstacles, {len(spec.tasks)} tasks)")
     return 0

@@ -405,10 +405,17 @@ def map_names() -> list[str]:
 
 
 def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -> MapSpec:
-    """Load a shipped map by name or a user's map file by path."""
+    """Load a shipped map by name or a user's map file by path.
+
+    A relative path that names no file here is looked up under the shipped
+    maps' folder, so ``load_map("generated/maze-003.json")`` loads a shipped
+    generated world (``common/mapgen.py``) from any working directory."""
     text = str(name_or_path)
     looks_like_path = text.endswith(".json") or "/" in text or "\\" in text
     path = Path(text) if looks_like_path else _builtin_path(text)
+    if looks_like_path and not path.is_file() and not path.is_absolute():
+        shipped = Path(str(resources.files("scenaug.common") / "maps")) / path
+        path = shipped if shipped.is_file() else path
     if not path.is_file():
         if looks_like_path:
             raise MapError(f"map file {text}: no such file")
