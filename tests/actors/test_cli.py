@@ -10,6 +10,8 @@ from PIL import Image
 
 from scenaug.actors import demo, maps_cli
 from scenaug.common.errors import ConfigError, MapError
+from scenaug.common.mapgen import generate, map_text
+from scenaug.common.maps import load_map
 
 
 def parse(module, argv: list[str]) -> argparse.Namespace:
@@ -29,6 +31,26 @@ def test_maps_show_writes_png(tmp_path: Path) -> None:
     assert maps_cli.run(parse(maps_cli, ["show", "env3", "--png", str(out), "--px-per-m", "20"])) == 0
     with Image.open(out) as img:
         assert img.size[0] > 200 and img.mode == "RGB"
+
+
+def test_maps_generate_writes_a_loadable_world_and_its_picture(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["generate", "--family", "narrow", "--seed", "7", "--out", str(tmp_path), "--png", "--px-per-m", "10"]
+    assert maps_cli.run(parse(maps_cli, argv)) == 0
+    spec = load_map(tmp_path / "narrow-007.json")
+    assert spec.name == "narrow-007" and len(spec.tasks) == 1
+    assert (tmp_path / "narrow-007.json").read_text() == map_text(generate("narrow", 7))
+    with Image.open(tmp_path / "narrow-007.png") as img:
+        assert img.size[0] > 50
+    assert "narrow-007" in capsys.readouterr().out
+    with pytest.raises(MapError, match="give --family"):
+        maps_cli.run(parse(maps_cli, ["generate"]))
+
+
+def test_maps_show_draws_a_shipped_generated_world(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # the relative path resolves under the shipped maps, not the cwd
+    out = tmp_path / "m.png"
+    assert maps_cli.run(parse(maps_cli, ["show", "generated/maze-003.json", "--png", str(out), "--px-per-m", "10"])) == 0
+    assert out.is_file()
 
 
 def test_maps_errors() -> None:
