@@ -17,6 +17,7 @@ only when the suite is built.
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Any
 
@@ -57,10 +58,11 @@ def build_generated_suite(path: Path) -> Any:
     return it as ``scenaug.common.suites.load_suite`` reads it (a ``Suite``).
 
     The suite file refers to the shipped map files, so rebuild those first."""
-    try:
-        from scenaug.common.suites import write_suite  # the suites part of issue 11
-    except ImportError as exc:
-        raise MapError(f"the {SUITE_NAME} suite needs scenaug.common.suites (write_suite), which is missing: {exc}") from exc
+    # The suites part of issue 11; looked up at run time, so that this module (and the
+    # maps CLI) work without it. Without common/suites.py the name is only the data folder.
+    write_suite = getattr(importlib.import_module("scenaug.common.suites"), "write_suite", None)
+    if write_suite is None:
+        raise MapError(f"the {SUITE_NAME} suite needs scenaug.common.suites.write_suite, which is missing")
 
     groups = suite_groups(generated_dir())
     return write_suite(path, SUITE_NAME, SUITE_DESCRIPTION, SUITE_SEED, groups)
