@@ -134,79 +134,12 @@ class MapSpec:
         best = np.minimum.reduce(
             [pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]]
         )
-        if not self.obstacles:
-            return best
-        a, e, first = _edge_table(self.obstacles)
-        ee = np.einsum("mk,mk->m", e, e)
-        for lo in range(0, len(pts), _CLEARANCE_CHUNK):
-            best[lo : lo + _CLEARANCE_CHUNK] = np.minimum(
-                best[lo : lo + _CLEARANCE_CHUNK], _signed_distances(pts[lo : lo + _CLEARANCE_CHUNK], a, e, ee, first)
-            )
-        return best
-
-    def clearance_grid(self, cell_m: float, cap_m: float) -> np.ndarray:
-        """min(clearance, ``cap_m``) at the centres of a grid of square cells over the bounds.
-
-        Shape (nx, ny) with nx = max(1, int(width / h)); cell (i, j) is centred at
-        (xmin + (i + 1/2) h, ymin + (j + 1/2) h). A point farther than ``cap_m``
-        from an obstacle's bounding box is farther than that from the obstacle,
-        so each obstacle is measured only on the block of cells within ``cap_m``
-        of its box: the cost grows with the obstacles' extent, not with
-        (cells x obstacles). Exact wherever the clearance is below ``cap_m``.
-        """
-        if not (cell_m > 0 and cap_m > 0):
-            raise MapError(f"map {self.name}: clearance_grid needs cell_m > 0 and cap_m > 0, got {cell_m}, {cap_m}")
-        xmin, ymin, xmax, ymax = self.bounds
-        nx, ny = max(1, int((xmax - xmin) / cell_m)), max(1, int((ymax - ymin) / cell_m))
-        xs = xmin + (np.arange(nx) + 0.5) * cell_m
-        ys = ymin + (np.arange(ny) + 0.5) * cell_m
-        wall_x = np.minimum(xs - xmin, xmax - xs)
-        wall_y = np.minimum(ys - ymin, ymax - ys)
-        best = np.minimum(np.minimum.outer(wall_x, wall_y), cap_m)
         for poly in self.obstacles:
-            arr = np.asarray(poly, dtype=np.float64)
-            (x0, y0), (x1, y1) = arr.min(axis=0) - cap_m, arr.max(axis=0) + cap_m
-            i0, i1 = np.searchsorted(xs, x0), np.searchsorted(xs, x1, side="right")
-            j0, j1 = np.searchsorted(ys, y0), np.searchsorted(ys, y1, side="right")
-            if i0 >= i1 or j0 >= j1:
-                continue
-            gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
-            block = _polygon_signed_distance(arr, np.stack([gx.ravel(), gy.ravel()], axis=1))
-            best[i0:i1, j0:j1] = np.minimum(best[i0:i1, j0:j1], block.reshape(gx.shape))
+            best = np.minimum(best, polygon_signed_distance(np.array(poly), pts))
         return best
 
 
-_CLEARANCE_CHUNK = 2048
-"""Points per block in MapSpec.clearance: (block, edges) arrays of a few MB."""
-
-
-def _edge_table(obstacles: tuple[Polygon, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every obstacle edge at once: starts a_m (M, 2), vectors e_m = b_m - a_m, and
-    the index of each polygon's first edge (for per-polygon reductions)."""
-    polys = [np.asarray(p, dtype=np.float64) for p in obstacles]
-    a = np.concatenate(polys)
-    e = np.concatenate([np.roll(p, -1, axis=0) - p for p in polys])
-    first = np.cumsum([0] + [len(p) for p in polys[:-1]])
-    return a, e, first
-
-
-def _signed_distances(pts: np.ndarray, a: np.ndarray, e: np.ndarray, ee: np.ndarray, first: np.ndarray) -> np.ndarray:
-    """min over polygons k of the signed distance from each point to polygon k
-    (the vectorised form of :func:`_polygon_signed_distance` over all polygons).
-
-    For point p and edge m: t = clip((p - a_m) . e_m / |e_m|^2, 0, 1) and
-    d_m^2 = |p - a_m - t e_m|^2; polygon k's distance is sqrt(min_{m in k} d_m^2),
-    negative when p is left of every edge of k (inside, as edges run CCW)."""
-    rx = pts[:, 0, None] - a[None, :, 0]
-    ry = pts[:, 1, None] - a[None, :, 1]
-    t = np.clip((rx * e[:, 0] + ry * e[:, 1]) / ee, 0.0, 1.0)
-    dx, dy = rx - t * e[:, 0], ry - t * e[:, 1]
-    dist = np.sqrt(np.minimum.reduceat(dx * dx + dy * dy, first, axis=1))
-    inside = np.minimum.reduceat(e[:, 0] * ry - e[:, 1] * rx, first, axis=1) > 0
-    return np.where(inside, -dist, dist).min(axis=1)
-
-
-def _polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Distance from points to a convex CCW polygon's boundary, negative inside."""
     a = poly
     b = np.roll(poly, -1, axis=0)
@@ -382,7 +315,7 @@ def _placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
         return f"{xy} is outside the map (bounds [{xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}])"
     pts = np.array([xy], dtype=np.float64)
     for k, poly in enumerate(spec.obstacles):
-        if _polygon_signed_distance(np.array(poly), pts)[0] <= 0:
+        if polygon_signed_distance(np.array(poly), pts)[0] <= 0:
             return f"{xy} is inside obstacles[{k}]"
     gap = float(spec.clearance(pts)[0])
     if gap <= robot_radius_m:

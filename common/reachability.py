@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenaug.common.maps import MapSpec, Point
+from scenaug.common.maps import MapSpec, Point, polygon_signed_distance
 
 GRID_CELL_M = 0.05
 """Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""
@@ -37,17 +37,47 @@ SOLVABLE_CELL_M = 0.1
 """Cell size of :func:`solvable`: with its h/2 margin, coarser cells stay exact."""
 
 
+def clearance_grid(spec: MapSpec, cell_m: float, cap_m: float) -> np.ndarray:
+    """min(clearance, ``cap_m``) at the centres of a grid of square cells over the bounds.
+
+    Shape (nx, ny) with nx = max(1, int(width / h)); cell (i, j) is centred at
+    (xmin + (i + 1/2) h, ymin + (j + 1/2) h). A point farther than ``cap_m``
+    from an obstacle's bounding box is farther than that from the obstacle,
+    so each obstacle is measured only on the block of cells within ``cap_m``
+    of its box: the cost grows with the obstacles' extent, not with
+    (cells x obstacles). Exact (= ``MapSpec.clearance``) wherever the clearance is below ``cap_m``.
+    """
+    if not (cell_m > 0 and cap_m > 0):
+        raise ValueError(f"map {spec.name}: clearance_grid needs cell_m > 0 and cap_m > 0, got {cell_m}, {cap_m}")
+    xmin, ymin, xmax, ymax = spec.bounds
+    nx, ny = max(1, int((xmax - xmin) / cell_m)), max(1, int((ymax - ymin) / cell_m))
+    xs = xmin + (np.arange(nx) + 0.5) * cell_m
+    ys = ymin + (np.arange(ny) + 0.5) * cell_m
+    best = np.minimum(np.minimum.outer(np.minimum(xs - xmin, xmax - xs), np.minimum(ys - ymin, ymax - ys)), cap_m)
+    for poly in spec.obstacles:
+        arr = np.asarray(poly, dtype=np.float64)
+        (x0, y0), (x1, y1) = arr.min(axis=0) - cap_m, arr.max(axis=0) + cap_m
+        i0, i1 = np.searchsorted(xs, x0), np.searchsorted(xs, x1, side="right")
+        j0, j1 = np.searchsorted(ys, y0), np.searchsorted(ys, y1, side="right")
+        if i0 >= i1 or j0 >= j1:
+            continue
+        gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
+        block = polygon_signed_distance(arr, np.stack([gx.ravel(), gy.ravel()], axis=1))
+        best[i0:i1, j0:j1] = np.minimum(best[i0:i1, j0:j1], block.reshape(gx.shape))
+    return best
+
+
 class ClearanceGrid:
     """Clearance of every cell centre of a map, computed once for many radii.
 
     ``clearance[i, j]`` belongs to the cell centred at
     (xmin + (i + 1/2) h, ymin + (j + 1/2) h); clearances above ``cap_m`` read
-    ``cap_m`` (``MapSpec.clearance_grid``), so radii must stay below it.
+    ``cap_m`` (:func:`clearance_grid`), so radii must stay below it.
     """
 
     def __init__(self, spec: MapSpec, cell_m: float = GRID_CELL_M, cap_m: float = CAP_M) -> None:
         self.origin, self.cell_m, self.cap_m = (spec.bounds[0], spec.bounds[1]), cell_m, cap_m
-        self.clearance = spec.clearance_grid(cell_m, cap_m)
+        self.clearance = clearance_grid(spec, cell_m, cap_m)
 
     def cell(self, xy: Point) -> tuple[int, int]:
         """The cell holding ``xy`` (clamped to the grid)."""
