@@ -1,8 +1,11 @@
-"""`scenaug maps`: list the maps and eval suites, draw a map, build suites.
+"""`scenaug maps`: list the maps and eval suites, draw a map, generate worlds, build suites.
 
     scenaug maps                              # name, size, obstacles, tasks
     scenaug maps show env1 --png env1.png     # picture of the map and its tasks
     scenaug maps show my_map.json --png my_map.png
+    scenaug maps show generated/maze-003.json # a shipped generated world
+    scenaug maps generate --family maze --seed 3 --out mymaps [--png]
+    scenaug maps rebuild                      # the shipped 100 worlds and the generated-100 suite
     scenaug maps suites                       # the shipped eval suites: episodes, families
     scenaug maps build-suites                 # rewrite the shipped suites (seeded: same bytes)
     scenaug maps build-suite my_map.json --name mine-50 --pairs 50 --seed 0 --out mine-50.json
@@ -12,9 +15,12 @@ from __future__ import annotations
 
 import argparse
 import math
+from importlib import resources
 from pathlib import Path
 
 from scenaug.common.errors import MapError
+from scenaug.common.mapgen import FAMILIES, generated_dir, write_world
+from scenaug.common.mapgen_suite import SUITE_NAME, build_generated_suite, write_shipped_maps
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, map_names
 from scenaug.common.suites import Suite, load_suite, suite_names, suites_dir
 
@@ -22,15 +28,21 @@ from scenaug.common.suites import Suite, load_suite, suite_names, suites_dir
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", nargs="?", choices=ACTIONS, default="list")
     parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show, build-suite)")
-    parser.add_argument("--png", type=Path, default=None, help="output picture (default: NAME.png)")
+    parser.add_argument("--png", nargs="?", type=Path, default=None, const=Path(""),
+                        help="output picture (show: default NAME.png; generate: --png draws next to the map)")
     parser.add_argument("--px-per-m", type=float, default=60.0, help="picture scale")
-    parser.add_argument("--out", type=Path, default=None, help="build-suites: folder (default: the shipped one); build-suite: file")
+    parser.add_argument("--family", choices=FAMILIES, help="generate: the map family")
+    parser.add_argument("--seed", type=int, default=0, help="generate: the world's seed (>= 0); build-suite: the pairs' seed")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="generate: output folder (default .); rebuild: maps folder (default: the shipped one); "
+                        "build-suites: folder (default: the shipped one); build-suite: file (default NAME.json)")
     parser.add_argument("--suite-name", "--name", dest="suite_name", default=None, help="build-suite: the suite's name")
     parser.add_argument("--pairs", type=int, default=50, help="build-suite: start/goal pairs")
-    parser.add_argument("--seed", type=int, default=0, help="build-suite: seed of the pairs")
+    parser.add_argument("--suite", type=Path, default=None,
+                        help=f"rebuild: the {SUITE_NAME} suite file (default: the shipped one; skipped with --out)")
 
 
-ACTIONS = ("list", "show", "suites", "build-suites", "build-suite")
+ACTIONS = ("list", "show", "generate", "rebuild", "suites", "build-suites", "build-suite")
 
 
 def describe(spec: MapSpec) -> str:
@@ -89,6 +101,31 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
     return path
 
 
+def generate(args: argparse.Namespace) -> int:
+    if args.family is None:
+        raise MapError(f"maps generate: give --family, one of {', '.join(FAMILIES)}")
+    path = write_world(args.family, args.seed, args.out if args.out is not None else Path("."))
+    spec = load_map(path)
+    print(f"wrote {path}: {describe(spec)}")
+    if args.png is not None:
+        print(f"wrote {draw(spec, path.with_suffix('.png'), args.px_per_m)}")
+    return 0
+
+
+def rebuild(args: argparse.Namespace) -> int:
+    """Rewrite the shipped worlds (or write them to --out) and the suite file."""
+    out = args.out if args.out is not None else generated_dir()
+    paths = write_shipped_maps(out)
+    print(f"wrote {len(paths)} worlds to {out}")
+    suite_path = args.suite
+    if suite_path is None and args.out is None:
+        suite_path = Path(str(resources.files("scenaug.common") / "suites")) / f"{SUITE_NAME}.json"
+    if suite_path is not None:
+        suite = build_generated_suite(suite_path)
+        print(f"wrote {suite_path} ({len(suite.episodes)} episodes)")
+    return 0
+
+
 def describe_suite(suite: Suite) -> str:
     families = suite.families()
     shown = ", ".join(families[:4]) + (f", ... ({len(families)} families)" if len(families) > 4 else "")
@@ -111,20 +148,24 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.action == "list":
-        for name in map_names():
-            print(describe(load_map(name)))
-        return 0
+    if args.action == "generate":
+        return generate(args)
+    if args.action == "rebuild":
+        return rebuild(args)
     if args.action == "suites":
         for name in suite_names():
             print(describe_suite(load_suite(name)))
         return 0
     if args.action in ("build-suites", "build-suite"):
         return _build(args)
+    if args.action == "list":
+        for name in map_names():
+            print(describe(load_map(name)))
+        return 0
     if not args.name:
         raise MapError(f"maps show: give a map name or file; known maps: {', '.join(map_names())}")
     spec = load_map(args.name)
-    out = args.png if args.png is not None else Path(f"{spec.name}.png")
+    out = args.png if args.png not in (None, Path("")) else Path(f"{spec.name}.png")
     draw(spec, out, args.px_per_m)
     print(f"wrote {out} ({spec.name}: {len(spec.obstacles)} obstacles, {len(spec.tasks)} tasks)")
     return 0

@@ -135,11 +135,11 @@ class MapSpec:
             [pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]]
         )
         for poly in self.obstacles:
-            best = np.minimum(best, _polygon_signed_distance(np.array(poly), pts))
+            best = np.minimum(best, polygon_signed_distance(np.array(poly), pts))
         return best
 
 
-def _polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Distance from points to a convex CCW polygon's boundary, negative inside."""
     a = poly
     b = np.roll(poly, -1, axis=0)
@@ -324,7 +324,7 @@ def placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
         return f"{xy} is outside the map (bounds [{xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}])"
     pts = np.array([xy], dtype=np.float64)
     for k, poly in enumerate(spec.obstacles):
-        if _polygon_signed_distance(np.array(poly), pts)[0] <= 0:
+        if polygon_signed_distance(np.array(poly), pts)[0] <= 0:
             return f"{xy} is inside obstacles[{k}]"
     gap = float(spec.clearance(pts)[0])
     if gap <= robot_radius_m:
@@ -347,10 +347,17 @@ def map_names() -> list[str]:
 
 
 def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -> MapSpec:
-    """Load a shipped map by name or a user's map file by path."""
+    """Load a shipped map by name or a user's map file by path.
+
+    A relative path that names no file here is looked up under the shipped
+    maps' folder, so ``load_map("generated/maze-003.json")`` loads a shipped
+    generated world (``common/mapgen.py``) from any working directory."""
     text = str(name_or_path)
     looks_like_path = text.endswith(".json") or "/" in text or "\\" in text
     path = Path(text) if looks_like_path else _builtin_path(text)
+    if looks_like_path and not path.is_file() and not path.is_absolute():
+        shipped = Path(str(resources.files("scenaug.common") / "maps")) / path
+        path = shipped if shipped.is_file() else path
     if not path.is_file():
         if looks_like_path:
             raise MapError(f"map file {text}: no such file")
