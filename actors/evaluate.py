@@ -130,6 +130,10 @@ class EvalReport:
     def steps(self) -> dict[str, int]:
         return {r.key: r.steps for r in self.results}
 
+    def path_lengths(self) -> dict[str, float]:
+        """Task key -> metres driven: with the task's shortest path, SPL of a stored record."""
+        return {r.key: round(r.path_length_m, 4) for r in self.results}
+
     def table(self) -> str:
         """A fixed-width table: one row per task, then the mean."""
         rows = [f"{'task':<18} {'score':>7} {'outcome':<9} {'steps':>5}"]

@@ -100,6 +100,7 @@ def headline(table: Table, a: str, b: str, train_map: str, seed: int = 0) -> Hea
 
 
 def _cell(values: list[float], seed: int, fmt: str = "{:+.3f}") -> str:
+    values = [v for v in values if np.isfinite(v)]  # an SPL that older records cannot give is NaN
     if not values:
         return "–"
     mean = float(np.mean(values))

@@ -31,6 +31,7 @@ extrapolated and no score is interpolated.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -154,7 +155,7 @@ class Table:
             final=means[-1],
             late=float(np.mean(means)),
             success=float(c["success"][rows].mean()),
-            spl=float(c["spl"][rows].mean()),
+            spl=_nanmean(c["spl"][rows]),
             collided=float(np.mean(outcome == Outcome.COLLIDED.value)),
             timeout=float(np.mean(outcome == Outcome.TIMEOUT.value)),
             evaluations=len(per_eval),
@@ -193,3 +194,9 @@ def is_seen(suite: str, family: str, task: str, train_map: str) -> bool:
         or family == train_map
         or task.startswith(f"{train_map}/")
     )
+
+
+def _nanmean(values: np.ndarray) -> float:
+    """Mean of the known values (NaN marks an SPL the records cannot give); NaN if none is known."""
+    known = values[np.isfinite(values)]
+    return float(known.mean()) if known.size else math.nan

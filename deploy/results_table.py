@@ -48,7 +48,8 @@ class ResultRow:
     outcome: str
     """A :class:`scenaug.common.wire.vocabulary.Outcome` value: reached, collided or timeout."""
     spl: float
-    """Success weighted by optimal over actual path length (0 without a stored optimum)."""
+    """Success weighted by optimal over actual path length; NaN where either is unknown
+    (a record from before paths were logged), so that averages skip it rather than count 0."""
     time_s: float
 
 

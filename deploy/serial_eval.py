@@ -14,8 +14,8 @@ The test tasks never choose::
 
 An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
 ``validation`` (the mean) and ``validation_scores``; per task key also the
-``outcomes`` and ``steps`` (and ``validation_outcomes``, ``validation_steps``),
-which a study's results table needs, and ``wall_time`` (Unix seconds).
+``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
+ones), which a study's results table needs, and ``wall_time`` (Unix seconds).
 
 With ``train.snapshot_interval`` = I > 0, the first record at or past each
 multiple of I also keeps its policy as ``snapshots/policy-<env_steps>.pt`` (the
@@ -127,7 +127,8 @@ class SerialSelection:
             "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
             "validation": validation.mean_score, "validation_scores": validation.scores(),
             "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
-            "validation_steps": validation.steps(), "wall_time": time.time(),
+            "validation_steps": validation.steps(), "path_m": report.path_lengths(),
+            "validation_path_m": validation.path_lengths(), "wall_time": time.time(),
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)

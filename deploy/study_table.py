@@ -30,13 +30,16 @@ from __future__ import annotations
 import importlib.util
 import json
 import logging
+import math
 import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from scenaug.common.config import load_config
+from scenaug.common.config import EnvConfig, ValidationConfig, load_config
+from scenaug.common.maps import eval_tasks, load_map
 from scenaug.common.runs import SNAPSHOT_DIR, atomic_write_text
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.results_table import ResultRow, write_table
@@ -86,6 +89,15 @@ class Member:
     root: Path
     train_map: str
     control_period_s: float
+    optima: Mapping[str, float]
+    """Task key -> shortest-path length (m) of the paper8 and validation tasks, for SPL."""
+
+    def spl(self, task: str, outcome: str, path_m: object) -> float:
+        """SPL of one recorded episode; NaN without its path length (older records) or optimum."""
+        optimum = self.optima.get(task, math.nan)
+        if not isinstance(path_m, (int, float)) or not math.isfinite(optimum):
+            return math.nan
+        return optimum / max(float(path_m), optimum) if outcome == Outcome.REACHED.value else 0.0
 
     def row(self, env_steps: int, wall_s: float, suite: str, family: str, task: str, score: float,
             outcome: str, spl: float, time_s: float) -> ResultRow:  # fmt: skip
@@ -103,8 +115,27 @@ def members(study_dir: Path, study: Mapping[str, Any]) -> list[Member]:
             continue
         cfg = load_config(root / "config.toml")
         out.append(Member(str(study["name"]), str(run["method"]), int(run["seed"]), root, cfg.env.map,
-                          cfg.env.control_period_s))  # fmt: skip
+                          cfg.env.control_period_s, task_optima(cfg.env, cfg.validation)))  # fmt: skip
     return out
+
+
+def task_optima(env_cfg: EnvConfig, val_cfg: ValidationConfig) -> dict[str, float]:
+    """Shortest-path lengths of the tasks a trainer's eval records name (paper8 and its validation suite)."""
+    return dict(_optima(env_cfg.map, env_cfg.robot_radius_m, val_cfg))
+
+
+@lru_cache(maxsize=16)
+def _optima(train_map: str, radius_m: float, val_cfg: ValidationConfig) -> tuple[tuple[str, float], ...]:
+    from scenaug.actors.validation import validation_tasks  # local: builds a world
+    from scenaug.common.planning import shortest_path_length
+
+    tasks = [*eval_tasks(radius_m), *validation_tasks(EnvConfig(map=train_map, robot_radius_m=radius_m), val_cfg)]
+    out = []
+    for map_name, task in tasks:
+        length = shortest_path_length(load_map(map_name, radius_m), task.start_xy, task.goal_xy, radius_m)
+        key = task.name if "/" in task.name else f"{map_name}/{task.name}"
+        out.append((key, math.nan if length is None else length))
+    return tuple(out)
 
 
 def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
@@ -120,9 +151,12 @@ def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
         steps, wall_s = int(r["env_steps"]), float(r.get("wall_time", first_wall)) - first_wall
         for suite, prefix in ((PAPER8, ""), (VALIDATION, "validation_")):
             outcomes, counts = r.get(f"{prefix}outcomes", {}), r.get(f"{prefix}steps", {})
+            paths = r.get(f"{prefix}path_m", {})
             for task, score in r.get(f"{prefix}scores", {}).items():
                 family = task.split("/", 1)[0] if suite == PAPER8 else member.train_map
-                rows.append(member.row(steps, wall_s, suite, family, task, score, str(outcomes[task]), 0.0,
+                outcome = str(outcomes[task])
+                rows.append(member.row(steps, wall_s, suite, family, task, score, outcome,
+                                       member.spl(task, outcome, paths.get(task)),
                                        int(counts[task]) * member.control_period_s))  # fmt: skip
     return rows
 

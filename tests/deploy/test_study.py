@@ -17,9 +17,11 @@ from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 
+from scenaug.common.suites import load_suite
 from scenaug.deploy.evaluate import load_policy
 from scenaug.deploy.results_table import read_table
 
@@ -31,6 +33,7 @@ FAST = [
 METHODS, SEEDS, STEPS = ("sac_sr", "sac_saug"), (0, 1), 3000
 EVAL_STEPS = (1000, 2000, 3000)
 PAPER8_TASKS, VALIDATION_TASKS = 8, 16
+BROAD_SUITES = ("env1-50", "env2-50", "env3-50", "env4-50", "generated-100")
 
 
 def study_argv(out: Path) -> list[str]:
@@ -108,12 +111,16 @@ def test_the_table_has_one_row_per_method_seed_evaluation_and_task(study: tuple[
     per = Counter((m, int(s), int(e), suite) for m, s, e, suite, _ in keys)
     expected = {(m, s, e, suite): n for m in METHODS for s in SEEDS for e in EVAL_STEPS
                 for suite, n in (("paper8", PAPER8_TASKS), ("validation", VALIDATION_TASKS))}  # fmt: skip
+    expected |= {(m, s, 2000, name): len(load_suite(name).episodes) for m in METHODS for s in SEEDS
+                 for name in BROAD_SUITES}  # the snapshot at --suite-interval 2000, on every broad suite  # fmt: skip
     assert per == expected
     assert set(table["study"]) == {"tiny"}
     assert set(table["family"][table["suite"] == "validation"]) == {"env1"}
     assert set(table["family"][table["suite"] == "paper8"]) == {"env1", "env2", "env3", "env4"}
     assert ((table["wall_s"] >= 0) & (table["time_s"] > 0)).all()
     assert (table["success"] == (table["outcome"] == "reached")).all()
+    spl = table["spl"]  # every recorded task has its shortest path: SPL is known, in [0, 1], 0 unless reached
+    assert np.isfinite(spl).all() and ((spl >= 0) & (spl <= 1)).all() and (spl[~table["success"]] == 0).all()
 
 
 def test_a_rerun_of_a_finished_study_starts_nothing(study: tuple[Path, str, str]) -> None:

@@ -21,7 +21,7 @@ def member_with_snapshot(tmp_path: Path) -> tuple[Member, Path]:
     (root / "snapshots").mkdir(parents=True)
     snapshot = root / "snapshots" / "policy-20000.pt"
     snapshot.write_bytes(b"weights")
-    return Member("st", "sac_sr", 0, root, "env1", 0.2), snapshot
+    return Member("st", "sac_sr", 0, root, "env1", 0.2, {}), snapshot
 
 
 def test_snapshot_rows_come_from_a_valid_cache_only(tmp_path: Path) -> None:
