@@ -27,7 +27,6 @@ previous one's rewinds the history to before it. Hence no duplicates.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import math
@@ -224,23 +223,11 @@ def write_results(study_dir: Path, study: Mapping[str, Any]) -> int:
 
 
 # ---- broad suites on the snapshots -----------------------------------------
-SUITE_MODULES = ("scenaug.actors.evaluate_suite", "scenaug.common.suites")
-
-
-def suites_available() -> bool:
-    """Whether batched suite evaluation is installed (``scenaug eval --suite``)."""
-    return all(importlib.util.find_spec(name) is not None for name in SUITE_MODULES)
-
-
 def score_snapshots(study_dir: Path, study: Mapping[str, Any], stop: threading.Event | None = None) -> int:
     """Score every member's snapshots on the study's suites where no valid cache is; the
-    number of (snapshot, suite) pairs scored. Skips with one log line when the suite
-    evaluation is not installed; stops between pairs when ``stop`` is set."""
+    number of (snapshot, suite) pairs scored; stops between pairs when ``stop`` is set."""
     suites = [str(s) for s in study.get("suites", [])]
     if not suites:
-        return 0
-    if not suites_available():
-        log.info("broad suites (%s) skipped: %s not installed", ",".join(suites), " / ".join(SUITE_MODULES))
         return 0
     done = 0
     for member in members(study_dir, study):

@@ -5,14 +5,12 @@ one log line where the suite evaluation is not installed.
 
 from __future__ import annotations
 
-import logging
 import os
 from pathlib import Path
 
-import pytest
 
 from scenaug.deploy.study_table import (
-    Member, cache_path, read_cache, score_snapshots, snapshot_rows, suites_available, write_cache,
+    Member, cache_path, read_cache, snapshot_rows, write_cache,
 )  # fmt: skip
 
 
@@ -39,14 +37,3 @@ def test_snapshot_rows_come_from_a_valid_cache_only(tmp_path: Path) -> None:
     os.utime(snapshot, ns=(1, 1))
     assert read_cache(snapshot, "env2-50") is None
     assert snapshot_rows(member, first_wall=1000.0, suites=["env2-50"]) == []
-
-
-def test_without_the_suite_evaluation_scoring_is_skipped_in_one_line(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
-    if suites_available():
-        pytest.skip("scenaug.actors.evaluate_suite is installed: scoring runs (tests/deploy/test_study.py)")
-    study = {"name": "st", "suites": ["env1-50"], "runs": []}
-    with caplog.at_level(logging.INFO, logger="scenaug.study"):
-        assert score_snapshots(tmp_path, study) == 0
-    assert [r.message.split(":")[0] for r in caplog.records] == ["broad suites (env1-50) skipped"]
