@@ -26,7 +26,6 @@ rebuild`` rewrites them and the suite file (``common/mapgen_suite.py``).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from importlib import resources
@@ -38,6 +37,7 @@ import numpy as np
 from scenaug.common.errors import MapError
 from scenaug.common.mapgen_families import FAMILIES as BUILDERS
 from scenaug.common.mapgen_families import Draft
+from scenaug.common.planning import shortest_path_length
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, Point, Task, parse_map
 from scenaug.common.reachability import ClearanceGrid, bottleneck_clearance, solvable
 from scenaug.common.seeding import derive_rng
@@ -117,14 +117,9 @@ def world_problem(family: str, data: dict[str, Any]) -> str:
             return f"{task.name}: start or goal within {TASK_CLEARANCE_M} m of an obstacle"
         if not solvable(spec, task.start_xy, task.goal_xy, ROBOT_RADIUS_M):
             return f"{task.name}: the goal is not reachable at radius {ROBOT_RADIUS_M} m (flood fill)"
-        if planner_available() and planner_length_m(spec, task) is None:
+        if planner_length_m(spec, task) is None:
             return f"{task.name}: the planner finds no path at radius {ROBOT_RADIUS_M} m"
     return family_problem(family, spec)
-
-
-def planner_available() -> bool:
-    """Whether ``scenaug.common.planning`` (the suites part of issue 11) is installed."""
-    return importlib.util.find_spec("scenaug.common.planning") is not None
 
 
 def planner_length_m(spec: MapSpec, task: Task, radius_m: float = ROBOT_RADIUS_M) -> float | None:
@@ -132,12 +127,7 @@ def planner_length_m(spec: MapSpec, task: Task, radius_m: float = ROBOT_RADIUS_M
 
     The one place the generator meets the planner: it calls
     ``scenaug.common.planning.shortest_path_length(spec, start, goal, radius_m)``
-    (a visibility graph over the map inflated by the robot radius). Raises
-    MapError when that module is missing."""
-    if not planner_available():
-        raise MapError("the optimal path lengths need scenaug.common.planning (shortest_path_length), which is missing")
-    from scenaug.common.planning import shortest_path_length
-
+    (a visibility graph over the map inflated by the robot radius)."""
     length = shortest_path_length(spec, task.start_xy, task.goal_xy, radius_m)
     return None if length is None else float(length)
 

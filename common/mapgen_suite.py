@@ -11,19 +11,16 @@ rewrites them byte for byte (the tests regenerate and compare)::
 
 The suite goes through ``scenaug.common.suites.write_suite``, the one
 builder of every suite file (it computes the optimal lengths with
-``scenaug.common.planning.shortest_path_length``), so this module imports it
-only when the suite is built.
+``scenaug.common.planning.shortest_path_length``).
 """
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
-from typing import Any
 
-from scenaug.common.errors import MapError
 from scenaug.common.maps import ROBOT_RADIUS_M, Task, load_map
 from scenaug.common.mapgen import generated_dir, shipped, world_name, write_world
+from scenaug.common.suites import Suite, write_suite
 
 SUITE_NAME = "generated-100"
 SUITE_SEED = 0
@@ -53,17 +50,11 @@ def suite_groups(maps_dir: Path) -> list[tuple[str, str, list[Task]]]:
     return groups
 
 
-def build_generated_suite(path: Path) -> Any:
+def build_generated_suite(path: Path) -> Suite:
     """Write the ``generated-100`` suite file to ``path`` from the shipped worlds, and
-    return it as ``scenaug.common.suites.load_suite`` reads it (a ``Suite``).
+    return it as ``scenaug.common.suites.load_suite`` reads it.
 
     The suite file refers to the shipped map files, so rebuild those first."""
-    # The suites part of issue 11; looked up at run time, so that this module (and the
-    # maps CLI) work without it. Without common/suites.py the name is only the data folder.
-    write_suite = getattr(importlib.import_module("scenaug.common.suites"), "write_suite", None)
-    if write_suite is None:
-        raise MapError(f"the {SUITE_NAME} suite needs scenaug.common.suites.write_suite, which is missing")
-
     groups = suite_groups(generated_dir())
     return write_suite(path, SUITE_NAME, SUITE_DESCRIPTION, SUITE_SEED, groups)
 

@@ -13,9 +13,7 @@ from scenaug.common.mapgen import FAMILIES, WORLDS_PER_FAMILY, shipped, world_na
 from scenaug.common.mapgen_suite import SUITE_NAME, build_generated_suite
 from scenaug.common.maps import load_map
 
-suites = pytest.importorskip("scenaug.common.suites")
-if not hasattr(suites, "load_suite"):  # only the data folder: common/suites.py is not on this branch yet
-    pytest.skip("the suites part of issue 11 (common/suites.py) is not on this branch", allow_module_level=True)
+from scenaug.common import suites
 
 
 @pytest.mark.slow  # the planner on all 100 worlds: about 10 s of CPU

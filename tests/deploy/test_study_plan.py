@@ -127,11 +127,6 @@ def test_bad_plans_are_one_line_errors(tmp_path: Path) -> None:
 @pytest.mark.parametrize("preset", ["paper", "small", "ablations"])
 def test_every_study_preset_plans(tmp_path: Path, preset: str) -> None:
     plan = build_plan(args_of(tmp_path, "--preset", preset))
-    if preset == "ablations":
-        try:
-            stackable(plan)
-        except ConfigError as exc:  # pinned_fraction / goal_distance_cap_m not on this branch yet
-            pytest.skip(f"ablation keys missing: {exc}")
     groups = pack(plan, stackable(plan))
     expected = {"paper": (7, 5, 1_000_000), "small": (2, 3, 100_000), "ablations": (8, 3, 100_000)}[preset]
     assert (len(plan.methods), len(plan.seeds), plan.steps) == expected
