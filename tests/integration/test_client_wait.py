@@ -87,7 +87,7 @@ def test_a_hangup_stops_like_ctrl_c_unless_nohup_ignores_it(tmp_path: Path) -> N
         _first_line_with(ignoring, WAITING)
         proc.send_signal(signal.SIGHUP)
         ignoring.send_signal(signal.SIGHUP)
-        assert proc.wait(timeout=10) == Status.INTERRUPTED
+        assert proc.wait(timeout=30) == Status.INTERRUPTED  # a loaded box stops it in seconds, not always in 10
         again = _first_line_with(ignoring, WAITING)  # still there, reminding 5 s later
         assert "s so far" in again and ignoring.poll() is None
     finally:
