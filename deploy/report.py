@@ -138,6 +138,8 @@ def markdown(name: str, table: Table, head: Headline, figures: list[Path], notes
             f"- {head.pooled}.",
             f"- IQM of the per-seed values: {comp.a} {comp.iqm_a:+.3f}, {comp.b} {comp.iqm_b:+.3f}; "
             f"probability that a seed of {comp.a} beats a seed of {comp.b}: {comp.p_improvement:.2f}.",
+            f"- Welch's t 95% interval of the same difference (a cross-check; the bootstrap over "
+            f"{min(comp.n_a, comp.n_b)} seeds runs narrow): [{comp.welch_low:+.3f}, {comp.welch_high:+.3f}].",
             "- Seeds are the unit: a CI resamples seeds (BCa bootstrap, scipy.stats.bootstrap), never episodes;"
             " with 5 or fewer seeds such intervals cover the truth less often than their nominal 95%"
             " (about 87% at 5 seeds in a 100-draw simulation).",

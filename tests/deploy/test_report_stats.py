@@ -69,3 +69,14 @@ def test_mean_ci_is_per_column_and_collapses_on_constant_seeds() -> None:
     assert high[0] < low[1]  # two columns 0.5 apart, seed noise 0.1: apart
     assert low[2] == high[2] == 0.7  # every seed equal: BCa is undefined, the percentile interval is the point
     assert np.isnan(mean_ci(x[:1])[0]).all()
+
+
+def test_welch_cross_check_is_wider_than_the_bootstrap_and_covers_as_nominal() -> None:
+    # Welch's t interval assumes near-normal per-seed values (true here) and keeps ~95%
+    # coverage at 5 seeds, where the bootstrap runs narrow: over 40 draws it covers more often.
+    draws = [_draw(i, 0.3) for i in range(40)]
+    comps = [compare(a, b, "a", "b", seed=i) for i, (a, b) in enumerate(draws)]
+    assert all(c.welch_low < c.diff < c.welch_high for c in comps)
+    assert np.mean([c.welch_high - c.welch_low > c.high - c.low for c in comps]) > 0.9
+    welch = np.mean([c.welch_low <= 0.3 <= c.welch_high for c in comps])
+    assert welch >= 0.9 and welch >= np.mean([c.low <= 0.3 <= c.high for c in comps])
