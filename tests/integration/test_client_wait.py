@@ -23,7 +23,10 @@ WAITING = "waiting for the learner at"
 def _client(role: str, endpoint: str, tmp_path: Path, *extra: str) -> subprocess.Popen[str]:
     ident = ["--actor-id", "a0"] if role == "actor" else []
     argv = [*CLI, role, *ident, "--connect", endpoint, "--run-id", "nobody", "--run-dir", str(tmp_path), *extra]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGHUP at its default, whatever this test run inherited (a suite started under nohup
+    # ignores it, and the child would inherit that): the hang-up test needs a process that hears it.
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))  # fmt: skip
 
 
 def _first_line_with(proc: subprocess.Popen[str], text: str, timeout_s: float = 60.0) -> str:
@@ -87,7 +90,7 @@ def test_a_hangup_stops_like_ctrl_c_unless_nohup_ignores_it(tmp_path: Path) -> N
         _first_line_with(ignoring, WAITING)
         proc.send_signal(signal.SIGHUP)
         ignoring.send_signal(signal.SIGHUP)
-        assert proc.wait(timeout=30) == Status.INTERRUPTED  # a loaded box stops it in seconds, not always in 10
+        assert proc.wait(timeout=10) == Status.INTERRUPTED
         again = _first_line_with(ignoring, WAITING)  # still there, reminding 5 s later
         assert "s so far" in again and ignoring.poll() is None
     finally:
