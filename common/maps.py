@@ -362,13 +362,17 @@ def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -
         if looks_like_path:
             raise MapError(f"map file {text}: no such file")
         raise MapError(f"unknown map {text!r}; known maps: {', '.join(map_names())} (or a path to a .json file)")
+    return parse_map(read_json_file(path, "map file"), str(path), robot_radius_m)
+
+
+def read_json_file(path: Path, what: str) -> Any:
+    """The JSON in ``path``; a MapError line naming ``what`` (e.g. "map file"), the path and the problem."""
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"map file {path}: cannot read: {exc}") from exc
+        raise MapError(f"{what} {path}: cannot read: {exc}") from exc
     except json.JSONDecodeError as exc:
-        raise MapError(f"map file {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
-    return parse_map(data, str(path), robot_radius_m)
+        raise MapError(f"{what} {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
 
 
 def check_maps(names: Iterable[str], robot_radius_m: float = ROBOT_RADIUS_M) -> None:

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps import ROBOT_RADIUS_M, BUILTIN_MAPS, MapSpec, Task, load_map, placement_problem, unknown_key
+from scenaug.common.maps import ROBOT_RADIUS_M, BUILTIN_MAPS, MapSpec, Task, load_map, placement_problem, read_json_file, unknown_key
 from scenaug.common.planning import shortest_path_length
 
 _TOP_KEYS = ("name", "description", "seed", "episodes")
@@ -106,13 +106,7 @@ def load_suite(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M)
         if looks_like_path:
             raise MapError(f"suite file {text}: no such file")
         raise MapError(f"unknown suite {text!r}; known suites: {', '.join(suite_names())} (or a path to a .json file)")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"suite file {path}: cannot read: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise MapError(f"suite file {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
-    return parse_suite(data, str(path), path.parent, robot_radius_m)
+    return parse_suite(read_json_file(path, "suite file"), str(path), path.parent, robot_radius_m)
 
 
 def resolve_map(ref: str, base_dir: Path | None = None) -> str:
