@@ -26,7 +26,10 @@ from .conftest import Proc, Processes, StatsProbe, free_port, loopback, read_jso
 
 STOP_S = 12.0
 """Past the 10 s zenoh lease: both sides see the other leave, and the links are rebuilt."""
-BUDGET = 3000
+BUDGET = 8000
+"""Well above what the actors hold credit for at the stop (about 1.5k each), so that
+training after SIGCONT is more than the held batches: a smaller budget could be spent by
+them alone, with no update after the stop (it was, on a loaded machine)."""
 OVERRIDES = [
     "warmup.pid_episodes=3", "replay.min_size=100",
     "limiter.target_ratio=0.1", "limiter.credit_batch=512",  # credit in hand: batches in flight at the stop
@@ -86,12 +89,6 @@ def test_a_stopped_learner_blocks_the_actors_in_bounded_memory_and_loses_nothing
                 cpu_share = {a: (cpu_s(p) - cpu0[a]) / stopped_s for a, p in actors.items()}
             finally:
                 os.kill(learner.pid, signal.SIGCONT)
-            t_cont = time.time()
-            probe.wait_for(
-                lambda: (m := probe.learner(since=t_cont)).get("learner/updates", 0) > before["learner/updates"]
-                and m["learner/policy_version"] > before["learner/policy_version"],
-                60, "updates and a newer policy after SIGCONT",
-            )  # fmt: skip
             wait_for(lambda: not learner.running(), 120, "the learner to spend its budget")
             pending = {a: max(int(m.get("actor/pending", 0)) for m in probe.metrics("actor", a)) for a in actors}
             unacked = {a: max(int(m.get("actor/unacked", 0)) for m in probe.metrics("actor", a)) for a in actors}
@@ -102,6 +99,9 @@ def test_a_stopped_learner_blocks_the_actors_in_bounded_memory_and_loses_nothing
         assert peak[a] - rss0[a] <= bound.total_bytes + RSS_SLACK_BYTES, (a, peak[a] - rss0[a], bound)
         assert pending[a] <= bound.queued_rows and unacked[a] <= bound.unacked_rows, (a, pending, unacked, bound)
     summary = read_json(tmp_path / run_id / "learner_summary.json")
+    assert summary is not None
+    for key in ("learner/updates", "learner/policy_version"):  # it trained on after SIGCONT
+        assert summary[key] > before[key], (key, summary[key], before[key])
     actor_summaries = [read_json(p) for p in (tmp_path / run_id / "actors").glob("*.json")]
     sent = {f"{s['actor_id']}:{s['incarnation']}": s["sent"] for s in actor_summaries}
     assert summary is not None and len(sent) == len(ACTORS)

@@ -20,6 +20,7 @@ import hashlib
 import re
 import signal
 import subprocess
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -37,17 +38,26 @@ BIG_NET = ["--set", "network.hidden_units=160"]
 @contextmanager
 def read_only(directory: Path) -> Iterator[None]:
     """Make ``directory`` read-only for every open from now on (a read-only bind mount of it
-    over itself; files already open, such as the run lock, stay writable); undone on exit."""
+    over itself; files already open, such as the run lock, stay writable); undone on exit.
+
+    Remounting read-only fails with "mount point is busy" while any file is open for writing
+    through the new mount, and the learner opens a checkpoint temp file through it every
+    0.5 s: so the remount is retried until it lands between two writes. Unmounting a mount
+    the learner still writes through is busy too: then it is detached lazily, so no mount is
+    ever left behind under the temp directory."""
     done = subprocess.run(["mount", "--bind", str(directory), str(directory)], capture_output=True, text=True)
     if done.returncode != 0:
         pytest.skip(f"cannot bind-mount here: {done.stderr.strip() or done.returncode}")
     try:
-        done = subprocess.run(["mount", "-o", "remount,bind,ro", str(directory)], capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr
+        remount = ["mount", "-o", "remount,bind,ro", str(directory)]
+        deadline = time.monotonic() + 20
+        while (done := subprocess.run(remount, capture_output=True, text=True)).returncode != 0:
+            assert "busy" in done.stderr and time.monotonic() < deadline, done.stderr
+            time.sleep(0.05)  # a retry of an OS call that lost a race, not a wait for an event
         yield
     finally:
-        subprocess.run(["umount", str(directory)], check=False)
-
+        if subprocess.run(["umount", str(directory)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "--lazy", str(directory)], check=False)
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
