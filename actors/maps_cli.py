@@ -9,6 +9,8 @@
     scenaug maps suites                       # the shipped eval suites: episodes, families
     scenaug maps build-suites                 # rewrite the shipped suites (seeded: same bytes)
     scenaug maps build-suite my_map.json --name mine-50 --pairs 50 --seed 0 --out mine-50.json
+    scenaug maps import lab.yaml --out lab.json [--min-blob 4] [--inflate 0.05] [--pairs 20]
+    scenaug maps show lab.yaml --png lab.png  # a ROS map: converted once, cached (maps_import_cli)
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import math
 from importlib import resources
 from pathlib import Path
 
+from scenaug.actors import maps_import_cli
 from scenaug.common.errors import MapError
 from scenaug.common.mapgen import FAMILIES, generated_dir, write_world
 from scenaug.common.mapgen_suite import SUITE_NAME, build_generated_suite, write_shipped_maps
@@ -27,7 +30,7 @@ from scenaug.common.suites import Suite, load_suite, suite_names, suites_dir
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", nargs="?", choices=ACTIONS, default="list")
-    parser.add_argument("name", nargs="?", help="map name or path to a map .json file (for show, build-suite)")
+    parser.add_argument("name", nargs="?", help="map name, map .json or ROS map .yaml file (show, build-suite, import)")
     parser.add_argument("--png", nargs="?", type=Path, default=None, const=Path(""),
                         help="output picture (show: default NAME.png; generate: --png draws next to the map)")
     parser.add_argument("--px-per-m", type=float, default=60.0, help="picture scale")
@@ -35,14 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="generate: the world's seed (>= 0); build-suite: the pairs' seed")
     parser.add_argument("--out", type=Path, default=None,
                         help="generate: output folder (default .); rebuild: maps folder (default: the shipped one); "
-                        "build-suites: folder (default: the shipped one); build-suite: file (default NAME.json)")
+                        "build-suites: folder (default: the shipped one); build-suite, import: file (default NAME.json)")
     parser.add_argument("--suite-name", "--name", dest="suite_name", default=None, help="build-suite: the suite's name")
-    parser.add_argument("--pairs", type=int, default=50, help="build-suite: start/goal pairs")
+    parser.add_argument("--pairs", type=int, default=None, help="build-suite: start/goal pairs (default 50); import: tasks (default 20)")
     parser.add_argument("--suite", type=Path, default=None,
                         help=f"rebuild: the {SUITE_NAME} suite file (default: the shipped one; skipped with --out)")
+    maps_import_cli.add_arguments(parser)
 
 
-ACTIONS = ("list", "show", "generate", "rebuild", "suites", "build-suites", "build-suite")
+ACTIONS = ("list", "show", "generate", "rebuild", "suites", "build-suites", "build-suite", "import")
 
 
 def describe(spec: MapSpec) -> str:
@@ -70,8 +74,11 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
         g.line([px(gx, ymin), px(gx, ymax)], fill=(232, 232, 232))
     for gy in range(math.ceil(ymin), math.floor(ymax) + 1):
         g.line([px(xmin, gy), px(xmax, gy)], fill=(232, 232, 232))
+    edge = None if spec.walls else (60, 60, 60)  # an imported map's rectangles touch: outline their union
     for poly in spec.obstacles:
-        g.polygon([px(x, y) for x, y in poly], fill=(150, 150, 150), outline=(60, 60, 60))
+        g.polygon([px(x, y) for x, y in poly], fill=(150, 150, 150), outline=edge)
+    for x0, y0, x1, y1 in spec.walls:
+        g.line([px(x0, y0), px(x1, y1)], fill=(60, 60, 60), width=1)
     g.rectangle([px(xmin, ymax), px(xmax, ymin)], outline=(0, 0, 0), width=3)
     colours = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (148, 103, 189)]
     r_px = ROBOT_RADIUS_M * px_per_m
@@ -142,7 +149,7 @@ def _build(args: argparse.Namespace) -> int:
     if not args.name or not args.suite_name:
         raise MapError("maps build-suite: give a map (name or .json file) and --name for the suite")
     out = args.out if args.out is not None else Path(f"{args.suite_name}.json")
-    suite = build_map_suite(args.name, args.suite_name, args.pairs, args.seed, out)
+    suite = build_map_suite(args.name, args.suite_name, 50 if args.pairs is None else args.pairs, args.seed, out)
     print(f"wrote {out}: {describe_suite(suite)}")
     return 0
 
@@ -158,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.action in ("build-suites", "build-suite"):
         return _build(args)
+    if args.action == "import":
+        return maps_import_cli.run_import(args)
     if args.action == "list":
         for name in map_names():
             print(describe(load_map(name)))

@@ -179,13 +179,12 @@ def narrowest_gap_m(spec: MapSpec, start: Point, goal: Point) -> float:
 
 
 def map_text(data: dict[str, Any]) -> str:
-    """The file bytes of a generated map: one obstacle or task per line, sorted nowhere,
-    so that the same dict always gives the same text."""
+    """The file bytes of a generated (or imported) map: one obstacle, task or wall per line,
+    sorted nowhere, so that the same dict always gives the same text."""
     head = [f" {json.dumps(key)}: {json.dumps(data[key])}" for key in ("name", "description", "bounds")]
-    obstacles = ",\n".join(f"  {json.dumps(o)}" for o in data["obstacles"])
-    tasks = ",\n".join(f"  {json.dumps(t)}" for t in data["tasks"])
-    body = ",\n".join([*head, f' "obstacles": [\n{obstacles}\n ]', f' "tasks": [\n{tasks}\n ]'])
-    return "{\n" + body + "\n}\n"
+    lists = [key for key in ("obstacles", "tasks", "walls") if key in data]
+    body = [f' "{key}": [\n' + ",\n".join(f"  {json.dumps(item)}" for item in data[key]) + "\n ]" for key in lists]
+    return "{\n" + ",\n".join([*head, *body]) + "\n}\n"
 
 
 def write_world(family: str, seed: int, out_dir: Path) -> Path:

@@ -13,7 +13,13 @@ File format (all lengths in metres, angles in degrees)::
         {"type": "rect", "center": [x, y], "size": [w, h], "angle_deg": 0},
         {"type": "circle", "center": [x, y], "radius": r, "sides": 20},
         {"type": "polygon", "points": [[x, y], ...]}],
-     "tasks": [{"name": "task1", "start": [x, y], "yaw_deg": 0, "goal": [x, y]}]}
+     "tasks": [{"name": "task1", "start": [x, y], "yaw_deg": 0, "goal": [x, y]}],
+     "walls": [[x0, y0, x1, y1], ...]}
+
+``walls`` (optional; written by ``scenaug maps import``, :mod:`scenaug.common.map_geometry`) is the
+exact boundary of the obstacles' union, free space on each segment's left: the LiDAR and
+:meth:`MapSpec.segments` use it in place of every obstacle edge. A task may store its
+``optimal_length_m`` (the shortest feasible path, :mod:`scenaug.common.planning`).
 
 Every key outside this format is an error naming the file, the object and
 the closest known key (a misspelt ``"angle"`` must not give an unrotated wall),
@@ -45,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from scenaug.common.errors import MapError
+from scenaug.common.map_geometry import Walls, parse_walls, polygon_signed_distance
 
 Point = tuple[float, float]
 Polygon = tuple[Point, ...]
@@ -64,11 +71,13 @@ class Task:
     start_yaw: float
     """Radians, world frame."""
     goal_xy: Point
+    optimal_length_m: float | None = None
+    """The shortest feasible path's length when the map file stores it (imported maps do)."""
 
     def scaled(self, factor: float) -> Task:
-        sx, sy = self.start_xy
-        gx, gy = self.goal_xy
-        return replace(self, start_xy=(sx * factor, sy * factor), goal_xy=(gx * factor, gy * factor))
+        (sx, sy), (gx, gy), length = self.start_xy, self.goal_xy, self.optimal_length_m
+        moved = replace(self, start_xy=(sx * factor, sy * factor), goal_xy=(gx * factor, gy * factor))
+        return moved if length is None else replace(moved, optimal_length_m=length * factor)
 
 
 @dataclass(frozen=True)
@@ -83,6 +92,8 @@ class MapSpec:
     description: str = ""
     kinds: tuple[str, ...] = field(default=())
     """The file's shape type of each obstacle (rect, circle, polygon), for drawing."""
+    walls: Walls = field(default=())
+    """The obstacles' union boundary (``"walls"``, free on the left); () = every obstacle edge."""
 
     @property
     def size(self) -> tuple[float, float]:
@@ -99,17 +110,22 @@ class MapSpec:
         b = tuple(v * factor for v in self.bounds)
         obstacles = tuple(tuple((x * factor, y * factor) for x, y in poly) for poly in self.obstacles)
         tasks = tuple(t.scaled(factor) for t in self.tasks)
-        return replace(self, bounds=b, obstacles=obstacles, tasks=tasks)  # type: ignore[arg-type]
+        walls = tuple(tuple(v * factor for v in w) for w in self.walls)
+        return replace(self, bounds=b, obstacles=obstacles, tasks=tasks, walls=walls)  # type: ignore[arg-type]
 
     def segments(self) -> tuple[np.ndarray, np.ndarray]:
         """Every wall and obstacle edge as arrays A, B of shape (M, 2).
 
         Edges run so that free space is on their left: the boundary runs
         counter-clockwise, obstacle edges clockwise (their outside is free).
-        The LiDAR uses this to cull edges that face away from the robot.
+        The LiDAR uses this to cull edges that face away from the robot. With
+        ``walls``, those stand for the obstacle edges (the bounds' four come first).
         """
         xmin, ymin, xmax, ymax = self.bounds
         corners = [(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)]  # CCW: inside on the left
+        if self.walls:
+            ends = np.array([(*corners[i], *corners[(i + 1) % 4]) for i in range(4)] + list(self.walls))
+            return np.ascontiguousarray(ends[:, :2]), np.ascontiguousarray(ends[:, 2:])
         a: list[Point] = []
         b: list[Point] = []
         for poly in [tuple(corners), *self.obstacles]:
@@ -139,34 +155,20 @@ class MapSpec:
         return best
 
 
-def polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Distance from points to a convex CCW polygon's boundary, negative inside."""
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a  # (V, 2)
-    rel = pts[:, None, :] - a[None, :, :]  # (N, V, 2)
-    t = np.clip(np.einsum("nvk,vk->nv", rel, e) / np.einsum("vk,vk->v", e, e), 0.0, 1.0)
-    nearest = rel - t[..., None] * e[None]
-    dist = np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)).min(axis=1)
-    cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
-    inside = np.all(cross > 0, axis=1)
-    return np.where(inside, -dist, dist)
-
-
 # ---------------------------------------------------------------- parsing
 
 
 # The keys each object of a map file may hold. A key outside these is an error,
 # as in configs (typed_config.build_dataclass): a misspelt "angle" for
 # "angle_deg" would otherwise give an axis-aligned wall without a word.
-_TOP_KEYS = ("name", "description", "bounds", "obstacles", "tasks")
+_TOP_KEYS = ("name", "description", "bounds", "obstacles", "tasks", "walls")
 _OBSTACLE_KEYS = {
     "rect": ("type", "center", "size", "angle_deg"),
     "circle": ("type", "center", "radius", "sides"),
     "polygon": ("type", "points"),
 }
 _ANY_OBSTACLE_KEYS = tuple(dict.fromkeys(k for keys in _OBSTACLE_KEYS.values() for k in keys))
-_TASK_KEYS = ("name", "start", "yaw_deg", "goal")
+_TASK_KEYS = ("name", "start", "yaw_deg", "goal", "optimal_length_m")
 
 
 def _fail(src: str, where: str, msg: str) -> MapError:
@@ -270,7 +272,9 @@ def _task(src: str, map_name: str, i: int, item: Any) -> Task:
     goal = _xy(src, f"{where}.goal", item.get("goal"))
     yaw = math.radians(_number(src, f"{where}.yaw_deg", item.get("yaw_deg", 0.0)))
     yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-    return Task(f"{map_name}/{name}", start, yaw, goal)
+    length = item.get("optimal_length_m")
+    length = None if length is None else _number(src, f"{where}.optimal_length_m", length)
+    return Task(f"{map_name}/{name}", start, yaw, goal, length)
 
 
 def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> MapSpec:
@@ -305,6 +309,7 @@ def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Ma
         tasks=tasks,
         description=description,
         kinds=tuple(k for k, _ in parsed),
+        walls=parse_walls(data.get("walls", []), f"map file {src}: walls"),
     )
     for i, task in enumerate(tasks):
         for label, xy in (("start", task.start_xy), ("goal", task.goal_xy)):
@@ -353,6 +358,10 @@ def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -
     maps' folder, so ``load_map("generated/maze-003.json")`` loads a shipped
     generated world (``common/mapgen.py``) from any working directory."""
     text = str(name_or_path)
+    if text.endswith((".yaml", ".yml")):  # a ROS map: converted once, then loaded from the cache
+        from scenaug.common.map_import import cached_import  # local: it builds on this module
+
+        return load_map(cached_import(Path(text)), robot_radius_m)
     looks_like_path = text.endswith(".json") or "/" in text or "\\" in text
     path = Path(text) if looks_like_path else _builtin_path(text)
     if looks_like_path and not path.is_file() and not path.is_absolute():

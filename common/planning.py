@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Iterator
 from functools import lru_cache
 
 import numpy as np
@@ -46,6 +47,8 @@ ARC_SIDES = 32
 """Sides of the polygon that stands for the robot's disc (see the module docstring)."""
 EPS_M = 1e-9
 """Geometric tolerance: a segment touching a grown obstacle's boundary is free."""
+_CHUNK = 4096
+"""Queries box-tested against every polygon at once."""
 
 
 def inflate(poly: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> np.ndarray:
@@ -80,7 +83,10 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
 
 class _Free:
     """The configuration space of one (map, r): grown obstacles as half-planes n_h · x <= c_h
-    (unit outward normals, polygon j owning rows ``start[j]:start[j + 1]``) and the shrunk bounds."""
+    (unit outward normals, polygon j owning rows ``start[j]:start[j + 1]``) and the shrunk bounds.
+
+    A query only meets the polygons whose bounding box (grown by ε) overlaps its own: an
+    imported floor plan holds hundreds of rectangles, and a segment crosses the boxes of a few."""
 
     def __init__(self, spec: MapSpec, radius_m: float) -> None:
         xmin, ymin, xmax, ymax = spec.bounds
@@ -96,16 +102,39 @@ class _Free:
         self.normals = np.concatenate(normals) if normals else np.zeros((0, 2))
         self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
         self.starts = np.array(starts)
+        self.sizes = np.diff(self.starts)
+        self.poly_lo = np.array([p.min(axis=0) for p in self.polys]).reshape(-1, 2) - EPS_M
+        self.poly_hi = np.array([p.max(axis=0) for p in self.polys]).reshape(-1, 2) + EPS_M
+
+    def _near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For items with boxes [lo_e, hi_e]: the (item, polygon) pairs whose boxes overlap, and each
+        pair's half-planes flattened, as (item e_q, rows h, first row of each pair, pair of each row)."""
+        items, polys = [], []
+        for k in range(0, len(lo), _CHUNK):  # (chunk, P) box tests keep the memory bounded
+            hit = np.all(lo[k : k + _CHUNK, None, :] <= self.poly_hi[None], axis=2)
+            hit &= np.all(hi[k : k + _CHUNK, None, :] >= self.poly_lo[None], axis=2)
+            e, p = np.nonzero(hit)
+            items.append(e + k)
+            polys.append(p)
+        item, poly = np.concatenate(items), np.concatenate(polys)
+        count = self.sizes[poly]
+        first = np.cumsum(count) - count
+        pair = np.repeat(np.arange(len(poly)), count)
+        rows = np.arange(int(count.sum())) - first[pair] + self.starts[poly][pair]
+        return item, rows, first, pair
 
     def free(self, pts: np.ndarray) -> np.ndarray:
         """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
         xmin, ymin, xmax, ymax = self.box
         ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
         ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
-        if len(self.polys):
-            f = pts @ self.normals.T - self.offsets  # (N, H): f < 0 inside half-plane h
-            inside = np.maximum.reduceat(f, self.starts[:-1], axis=1) < -EPS_M
-            ok &= ~inside.any(axis=1)
+        if len(self.polys) and len(pts):
+            item, rows, first, pair = self._near(pts, pts)
+            if len(item):
+                p = pts[item[pair]]
+                f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
+                inside = np.maximum.reduceat(f, first) < -EPS_M  # f < 0 inside half-plane h
+                ok[item[inside]] = False
         return ok
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -113,20 +142,26 @@ class _Free:
 
         Cyrus-Beck: on a_e + t d_e, half-plane h holds strictly where f_h(t) = α_eh + t β_eh < -ε;
         the segment enters polygon j's interior iff max_h lower bound < min_h upper bound in [0, 1]."""
+        ok = np.ones(len(a), dtype=bool)
         if not len(self.polys) or not len(a):
-            return np.ones(len(a), dtype=bool)
-        d = b - a
-        alpha = a @ self.normals.T - self.offsets + EPS_M  # (E, H); want alpha + t beta < 0
-        beta = d @ self.normals.T
+            return ok
+        item, rows, first, pair = self._near(np.minimum(a, b), np.maximum(a, b))
+        if not len(item):
+            return ok
+        e = item[pair]
+        d = b[e] - a[e]
+        nx, ny = self.normals[rows, 0], self.normals[rows, 1]
+        alpha = a[e, 0] * nx + a[e, 1] * ny - self.offsets[rows] + EPS_M  # want alpha + t beta < 0
+        beta = d[:, 0] * nx + d[:, 1] * ny
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -alpha / beta
         lo = np.where(beta < 0, t, np.where((beta == 0) & (alpha >= 0), np.inf, -np.inf))
         hi = np.where(beta > 0, t, np.where((beta == 0) & (alpha >= 0), -np.inf, np.inf))
-        t_lo = np.maximum(np.maximum.reduceat(lo, self.starts[:-1], axis=1), 0.0)
-        t_hi = np.minimum(np.minimum.reduceat(hi, self.starts[:-1], axis=1), 1.0)
-        seg_len = np.maximum(np.linalg.norm(d, axis=1), EPS_M)
-        blocked = (t_hi - t_lo) * seg_len[:, None] > EPS_M
-        return ~blocked.any(axis=1)
+        t_lo = np.maximum(np.maximum.reduceat(lo, first), 0.0)
+        t_hi = np.minimum(np.minimum.reduceat(hi, first), 1.0)
+        seg_len = np.maximum(np.linalg.norm(b[item] - a[item], axis=1), EPS_M)
+        ok[item[(t_hi - t_lo) * seg_len > EPS_M]] = False
+        return ok
 
 
 class _Graph:
@@ -142,32 +177,25 @@ class _Graph:
         all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
         keep = self.space.free(all_v)
         self.nodes = all_v[keep]
-        self.prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep]
-        self.next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep]
+        self.to_prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep] - self.nodes
+        self.to_next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep] - self.nodes
         n = len(self.nodes)
         self.adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-        if n < 2:
-            return
-        i, j = np.triu_indices(n, k=1)
-        cand = self._tangent(i, self.nodes[j]) & self._tangent(j, self.nodes[i])
-        i, j = i[cand], j[cand]
-        ok = self.space.clear(self.nodes[i], self.nodes[j])
-        for u, v in zip(i[ok].tolist(), j[ok].tolist()):
-            w = math.dist(self.nodes[u], self.nodes[v])
-            self.adj[u].append((v, w))
-            self.adj[v].append((u, w))
+        for i, j in _pair_blocks(n):
+            d = self.nodes[j] - self.nodes[i]
+            # The line i-j must be tangent at both ends; d_ji = -d_ij, and the sign cancels in _cone.
+            cand = _cone(d, self.to_prev[i], self.to_next[i]) & _cone(d, self.to_prev[j], self.to_next[j])
+            i, j = i[cand], j[cand]
+            ok = self.space.clear(self.nodes[i], self.nodes[j])
+            for u, v in zip(i[ok].tolist(), j[ok].tolist()):
+                w = math.dist(self.nodes[u], self.nodes[v])
+                self.adj[u].append((v, w))
+                self.adj[v].append((u, w))
 
     def _tangent(self, idx: np.ndarray, other: np.ndarray) -> np.ndarray:
         """Whether the line from node idx_e to point other_e is tangent to the node's polygon there
         (both polygon neighbours on one side): only such edges can lie on a shortest path."""
-        u = self.nodes[idx]
-        d = other - u
-
-        def side(p: np.ndarray) -> np.ndarray:
-            q = p - u
-            return d[:, 0] * q[:, 1] - d[:, 1] * q[:, 0]
-
-        return side(self.prev[idx]) * side(self.next[idx]) >= -1e-12
+        return _cone(other - self.nodes[idx], self.to_prev[idx], self.to_next[idx])
 
     def links(self, p: np.ndarray) -> list[tuple[int, float]]:
         """(node, distance) for every node visible from the free point p along a tangent."""
@@ -178,6 +206,27 @@ class _Graph:
         cand = idx[self._tangent(idx, np.broadcast_to(p, (n, 2)))]
         ok = self.space.clear(np.broadcast_to(p, (len(cand), 2)), self.nodes[cand])
         return [(int(k), math.dist(p, self.nodes[k])) for k in cand[ok]]
+
+
+def _cone(d: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray) -> np.ndarray:
+    """(d × to_prev)(d × to_next) >= 0 row by row: both neighbours of a vertex on one side of d."""
+    side_p = d[:, 0] * to_prev[:, 1] - d[:, 1] * to_prev[:, 0]
+    side_n = d[:, 0] * to_next[:, 1] - d[:, 1] * to_next[:, 0]
+    return side_p * side_n >= -1e-12
+
+
+def _pair_blocks(n: int, block: int = 1 << 20) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Every pair i < j of n nodes, in blocks of about ``block`` pairs (rows i, then j > i)."""
+    i0 = 0
+    while i0 < n - 1:
+        i1 = i0 + 1
+        while i1 < n - 1 and (i1 - i0 + 1) * (n - i1) <= block:
+            i1 += 1
+        rows = np.arange(i0, i1)
+        i = np.repeat(rows, n - 1 - rows)
+        j = np.arange(len(i)) - np.repeat(np.cumsum(n - 1 - rows) - (n - 1 - rows), n - 1 - rows) + i + 1
+        yield i, j
+        i0 = i1
 
 
 @lru_cache(maxsize=32)

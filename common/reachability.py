@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenaug.common.maps import MapSpec, Point, polygon_signed_distance
+from scenaug.common.map_geometry import polygon_signed_distance
+from scenaug.common.maps import MapSpec, Point
 
 GRID_CELL_M = 0.05
 """Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""

@@ -112,7 +112,7 @@ def load_suite(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M)
 def resolve_map(ref: str, base_dir: Path | None = None) -> str:
     """What ``load_map`` takes for a suite's ``"map"``: a built-in name as is, a file path
     resolved against ``common/maps/``, then ``base_dir``; raises MapError if none exists."""
-    if ref in BUILTIN_MAPS or not (ref.endswith(".json") or "/" in ref or "\\" in ref):
+    if ref in BUILTIN_MAPS or not (ref.endswith((".json", ".yaml", ".yml")) or "/" in ref or "\\" in ref):
         return ref
     for folder in (maps_dir(), base_dir):
         if folder is not None and (folder / ref).is_file():
@@ -248,3 +248,20 @@ def write_suite(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(f'{head}, "episodes": [\n{lines}\n]}}\n')
     return load_suite(path, robot_radius_m)
+
+
+def map_suite(ref: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Suite:
+    """A map's own tasks as an ad-hoc suite (``scenaug eval --map``), named ``map:<name>``.
+
+    ``ref`` is what ``load_map`` takes (a name, a map .json, a ROS map .yaml); a file path is
+    stored absolute. Each task keeps its stored optimal length (imported maps store one), else
+    the planner's (:func:`optimal_length`)."""
+    spec = load_map(ref, robot_radius_m)
+    if not spec.tasks:
+        raise MapError(f"map {ref}: holds no tasks to evaluate on")
+    map_name = ref if ref in BUILTIN_MAPS or not Path(ref).is_file() else str(Path(ref).resolve())
+    episodes = tuple(
+        SuiteEpisode(map_name, spec.name, task, task.optimal_length_m or optimal_length(spec, task, robot_radius_m))
+        for task in spec.tasks
+    )
+    return Suite(f"map:{spec.name}", f"the {len(episodes)} tasks stored in map {spec.name}", episodes)

@@ -10,12 +10,15 @@ Nothing is unpickled: ``torch.load(weights_only=True)`` reads plain tensors.
     scenaug eval runs/<run>/checkpoint.pt --json scores.json
     scenaug eval runs/<run>/best.pt --suite env2-50 --suite paper8 --json rows.json
     scenaug eval runs/<run>/best.pt --suite all          # every shipped suite (`scenaug maps suites`)
+    scenaug eval runs/<run>/best.pt --map lab.yaml       # the tasks stored in a map (a ROS map, a .json, a name)
 
 With ``--suite`` (repeatable; a shipped name, ``all``, or a suite file), every
 suite's episodes run batched (:func:`scenaug.actors.evaluate_suite.evaluate_suite`;
 ``--exact`` calls the policy one observation at a time, equal to the 8-task loop bit
 for bit), and a table per suite gives mean S, success, SPL and the collided and
 timeout shares, then the same per family; ``--json`` writes one row per episode.
+``--map`` (repeatable) scores a map's own tasks the same way, as the suite ``map:<name>``
+(:func:`scenaug.common.suites.map_suite`).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.deploy.monitoring import report_summary_table
-from scenaug.common.suites import load_suite, suite_names
+from scenaug.common.suites import load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.learner.checkpoint import load_checkpoint
 
@@ -130,6 +133,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--suite", dest="suites", action="append", default=[], metavar="NAME",
         help="score an eval suite instead of the 8 tasks (repeatable; 'all' = every shipped suite; or a suite .json)",
     )
+    parser.add_argument(
+        "--map", dest="maps", action="append", default=[], metavar="MAP",
+        help="score the tasks stored in a map (repeatable; a name, a map .json or a ROS map .yaml)",
+    )
     parser.add_argument("--batch", type=int, default=DEFAULT_BATCH, help="episodes stepped together (with --suite)")
     parser.add_argument("--exact", action="store_true", help="one policy call per observation: equal to the sequential loop bit for bit")
 
@@ -138,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     agent, cfg, meta = load_policy(args.checkpoint, args.overrides)
     suites = [load_suite(name, cfg.env.robot_radius_m) for name in chosen_suites(args.suites)]  # a bad name fails before any episode
+    suites += [map_suite(ref, cfg.env.robot_radius_m) for ref in dict.fromkeys(args.maps)]
     title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"
     act = lambda obs: agent.act(obs, deterministic=True)  # noqa: E731
     if not suites:
