@@ -1,20 +1,28 @@
 """Importing a ROS map, and the env on it: the office floor of the tests' data.
 
-    .venv/bin/python bench/map_import.py [--rounds 5] [--round-s 1.0] [--imports 3]
+    .venv/bin/python bench/map_import.py [--rounds 5] [--round-s 1.0] [--imports 3] [--jagged P]
 
 The map is ``tests/common/data/office.yaml`` (20 x 20 m at 5 cm, 400 x 400
 cells: rooms, corridors, 1 m doors, desks, pillars, specks; written by
 ``make_office_map.py`` beside it). Printed, after the machine line:
 
-* import: seconds for ``import_map`` (read, classify, rectangles, walls, 20
+* import: seconds for ``import_map`` with the default options, as
+  ``env.map=office.yaml`` converts it (read, classify, rectangles, walls, 20
   seeded tasks with their optimal lengths; the planner's cache cleared before
-  each, so every import is cold), median of ``--imports``;
+  each, so every import is cold), wall and CPU, median of ``--imports``; and
+  the wall time of the whole ``scenaug maps import`` command (a fresh
+  interpreter: module loading included);
 * geometry: rectangles, wall segments (the union's boundary) and the edges the
   rectangles alone would give the LiDAR (4 per rectangle);
 * env steps/s (``NavEnv``, 1080-beam LiDAR, random actions, resets at episode
   ends) on the office map, on the office map with the LiDAR cast against every
   rectangle edge instead of the walls, and on env1, the baseline; interleaved
   rounds, medians, and each one's ratio to env1.
+
+``--jagged P`` also imports the office with SLAM-like ragged walls (each
+free cell touching an obstacle turned occupied with probability P, seeded):
+the rectangle count and the import time it costs (minutes at P = 0.3; the
+planner's visibility graph over thousands of small rectangles dominates).
 
 Not a test: nothing asserts on speed.
 """
@@ -24,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,25 +41,60 @@ from pathlib import Path
 import numpy as np
 from env import env_stepper, nav_env  # noqa: E402  (bench/ is on sys.path)
 from machine import machine_line  # noqa: E402
+from scenaug.actors.env import NavEnv
 from scenaug.actors.lidar import Lidar
 from scenaug.common import planning
 from scenaug.common.map_import import ImportOptions, import_map
 from scenaug.common.maps import load_map
+from scenaug.common.occupancy import UNKNOWN, read_map_yaml
 
 OFFICE = Path(__file__).resolve().parents[1] / "tests" / "common" / "data" / "office.yaml"
 
 
-def time_import(n: int) -> tuple[float, dict[str, object]]:
-    times, data = [], {}
+def time_import(n: int) -> tuple[float, float, dict[str, object]]:
+    """Median wall and CPU seconds of ``import_map`` on the office map, every run cold: the
+    planner's caches cleared (the modules are loaded once before, by a 1-task import)."""
+    import_map(OFFICE, ImportOptions(pairs=1))
+    walls, cpus, data = [], [], {}
     for _ in range(n):
         planning._graph.cache_clear()
-        t0 = time.perf_counter()
-        data = import_map(OFFICE, ImportOptions(min_blob_cells=4, pairs=20))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), data
+        planning._length.cache_clear()
+        t0, c0 = time.perf_counter(), time.process_time()
+        data = import_map(OFFICE, ImportOptions(pairs=20))  # the defaults env.map=office.yaml converts with
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus), data
 
 
-def rect_edge_env(path: str):  # type: ignore[no-untyped-def]
+def time_cli(out_dir: Path) -> float:
+    """Wall seconds of the whole ``scenaug maps import`` command: interpreter, imports, conversion, file."""
+    t0 = time.perf_counter()
+    cmd = [sys.executable, "-m", "scenaug.deploy.cli", "maps", "import", str(OFFICE), "--out", str(out_dir / "office.json")]
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def time_jagged(p: float, out_dir: Path) -> str:
+    """Import the office with ragged walls (see the module docstring); one line of figures."""
+    from PIL import Image
+    from scipy import ndimage
+
+    grid = read_map_yaml(OFFICE)
+    occ = grid.occupied()
+    edge = ndimage.binary_dilation(occ) & ~occ
+    ragged = occ | (edge & (np.random.default_rng(0).random(occ.shape) < p))
+    pixels = np.where(ragged, 0, 254).astype(np.uint8)
+    pixels[grid.state == UNKNOWN] = 205
+    Image.fromarray(pixels).save(out_dir / "ragged.pgm")
+    (out_dir / "ragged.yaml").write_text(OFFICE.read_text().replace("office.pgm", "ragged.pgm"))
+    t0, c0 = time.perf_counter(), time.process_time()
+    data = import_map(out_dir / "ragged.yaml", ImportOptions(pairs=20))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return (f"ragged walls (P = {p:g}): {len(data['obstacles'])} rectangles, {len(data['walls'])} wall segments; "
+            f"import {wall:.1f} s wall, {cpu:.1f} s CPU")
+
+
+def rect_edge_env(path: str) -> NavEnv:
     """The env on the office map with the LiDAR over all 4 edges of every rectangle."""
     env = nav_env(path)
     spec = load_map(path)
@@ -61,20 +105,18 @@ def rect_edge_env(path: str):  # type: ignore[no-untyped-def]
     return env
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--round-s", type=float, default=1.0)
-    ap.add_argument("--imports", type=int, default=3)
-    args = ap.parse_args()
-    print(machine_line("numpy", "scipy", "pillow", "pymunk"))
-    os.environ["SCENAUG_CACHE"] = tempfile.mkdtemp(prefix="scenaug-bench-maps-")
-    seconds, data = time_import(args.imports)
+def measure(args: argparse.Namespace) -> dict[str, list[float]]:
+    """Print the import and geometry figures; return the env steps/s of each contender per round."""
+    seconds, cpu_s, data = time_import(args.imports)
     spec = load_map(OFFICE)  # through env.map's path: converted once into the temp cache
-    print(f"import {OFFICE.name} (400 x 400 cells, --min-blob 4, 20 tasks): {seconds:.2f} s (median of {args.imports}, cold)")
+    print(f"import {OFFICE.name} (400 x 400 cells, default options, 20 tasks): {seconds:.2f} s wall, "
+          f"{cpu_s:.2f} s CPU (median of {args.imports}, cold); the whole `scenaug maps import` command: "
+          f"{time_cli(Path(os.environ['SCENAUG_CACHE'])):.2f} s wall")
     n_rect = len(spec.obstacles)
     print(f"geometry: {n_rect} rectangles, {len(spec.walls)} wall segments (+4 bounds) "
           f"vs {4 * n_rect} rectangle edges; {len(data['tasks'])} tasks")  # type: ignore[arg-type]
+    if args.jagged is not None:
+        print(time_jagged(args.jagged, Path(os.environ["SCENAUG_CACHE"])))
     steppers = {
         "env1 (baseline)": env_stepper(nav_env("env1")),
         "office, walls": env_stepper(nav_env(str(OFFICE))),
@@ -89,6 +131,20 @@ def main() -> int:
                 steppers[name](50)
                 n += 50
             rates[name].append(n / (time.perf_counter() - t0))
+    return rates
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--round-s", type=float, default=1.0)
+    ap.add_argument("--imports", type=int, default=3)
+    ap.add_argument("--jagged", type=float, default=None, metavar="P", help="also import the office with ragged walls")
+    args = ap.parse_args()
+    print(machine_line("numpy", "scipy", "pillow", "pymunk"))
+    with tempfile.TemporaryDirectory(prefix="scenaug-bench-maps-") as scratch:
+        os.environ["SCENAUG_CACHE"] = scratch  # env.map=office.yaml converts into it, and it goes at the end
+        rates = measure(args)
     base = statistics.median(rates["env1 (baseline)"])
     print(f"env steps/s, 1080 beams, median of {args.rounds} rounds of {args.round_s:g} s:")
     for name, vals in rates.items():

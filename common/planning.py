@@ -106,8 +106,11 @@ class _Free:
         self.poly_lo = np.array([p.min(axis=0) for p in self.polys]).reshape(-1, 2) - EPS_M
         self.poly_hi = np.array([p.max(axis=0) for p in self.polys]).reshape(-1, 2) + EPS_M
 
-    def _near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For items with boxes [lo_e, hi_e]: the (item, polygon) pairs whose boxes overlap, and each
+    def _near(
+        self, lo: np.ndarray, hi: np.ndarray, seg: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For items with boxes [lo_e, hi_e]: the (item, polygon) pairs whose boxes overlap (and, for
+        segments ``seg`` = (a, b), whose polygon box the segment itself crosses: slabs), and each
         pair's half-planes flattened, as (item e_q, rows h, first row of each pair, pair of each row)."""
         items, polys = [], []
         for k in range(0, len(lo), _CHUNK):  # (chunk, P) box tests keep the memory bounded
@@ -117,6 +120,15 @@ class _Free:
             items.append(e + k)
             polys.append(p)
         item, poly = np.concatenate(items), np.concatenate(polys)
+        if seg is not None and len(item):
+            a, d = seg[0][item], seg[1][item] - seg[0][item]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t0, t1 = (self.poly_lo[poly] - a) / d, (self.poly_hi[poly] - a) / d
+            flat = d == 0  # the box overlap already holds a along that axis
+            enter = np.where(flat, -np.inf, np.minimum(t0, t1)).max(axis=1)
+            leave = np.where(flat, np.inf, np.maximum(t0, t1)).min(axis=1)
+            crosses = np.maximum(enter, 0.0) <= np.minimum(leave, 1.0)
+            item, poly = item[crosses], poly[crosses]
         count = self.sizes[poly]
         first = np.cumsum(count) - count
         pair = np.repeat(np.arange(len(poly)), count)
@@ -145,7 +157,7 @@ class _Free:
         ok = np.ones(len(a), dtype=bool)
         if not len(self.polys) or not len(a):
             return ok
-        item, rows, first, pair = self._near(np.minimum(a, b), np.maximum(a, b))
+        item, rows, first, pair = self._near(np.minimum(a, b), np.maximum(a, b), (a, b))
         if not len(item):
             return ok
         e = item[pair]
@@ -298,5 +310,11 @@ def shortest_path_length(spec: MapSpec, start: Point, goal: Point, radius_m: flo
     >>> shortest_path_length(room, (1.0, 1.0), (3.0, 1.0), 0.2)
     2.0
     """
+    return _length(spec, (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1])), float(radius_m))
+
+
+@lru_cache(maxsize=4096)
+def _length(spec: MapSpec, start: Point, goal: Point, radius_m: float) -> float | None:
+    """Cached: a pair generator checks a pair's path, then its writer stores the same length."""
     path = shortest_path(spec, start, goal, radius_m)
     return None if path is None else path_length(path)
