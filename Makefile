@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(PY) bench/monitor.py
 	$(PY) bench/fuzz_wire.py --seconds 60
 	$(PY) bench/replay_log.py
+	$(PY) bench/map_import.py
 	$(PY) bench/chaos.py --rounds 20
 	@echo "bench/learn.py (training curves, ~20 min) runs separately: $(PY) bench/learn.py"
 	@echo "bench/soak.py (the make-run fleet for 60 min after its warm-up) runs separately: $(PY) bench/soak.py"
