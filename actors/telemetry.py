@@ -51,13 +51,16 @@ def controller_shares(steps: np.ndarray) -> dict[str, float]:
 
 
 def log_map(monitor: Monitor, spec: MapSpec) -> None:
-    """The map's outlines, bounds and task starts/goals at ``maps/<map>/`` (static; sent once per process)."""
-    monitor.log_map(
-        spec.name,
-        spec.obstacles,
-        bounds=spec.bounds,
-        tasks={t.name: (t.start_xy, t.goal_xy) for t in spec.tasks},
-    )
+    """The map's outlines, bounds and task starts/goals at ``maps/<map>/`` (static; sent once per process).
+
+    An imported map's rectangles touch, so it is drawn by its walls (the union's boundary,
+    open two-point strips) rather than by every rectangle's outline."""
+    tasks = {t.name: (t.start_xy, t.goal_xy) for t in spec.tasks}
+    if spec.walls:
+        walls = [((x0, y0), (x1, y1)) for x0, y0, x1, y1 in spec.walls]
+        monitor.log_map(spec.name, walls, bounds=spec.bounds, tasks=tasks, closed=False)
+    else:
+        monitor.log_map(spec.name, spec.obstacles, bounds=spec.bounds, tasks=tasks)
 
 
 class ActorTelemetry:

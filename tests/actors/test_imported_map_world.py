@@ -102,3 +102,19 @@ def test_the_physics_boxes_and_the_map_agree_on_clearance() -> None:
     got = np.array([world.clearance(x, y) for x, y in pts[free]])
     np.testing.assert_allclose(got, want[free], rtol=0, atol=1e-9)
     assert free.sum() > 100
+
+
+def test_rerun_draws_an_imported_map_by_its_walls(tmp_path: Path) -> None:
+    from scenaug.actors.telemetry import log_map
+    from scenaug.common.config import MonitorConfig
+    from scenaug.common.monitor.recording import Monitor
+    from scenaug.common.monitor.sinks import read_recording
+
+    spec = Grid(blocky_grid(3), 0.1, (0.0, 0.0)).spec()
+    with Monitor.open(MonitorConfig(rerun="save"), "imported-map", tmp_path, "evaluator", "evaluator") as mon:
+        log_map(mon, spec)
+    rows = read_recording(tmp_path / "rerun" / "evaluator.rrd").rows
+    (logged,) = rows["/maps/grid/obstacles"]
+    strips = [np.asarray(s, dtype=np.float64) for s in logged["LineStrips2D:strips"]]
+    assert len(strips) == len(spec.walls) and all(s.shape == (2, 2) for s in strips)  # open two-point strips
+    np.testing.assert_allclose([s.ravel() for s in strips], np.array(spec.walls), atol=1e-5)  # float32 in rerun
