@@ -105,13 +105,15 @@ class _Free:
         self.sizes = np.diff(self.starts)
         self.poly_lo = np.array([p.min(axis=0) for p in self.polys]).reshape(-1, 2) - EPS_M
         self.poly_hi = np.array([p.max(axis=0) for p in self.polys]).reshape(-1, 2) + EPS_M
+        # An axis-aligned rectangle obstacle lies inside its grown polygon: a segment through the
+        # rectangle shrunk by 2ε (for more than 2ε) is blocked, which a slab test shows cheaply.
+        rect = [len(q) == 4 and len({x for x, _ in q}) == 2 and len({y for _, y in q}) == 2 for q in spec.obstacles]
+        self.has_core = np.array(rect, dtype=bool)
+        self.core_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) + 2 * EPS_M
+        self.core_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) - 2 * EPS_M
 
-    def _near(
-        self, lo: np.ndarray, hi: np.ndarray, seg: tuple[np.ndarray, np.ndarray] | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For items with boxes [lo_e, hi_e]: the (item, polygon) pairs whose boxes overlap (and, for
-        segments ``seg`` = (a, b), whose polygon box the segment itself crosses: slabs), and each
-        pair's half-planes flattened, as (item e_q, rows h, first row of each pair, pair of each row)."""
+    def _near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(item, polygon) index pairs whose boxes overlap, for items with boxes [lo_e, hi_e]."""
         items, polys = [], []
         for k in range(0, len(lo), _CHUNK):  # (chunk, P) box tests keep the memory bounded
             hit = np.all(lo[k : k + _CHUNK, None, :] <= self.poly_hi[None], axis=2)
@@ -119,21 +121,14 @@ class _Free:
             e, p = np.nonzero(hit)
             items.append(e + k)
             polys.append(p)
-        item, poly = np.concatenate(items), np.concatenate(polys)
-        if seg is not None and len(item):
-            a, d = seg[0][item], seg[1][item] - seg[0][item]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t0, t1 = (self.poly_lo[poly] - a) / d, (self.poly_hi[poly] - a) / d
-            flat = d == 0  # the box overlap already holds a along that axis
-            enter = np.where(flat, -np.inf, np.minimum(t0, t1)).max(axis=1)
-            leave = np.where(flat, np.inf, np.maximum(t0, t1)).min(axis=1)
-            crosses = np.maximum(enter, 0.0) <= np.minimum(leave, 1.0)
-            item, poly = item[crosses], poly[crosses]
+        return np.concatenate(items), np.concatenate(polys)
+
+    def _rows(self, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each pair's half-planes flattened: (rows h, first row of each pair, pair of each row)."""
         count = self.sizes[poly]
         first = np.cumsum(count) - count
         pair = np.repeat(np.arange(len(poly)), count)
-        rows = np.arange(int(count.sum())) - first[pair] + self.starts[poly][pair]
-        return item, rows, first, pair
+        return np.arange(int(count.sum())) - first[pair] + self.starts[poly][pair], first, pair
 
     def free(self, pts: np.ndarray) -> np.ndarray:
         """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
@@ -141,7 +136,8 @@ class _Free:
         ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
         ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
         if len(self.polys) and len(pts):
-            item, rows, first, pair = self._near(pts, pts)
+            item, poly = self._near(pts, pts)
+            rows, first, pair = self._rows(poly)
             if len(item):
                 p = pts[item[pair]]
                 f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
@@ -157,9 +153,16 @@ class _Free:
         ok = np.ones(len(a), dtype=bool)
         if not len(self.polys) or not len(a):
             return ok
-        item, rows, first, pair = self._near(np.minimum(a, b), np.maximum(a, b), (a, b))
+        item, poly = self._near(np.minimum(a, b), np.maximum(a, b))
+        span = _slab_span(a[item], b[item] - a[item], self.poly_lo[poly], self.poly_hi[poly])
+        item, poly = item[span >= 0], poly[span >= 0]  # the segment crosses the polygon's box
+        core = self.has_core[poly]
+        through = _slab_span(a[item[core]], b[item[core]] - a[item[core]], self.core_lo[poly[core]], self.core_hi[poly[core]])
+        ok[item[core][through > 2 * EPS_M]] = False
+        item, poly = item[ok[item]], poly[ok[item]]  # Cyrus-Beck for the segments still open
         if not len(item):
             return ok
+        rows, first, pair = self._rows(poly)
         e = item[pair]
         d = b[e] - a[e]
         nx, ny = self.normals[rows, 0], self.normals[rows, 1]
@@ -174,6 +177,21 @@ class _Free:
         seg_len = np.maximum(np.linalg.norm(b[item] - a[item], axis=1), EPS_M)
         ok[item[(t_hi - t_lo) * seg_len > EPS_M]] = False
         return ok
+
+
+def _slab_span(a: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) length (m) of segment a_n + t d_n, t in [0, 1], inside the box [lo_n, hi_n]; negative
+    when it misses (slabs; along an axis with d = 0, inside iff lo <= a <= hi)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0, t1 = (lo - a) / d, (hi - a) / d
+    flat, within = d == 0, (lo <= a) & (a <= hi)
+    enter_k = np.where(flat, np.where(within, -np.inf, np.inf), np.minimum(t0, t1))
+    leave_k = np.where(flat, np.where(within, np.inf, -np.inf), np.maximum(t0, t1))
+    enter = np.maximum(enter_k.max(axis=1), 0.0)
+    leave = np.minimum(leave_k.min(axis=1), 1.0)
+    gap = leave - enter
+    with np.errstate(invalid="ignore"):  # a miss may be -inf; only gaps >= 0 are scaled
+        return np.where(gap >= 0, gap * np.linalg.norm(d, axis=1), gap)
 
 
 class _Graph:

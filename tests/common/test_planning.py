@@ -88,3 +88,47 @@ def test_line_of_sight_ignores_the_robot_size() -> None:
     assert not line_of_sight(spec, (-3.0, 0.0), (3.0, 0.0))  # through the square
     assert line_of_sight(spec, (-3.0, 1.1), (3.0, 1.1))  # 0.1 m above it: seen, yet no robot passes
     assert shortest_path_length(spec, (-3.0, 1.1), (3.0, 1.1), R) > 6.0
+
+
+def _plain_blocked(space: object, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Every segment against every grown polygon's half-planes (Cyrus-Beck, no pruning): the
+    planner's test before it skipped the polygons whose box a segment misses."""
+    from scenaug.common.planning import EPS_M
+
+    normals, offsets, starts = space.normals, space.offsets, space.starts  # type: ignore[attr-defined]
+    d = b - a
+    alpha = a @ normals.T - offsets + EPS_M
+    beta = d @ normals.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -alpha / beta
+    lo = np.where(beta < 0, t, np.where((beta == 0) & (alpha >= 0), np.inf, -np.inf))
+    hi = np.where(beta > 0, t, np.where((beta == 0) & (alpha >= 0), -np.inf, np.inf))
+    t_lo = np.maximum(np.maximum.reduceat(lo, starts[:-1], axis=1), 0.0)
+    t_hi = np.minimum(np.minimum.reduceat(hi, starts[:-1], axis=1), 1.0)
+    return ((t_hi - t_lo) * np.maximum(np.linalg.norm(d, axis=1), EPS_M)[:, None] > EPS_M).any(axis=1)
+
+
+@pytest.mark.parametrize("radius", [0.0, R])
+def test_pruned_segment_tests_equal_the_plain_test_on_many_touching_rectangles(radius: float) -> None:
+    """An imported floor plan: touching and overlapping axis-aligned rectangles (the rectangle
+    shortcut and the box pruning apply), segments between grown vertices (where the borderline
+    cases are) and random points."""
+    from scenaug.common.planning import _Free
+
+    rng = np.random.default_rng(11)
+    cells = rng.random((16, 16)) < 0.3
+    obstacles = tuple(rect(c * 0.5 - 4, r * 0.5 - 4, c * 0.5 - 3.5, r * 0.5 - 3.5) for r, c in zip(*np.nonzero(cells)))
+    obstacles += (square(0.3, 0.2, 0.6), ((1.0, 1.0), (2.0, 1.5), (1.2, 2.4)))  # overlapping; a triangle
+    space = _Free(room(*obstacles), radius)
+    verts = np.concatenate(space.polys)
+    pts = np.concatenate([verts[rng.integers(0, len(verts), 1500)], rng.uniform(-5, 5, (1500, 2))])
+    a = pts[rng.permutation(len(pts))]
+    b = np.concatenate([pts[rng.permutation(len(pts))][:1500], a[1500:] + rng.uniform(-0.8, 0.8, (1500, 2))])  # long, short
+    b[::7] = a[::7] + np.array([0.7, 0.0])  # horizontal segments: the slabs' d = 0 case
+    clear = space.clear(a, b)
+    assert np.array_equal(clear, ~_plain_blocked(space, a, b))
+    assert 0.1 < clear.mean() < 0.9  # both answers are common
+    inside = np.maximum.reduceat(pts @ space.normals.T - space.offsets, space.starts[:-1], axis=1) < -1e-9
+    box = space.box
+    in_box = (pts[:, 0] >= box[0] - 1e-9) & (pts[:, 0] <= box[2] + 1e-9) & (pts[:, 1] >= box[1] - 1e-9) & (pts[:, 1] <= box[3] + 1e-9)
+    assert np.array_equal(space.free(pts), in_box & ~inside.any(axis=1))
