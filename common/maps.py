@@ -75,9 +75,10 @@ class Task:
     """The shortest feasible path's length when the map file stores it (imported maps do)."""
 
     def scaled(self, factor: float) -> Task:
-        (sx, sy), (gx, gy), length = self.start_xy, self.goal_xy, self.optimal_length_m
-        moved = replace(self, start_xy=(sx * factor, sy * factor), goal_xy=(gx * factor, gy * factor))
-        return moved if length is None else replace(moved, optimal_length_m=length * factor)
+        """The task in the map enlarged by ``factor``; the stored length is dropped (the optimum
+        there is the enlarged one only for a robot enlarged with it)."""
+        (sx, sy), (gx, gy) = self.start_xy, self.goal_xy
+        return replace(self, start_xy=(sx * factor, sy * factor), goal_xy=(gx * factor, gy * factor), optimal_length_m=None)
 
 
 @dataclass(frozen=True)

@@ -202,7 +202,11 @@ def _runs(line: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.intp], npt.NDArra
 
 def rectangles(occupied: npt.NDArray[np.bool_]) -> list[Rect]:
     """The exact cover of the occupied cells by rectangles (module docstring): row runs, then
-    a run with the same (c0, c1) on consecutive rows merged into one. Sorted by (r0, c0)."""
+    a run with the same (c0, c1) on consecutive rows merged into one. Sorted by (r0, c0).
+
+    >>> rectangles(np.array([[1, 1, 0], [1, 1, 0], [0, 1, 1]], dtype=bool))
+    [(0, 0, 2, 2), (2, 1, 3, 3)]
+    """
     occ = np.asarray(occupied, dtype=bool)
     if occ.ndim != 2:
         raise ValueError(f"rectangles: expected a 2-D grid, got shape {occ.shape}")

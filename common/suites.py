@@ -254,14 +254,15 @@ def map_suite(ref: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Suite:
     """A map's own tasks as an ad-hoc suite (``scenaug eval --map``), named ``map:<name>``.
 
     ``ref`` is what ``load_map`` takes (a name, a map .json, a ROS map .yaml); a file path is
-    stored absolute. Each task keeps its stored optimal length (imported maps store one), else
-    the planner's (:func:`optimal_length`)."""
+    stored absolute. Each task keeps its stored optimal length (imported maps store one, for the
+    default robot), else, or for another robot radius, the planner's (:func:`optimal_length`)."""
     spec = load_map(ref, robot_radius_m)
     if not spec.tasks:
         raise MapError(f"map {ref}: holds no tasks to evaluate on")
     map_name = ref if ref in BUILTIN_MAPS or not Path(ref).is_file() else str(Path(ref).resolve())
-    episodes = tuple(
-        SuiteEpisode(map_name, spec.name, task, task.optimal_length_m or optimal_length(spec, task, robot_radius_m))
-        for task in spec.tasks
-    )
+    def length(task: Task) -> float:
+        stored = task.optimal_length_m
+        return stored if stored is not None and robot_radius_m == ROBOT_RADIUS_M else optimal_length(spec, task, robot_radius_m)
+
+    episodes = tuple(SuiteEpisode(map_name, spec.name, task, length(task)) for task in spec.tasks)
     return Suite(f"map:{spec.name}", f"the {len(episodes)} tasks stored in map {spec.name}", episodes)

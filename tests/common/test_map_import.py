@@ -177,6 +177,10 @@ def test_a_maps_tasks_form_an_ad_hoc_suite_with_their_lengths(tmp_path: Path, mo
     spec = load_map(str(path))
     assert suite.name == "map:room" and [ep.task for ep in suite.episodes] == list(spec.tasks)
     assert all(ep.optimal_length_m == ep.task.optimal_length_m for ep in suite.episodes)
+    smaller = map_suite(str(path), 0.15)  # another robot: the stored lengths (for 0.2 m) do not hold
+    for ep in smaller.episodes:
+        assert ep.optimal_length_m == shortest_path_length(spec, ep.task.start_xy, ep.task.goal_xy, 0.15)
+    assert any(a.optimal_length_m != b.optimal_length_m for a, b in zip(suite.episodes, smaller.episodes))
     builtin = map_suite("env2")  # no stored lengths: the planner's
     task = builtin.episodes[0].task
     assert builtin.episodes[0].optimal_length_m == shortest_path_length(load_map("env2"), task.start_xy, task.goal_xy, 0.2)
