@@ -132,7 +132,8 @@ def _pixels(src: str, image: Path) -> npt.NDArray[np.float64]:
             bands = img.getbands()
             if img.mode in ("I", "I;16", "F"):
                 raise MapError(f"map yaml {src}: image {image}: {img.mode} pixels are not 8-bit grey or colour")
-            arr = np.asarray(img.convert("RGBA" if "A" in bands else ("RGB" if len(bands) >= 3 else "L")), dtype=np.float64)
+            colour = len(bands) >= 3 or img.mode == "P"  # a palette image: the mean of its colours' R, G, B
+            arr = np.asarray(img.convert("RGBA" if "A" in bands else ("RGB" if colour else "L")), dtype=np.float64)
     except (OSError, UnidentifiedImageError) as exc:
         raise MapError(f"map yaml {src}: image {image}: cannot read: {exc}") from None
     return arr[..., :3].mean(axis=-1) if arr.ndim == 3 else arr

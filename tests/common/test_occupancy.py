@@ -114,6 +114,16 @@ def test_colour_images_use_the_mean_of_rgb_and_ignore_alpha(tmp_path: Path) -> N
     assert grid.state.tolist() == [[UNKNOWN, FREE]]
 
 
+def test_a_palette_image_reads_its_colours_mean(tmp_path: Path) -> None:
+    img = Image.new("P", (2, 1))
+    img.putpalette([0, 255, 0, 255, 255, 255] + [0] * 762)  # 0 green: mean 85, occupied (luminance 150 would not be)
+    img.putpixel((1, 0), 1)
+    (tmp_path / "p").mkdir()
+    img.save(tmp_path / "p" / "m.png")
+    (tmp_path / "p" / "m.yaml").write_text("image: m.png\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\n")
+    assert read_map_yaml(tmp_path / "p" / "m.yaml").state.tolist() == [[OCCUPIED, FREE]]
+
+
 def test_row_zero_is_the_top_and_the_origin_offsets_the_cells(tmp_path: Path) -> None:
     """Cell (r, c) of an H-row image covers x in ox + [c, c+1] res, y in oy + [H-1-r, H-r] res."""
     from scenaug.common.map_import import geometry
