@@ -27,7 +27,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ from scenaug.common.mapgen import map_text
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, parse_map
 from scenaug.common.occupancy import UnknownAs, boundary_segments, clean, read_map_yaml, rectangles, read_yaml
 from scenaug.common.reachability import ClearanceGrid
+from scenaug.common.runs import atomic_write_text
 from scenaug.common.seeding import derive_rng
 from scenaug.common.suite_pairs import draw_pairs
 from scenaug.common.suites import optimal_length
@@ -156,16 +156,9 @@ def import_map(yaml_path: Path, options: ImportOptions = ImportOptions()) -> dic
 
 
 def write_map(data: dict[str, Any], out: Path) -> Path:
-    """Write the map file atomically (a temp file in the same folder, then renamed)."""
+    """Write the map file atomically (a uniquely named temp file beside it, then renamed)."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(map_text(data))
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(out, map_text(data))
     return out
 
 

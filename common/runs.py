@@ -206,14 +206,21 @@ class RunPaths:
 def atomic_write_text(path: Path, text: str, fsync: bool = False) -> None:
     """Replace ``path`` with ``text`` at once (temp file, rename): readers and a
     resumed process see the old or the new content, never half of it. ``fsync``
-    also survives a power loss, for marks that later checks rely on."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        if fsync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    also survives a power loss, for marks that later checks rely on. The temp file's
+    name is unique, so two processes writing the same file (actors on one host
+    filling a shared cache) never write into each other's; it is removed on failure."""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask's mode, as open() gives
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def describe_os_error(exc: OSError) -> str:
@@ -231,10 +238,6 @@ def write_text_safely(path: Path, text: str, what: str) -> bool:
         atomic_write_text(path, text)
     except OSError as exc:
         log.error("could not write %s %s: %s", what, path, describe_os_error(exc))
-        try:
-            path.with_name(f".{path.name}.tmp").unlink(missing_ok=True)
-        except OSError:
-            pass
         return False
     return True
 
