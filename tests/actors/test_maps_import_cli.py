@@ -10,15 +10,11 @@ from PIL import Image
 
 from scenaug.common.maps import load_map
 from scenaug.deploy.cli import main
+from tests.ros_maps import write_ros_map
 
 
-def write_ros_map(folder: Path, pixels: np.ndarray, name: str = "lab") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(pixels).save(folder / f"{name}.png")
-    path = folder / f"{name}.yaml"
-    path.write_text(f"image: {name}.png\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
-                    "occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
-    return path
+def write_lab(folder: Path, pixels: np.ndarray) -> Path:
+    return write_ros_map(folder, pixels, "lab", image_suffix=".png", mode="trinary")
 
 
 def lab_pixels() -> np.ndarray:
@@ -31,7 +27,7 @@ def lab_pixels() -> np.ndarray:
 
 
 def test_import_writes_a_map_that_loads_and_says_what_it_holds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    source = write_ros_map(tmp_path, lab_pixels())
+    source = write_lab(tmp_path, lab_pixels())
     out = tmp_path / "out" / "lab.json"
     argv = ["maps", "import", str(source), "--out", str(out), "--pairs", "3", "--min-blob", "2", "--seed", "1"]
     assert main(argv) == 0
@@ -45,7 +41,7 @@ def test_import_writes_a_map_that_loads_and_says_what_it_holds(tmp_path: Path, c
 
 def test_show_draws_the_yaml_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SCENAUG_CACHE", str(tmp_path / "cache"))
-    source = write_ros_map(tmp_path, lab_pixels())
+    source = write_lab(tmp_path, lab_pixels())
     png = tmp_path / "lab.png.out.png"
     assert main(["maps", "show", str(source), "--png", str(png), "--px-per-m", "40"]) == 0
     with Image.open(png) as img:
@@ -58,7 +54,7 @@ def test_show_draws_the_yaml_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 @pytest.mark.parametrize("case", ["missing image", "all occupied", "not a yaml"])
 def test_bad_input_is_exit_2_and_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str) -> None:
     px = lab_pixels() if case != "all occupied" else np.zeros((20, 20), dtype=np.uint8)
-    source = write_ros_map(tmp_path, px)
+    source = write_lab(tmp_path, px)
     if case == "missing image":
         (tmp_path / "lab.png").unlink()
     arg = str(source) if case != "not a yaml" else str(tmp_path / "lab.png")

@@ -18,6 +18,7 @@ from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, parse_map
 from scenaug.common.planning import line_of_sight, shortest_path_length
 from scenaug.common.reachability import solvable
 from scenaug.common.suites import map_suite
+from tests.ros_maps import write_ros_map
 
 OFFICE = Path(__file__).resolve().parent / "data" / "office.yaml"
 
@@ -30,13 +31,8 @@ def room_pixels(h: int = 60, w: int = 80) -> np.ndarray:
     return px
 
 
-def write_ros_map(folder: Path, pixels: np.ndarray, resolution: Any = 0.05, name: str = "room") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(pixels).save(folder / f"{name}.pgm")
-    path = folder / f"{name}.yaml"
-    path.write_text(f"image: {name}.pgm\nresolution: {resolution}\norigin: [1.0, -2.0, 0.0]\nnegate: 0\n"
-                    "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
-    return path
+def write_room(folder: Path, pixels: np.ndarray, resolution: Any = 0.05) -> Path:
+    return write_ros_map(folder, pixels, "room", resolution=resolution, origin=(1.0, -2.0))
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +59,7 @@ def test_office_tasks_are_clear_solvable_and_their_stored_lengths_recompute(offi
 
 
 def test_tasks_are_seeded(tmp_path: Path) -> None:
-    path = write_ros_map(tmp_path, room_pixels())
+    path = write_room(tmp_path, room_pixels())
     first, again = import_map(path, ImportOptions(pairs=4, seed=3)), import_map(path, ImportOptions(pairs=4, seed=3))
     other = import_map(path, ImportOptions(pairs=4, seed=4))
     assert first == again and first["tasks"] != other["tasks"]
@@ -71,7 +67,7 @@ def test_tasks_are_seeded(tmp_path: Path) -> None:
 
 
 def test_the_written_file_loads_with_its_walls_and_stored_lengths(tmp_path: Path) -> None:
-    path = write_ros_map(tmp_path, room_pixels())
+    path = write_room(tmp_path, room_pixels())
     data = import_map(path, ImportOptions(pairs=3))
     spec = load_map(write_map(data, tmp_path / "out" / "room.json"))
     assert spec.name == "room" and spec.bounds == (1.0, -2.0, 5.0, 1.0)
@@ -93,7 +89,7 @@ def one_line_error(path: Path, options: ImportOptions = ImportOptions(pairs=2)) 
 def test_an_all_occupied_map_is_one_clear_error(tmp_path: Path) -> None:
     px = np.full((10, 10), 205, dtype=np.uint8)  # all unknown, which counts as occupied
     px[0, 0] = 0
-    text = one_line_error(write_ros_map(tmp_path, px))
+    text = one_line_error(write_room(tmp_path, px))
     assert "every cell is occupied (unknown cells count as occupied: try --unknown free)" in text
 
 
@@ -101,17 +97,17 @@ def test_a_map_with_no_room_for_the_robot_is_one_clear_error(tmp_path: Path) -> 
     px = np.zeros((40, 40), dtype=np.uint8)
     px[5:15, 5:15] = 254  # a 0.5 m room: the 0.2 m robot + 0.1 m margin cannot stand anywhere
     px[25:35, 5:35] = 254  # a 0.5 m wide corridor: neither
-    text = one_line_error(write_ros_map(tmp_path, px))
+    text = one_line_error(write_room(tmp_path, px))
     assert "no free region is large enough for the robot (radius 0.2 m + 0.1 m margin)" in text
 
 
 @pytest.mark.parametrize(("resolution", "message"), [(0, "resolution: must be in (0, inf], got 0"), ("'5cm'", "expected a number, got '5cm'")])
 def test_a_wrong_resolution_is_one_clear_error(tmp_path: Path, resolution: Any, message: str) -> None:
-    assert message in one_line_error(write_ros_map(tmp_path, room_pixels(), resolution=resolution))
+    assert message in one_line_error(write_room(tmp_path, room_pixels(), resolution=resolution))
 
 
 def test_a_missing_image_or_yaml_is_one_clear_error(tmp_path: Path) -> None:
-    path = write_ros_map(tmp_path, room_pixels())
+    path = write_room(tmp_path, room_pixels())
     (tmp_path / "room.pgm").unlink()
     assert "room.pgm: no such file" in one_line_error(path)
     with pytest.raises(MapError, match=r"room\.pgm: no such file"):
@@ -143,7 +139,7 @@ def test_env_map_yaml_converts_once_into_the_cache_and_again_when_the_image_chan
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("SCENAUG_CACHE", str(tmp_path / "cache"))
-    path = write_ros_map(tmp_path / "maps", room_pixels())
+    path = write_room(tmp_path / "maps", room_pixels())
     spec = load_map(str(path))
     files = list((tmp_path / "cache").iterdir())
     assert len(files) == 1 and re.fullmatch(r"room-[0-9a-f]{12}\.json", files[0].name)
@@ -172,7 +168,7 @@ def test_the_cache_folder_follows_xdg_when_scenaug_cache_is_unset(tmp_path: Path
 
 def test_a_maps_tasks_form_an_ad_hoc_suite_with_their_lengths(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SCENAUG_CACHE", str(tmp_path / "cache"))
-    path = write_ros_map(tmp_path, room_pixels())
+    path = write_room(tmp_path, room_pixels())
     suite = map_suite(str(path))
     spec = load_map(str(path))
     assert suite.name == "map:room" and [ep.task for ep in suite.episodes] == list(spec.tasks)

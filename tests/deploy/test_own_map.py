@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
+from tests.ros_maps import write_ros_map
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 TINY = [
@@ -30,9 +30,7 @@ def write_lab(folder: Path) -> None:
     px[:, 78:81] = 0
     px[50:70, 78:81] = 254  # the door
     px[85:95, 20:50] = 0
-    Image.fromarray(px).save(folder / "lab.pgm")
-    (folder / "lab.yaml").write_text("image: lab.pgm\nresolution: 0.05\norigin: [-4.0, -3.0, 0.0]\nnegate: 0\n"
-                                     "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    write_ros_map(folder, px, "lab", origin=(-4.0, -3.0))
 
 
 def run(cwd: Path, *argv: str) -> subprocess.CompletedProcess[str]:
