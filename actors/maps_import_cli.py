@@ -45,8 +45,6 @@ def run_import(args: argparse.Namespace) -> int:
     if not args.name or not str(args.name).endswith((".yaml", ".yml")):
         raise MapError(f"maps import: give a ROS map .yaml file, got {args.name!r}")
     source = Path(args.name)
-    if not source.is_file():
-        raise MapError(f"map yaml {source}: no such file")
     opts = options(args)
     t0 = time.perf_counter()
     data = import_map(source, opts)

@@ -37,7 +37,9 @@ import numpy.typing as npt
 from scenaug.common.errors import MapError
 from scenaug.common.mapgen import map_text
 from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, parse_map
-from scenaug.common.occupancy import UnknownAs, boundary_segments, clean, read_map_yaml, rectangles, read_yaml
+from scenaug.common.occupancy import (
+    UnknownAs, boundary_segments, clean, image_path, read_map_yaml, read_yaml, rectangles,
+)
 from scenaug.common.reachability import ClearanceGrid
 from scenaug.common.runs import atomic_write_text
 from scenaug.common.seeding import derive_rng
@@ -172,11 +174,7 @@ def cache_dir() -> Path:
 
 def cache_key(yaml_path: Path, options: ImportOptions) -> str:
     """SHA-256 (hex) of the YAML bytes, the image bytes, the options and FORMAT_VERSION."""
-    data = read_yaml(yaml_path)
-    image = Path(str(data.get("image", "")))
-    image = image if image.is_absolute() else yaml_path.parent / image
-    if not image.is_file():
-        raise MapError(f"map yaml {yaml_path}: image {image}: no such file")
+    image = image_path(yaml_path, read_yaml(yaml_path))
     digest = hashlib.sha256()
     for part in (yaml_path.read_bytes(), image.read_bytes(), json.dumps([FORMAT_VERSION, asdict(options)]).encode()):
         digest.update(len(part).to_bytes(8, "little"))
@@ -186,7 +184,5 @@ def cache_key(yaml_path: Path, options: ImportOptions) -> str:
 
 def cached_import(yaml_path: Path, options: ImportOptions = ImportOptions()) -> Path:
     """The converted map file of ``yaml_path`` in the cache, converting it on the first call."""
-    if not yaml_path.is_file():
-        raise MapError(f"map yaml {yaml_path}: no such file")
     out = cache_dir() / f"{yaml_path.stem}-{cache_key(yaml_path, options)[:12]}.json"
     return out if out.is_file() else write_map(import_map(yaml_path, options), out)

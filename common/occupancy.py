@@ -101,6 +101,8 @@ def _number(src: str, key: str, value: Any, lo: float, hi: float) -> float:
 def read_yaml(path: Path) -> dict[str, Any]:
     import yaml  # local: only importing a ROS map needs PyYAML
 
+    if not path.is_file():
+        raise MapError(f"map yaml {path}: no such file")
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
@@ -121,12 +123,21 @@ def _origin(src: str, raw: Any) -> tuple[float, float]:
     return x, y
 
 
+def image_path(path: Path, data: dict[str, Any]) -> Path:
+    """The YAML's ``image`` (relative to the YAML's folder unless absolute); MapError if it is
+    not a file name or no such file exists."""
+    if not isinstance(data.get("image"), str) or not data["image"]:
+        raise MapError(f"map yaml {path}: image: expected a file name, got {data.get('image')!r}")
+    image = Path(data["image"]) if Path(data["image"]).is_absolute() else path.parent / data["image"]
+    if not image.is_file():
+        raise MapError(f"map yaml {path}: image {image}: no such file")
+    return image
+
+
 def _pixels(src: str, image: Path) -> npt.NDArray[np.float64]:
     """The image's values in [0, 255] as float64 (H, W): grey as is, colour as the mean of R, G, B."""
     from PIL import Image, UnidentifiedImageError  # local: only importing a ROS map needs it
 
-    if not image.is_file():
-        raise MapError(f"map yaml {src}: image {image}: no such file")
     try:
         with Image.open(image) as img:
             bands = img.getbands()
@@ -149,8 +160,6 @@ def read_map_yaml(path: Path) -> OccupancyGrid:
     for key in ("image", "resolution", "origin"):
         if key not in data:
             raise MapError(f"map yaml {src}: missing key {key!r}")
-    if not isinstance(data["image"], str) or not data["image"]:
-        raise MapError(f"map yaml {src}: image: expected a file name, got {data['image']!r}")
     resolution = _number(src, "resolution", data["resolution"], 0.0, math.inf)
     occ_th = _number(src, "occupied_thresh", data.get("occupied_thresh", 0.65), 0.0, 1.0)
     free_th = _number(src, "free_thresh", data.get("free_thresh", 0.196), 0.0, 1.0)
@@ -163,8 +172,7 @@ def read_map_yaml(path: Path) -> OccupancyGrid:
     if mode not in MODES:
         raise MapError(f"map yaml {src}: mode: {mode!r} is not supported (supported: {', '.join(MODES)})")
     origin = _origin(src, data["origin"])
-    image = Path(data["image"]) if Path(data["image"]).is_absolute() else path.parent / data["image"]
-    state = classify(_pixels(src, image), bool(negate), occ_th, free_th)
+    state = classify(_pixels(src, image_path(path, data)), bool(negate), occ_th, free_th)
     return OccupancyGrid(state, resolution, origin, src)
 
 
