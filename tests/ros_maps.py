@@ -1,27 +1,26 @@
-"""A ROS map (YAML + image) written for a test, as map_saver writes one: the one helper the
-import, CLI and training tests share."""
+"""A ROS map (YAML + image) written for a test: the one writer that the occupancy, import, CLI
+and training tests share."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from PIL import Image
 
+MAP_SAVER_KEYS: dict[str, object] = {"negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}
+"""What map_saver writes beside ``image``, ``resolution`` and ``origin`` (it omits ``mode``)."""
 
-def write_ros_map(
-    folder: Path, pixels: np.ndarray, name: str, *, image_suffix: str = ".pgm", resolution: Any = 0.05,
-    origin: tuple[float, float] = (0.0, 0.0), mode: str | None = None,
-) -> Path:
-    """``folder/<name><image_suffix>`` from ``pixels`` (0 occupied, 254 free) and ``folder/<name>.yaml``
-    beside it with map_saver's thresholds; the YAML's path. ``resolution`` is written as given
-    (a test may pass a bad one); ``mode`` only when given (map_saver omits it: trinary)."""
+
+def write_ros_map(folder: Path, pixels: np.ndarray, name: str = "m", image_suffix: str = ".png", **yaml_keys: object) -> Path:
+    """``folder/<name><image_suffix>`` from ``pixels`` ((H, W) or (H, W, C) uint8, row 0 the
+    top; 0 occupied, 254 free) and ``folder/<name>.yaml`` beside it; the YAML's path. The YAML
+    holds ``image``, ``resolution`` 0.05 and ``origin`` [0, 0, 0] unless ``yaml_keys`` says
+    otherwise, then ``yaml_keys`` as written (a test may pass a bad value, or a string)."""
     folder.mkdir(parents=True, exist_ok=True)
     image = f"{name}{image_suffix}"
-    Image.fromarray(pixels).save(folder / image)
+    Image.fromarray(np.asarray(pixels, dtype=np.uint8)).save(folder / image)
+    keys: dict[str, object] = {"image": image, "resolution": 0.05, "origin": [0.0, 0.0, 0.0], **yaml_keys}
     path = folder / f"{name}.yaml"
-    lines = [f"image: {image}", f"resolution: {resolution}", f"origin: [{origin[0]}, {origin[1]}, 0.0]", "negate: 0",
-             "occupied_thresh: 0.65", "free_thresh: 0.196", *([f"mode: {mode}"] if mode else [])]  # fmt: skip
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("".join(f"{key}: {value}\n" for key, value in keys.items()))
     return path

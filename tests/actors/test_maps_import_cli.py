@@ -10,11 +10,11 @@ from PIL import Image
 
 from scenaug.common.maps import load_map
 from scenaug.deploy.cli import main
-from tests.ros_maps import write_ros_map
+from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
 
 def write_lab(folder: Path, pixels: np.ndarray) -> Path:
-    return write_ros_map(folder, pixels, "lab", image_suffix=".png", mode="trinary")
+    return write_ros_map(folder, pixels, "lab", **MAP_SAVER_KEYS, mode="trinary")
 
 
 def lab_pixels() -> np.ndarray:

@@ -18,7 +18,7 @@ from scenaug.common.maps import ROBOT_RADIUS_M, MapSpec, load_map, parse_map
 from scenaug.common.planning import line_of_sight, shortest_path_length
 from scenaug.common.reachability import solvable
 from scenaug.common.suites import map_suite
-from tests.ros_maps import write_ros_map
+from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
 OFFICE = Path(__file__).resolve().parent / "data" / "office.yaml"
 
@@ -32,7 +32,7 @@ def room_pixels(h: int = 60, w: int = 80) -> np.ndarray:
 
 
 def write_room(folder: Path, pixels: np.ndarray, resolution: Any = 0.05) -> Path:
-    return write_ros_map(folder, pixels, "room", resolution=resolution, origin=(1.0, -2.0))
+    return write_ros_map(folder, pixels, "room", ".pgm", resolution=resolution, origin=[1.0, -2.0, 0.0], **MAP_SAVER_KEYS)
 
 
 @pytest.fixture(scope="module")

@@ -10,17 +10,13 @@ from PIL import Image
 
 from scenaug.common.errors import MapError
 from scenaug.common.occupancy import FREE, OCCUPIED, UNKNOWN, boundary_segments, clean, read_map_yaml, rectangles
+from tests.ros_maps import write_ros_map
 
 
 def write_map(folder: Path, pixels: np.ndarray, image: str = "m.png", **yaml_keys: object) -> Path:
-    """A map YAML + image in ``folder``; ``pixels`` (H, W) or (H, W, C) uint8, row 0 the top."""
-    folder.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.asarray(pixels, dtype=np.uint8)).save(folder / image)
-    keys: dict[str, object] = {"image": image, "resolution": 0.5, "origin": [0.0, 0.0, 0.0], **yaml_keys}
-    lines = [f"{k}: {v}" for k, v in keys.items()]
-    path = folder / "m.yaml"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    """``folder/m.yaml`` and its image at 0.5 m per cell, plus ``yaml_keys`` (the map defaults otherwise)."""
+    stem, suffix = image.rsplit(".", 1)
+    return write_ros_map(folder, pixels, stem, f".{suffix}", **{"resolution": 0.5, **yaml_keys})
 
 
 def random_grids() -> list[np.ndarray]:

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tests.ros_maps import write_ros_map
+from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 TINY = [
@@ -30,7 +30,7 @@ def write_lab(folder: Path) -> None:
     px[:, 78:81] = 0
     px[50:70, 78:81] = 254  # the door
     px[85:95, 20:50] = 0
-    write_ros_map(folder, px, "lab", origin=(-4.0, -3.0))
+    write_ros_map(folder, px, "lab", ".pgm", origin=[-4.0, -3.0, 0.0], **MAP_SAVER_KEYS)
 
 
 def run(cwd: Path, *argv: str) -> subprocess.CompletedProcess[str]:
