@@ -110,7 +110,7 @@ class CriticGroup:
     def __init__(self, q: TwinQ, v: ValueNet) -> None:
         self.slope, self.obs_scale = q.slope, q.obs_scale
         v_lins = [*v.hidden, v.out]
-        pairs: list[tuple[nn.Parameter, nn.Parameter | None]] = [
+        pairs: list[tuple[torch.Tensor, torch.Tensor | None]] = [
             (q.w_obs, v_lins[0].weight), (q.b_in, v_lins[0].bias), (q.w_act, None)
         ]
         for w, b, lin in zip(q.weights, q.biases, v_lins[1:]):
