@@ -34,8 +34,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import torch
-
 from scenaug.common.config import Config, TrainConfig, load_config, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.runargs import config_from_args, explicit_overrides, given_preset
@@ -121,18 +119,17 @@ def _location(args: argparse.Namespace) -> tuple[str, str]:
 
 
 def read_saved_config(checkpoint: Path) -> dict[str, Any]:
-    """The config a checkpoint was saved with. Memory-mapped: the tensors (a
-    replay can be gigabytes) are not read, the role's restore reads them later."""
-    if not checkpoint.is_file():
+    """The config a checkpoint was saved with (its digest verified; the previous checkpoint's
+    when the newest is damaged, as the role's restore will choose). Memory-mapped: the
+    tensors (a replay can be gigabytes) are read once for the digest, not held."""
+    from scenaug.learner.checkpoint import load_resumable, previous_path  # torch and the digest live there
+
+    if not checkpoint.is_file() and not previous_path(checkpoint).is_file():
         raise CheckpointError(f"{checkpoint}: no checkpoint to resume from")
-    try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True, mmap=True)
-    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
-        detail = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-        raise CheckpointError(f"checkpoint {checkpoint}: corrupt or not a checkpoint ({detail})") from exc
-    saved = state.get("config") if isinstance(state, dict) else None
+    state, where = load_resumable(checkpoint, mmap=True)  # verified; the previous one if the newest is damaged
+    saved = state.get("config")
     if not isinstance(saved, dict):
-        raise CheckpointError(f"checkpoint {checkpoint}: holds no saved config to resume with")
+        raise CheckpointError(f"checkpoint {where}: holds no saved config to resume with")
     return saved
 
 

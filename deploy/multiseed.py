@@ -49,7 +49,7 @@ from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
-from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.stacked import make_stacked_sac
 from scenaug.learner.replay import row_width
@@ -128,16 +128,15 @@ class MultiSeedTrainer:
         """Each member's checkpoint.pt (single-run format, without replay), then the
         run's: every member at this env step, with replay if ``replay.save_with_checkpoint``."""
         for m in self.members:
-            save_checkpoint(m.paths.checkpoint, self._member_state(m, with_replay=False))
+            save_checkpoint(m.paths.checkpoint, self._member_state(m, with_replay=False), keep_previous=True)
         with_replay = self.cfg.replay.save_with_checkpoint
         save_checkpoint(self.paths.checkpoint, {
             "kind": MULTISEED_KIND, "config": to_dict(self.cfg), "seeds": list(self.seeds),
             "members": [self._member_state(m, with_replay) for m in self.members],
-        })  # fmt: skip
+        }, keep_previous=True)  # fmt: skip
 
     def _restore(self) -> None:
-        state = load_checkpoint(self.paths.checkpoint)
-        where = self.paths.checkpoint
+        state, where = load_resumable(self.paths.checkpoint)  # the previous one if the newest is damaged
         if state.get("kind") != MULTISEED_KIND:
             raise CheckpointError(f"{where}: not a multi-seed checkpoint")
         if [int(s) for s in state["seeds"]] != self.seeds:

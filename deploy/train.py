@@ -55,7 +55,7 @@ from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_su
 from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.serial_eval import SerialSelection, log_record
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
-from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
@@ -145,10 +145,10 @@ class SerialTrainer:
         )  # fmt: skip
 
     def save(self) -> None:
-        save_checkpoint(self.paths.checkpoint, self._state())
+        save_checkpoint(self.paths.checkpoint, self._state(), keep_previous=True)
 
     def _restore(self) -> None:
-        saved = read_trainer_state(load_checkpoint(self.paths.checkpoint), self.paths.checkpoint)
+        saved = read_trainer_state(*load_resumable(self.paths.checkpoint))  # the previous one if the newest is damaged
         self.algo.load_state_dict(saved.algorithm)
         self.schedule.load_state_dict(saved.schedule)
         self.env_steps, self.episodes, self.evals = saved.env_steps, saved.episodes, saved.evals

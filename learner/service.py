@@ -44,7 +44,7 @@ from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
-from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.config_server import ConfigServer
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
@@ -126,13 +126,13 @@ class LearnerService:
 
     def save(self, path: Path | None = None) -> None:
         state = self._state()
-        save_checkpoint(path or self.paths.checkpoint, state)
+        save_checkpoint(path or self.paths.checkpoint, state, keep_previous=path is None)
         self.persist.saved(state)
 
     def _load_resume_state(self) -> dict[str, Any]:
-        state = load_checkpoint(self.paths.checkpoint)
+        state, where = load_resumable(self.paths.checkpoint)  # the previous one if the newest is damaged
         if state.get("kind") != "scenaug-learner":
-            raise CheckpointError(f"{self.paths.checkpoint}: not a learner checkpoint")
+            raise CheckpointError(f"{where}: not a learner checkpoint")
         return state
 
     def _restore(self, state: dict[str, Any]) -> None:

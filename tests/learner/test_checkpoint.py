@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 from pathlib import Path
@@ -13,7 +14,9 @@ import torch
 
 from scenaug.common.config import ScheduleConfig, SACConfig
 from scenaug.common.errors import CheckpointError
-from scenaug.learner.checkpoint import HOLD_ENV, load_checkpoint, save_checkpoint
+from scenaug.learner.checkpoint import (
+    HOLD_ENV, load_checkpoint, load_resumable, payload_digest, previous_path, save_checkpoint,
+)  # fmt: skip
 from scenaug.learner.replay import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
@@ -147,3 +150,66 @@ def test_an_armed_hold_stops_the_writer_between_the_temp_file_and_the_rename(
         _, status = os.waitpid(pid, 0)
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
     assert load_checkpoint(path) == {"v": 2} and not temp.exists()
+
+
+def _damage(path: Path, n: int = 64, seed: int = 0) -> None:
+    """``n`` random bytes written over the middle of ``path`` (what the disk probe did)."""
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + n] = np.random.default_rng(seed).integers(0, 256, n, dtype=np.uint8).tobytes()
+    path.write_bytes(bytes(data))
+
+
+def test_64_random_bytes_in_the_middle_are_caught_by_the_digest_in_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"weights": torch.linspace(-1, 1, 50_000), "steps": 7})
+    assert load_checkpoint(path)["steps"] == 7  # the digest is not part of what a load returns
+    _damage(path)
+    with pytest.raises(CheckpointError, match="damaged on disk") as info:  # it used to load: finite garbage
+        load_checkpoint(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_previous_checkpoint_is_kept_and_taken_with_one_line_when_the_newest_is_damaged(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "checkpoint.pt"
+    for v in (1, 2, 3):
+        save_checkpoint(path, {"v": v, "w": torch.full((20_000,), float(v))}, keep_previous=True)
+    prev = previous_path(path)
+    assert prev.name == "checkpoint.prev.pt" and load_checkpoint(prev)["v"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.prev.pt", "checkpoint.pt"]  # no temp left
+    assert load_resumable(path)[0]["v"] == 3
+    _damage(path)
+    with caplog.at_level(logging.WARNING):
+        state, where = load_resumable(path)
+    assert (state["v"], where) == (2, prev)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "damaged on disk" in lines[0] and f"resuming from the previous checkpoint {prev}" in lines[0]
+    _damage(prev)
+    with pytest.raises(CheckpointError, match="and the previous one") as info:
+        load_resumable(path)
+    assert str(path) in str(info.value) and str(prev) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_checkpoint_without_a_digest_loads_with_one_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    path = tmp_path / "old.pt"
+    torch.save({"v": 1, "w": torch.ones(3)}, path)  # what the code before digests wrote
+    with caplog.at_level(logging.WARNING):
+        state = load_checkpoint(path)
+    assert state["v"] == 1
+    assert [r.getMessage() for r in caplog.records] == [
+        f"checkpoint {path} has no digest (written before checkpoints carried one): loaded unverified"
+    ]
+
+
+def test_the_digest_covers_keys_types_and_every_tensor_byte() -> None:
+    base = {"a": torch.zeros(4), "b": [1, 2.0, "x", None, (True,)], 3: {"n": np.int64(5)}}
+    digest = payload_digest(base)
+    assert payload_digest({**base, "a": torch.zeros(4, dtype=torch.float64)}) != digest  # dtype
+    assert payload_digest({**base, "a": torch.zeros(2, 2)}) != digest  # shape
+    bumped = torch.zeros(4)
+    bumped[3] = 1e-45  # one bit of one value
+    assert payload_digest({**base, "a": bumped}) != digest
+    assert payload_digest({**base, "b": [1, 2, "x", None, (True,)]}) != digest  # 2.0 is not 2
+    assert payload_digest({**base, "b": [1, 2.0, "x", None, [True]]}) != digest  # a tuple is not a list
