@@ -88,7 +88,7 @@ DIGEST_SCHEME = 1
 """How :func:`payload_digest` walks a state: bump on any change of its encoding."""
 
 
-def _digest_parts(obj: Any) -> Iterator[bytes]:
+def _digest_parts(obj: Any) -> Iterator[bytes | memoryview]:
     """A canonical byte stream of a storable state: a type tag, then the value (lengths framed,
     so that no two different states give the same stream)."""
     if isinstance(obj, torch.Tensor):
@@ -96,7 +96,7 @@ def _digest_parts(obj: Any) -> Iterator[bytes]:
         yield b"T" + str(t.dtype).encode() + struct.pack("<I", t.dim()) + struct.pack(f"<{t.dim()}q", *t.shape)
         raw = t.reshape(-1).view(torch.uint8).numpy() if t.numel() else np.zeros(0, np.uint8)
         yield struct.pack("<Q", raw.nbytes)
-        yield memoryview(raw)
+        yield memoryview(np.ascontiguousarray(raw).data)
     elif isinstance(obj, dict):
         yield b"D" + struct.pack("<Q", len(obj))
         for key, value in obj.items():

@@ -163,6 +163,15 @@ class Ingest:
         self.inserted += len(seqs)
         self.episodes_done += episodes_ended
 
+    def count_lost(self, ident: Identity, n: int) -> None:
+        """``n`` rows of ``ident`` counted as accepted (by a checkpoint or :meth:`count_stored`)
+        turned out damaged on the replay log's disk and are not in the replay: no longer
+        accepted, a gap of that identity instead (lost after arrival, where a gap is lost before)."""
+        state = self.identities.setdefault(ident, IdentityState())
+        state.accepted -= n
+        state.gaps += n
+        self.inserted -= n
+
     def _note_augmentation(self, sender: str, batch: TransitionBatch) -> None:
         """augment.* may differ per actor (a mixed fleet), so it is not in the fingerprint;
         say once when an actor augments although this learner's config does not."""

@@ -22,6 +22,7 @@ caller's bug from misaligning rows.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -102,6 +103,24 @@ def row_slices(obs_dim: int, act_dim: int) -> RowSlices:
     :func:`row_width`): the buffer's table, :func:`batch_of` and the replay log's records share it."""
     o, a = obs_dim, act_dim
     return slice(0, o), slice(o, o + a), o + a, slice(o + a + 1, 2 * o + a + 1), 2 * o + a + 1
+
+
+def row_checks(obs_dim: int, act_dim: int) -> Callable[[npt.NDArray[np.float32]], list[tuple[npt.NDArray[np.bool_], str]]]:
+    """The rules ingest applies to a batch (``TransitionBatch``, common/wire/messages.py),
+    row by row on stored rows: every value finite, actions in [-1, 1], done 0 or 1. The
+    replay log applies them to what it reads back, so that a row ingest would refuse never
+    reaches the replay from disk either."""
+    _, act, _, _, done = row_slices(obs_dim, act_dim)
+
+    def check(rows: npt.NDArray[np.float32]) -> list[tuple[npt.NDArray[np.bool_], str]]:
+        with np.errstate(invalid="ignore"):
+            return [
+                (np.asarray(~np.isfinite(rows).all(axis=1)), "a NaN or infinite value"),
+                (np.asarray((np.abs(rows[:, act]) > 1.0).any(axis=1)), "an action outside [-1, 1]"),
+                ((rows[:, done] != 0.0) & (rows[:, done] != 1.0), "done neither 0 nor 1"),
+            ]
+
+    return check
 
 
 def pack_rows(

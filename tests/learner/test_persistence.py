@@ -86,7 +86,7 @@ def test_a_resume_rebuilds_the_newest_rows_in_ring_order_and_counts_in_those_aft
     del first  # killed
 
     resumed = Learner.start(tmp_path, state)
-    assert resumed.restored == (True, 10, 12)
+    assert resumed.restored == (True, 10, 12, 0)
     assert resumed.replay_seqs() == list(range(14, 24))  # the newest capacity rows, oldest first
     resumed.replay.add(np.full(OBS, 99.0), np.zeros(ACT), 0.0, np.zeros(OBS), False)
     assert resumed.replay_seqs() == [*range(15, 24), 99]  # the next insert overwrote the oldest
@@ -128,4 +128,44 @@ def test_a_log_that_is_not_the_checkpoints_is_replaced_with_one_line(
     fresh.take(0, 2)
     foreign = {"ingest": fresh.ingest.state_dict(), "replay_log": {"id": "0000ffff", "rows": 2}}
     resumed = Learner.start(tmp_path, foreign)  # a checkpoint from another log
-    assert resumed.restored == (False, 0, 0) and len(resumed.replay) == 0
+    assert resumed.restored == (False, 0, 0, 0) and len(resumed.replay) == 0
+
+
+def _flip_record(run: Path, learner: Learner, record: int) -> None:
+    """One byte of ``record``'s row flipped in the open chunk of the log (chunk_rows=4: chunk record // 4)."""
+    from scenaug.learner.replay_chunks import chunk_name
+
+    log = learner.persist.log
+    assert log is not None
+    chunk, k = divmod(record, log.chunk_rows)
+    path = next(p for p in (run / "replay").glob(f"{chunk_name(chunk, sealed=True)}*"))
+    data = bytearray(path.read_bytes())
+    data[len(log._header) + k * log.dtype.itemsize + 2] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+def test_a_damaged_record_is_counted_lost_once_so_inserted_replay_and_gaps_agree(tmp_path: Path) -> None:
+    first = Learner.start(tmp_path, capacity=100)
+    for k in range(3):
+        first.take(4 * k, 4)
+    state = first.checkpoint()  # counts 12
+    first.take(12, 4)  # 4 after it, committed below
+    first.persist.checkpoint_state()
+    _flip_record(tmp_path, first, 5)  # before the checkpoint's position: the checkpoint counted it
+    _flip_record(tmp_path, first, 14)  # after it
+    del first
+
+    resumed = Learner.start(tmp_path, state, capacity=100)
+    assert resumed.restored == (True, 14, 3, 2)  # 3 good rows after the checkpoint
+    ident = resumed.ingest.identities[("a0", "i1")]
+    assert (ident.next_seq, ident.accepted, ident.gaps) == (16, 14, 2)
+    assert resumed.ingest.inserted == len(resumed.replay) == 14  # it was 16 against 14 rows
+    assert 5 not in resumed.replay_seqs() and 14 not in resumed.replay_seqs()
+    again = resumed.checkpoint()
+    assert again["replay_log"]["lost"] == [5, 14]
+    del resumed
+
+    twice = Learner.start(tmp_path, again, capacity=100)  # a second resume takes nothing off again
+    ident = twice.ingest.identities[("a0", "i1")]
+    assert twice.restored == (True, 14, 0, 0) and (ident.next_seq, ident.accepted, ident.gaps) == (16, 14, 2)
+    assert twice.ingest.inserted == len(twice.replay) == 14

@@ -139,7 +139,7 @@ def test_fsync_cadence_commits_once_per_period_and_only_new_rows(
 
 def test_another_row_width_is_refused_with_one_line(tmp_path: Path) -> None:
     open_log(tmp_path / "replay").close()
-    with pytest.raises(CheckpointError, match="rows of 6 values; this learner writes format 1, rows of 9"):
+    with pytest.raises(CheckpointError, match="rows of 6 values; this learner writes format 2, rows of 9"):
         ReplayLog.open(tmp_path / "replay", 9, 8, 1000)
 
 
@@ -170,3 +170,116 @@ def test_a_full_disk_holds_the_rows_in_order_acknowledges_nothing_and_writes_the
     assert log.commit() == {A: 320} and log.error is None and log.queued == 0
     log.close()
     assert read_back(open_log(disk / "replay", chunk_rows=100_000))[1] == [(0, s) for s in range(320)]
+
+
+def _record_offset(log: ReplayLog, record: int) -> int:
+    return len(log._header) + record * log.dtype.itemsize
+
+
+def test_a_flipped_byte_in_an_acknowledged_record_costs_that_record_alone(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    log = open_log(tmp_path / "replay", chunk_rows=64)
+    fill(log, [(A, 0, 10), (B, 0, 10), (A, 10, 10)])
+    assert log.commit() == {A: 20, B: 10}  # all 30 acknowledged: no actor holds them any more
+    fill(log, [(B, 10, 4)])  # and 4 never committed
+    log.close()
+    part = tmp_path / "replay" / chunk_name(0, sealed=False)
+    with open(part, "r+b") as f:  # one byte of record 5's row
+        f.seek(_record_offset(log, 5) + 3)
+        byte = f.read(1)
+        f.seek(-1, os.SEEK_CUR)
+        f.write(bytes([byte[0] ^ 0x10]))
+    with caplog.at_level(logging.WARNING, logger="scenaug.learner"):
+        again = open_log(tmp_path / "replay", chunk_rows=64)
+    values, keys = read_back(again)
+    assert len(values) == 33 and 5.5 not in values  # the other 33 rows, the 4 unsynced ones too
+    assert keys == [(0, s) for s in range(10) if s != 5] + [(1, s) for s in range(10)] + [(0, s) for s in range(10, 20)] + [
+        (1, s) for s in range(10, 14)
+    ]
+    assert [(r.row, r.ident, r.seq, r.what, r.acknowledged) for r in again.lost] == [(5, A, 5, "checksum mismatch", True)]
+    assert again.positions == {A: 20, B: 14} and again.end == 34
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "record 5 (row 5, a0:inc-a seq 5): checksum mismatch" in lines[0]
+    assert "acknowledged, so the actors will not resend them" in lines[0] and "page cache" not in lines[0]
+
+
+@pytest.mark.parametrize("checksummed", [False, True], ids=["raw", "crc-recomputed"])
+def test_nan_huge_and_infinite_values_in_a_sealed_chunk_are_dropped_and_named(tmp_path: Path, checksummed: bool) -> None:
+    """NaN, 1e30 (in an action: beyond what ingest accepts) and -inf in three records of a
+    sealed chunk: with their checksums left as they were, or recomputed to match."""
+    check = __import__("scenaug.learner.replay", fromlist=["row_checks"]).row_checks(2, 1)  # width 2*2+1+2 = 7
+    log = ReplayLog.open(tmp_path / "replay", 7, 8, 1000, check_rows=check)
+    for first in (0, 4, 8):
+        good = np.full((4, 7), 0.5, np.float32)
+        good[:, 6] = 0.0  # done
+        log.append(A, first, good, np.zeros(4, np.uint32))
+    log.commit()
+    log.close()
+    sealed = tmp_path / "replay" / chunk_name(0, sealed=True)
+    records = np.load(sealed, mmap_mode="r+")
+    for k, col, value in ((1, 0, np.nan), (3, 2, 1e30), (6, 3, -np.inf)):  # obs, action, reward
+        records["row"][k, col] = value
+    if checksummed:
+        records["crc"] = __import__("scenaug.learner.replay_chunks", fromlist=["record_crc"]).record_crc(records)
+    records.flush()
+    del records
+    again = ReplayLog.open(tmp_path / "replay", 7, 8, 1000, check_rows=check)
+    got = [r for _, recs in again.records(0) for r in recs["row"].tolist()]
+    assert len(got) == 9 and np.isfinite(got).all() and np.abs(np.asarray(got)[:, 2]).max() <= 1
+    whats = [r.what for r in again.lost]
+    if checksummed:
+        assert whats == ["a NaN or infinite value", "an action outside [-1, 1]", "a NaN or infinite value"]
+    else:
+        assert whats == ["checksum mismatch"] * 3
+    assert [(r.row, r.ident, r.seq) for r in again.lost] == [(1, A, 1), (3, A, 3), (6, A, 6)]
+
+
+def test_a_deleted_index_is_rebuilt_from_the_journal_and_the_chunks_losing_no_row(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    log = open_log(tmp_path / "replay")
+    fill(log, [(A, 0, 5), (B, 0, 7)])
+    log.clear()  # a stage switch at row 12: a resume rebuilds from there
+    fill(log, [(A, 5, 6)])  # 18 rows: chunks 0 and 1 sealed, 2 open
+    log.commit()
+    log_id = log.log_id
+    log.close()
+    (tmp_path / "replay" / "index.json").unlink()
+    with caplog.at_level(logging.WARNING, logger="scenaug.learner"):
+        again = open_log(tmp_path / "replay")
+    assert any("index.json was missing; rebuilt from identities.jsonl and the chunks (18 rows, 2 identities, "
+               "nothing deleted)" in r.getMessage() for r in caplog.records)  # fmt: skip
+    assert (again.log_id, again.end, again.identities, again.cleared_at) == (log_id, 18, [A, B], 12)
+    assert again.positions == {A: 11, B: 7} and (tmp_path / "replay" / "index.json").exists()
+    assert read_back(again)[1] == [(0, s) for s in range(5)] + [(1, s) for s in range(7)] + [(0, s) for s in range(5, 11)]
+
+
+def test_without_index_and_journal_the_log_is_refused_in_one_line_and_kept(tmp_path: Path) -> None:
+    log = open_log(tmp_path / "replay")
+    fill(log, [(A, 0, 12)])
+    log.close()
+    (tmp_path / "replay" / "index.json").unlink()
+    (tmp_path / "replay" / "identities.jsonl").unlink()
+    with pytest.raises(CheckpointError, match="index.json is missing and so is identities.jsonl") as info:
+        open_log(tmp_path / "replay")
+    assert "nothing was deleted" in str(info.value) and "\n" not in str(info.value)
+    assert sorted(p.name for p in (tmp_path / "replay").iterdir()) == ["chunk-000000.npy", "chunk-000001.npy.part"]
+
+
+def test_a_format_1_log_is_migrated_on_open(tmp_path: Path) -> None:
+    import json
+
+    log = open_log(tmp_path / "replay")
+    fill(log, [(A, 0, 3), (B, 0, 2)])
+    log.commit()
+    log.close()
+    index_path = tmp_path / "replay" / "index.json"
+    index = json.loads(index_path.read_text())
+    index_path.write_text(json.dumps({**index, "format": 1}))  # what the code before the journal wrote
+    (tmp_path / "replay" / "identities.jsonl").unlink()
+    again = open_log(tmp_path / "replay")
+    again.close()
+    assert json.loads(index_path.read_text())["format"] == 2
+    index_path.unlink()  # and now an index lost is rebuilt
+    assert open_log(tmp_path / "replay").identities == [A, B]
