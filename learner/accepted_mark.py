@@ -65,22 +65,30 @@ class AcceptedMark:
 
 def resume_loss(
     record: AcceptedRecord | None, generation: str, inserted: int, replay_restored: bool, mark_path: Path,
-    from_log: bool = False,
+    from_log: bool = False, lost: int = 0, persist: bool = False,
 ) -> str:
     """The part of the resume log line that says what the crash lost, honestly ("" for nothing).
 
     ``inserted``: what the resumed learner counts, the checkpoint's transitions plus, with
-    ``from_log``, those its replay log holds after them (learner/persistence.py)."""
+    ``from_log``, those its replay log holds after them, less ``lost``, the rows the log found
+    damaged on disk (learner/persistence.py). ``persist``: the config keeps a replay log."""
     parts = []
     if record is None or record.generation != generation:
         if not from_log:
             parts.append(f"transitions accepted after the last checkpoint, if any, are lost (no record in {mark_path})")
     elif from_log and record.inserted > inserted:
-        parts.append(f"{record.inserted - inserted} transitions accepted before the crash are not in the replay log "
-                     "(lost with the page cache); the actors resend those they had no acknowledgement for")  # fmt: skip
+        missing = record.inserted - inserted
+        damaged = min(lost, missing)
+        parts.append(
+            f"{missing} transitions accepted before the crash are not in the replay log: "
+            + (f"{damaged} damaged on disk (lost, counted as gaps, not resent); " if damaged else "")
+            + f"{missing - damaged} never made durable (a torn tail, never acknowledged: their actors resend them)"
+        )  # fmt: skip
     elif not from_log:
         parts.append(f"{max(0, record.inserted - inserted)} transitions accepted after the last checkpoint are lost")
     if not replay_restored:
         size = f"of {record.replay_size} transitions " if record is not None and record.generation == generation else ""
-        parts.append(f"the replay {size}was not saved (set replay.persist=true to keep it)")
+        why = ("its replay log was not the checkpoint's (see the replay log's line above)" if persist
+               else "set replay.persist=true to keep it")  # fmt: skip
+        parts.append(f"the replay {size}was not restored ({why})")
     return "; ".join(parts)

@@ -152,6 +152,7 @@ class LearnerService:
         loss = resume_loss(
             read_accepted_mark(self.paths.accepted_mark), self.generation, self.ingest.inserted,
             "replay" in state or restored.from_log, self.paths.accepted_mark, restored.from_log,
+            restored.lost, self.cfg.replay.persist,
         )  # fmt: skip
         (log.warning if loss else log.info)(
             "resumed %s: %d updates, %d transitions, policy v%d, generation %s%s",
