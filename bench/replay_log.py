@@ -10,6 +10,12 @@ without it; rounds alternate, and the medians are reported. The ratio is the log
 share of ingest at full speed (a training learner takes in a few thousand transitions
 a second); a commit's time (fsync of what came in since the last, index rewrite) is
 what one learner loop tick pays once a period.
+
+Then the cost of checking on resume: a log of ``--verify-rows`` rows (the default replay
+capacity) is written and opened as ``--resume`` opens it (every record's CRC, identity and
+values checked, sealed chunks included), and a checkpoint holding a replay of that size is
+saved and loaded (its SHA-256 digest computed and verified), each timed with a cold and a
+warm page cache where the box allows (cold needs root: ``/proc/sys/vm/drop_caches``).
 """
 
 from __future__ import annotations
@@ -26,7 +32,10 @@ from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.learner.ingest import Ingest
 from scenaug.learner.persistence import ReplayPersistence
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.common.runs import Identity
+from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.learner.replay import ReplayBuffer, row_checks, row_width
+from scenaug.learner.replay_log import ReplayLog
 
 OBS, ACT = 34, 2
 CAPACITY = 500_000
@@ -69,13 +78,67 @@ def run(batches: list[bytes], n: int, persist: bool, fsync_period_s: float) -> t
     return rate, commits
 
 
+def _drop_caches() -> bool:
+    try:
+        Path("/proc/sys/vm/drop_caches").write_text("1\n")
+        return True
+    except OSError:
+        return False
+
+
+def verify_cost(rows: int, rounds: int) -> None:
+    """Seconds to open (check) a log of ``rows`` rows, and to save/load a checkpoint of that replay."""
+    width = row_width(OBS, ACT)
+    rng = np.random.default_rng(0)
+    block = rng.uniform(-1, 1, (256, width)).astype(np.float32)
+    block[:, -1] = 0.0
+    with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
+        directory = Path(tmp) / "replay"
+        log = ReplayLog.open(directory, width, 16384, CAPACITY)
+        for k in range(rows // 256):
+            log.append(Identity("a0", "bench"), 256 * k, block, np.zeros(256, np.uint32))
+        log.commit()
+        log.close()
+        opened: dict[str, list[float]] = {"cold": [], "warm": []}
+        for _ in range(rounds):
+            for cache in ("cold", "warm"):
+                if cache == "cold" and not _drop_caches():
+                    continue
+                t0 = time.perf_counter()
+                ReplayLog.open(directory, width, 16384, CAPACITY, check_rows=row_checks(OBS, ACT)).close()
+                opened[cache].append(time.perf_counter() - t0)
+        for cache, took in opened.items():
+            if took:
+                print(f"open --resume of a {rows}-row log ({rows * log.dtype.itemsize / 2**20:.0f} MiB), {cache} cache: "
+                      f"median {np.median(took):.2f} s ({rows / np.median(took) / 1e6:.2f} M rows/s)")  # fmt: skip
+        state = {"replay": {"table": np.tile(block, (rows // 256, 1))}}
+        ck = Path(tmp) / "checkpoint.pt"
+        saves, loads = [], []
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            save_checkpoint(ck, state, keep_previous=True)
+            saves.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            load_checkpoint(ck)
+            loads.append(time.perf_counter() - t0)
+        size = ck.stat().st_size / 2**20
+        print(f"checkpoint of that replay ({size:.0f} MiB): save median {np.median(saves):.2f} s, "
+              f"load (digest verified) median {np.median(loads):.2f} s")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=200_000, help="transitions per round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--fsync-period-s", type=float, default=1.0)
+    parser.add_argument("--verify-rows", type=int, default=CAPACITY, help="rows of the log a resume checks")
+    parser.add_argument("--only-verify", action="store_true", help="skip the ingest rounds")
     args = parser.parse_args()
     print(machine_line("numpy"))
+    print("== checking on resume ==")
+    verify_cost(args.verify_rows, args.rounds)
+    if args.only_verify:
+        return
     print(f"== learner ingest with and without the replay log (fsync every {args.fsync_period_s:g} s) ==")
     for n in (32, 256):
         batches = payloads(n, max(1, args.rows // n), Codec(OBS, ACT))
