@@ -126,7 +126,11 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     inode = ckpt.stat().st_ino
     trainer.save()
     assert ckpt.stat().st_ino != inode
-    assert sorted(p.name for p in ckpt.parent.iterdir()) == ["best.pt", "checkpoint.pt", "eval.csv", "eval.jsonl", "summary.json"]
+    # The file it replaced is kept as the fallback for a damaged newest one.
+    assert ckpt.with_name("checkpoint.prev.pt").stat().st_ino == inode
+    assert sorted(p.name for p in ckpt.parent.iterdir()) == [
+        "best.pt", "checkpoint.prev.pt", "checkpoint.pt", "eval.csv", "eval.jsonl", "summary.json"
+    ]
 
 
 def test_resume_restores_counters_and_weights_and_updates_bit_identically(tmp_path: Path) -> None:
