@@ -35,6 +35,7 @@ from scenaug.common.method_config import (
 from scenaug.common.runtime_config import LimiterConfig, MonitorConfig, RuntimeConfig
 from scenaug.common.typed_config import build_dataclass, check_choices, merge_override, parse_override
 from scenaug.common.typed_config import check as _check
+from scenaug.common.wire.checks import id_problem
 
 RewardKind = Literal["sparse", "dense"]
 Device = Literal["cpu", "cuda", "auto"]
@@ -256,6 +257,8 @@ class TrainConfig:
         _check(self.eval_interval > 0, "train.eval_interval", "must be > 0", self.eval_interval)
         _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0", self.checkpoint_interval)
         _check(self.snapshot_interval >= 0, "train.snapshot_interval", "must be >= 0", self.snapshot_interval)
+        problem = id_problem(self.run_id) if self.run_id else None  # it names runs/<run_id>/ and every key
+        _check(problem is None, "train.run_id (--run-id)", str(problem))
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import json
 
 from scenaug.common.config import PRESETS, Config, load_config
 from scenaug.common.errors import ConfigError
+from scenaug.common.wire.checks import id_problem
 
 
 class DefaultPreset(str):
@@ -72,6 +73,24 @@ FLAG_KEYS = {
     "zenoh_config": "runtime.zenoh_config",
     "worlds": "runtime.worlds_per_actor",
 }
+
+
+ID_FLAGS = {"actor_id": "--actor-id", "run_id": "--run-id"}
+"""The id flags of the roles' parsers (a flag absent from a role's parser is skipped)."""
+
+
+def check_id_flags(args: argparse.Namespace) -> None:
+    """One line naming the flag and the limit, before anything starts, for an id that
+    :func:`~scenaug.common.wire.checks.id_problem` refuses (too long, a wildcard, a space):
+    it would otherwise fail later, or, as part of a key the learner builds, inside it."""
+    for attr, flag in ID_FLAGS.items():
+        value = getattr(args, attr, None)
+        if value is None or (value == "" and attr == "run_id"):  # an empty --run-id: a fresh one
+            continue
+        problem = id_problem(value)
+        if problem is not None:
+            shown = f"{value[:20]!r}..." if len(value) > 20 else repr(value)
+            raise ConfigError(f"{flag} {shown}: {problem}")
 
 
 def add_transport_arguments(parser: argparse.ArgumentParser, listen: bool = False) -> None:

@@ -35,6 +35,7 @@ from scenaug.common.maps import check_maps
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import role_config
 from scenaug.common.run_lock import RunLock
+from scenaug.common.runargs import check_id_flags
 from scenaug.common.runs import RunPaths
 from scenaug.common.stages import Stages
 from scenaug.common.transport import Mode, Transport, open_when_reachable
@@ -75,6 +76,7 @@ def run_role(
     monitor is closed (e.g. to merge the recordings it wrote). ``lock``: the role
     writes the run directory and holds its :class:`RunLock` (learner, trainer).
     ``monitored=False``: the body opens its own monitors (a multi-seed trainer, one per member)."""
+    check_id_flags(args)  # one line naming the flag, before the config loads or anything opens
     cfg = role_config(args)
     # A bad map is a config error: one line, and before paths() creates runs/<run>/.
     check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)

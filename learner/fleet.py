@@ -49,11 +49,23 @@ class Fleet:
         self._lock = threading.Lock()
         self._events: deque[tuple[PublicIdentity, bool]] = deque()
         self._reservations_failing = False
+        self._bad_token_noted = False
 
     # ---- transport threads -------------------------------------------
     def on_token(self, joined: bool) -> Callable[[str], None]:
         """A liveliness callback for ``alive/actor/<id>/<tag>`` appearing or going."""
-        return lambda key: self._event(PublicIdentity(*self.topics.parse_alive(key)[1:]), joined)
+
+        def on_key(key: str) -> None:
+            try:
+                who = PublicIdentity(*self.topics.parse_alive(key)[1:])
+            except ConfigError as err:  # an over-long or malformed id or tag: it never gets credit
+                if not self._bad_token_noted:
+                    log.warning("ignored liveliness token: %s (said once)", err)
+                self._bad_token_noted = True
+                return
+            self._event(who, joined)
+
+        return on_key
 
     def _event(self, who: PublicIdentity, joined: bool) -> None:
         with self._lock:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from scenaug.common.runs import write_text_safely
+from scenaug.common.wire.checks import metric_name
 
 if TYPE_CHECKING:
     from scenaug.learner.service import LearnerService
@@ -51,7 +52,7 @@ def learner_stats(svc: LearnerService) -> dict[str, float | int | str]:
     for reason, n in svc.ingest.rejections.by_reason().items():
         out[f"learner/rejected/{reason}"] = n
     for ident, n in svc.ingest.accepted_by_identity().items():
-        out[f"learner/accepted/{ident}"] = n
+        out[accepted_key(ident)] = n
     out.update(_lag_and_latency(svc))
     for k, v in svc.metrics.items():
         if math.isfinite(v):
@@ -59,6 +60,13 @@ def learner_stats(svc: LearnerService) -> dict[str, float | int | str]:
         else:  # a diverged loss must show, not break the stats message
             out["learner/nonfinite_metrics"] = int(out.get("learner/nonfinite_metrics", 0)) + 1
     return out
+
+
+def accepted_key(ident: str) -> str:
+    """``learner/accepted/<actor id>:<incarnation>``: the full identity when it fits a metrics
+    key (always, for identities accepted now: :data:`~scenaug.common.wire.checks.MAX_METRIC_NAME_CHARS`),
+    a stable short form for one an older learner stored (``learner_summary.json`` keeps it whole)."""
+    return metric_name(f"learner/accepted/{ident}")
 
 
 def _lag_and_latency(svc: LearnerService) -> dict[str, float | int]:

@@ -23,12 +23,13 @@ import logging
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, to_dict
-from scenaug.common.errors import CheckpointError, SchemaError
+from scenaug.common.errors import CheckpointError, ScenaugError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
@@ -63,6 +64,37 @@ CONTROL_PERIOD_S = 0.05
 STATS_PERIOD_S = 1.0
 MAX_UPDATES_PER_TICK = 16
 MAX_MESSAGES_PER_TICK = 64
+
+
+class LoopGuard:
+    """Runs a step of the loop that works on what the learner received (stats built from
+    identities, the fleet's view, evaluation results, each batch taken in).
+
+    A failure there is an input no check foresaw, or a bug; it must not end the learner,
+    whose ScenaugError would exit 2 ("bad config") and be restarted by nobody. So each
+    step's failure is logged once, in one line, while it lasts, and the loop goes on::
+
+        guard = LoopGuard()
+        guard.run("stats", publish_stats)   # False if it failed (logged once per failing spell)
+    """
+
+    def __init__(self) -> None:
+        self._failing: set[str] = set()
+
+    def run(self, step: str, action: Callable[[], object]) -> bool:
+        try:
+            action()
+        except Exception as err:  # the top of one step of the worker loop: see the class docstring
+            if step not in self._failing:
+                self._failing.add(step)
+                text = " ".join(str(err).split())[:300]
+                log.error("%s failed (%s: %s); the learner goes on, skipping it while it fails", step,
+                          type(err).__name__, text)  # fmt: skip
+            return False
+        if step in self._failing:
+            self._failing.discard(step)
+            log.info("%s works again", step)
+        return True
 
 
 class LearnerService:
@@ -101,6 +133,7 @@ class LearnerService:
         if state is not None:
             self._restore(state)
         self.stages = StageTracker.for_config(cfg, self.ingest.inserted, self.replay, monitor, self._replay_cleared)
+        self.guard = LoopGuard()
 
     def _replay_cleared(self) -> None:
         self.limiter.pause()
@@ -255,14 +288,15 @@ class LearnerService:
             now = time.monotonic()
             done = self._budget_spent() and (self.limiter.caught_up() or not self.limiter.started)
             if now >= next_control or done:
-                self._control(stop=done)
+                self.guard.run("control", lambda: self._control(stop=done))
                 next_control = now + CONTROL_PERIOD_S
             if now >= next_stats:
-                self._publish_stats(max(1e-6, now - last[0]), last[1], last[2])
+                dt, prev = max(1e-6, now - last[0]), last
+                self.guard.run("learner stats", lambda: self._publish_stats(dt, prev[1], prev[2]))
                 last = (now, self.algo.updates, self.ingest.inserted)
                 next_stats = now + STATS_PERIOD_S
-            self.evals.handle()
-            self.fleet.apply_events()
+            self.guard.run("evaluation results", self.evals.handle)
+            self.guard.run("fleet events", self.fleet.apply_events)
             if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
                 log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
                           self.keeper.failures)  # fmt: skip
@@ -327,10 +361,13 @@ class LearnerService:
                 sender = self.topics.actor_from_transitions_key(item.key)
             except ValueError:
                 sender = self.topics.sender(item.key)
-            batch = self.ingest.accept(sender, item.payload, self.policy_version)
-            if batch is not None:
-                self.limiter.record_inserts(batch.count)
-                self.metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
+            self.guard.run("taking in transitions", lambda: self._take(sender, item.payload))
+
+    def _take(self, sender: str, payload: bytes) -> None:
+        batch = self.ingest.accept(sender, payload, self.policy_version)
+        if batch is not None:
+            self.limiter.record_inserts(batch.count)
+            self.metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)
@@ -363,6 +400,11 @@ def run(args: argparse.Namespace) -> int:
     def body(ctx: RoleContext) -> Status:
         where = ctx.cfg.runtime.connect if args.connect else ctx.cfg.runtime.listen
         log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
-        return LearnerService(ctx.cfg, ctx.paths, ctx.network, bool(args.resume), ctx.monitor).run(ctx.stop)
+        service = LearnerService(ctx.cfg, ctx.paths, ctx.network, bool(args.resume), ctx.monitor)  # start-up: exit 2
+        try:
+            return service.run(ctx.stop)
+        except ScenaugError as err:  # not a config error once running: exit 1, which a supervisor restarts
+            log.error("learner failed after start-up: %s", err)
+            return Status.FAILURE
 
     return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)

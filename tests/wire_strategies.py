@@ -17,7 +17,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from wirefuzz import ACT_DIM, OBS_DIM
 
-from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_SEQ, MAX_TEXT_CHARS
+from scenaug.common.wire.checks import (
+    MAX_DIFFERENCES,
+    MAX_ID_BYTES,
+    MAX_ID_CHARS,
+    MAX_INCARNATION_CHARS,
+    MAX_SEQ,
+    MAX_TEXT_CHARS,
+)
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
@@ -33,7 +40,13 @@ from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
 U64 = 2**64 - 1
 ids = st.text(st.characters(exclude_categories=["Cs"]), min_size=1, max_size=MAX_ID_CHARS)
-"""Any id a sender may use: 1..128 characters, no lone surrogates (they have no UTF-8)."""
+"""Any string field a sender may fill: 1..128 characters, no lone surrogates (they have no UTF-8)."""
+key_chunks = st.text(
+    st.characters(exclude_categories=["C", "Z"], exclude_characters="*$/#?@"), min_size=1, max_size=MAX_ID_BYTES // 4
+) | st.text(st.characters(min_codepoint=0x21, max_codepoint=0x7E, exclude_characters="*$/#?@"), min_size=1,
+            max_size=MAX_ID_CHARS)  # fmt: skip
+"""Any actor id (or incarnation, up to its own limit) a TransitionBatch may carry: a key chunk
+(:func:`~scenaug.common.wire.checks.id_problem`), up to 128 ASCII characters or 200 bytes of any."""
 counters = st.integers(0, U64)
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 f64 = st.floats(allow_nan=False, allow_infinity=False)
@@ -62,7 +75,8 @@ def transition_batches(draw: st.DrawFn, max_rows: int = 8) -> TransitionBatch:
         controller=draw(hnp.arrays(np.int32, n, elements=st.sampled_from([int(c) for c in Controller]))),
     )
     return TransitionBatch.trusted(
-        columns, actor_id=draw(ids), incarnation=draw(ids), batch_seq=draw(counters),
+        columns, actor_id=draw(key_chunks), incarnation=draw(key_chunks.filter(lambda s: len(s) <= MAX_INCARNATION_CHARS)),
+        batch_seq=draw(counters),
         first_seq=draw(st.integers(0, MAX_SEQ)), config_fingerprint=draw(ids),
         policy_generation=draw(st.just("") | ids),
     )  # fmt: skip

@@ -28,7 +28,7 @@ import msgpack
 import numpy as np
 
 from scenaug.common.seeding import derive_rng
-from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_SEQ, MAX_TEXT_CHARS
+from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_METRIC_NAME_CHARS, MAX_SEQ, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
@@ -56,7 +56,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
 MAX_ROWS = 32
 """Rows of a generated batch: small, so that 10k batches take seconds."""
 
-_ID_CHARS = "abcdefghijklmnopqrstuvwxyz0123456789-_.:/é中"
+_ID_CHARS = "abcdefghijklmnopqrstuvwxyz0123456789-_.:é中"
+"""No ``/``: an actor id or an incarnation is one key chunk (common/wire/checks.py ``id_problem``)."""
 F32_EDGES = np.array([0.0, -0.0, 1e-45, -1e-45, 3.4028235e38, -3.4028235e38, 1.0, -1.0], np.float32)
 
 
@@ -312,5 +313,6 @@ def corpus(seed: int, per_type: int = 4) -> list[bytes]:
 
 
 def too_long(rng: np.random.Generator) -> str:
-    """An id one or more characters past MAX_ID_CHARS."""
-    return pick(rng, "xé中") * (MAX_ID_CHARS + 1 + int(rng.integers(200)))
+    """A string one or more characters past every limit an id or a name has (MAX_ID_CHARS,
+    MAX_METRIC_NAME_CHARS for a Stats metrics key), and within MAX_TEXT_CHARS."""
+    return pick(rng, "xé中") * (max(MAX_ID_CHARS, MAX_METRIC_NAME_CHARS) + 1 + int(rng.integers(200)))

@@ -13,6 +13,7 @@ array's exact dtype and shape) is written once and names the field it failed on;
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from enum import Enum
@@ -60,6 +61,71 @@ class MessageError(SchemaError):
 
 
 MAX_ID_CHARS = 128
+"""The longest id (run id, actor id, a liveliness tag): one key chunk. Every id that enters,
+on the command line, in a join or in a message, is held to it (:func:`id_problem`)."""
+MAX_ID_BYTES = 200
+"""And its UTF-8 bytes: ids name files (``rerun/actor-<id>.rrd.N``, ``runs/<run id>/``),
+which must stay under the file systems' 255-byte name limit."""
+MAX_INCARNATION_CHARS = 64
+"""The longest incarnation a TransitionBatch may carry (:func:`~scenaug.common.runs.new_incarnation`
+makes about 25 characters: a pid and 16 hex digits)."""
+MAX_METRIC_NAME_CHARS = 256
+"""The longest metrics key a Stats message may carry. A key built from an identity,
+``learner/accepted/<actor id>:<incarnation>``, fits at the longest ids that enter
+(17 + 128 + 1 + 64 = 210); :func:`metric_name` shortens any other (an identity a
+learner of an older version wrote to its state) so that none is ever invalid."""
+_ID_FORBIDDEN = frozenset("*$/#?")
+
+
+def id_problem(value: object, max_chars: int = MAX_ID_CHARS) -> str | None:
+    """What is wrong with ``value`` as an id (a single zenoh key chunk), or None.
+
+    The one rule for every identifier, wherever it enters (:func:`check_id` on the wire,
+    :func:`~scenaug.common.wire.topics.validate_id` for keys and flags): so that no id
+    names a wildcard or another key level, breaks a log line, or makes a file name or a
+    derived metrics key too long.
+
+        >>> id_problem("lab:0") is None, id_problem("a/b")
+        (True, "contains '/'; ids may not contain * $ / # ? or whitespace")
+    """
+    if not isinstance(value, str) or not value:
+        return "must be a non-empty string"
+    if len(value) > max_chars:
+        return f"longer than {max_chars} characters ({len(value)})"
+    if len(value.encode("utf-8", "surrogatepass")) > MAX_ID_BYTES:
+        return f"longer than {MAX_ID_BYTES} bytes in UTF-8"
+    for ch in value:
+        if ch in _ID_FORBIDDEN or ch.isspace() or not ch.isprintable():
+            return f"contains {ch!r}; ids may not contain * $ / # ? or whitespace"
+    if value.startswith("@"):
+        return "may not start with '@' (zenoh reserves it)"
+    return None
+
+
+def check_id(name: str, value: Any, max_chars: int = MAX_ID_CHARS) -> None:
+    """Raise MessageError (reason ``field`` or ``value``) unless ``value`` is a valid id (:func:`id_problem`)."""
+    if not isinstance(value, str):
+        raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
+    problem = id_problem(value, max_chars)
+    if problem is not None:
+        raise MessageError(Reason.VALUE, f"{name} {value[:20]!r}: {problem}")
+
+
+def metric_name(name: str) -> str:
+    """``name`` if a Stats message may carry it, else a stable short form of it: its head
+    and a digest of the whole, ``MAX_METRIC_NAME_CHARS`` long. For keys built from received
+    or stored text (an identity), so that no such text can make the stats invalid.
+
+        >>> metric_name("learner/accepted/a0:1f-00aa")
+        'learner/accepted/a0:1f-00aa'
+        >>> short = metric_name("learner/accepted/" + "x" * 300)
+        >>> len(short), short[-17:-16], short == metric_name("learner/accepted/" + "x" * 300)
+        (256, '~', True)
+    """
+    if 0 < len(name) <= MAX_METRIC_NAME_CHARS:
+        return name
+    digest = hashlib.blake2b(name.encode("utf-8", "surrogatepass"), digest_size=8).hexdigest()
+    return f"{name[: MAX_METRIC_NAME_CHARS - len(digest) - 1]}~{digest}"
 
 
 def check_array(
@@ -92,11 +158,11 @@ def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -
         raise MessageError(Reason.VALUE, f"{name}: {value} is above {maximum}")
 
 
-def check_str(name: str, value: Any, allow_empty: bool = False) -> None:
+def check_str(name: str, value: Any, allow_empty: bool = False, max_chars: int = MAX_ID_CHARS) -> None:
     if not isinstance(value, str):
         raise MessageError(Reason.FIELD, f"{name}: expected a string, got {type(value).__name__}")
-    if (not value and not allow_empty) or len(value) > MAX_ID_CHARS:
-        raise MessageError(Reason.VALUE, f"{name}: must be 1..{MAX_ID_CHARS} characters")
+    if (not value and not allow_empty) or len(value) > max_chars:
+        raise MessageError(Reason.VALUE, f"{name}: must be 1..{max_chars} characters")
 
 
 def check_bool(name: str, value: Any) -> None:

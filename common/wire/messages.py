@@ -26,12 +26,15 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.wire.checks import (
+    MAX_INCARNATION_CHARS,
+    MAX_METRIC_NAME_CHARS,
     MAX_SEQ,
     MessageError,
     Reason,
     check_array,
     check_bool,
     check_float,
+    check_id,
     check_int,
     check_str,
     check_tensors,
@@ -106,8 +109,8 @@ class TransitionBatch(TransitionColumns, Message):
 
     def __post_init__(self) -> None:
         self._check_version()
-        check_str("actor_id", self.actor_id)
-        check_str("incarnation", self.incarnation)
+        check_id("actor_id", self.actor_id)
+        check_id("incarnation", self.incarnation, MAX_INCARNATION_CHARS)
         check_int("batch_seq", self.batch_seq, 0)
         check_int("first_seq", self.first_seq, 0, MAX_SEQ)
         check_str("policy_generation", self.policy_generation, allow_empty=True)
@@ -283,7 +286,7 @@ class Stats(Message):
         if not isinstance(self.metrics, dict):
             raise MessageError(Reason.FIELD, "metrics: expected a dict")
         for name, value in self.metrics.items():
-            check_str("metrics key", name)
+            check_str("metrics key", name, max_chars=MAX_METRIC_NAME_CHARS)
             if isinstance(value, str):
                 continue
             check_float(f"metrics[{name!r}]", value)

@@ -27,27 +27,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from scenaug.common.errors import ConfigError
+from scenaug.common.wire.checks import id_problem
 from scenaug.common.wire.vocabulary import ROLES
 
 ROOT = "scenaug"
 
-_FORBIDDEN = set("*$/#?")
-MAX_ID_CHARS = 128
-
-
 def validate_id(value: str, what: str = "id") -> str:
-    """Return ``value`` if it is a valid single key chunk, else raise ConfigError."""
-    if not isinstance(value, str) or not value:
-        raise ConfigError(f"{what}: must be a non-empty string, got {value!r}")
-    if len(value) > MAX_ID_CHARS:
-        raise ConfigError(f"{what} {value[:20]!r}...: longer than {MAX_ID_CHARS} characters")
-    for ch in value:
-        if ch in _FORBIDDEN or ch.isspace() or not ch.isprintable():
-            raise ConfigError(
-                f"{what} {value!r}: contains {ch!r}; ids may not contain * $ / # ? or whitespace"
-            )
-    if value.startswith("@"):
-        raise ConfigError(f"{what} {value!r}: may not start with '@' (zenoh reserves it)")
+    """Return ``value`` if it is a valid single key chunk, else raise ConfigError
+    (the rule, and :data:`~scenaug.common.wire.checks.MAX_ID_CHARS`, are :func:`~scenaug.common.wire.checks.id_problem`)."""
+    problem = id_problem(value)
+    if problem is not None:
+        shown = f"{value[:20]!r}..." if isinstance(value, str) and len(value) > 20 else repr(value)
+        raise ConfigError(f"{what} {shown}: {problem}")
     return value
 
 
@@ -145,7 +136,7 @@ class Topics:
     def parse_alive(self, key: str) -> tuple[str, str, str]:
         """``(role, id, tag)`` of a liveliness key."""
         role, sender_id, tag = self._tail(key, "alive", 3)
-        return role, sender_id, tag
+        return role, validate_id(sender_id), validate_id(tag, "tag")
 
     def parse_config_join(self, key: str) -> tuple[str, str]:
         """``(role, id)`` of a join request's key (ConfigError for any other key)."""
