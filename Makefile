@@ -63,12 +63,14 @@ run: $(STAMP)
 test: $(STAMP) typecheck
 	$(PY) -m pytest -q
 
-# mypy over the package as installed (scenaug.common = common/, ...), via links.
+# mypy and the import layers (import-linter, [tool.importlinter] in pyproject.toml)
+# over the package as installed (scenaug.common = common/, ...), via links.
 typecheck: $(STAMP)
 	rm -rf build/typecheck && mkdir -p build/typecheck/scenaug
 	touch build/typecheck/scenaug/__init__.py
 	for d in common actors learner deploy; do ln -s "$(CURDIR)/$$d" build/typecheck/scenaug/$$d; done
 	cd build/typecheck && "$(CURDIR)/$(PY)" -m mypy --config-file "$(CURDIR)/pyproject.toml" -p scenaug
+	cd build/typecheck && PYTHONPATH=. "$(CURDIR)/$(VENV)/bin/lint-imports" --config "$(CURDIR)/pyproject.toml" --no-cache
 
 bench: $(STAMP)
 	$(PIP) -r $(LOCK_DIR)/bench.txt || echo "bench extra not fully installable; peers will be skipped"

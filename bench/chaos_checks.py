@@ -7,7 +7,7 @@
 * **never backwards**: :class:`Monotone` keeps the high-water mark of each counter and
   names every value that fell below it;
 * **checkpoints**: :func:`checkpoint_view` loads ``checkpoint.pt`` / ``best.pt`` with
-  :func:`scenaug.learner.checkpoint.load_checkpoint` (a torn file does not load), and
+  :func:`scenaug.common.checkpoint.load_checkpoint` (a torn file does not load), and
   :func:`stale_temps` lists temporary files of interrupted writes.
 
     stored = stored_by_identity(replay_dir, learner_pid)      # {"a0:<inc>": [0, 1, ...]}
@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from scenaug.common.errors import CheckpointError
-from scenaug.learner.checkpoint import TEMP_PATTERNS, load_checkpoint
+from scenaug.common.checkpoint import TEMP_PATTERNS, load_checkpoint
 from scenaug.learner.replay_chunks import INDEX
 from scenaug.learner.replay_log import ReplayLog
 

@@ -32,7 +32,7 @@ from scenaug.common.errors import CheckpointError
 from scenaug.common.monitor.stats_history import StatsHistory
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.topics import Topics
-from scenaug.learner.checkpoint import HOLD_ENV, load_checkpoint
+from scenaug.common.checkpoint import HOLD_ENV, load_checkpoint
 
 T = TypeVar("T")
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]

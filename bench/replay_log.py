@@ -33,7 +33,7 @@ from scenaug.common.wire.messages import TransitionBatch
 from scenaug.learner.ingest import Ingest
 from scenaug.learner.persistence import ReplayPersistence
 from scenaug.common.runs import Identity
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer, row_checks, row_width
 from scenaug.learner.replay_log import ReplayLog
 

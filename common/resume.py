@@ -122,7 +122,7 @@ def read_saved_config(checkpoint: Path) -> dict[str, Any]:
     """The config a checkpoint was saved with (its digest verified; the previous checkpoint's
     when the newest is damaged, as the role's restore will choose). Memory-mapped: the
     tensors (a replay can be gigabytes) are read once for the digest, not held."""
-    from scenaug.learner.checkpoint import load_resumable, previous_path  # torch and the digest live there
+    from scenaug.common.checkpoint import load_resumable, previous_path  # imports torch: only when resuming
 
     if not checkpoint.is_file() and not previous_path(checkpoint).is_file():
         raise CheckpointError(f"{checkpoint}: no checkpoint to resume from")

@@ -41,7 +41,7 @@ from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.deploy.monitoring import report_summary_table
 from scenaug.common.suites import load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 
 KINDS = ("scenaug-policy", "scenaug-learner", "scenaug-serial")
 

@@ -49,7 +49,7 @@ from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
-from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
+from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.stacked import make_stacked_sac
 from scenaug.learner.replay import row_width

@@ -40,7 +40,7 @@ from scenaug.common.config import Config
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
-from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.common.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
     SUMMARY_FILE,
     EvalPoint,

@@ -252,7 +252,7 @@ def score_on_suite(snapshot: Path, suite_name: str) -> dict[str, Any]:
     from scenaug.actors.evaluate_suite import evaluate_suite
     from scenaug.common.suites import load_suite
     from scenaug.deploy.evaluate import load_policy
-    from scenaug.learner.checkpoint import load_checkpoint
+    from scenaug.common.checkpoint import load_checkpoint
 
     agent, cfg, _ = load_policy(snapshot)
     suite = load_suite(suite_name, robot_radius_m=cfg.env.robot_radius_m)

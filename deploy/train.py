@@ -55,7 +55,7 @@ from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_su
 from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.serial_eval import SerialSelection, log_record
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
-from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
+from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule

@@ -36,7 +36,7 @@ from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.publisher import WeightPublisher
 from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
 

@@ -17,7 +17,7 @@ not the checkpoint, says what was stored:
    are made again, and DDPG_SG's switch does not see those episodes a second time;
 4. the rows after the checkpoint's position are kept whatever the capacity, until the
    next checkpoint moves it (and those after the previous checkpoint's, kept as
-   ``checkpoint.prev.pt`` to fall back to: learner/checkpoint.py);
+   ``checkpoint.prev.pt`` to fall back to: common/checkpoint.py);
 5. a record the log found damaged on disk (:attr:`ReplayLog.lost`) is in neither the replay
    nor the counts: counted as lost against its identity (``Ingest.count_lost``: no longer
    accepted, a gap), once: the checkpoint lists the rows it has already taken off

@@ -45,7 +45,7 @@ from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
-from scenaug.learner.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
+from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.config_server import ConfigServer
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations

@@ -52,7 +52,7 @@ METADATA_KEYS = (
 
 def read_checkpoint(path: Path) -> tuple[dict[str, np.ndarray], Config, dict[str, Any]]:
     """The policy's wire weights, the training config and the score metadata of a checkpoint."""
-    from scenaug.learner.checkpoint import load_checkpoint  # the only torch use: reading the file
+    from scenaug.common.checkpoint import load_checkpoint  # the only torch use: reading the file
 
     state = load_checkpoint(path)
     if not isinstance(state.get("config"), dict):
@@ -163,7 +163,7 @@ def save_policy_checkpoint(path: Path, weights: dict[str, np.ndarray], cfg: Conf
     """The policy alone in ``best.pt``'s format (kind "scenaug-policy"): about 100 KB instead of a
     training checkpoint's megabytes, and still loadable by ``scenaug eval`` and ``scenaug export``."""
     from scenaug.common.config import to_dict
-    from scenaug.learner.checkpoint import save_checkpoint
+    from scenaug.common.checkpoint import save_checkpoint
 
     state: dict[str, Any] = {"kind": "scenaug-policy", "policy": weights, "config": to_dict(cfg)}
     state.update({k: meta[k] for k in SCORE_KEYS if meta.get(k) is not None})

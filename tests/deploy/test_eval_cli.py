@@ -15,7 +15,7 @@ from scenaug.common.runs import RunPaths
 from scenaug.deploy.cli import main
 from scenaug.deploy.evaluate import load_policy
 from scenaug.deploy.train import SerialTrainer
-from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.common.checkpoint import save_checkpoint
 
 torch.set_num_threads(1)
 

@@ -28,7 +28,7 @@ from scenaug.deploy.members import MEMBERS_FILE, member_config
 from scenaug.deploy.multiseed import MultiSeedTrainer
 from scenaug.deploy.train import SerialTrainer
 from scenaug.deploy.trainer_state import read_trainer_state
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.sac import DelayedSAC
 from tests.deploy.test_train import TINY, state_equal
 

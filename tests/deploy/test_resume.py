@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.config import load_config, to_dict
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 
 TINY = [
     "env.max_steps=20", "env.scale_max_steps_with_rho=false", "env.eval_max_steps=20", "warmup.pid_episodes=1",

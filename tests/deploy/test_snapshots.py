@@ -18,7 +18,7 @@ from scenaug.deploy.evaluate import load_policy
 from scenaug.deploy.multiseed import MultiSeedTrainer
 from scenaug.deploy.study_table import snapshot_files
 from scenaug.deploy.train import SerialTrainer
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from tests.deploy.test_train import paths_of, tiny
 
 torch.set_num_threads(1)

@@ -28,7 +28,7 @@ from scenaug.common.monitor.recording import Monitor
 from scenaug.common.monitor.sinks import read_recording
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.train import SerialTrainer
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 
 torch.set_num_threads(1)
 
@@ -326,7 +326,7 @@ def test_stale_checkpoint_temp_files_are_removed_at_start(tmp_path: Path, caplog
     stale = [root / ".checkpoint.pt.abcd1234.tmp", root / ".best.pt.zz.tmp"]
     for p in stale:
         p.write_bytes(b"half a checkpoint")
-    with caplog.at_level("INFO", "scenaug.learner.checkpoint"):
+    with caplog.at_level("INFO", "scenaug.common.checkpoint"):
         SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
     assert not any(p.exists() for p in stale)
     assert f"removed 2 stale temporary checkpoint file(s) in {root}" in caplog.text

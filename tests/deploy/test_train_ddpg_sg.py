@@ -18,7 +18,7 @@ from scenaug.common.config import load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.train import SerialTrainer
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.prioritized import PrioritizedReplay
 
 torch.set_num_threads(1)

@@ -1,6 +1,6 @@
 """A learner SIGKILLed inside a checkpoint write, between its temporary file and the rename.
 
-The moment is too short to hit by chance, so the learner runs with learner/checkpoint.py's
+The moment is too short to hit by chance, so the learner runs with common/checkpoint.py's
 hold (``SCENAUG_HOLD_BEFORE_RENAME``): once armed, its next checkpoint.pt write stops itself
 with the temp file complete and not renamed, and says so in a file; the test waits on that
 file and kills it there. Then: checkpoint.pt is the previous one byte for byte and loads, the
@@ -18,7 +18,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from scenaug.learner.checkpoint import HOLD_ENV, load_checkpoint
+from scenaug.common.checkpoint import HOLD_ENV, load_checkpoint
 
 from .conftest import Processes, free_port, loopback, wait_for
 

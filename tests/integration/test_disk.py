@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 
 from .conftest import Processes, StatsProbe, free_port, loopback, read_json, wait_for
 

@@ -31,7 +31,7 @@ from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_METRIC_NAME_CHARS
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.common.wire.topics import Topics
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.report import accepted_key
 
 from .conftest import Proc, Processes, StatsProbe, free_port, loopback, wait_for

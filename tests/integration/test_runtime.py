@@ -476,7 +476,7 @@ def test_ctrl_c_stops_every_child_within_5s(tmp_path: Path) -> None:
 
 
 def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
-    from scenaug.learner.checkpoint import load_checkpoint
+    from scenaug.common.checkpoint import load_checkpoint
 
     run_id, ep = "resume", loopback(free_port())
     common = [

@@ -14,7 +14,7 @@ import pytest
 
 from scenaug.common.config import load_config
 from scenaug.common.runs import RunPaths
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 
 from .conftest import free_port, loopback
 from .in_process import InProcessFleet

@@ -16,7 +16,7 @@ from scenaug.actors.agent import make_agent
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.learner.algorithm import Algorithm, batch_size, make_algorithm, make_replay, train_on
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.replay import ReplayBuffer
 
 

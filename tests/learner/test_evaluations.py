@@ -20,7 +20,7 @@ from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.wire.topics import Topics
-from scenaug.learner.checkpoint import load_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.publisher import WeightPublisher
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 
 

@@ -10,7 +10,7 @@ import torch
 
 from scenaug.common.config import Config, NetworkConfig, SACConfig, load_config
 from scenaug.common.errors import CheckpointError, ConfigError
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.reference import AutogradDelayedSAC
 from scenaug.learner.sac import DelayedSAC, make_sac
 

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from scenaug.common.config import load_config
-from scenaug.learner.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.selection import policy_checkpoint
 
 root = Path(sys.argv[1])

@@ -19,7 +19,7 @@ from scenaug.deploy.cli import main
 from scenaug.deploy.evaluate import load_policy
 from scenaug.deploy.robot.export import export
 from scenaug.deploy.robot.policy import OnnxPolicy
-from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.common.checkpoint import save_checkpoint
 
 PARITY_TOL = 1e-5
 

@@ -19,7 +19,7 @@ from scenaug.deploy.robot.cdr import Goal, Odom, Scan
 from scenaug.deploy.robot.drive import Controller
 from scenaug.deploy.robot.export import export
 from scenaug.deploy.robot.policy import OnnxPolicy
-from scenaug.learner.checkpoint import save_checkpoint
+from scenaug.common.checkpoint import save_checkpoint
 
 
 def exported(tmp_path: Path, preset: str, weights: dict[str, np.ndarray] | None = None) -> tuple[OnnxPolicy, dict[str, np.ndarray]]:
