@@ -13,6 +13,7 @@ import enum
 import logging
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
@@ -48,6 +49,17 @@ def install_stop_handlers(stop: threading.Event | None = None) -> threading.Even
     if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
         signal.signal(signal.SIGHUP, handler)
     return event
+
+
+def exit_now(code: int) -> None:
+    """Leave at once, after flushing the logs: a zenoh open that never reached its
+    router cannot be cancelled, and tearing the interpreter down around it takes
+    seconds. For a caller that stopped while waiting and has nothing left to save
+    (``transport.open_when_reachable`` returned None)."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _load_prctl() -> Callable[..., int] | None:

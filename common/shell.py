@@ -19,9 +19,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import logging
-import os
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +27,7 @@ import torch
 
 from scenaug.common.config import Config
 from scenaug.common.config_file import write_config_toml
-from scenaug.common.lifecycle import Status, install_stop_handlers
+from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
 from scenaug.common.maps import check_maps
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import role_config
@@ -121,14 +118,4 @@ def _run_body(
         if after is not None:
             after(cfg, run_dir)
         if abandoned_open:
-            _exit_now(int(Status.INTERRUPTED))
-
-
-def _exit_now(code: int) -> None:
-    """Leave at once: a zenoh open that never reached its router cannot be
-    cancelled, and tearing the interpreter down around it takes seconds. The
-    monitor is closed and nothing else was started, so nothing is lost."""
-    logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+            exit_now(int(Status.INTERRUPTED))  # the monitor is closed and nothing else was started

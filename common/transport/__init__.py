@@ -26,6 +26,7 @@ from scenaug.common.transport.base import (
     QueryHandler,
     Received,
     RequestHandler,
+    SampleCallback,
     Subscription,
     Transport,
     TransportError,
@@ -44,6 +45,7 @@ __all__ = [
     "QueryHandler",
     "Received",
     "RequestHandler",
+    "SampleCallback",
     "Subscription",
     "Transport",
     "TransportError",
@@ -78,6 +80,7 @@ def open_when_reachable(
     timeout_s: float | None = None,
     say: Callable[[str], None] | None = None,
     remind_every_s: float = REMIND_EVERY_S,
+    peer: str = "learner",
 ) -> Transport | None:
     """:func:`open_transport`, with the wait for a router made visible and interruptible.
 
@@ -88,6 +91,9 @@ def open_when_reachable(
     second, again every ``remind_every_s``, and returns None as soon as
     ``stop`` is set (Ctrl-C, SIGTERM). ``timeout_s`` turns the wait into a
     TransportError naming the endpoint. A router (the learner) opens at once.
+    ``peer`` names what is waited for ("waiting for the robot's zenoh router at ...").
+    A caller that got None should leave with :func:`~scenaug.common.lifecycle.exit_now`:
+    the abandoned open cannot be cancelled and holds the interpreter's teardown.
     """
     if mode == "router":
         return open_transport(runtime, mode, overrides)
@@ -112,10 +118,10 @@ def open_when_reachable(
         if stop.is_set():
             return None
         if timeout_s is not None and now - start >= timeout_s:
-            raise TransportError(f"no learner answered at {runtime.connect} within {timeout_s:g} s (--connect-timeout)")
+            raise TransportError(f"no {peer} answered at {runtime.connect} within {timeout_s:g} s (--connect-timeout)")
         if now >= next_say:
             waited = f" ({now - start:.0f} s so far)" if now - start >= remind_every_s else ""
-            tell(f"waiting for the learner at {runtime.connect}{waited}; Ctrl-C stops")
+            tell(f"waiting for the {peer} at {runtime.connect}{waited}; Ctrl-C stops")
             next_say = now + remind_every_s
     if failed:
         raise failed[0]

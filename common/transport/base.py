@@ -37,6 +37,8 @@ log = logging.getLogger(__name__)
 
 Callback = Callable[[str, bytes], None]
 """Called with (key, payload) for each sample, on a transport thread."""
+SampleCallback = Callable[["Received"], None]
+"""Called with the whole sample (key, payload, attachment), on a transport thread."""
 QueryHandler = Callable[[str], "bytes | None"]
 """Called with the query's key expression; returns the reply payload, or None for no reply."""
 RequestHandler = Callable[[str, bytes], "bytes | None"]
@@ -56,6 +58,9 @@ class TransportError(ScenaugError):
 class Received:
     key: str
     payload: bytes
+    attachment: bytes | None = None
+    """The sender's per-sample metadata, if it sent any (rmw_zenoh sends sequence number,
+    timestamp and publisher gid this way); None when the sample has none."""
 
 
 @runtime_checkable
@@ -64,7 +69,9 @@ class Closeable(Protocol):
 
 
 class Publisher(Protocol):
-    def put(self, payload: bytes) -> None: ...
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        """Send ``payload``; ``attachment`` travels beside it as the sample's attachment."""
+        ...
 
     def close(self) -> None: ...
 
@@ -95,8 +102,9 @@ _CLOSED = object()
 class Subscription:
     """A bounded FIFO of received samples, read with :meth:`recv` or pushed to a callback.
 
-    With a callback, one delivery thread per subscription calls it in arrival
-    order; an exception in it is logged and delivery goes on.
+    With a callback (``callback`` gets key and payload, ``on_sample`` the whole
+    :class:`Received`, attachment included), one delivery thread per subscription
+    calls it in arrival order; an exception in it is logged and delivery goes on.
     """
 
     def __init__(
@@ -105,16 +113,27 @@ class Subscription:
         capacity: int = DEFAULT_CAPACITY,
         callback: Callback | None = None,
         on_close: Callable[[], None] | None = None,
+        *,
+        on_sample: SampleCallback | None = None,
     ):
+        if callback is not None and on_sample is not None:
+            raise TransportError(f"subscription {key_expr!r}: give callback or on_sample, not both")
         self.key_expr = key_expr
         self._queue: queue.Queue[object] = queue.Queue(maxsize=max(1, capacity))
-        self._callback = callback
+        self._callback: SampleCallback | None = on_sample
+        if callback is not None:
+            pair = callback
+
+            def deliver_pair(item: Received) -> None:
+                pair(item.key, item.payload)
+
+            self._callback = deliver_pair
         self._on_close = on_close
         self._closed = threading.Event()
         self.dropped = 0
         """Samples refused by a non-blocking push (``block=False`` publishers only)."""
         self._thread: threading.Thread | None = None
-        if callback is not None:
+        if self._callback is not None:
             self._thread = threading.Thread(
                 target=self._deliver, name=f"sub:{key_expr}", daemon=True
             )
@@ -161,7 +180,7 @@ class Subscription:
                 return
             assert isinstance(item, Received)
             try:
-                self._callback(item.key, item.payload)
+                self._callback(item)
             except Exception:  # the top of a worker thread: log and keep delivering
                 log.exception("subscriber callback for %s failed", self.key_expr)
 
@@ -202,6 +221,16 @@ class Transport(Protocol):
     def subscribe(
         self, key_expr: str, callback: Callback | None = None, *, capacity: int = DEFAULT_CAPACITY
     ) -> Subscription: ...
+
+    def subscribe_samples(self, key_expr: str, on_sample: SampleCallback, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+        """As :meth:`subscribe` with a callback, which here gets each whole :class:`Received`
+        (its attachment included: rmw_zenoh's per-sample metadata travels there)."""
+        ...
+
+    @property
+    def session_id(self) -> str:
+        """This session's own id (zenoh's zid, hex), as peers see it in liveliness keys."""
+        ...
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Handle: ...
 

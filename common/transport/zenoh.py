@@ -41,6 +41,7 @@ from scenaug.common.transport.base import (
     QueryHandler,
     Received,
     RequestHandler,
+    SampleCallback,
     Subscription,
     TransportError,
 )
@@ -128,8 +129,8 @@ class _Publisher:
     def __init__(self, publisher: zenoh.Publisher):
         self._publisher = publisher
 
-    def put(self, payload: bytes) -> None:
-        self._publisher.put(payload)
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self._publisher.put(payload, attachment=attachment)
 
     def close(self) -> None:
         self._publisher.undeclare()
@@ -142,7 +143,8 @@ def _pump(handler: Any, sub: Subscription) -> None:
             sample = handler.recv()
         except zenoh.ZError:  # the channel closed: the subscriber was undeclared
             return
-        if not sub.push(Received(str(sample.key_expr), sample.payload.to_bytes())):
+        attachment = None if sample.attachment is None else sample.attachment.to_bytes()
+        if not sub.push(Received(str(sample.key_expr), sample.payload.to_bytes(), attachment)):
             return
 
 
@@ -218,10 +220,22 @@ class ZenohTransport:
     def subscribe(
         self, key_expr: str, callback: Callback | None = None, *, capacity: int = DEFAULT_CAPACITY
     ) -> Subscription:
+        return self._subscribe(key_expr, capacity, callback, None)
+
+    def subscribe_samples(self, key_expr: str, on_sample: SampleCallback, *, capacity: int = DEFAULT_CAPACITY) -> Subscription:
+        return self._subscribe(key_expr, capacity, None, on_sample)
+
+    @property
+    def session_id(self) -> str:
+        return str(self.session.info.zid())
+
+    def _subscribe(
+        self, key_expr: str, capacity: int, callback: Callback | None, on_sample: SampleCallback | None
+    ) -> Subscription:
         # FifoChannel blocks zenoh's receive path when full; with BLOCK publishers
         # that pushes back to the senders instead of dropping (RingChannel drops).
         zsub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
-        sub = Subscription(key_expr, capacity, callback, on_close=zsub.undeclare)
+        sub = Subscription(key_expr, capacity, callback, on_close=zsub.undeclare, on_sample=on_sample)
         threading.Thread(
             target=_pump, args=(zsub.handler, sub), name=f"zenoh-sub:{key_expr}", daemon=True
         ).start()

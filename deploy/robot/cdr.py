@@ -18,8 +18,10 @@ Key formats:
   ``0/scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_...``. The RIHS01 hashes
   are computed from the type definitions (REP 2016) by rosbags, the same
   algorithm ``rosidl`` runs; ``std_msgs/msg/String`` gives the published
-  ``RIHS01_df668c74...`` (checked in the tests). What is not sent is rmw_zenoh's
-  per-sample attachment (sequence number, timestamp, publisher gid).
+  ``RIHS01_df668c74...`` (checked in the tests). This is rmw_zenoh's ``TopicInfo``
+  key (``liveliness_utils.cpp``): the domain id, the fully qualified topic name without
+  its leading '/', the DDS type name (``type_support_common.cpp``), the stringified type
+  hash. rmw_zenoh's per-sample attachment and graph tokens are in ``rmw_zenoh.py``.
 """
 
 from __future__ import annotations
@@ -224,8 +226,12 @@ class RosKeys:
             if not topic.strip("/") or any(c in topic for c in "*$#?"):
                 raise ScenaugError(f"topic {topic!r}: must be a plain ROS topic name")
 
+    def topic_name(self, topic: str) -> str:
+        """The fully qualified ROS name, ``/robot1/scan``: the prefix is the topic's namespace."""
+        return "/" + "/".join(p for p in (self.prefix.strip("/"), topic.strip("/")) if p)
+
     def key(self, topic: str, msgtype: str) -> str:
-        name = "/".join(p for p in (self.prefix.strip("/"), topic.strip("/")) if p)
+        name = self.topic_name(topic)[1:]
         if self.key_format == "bridge":
             return name
         return f"{self.domain_id}/{name}/{dds_type_name(msgtype)}/{typestore().hash_rihs01(msgtype)}"

@@ -10,11 +10,15 @@ exported policy, and a Twist goes out on ``cmd_vel``. Per control step::
     (v, w)  = policy(obs)  -> cmd_vel
 
 It stops (publishes zero velocity) and logs why: while there is no goal, when
-the scan or the odometry is older than ``--stale-after-s``, on the goal
-(within the reach distance), and on Ctrl-C/SIGTERM. A malformed message is
-one log line and is skipped; a scan that does not cover the trained field of
-view ends the node with one error line, since no later scan of that LiDAR
-can be better.
+the goal is in another frame than the odometry (no transform is known here),
+when the scan or the odometry is older than ``--stale-after-s`` (the watchdog),
+when the scan shows an obstacle in the way of the next command (the collision
+guard, :class:`CollisionGuard`), on the goal (within the reach distance), and
+on Ctrl-C/SIGTERM; a guard that lets go says so in one line. A malformed
+message is one log line and is skipped; a scan that does not cover the trained
+field of view ends the node with one error line, since no later scan of that
+LiDAR can be better. Until the robot's router answers, it says what it waits
+for, and Ctrl-C/SIGTERM end the wait (``open_when_reachable``).
 
 The core (:class:`Controller`) is pure: a clock value and the latest inputs in,
 a command out; :class:`DriveNode` is the shell (transport, loop, signals).
@@ -35,10 +39,13 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.config import RuntimeConfig
-from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.transport import Transport, open_transport
-from scenaug.deploy.robot.cdr import CdrError, Goal, Odom, RosKeys, Scan, decode_goal, decode_odom, decode_scan, encode_twist
+from scenaug.common.errors import ConfigError
+from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
+from scenaug.common.transport import Transport, open_when_reachable
+from scenaug.deploy.robot.cdr import LASER_SCAN, ODOMETRY, POSE_STAMPED, TWIST, CdrError, Goal, Odom, RosKeys, Scan
+from scenaug.deploy.robot.cdr import decode_goal, decode_odom, decode_scan, encode_twist
 from scenaug.deploy.robot.policy import OnnxPolicy
+from scenaug.deploy.robot.rmw_zenoh import RosNode
 from scenaug.deploy.robot.scan import SectorPooler
 
 if TYPE_CHECKING:  # rerun is imported only when --rerun asks for the view
@@ -54,13 +61,19 @@ GRACE = 1.25
 
 class StopReason(enum.StrEnum):
     NO_GOAL = "no goal yet"
+    GOAL_FRAME = "goal in another frame"
     NO_SCAN = "no scan yet"
     NO_ODOM = "no odometry yet"
     STALE_SCAN = "scan stale"
     STALE_ODOM = "odometry stale"
+    OBSTACLE = "obstacle ahead"
     REACHED = "goal reached"
     INTERRUPTED = "interrupted"
     FAILED = "the node is failing"
+
+
+GUARDS = frozenset({StopReason.STALE_SCAN, StopReason.STALE_ODOM, StopReason.OBSTACLE})
+"""Stops by the watchdog (stale inputs) and the collision guard: their end is logged as a release."""
 
 
 class Command(NamedTuple):
@@ -86,6 +99,48 @@ class Inputs:
     new_scan: threading.Event = field(default_factory=threading.Event)
 
 
+@dataclass(frozen=True)
+class CollisionGuard:
+    """Stops the robot when the scan shows an obstacle in the way of the command.
+
+    The LiDAR is taken to sit at the robot's centre, as in training. With the
+    command's linear velocity v != 0 the robot can still cover, before a later
+    command takes over, D = (|v_odom| + |v|) * period: the command in flight and
+    this one. A return at (x, y) in the robot frame, ahead in the direction of
+    travel (sign(v) x > 0), blocks the command when it lies within
+    ``radius_m + margin_m`` of the segment from the centre to (sign(v) D, 0), i.e.
+    inside the disk the robot sweeps plus the margin. A turn on the spot (v = 0)
+    cannot hit anything with a round robot and is never blocked.
+    """
+
+    radius_m: float
+    margin_m: float
+    period_s: float
+
+    def blocking(self, scan: Scan, v: float, v_odom: float) -> tuple[float, float] | None:
+        """(range, bearing in rad) of the nearest blocking return, or None when the way is clear."""
+        if v == 0.0:
+            return None
+        direction = 1.0 if v > 0.0 else -1.0
+        reach = (abs(v) + abs(v_odom)) * self.period_s
+        r = np.asarray(scan.ranges, dtype=np.float64)
+        theta = scan.angle_min + scan.angle_increment * np.arange(r.size, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
+        ahead_x = direction * r * np.cos(theta)
+        y = r * np.sin(theta)
+        ahead = valid & (ahead_x > 0.0)
+        if not ahead.any():
+            return None
+        along = np.clip(ahead_x, 0.0, reach)
+        dist = np.hypot(ahead_x - along, y)
+        inside = ahead & (dist < self.radius_m + self.margin_m)
+        if not inside.any():
+            return None
+        i = int(np.flatnonzero(inside)[np.argmin(r[inside])])
+        return float(r[i]), float((theta[i] + math.pi) % (2.0 * math.pi) - math.pi)
+
+
 def goal_polar(odom: Odom, goal: Goal) -> tuple[float, float]:
     """Goal distance and angle in the robot frame, angle in [-pi, pi) (``world.goal_polar``)."""
     dx, dy = goal.x - odom.x, goal.y - odom.y
@@ -96,8 +151,9 @@ def goal_polar(odom: Odom, goal: Goal) -> tuple[float, float]:
 class Controller:
     """The drive node's pure core: ``step(now, inputs)`` -> the command to publish."""
 
-    def __init__(self, policy: OnnxPolicy, stale_after_s: float, reach_m: float) -> None:
-        self.policy, self.stale_after_s, self.reach_m = policy, stale_after_s, reach_m
+    def __init__(self, policy: OnnxPolicy, stale_after_s: float, reach_m: float,
+                 guard: CollisionGuard | None = None) -> None:
+        self.policy, self.stale_after_s, self.reach_m, self.guard = policy, stale_after_s, reach_m, guard
         self.pooler = SectorPooler(policy.info.lidar)
         self.reached_goal: Goal | None = None
 
@@ -114,12 +170,23 @@ class Controller:
             return Command(0.0, 0.0, StopReason.STALE_ODOM, f"{now - odom_at:.2f} s since the last odometry")
         if goal is None:
             return Command(0.0, 0.0, StopReason.NO_GOAL)
+        if goal.frame_id and odom.frame_id and goal.frame_id != odom.frame_id:
+            # e.g. nav2's goal_pose in "map": without the map -> odom transform (TF) its
+            # coordinates mean another place; refuse it rather than drive somewhere else.
+            return Command(0.0, 0.0, StopReason.GOAL_FRAME,
+                           f"goal frame {goal.frame_id!r} is not the odometry frame {odom.frame_id!r} and no "
+                           f"transform is known here: send the goal in {odom.frame_id!r}")
         d, phi = goal_polar(odom, goal)
         if goal == self.reached_goal or d < self.reach_m:
             self.reached_goal = goal
             return Command(0.0, 0.0, StopReason.REACHED, f"({goal.x:.2f}, {goal.y:.2f}), {d:.3f} m away")
         obs = np.concatenate([sectors, np.array([d, phi, odom.v, odom.w], dtype=np.float32)]).astype(np.float32)
         _, (v, w) = self.policy.act(obs)
+        if self.guard is not None and (hit := self.guard.blocking(scan, v, odom.v)) is not None:
+            return Command(0.0, 0.0, StopReason.OBSTACLE,
+                           f"return at {hit[0]:.2f} m, {math.degrees(hit[1]):.0f} deg, within radius "
+                           f"{self.guard.radius_m:.2f} + margin {self.guard.margin_m:.2f} m of the way of "
+                           f"v {v:.2f} m/s", obs, sectors)
         return Command(v, w, None, f"goal {d:.2f} m at {math.degrees(phi):.0f} deg", obs, sectors)
 
 
@@ -129,6 +196,8 @@ class DriveSettings:
     period_s: float
     stale_after_s: float
     reach_m: float
+    guard: CollisionGuard | None = None
+    """None: the collision guard is off (``--collision-guard off``)."""
 
 
 class DriveNode:
@@ -137,13 +206,13 @@ class DriveNode:
 
     def __init__(self, transport: Transport, policy: OnnxPolicy, settings: DriveSettings, view: DriveView | None = None) -> None:
         self.transport, self.settings, self.view = transport, settings, view
-        self.controller = Controller(policy, settings.stale_after_s, settings.reach_m)
+        self.controller = Controller(policy, settings.stale_after_s, settings.reach_m, settings.guard)
         self.inputs = Inputs()
         self.malformed = 0
         self.latencies_s: list[tuple[float, float]] = []
         """(scan arrival -> cmd_vel, scan taken by the loop -> cmd_vel) of each policy command."""
         self._stopped_for: StopReason | None = None
-        self._goal_frame_warned = False
+        self.ros: RosNode | None = None
 
     # --- transport threads -------------------------------------------------------------
     def _bad(self, exc: CdrError) -> None:
@@ -177,19 +246,17 @@ class DriveNode:
             if goal == self.inputs.goal:
                 return  # the same goal again (a republishing sender): nothing new
             self.inputs.goal = goal
-            odom = self.inputs.odom
         log.info("new goal (%.2f, %.2f) in frame %r", goal.x, goal.y, goal.frame_id)
-        if odom is not None and goal.frame_id and odom.frame_id and goal.frame_id != odom.frame_id and not self._goal_frame_warned:
-            self._goal_frame_warned = True
-            log.warning("goal frame %r is not the odometry frame %r: its coordinates are read as odometry ones",
-                        goal.frame_id, odom.frame_id)
 
     # --- the loop ------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> Status:
         keys, period = self.settings.keys, self.settings.period_s
-        cmd = self.transport.declare_publisher(keys.cmd_vel)
-        for key, callback in ((keys.scan, self.on_scan), (keys.odom, self.on_odom), (keys.goal, self.on_goal)):
-            self.transport.subscribe(key, callback, capacity=4)
+        self.ros = ros = RosNode(self.transport, keys, "scenaug_drive")
+        cmd = ros.publisher(keys.cmd_topic, TWIST)
+        for topic, msgtype, callback in ((keys.scan_topic, LASER_SCAN, self.on_scan),
+                                         (keys.odom_topic, ODOMETRY, self.on_odom),
+                                         (keys.goal_topic, POSE_STAMPED, self.on_goal)):
+            ros.subscribe(topic, msgtype, callback, capacity=4)
         log.info("drive: scan %s, odom %s, goal %s -> cmd_vel %s, every %.2f s", keys.scan, keys.odom, keys.goal,
                  keys.cmd_vel, period)
         last_cmd = last_fresh = -math.inf
@@ -228,6 +295,9 @@ class DriveNode:
         return Status.INTERRUPTED
 
     def _report(self, command: Command, scan: Scan | None) -> None:
+        if self._stopped_for in GUARDS and command.stop is not self._stopped_for:
+            assert self._stopped_for is not None
+            log.info("guard released: %s cleared", self._stopped_for.value)
         if command.stop is None:
             if self._stopped_for is not None:
                 log.info("driving: %s", command.detail)
@@ -254,6 +324,8 @@ class DriveNode:
             self._stopped_for = command.stop
 
     def _summary(self) -> None:
+        if self.ros is not None and (notes := self.ros.summary()):
+            log.info("incoming rmw_zenoh samples: %s", notes)
         if self.latencies_s:
             ms = np.percentile(np.array(self.latencies_s) * 1e3, [50, 99], axis=0)
             log.info("drive loop latency over %d commands: scan arrival -> cmd_vel p50 %.2f ms, p99 %.2f ms "
@@ -268,7 +340,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--zenoh", action="append", default=[], metavar="KEY:VALUE", help="zenoh config override")
     add_ros_arguments(parser)
     parser.add_argument("--period-s", type=float, default=None, help="control period (default: the training one)")
-    parser.add_argument("--stale-after-s", type=float, default=0.5, help="stop when scan or odometry is older")
+    parser.add_argument("--stale-after-s", type=float, default=0.5,
+                        help="watchdog: stop when the last scan or odometry is older than this (inf: never)")
+    parser.add_argument("--collision-guard", choices=("on", "off"), default="on",
+                        help="stop when the scan shows an obstacle in the way of the command (default on)")
+    parser.add_argument("--robot-radius-m", type=float, default=0.2,
+                        help="the base's radius for the collision guard (default 0.2, the training robot's)")
+    parser.add_argument("--guard-margin-m", type=float, default=0.05,
+                        help="clearance beyond the radius the collision guard keeps (default 0.05)")
     parser.add_argument("--reach-m", type=float, default=None, help="goal reach distance (default: the training tolerance)")
     parser.add_argument("--rerun", nargs="+", default=None, metavar="SINK",
                         help="live view: spawn | save DIR | connect URL")
@@ -289,14 +368,31 @@ def ros_keys(args: argparse.Namespace) -> RosKeys:
                    args.goal_topic, args.cmd_topic)
 
 
+def settings_from(args: argparse.Namespace, policy: OnnxPolicy) -> DriveSettings:
+    """The drive settings of the command line; ConfigError names a bad flag."""
+    info = policy.info
+    period = args.period_s or info.control_period_s
+    if not args.stale_after_s > 0.0:
+        raise ConfigError(f"--stale-after-s {args.stale_after_s}: must be > 0 (inf turns the watchdog off)")
+    if not (args.robot_radius_m > 0.0 and math.isfinite(args.robot_radius_m)):
+        raise ConfigError(f"--robot-radius-m {args.robot_radius_m}: must be a positive number")
+    if not (args.guard_margin_m >= 0.0 and math.isfinite(args.guard_margin_m)):
+        raise ConfigError(f"--guard-margin-m {args.guard_margin_m}: must be >= 0")
+    guard = CollisionGuard(args.robot_radius_m, args.guard_margin_m, period) if args.collision_guard == "on" else None
+    return DriveSettings(ros_keys(args), period, args.stale_after_s,
+                         info.goal_tolerance_m if args.reach_m is None else args.reach_m, guard)
+
+
 def run(args: argparse.Namespace) -> int:
     stop = install_stop_handlers()
     policy = OnnxPolicy.load(args.policy)
     info = policy.info
-    settings = DriveSettings(ros_keys(args), args.period_s or info.control_period_s, args.stale_after_s,
-                             info.goal_tolerance_m if args.reach_m is None else args.reach_m)
+    settings = settings_from(args, policy)
     log.info("policy %s: %s, version %d, LiDAR %g deg / %d sectors, v_max %.2f, w_max %.2f", args.policy,
              info.method.get("name"), info.policy_version, info.lidar.fov_deg, info.lidar.sectors, info.v_max, info.w_max)
+    guard = settings.guard
+    log.info("watchdog: stop on scan or odometry older than %g s; collision guard %s", settings.stale_after_s,
+             f"on (radius {guard.radius_m:g} m + margin {guard.margin_m:g} m)" if guard else "off")
     view: DriveView | None = None
     if args.rerun:
         from scenaug.common.monitor.robot import DriveView
@@ -304,8 +400,14 @@ def run(args: argparse.Namespace) -> int:
         view = DriveView.open(args.rerun, info.lidar.fov_deg, info.lidar.sectors)
     runtime = RuntimeConfig(connect=args.connect, zenoh_config=args.zenoh_config)
     try:
-        with open_transport(runtime, "client", args.zenoh) as transport:
-            return int(DriveNode(transport, policy, settings, view).run(stop))
+        transport = open_when_reachable(runtime, "client", args.zenoh, stop=stop, peer="robot's zenoh router")
+        if transport is None:
+            log.info("stopped while waiting for the robot's zenoh router at %s: nothing was sent", args.connect)
+        else:
+            with transport:
+                return int(DriveNode(transport, policy, settings, view).run(stop))
     finally:
         if view is not None:
             view.close()
+    exit_now(int(Status.INTERRUPTED))  # the open that never answered cannot be cancelled
+    return int(Status.INTERRUPTED)

@@ -8,6 +8,12 @@ on the bridge's keys. Goals on ``goal_pose`` are accepted and reported when
 reached; ``--goal X Y`` also sends one, repeated every second as a stand-in
 for RViz (a receiver sees the same goal each time).
 
+With ``--key-format rmw_zenoh`` it behaves as an rmw_zenoh graph does: its
+topics carry rmw_zenoh's attachments and liveliness tokens, and a ``cmd_vel``
+without an attachment is dropped, as rmw_zenoh's subscription drops it
+(``rmw_zenoh.py``). ``--scan-stops-after-s`` makes the LiDAR go silent after that
+long (odometry goes on), to try the drive node's watchdog.
+
 The LiDAR is configurable (``--lidar-beams``, ``--lidar-fov-deg``,
 ``--lidar-range-m``) so that a policy can be tried against another sensor. As
 on a real LiDAR a missing return reads +inf, not the training's 5 m: the drive
@@ -34,9 +40,10 @@ from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.maps import load_map
 from scenaug.common.transport import Transport, open_transport
-from scenaug.deploy.robot.cdr import CdrError, Goal, Odom, RosKeys, Scan, decode_goal, decode_twist
-from scenaug.deploy.robot.cdr import encode_goal, encode_odom, encode_scan
+from scenaug.deploy.robot.cdr import LASER_SCAN, ODOMETRY, POSE_STAMPED, TWIST, CdrError, Goal, Odom, RosKeys, Scan
+from scenaug.deploy.robot.cdr import decode_goal, decode_twist, encode_goal, encode_odom, encode_scan
 from scenaug.deploy.robot.drive import add_ros_arguments, ros_keys
+from scenaug.deploy.robot.rmw_zenoh import RosNode
 
 log = logging.getLogger("scenaug.sim_robot")
 
@@ -106,17 +113,19 @@ class SimRobot:
 
 
 def serve(transport: Transport, robot: SimRobot, keys: RosKeys, period_s: float, stop: threading.Event,
-          goal: Goal | None) -> Status:
+          goal: Goal | None, scan_stops_after_s: float = math.inf) -> Status:
     """Publish scan and odometry every period, executing commands in between, until ``stop``."""
-    scan_pub = transport.declare_publisher(keys.scan)
-    odom_pub = transport.declare_publisher(keys.odom)
-    goal_pub = transport.declare_publisher(keys.goal)
-    transport.subscribe(keys.cmd_vel, robot.on_cmd, capacity=8)
-    transport.subscribe(keys.goal, robot.on_goal, capacity=8)
+    ros = RosNode(transport, keys, "sim_robot", require_attachment=True)
+    scan_pub = ros.publisher(keys.scan_topic, LASER_SCAN)
+    odom_pub = ros.publisher(keys.odom_topic, ODOMETRY)
+    goal_pub = ros.publisher(keys.goal_topic, POSE_STAMPED)
+    ros.subscribe(keys.cmd_topic, TWIST, robot.on_cmd, capacity=8)
+    ros.subscribe(keys.goal_topic, POSE_STAMPED, robot.on_goal, capacity=8)
     log.info("sim robot at (%.2f, %.2f, %.2f): scan %s, odom %s, cmd_vel %s, goal %s", *robot.pose, keys.scan,
              keys.odom, keys.cmd_vel, keys.goal)
     next_tick = time.monotonic()
     next_goal = next_tick
+    scan_until = next_tick + scan_stops_after_s
     while not stop.is_set():
         now = time.monotonic()
         if goal is not None and now >= next_goal:
@@ -125,7 +134,12 @@ def serve(transport: Transport, robot: SimRobot, keys: RosKeys, period_s: float,
         stamp = time.time()
         # Odometry first: a drive node that acts on each scan then sees the pose of that scan.
         odom_pub.put(encode_odom(robot.odom(stamp)))
-        scan_pub.put(encode_scan(robot.scan(stamp)))
+        if now < scan_until:
+            scan_pub.put(encode_scan(robot.scan(stamp)))
+        elif scan_until > -math.inf:
+            log.warning("LiDAR silent from now on (--scan-stops-after-s) at (%.2f, %.2f) after %d steps",
+                        robot.pose[0], robot.pose[1], robot.steps)
+            scan_until = -math.inf
         next_tick += period_s
         if stop.wait(max(0.0, next_tick - time.monotonic())):
             break
@@ -147,6 +161,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lidar-range-m", type=float, default=5.0)
     parser.add_argument("--period-s", type=float, default=0.2, help="control period: scan, odometry, motion")
     parser.add_argument("--cmd-timeout-s", type=float, default=0.5, help="a cmd_vel older than this reads zero")
+    parser.add_argument("--scan-stops-after-s", type=float, default=math.inf,
+                        help="the LiDAR goes silent after this long (to try a drive node's watchdog)")
     add_ros_arguments(parser)
 
 
@@ -176,6 +192,6 @@ def run(args: argparse.Namespace) -> int:
     robot = build_robot(args)
     goal = None if args.goal is None else Goal(time.time(), "odom", args.goal[0], args.goal[1])
     with open_transport(RuntimeConfig(listen=args.listen), "router", args.zenoh) as transport:
-        return int(serve(transport, robot, ros_keys(args), args.period_s, stop, goal))
+        return int(serve(transport, robot, ros_keys(args), args.period_s, stop, goal, args.scan_stops_after_s))
 
 
