@@ -105,8 +105,10 @@ class CollisionGuard:
 
     The LiDAR is taken to sit at the robot's centre, as in training. With the
     command's linear velocity v != 0 the robot can still cover, before a later
-    command takes over, D = (|v_odom| + |v|) * period: the command in flight and
-    this one. A return at (x, y) in the robot frame, ahead in the direction of
+    command takes over, D = (max(|v|, |v_odom|) + |v|) * period: one period for
+    the command in flight, one for this. (Taking at least |v| for the first, even
+    at rest, keeps a stopped robot stopped: with |v_odom| = 0 the guard would let
+    go, creep one period closer and stop again.) A return at (x, y) in the robot frame, ahead in the direction of
     travel (sign(v) x > 0), blocks the command when it lies within
     ``radius_m + margin_m`` of the segment from the centre to (sign(v) D, 0), i.e.
     inside the disk the robot sweeps plus the margin. A turn on the spot (v = 0)
@@ -122,7 +124,7 @@ class CollisionGuard:
         if v == 0.0:
             return None
         direction = 1.0 if v > 0.0 else -1.0
-        reach = (abs(v) + abs(v_odom)) * self.period_s
+        reach = (abs(v) + max(abs(v), abs(v_odom))) * self.period_s
         r = np.asarray(scan.ranges, dtype=np.float64)
         theta = scan.angle_min + scan.angle_increment * np.arange(r.size, dtype=np.float64)
         with np.errstate(invalid="ignore"):

@@ -243,11 +243,11 @@ class RosNode:
     def summary(self) -> str:
         """One line per topic that had anything unusual; empty when all came as rmw_zenoh sends it."""
         parts = []
-        for topic, check in self.checks.items():
+        for check in self.checks.values():
             s = check.stats
             odd = {"without attachment": s.without_attachment, "malformed attachment": s.malformed_attachment,
                    "out of order": s.out_of_order, "lost": s.lost}
             notes = ", ".join(f"{n} {what}" for what, n in odd.items() if n)
             if notes:
-                parts.append(f"{topic}: {s.accepted} used, {notes}")
+                parts.append(f"{check.topic}: {s.accepted} used, {notes}")
         return "; ".join(parts)

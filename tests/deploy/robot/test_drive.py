@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -68,6 +69,8 @@ class FakeRobot:
         self.transport.subscribe(self.keys.cmd_vel, self._on_cmd)
         self.scanning = threading.Event()
         self.scanning.set()
+        self.obstacle = threading.Event()
+        """While set, the scans show a return 0.22 m straight ahead (inside radius 0.2 + margin 0.05)."""
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._publish, daemon=True)
         self.thread.start()
@@ -81,7 +84,10 @@ class FakeRobot:
         while not self.stop.wait(0.1):  # the robot's own sensor clock
             self.transport.publish(self.keys.odom, cdr.encode_odom(Odom(time.time(), "odom", 1.0, 1.0, 0.0, 0.0, 0.0)))
             if self.scanning.is_set():
-                self.transport.publish(self.keys.scan, cdr.encode_scan(open_scan()))
+                scan = open_scan()
+                if self.obstacle.is_set():
+                    scan.ranges[535:545] = 0.22
+                self.transport.publish(self.keys.scan, cdr.encode_scan(scan))
             if n % 5 == 0:
                 self.transport.publish(self.keys.goal, goal)
             n += 1
@@ -130,6 +136,17 @@ def test_drive_stops_when_scans_stop_skips_bad_payloads_and_stops_on_ctrl_c(
         t_back = time.monotonic()
         drive.wait_output("driving:", 10)
         wait_for(lambda: fake.moving_since(t_back), 10, "motion once scans are back")
+        assert "guard released: scan stale cleared" in drive.output()
+        # An obstacle just ahead: the collision guard stops the robot, one line; gone, one line, and on.
+        t_near = time.monotonic()
+        fake.obstacle.set()
+        drive.wait_output("stop: obstacle ahead", 10)
+        wait_for(lambda: fake.stopped_since(t_near), 5, "a zero cmd_vel for the obstacle")
+        t_clear = time.monotonic()
+        fake.obstacle.clear()
+        drive.wait_output("guard released: obstacle ahead cleared", 10)
+        wait_for(lambda: fake.moving_since(t_clear), 10, "motion once the way is clear")
+        assert drive.output().count("stop: obstacle ahead") == 1
         # Ctrl-C: a last zero command, the reason logged, exit status 130.
         t_int = time.monotonic()
         assert drive.interrupt() == 130
@@ -147,3 +164,36 @@ def test_drive_refuses_a_lidar_that_cannot_cover_the_trained_fov(onnx_path: Path
         assert drive.popen.wait(timeout=10) == 2
         lines = [ln for ln in drive.output().splitlines() if "error" in ln]
         assert lines == [lines[0]] and "does not cover the trained 270 deg field of view" in lines[0]
+
+
+def test_controller_refuses_a_goal_in_another_frame_naming_it(onnx_path: Path) -> None:
+    """nav2 setups publish goal_pose in "map"; the node works in the odometry frame and knows no
+    transform between them. Before: the map coordinates were driven to as odometry ones."""
+    ctl = Controller(OnnxPolicy.load(onnx_path), stale_after_s=0.5, reach_m=0.2)
+    odom = Odom(0.0, "odom", 1.0, 1.0, 0.0, 0.0, 0.0)
+    cmd = ctl.step(10.0, open_scan(), 10.0, odom, 10.0, Goal(0.0, "map", 3.0, 1.0))
+    assert cmd.stop is StopReason.GOAL_FRAME and (cmd.v, cmd.w) == (0.0, 0.0)
+    assert "'map'" in cmd.detail and "'odom'" in cmd.detail and "\n" not in cmd.detail
+    # The odometry frame, or a goal that names no frame, is driven to.
+    assert ctl.step(10.0, open_scan(), 10.0, odom, 10.0, Goal(0.0, "odom", 3.0, 1.0)).stop is None
+    assert ctl.step(10.0, open_scan(), 10.0, odom, 10.0, Goal(0.0, "", 3.0, 1.0)).stop is None
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_drive_to_a_port_where_nothing_listens_says_so_and_stops_on_a_signal(
+    onnx_path: Path, tmp_path: Path, sig: signal.Signals
+) -> None:
+    """Before: nothing after the policy line, and SIGINT/SIGTERM were ignored (blocked inside zenoh's open)."""
+    endpoint = loopback(free_port())
+    with Procs(tmp_path) as procs:
+        drive = procs.start("drive", ["drive", "--policy", str(onnx_path), "--connect", endpoint], robot_install=True)
+        out = drive.wait_output("waiting for the robot's zenoh router at", 60)
+        assert f"waiting for the robot's zenoh router at {endpoint}; Ctrl-C stops" in out
+        sent = time.monotonic()
+        drive.popen.send_signal(sig)
+        rc = drive.popen.wait(timeout=10)
+        took = time.monotonic() - sent
+    assert rc == 130 and took < 2.0, f"rc {rc} after {took:.1f} s"
+    out = drive.output()
+    assert f"stopped while waiting for the robot's zenoh router at {endpoint}: nothing was sent" in out
+    assert "Traceback" not in out
