@@ -50,8 +50,9 @@ def test_the_guard_stops_a_policy_that_would_hit_the_wall(reckless_onnx: Path, t
     with Procs(tmp_path) as procs:
         robot = procs.start("sim-robot", ["sim-robot", "--map", "env3", "--listen", loopback(port),
                                           "--start", *map(str, FACING_WALL), "--goal", *map(str, BEYOND_WALL)])
-        drive = procs.start("drive", ["drive", "--policy", str(reckless_onnx), "--connect", loopback(port),
-                                      "--collision-guard", guard], robot_install=True)
+        flags = ["--collision-guard", "off"] if guard == "off" else []  # on by default
+        drive = procs.start("drive", ["drive", "--policy", str(reckless_onnx), "--connect", loopback(port), *flags],
+                            robot_install=True)
         if guard == "off":  # the control: this policy does hit the wall
             robot.wait_output("collided", 60)
             drive.interrupt()
