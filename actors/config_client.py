@@ -22,6 +22,12 @@ The role's body calls it first, before it builds anything from the config::
 
 Each wait for the learner is said after half a second and every few seconds, ends on
 Ctrl-C (None), and ``--connect-timeout`` bounds it as it bounds the wait for the router.
+
+An actor then joins once more per incarnation, holding its liveliness token, to be admitted
+(:func:`admit`, :mod:`scenaug.learner.admission`): the verdict carries the key its batches
+are signed with. A refusal marked ``retry`` (its id is alive: an old process whose token the
+zenoh lease has not yet ended, after a crash) is asked again for up to :data:`ADMIT_WAIT_S`;
+any other refusal, or the wait running out, is the learner's one line (a ConfigError: exit 2).
 """
 
 from __future__ import annotations
@@ -38,15 +44,17 @@ from scenaug.common.config import Config, load_config
 from scenaug.common.errors import ConfigError, SchemaError
 from scenaug.common.maps import check_maps
 from scenaug.common.runargs import explicit_overrides, given_preset
-from scenaug.common.runs import config_fingerprint
-from scenaug.common.served_config import JoinPlan, flat_values, host_defaults, plan_join, refusal_line, served_config
+from scenaug.common.runs import Identity, config_fingerprint
+from scenaug.common.served_config import (
+    JoinPlan, admission_line, flat_values, host_defaults, plan_join, refusal_line, served_config,
+)  # fmt: skip
 from scenaug.common.shell import RoleContext
 from scenaug.common.stages import Stages
 from scenaug.common.transport import REMIND_EVERY_S, Transport, TransportError
 from scenaug.common.typed_config import unflatten
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
-from scenaug.common.wire.messages import Message
+from scenaug.common.wire.messages import MAC_KEY_BYTES, Message
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 
@@ -55,6 +63,10 @@ M = TypeVar("M", bound=Message)
 QUERY_TIMEOUT_S = 1.0
 """How long one query waits for the learner's answer (it answers at once when it is there)."""
 RETRY_S = 0.2
+ADMIT_WAIT_S = 20.0
+"""How long an actor whose id is alive waits to be admitted: past the zenoh lease (10 s by
+default), after which the token of a crashed or partitioned process with that id is gone."""
+ADMIT_RETRY_S = 0.5
 
 
 class LearnerQueries:
@@ -154,6 +166,37 @@ def ask_to_join(
     if verdict.fingerprint != fingerprint:
         raise ConfigError(f"{what}: fingerprint {verdict.fingerprint!r} is not its served config's ({fingerprint!r})")
     return verdict
+
+
+def admit(queries: LearnerQueries, codec: Codec, cfg: Config, identity: Identity, wait_s: float = ADMIT_WAIT_S) -> bytes | None:
+    """The batch key of ``identity``, admitted by the learner (its token must be held);
+    None once stopped; ConfigError with the learner's line if it refuses (see the module docstring)."""
+    run_id = queries.topics.run_id
+    key = queries.topics.config_join(Role.ACTOR, identity.actor_id)
+    request = codec.encode(ConfigJoin(source="", values=flat_values(cfg), tag=identity.public.tag))
+    what = f"the learner's answer to the admission of actor {identity.actor_id} in run {run_id}"
+    deadline = time.monotonic() + wait_s
+    said = ""
+    while True:
+        reply = queries.ask(key, request, "to admit this actor")
+        if reply is None:
+            return None
+        verdict = decode_reply(codec, reply, JoinVerdict, what)
+        if verdict.fingerprint != config_fingerprint(cfg):
+            raise ConfigError(f"{what}: fingerprint {verdict.fingerprint!r} is not this actor's ({config_fingerprint(cfg)!r})")
+        if verdict.accepted:
+            batch_key = bytes.fromhex(verdict.batch_key)
+            if len(batch_key) != MAC_KEY_BYTES:
+                raise ConfigError(f"{what}: a batch key of {len(batch_key)} bytes, not {MAC_KEY_BYTES}")
+            return batch_key
+        line = admission_line(Role.ACTOR, identity.actor_id, run_id, "; ".join(verdict.differences))
+        if not verdict.retry or time.monotonic() >= deadline:
+            raise ConfigError(line)
+        if line != said and "token" not in line:
+            log.warning("%s; asking again for up to %g s", line, wait_s)
+            said = line
+        if queries.stop.wait(ADMIT_RETRY_S):
+            return None
 
 
 def describe(plan: JoinPlan, served: Config, args: argparse.Namespace) -> str:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.config_client import join_run
+from scenaug.actors.config_client import LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry, controller_shares
@@ -137,13 +137,22 @@ class ActorService:
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
         initial_window = self.cfg.limiter.credit_batch
+        with self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)):
+            queries = LearnerQueries(self.transport, t, self.cfg.runtime.connect, stop)
+            batch_key = admit(queries, self.codec, self.cfg, self.identity)  # the token first: admission needs it
+            if batch_key is None:
+                return Status.INTERRUPTED
+            return self._run(stop, batch_key, initial_window)
+
+    def _run(self, stop: threading.Event, batch_key: bytes, initial_window: int) -> Status:
+        """The acting loop of an admitted incarnation (its token held by :meth:`run`)."""
+        t = self.topics
         with (
-            self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)),
             ControlState(self.transport, t, self.codec, self.identity, initial_window, self.fingerprint) as control,
             WeightClient(self.transport, t, self.codec, self.agent, on_arrival=control.wake) as weights,
         ):
             sink = self.sink = TransitionSink(
-                self.transport, t, self.codec, control, self.identity, self.fingerprint,
+                self.transport, t, self.codec, control, self.identity, batch_key, self.fingerprint,
                 self.cfg.runtime.transition_batch, stop, on_wait=lambda: self._publish_stats(weights, 0.0),
                 unacked_max_rows=self.cfg.runtime.unacked_max_rows,
                 while_waiting=lambda: self._load_weights(weights),

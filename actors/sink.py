@@ -7,7 +7,8 @@ knows nothing else about sending. The sink:
   the batch it hands out (never everything pending);
 * sends a :class:`~scenaug.common.wire.messages.TransitionBatch` of
   ``batch_size`` rows whenever that many are held, numbered from the credit
-  position (``first_seq``) so that the learner counts each transition once;
+  position (``first_seq``) so that the learner counts each transition once,
+  signed with the key the incarnation received when it was admitted (``mac``);
 * waits for credit (learner present, rate limiter allows) rather than drop,
   saying every 5 s why it waits, and calling ``on_wait`` so that the actor's
   health stays visible while it is throttled; every time the wait wakes
@@ -22,7 +23,7 @@ knows nothing else about sending. The sink:
 * on shutdown (:meth:`close`), hands over what it holds if the learner takes it
   before a deadline.
 
-    sink = TransitionSink(transport, topics, codec, control, identity, fingerprint, 256, stop, unacked_max_rows=16384)
+    sink = TransitionSink(transport, topics, codec, control, identity, key, fingerprint, 256, stop, unacked_max_rows=16384)
     sink.add(steps.columns, weights.generation)   # per step; may resend, may wait for credit or acks
     sink.close()                                  # final flush, bounded by FINAL_FLUSH_S
 """
@@ -107,6 +108,7 @@ class TransitionSink:
         codec: Codec,
         control: ControlState,
         identity: Identity,
+        batch_key: bytes,
         config_fingerprint: str,
         batch_size: int,
         stop: threading.Event,
@@ -117,6 +119,7 @@ class TransitionSink:
         if batch_size <= 0:
             raise ValueError(f"batch_size must be > 0, got {batch_size}")
         self.transport, self.codec, self.control, self.identity = transport, codec, control, identity
+        self.batch_key = batch_key
         self.key = topics.transitions(identity.actor_id)
         self.fingerprint, self.batch_size = config_fingerprint, batch_size
         self.stop, self.on_wait, self.while_waiting = stop, on_wait, while_waiting
@@ -235,6 +238,6 @@ class TransitionSink:
             first_seq=first_seq,
             policy_generation=generation,
             config_fingerprint=self.fingerprint,
-        )
+        ).signed(self.batch_key)
         self.transport.publish(self.key, self.codec.encode(batch))
         self.batches += 1

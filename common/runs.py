@@ -155,6 +155,11 @@ class RunPaths:
         return self.root / "credit_reserved.json"
 
     @property
+    def incarnation_keys(self) -> Path:
+        """The batch key of each admitted actor incarnation (mode 600; survives a crash)."""
+        return self.root / "incarnation_keys.json"
+
+    @property
     def accepted_mark(self) -> Path:
         """How many transitions the learner had accepted (survives a crash)."""
         return self.root / "accepted"
@@ -203,14 +208,15 @@ class RunPaths:
         return self
 
 
-def atomic_write_text(path: Path, text: str, fsync: bool = False) -> None:
+def atomic_write_text(path: Path, text: str, fsync: bool = False, mode: int = 0o666) -> None:
     """Replace ``path`` with ``text`` at once (temp file, rename): readers and a
     resumed process see the old or the new content, never half of it. ``fsync``
     also survives a power loss, for marks that later checks rely on. The temp file's
     name is unique, so two processes writing the same file (actors on one host
-    filling a shared cache) never write into each other's; it is removed on failure."""
+    filling a shared cache) never write into each other's; it is removed on failure.
+    ``mode`` (less the umask) is the new file's: 0o600 for secrets."""
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask's mode, as open() gives
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)  # the umask's mode, as open() gives
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)

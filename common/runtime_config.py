@@ -25,11 +25,26 @@ class LimiterConfig:
     """Allowed drift, in updates, before one side waits for the other."""
     credit_batch: int = 64
     """Credit is granted to actors in chunks of this many transitions."""
+    max_incarnations: int = 64
+    """Actor incarnations the learner admits at once (live, or gone less than
+    ``forget_after_s`` ago); a join beyond is refused until one goes. Each actor id has
+    at most one live incarnation (a second process with that id is refused), and under
+    ``scenaug secure-router`` an account is one actor id, so this bounds the fleet (the
+    shipped router's shared ``actor`` account) and everything the learner keeps per identity."""
+    idle_credit_s: float = 10.0
+    """Credit an incarnation holds and has not used for this long stops counting against
+    the insert cap, so a live actor that never sends cannot stop the others' grants."""
+    forget_after_s: float = 300.0
+    """An admitted incarnation whose token has been gone this long is forgotten: its key, credit
+    and exactly-once state go (its counts stay in the totals); it would have to join again."""
 
     def __post_init__(self) -> None:
         _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0", self.target_ratio)
         _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0", self.tolerance)
         _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0", self.credit_batch)
+        _check(self.max_incarnations > 0, "limiter.max_incarnations", "must be > 0", self.max_incarnations)
+        _check(self.idle_credit_s > 0, "limiter.idle_credit_s", "must be > 0", self.idle_credit_s)
+        _check(self.forget_after_s > 0, "limiter.forget_after_s", "must be > 0", self.forget_after_s)
 
 
 @dataclass(frozen=True)

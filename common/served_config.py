@@ -200,6 +200,12 @@ def plan_join(learner: Config, joiner: Config) -> JoinPlan:
     return JoinPlan(ours, theirs, tuple(differences), overrides, tuple(ignored))
 
 
+def admission_line(role: str, sender: str, run_id: str, text: str) -> str:
+    """The one line both sides print when an incarnation is not admitted (its config was
+    accepted; :mod:`scenaug.learner.admission` says why one is refused)."""
+    return f"{role} {sender} not admitted by the learner of run {run_id}: {text}"
+
+
 def refusal_line(role: str, sender: str, run_id: str, texts: tuple[str, ...]) -> str:
     """The one line both sides print when a join is refused (the learner logs it; the
     joining process exits with it)."""

@@ -2,10 +2,14 @@
 records who joined the run with what (:mod:`scenaug.common.served_config` says which keys
 may differ, and why).
 
-    server = ConfigServer(cfg, topics, codec, rejections)
+    server = ConfigServer(cfg, topics, codec, rejections, admissions.admit)
     with server.serve(transport):          # two queryables, for as long as the learner runs
         ...                                # actors and the evaluator fetch and join
     summary["learner/joins"] = server.joins()
+
+An actor's second join, holding its liveliness token, names its incarnation ``tag``: it is
+then also an admission (:mod:`scenaug.learner.admission`), whose verdict carries the
+incarnation's batch key, or a refusal (``retry`` when it may pass later: the id is alive).
 
 A refused join is logged here as the same one line the joining process exits with
 (:func:`~scenaug.common.served_config.refusal_line`); an accepted one as one info line
@@ -18,17 +22,27 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from scenaug.common.config import Config
 from scenaug.common.errors import ConfigError, ScenaugError, SchemaError
 from scenaug.common.runs import config_fingerprint
-from scenaug.common.served_config import JoinPlan, config_from_values, plan_join, refusal_line, run_config_message
+from scenaug.common.served_config import (
+    JoinPlan, admission_line, config_from_values, plan_join, refusal_line, run_config_message,
+)  # fmt: skip
 from scenaug.common.transport import Transport
 from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
+from scenaug.common.wire.vocabulary import Role
+from scenaug.learner.admission import Admitted, Refused
+
+MAX_REFUSALS_NOTED = 1024
+"""Refusals remembered so as to log each once; beyond, they are forgotten (and may log again)."""
+Admit = Callable[[str, str], Admitted | Refused]
+"""Admission of (actor id, incarnation tag): :meth:`~scenaug.learner.admission.Admissions.admit`."""
 
 log = logging.getLogger("scenaug.learner")
 
@@ -42,11 +56,16 @@ def _fit(text: str) -> str:
 class ConfigServer:
     """Serves the run's config and answers join requests."""
 
-    def __init__(self, cfg: Config, topics: Topics, codec: Codec, rejections: RejectionCounter) -> None:
+    def __init__(
+        self, cfg: Config, topics: Topics, codec: Codec, rejections: RejectionCounter, admit: Admit | None = None
+    ) -> None:
         self.cfg, self.topics, self.codec, self.rejections = cfg, topics, codec, rejections
+        self.admit = admit
+        """None: joins are not admissions (an actor's tagged join is refused)."""
         self.fingerprint = config_fingerprint(cfg)
         self._served = codec.encode(run_config_message(cfg))
         self._joins: dict[str, dict[str, Any]] = {}
+        self._refused: set[tuple[str, str]] = set()
         self._lock = threading.Lock()
 
     def serve(self, transport: Transport) -> contextlib.ExitStack[bool | None]:
@@ -81,6 +100,8 @@ class ConfigServer:
                 texts = (_fit(str(err)),)
         if texts:
             return self._refuse(role, sender, request.source, texts)
+        if request.tag:
+            return self._admit(role, sender, request.tag)
         self._record(role, sender, request.source, plan, ())
         log.info(
             "%s %s: config accepted, %s (fingerprint %s); per-process overrides: %s%s", role, sender,
@@ -88,6 +109,26 @@ class ConfigServer:
             plan.describe_overrides(), f"; the learner's values used for {', '.join(plan.ignored)}" if plan.ignored else "",
         )  # fmt: skip
         return self.codec.encode(JoinVerdict(accepted=True, fingerprint=self.fingerprint))
+
+    def _admit(self, role: str, sender: str, tag: str) -> bytes:
+        """The verdict on admitting incarnation ``tag`` of ``sender`` (its config was accepted)."""
+        outcome = (
+            self.admit(sender, tag) if self.admit is not None and role == Role.ACTOR
+            else Refused(f"only an actor's incarnation is admitted, not a {role}'s", False)
+        )  # fmt: skip
+        if isinstance(outcome, Admitted):
+            return self.codec.encode(JoinVerdict(accepted=True, fingerprint=self.fingerprint, batch_key=outcome.key.hex()))
+        text = _fit(outcome.text)
+        line = admission_line(role, sender, self.topics.run_id, text)
+        with self._lock:  # once per (id, reason): a restarted actor asks again every half second
+            first = (sender, text) not in self._refused
+            if len(self._refused) >= MAX_REFUSALS_NOTED:
+                self._refused.clear()
+            self._refused.add((sender, text))
+        if first and not outcome.quiet:
+            log.error("%s", line)
+        return self.codec.encode(JoinVerdict(accepted=False, fingerprint=self.fingerprint, differences=(text,),
+                                             retry=outcome.retry))  # fmt: skip
 
     def _refuse(self, role: str, sender: str, source: str, texts: tuple[str, ...]) -> bytes:
         log.error("%s", refusal_line(role, sender, self.topics.run_id, texts))

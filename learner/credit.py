@@ -17,6 +17,16 @@ position, not a count, so that both sides agree whatever was lost or repeated:
   grant is released. One that comes back (a stall or a network outage longer
   than the zenoh lease) is granted afresh from ``max(limit, received) + window``:
   it cannot be past its old limit, so it can always send again.
+* Credit an incarnation holds and does not use is reclaimed: an account that has
+  held a chunk or more unused for ``idle_s`` (no batch, no grant) stops counting
+  against the insert cap, so live incarnations that never send (a hostile client's
+  tokens, a stalled actor) cannot stop the others' grants. Its limit stands (an
+  honest actor may still send up to it: the cap is overrun by at most one window
+  per idle incarnation, and ``limiter.max_incarnations`` bounds those); once it
+  sends again it counts again.
+* Only incarnations admitted by their join get an account
+  (:mod:`scenaug.learner.admission`); one forgotten there goes here too
+  (:meth:`CreditLedger.forget`), reservation included: it can never send again.
 * Every limit ever granted stays below a durable *reservation*, written ahead of
   the grant (:meth:`CreditLedger.take_reservations`). After a crash the resumed
   learner accepts an incarnation's first batch up to that reservation and
@@ -32,6 +42,7 @@ position, not a count, so that both sides agree whatever was lost or repeated:
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 from scenaug.common.runs import PublicIdentity
@@ -57,6 +68,8 @@ class Account:
     """False until this session knows the position (an incarnation from before a resume)."""
     last_grant: int = -1
     """When it was last topped up (a grant counter), for round-robin."""
+    active_at: float = field(default_factory=time.monotonic)
+    """When it last received a batch or a grant (time.monotonic()), for idle reclamation."""
 
     @property
     def unused(self) -> int:
@@ -67,6 +80,8 @@ class Account:
 class CreditLedger:
     initial_window: int = 64
     chunk: int = 64
+    idle_s: float = 10.0
+    """Unused credit held this long without a batch or a grant stops counting (limiter.idle_credit_s)."""
     accounts: dict[PublicIdentity, Account] = field(default_factory=dict)
     reserved: dict[PublicIdentity, int] = field(default_factory=dict)
     """Durable bound on every limit ever granted (see the module docstring)."""
@@ -97,6 +112,12 @@ class CreditLedger:
         if acc is not None:
             acc.live, acc.left = False, True
 
+    def forget(self, who: PublicIdentity) -> None:
+        """It can never send again (forgotten by admission): drop its account and reservation."""
+        self.accounts.pop(who, None)
+        if self.reserved.pop(who, None) is not None:
+            self._reservations_changed = True
+
     def bound(self, who: PublicIdentity) -> int:
         """The furthest position a batch of ``who`` may reach (``first_seq + n``)."""
         acc = self.accounts.get(who)
@@ -111,10 +132,16 @@ class CreditLedger:
             acc.synced = True
             acc.limit = max(acc.limit, first_seq + self.initial_window, first_seq + n)
         acc.received = max(acc.received, first_seq + n)
+        acc.active_at = time.monotonic()
+
+    def _idle(self, acc: Account, now: float) -> bool:
+        return acc.unused >= self.chunk and now - acc.active_at > self.idle_s
 
     def outstanding(self) -> int:
-        """Credit live incarnations hold and have not used (counts against the insert cap)."""
-        return sum(a.unused for a in self.accounts.values() if a.live and a.synced)
+        """Credit live incarnations hold and have not used (counts against the insert cap),
+        less what idle ones hold (reclaimed: see the module docstring)."""
+        now = time.monotonic()
+        return sum(a.unused for a in self.accounts.values() if a.live and a.synced and not self._idle(a, now))
 
     def grant(self, limiter: RateLimiter) -> dict[str, int]:
         """Top up live incarnations whose unused credit fell below one chunk, as far
@@ -131,6 +158,7 @@ class CreditLedger:
                 break
             acc = self.accounts[who]
             acc.limit += self.chunk
+            acc.active_at = time.monotonic()
             self._grants += 1
             acc.last_grant = self._grants
             self._reserve(who, acc.limit)

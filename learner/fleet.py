@@ -2,13 +2,15 @@
 
 Liveliness callbacks run on transport threads; the credit ledger belongs to the
 main loop. So a join or leave is logged at once and queued, and the loop applies
-the queue (:meth:`Fleet.apply_events`) before it grants credit. Grants become
+the queue (:meth:`Fleet.apply_events`) before it grants credit. Only incarnations
+admitted by their join (:mod:`scenaug.learner.admission`) get credit: a token alone
+gets nothing, and an admission that follows its token opens the account then. Grants become
 durable reservations on disk before any actor can see them (see
 :mod:`scenaug.learner.credit`), so a resumed learner can still check sequence numbers.
 
-    fleet = Fleet(CreditLedger(64, 64), paths.credit_reservations, monitor)
+    fleet = Fleet(CreditLedger(64, 64), paths.credit_reservations, topics, monitor, admissions)
     transport.watch_liveliness(topics.all_alive("actor"), fleet.on_token(True), fleet.on_token(False))
-    fleet.apply_events()                       # main loop
+    forgotten = fleet.apply_events()           # main loop; ingest.forget(each)
     credit = fleet.grants(limiter, budget_spent=False)  # -> Control.credit
     Ingest(..., on_position=fleet.credit.on_received)   # every batch within credit, duplicates too
     transport.subscribe(topics.all_stats, fleet.hearing(on_stats))  # heartbeats (learner/silence.py)
@@ -30,6 +32,7 @@ from scenaug.common.runs import PublicIdentity, atomic_write_text, describe_os_e
 from scenaug.common.transport import Callback
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
+from scenaug.learner.admission import Admissions
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.rate_limiter import RateLimiter
 from scenaug.learner.silence import SilenceWatch
@@ -40,8 +43,11 @@ log = logging.getLogger("scenaug.learner")
 class Fleet:
     """Actor incarnations known by liveliness, the evaluator's presence, and the credit."""
 
-    def __init__(self, credit: CreditLedger, reservations: Path, topics: Topics, monitor: Monitor | None) -> None:
+    def __init__(
+        self, credit: CreditLedger, reservations: Path, topics: Topics, monitor: Monitor | None, admissions: Admissions
+    ) -> None:
         self.credit, self.reservations, self.topics, self.monitor = credit, reservations, topics, monitor
+        self.admissions = admissions
         self.alive: set[PublicIdentity] = set()
         self.evaluator_alive = threading.Event()
         self.silence = SilenceWatch()
@@ -56,6 +62,7 @@ class Fleet:
         return lambda key: self._event(PublicIdentity(*self.topics.parse_alive(key)[1:]), joined)
 
     def _event(self, who: PublicIdentity, joined: bool) -> None:
+        self.admissions.on_token(who, joined)
         with self._lock:
             (self.alive.add if joined else self.alive.discard)(who)
             self._events.append((who, joined))
@@ -92,15 +99,27 @@ class Fleet:
             return len(self.alive)
 
     # ---- the main loop -------------------------------------------------
-    def apply_events(self) -> None:
-        """Apply queued joins and leaves to the credit; tell the monitor who is live."""
+    def apply_events(self) -> list[PublicIdentity]:
+        """Apply queued joins, leaves and admissions to the credit; tell the monitor who is
+        live; return the incarnations admission forgot (their credit is gone already)."""
         self.silence.tick()
         with self._lock:
             events, self._events = list(self._events), deque()
+            alive = set(self.alive)
+        admitted, forgotten = self.admissions.take_changes()
+        for who in forgotten:
+            self.credit.forget(who)
         for who, joined in events:
-            (self.credit.join if joined else self.credit.leave)(who)
+            if not joined:
+                self.credit.leave(who)
+            elif self.admissions.is_admitted(who):  # a comeback; a first token waits for its admission
+                self.credit.join(who)
+        for who in admitted:
+            if who in alive:
+                self.credit.join(who)
         if events and self.monitor is not None:
             show_fleet(self.monitor, sorted(self.actor_ids()))
+        return forgotten
 
     def grants(self, limiter: RateLimiter, budget_spent: bool) -> dict[str, int]:
         """``Control.credit``: topped up unless the budget is spent (then actors pause)."""
@@ -127,7 +146,9 @@ class Fleet:
         self._reservations_failing = False
 
     def restore(self) -> None:
-        """Take over the reservations of the crashed session (on ``--resume``)."""
+        """Take over the keys and reservations of the crashed session (on ``--resume``); an
+        incarnation without a key there can never send again, so its reservation goes."""
+        self.admissions.restore()
         try:
             rows = json.loads(self.reservations.read_text())
             self.credit.restore_reservations([(str(a), str(t), int(r)) for a, t, r in rows])
@@ -135,3 +156,5 @@ class Fleet:
             return
         except (OSError, ValueError, TypeError) as exc:
             raise CheckpointError(f"{self.reservations}: unreadable ({exc})") from exc
+        for who in set(self.credit.reserved) - self.admissions.admitted():
+            self.credit.forget(who)

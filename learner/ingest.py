@@ -6,7 +6,10 @@ Every payload on ``transitions/<actor>`` goes through :meth:`Ingest.accept`:
    and reason, logged once, nothing reaches replay);
 2. check that it comes from the actor its key names (reason ``sender``), and
    from a process on this learner's config, the fingerprint of the sections
-   that shape the data (reason ``config``);
+   that shape the data (reason ``config``); from an incarnation that joined and
+   is live (reason ``identity``), and that its ``mac`` verifies with the key that
+   incarnation received at its join (reason ``forged``: see
+   :mod:`scenaug.learner.admission`);
 3. exactly-once: transition k of a batch is identified by (actor id,
    incarnation, first_seq + k). A batch that reaches beyond the credit granted
    to its identity is rejected (reason ``sequence``): nobody can jump an
@@ -42,6 +45,8 @@ from scenaug.common.wire.messages import MessageError, Reason, TransitionBatch
 from scenaug.common.runs import Identity, PublicIdentity, config_mismatch
 from scenaug.learner.algorithm import Replay
 
+KeyLookup = Callable[[PublicIdentity], bytes | None]
+"""The batch key of an admitted, live incarnation, else None: admission's ``key_for``."""
 CreditBound = Callable[[PublicIdentity], int]
 """The furthest position (first_seq + n) an identity may reach: the credit ledger's bound."""
 PositionHook = Callable[[PublicIdentity, int, int], None]
@@ -69,12 +74,16 @@ class Ingest:
     """The learner's; None accepts any (tests of the accounting alone)."""
     credit_bound: CreditBound | None = None
     """None: no credit check (tests of the accounting alone)."""
+    batch_key: KeyLookup | None = None
+    """None: no admission nor mac check (tests of the accounting alone)."""
     augmenting: bool = True
     """The learner's augment.enabled: augmented data is then expected, else noted once per actor."""
     on_position: PositionHook | None = None
     on_stored: StoredHook | None = None
     rejections: RejectionCounter = field(default_factory=RejectionCounter)
     identities: dict[Identity, IdentityState] = field(default_factory=dict)
+    forgotten: IdentityState = field(default_factory=IdentityState)
+    """The accepted rows and gaps of the identities :meth:`forget` dropped (in no identity's state)."""
     episodes_done: int = 0
     inserted: int = 0
     duplicates: int = 0
@@ -91,6 +100,7 @@ class Ingest:
             batch = self.codec.decode(payload, TransitionBatch)
             self._check_sender(sender, batch)
             ident = Identity(batch.actor_id, batch.incarnation)
+            self._check_admitted(ident, batch)
             self._check_credit(ident, batch)
             if self.on_position is not None:  # credit counts every position that arrived
                 self.on_position(ident.public, batch.first_seq, batch.count)
@@ -125,6 +135,30 @@ class Ingest:
             raise MessageError(Reason.SENDER, f"actor_id: {batch.actor_id!r} published on the key of {sender!r}")
         if self.config_fingerprint is not None and batch.config_fingerprint != self.config_fingerprint:
             raise MessageError(Reason.CONFIG, config_mismatch(sender, batch.config_fingerprint, self.config_fingerprint))
+
+    def _check_admitted(self, ident: Identity, batch: TransitionBatch) -> None:
+        if self.batch_key is None:
+            return
+        public = ident.public
+        key = self.batch_key(public)
+        if key is None:
+            raise MessageError(
+                Reason.IDENTITY,
+                f"incarnation: tag {public.tag} of {ident.actor_id} has not joined this learner, or its token is gone",
+            )
+        if not batch.verifies(key):
+            raise MessageError(
+                Reason.FORGED,
+                f"mac: batch {batch.first_seq} + {batch.count} of {ident.actor_id} (tag {public.tag}) does not "
+                "verify with the key its incarnation received at its join",
+            )
+
+    def forget(self, who: PublicIdentity) -> None:
+        """``who`` can never send again (admission forgot it): drop its state, keep its counts."""
+        for ident in [i for i in self.identities if i.public == who]:
+            state = self.identities.pop(ident)
+            self.forgotten.accepted += state.accepted
+            self.forgotten.gaps += state.gaps
 
     def _check_credit(self, ident: Identity, batch: TransitionBatch) -> None:
         end = batch.first_seq + batch.count
@@ -188,6 +222,7 @@ class Ingest:
             "identities": [
                 [a, i, s.next_seq, s.accepted, s.gaps] for (a, i), s in self.identities.items()
             ],
+            "forgotten": [self.forgotten.accepted, self.forgotten.gaps],
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -199,3 +234,6 @@ class Ingest:
             Identity(str(actor), str(inc)): IdentityState(int(next_seq), int(accepted), int(gaps))
             for actor, inc, next_seq, accepted, gaps in rows
         }
+        forgotten = state.get("forgotten", [0, 0])  # absent in checkpoints from before admission
+        assert isinstance(forgotten, list)
+        self.forgotten = IdentityState(0, int(forgotten[0]), int(forgotten[1]))

@@ -43,6 +43,7 @@ from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
+from scenaug.learner.admission import Admissions
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.checkpoint import load_checkpoint, remove_stale_temps, save_checkpoint
 from scenaug.learner.config_server import ConfigServer
@@ -79,13 +80,15 @@ class LearnerService:
         seed = cfg.train.seed
         self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
         self.replay = make_replay(cfg, self.layout, seed)
-        credit = CreditLedger(initial_window=cfg.limiter.credit_batch, chunk=cfg.limiter.credit_batch)
-        self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor)
+        credit = CreditLedger(cfg.limiter.credit_batch, cfg.limiter.credit_batch, cfg.limiter.idle_credit_s)
+        self.admissions = Admissions(paths.incarnation_keys, cfg.limiter, paths.run_id)
+        self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor, self.admissions)
         self.persist = ReplayPersistence(cfg.replay, paths.replay_log, self.layout.dim, 2)
-        self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, augmenting=cfg.augment.enabled,
-                             on_position=credit.on_received, on_stored=self.persist.on_stored)  # fmt: skip
+        self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, self.admissions.key_for,
+                             augmenting=cfg.augment.enabled, on_position=credit.on_received,
+                             on_stored=self.persist.on_stored)  # fmt: skip
         self.limiter = RateLimiter.from_config(cfg.limiter)
-        self.config_server = ConfigServer(cfg, self.topics, self.codec, self.ingest.rejections)  # the served config
+        self.config_server = ConfigServer(cfg, self.topics, self.codec, self.ingest.rejections, self.admissions.admit)
         state = self._load_resume_state() if resume else None
         self.persist.open(state)
         self.generation = str(state["generation"]) if state else secrets.token_hex(4)
@@ -143,6 +146,9 @@ class LearnerService:
         restored = self.persist.catch_up(state, self.ingest, self.replay, self.limiter)
         if "replay" in state and not restored.from_log:
             self.replay.load_state_dict(state["replay"])
+        admitted = self.admissions.admitted()
+        for who in {ident.public for ident in self.ingest.identities} - admitted:
+            self.ingest.forget(who)  # no key: it can never send again
         if len(self.replay) < self.cfg.replay.min_size:
             # No replay in the checkpoint: refill before training, with inserts unthrottled,
             # else the limiter's insert cap (tolerance) can stop the actors short of min_size.
@@ -174,7 +180,8 @@ class LearnerService:
         return 0 < self.cfg.train.steps <= self.ingest.inserted
 
     def _control(self, stop: bool, final: bool = False) -> None:
-        credit = self.fleet.grants(self.limiter, budget_spent=self._budget_spent())
+        self.admissions.budget_spent = spent = self._budget_spent()
+        credit = self.fleet.grants(self.limiter, budget_spent=spent)
         msg = Control(
             learner_generation=self.generation, learner_session=self.session, policy_version=self.policy_version,
             warmup=self.warmup(), stop=stop, final=final, config_fingerprint=self.fingerprint,
@@ -262,7 +269,8 @@ class LearnerService:
                 last = (now, self.algo.updates, self.ingest.inserted)
                 next_stats = now + STATS_PERIOD_S
             self.evals.handle()
-            self.fleet.apply_events()
+            for who in self.fleet.apply_events():
+                self.ingest.forget(who)
             if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
                 log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
                           self.keeper.failures)  # fmt: skip

@@ -181,13 +181,14 @@ def valid_run_config(rng: np.random.Generator) -> RunConfig:
 
 
 def valid_config_join(rng: np.random.Generator) -> ConfigJoin:
-    return ConfigJoin(source=pick(rng, ["", "sac_saug", ident(rng)]), values=config_values(rng))
+    return ConfigJoin(source=pick(rng, ["", "sac_saug", ident(rng)]), values=config_values(rng), tag="9f2c01ab9f2c01ab")
 
 
 def valid_join_verdict(rng: np.random.Generator) -> JoinVerdict:
     refused = tuple(f"{config_key(rng)}: {ident(rng)} (learner) vs {ident(rng)} (a0)"
                     for _ in range(int(rng.integers(MAX_DIFFERENCES + 1))))  # fmt: skip
-    return JoinVerdict(accepted=not refused, fingerprint=pick(rng, [FINGERPRINT, ident(rng)]), differences=refused)
+    return JoinVerdict(accepted=not refused, fingerprint=pick(rng, [FINGERPRINT, ident(rng)]), differences=refused,
+                       batch_key="" if refused else "ab" * 32)  # fmt: skip
 
 
 _BUILDERS: dict[type[Message], Callable[[np.random.Generator], Message]] = {

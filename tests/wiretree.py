@@ -158,7 +158,7 @@ def too_many_values(rng: np.random.Generator, body: Body, cls: type[Message]) ->
 
 # ---- strings and integers --------------------------------------------------------------
 
-ALLOW_EMPTY = {"policy_generation", "learner_generation", "source"}
+ALLOW_EMPTY = {"policy_generation", "learner_generation", "source", "mac", "tag", "batch_key"}
 TEXTS = {"source", "differences"}
 """Texts, not ids: up to MAX_TEXT_CHARS, which an id too long is not."""
 

@@ -49,6 +49,10 @@ class Reason(str, Enum):
     """A batch naming another actor than the key it was published on."""
     CONFIG = "config"
     """Sent by a process whose config fingerprint differs from the receiver's."""
+    IDENTITY = "identity"
+    """A batch of an incarnation that has not joined the run, or whose liveliness token is gone."""
+    FORGED = "forged"
+    """A batch whose ``mac`` does not verify with the key its incarnation received at its join."""
 
 
 class MessageError(SchemaError):

@@ -22,6 +22,9 @@ from __future__ import annotations
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, ClassVar
 
+import hashlib
+import hmac
+
 import numpy as np
 import numpy.typing as npt
 
@@ -39,7 +42,7 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 """Bump on any incompatible change; receivers reject every other version.
 2: position-based credit keyed by incarnation tags; config fingerprints.
 3: transitions carry the controller that chose them.
@@ -49,10 +52,15 @@ them, never on the test tasks), so an old evaluator cannot feed selection.
 6: Control acknowledges, per incarnation tag, the transitions the learner has on disk
 (``acked``); actors keep and resend the rest, and nothing else could release them.
 7: the served config, one source of truth for a run's config (RunConfig, ConfigJoin, JoinVerdict:
-:mod:`scenaug.common.wire.config_messages`, on this base and version)."""
+:mod:`scenaug.common.wire.config_messages`, on this base and version).
+8: a join admits one incarnation: ConfigJoin carries its ``tag``, JoinVerdict the ``batch_key``
+it receives (and ``retry``: refused for now, its id is alive), and every TransitionBatch a ``mac``,
+the HMAC of its whole content under that key, so that nobody who reads it can forge another."""
 
 
 F64 = np.dtype("<f8")
+MAC_KEY_BYTES = 32
+"""Length of an incarnation's batch key (HMAC-SHA256)."""
 MAX_STAGE = 255
 """Control.stage's bound; a receiver also checks it against its own config's stages."""
 MetricValue = float | int | str | bool
@@ -88,12 +96,15 @@ class TransitionBatch(TransitionColumns, Message):
     of its weights changes, so one generation per batch is exact.
     ``config_fingerprint`` is the sender's
     :func:`~scenaug.common.config.config_fingerprint`; the learner refuses
-    batches from a config other than its own.
+    batches from a config other than its own. ``mac`` is
+    :meth:`authenticator` under the key the incarnation received at its join
+    (:class:`~scenaug.common.wire.config_messages.JoinVerdict`): whoever reads a
+    batch learns its incarnation, but cannot make another one it would accept.
     """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "actor_id": "scalar", "incarnation": "scalar", "batch_seq": "scalar",
-        "first_seq": "scalar", "policy_generation": "scalar", "config_fingerprint": "scalar",
+        "first_seq": "scalar", "policy_generation": "scalar", "config_fingerprint": "scalar", "mac": "scalar",
         **{name: "array" for name in COLUMNS},
     }  # fmt: skip
     WIRE_DTYPES: ClassVar[dict[str, np.dtype[Any]]] = {name: spec.dtype for name, spec in COLUMNS.items()}
@@ -103,9 +114,12 @@ class TransitionBatch(TransitionColumns, Message):
     first_seq: int
     config_fingerprint: str
     policy_generation: str = ""
+    mac: str = ""
+    """HMAC-SHA256 (hex) of everything else in the batch, keyed per incarnation ("" unsigned)."""
 
     def __post_init__(self) -> None:
         self._check_version()
+        check_str("mac", self.mac, allow_empty=True)
         check_str("actor_id", self.actor_id)
         check_str("incarnation", self.incarnation)
         check_int("batch_seq", self.batch_seq, 0)
@@ -141,6 +155,35 @@ class TransitionBatch(TransitionColumns, Message):
             )
         if self.action.shape[1] != act_dim:
             raise MessageError(Reason.SHAPE, f"action: shape {self.action.shape}, expected (N, {act_dim})")
+
+    def authenticator(self, key: bytes) -> str:
+        """HMAC-SHA256 under ``key`` of every field but ``mac``: the header (sequence numbers
+        included) and each column's dtype, shape and bytes, each framed by its length so that
+        no two different batches hash the same bytes."""
+        mac = hmac.new(key, digestmod=hashlib.sha256)
+        header = (self.schema_version, self.actor_id, self.incarnation, self.batch_seq, self.first_seq,
+                  self.policy_generation, self.config_fingerprint)  # fmt: skip
+        for value in header:
+            text = repr(value).encode()
+            mac.update(len(text).to_bytes(4, "little") + text)
+        for name in COLUMNS:
+            arr = np.ascontiguousarray(getattr(self, name))
+            shape = f"{arr.dtype.str}{arr.shape}".encode()
+            mac.update(len(shape).to_bytes(4, "little") + shape + arr.nbytes.to_bytes(8, "little"))
+            mac.update(arr.data)
+        return mac.hexdigest()
+
+    def verifies(self, key: bytes) -> bool:
+        """Whether ``mac`` is this batch's :meth:`authenticator` under ``key`` (constant time)."""
+        return hmac.compare_digest(self.mac, self.authenticator(key))
+
+    def signed(self, key: bytes) -> TransitionBatch:
+        """This batch with its ``mac`` under ``key`` (the sender's; no validation, like :meth:`trusted`)."""
+        batch = object.__new__(type(self))
+        for f in fields(self):
+            object.__setattr__(batch, f.name, getattr(self, f.name))
+        object.__setattr__(batch, "mac", self.authenticator(key))
+        return batch
 
     @property
     def seq(self) -> IntArray:
@@ -358,6 +401,6 @@ class EvalResult(Message):
 
 
 __all__ = [
-    "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
+    "MAC_KEY_BYTES", "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
     "TransitionBatch",
 ]  # fmt: skip

@@ -53,7 +53,7 @@ def test_a_blocked_sink_holds_at_most_the_queued_bound(client: ZenohTransport, b
     dim = ObsLayout.from_env(cfg.env).dim
     topics, codec, identity, stop = Topics("bound"), Codec(dim, 2), Identity("a0", new_incarnation()), threading.Event()
     with ControlState(client, topics, codec, identity, cfg.limiter.credit_batch, "fp") as control:
-        sink = TransitionSink(client, topics, codec, control, identity, "fp", batch, stop)
+        sink = TransitionSink(client, topics, codec, control, identity, bytes(32), "fp", batch, stop)
 
         def act() -> None:  # the acting loop: one step of W rows per add, until told to stop
             while not stop.is_set():

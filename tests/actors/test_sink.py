@@ -36,6 +36,7 @@ WAIT_S = 10.0
 OBS, ACT = 34, 2
 TOPICS = Topics("sinktest")
 IDENTITY = Identity("a0", "inc-1")
+KEY = bytes(range(32))
 CODEC = Codec(OBS, ACT)
 SESSION = "s1"
 
@@ -139,7 +140,7 @@ def _control(client: Transport, window: int) -> ControlState:
 
 
 def _sink(client: Transport, control: ControlState, stop: threading.Event, **kw: object) -> TransitionSink:
-    return TransitionSink(client, TOPICS, CODEC, control, IDENTITY, "fp", 4, stop, **kw)  # type: ignore[arg-type]
+    return TransitionSink(client, TOPICS, CODEC, control, IDENTITY, KEY, "fp", 4, stop, **kw)  # type: ignore[arg-type]
 
 
 def _wait_alive(control: ControlState) -> None:

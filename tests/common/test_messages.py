@@ -166,8 +166,11 @@ def test_rejects_bad_config_values(values: dict, reason: Reason, match: str) -> 
 
 
 def test_rejects_inconsistent_verdicts() -> None:
-    body = {"schema_version": SCHEMA_VERSION, "type": "JoinVerdict", "fingerprint": "fp"}
+    body = {"schema_version": SCHEMA_VERSION, "type": "JoinVerdict", "fingerprint": "fp", "batch_key": "", "retry": False}
     rejects(pack({**body, "accepted": True, "differences": ["env.reward"]}), Reason.VALUE, "an acceptance none")
+    rejects(pack({**body, "accepted": False, "differences": ["x"], "batch_key": "ab"}), Reason.VALUE, "only in an acceptance")
+    rejects(pack({**body, "accepted": True, "differences": [], "batch_key": "XY"}), Reason.VALUE, "lowercase hex")
+    rejects(pack({**body, "accepted": True, "differences": [], "retry": True}), Reason.VALUE, "only a refusal")
     rejects(pack({**body, "accepted": False, "differences": []}), Reason.VALUE, "a refusal names its keys")
     rejects(pack({**body, "accepted": 1, "differences": []}), Reason.FIELD, "accepted: expected a bool")
     rejects(pack({**body, "accepted": False, "differences": ["x"] * 65}), Reason.FIELD, "at most 64")

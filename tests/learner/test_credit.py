@@ -153,12 +153,15 @@ def test_after_a_resume_the_first_batch_may_start_anywhere_below_the_reservation
 
 def test_a_full_disk_does_not_stop_the_grants(tmp_path, tmpfs) -> None:  # noqa: ANN001
     """Reservations that cannot be written are retried; the fleet keeps its credit."""
+    from scenaug.common.config import LimiterConfig
     from scenaug.common.wire.topics import Topics
+    from scenaug.learner.admission import Admissions
     from scenaug.learner.fleet import Fleet
 
     disk = tmpfs("64k")
     (disk / "filler").write_bytes(b"\0" * (64 * 1024 - 4096))  # what is left is too little for the rows
-    fleet = Fleet(CreditLedger(initial_window=32, chunk=32), disk / "credit_reserved.json", Topics("r"), None)
+    admissions = Admissions(tmp_path / "keys.json", LimiterConfig(), "r")
+    fleet = Fleet(CreditLedger(initial_window=32, chunk=32), disk / "credit_reserved.json", Topics("r"), None, admissions)
     lim = RateLimiter(target_ratio=1.0, tolerance=1e6)
     lim.start()
     who = [PublicIdentity(f"a{i}", f"{i:016x}") for i in range(400)]  # rows larger than the space left
