@@ -37,7 +37,7 @@ from pathlib import Path
 
 from scenaug.actors.agent import make_agent
 from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.config_client import LearnerQueries, admit, join_run
+from scenaug.actors.config_client import ADMIT_WAIT_S, LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry, controller_shares
@@ -70,8 +70,11 @@ class ActorService:
         transport: Transport,
         monitor: Monitor | None = None,
         summary_dir: Path = Path("."),
+        admit_wait_s: float = ADMIT_WAIT_S,
     ) -> None:
         self.cfg, self.actor_id, self.transport, self.monitor = cfg, actor_id, transport, monitor
+        self.admit_wait_s = admit_wait_s
+        """How long a refusal that may pass (the id still alive) is asked again before giving up."""
         self.topics = Topics(run_id)
         self.topics.transitions(actor_id)  # validates the id early, with a clear error
         self.identity = Identity(actor_id, new_incarnation())
@@ -139,7 +142,7 @@ class ActorService:
         initial_window = self.cfg.limiter.credit_batch
         with self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)):
             queries = LearnerQueries(self.transport, t, self.cfg.runtime.connect, stop)
-            batch_key = admit(queries, self.codec, self.cfg, self.identity)  # the token first: admission needs it
+            batch_key = admit(queries, self.codec, self.cfg, self.identity, self.admit_wait_s)  # the token first: admission needs it
             if batch_key is None:
                 return Status.INTERRUPTED
             return self._run(stop, batch_key, initial_window)
@@ -260,7 +263,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = join_run(ctx, args, Role.ACTOR, args.actor_id)  # the learner's config, or its own checked
         if cfg is None:
             return Status.INTERRUPTED
-        service = ActorService(cfg, ctx.paths.run_id, args.actor_id, ctx.network, ctx.monitor, ctx.paths.root / "actors")
+        timeout = getattr(args, "connect_timeout", None)
+        wait_s = ADMIT_WAIT_S if timeout is None else min(ADMIT_WAIT_S, float(timeout))  # --connect-timeout bounds it too
+        service = ActorService(cfg, ctx.paths.run_id, args.actor_id, ctx.network, ctx.monitor, ctx.paths.root / "actors",
+                               wait_s)  # fmt: skip
         return service.run(ctx.stop)
 
     return run_role(
