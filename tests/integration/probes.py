@@ -116,8 +116,9 @@ class Probe:
     def put(self, key: str, payload: bytes) -> None:
         self.call("put", key=key, payload=base64.b64encode(payload).decode())
 
-    def get(self, key: str, timeout_s: float = 1.0) -> list[bytes]:
-        answer = self.call("get", timeout_s=timeout_s + WAIT_S, key=key)[1]
+    def get(self, key: str, timeout_s: float = 1.0, payload: bytes | None = None) -> list[bytes]:
+        body = base64.b64encode(payload).decode() if payload is not None else ""
+        answer = self.call("get", timeout_s=timeout_s + WAIT_S, key=key, payload=body)[1]
         return [base64.b64decode(r) for r in answer["replies"]]
 
     def queryable(self, key: str, reply: bytes) -> int:

@@ -32,6 +32,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import load_config
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation
 from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import PolicyWeights, Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
 
@@ -264,9 +265,10 @@ def forged_weights(real: bytes, version: int = FORGED_VERSION) -> bytes:
     ))  # fmt: skip
 
 
-def forged_batch(ident: Identity, first_seq: int, n: int) -> bytes:
+def forged_batch(ident: Identity, first_seq: int, n: int, key: bytes | None = None) -> bytes:
     """A valid batch of actor ``a-0``'s transitions ``first_seq`` .. ``first_seq + n - 1``
-    under incarnation ``ident``, on this run's config: one the learner takes from its key."""
+    under incarnation ``ident``, on this run's config, signed with ``key`` (the one its
+    admission gave, see :func:`admit`): one the learner takes from its key."""
     cfg = load_config("sac_saug")  # the learner's preset; its --set touches no fingerprinted section
     dim = ObsLayout.from_env(cfg.env).dim
     obs = np.random.default_rng(first_seq).uniform(0.0, 0.5, (n, dim))
@@ -277,7 +279,23 @@ def forged_batch(ident: Identity, first_seq: int, n: int) -> bytes:
         reward=np.zeros(n), next_observation=obs, terminal=np.zeros(n, bool), truncated=np.zeros(n, bool),
         controller=np.ones(n),
     )  # fmt: skip
-    return CODEC.encode(batch)
+    return CODEC.encode(batch if key is None else batch.signed(key))
+
+
+def admit(probe: Probe, topics: Topics, ident: Identity) -> bytes:
+    """Admit ``ident`` as an actor does, from ``probe``'s account: hold its token, fetch the
+    served config, join with it and the incarnation's tag; the batch key of the acceptance."""
+    probe.token(topics.alive("actor", ident.actor_id, ident.public.tag))
+    served = CODEC.decode(probe.get(topics.config, timeout_s=5.0)[0], RunConfig)
+    request = CODEC.encode(ConfigJoin(source="", values=served.values, tag=ident.public.tag))
+    deadline = time.monotonic() + 30.0  # past the zenoh lease: an a-0 killed by an earlier test may linger
+    while True:  # the token may reach the learner after the first ask, an old a-0 may be alive: it says retry
+        verdict = CODEC.decode(probe.get(topics.config_join("actor", ident.actor_id), 5.0, request)[0], JoinVerdict)
+        if verdict.accepted or not verdict.retry or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)  # the poll interval of a wait on the learner's view of the token
+    assert verdict.accepted, verdict
+    return bytes.fromhex(verdict.batch_key)
 
 
 def fresh_identity() -> Identity:

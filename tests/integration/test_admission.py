@@ -13,7 +13,9 @@ state and counters are read from its stats and run directory.
 from __future__ import annotations
 
 import json
+import queue
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -206,20 +208,26 @@ def test_a_forged_batch_is_rejected_and_the_key_reaches_only_its_actor(run: Run,
     forges from them (the next sequence numbers, the old mac, no mac, another key) are rejected
     as forged, and a1's own rows go on being stored (no duplicate)."""
     seen: list[bytes] = []
-    hostile.transport.subscribe(hostile.topics.everything, lambda _k, payload: seen.append(payload))
+    armed, caught = threading.Event(), queue.SimpleQueue[TransitionBatch]()
+
+    def listen(_key: str, payload: bytes) -> None:
+        seen.append(payload)
+        if armed.is_set() and _is_batch_of(payload, "a2"):
+            armed.clear()
+            caught.put(CODEC.decode(payload, TransitionBatch))
+
+    hostile.transport.subscribe(hostile.topics.everything, listen)
     late = run.start_actor("a2")  # joins while the listener listens
     wait_for(lambda: any(r[0] == "a2" for r in run.keys()), 60, "a2 admitted")
     wait_for(lambda: run.probe.latest("actor", "a2").get("actor/sent", 0) > 0, 60, "a2 sending")
     key = bytes.fromhex(next(r[2] for r in run.keys() if r[0] == "a2"))
-    captured = wait_for(lambda: [CODEC.decode(p, TransitionBatch) for p in list(seen) if _is_batch_of(p, "a2")],
-                        10, "a2's batches seen by the listener")  # fmt: skip
-    real = captured[-1]
-    ident = Identity("a2", real.incarnation)
     forged0, duplicate0 = run.rejected("forged"), run.rejected("duplicate")
-    start = real.first_seq + real.count
-    hostile.publish("a2", hostile.batch(ident, start, mac=real.mac))
-    hostile.publish("a2", hostile.batch(ident, start + 64))
-    hostile.publish("a2", hostile.batch(ident, start + 128, key=bytes(32)))
+    armed.set()
+    real = caught.get(timeout=20)  # the next sequence numbers, forged before a2 sends them
+    ident, start = Identity("a2", real.incarnation), real.first_seq + real.count
+    hostile.publish("a2", hostile.batch(ident, start, n=real.count, mac=real.mac))
+    hostile.publish("a2", hostile.batch(ident, start, n=real.count))
+    hostile.publish("a2", hostile.batch(ident, start, n=real.count, key=bytes(32)))
     wait_for(lambda: run.rejected("forged") - forged0 >= 3, 20, "3 forged batches rejected")
     sent_then = int(run.probe.latest("actor", "a2")["actor/sent"])
     wait_for(lambda: run.probe.latest("actor", "a2").get("actor/sent", 0) > sent_then + 256, 60, "a2 sending on")

@@ -18,6 +18,7 @@ on the same path has arrived.
 from __future__ import annotations
 
 import shutil
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -29,7 +30,7 @@ from .conftest import Processes
 from .netns import linked_namespaces
 from .zenoh_probe import digest
 from .secure_run import (
-    ACTOR_ID, CLIENT_ADDR, CODEC, FORGED_VERSION, SERVER_ADDR, Router, SecureRun, forged_batch, forged_stats,
+    ACTOR_ID, CLIENT_ADDR, CODEC, FORGED_VERSION, SERVER_ADDR, Router, SecureRun, admit, forged_batch, forged_stats,
     forged_weights, fresh_identity, start_runs,
 )  # fmt: skip
 
@@ -135,15 +136,50 @@ def test_only_an_actor_account_can_feed_the_learner(run: SecureRun, intruder_rol
 
     The intruder sends transitions 0-3 of a fresh incarnation, the actor's account
     transitions 4-5. The learner counts 2 accepted for it only if 0-3 never came (6 if they
-    had: the router handled them first, see :meth:`SecureRun.settle`)."""
+    had: the router handled them first, see :meth:`SecureRun.settle`). Both are signed with
+    the key the actor account's admission of that incarnation gave: only the ACL stops the first."""
     ident = fresh_identity()
     key = run.topics.transitions(ACTOR_ID)
     intruder, actor = run.probe(intruder_role), run.probe("actor")
-    intruder.put(key, forged_batch(ident, 0, 4))
+    batch_key = admit(actor, run.topics, ident)
+    intruder.put(key, forged_batch(ident, 0, 4, batch_key))
     run.settle(intruder, intruder_role)  # anything it sent is already in the learner's queue, ahead of what follows
-    actor.put(key, forged_batch(ident, 4, 2))
+    actor.put(key, forged_batch(ident, 4, 2, batch_key))
     after = run.wait(lambda: taken(run, str(ident)), 20, "the learner to take the actor account's batch")
     assert after[f"learner/accepted/{ident}"] == 2
+
+
+def test_an_actor_account_can_neither_mint_identities_nor_starve_the_actor(run: SecureRun) -> None:
+    """Issue 22 items 4 and 5 under the ACL: the actor account, on its own key, sends 40 batches
+    of 40 fresh incarnations (no join) and holds 20 more tokens on ``alive/actor/a-0/*``
+    beside the real actor: no minted row is stored, and the real actor's rate holds."""
+    actor = run.start_actor()
+    rate = lambda since: _sent_per_s(run.stats_of("actor", ACTOR_ID, since))  # noqa: E731
+    run.wait(lambda: len(run.stats_of("actor", ACTOR_ID)) > 3 and run.stats_of("actor", ACTOR_ID)[-1].get("actor/sent", 0) > 0,
+             90, "the real actor sending")  # fmt: skip
+    t0 = time.monotonic()
+    run.wait(lambda: time.monotonic() - t0 > 5 and len(run.stats_of("actor", ACTOR_ID, t0)) >= 4, 30, "5 s of stats")
+    before = rate(t0)
+    hostile = run.probe("actor")
+    rejected0 = int(run.learner_stats().get("learner/rejected/identity", 0))
+    for _ in range(20):
+        hostile.token(run.topics.alive("actor", ACTOR_ID, fresh_identity().public.tag))
+    for _ in range(40):
+        hostile.put(run.topics.transitions(ACTOR_ID), forged_batch(fresh_identity(), 0, 64))
+    run.wait(lambda: int(run.learner_stats().get("learner/rejected/identity", 0)) - rejected0 >= 40, 30,
+             "40 minted batches rejected")  # fmt: skip
+    t1 = time.monotonic()
+    run.wait(lambda: time.monotonic() - t1 > 5 and len(run.stats_of("actor", ACTOR_ID, t1)) >= 4, 30, "5 s of stats")
+    during = rate(t1)
+    print(f"\nunder the ACL: real actor {before:.0f} rows/s before, {during:.0f} with 20 extra tokens and 40 minted incarnations")
+    assert during >= 0.4 * before, (before, during)
+    run.stop(actor)
+
+
+def _sent_per_s(stats: list[dict[str, Any]]) -> float:
+    if len(stats) < 2:
+        return 0.0
+    return (float(stats[-1]["actor/sent"]) - float(stats[0]["actor/sent"])) / max(1e-6, stats[-1]["at"] - stats[0]["at"])
 
 
 def test_a_viewer_sees_the_stats_and_nothing_else(run: SecureRun) -> None:

@@ -87,7 +87,8 @@ class Driver:
         elif op == "put":
             t.publish(key, base64.b64decode(cmd["payload"]))
         elif op == "get":
-            replies = t.get(key, timeout_s=float(cmd.get("timeout_s", 1.0)))
+            payload = base64.b64decode(cmd["payload"]) if cmd.get("payload") else None
+            replies = t.get(key, timeout_s=float(cmd.get("timeout_s", 1.0)), payload=payload)
             return {"replies": [base64.b64encode(r).decode() for r in replies]}
         elif op == "queryable":
             reply = base64.b64decode(cmd["payload"])
