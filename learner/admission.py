@@ -61,6 +61,12 @@ LEAVE_GRACE_S = 2.0
 before it stopped may be drained after the leave (the liveliness event overtakes them)."""
 
 
+RESUME_GRACE_S = 10.0
+"""After a resume, the incarnations of the crashed session are taken as live this long before
+their tokens are seen (the liveliness watch replays them at start; the learner's start-up may
+have spent the grace of a leave before its loop drains the first batch)."""
+
+
 class Admitted(NamedTuple):
     key: bytes
 
@@ -78,7 +84,7 @@ class Admission:
     key: bytes
     live: bool
     left_at: float | None = None
-    """time.monotonic() when its token went (None while live)."""
+    """time.monotonic() when its token went (None while live; ahead of now for a resumed one, see restore)."""
 
 
 class Admissions:
@@ -166,15 +172,18 @@ class Admissions:
             admission = self._admitted.get(who)
             if admission is None:
                 return None
-            if admission.live or (
-                admission.left_at is not None and time.monotonic() - admission.left_at <= LEAVE_GRACE_S
-            ):
+            if admission.live or (admission.left_at is not None and time.monotonic() - admission.left_at <= LEAVE_GRACE_S):
                 return admission.key
             return None
 
     def is_admitted(self, who: PublicIdentity) -> bool:
         with self._lock:
             return who in self._admitted
+
+    def has_actor(self, actor_id: str) -> bool:
+        """Whether an incarnation of ``actor_id`` is admitted (its heartbeats are watched then)."""
+        with self._lock:
+            return any(w.actor_id == actor_id for w in self._admitted)
 
     def admitted(self) -> set[PublicIdentity]:
         with self._lock:
@@ -197,12 +206,14 @@ class Admissions:
         return new, forgotten
 
     def restore(self) -> None:
-        """Take over the keys of the crashed session (on ``--resume``): its incarnations count as
-        gone just now until their tokens are seen again."""
+        """Take over the keys of the crashed session (on ``--resume``): their batches are taken
+        for RESUME_GRACE_S, then only once their tokens are seen (they do not block a restart
+        of their id meanwhile: only a live token does)."""
+        until = time.monotonic() + RESUME_GRACE_S - LEAVE_GRACE_S
         try:
             rows = json.loads(self.path.read_text())
             restored = {
-                PublicIdentity(str(a), str(t)): Admission(bytes.fromhex(str(k)), live=False, left_at=time.monotonic())
+                PublicIdentity(str(a), str(t)): Admission(bytes.fromhex(str(k)), live=False, left_at=until)
                 for a, t, k in rows
             }
         except FileNotFoundError:

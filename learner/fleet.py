@@ -69,7 +69,8 @@ class Fleet:
             n = len(self.alive)
         if joined:
             log.info("actor %s joined (%d alive)", who.actor_id, n)
-            self.silence.heard(who.actor_id)
+            if self.admissions.has_actor(who.actor_id):  # only admitted ids are watched: tokens cost nothing
+                self.silence.heard(who.actor_id)
         else:
             log.warning("actor %s gone (%d alive)", who.actor_id, n)
         if self.monitor is not None:
@@ -83,7 +84,7 @@ class Fleet:
                 role, sender_id = self.topics.parse_stats(key)
             except ConfigError:
                 role = sender_id = ""
-            if role == Role.ACTOR:
+            if role == Role.ACTOR and self.admissions.has_actor(sender_id):
                 self.silence.heard(sender_id)
             on_stats(key, payload)
 
@@ -109,12 +110,15 @@ class Fleet:
         admitted, forgotten = self.admissions.take_changes()
         for who in forgotten:
             self.credit.forget(who)
+            if not self.admissions.has_actor(who.actor_id):
+                self.silence.forget(who.actor_id)
         for who, joined in events:
             if not joined:
                 self.credit.leave(who)
             elif self.admissions.is_admitted(who):  # a comeback; a first token waits for its admission
                 self.credit.join(who)
         for who in admitted:
+            self.silence.heard(who.actor_id)
             if who in alive:
                 self.credit.join(who)
         if events and self.monitor is not None:

@@ -20,7 +20,8 @@ nobody meanwhile, so its own stalls are noted and named in the line::
 Call sequence (``heard`` from any thread, ``tick`` from the main loop)::
 
     watch = SilenceWatch()
-    watch.heard("a0")     # stats, liveliness joins
+    watch.heard("a0")     # stats, liveliness joins (of admitted actors: learner/fleet.py)
+    watch.forget("a0")    # none of its incarnations is admitted any more
     watch.tick()          # each loop iteration: notes stalls, warns of silences
 """
 
@@ -72,6 +73,11 @@ class SilenceWatch:
         ours = f" (this learner was stalled for {stalled:.1f} s of it)" if stalled > 0 else ""
         log.info("actor %s silent for %.1f s, back%s", actor_id, silence, ours)
         return silence
+
+    def forget(self, actor_id: str) -> None:
+        """``actor_id`` has no admitted incarnation any more: stop watching it."""
+        with self._lock:
+            self._last.pop(actor_id, None)
 
     def tick(self) -> list[str]:
         """Note a stall of this loop; warn, once per silence, of actors unheard for too long
