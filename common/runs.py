@@ -84,9 +84,10 @@ def new_run_id() -> str:
 def new_incarnation() -> str:
     """A fresh identity for one process start (never reused, not a random stream).
 
-    64 random bits: the incarnation is a shared secret between one actor process
-    and the learner (only its :func:`incarnation_tag` is ever broadcast), so that
-    nobody who merely listens can forge batches for another actor's identity."""
+    64 random bits, so that no two starts share one. Only its :func:`incarnation_tag`
+    names it on the shared keys (liveliness, credit); its batches carry it, so it is no
+    secret from whoever reads ``transitions/*``: what makes a batch unforgeable is the
+    HMAC under the key the incarnation receives at its join (:mod:`scenaug.learner.admission`)."""
     return f"{os.getpid():x}-{secrets.token_hex(8)}"
 
 

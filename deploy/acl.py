@@ -4,8 +4,9 @@ The shipped ``deploy/zenoh/secure-router.json5`` lets every actor share the
 ``actor`` account, so any client holding it may publish on every actor's key.
 This command writes the recommended set-up instead: each actor id is its own
 user, allowed to publish only ``transitions/<id>``, ``stats/actor/<id>`` and its
-own liveliness token, and only the learner receives transitions (they carry
-each incarnation, the secret that lets a client speak as that actor). Each
+own liveliness token, and only the learner receives transitions (the run's
+data; without the batch key an incarnation receives at its join, a reader could
+not forge one anyway: :mod:`scenaug.learner.admission`). Each
 ``--viewers`` user (default: one, ``viewer``) may subscribe to the run's stats
 and do nothing else: no publishing, no queries, no other key::
 
