@@ -16,9 +16,9 @@ HEADER = {"actor_id": "a0", "incarnation": "i1", "batch_seq": 2, "first_seq": 8,
 WIRE_KEYS = {
     "schema_version", "type", "actor_id", "incarnation", "batch_seq", "first_seq", "policy_generation",
     "config_fingerprint", "episode_id", "step", "rho", "policy_version", "observation", "action", "reward",
-    "next_observation", "terminal", "truncated", "controller",
+    "next_observation", "terminal", "truncated", "controller", "mac",
 }  # fmt: skip
-"""The msgpack keys of a TransitionBatch (schema 3 added the controller column)."""
+"""The msgpack keys of a TransitionBatch (schema 3 added the controller column, schema 8 the mac)."""
 
 
 def columns(n: int = 5, start: int = 0) -> TransitionColumns:
@@ -66,7 +66,7 @@ def test_a_batch_in_the_old_key_order_still_decodes() -> None:
     body = msgpack.unpackb(Codec(OBS, ACT).encode(TransitionBatch.trusted(columns(), **HEADER)), raw=False)
     old_order = ["schema_version", "type", "actor_id", "incarnation", "batch_seq", "first_seq", "episode_id",
                  "step", "rho", "policy_version", "observation", "action", "reward", "next_observation",
-                 "terminal", "truncated", "controller", "config_fingerprint", "policy_generation"]  # fmt: skip
+                 "terminal", "truncated", "controller", "config_fingerprint", "policy_generation", "mac"]  # fmt: skip
     payload = msgpack.packb({k: body[k] for k in old_order}, use_bin_type=True)
     assert Codec(OBS, ACT).decode(payload, TransitionBatch).count == 5
 

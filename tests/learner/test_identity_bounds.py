@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from scenaug.common.config import LimiterConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.runargs import check_id_flags
 from scenaug.common.runs import Identity, new_incarnation
@@ -24,6 +25,7 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
+from scenaug.learner.admission import Admissions
 from scenaug.learner.credit import CreditLedger
 from scenaug.learner.fleet import Fleet
 from scenaug.learner.ingest import Ingest
@@ -108,7 +110,7 @@ def test_id_flags_are_refused_with_one_line_naming_the_flag_and_the_limit() -> N
 def test_liveliness_tokens_with_an_invalid_id_or_tag_are_ignored_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     """A tag past the limit would have become a Control.credit key that no Control may carry."""
     topics = Topics("r")
-    fleet = Fleet(CreditLedger(), tmp_path / "reserved.json", topics, None)
+    fleet = Fleet(CreditLedger(), tmp_path / "reserved.json", topics, None, Admissions(tmp_path / "keys.json", LimiterConfig(), "r"))
     join = fleet.on_token(True)
     with caplog.at_level(logging.WARNING, "scenaug.learner"):
         join(f"scenaug/r/alive/actor/a0/{'t' * (MAX_ID_CHARS + 1)}")
