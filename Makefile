@@ -60,8 +60,16 @@ run: $(STAMP)
 	@echo "make run: learner, 2 actors and the evaluator on an 80000-step budget; the expected duration follows once training is steady. Ctrl-C stops (and prints how to resume)."
 	$(VENV)/bin/scenaug launch --actors 2 --config sac_saug --steps 80000 --rerun save
 
+# The full suite (what CI runs, .ci/run), on 2 pytest-xdist workers: the integration
+# tests (real fleets) one at a time on one worker, every other module on either
+# (tests/conftest.py). `make test-fast` is the unit tier alone: everything not marked
+# slow (README, "Testing").
+XDIST := -n 2 --dist loadgroup
 test: $(STAMP) typecheck
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(XDIST)
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow" $(XDIST)
 
 # mypy over the package as installed (scenaug.common = common/, ...), via links.
 typecheck: $(STAMP)
