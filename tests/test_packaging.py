@@ -8,9 +8,12 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_wheel_has_one_top_level_package_and_its_data(tmp_path: Path) -> None:
     # Build from a copy: setuptools writes build/ beside the sources.
     src = tmp_path / "src"

@@ -70,6 +70,7 @@ def test_demo_prints_the_episode(capsys: pytest.CaptureFixture[str]) -> None:
         demo.run(parse(demo, ["--task", "9"]))
 
 
+@pytest.mark.slow
 def test_maps_suites_lists_the_shipped_suites(capsys: pytest.CaptureFixture[str]) -> None:
     assert maps_cli.run(parse(maps_cli, ["suites"])) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}

@@ -46,6 +46,7 @@ def assert_same_report(got: EvalReport, want: EvalReport) -> None:
         np.testing.assert_array_equal(g.trajectory, w.trajectory, err_msg=g.key)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suite", ["test", "validation"])
 def test_each_member_scores_exactly_as_its_own_evaluate(suite: str, members: tuple[list[ActFn], Config]) -> None:
     acts, cfg = members

@@ -48,6 +48,7 @@ def assert_same(got: EvalReport, want: EvalReport) -> None:
         assert g.optimal_length_m == w.optimal_length_m and g.time_s == w.time_s
 
 
+@pytest.mark.slow
 def test_exact_mode_equals_sequential_run_task_for_the_trained_policy(
     trained: tuple[ActFn, Config], room_suite: list[SuiteEpisode]
 ) -> None:

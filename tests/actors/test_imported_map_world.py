@@ -67,6 +67,7 @@ def blocky_grid(seed: int) -> np.ndarray:
     return occ
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lidar_on_a_random_imported_grid_matches_a_per_cell_ray_caster(seed: int) -> None:
     grid = Grid(blocky_grid(seed), 0.1, (-2.3, 1.7))

@@ -55,6 +55,7 @@ def assert_same_worlds(members: MemberRollout, k: int, single: Rollout) -> None:
         assert (ep.rho, ep.pose, ep.goal, ep.steps, ep.cap) == (ref.rho, ref.pose, ref.goal, ref.steps, ref.cap)
 
 
+@pytest.mark.slow
 def test_each_member_replays_its_serial_run_through_warmup_policy_and_episode_ends() -> None:
     cfg = load_config("sac_saug", ["runtime.worlds_per_actor=2", "env.max_steps=25", "warmup.pid_episodes=40"])
     episodes0 = [24, 30, 37]  # each member built at its own episode count (a resume)

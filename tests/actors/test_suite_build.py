@@ -14,6 +14,7 @@ from scenaug.common.suite_pairs import near_pair
 from scenaug.common.suites import load_suite, suites_dir
 
 
+@pytest.mark.slow
 def test_rebuilding_every_shipped_suite_gives_the_same_bytes(tmp_path: Path) -> None:
     build_shipped(tmp_path)
     for name in SHIPPED:

@@ -163,6 +163,7 @@ def _drive(env_cfg: EnvConfig, task: Task, lookahead_m: float = 0.3) -> str:
             return str(info["outcome"])
 
 
+@pytest.mark.slow
 def test_the_pid_guide_along_a_grid_path_solves_most_of_the_suite() -> None:
     """Proves the tasks are sane: feasible for a controller that knows the way.
     (The straight-line guide alone reaches few of them: Env1's straight lines are blocked.)"""

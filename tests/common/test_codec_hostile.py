@@ -167,6 +167,7 @@ BOMBS: dict[str, Callable[[], bytes]] = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BOMBS)
 def test_bombs_are_rejected_within_a_few_megabytes(name: str) -> None:
     data = BOMBS[name]()

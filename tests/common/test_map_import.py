@@ -41,6 +41,7 @@ def office() -> tuple[dict[str, Any], MapSpec]:
     return data, parse_map(data, str(OFFICE))
 
 
+@pytest.mark.slow
 def test_office_tasks_are_clear_solvable_and_their_stored_lengths_recompute(office: tuple[dict[str, Any], MapSpec]) -> None:
     data, spec = office
     assert len(spec.tasks) == 20 and len({t.name for t in spec.tasks}) == 20

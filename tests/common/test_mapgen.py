@@ -34,6 +34,7 @@ def shipped_specs(family: str) -> list[MapSpec]:
     return [load_map(f"generated/{world_name(f, s)}.json") for f, s in shipped() if f == family]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_generate_is_deterministic_per_seed_and_seeds_differ(family: str) -> None:
     first, again, other = generate(family, 41), generate(family, 41), generate(family, 42)
@@ -43,6 +44,7 @@ def test_generate_is_deterministic_per_seed_and_seeds_differ(family: str) -> Non
     parse_map(first, "generated")  # the map-file format of common/maps.py
 
 
+@pytest.mark.slow
 def test_shipped_worlds_are_the_generator_output_byte_for_byte() -> None:
     files = sorted(p.name for p in generated_dir().glob("*.json"))
     assert files == sorted(f"{world_name(f, s)}.json" for f, s in shipped())
@@ -52,6 +54,7 @@ def test_shipped_worlds_are_the_generator_output_byte_for_byte() -> None:
         assert path.read_text() == map_text(generate(family, seed)), path.name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_every_shipped_world_is_clear_and_solvable_at_the_full_robot_size(family: str) -> None:
     for spec in shipped_specs(family):
@@ -62,6 +65,7 @@ def test_every_shipped_world_is_clear_and_solvable_at_the_full_robot_size(family
             assert solvable(spec, task.start_xy, task.goal_xy, R), task.name  # flood fill at R + h/2
 
 
+@pytest.mark.slow
 def test_clutter_covers_far_more_floor_than_env1() -> None:
     env1 = obstacle_share(load_map("env1"))
     shares = [obstacle_share(spec) for spec in shipped_specs("clutter")]
@@ -82,6 +86,7 @@ def test_open_far_goals_lie_beyond_the_distance_clip() -> None:
         assert min(spec.size) > 8.0  # larger than Env1
 
 
+@pytest.mark.slow
 def test_narrow_routes_pass_a_gap_of_2_5_to_3_25_robot_diameters() -> None:
     lo, hi = NARROW_GAP_M
     assert lo == 2.5 * 2 * R

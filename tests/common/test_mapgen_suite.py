@@ -24,6 +24,7 @@ def test_generated_100_rebuilds_byte_for_byte(tmp_path: Path) -> None:
     assert len(rebuilt.episodes) == len(FAMILIES) * WORLDS_PER_FAMILY
 
 
+@pytest.mark.slow
 def test_generated_100_holds_each_shipped_world_once_with_its_task() -> None:
     suite = suites.load_suite(SUITE_NAME)
     assert collections.Counter(ep.family for ep in suite.episodes) == {f: WORLDS_PER_FAMILY for f in FAMILIES}
@@ -36,6 +37,7 @@ def test_generated_100_holds_each_shipped_world_once_with_its_task() -> None:
         assert ep.optimal_length_m >= math.dist(task.start_xy, task.goal_xy) - 1e-5
 
 
+@pytest.mark.slow
 def test_stored_optimal_lengths_match_the_planner_on_one_world_per_family() -> None:
     suite = suites.load_suite(SUITE_NAME)
     for family in FAMILIES:

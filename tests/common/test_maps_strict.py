@@ -100,6 +100,7 @@ def scenaug(tmp_path: Path, *argv: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("role", "data", "setting", "expected"),
     [

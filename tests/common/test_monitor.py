@@ -108,6 +108,7 @@ def merged(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str], d
     return (path, *_read(path))
 
 
+@pytest.mark.slow
 def test_processes_merge_into_one_recording(merged: tuple[Path, list[str], dict]) -> None:
     path, ids, rows = merged
     assert path.name == f"{RUN_ID}.rrd"
@@ -126,6 +127,7 @@ def test_processes_merge_into_one_recording(merged: tuple[Path, list[str], dict]
     assert expected <= set(rows), expected - set(rows)
 
 
+@pytest.mark.slow
 def test_scalars_have_monotone_time(merged: tuple[Path, list[str], dict]) -> None:
     _, _, rows = merged
     learner = _series(rows["/learner/loss/q1"], "learner_step")
@@ -135,6 +137,7 @@ def test_scalars_have_monotone_time(merged: tuple[Path, list[str], dict]) -> Non
     assert all(r["learner_step"] == r["env_step"] // 10 for r in rows["/actor/steps_per_s/0"])
 
 
+@pytest.mark.slow
 def test_world_view_is_subsampled_and_drawn_in_both_frames(merged: tuple[Path, list[str], dict]) -> None:
     _, _, rows = merged
     scans = [r for r in rows["/actors/0/world/scan"] if r.get("env_step") is not None]
@@ -146,6 +149,7 @@ def test_world_view_is_subsampled_and_drawn_in_both_frames(merged: tuple[Path, l
     assert hits.shape == (30, 2) and np.allclose(np.hypot(hits[:, 0], hits[:, 1]), 4.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_eval_scores_read_back_equal(merged: tuple[Path, list[str], dict]) -> None:
     _, _, rows = merged
     for task in ("env1/a", "env2/b"):
@@ -199,6 +203,7 @@ def test_serve_on_a_taken_port_falls_back_to_save(tmp_path: Path, capsys: pytest
     assert mon.sink.kind == "save" and f"port {port} is taken" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_serve_relays_every_process_to_a_late_viewer(tmp_path: Path) -> None:
     port = _free_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"

@@ -63,6 +63,7 @@ def test_start_or_goal_in_collision_has_no_path() -> None:
     assert shortest_path(spec, (3.0, 3.0), (4.9, 0.0), R) is None  # 0.1 m from the wall
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("map_name", BUILTIN_MAPS)
 def test_paths_on_the_shipped_maps_are_feasible_and_within_a_centimetre(map_name: str) -> None:
     spec = load_map(map_name)
@@ -108,6 +109,7 @@ def _plain_blocked(space: object, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return ((t_hi - t_lo) * np.maximum(np.linalg.norm(d, axis=1), EPS_M)[:, None] > EPS_M).any(axis=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("radius", [0.0, R])
 def test_pruned_segment_tests_equal_the_plain_test_on_many_touching_rectangles(radius: float) -> None:
     """An imported floor plan: touching and overlapping axis-aligned rectangles (the rectangle

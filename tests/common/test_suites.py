@@ -19,12 +19,14 @@ SHIPPED = ("paper8", "env1-50", "env2-50", "env3-50", "env4-50", "validation")
 MARGIN_M = 0.1
 
 
+@pytest.mark.slow
 def test_the_shipped_suites_are_listed() -> None:
     assert set(SHIPPED) <= set(suite_names())
     for name in SHIPPED:
         assert load_suite(name).name == name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", suite_names())  # the generator's suites too, once they ship
 def test_every_stored_pair_is_clear_solvable_and_its_length_recomputes(name: str) -> None:
     suite = load_suite(name)
@@ -38,6 +40,7 @@ def test_every_stored_pair_is_clear_solvable_and_its_length_recomputes(name: str
         assert ep.optimal_length_m == pytest.approx(length, abs=1e-5), ep.task.name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("map_name", ["env1", "env2", "env3", "env4"])
 def test_fifty_pairs_per_map_mostly_blocked_and_spread_over_the_map(map_name: str) -> None:
     suite = load_suite(f"{map_name}-50")

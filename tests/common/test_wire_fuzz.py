@@ -40,6 +40,7 @@ FUZZ = settings(derandomize=True, database=None, deadline=None, suppress_health_
 NAMES = [cls.__name__ for cls in MESSAGE_TYPES]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=NAMES)
 def test_seeded_edits_of_every_type_are_rejections_with_their_reason(cls: type[Message]) -> None:
     rng = derive_rng(FUZZ_SEED, "fuzz", "decode", cls.__name__)
@@ -67,6 +68,7 @@ def test_seeded_edits_of_every_type_are_rejections_with_their_reason(cls: type[M
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=NAMES)
 @settings(FUZZ, max_examples=40)
 @given(data=st.data())
@@ -76,6 +78,7 @@ def test_every_message_type_round_trips_byte_for_byte(cls: type[Message], data: 
     assert CODEC.encode(CODEC.decode(payload, cls)) == payload
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=NAMES)
 @settings(FUZZ, max_examples=80)
 @given(data=st.data(), edit=st.sampled_from(sorted(TREE_EDITS)), seed=st.integers(0, 2**32 - 1))

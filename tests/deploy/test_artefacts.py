@@ -38,11 +38,13 @@ def _csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_config_toml_is_the_resolved_config(run_root: Path) -> None:
     expected = load_config("sac_saug", [*SETS, f"train.run_dir={run_root.parent}", "train.run_id=r", f"train.steps={STEPS}"])
     assert load_config(run_root / "config.toml") == expected
 
 
+@pytest.mark.slow
 def test_eval_csv_has_one_row_per_eval_jsonl_record(run_root: Path) -> None:
     records = [json.loads(line) for line in (run_root / "eval.jsonl").read_text().splitlines()]
     rows = _csv(run_root / "eval.csv")
@@ -54,6 +56,7 @@ def test_eval_csv_has_one_row_per_eval_jsonl_record(run_root: Path) -> None:
         assert {k: float(row[f"evaluator/score/{k}"]) for k in rec["scores"]} == rec["scores"]
 
 
+@pytest.mark.slow
 def test_metrics_csv_holds_the_scalars_under_their_rerun_names(run_root: Path) -> None:
     rows = _csv(run_root / "metrics.csv")
     names = {(r["role"], r["id"], r["name"]) for r in rows}
@@ -73,6 +76,7 @@ def _png_size(path: Path) -> tuple[int, int]:
     return width, height
 
 
+@pytest.mark.slow
 def test_plot_writes_the_curves_of_the_run(run_root: Path) -> None:
     out = subprocess.run([*CLI, "plot", str(run_root)], check=True, capture_output=True, text=True, timeout=120).stdout
     written = [Path(line) for line in out.splitlines() if line.endswith(".png")]
@@ -92,6 +96,7 @@ def test_plot_writes_the_curves_of_the_run(run_root: Path) -> None:
     assert success.label == "actor/episode/success_rate (trainer)" and len(success.x) > 3
 
 
+@pytest.mark.slow
 def test_plot_of_a_missing_run_is_one_line_error(tmp_path: Path) -> None:
     proc = subprocess.run([*CLI, "plot", "nope", "--run-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0, proc.stderr

@@ -18,6 +18,7 @@ def _run(tmp_path: Path, *argv: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*CLI, *argv], cwd=tmp_path, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
 def test_cuda_on_a_cpu_build_is_one_line_naming_what_is_available(tmp_path: Path) -> None:
     """Before: a 25-line traceback ending in 'Torch not compiled with CUDA enabled'."""

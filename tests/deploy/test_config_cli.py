@@ -6,6 +6,8 @@ import subprocess
 import sys
 import tomllib
 
+import pytest
+
 from scenaug.common.config import load_config, to_dict
 from scenaug.common.config_file import config_docs, shown_docs
 
@@ -23,6 +25,7 @@ def _flat(data: dict[str, object], prefix: str = "") -> dict[str, object]:
     return out
 
 
+@pytest.mark.slow
 def test_config_show_prints_every_key_under_its_docstring_and_reads_back() -> None:
     text = _run("config", "show", "sac_saug", "--set", "augment.max_scale=2.5")
     cfg = load_config("sac_saug", ["augment.max_scale=2.5"])
@@ -47,9 +50,25 @@ def test_config_show_prints_every_key_under_its_docstring_and_reads_back() -> No
     assert "# 'sparse' (+reach, crash) or 'dense' (sparse plus dense_coef * progress).\n# one of: 'sparse', 'dense'\n" in text
 
 
+HELPS = """
+import contextlib, sys
+from scenaug.deploy.cli import main
+for argv in sys.argv[1:]:
+    with contextlib.suppress(SystemExit):
+        main(argv.split())
+    print("\\f", flush=True)
+"""
+"""The real console script's ``main`` on each argv in turn, in one process (one import of torch,
+not four), each help followed by a form feed."""
+
+
+@pytest.mark.slow  # one CLI process (it was four: ~4x the start-up)
 def test_help_points_to_config_show_and_explains_log_level() -> None:
+    argvs = ["train --help", "learner --help", "launch --help", "--help"]
+    out = subprocess.run([sys.executable, "-c", HELPS, *argvs], check=True, capture_output=True, text=True, timeout=120)
+    helps = dict(zip(argvs, out.stdout.split("\f\n")))
     for cmd in ("train", "learner", "launch"):
-        assert "scenaug config show" in " ".join(_run(cmd, "--help").split()), cmd
-    top = " ".join(_run("--help").split())
+        assert "scenaug config show" in " ".join(helps[f"{cmd} --help"].split()), cmd
+    top = " ".join(helps["--help"].split())
     assert "--log-level LEVEL logging level: DEBUG, INFO, WARNING or ERROR" in top
     assert "config" in top and "plot" in top

@@ -40,6 +40,7 @@ def _eval_json(path: Path, out: Path, *extra: str) -> dict:
     return json.loads(out.read_text())
 
 
+@pytest.mark.slow
 def test_checkpoint_scores_equal_the_trainers_last_evaluation(trained: SerialTrainer, tmp_path: Path) -> None:
     got = _eval_json(trained.paths.checkpoint, tmp_path / "s.json")
     assert trained.last_report is not None
@@ -47,6 +48,7 @@ def test_checkpoint_scores_equal_the_trainers_last_evaluation(trained: SerialTra
     assert got["mean_score"] == trained.last_report.mean_score
 
 
+@pytest.mark.slow
 def test_policy_file_and_overrides(trained: SerialTrainer, tmp_path: Path) -> None:
     """A best.pt-style policy file loads, and --set changes the evaluation (a longer T_max)."""
     best = tmp_path / "best.pt"
@@ -63,6 +65,7 @@ def test_policy_file_and_overrides(trained: SerialTrainer, tmp_path: Path) -> No
     assert max(steps) <= 50 and all(len(t["trajectory"]) == t["steps"] + 1 for t in longer["tasks"].values())
 
 
+@pytest.mark.slow
 def test_foreign_and_mismatched_checkpoints_are_one_line_errors(trained: SerialTrainer, tmp_path: Path) -> None:
     alien = tmp_path / "alien.pt"
     save_checkpoint(alien, {"kind": "something-else"})

@@ -30,6 +30,7 @@ def user_suite(tmp_path: Path) -> Path:
     return tmp_path / "rooms.json"
 
 
+@pytest.mark.slow
 def test_suite_rows_and_tables_are_the_batched_evaluation(
     user_suite: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -54,6 +55,7 @@ def test_suite_rows_and_tables_are_the_batched_evaluation(
     assert any(x.startswith("rooms ") for x in table.splitlines())
 
 
+@pytest.mark.slow
 def test_exact_paper8_suite_scores_as_the_default_eight_tasks(tmp_path: Path) -> None:
     assert main(["eval", str(CHECKPOINT), *SHORT, "--json", str(tmp_path / "eight.json")]) == 0
     assert main(["eval", str(CHECKPOINT), *SHORT, "--suite", "paper8", "--exact", "--json", str(tmp_path / "s.json")]) == 0
@@ -64,6 +66,7 @@ def test_exact_paper8_suite_scores_as_the_default_eight_tasks(tmp_path: Path) ->
     }
 
 
+@pytest.mark.slow
 def test_all_expands_to_every_shipped_suite_and_unknown_names_fail(capsys: pytest.CaptureFixture[str]) -> None:
     assert chosen_suites(["paper8", "all"]) == ["paper8", *[n for n in suite_names() if n != "paper8"]]
     assert main(["eval", str(CHECKPOINT), "--suite", "paper8", "--suite", "nope"]) == Status.USER_ERROR

@@ -66,6 +66,7 @@ def test_launch_with_4_actors_at_one_half_pins_actors_0_and_1(monkeypatch: pytes
     assert first.index("augment.pinned=false") > first.index("augment.pinned=true")
 
 
+@pytest.mark.slow
 def test_a_launched_actor_builds_its_worlds_pinned_or_not_from_its_own_command_line(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
@@ -87,6 +88,7 @@ def test_a_launched_actor_builds_its_worlds_pinned_or_not_from_its_own_command_l
                 assert not cfg.augment.pinned and min(min(r) for r in rhos) > 1.0  # P = 1
 
 
+@pytest.mark.slow
 def test_the_serial_trainer_pins_the_first_worlds_of_its_run(tmp_path: Path) -> None:
     cfg = load_config("sac_saug_mixed", [
         "env.max_steps=1", "network.hidden_units=16", f'train.run_dir="{tmp_path}"', 'train.run_id="r"',

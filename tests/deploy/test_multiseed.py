@@ -55,6 +55,7 @@ def replay_rows(state: dict[str, object]) -> np.ndarray:
     return np.asarray(state["table"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("worlds", [1, 2])
 def test_member_k_reproduces_the_single_run_of_seed_s_plus_k_through_the_warmup(tmp_path: Path, worlds: int) -> None:
     cfg = tiny(tmp_path, "warmup.pid_episodes=6", f"runtime.worlds_per_actor={worlds}", "train.steps=100000")
@@ -76,6 +77,7 @@ def test_member_k_reproduces_the_single_run_of_seed_s_plus_k_through_the_warmup(
     assert not np.array_equal(other[:50], replay_rows(trainer.replay.member_state_dict(0))[:50])
 
 
+@pytest.mark.slow
 def test_members_leave_the_warmup_on_their_own_episode_counts_and_then_train(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "warmup.pid_episodes=3", "train.steps=100000")
     trainer = stacked(cfg, [0, 1])
@@ -89,6 +91,7 @@ def test_members_leave_the_warmup_on_their_own_episode_counts_and_then_train(tmp
         assert trainer.learner.updates(m.index) == m.schedule.updates_due
 
 
+@pytest.mark.slow
 def test_run_writes_every_member_in_the_single_run_format(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=80")
     trainer = stacked(cfg, [7, 8])
@@ -107,6 +110,7 @@ def test_run_writes_every_member_in_the_single_run_format(tmp_path: Path) -> Non
         assert load_checkpoint(member / "checkpoint.pt")["config"]["train"]["seed"] == seed
 
 
+@pytest.mark.slow
 def test_resume_restores_every_member_and_continues_deterministically(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=60", "train.checkpoint_interval=1000")
     first = stacked(cfg, [0, 1])
@@ -146,6 +150,7 @@ def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=300)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_cli_trains_and_resumes_k_seeds_and_refuses_what_does_not_fit(tmp_path: Path) -> None:
     sets = [a for item in [*TINY, "train.steps=40"] for a in ("--set", item)]
     done = _cli(tmp_path, "--seeds", "2", "--seed", "10", "--run-id", "m", *sets)
@@ -161,6 +166,7 @@ def test_cli_trains_and_resumes_k_seeds_and_refuses_what_does_not_fit(tmp_path: 
     assert len([line for line in huge.stderr.strip().splitlines() if line.strip()]) == 1, huge.stderr
 
 
+@pytest.mark.slow
 def test_a_failed_checkpoint_write_is_one_line_and_stops_as_configured(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
@@ -38,6 +39,7 @@ def run(cwd: Path, *argv: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*CLI, *argv], cwd=cwd, env=env, capture_output=True, text=True, timeout=280)
 
 
+@pytest.mark.slow
 def test_train_on_a_ros_map_then_evaluate_the_checkpoint_on_its_tasks(tmp_path: Path) -> None:
     write_lab(tmp_path)
     sets = [arg for key in [*TINY, "env.map=lab.yaml"] for arg in ("--set", key)]

@@ -30,6 +30,7 @@ def _table(tmp_path: Path, levels: dict[str, float], table_seed: int = 0, **kw: 
     return path
 
 
+@pytest.mark.slow
 def test_a_known_effect_is_covered_and_the_headline_says_the_ci_excludes_zero(tmp_path: Path) -> None:
     out = tmp_path / "out"
     path = _table(tmp_path, {"sac_saug": 0.5, "sac_sr": 0.2})
@@ -42,6 +43,7 @@ def test_a_known_effect_is_covered_and_the_headline_says_the_ci_excludes_zero(tm
     assert "env1-50 (4 tasks), paper8 (2 tasks), validation (3 tasks)" in h.pooled
 
 
+@pytest.mark.slow
 def test_the_table_headline_covers_the_true_effect_in_most_studies(tmp_path: Path) -> None:
     # One study's 95% interval may miss (with 5 seeds about 1 in 8 do); over 20 studies most cover.
     covered = []
@@ -53,6 +55,7 @@ def test_the_table_headline_covers_the_true_effect_in_most_studies(tmp_path: Pat
     assert np.mean(covered) >= 0.75
 
 
+@pytest.mark.slow
 def test_no_effect_says_no_detectable_difference(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = _table(tmp_path, {"sac_saug": 0.3, "sac_sr": 0.3})
     assert main(["report", str(path), "--out", str(tmp_path / "out"), "--no-trajectories"]) == 0
@@ -67,6 +70,7 @@ def _row(method: str, seed: int, steps: int, task: str, score: float, outcome: s
                      0.5 if ok else 0.0, 10.0)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_markdown_late_average_and_shares_equal_a_hand_computation(tmp_path: Path) -> None:
     # 1 method, 2 seeds, 2 tasks, 6 evaluations; the late window is evaluations 2..6.
     scores = {0: [[-1, -1], [0.2, -1], [0.4, 0.2], [0.6, -1], [0.4, 0.4], [0.8, 0.6]],
@@ -113,6 +117,7 @@ def _valid_png(path: Path, min_size: tuple[int, int]) -> None:
     assert np.mean(px < 200) > 0.01  # lines, text and markers, not a blank page
 
 
+@pytest.mark.slow
 def test_figures_are_written_and_are_real_images(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert main(["report", str(_table(tmp_path, {"sac_saug": 0.5, "sac_sr": 0.2})), "--out", str(out)]) == 0
@@ -137,6 +142,7 @@ def _study(tmp_path: Path, with_checkpoints: bool) -> Path:
     return root
 
 
+@pytest.mark.slow
 def test_trajectories_of_each_methods_final_policy_are_drawn(tmp_path: Path) -> None:
     root = _study(tmp_path, with_checkpoints=True)
     policies, missing = find_policies(root)
@@ -153,6 +159,7 @@ def test_trajectories_of_each_methods_final_policy_are_drawn(tmp_path: Path) -> 
     assert missing == [f"{m} seed 1: no checkpoint.pt or snapshot in {root}/runs/{m}/seed-1" for m in ("sac_saug", "sac_sr")]
 
 
+@pytest.mark.slow
 def test_missing_checkpoints_skip_the_trajectories_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root = _study(tmp_path, with_checkpoints=False)
     assert main(["report", str(root), "--out", str(root / "report")]) == 0

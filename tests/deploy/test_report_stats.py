@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from scenaug.common.seeding import derive_rng
 from scenaug.deploy.report_stats import compare, iqm, mean_ci, probability_of_improvement
@@ -71,6 +72,7 @@ def test_mean_ci_is_per_column_and_collapses_on_constant_seeds() -> None:
     assert np.isnan(mean_ci(x[:1])[0]).all()
 
 
+@pytest.mark.slow
 def test_welch_cross_check_is_wider_than_the_bootstrap_and_covers_as_nominal() -> None:
     # Welch's t interval assumes near-normal per-seed values (true here) and keeps ~95%
     # coverage at 5 seeds, where the bootstrap runs narrow: over 40 draws it covers more often.

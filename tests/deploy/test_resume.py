@@ -50,6 +50,7 @@ def run_t1(made: Path, tmp_path: Path) -> Path:
     return tmp_path
 
 
+@pytest.mark.slow
 def test_readme_resume_keeps_the_saved_budget(run_t1: Path) -> None:
     """The README's command (plus the run's own --set): before, it carried on
     towards the preset's 1,000,000 steps."""
@@ -60,6 +61,7 @@ def test_readme_resume_keeps_the_saved_budget(run_t1: Path) -> None:
     assert load_checkpoint(run_t1 / "runs/t1/checkpoint.pt")["config"]["network"]["hidden_units"] == 16
 
 
+@pytest.mark.slow
 def test_resume_run_dir_extends_the_budget_with_the_diff_shown(run_t1: Path) -> None:
     again = _cli(run_t1, "train", "--resume", "runs/t1", "--steps", "80", "--set", "monitor.rerun=\"off\"")
     assert again.returncode == 0, again.stderr
@@ -72,6 +74,7 @@ def test_resume_run_dir_extends_the_budget_with_the_diff_shown(run_t1: Path) -> 
     assert state["config"]["env"]["max_steps"] == 20  # the rest is still the saved config
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("given", "named"),
     [
@@ -90,6 +93,7 @@ def test_data_changing_resume_needs_force_config(run_t1: Path, given: list[str],
     assert refused.stdout == ""  # nothing started
 
 
+@pytest.mark.slow
 def test_force_config_applies_a_data_change_and_says_so(run_t1: Path) -> None:
     forced = _cli(run_t1, "train", "--resume", "runs/t1", "--set", "augment.max_scale=2.0", "--force-config")
     assert forced.returncode == 0, forced.stderr
@@ -97,11 +101,13 @@ def test_force_config_applies_a_data_change_and_says_so(run_t1: Path) -> None:
     assert load_checkpoint(run_t1 / "runs/t1/checkpoint.pt")["config"]["augment"]["max_scale"] == 2.0
 
 
+@pytest.mark.slow
 def test_resume_names_one_run(run_t1: Path) -> None:
     both = _cli(run_t1, "train", "--resume", "runs/t1", "--run-id", "t2")
     assert both.returncode == 2 and "--resume runs/t1 and run id 't2' (--run-id): name one run" in both.stderr, both.stderr
 
 
+@pytest.mark.slow
 def test_learner_resume_takes_a_run_dir_and_refuses_a_data_change(tmp_path: Path) -> None:
     """The learner reads the same saved config before it opens anything."""
     cfg = load_config("sac_saug", [*TINY, 'train.run_id="t1"'])
@@ -119,6 +125,7 @@ def test_harmless_keys_are_the_budget_intervals_and_plumbing() -> None:
     assert not any(map(is_harmless, ["train.seed", "name", "algorithm.name", "augment.enabled", "env.map", "sac.lr"]))
 
 
+@pytest.mark.slow
 def test_launch_resume_refuses_a_data_change_and_pins_the_saved_config_for_its_children(
     run_t1: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -122,6 +122,7 @@ def wait_for(sub: Subscription, payload: bytes, send: Callable[[], None] | None 
     raise AssertionError(f"{payload!r} never arrived; got {seen}")
 
 
+@pytest.mark.slow
 def test_wrong_password_is_refused(secure_router: str, opened: list[ZenohTransport]) -> None:
     t0 = time.monotonic()
     with pytest.raises(TransportError, match="failed to open"):
@@ -275,6 +276,7 @@ def test_acl_only_the_learner_serves_the_config_and_answers_joins(
     assert evaluator.get(TOPICS.config_join("evaluator", "evaluator"), payload=b"mine") == [b"verdict for mine"]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make a test cert")
 def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[ZenohTransport]) -> None:
     ca, key, cert = make_certificates(tmp_path)
@@ -313,6 +315,7 @@ def viewer_snippet(replacements: dict[str, str]) -> str:
     return code
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI to make a test cert")
 def test_the_readme_viewer_snippet_reads_the_stats(credentials: Path, tmp_path: Path, opened: list[ZenohTransport]) -> None:
     ca, key, cert = make_certificates(tmp_path)

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from scenaug.common.runs import RunPaths
@@ -28,6 +29,7 @@ def records(root: Path) -> dict[int, dict[str, object]]:
     return {int(r["env_steps"]): r for r in map(json.loads, (root / "eval.jsonl").read_text().splitlines())}
 
 
+@pytest.mark.slow
 def test_the_serial_trainer_keeps_the_policy_of_each_interval_s_first_evaluation(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=280", "train.snapshot_interval=100", "train.checkpoint_interval=1000")
     trainer = SerialTrainer(cfg, paths_of(cfg).ensure(), out=io.StringIO())
@@ -49,6 +51,7 @@ def test_the_serial_trainer_keeps_the_policy_of_each_interval_s_first_evaluation
     assert any(not np.array_equal(np.asarray(final[k]), np.asarray(last[k])) for k in final)  # trained on after 200
 
 
+@pytest.mark.slow
 def test_a_resumed_run_writes_the_snapshots_a_fresh_run_would(tmp_path: Path) -> None:
     extra = ("train.snapshot_interval=100", "train.checkpoint_interval=80")
     whole = tiny(tmp_path / "a", "train.steps=280", *extra)
@@ -60,6 +63,7 @@ def test_a_resumed_run_writes_the_snapshots_a_fresh_run_would(tmp_path: Path) ->
     assert [n for n, _ in snapshot_files(paths_of(rest).root)] == [n for n, _ in snapshot_files(paths_of(whole).root)]
 
 
+@pytest.mark.slow
 def test_every_member_of_a_multi_seed_run_keeps_its_own_snapshots(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=200", "train.snapshot_interval=100")
     paths = RunPaths(Path(cfg.train.run_dir), cfg.train.run_id).ensure()

@@ -90,6 +90,7 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, str,
     yield out, resumed.stdout, again.stdout
 
 
+@pytest.mark.slow
 def test_the_same_command_resumes_an_interrupted_study_from_its_checkpoints(study: tuple[Path, str, str]) -> None:
     out, resumed, _ = study
     assert "resume sac_sr-s0-1 (seeds 0,1)" in resumed  # it had a checkpoint when interrupted
@@ -103,6 +104,7 @@ def test_the_same_command_resumes_an_interrupted_study_from_its_checkpoints(stud
             assert (meta["env_steps"], cfg.train.seed) == (2000, seed)
 
 
+@pytest.mark.slow
 def test_the_table_has_one_row_per_method_seed_evaluation_and_task(study: tuple[Path, str, str]) -> None:
     out, _, _ = study
     table = read_table(out / "results.csv")
@@ -123,6 +125,7 @@ def test_the_table_has_one_row_per_method_seed_evaluation_and_task(study: tuple[
     assert np.isfinite(spl).all() and ((spl >= 0) & (spl <= 1)).all() and (spl[~table["success"]] == 0).all()
 
 
+@pytest.mark.slow
 def test_a_rerun_of_a_finished_study_starts_nothing(study: tuple[Path, str, str]) -> None:
     _, _, again = study
     assert "all 4 runs done; nothing to start" in again

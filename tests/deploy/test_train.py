@@ -67,6 +67,7 @@ def state_equal(a: object, b: object) -> bool:
     return a == b
 
 
+@pytest.mark.slow
 def test_evaluates_every_interval_prints_table_and_logs_jsonl(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=80")
     out = io.StringIO()
@@ -106,6 +107,7 @@ def test_progress_line_shows_rate_episodes_success_and_latest_eval(tmp_path: Pat
     assert f"{trainer.algo.updates} upd" in line and "step       40/40" in line
 
 
+@pytest.mark.slow
 def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=40")
     trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
@@ -129,6 +131,7 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     assert sorted(p.name for p in ckpt.parent.iterdir()) == ["best.pt", "checkpoint.pt", "eval.csv", "eval.jsonl", "summary.json"]
 
 
+@pytest.mark.slow
 def test_resume_restores_counters_and_weights_and_updates_bit_identically(tmp_path: Path) -> None:
     cfg = tiny(tmp_path, "train.steps=60", "replay.save_with_checkpoint=true")
     first = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
@@ -284,6 +287,7 @@ def _one_error_line(stderr: str, needle: str) -> None:
     assert lines[0].startswith("scenaug train: error: ") and needle in lines[0], lines
 
 
+@pytest.mark.slow
 def test_cli_missing_checkpoint_and_bad_key_are_one_line_errors(tmp_path: Path) -> None:
     """Through a real `python -m scenaug.deploy.cli` (both processes side by side)."""
     missing = _cli(tmp_path, "--resume", "--run-id", "nope", "--run-dir", "tmp")
@@ -344,6 +348,7 @@ class RecordingTrainer(SerialTrainer):
         return report
 
 
+@pytest.mark.slow
 def test_every_eval_scores_the_validation_suite_and_best_pt_holds_its_best(tmp_path: Path) -> None:
     # Short validation tasks that a 40-step cap can reach, so that the scores can differ.
     cfg = tiny(tmp_path, "train.steps=160", "env.eval_max_steps=40", "validation.min_distance_m=0.5",
@@ -377,6 +382,7 @@ def test_every_eval_scores_the_validation_suite_and_best_pt_holds_its_best(tmp_p
     assert "mean test S of the last 4 evaluations" in text and "best.pt (chosen on validation)" in text
 
 
+@pytest.mark.slow
 def test_selection_follows_validation_when_the_test_tasks_disagree(tmp_path: Path) -> None:
     """Scripted policies: stop (-1 everywhere), the PID guide (some short validation
     tasks reached), stop again. Only the PID evaluation may write best.pt."""

@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from scenaug.common.eval_gate import WARMUP_NOTICE
 from scenaug.deploy.serial_eval import eval_points
 
@@ -26,6 +28,7 @@ def _train(cwd: Path, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_serial_trainer_skips_warmup_evaluations_and_says_so_once(tmp_path: Path) -> None:
     """Warm-up is the first episode (steps 1-20): the eval due at 20 is skipped, the one at 40 is made.
     A run that ends in warm-up (3 PID episodes > 40 steps) evaluates nothing at all."""

@@ -45,6 +45,7 @@ def _stepped(cfg: Config, layout, make_batch, n: int, seed: int = 1) -> Algorith
     return algo
 
 
+@pytest.mark.slow
 def test_update_returns_its_metric_names_and_counts(case: str, layout, make_batch) -> None:  # noqa: ANN001
     cfg = config_of(case)
     algo = make_algorithm(cfg, layout, seed=0)

@@ -51,6 +51,7 @@ def switch_probs(algo: DDPGSG, obs: np.ndarray) -> np.ndarray:
     return algo.switch.probabilities(obs[None])[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("control_variance", [True, False])
 def test_reinforce_raises_the_probability_of_the_controller_that_pays(control_variance: bool) -> None:
     """Two contexts: PID earns +1 in the first, OA in the second, everything else -1. Controllers are
@@ -142,6 +143,7 @@ def one_step_task(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndar
     return obs, 0.8 * np.stack([np.cos(phi), np.sin(phi)], 1)
 
 
+@pytest.mark.slow
 def test_ddpg_learns_a_one_step_task_through_prioritized_replay() -> None:
     """r = -|a - a*(s)|², terminal: the critic must learn r(s, a) and the actor climb ∇_a Q to a*(s).
     Xie's rates (1e-4 / 1e-3), τ, batch 32; random behaviour actions."""

@@ -35,6 +35,7 @@ def _quiet(caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.ERROR)
 
 
+@pytest.mark.slow
 def test_twelve_thousand_hostile_payloads_leave_replay_valid_and_every_rejection_counted() -> None:
     rig = IngestRig(seed=FUZZ_SEED)
     rig.run(PAYLOADS)  # each payload is checked as it goes (IngestRig.offer)
@@ -51,6 +52,7 @@ def test_twelve_thousand_hostile_payloads_leave_replay_valid_and_every_rejection
     assert learner == model
 
 
+@pytest.mark.slow
 @settings(derandomize=True, database=None, deadline=None, max_examples=60,
           suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
 @given(steps=st.lists(st.tuples(st.sampled_from([*STEP_KINDS, *(f"tree:{n}" for n in TREE_EDITS)]),

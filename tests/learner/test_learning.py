@@ -16,6 +16,7 @@ from collections.abc import Callable
 import time
 
 import numpy as np
+import pytest
 import torch
 
 from scenaug.actors.agent import make_agent
@@ -66,6 +67,7 @@ def _success_rate(act: Callable[[np.ndarray], np.ndarray], episodes: int, seed: 
     return wins / episodes
 
 
+@pytest.mark.slow
 def test_delayed_sac_learns_point_goal() -> None:
     torch.set_num_threads(1)
     start = time.perf_counter()
@@ -88,6 +90,7 @@ def test_delayed_sac_learns_point_goal() -> None:
     assert after >= 0.9, f"success {after:.2f} after {learner.updates} updates ({elapsed:.0f} s)"
 
 
+@pytest.mark.slow
 def test_sac_v2_learns_point_goal() -> None:
     """SAC-v2 through the protocol and its agent reaches ≥ 90% of random goals
     after 3,000 steps (the delayed-SAC test of test_learning.py, same task)."""

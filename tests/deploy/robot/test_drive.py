@@ -109,6 +109,7 @@ def robot() -> Iterator[tuple[FakeRobot, int]]:
         fake.close()
 
 
+@pytest.mark.slow
 def test_drive_stops_when_scans_stop_skips_bad_payloads_and_stops_on_ctrl_c(
     robot: tuple[FakeRobot, int], onnx_path: Path, tmp_path: Path
 ) -> None:

@@ -39,6 +39,7 @@ def episode_observations(act: object, count: int, seed: int = 0) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_onnxruntime_matches_the_torch_policy_on_10k_observations(onnx_path: Path) -> None:
     agent, cfg, _ = load_policy(CHECKPOINT)
     layout = ObsLayout.from_env(cfg.env)

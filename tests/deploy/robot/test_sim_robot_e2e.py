@@ -20,6 +20,7 @@ def sim_robot_argv(port: int, *extra: str) -> list[str]:
             "--goal", *map(str, GOAL), *extra]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "lidar,keys,rerun",
     [
