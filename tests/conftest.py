@@ -45,7 +45,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     first: the fleets run one at a time, as they do serially, beside one worker of unit
     tests rather than beside another fleet."""
     slow_dirs = [_TESTS / d for d in SLOW_DIRS]
-    grouped = bool(getattr(config.option, "numprocesses", None))
+    # xdist workers collect (the controller does not) and see numprocesses = None: workerinput marks one.
+    grouped = hasattr(config, "workerinput")
     for item in items:
         in_slow_dir = any(Path(item.path).resolve().is_relative_to(d) for d in slow_dirs)
         if in_slow_dir:
