@@ -14,7 +14,7 @@ import pytest
 from scenaug.common.config import LimiterConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.runargs import check_id_flags
-from scenaug.common.runs import Identity, new_incarnation
+from scenaug.common.runs import Identity
 from scenaug.common.wire.checks import (
     MAX_ID_BYTES,
     MAX_ID_CHARS,
@@ -56,7 +56,7 @@ def ingest() -> Ingest:
 LONGEST = [
     ("a" * MAX_ID_CHARS, "i" * MAX_INCARNATION_CHARS),
     ("中" * (MAX_ID_BYTES // 3), "é" * MAX_INCARNATION_CHARS),
-    ("lab:" + "x" * (MAX_ID_CHARS - 4), new_incarnation()),
+    ("lab:" + "x" * (MAX_ID_CHARS - 4), "3f2a1-00aa11bb22cc33dd"),  # the shape of new_incarnation(), fixed: xdist workers must collect the same ids
 ]
 
 
