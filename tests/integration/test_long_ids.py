@@ -134,7 +134,10 @@ def test_a_batch_with_a_120_character_incarnation_is_rejected_counted_and_traini
 
 def test_a_learner_resumed_over_a_long_identity_from_the_old_code_starts_and_runs(tmp_path: Path) -> None:
     """The old code accepted identities up to 128 + 128 characters and kept them in its
-    checkpoint: their stats key is past any metrics key limit and takes its short form."""
+    checkpoint (their stats key would be past the metrics key limit: the short form,
+    tests/learner/test_identity_bounds.py). Such an identity never joined, so it has no
+    batch key: the resumed learner forgets it (admission, its counts kept in the totals)
+    and must start, run and train, where the old code exited 2 at its first stats."""
     ep, run_id = loopback(free_port()), "oldstate"
     with Processes() as procs:
         learner = start_learner(procs, tmp_path, ep, run_id)
@@ -153,12 +156,11 @@ def test_a_learner_resumed_over_a_long_identity_from_the_old_code_starts_and_run
 
         resumed = start_learner(procs, tmp_path, ep, run_id, "--resume")
         start_actor(procs, tmp_path, ep, run_id, "a0")
-        key = accepted_key(str(old))
-        assert len(key) == MAX_METRIC_NAME_CHARS < len(f"learner/accepted/{old}")
         with StatsProbe(ep, run_id) as probe:
-            wait_for(lambda: probe.learner().get(key) == 7 or not resumed.running(), TRAIN_S,
-                     "the resumed learner's stats, the old identity in them")  # fmt: skip
+            wait_for(lambda: "learner/updates" in probe.learner() or not resumed.running(), TRAIN_S,
+                     "the resumed learner's stats")  # fmt: skip
             assert resumed.running(), resumed.output()[-3000:]
+            assert accepted_key(str(old)) not in probe.learner()  # forgotten: it never joined
             updates_go_on(probe, resumed, int(probe.learner()["learner/updates"]), "updates after the resume")
 
 
