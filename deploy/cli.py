@@ -16,9 +16,10 @@ import importlib
 import logging
 import os
 import sys
+import threading
 
 from scenaug.common.errors import ScenaugError
-from scenaug.common.lifecycle import Status
+from scenaug.common.lifecycle import Status, exit_now
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -81,5 +82,26 @@ def main(argv: list[str] | None = None) -> int:
         return int(Status.USER_ERROR)
 
 
+SERVICES = frozenset({"learner", "actor", "evaluator"})
+"""Roles that a supervisor (``scenaug launch``, systemd) stops with SIGTERM and a grace period."""
+
+
+def console() -> None:
+    """The ``scenaug`` script. A service whose run is over (its checkpoint, replay log,
+    summary and recordings written and closed, its zenoh session closed, only the main
+    thread left) leaves without the interpreter's teardown: finalizing torch and zenoh's
+    runtime takes 1.3 s on an idle box after ``learner done`` and more than the
+    launcher's 4.5 s grace on a loaded one, which made a clean stop look hung and get
+    SIGKILLed. Anything else exits normally."""
+    code = main()
+    if sys.argv[1:] and _command() in SERVICES and threading.active_count() == 1:
+        exit_now(code)
+    sys.exit(code)
+
+
+def _command() -> str | None:
+    return next((a for a in sys.argv[1:] if a in SUBCOMMANDS), None)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

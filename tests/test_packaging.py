@@ -34,7 +34,7 @@ def test_wheel_has_one_top_level_package_and_its_data(tmp_path: Path) -> None:
     for data in ("common/maps/env1.json", "common/presets/sac_saug.toml", "common/suites/env1-50.json", "deploy/zenoh/router.json5"):
         assert f"scenaug/{data}" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
-    assert "scenaug = scenaug.deploy.cli:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "scenaug = scenaug.deploy.cli:console" in zipfile.ZipFile(wheel).read(entry_points).decode()
 
 
 def test_console_script_lists_subcommands() -> None:
