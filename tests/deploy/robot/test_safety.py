@@ -20,6 +20,8 @@ from scenaug.deploy.cli import main
 from scenaug.deploy.robot import cdr
 from scenaug.deploy.robot.cdr import RosKeys
 
+pytestmark = pytest.mark.slow  # real drive and sim-robot processes for seconds each
+
 FACING_WALL = (1.0, 1.2, math.pi)
 """In env3, 1.0 m from the map's west wall (x = 0), facing it."""
 BEYOND_WALL = (-1.0, 1.2)
