@@ -12,7 +12,7 @@ import json
 
 from scenaug.common.config import PRESETS, Config, load_config
 from scenaug.common.errors import ConfigError
-from scenaug.common.wire.checks import id_problem
+from scenaug.common.wire.topics import validate_id
 
 
 class DefaultPreset(str):
@@ -81,16 +81,13 @@ ID_FLAGS = {"actor_id": "--actor-id", "run_id": "--run-id"}
 
 def check_id_flags(args: argparse.Namespace) -> None:
     """One line naming the flag and the limit, before anything starts, for an id that
-    :func:`~scenaug.common.wire.checks.id_problem` refuses (too long, a wildcard, a space):
+    :func:`~scenaug.common.wire.topics.validate_id` refuses (too long, a wildcard, a space):
     it would otherwise fail later, or, as part of a key the learner builds, inside it."""
     for attr, flag in ID_FLAGS.items():
         value = getattr(args, attr, None)
         if value is None or (value == "" and attr == "run_id"):  # an empty --run-id: a fresh one
             continue
-        problem = id_problem(value)
-        if problem is not None:
-            shown = f"{value[:20]!r}..." if len(value) > 20 else repr(value)
-            raise ConfigError(f"{flag} {shown}: {problem}")
+        validate_id(value, flag)
 
 
 def add_transport_arguments(parser: argparse.ArgumentParser, listen: bool = False) -> None:

@@ -94,13 +94,9 @@ def console() -> None:
     launcher's 4.5 s grace on a loaded one, which made a clean stop look hung and get
     SIGKILLed. Anything else exits normally."""
     code = main()
-    if sys.argv[1:] and _command() in SERVICES and threading.active_count() == 1:
+    if _chosen_commands() & SERVICES and threading.active_count() == 1:
         exit_now(code)
     sys.exit(code)
-
-
-def _command() -> str | None:
-    return next((a for a in sys.argv[1:] if a in SUBCOMMANDS), None)
 
 
 if __name__ == "__main__":
