@@ -201,7 +201,10 @@ def _os_error_in(exc: BaseException) -> OSError | None:
     return None
 
 
-TEMP_PATTERNS = (".checkpoint.pt.*.tmp", ".best.pt.*.tmp", ".checkpoint.prev.pt.*.tmp")
+TEMP_PATTERNS = (
+    ".checkpoint.pt.*.tmp", ".best.pt.*.tmp", ".checkpoint.prev.pt.*.tmp",
+    ".checkpoint.replay.pt.*.tmp", ".checkpoint.replay.prev.pt.*.tmp",
+)  # fmt: skip
 """What :func:`save_checkpoint` leaves behind when its process dies mid-write."""
 
 

@@ -125,12 +125,19 @@ class ReplayConfig:
     min_size: int = 1_000
     """No update runs before the buffer holds this many transitions."""
     save_with_checkpoint: bool = False
-    """Also put the replay buffer in every checkpoint (large). The serial trainer's way to
-    keep its replay across a resume. Deprecated for the distributed learner: with
-    ``persist`` (the default) the learner's resume rebuilds the replay from the replay
-    log, and a replay in the checkpoint is loaded only when there is no log."""
+    """Also put the replay buffer in every checkpoint (large; ``scenaug eval`` then reads it
+    too). Not needed to keep the replay across a resume: with ``persist`` (the default) the
+    serial trainers write it beside the checkpoint and the learner rebuilds it from its
+    replay log; a replay in the checkpoint is loaded only when there is no log."""
     persist: bool = True
-    """Distributed learner: append every accepted transition, with its (identity, sequence
+    """Serial trainers (``scenaug train``, also ``--seeds K``): write the replay beside every
+    checkpoint, ``checkpoint.replay.pt`` (learner/replay_snapshot.py: atomic, pickle-free,
+    digest-checked, the previous one kept), so that ``--resume`` continues with the replay of
+    the checkpoint it resumes (a missing or damaged one: one warning line, an empty replay).
+    Disk: up to twice ``4 * (2 * obs + act + 2)`` bytes per stored row (the previous copy).
+    False: a resume starts from an empty replay, and says so.
+
+    Distributed learner: append every accepted transition, with its (identity, sequence
     number), to the replay log ``runs/<run>/replay/`` (learner/replay_log.py) and acknowledge
     to each actor only what is on disk, so that a kill -9 loses nothing: ``--resume``
     rebuilds the replay (its newest ``capacity`` rows) from the log, and the actors resend

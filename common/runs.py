@@ -2,6 +2,7 @@
 
     runs/<run_id>/
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
+        checkpoint.replay.pt a serial run's replay at that checkpoint (replay.persist; learner/replay_snapshot.py)
         best.pt              the policy with the best validation score (and its test scores)
         policy_version       highest policy version announced (so a resume continues after it)
         credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
@@ -140,6 +141,11 @@ class RunPaths:
     @property
     def checkpoint(self) -> Path:
         return self.root / "checkpoint.pt"
+
+    @property
+    def replay_snapshot(self) -> Path:
+        """A serial run's replay as of its checkpoint (``replay.persist``), so a resume continues with it."""
+        return self.root / "checkpoint.replay.pt"
 
     @property
     def best_checkpoint(self) -> Path:

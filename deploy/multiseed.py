@@ -48,9 +48,11 @@ from scenaug.deploy.serial_eval import log_record
 from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
+from scenaug.deploy.progress import Progress
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.replay_snapshot import restore_replay, save_replay_snapshot, snapshots
 from scenaug.learner.stacked import make_stacked_sac
 from scenaug.learner.replay import row_width
 from scenaug.learner.stacked_replay import StackedReplay, check_replay_memory
@@ -83,6 +85,8 @@ class MultiSeedTrainer:
             self._restore()
         else:
             write_members_file(paths.root, seeds)
+        self.progress = Progress(cfg.train.steps)
+        """The ETA of the progress line, from the members' lockstep env steps (deploy/progress.py)."""
         self.keeper = CheckpointKeeper(
             self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )  # a full or read-only disk: one line per failed write, the last good checkpoint kept
@@ -126,14 +130,19 @@ class MultiSeedTrainer:
 
     def save(self) -> None:
         """Each member's checkpoint.pt (single-run format, without replay), then the
-        run's: every member at this env step, with replay if ``replay.save_with_checkpoint``."""
+        run's: every member at this env step, with replay if ``replay.save_with_checkpoint``,
+        else (``replay.persist``) after the run's replay snapshot, which it names
+        (learner/replay_snapshot.py: one file, every member's replay)."""
         for m in self.members:
             save_checkpoint(m.paths.checkpoint, self._member_state(m, with_replay=False), keep_previous=True)
         with_replay = self.cfg.replay.save_with_checkpoint
-        save_checkpoint(self.paths.checkpoint, {
+        state: dict[str, object] = {
             "kind": MULTISEED_KIND, "config": to_dict(self.cfg), "seeds": list(self.seeds),
             "members": [self._member_state(m, with_replay) for m in self.members],
-        }, keep_previous=True)  # fmt: skip
+        }  # fmt: skip
+        if snapshots(self.cfg.replay):
+            state["replay_snapshot"] = save_replay_snapshot(self.paths.replay_snapshot, self.replay.members)
+        save_checkpoint(self.paths.checkpoint, state, keep_previous=True)
 
     def _restore(self) -> None:
         state, where = load_resumable(self.paths.checkpoint)  # the previous one if the newest is damaged
@@ -141,6 +150,7 @@ class MultiSeedTrainer:
             raise CheckpointError(f"{where}: not a multi-seed checkpoint")
         if [int(s) for s in state["seeds"]] != self.seeds:
             raise CheckpointError(f"{where}: holds seeds {list(state['seeds'])}, this run has {self.seeds}")
+        in_checkpoint = True
         for m, member_state in zip(self.members, state["members"]):
             saved = read_trainer_state(member_state, f"{where} (member seed {m.seed})")
             self.learner.load_member_state_dict(m.index, saved.algorithm)
@@ -148,8 +158,16 @@ class MultiSeedTrainer:
             m.env_steps, m.episodes, m.evals = saved.env_steps, saved.episodes, saved.evals
             if saved.replay is not None:
                 self.replay.load_member_state_dict(m.index, saved.replay)
+            in_checkpoint = in_checkpoint and saved.replay is not None
             m.selection.restore(m.evals)
-        log.info("resumed %d members at %d env steps", len(self.members), self.env_steps)
+        if not in_checkpoint:
+            self.replay.clear()
+            problem = restore_replay(self.paths.replay_snapshot, self.cfg.replay, state.get("replay_snapshot"),
+                                     self.replay.members)  # fmt: skip
+            if problem is not None:
+                log.warning("%s", problem)
+        log.info("resumed %d members at %d env steps, %s transitions in their replays", len(self.members),
+                 self.env_steps, "/".join(str(self.replay.size(m.index)) for m in self.members))  # fmt: skip
 
     # ---- the loop ----------------------------------------------------
     def train_step(self) -> None:
@@ -226,7 +244,7 @@ class MultiSeedTrainer:
         phase = f"{warm} in warm-up" if warm else f"{min(self.updates())} upd"
         return (
             f"step {self.env_steps:>8d}/{self.cfg.train.steps} x {len(self.members)} seeds | "
-            f"{steps_per_s * len(self.members):6.0f} member-steps/s | ep {sum(m.episodes for m in self.members):>6d} | "
+            f"{steps_per_s * len(self.members):6.0f} member-steps/s | {self.progress.eta_text()} | ep {sum(m.episodes for m in self.members):>6d} | "
             f"succ {np.mean(self.rollout.success_rates()):4.0%} | eval {ev} | {phase} | {self.current_map}"
         )
 
@@ -238,12 +256,12 @@ class MultiSeedTrainer:
                 m.monitor.close()
 
     def _loop(self, stop: threading.Event) -> Status:
-        from scenaug.deploy.train import crossed
+        from scenaug.deploy.train import SAMPLE_PERIOD_S, crossed
 
         cfg = self.cfg.train
         tty = self.out.isatty()
         last_t, last_steps = time.monotonic(), self.env_steps
-        next_line = last_t + 1.0
+        next_line, next_sample = last_t + 1.0, last_t
         while self.env_steps < cfg.steps and not stop.is_set():
             before = self.env_steps
             self.train_step()
@@ -256,6 +274,9 @@ class MultiSeedTrainer:
                 self._finish()
                 return Status.FAILURE
             now = time.monotonic()
+            if now >= next_sample:
+                self.progress.sample(now, self.env_steps, training=not all(m.warmup() for m in self.members))
+                next_sample = now + SAMPLE_PERIOD_S
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps

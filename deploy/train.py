@@ -53,10 +53,12 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
+from scenaug.deploy.progress import Progress
 from scenaug.deploy.serial_eval import SerialSelection, log_record
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.replay_snapshot import restore_replay, save_replay_snapshot, snapshots
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.stages import StageTracker
@@ -70,6 +72,10 @@ def _writable(paths: RunPaths, resume: bool) -> RunPaths:
     if not resume:
         return paths.ensure()
     return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
+
+
+SAMPLE_PERIOD_S = 1.0
+"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
 
 
 def crossed(before: int, after: int, interval: int) -> bool:
@@ -106,6 +112,8 @@ class SerialTrainer:
         self.last_metrics: dict[str, float] = {}
         self._warmup_notice_said = False
         self.selection = SerialSelection(cfg, self.paths)
+        self.progress = Progress(cfg.train.steps)
+        """The ETA of the progress line, measured from training steps (deploy/progress.py)."""
         self.keeper = CheckpointKeeper(
             self.save, self.paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )
@@ -137,15 +145,19 @@ class SerialTrainer:
         self.current_map = env_cfg.map
         self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
 
-    def _state(self) -> dict[str, object]:
+    def _state(self, replay_snapshot: str | None = None) -> dict[str, object]:
         replay = self.replay.state_dict() if self.cfg.replay.save_with_checkpoint else None
         return trainer_state(
             algorithm=self.algo.state_dict(), policy=self.algo.policy_weights(), schedule=self.schedule.state_dict(),
             env_steps=self.env_steps, episodes=self.episodes, evals=self.evals, cfg=self.cfg, replay=replay,
+            replay_snapshot=replay_snapshot,
         )  # fmt: skip
 
     def save(self) -> None:
-        save_checkpoint(self.paths.checkpoint, self._state(), keep_previous=True)
+        """The replay snapshot first, then the checkpoint that names it (learner/replay_snapshot.py):
+        a failed checkpoint write leaves the previous checkpoint paired with the previous snapshot."""
+        token = save_replay_snapshot(self.paths.replay_snapshot, [self.replay]) if snapshots(self.cfg.replay) else None
+        save_checkpoint(self.paths.checkpoint, self._state(token), keep_previous=True)
 
     def _restore(self) -> None:
         saved = read_trainer_state(*load_resumable(self.paths.checkpoint))  # the previous one if the newest is damaged
@@ -154,7 +166,11 @@ class SerialTrainer:
         self.env_steps, self.episodes, self.evals = saved.env_steps, saved.episodes, saved.evals
         if saved.replay is not None:
             self.replay.load_state_dict(saved.replay)
-        log.info("resumed at %d env steps, %d updates", self.env_steps, self.algo.updates)
+        elif (problem := restore_replay(self.paths.replay_snapshot, self.cfg.replay, saved.replay_snapshot,
+                                        [self.replay])) is not None:  # fmt: skip
+            log.warning("%s", problem)
+        log.info("resumed at %d env steps, %d updates, %d transitions in the replay", self.env_steps,
+                 self.algo.updates, len(self.replay))  # fmt: skip
 
     def _sync_agent(self) -> None:
         if self._agent_version != self.algo.policy_version:
@@ -223,7 +239,7 @@ class SerialTrainer:
         phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
         return (
             f"step {self.env_steps:>8d}/{self.cfg.train.steps} | {steps_per_s:6.0f} steps/s | "
-            f"ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
+            f"{self.progress.eta_text()} | ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
         )
 
     def run(self, stop: threading.Event | None = None) -> Status:
@@ -231,7 +247,7 @@ class SerialTrainer:
         cfg = self.cfg.train
         tty = self.out.isatty()
         last_t, last_steps = time.monotonic(), self.env_steps
-        next_line = last_t + 1.0
+        next_line, next_sample = last_t + 1.0, last_t
         rates = TrainerRates()
         while self.env_steps < cfg.steps and not stop.is_set():
             before = self.env_steps
@@ -244,6 +260,9 @@ class SerialTrainer:
                 return self._give_up()
             now = time.monotonic()
             rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
+            if now >= next_sample:
+                self.progress.sample(now, self.env_steps, training=not self.warmup())
+                next_sample = now + SAMPLE_PERIOD_S
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps

@@ -37,10 +37,12 @@ def trainer_state(
     evals: list[dict[str, object]],
     cfg: Config,
     replay: dict[str, Any] | None = None,
+    replay_snapshot: str | None = None,
 ) -> dict[str, object]:
     """One run's checkpoint: the algorithm's state, the published policy (what
     ``scenaug eval`` and ``scenaug export`` read), the counters, the eval history
-    and the config it ran with; the replay only when ``replay.save_with_checkpoint``."""
+    and the config it ran with; the replay only when ``replay.save_with_checkpoint``, else
+    the token of the replay snapshot written beside it (learner/replay_snapshot.py)."""
     state: dict[str, object] = {
         "kind": SERIAL_KIND,
         "algorithm": algorithm,
@@ -53,6 +55,8 @@ def trainer_state(
     }
     if replay is not None:
         state["replay"] = replay
+    if replay_snapshot is not None:
+        state["replay_snapshot"] = replay_snapshot
     return state
 
 
@@ -65,6 +69,8 @@ class TrainerCounters(NamedTuple):
     episodes: int
     evals: list[dict[str, object]]
     replay: dict[str, Any] | None
+    replay_snapshot: object
+    """The token of its replay snapshot (a str), or None when it was written without one."""
 
 
 def read_trainer_state(state: Mapping[str, Any], where: str | Path) -> TrainerCounters:
@@ -75,7 +81,7 @@ def read_trainer_state(state: Mapping[str, Any], where: str | Path) -> TrainerCo
     try:
         return TrainerCounters(
             state["algorithm"], state["schedule"], int(state["env_steps"]), int(state["episodes"]),
-            json.loads(str(state["evals"])), state.get("replay"),
+            json.loads(str(state["evals"])), state.get("replay"), state.get("replay_snapshot"),
         )  # fmt: skip
     except (KeyError, ValueError, TypeError) as exc:
         raise CheckpointError(f"{where}: incomplete serial-trainer checkpoint ({exc})") from exc

@@ -114,7 +114,7 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     trainer.run()
     ckpt = paths_of(cfg).checkpoint
     state = load_checkpoint(ckpt)
-    assert state["kind"] == "scenaug-serial" and "replay" not in state  # replay off by default
+    assert state["kind"] == "scenaug-serial" and "replay" not in state  # the replay is beside it, not in it
     sac = state["algorithm"]
     for key in ("policy", "v", "v_targ", "q", "optim", "log_alpha", "gen", "act_gen"):
         assert key in sac, key
@@ -131,8 +131,9 @@ def test_checkpoint_holds_the_whole_state_and_is_replaced_by_rename(tmp_path: Pa
     # The file it replaced is kept as the fallback for a damaged newest one.
     assert ckpt.with_name("checkpoint.prev.pt").stat().st_ino == inode
     assert sorted(p.name for p in ckpt.parent.iterdir()) == [
-        "best.pt", "checkpoint.prev.pt", "checkpoint.pt", "eval.csv", "eval.jsonl", "summary.json"
-    ]
+        "best.pt", "checkpoint.prev.pt", "checkpoint.pt", "checkpoint.replay.prev.pt", "checkpoint.replay.pt",
+        "eval.csv", "eval.jsonl", "summary.json",
+    ]  # the replay beside the checkpoint (replay.persist; tests/deploy/test_replay_resume.py)
 
 
 @pytest.mark.slow
