@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -80,21 +80,25 @@ def evaluate_suite(
     batch: int = DEFAULT_BATCH,
     exact: bool = False,
     stop: threading.Event | None = None,
+    on_progress: Callable[[int], None] | None = None,
 ) -> EvalReport:
     """The deterministic policy ``act``'s report on every episode of ``suite``, in suite order;
     see the module docstring. ``stop`` is checked before every step, and a set stop raises
-    EvaluationStopped (a partial report would be a wrong score)."""
+    EvaluationStopped (a partial report would be a wrong score). ``on_progress`` is called with
+    the number of episodes finished so far after every step (a suite can take minutes)."""
     episodes = list(suite.episodes if isinstance(suite, Suite) else suite)
     if batch < 1:
         raise ValueError(f"evaluate_suite: batch must be >= 1, got {batch}")
     results: list[TaskResult] = []
     for first in range(0, len(episodes), batch):
-        results.extend(_run_chunk(act, env_cfg, episodes[first : first + batch], exact, stop))
+        chunk_progress = None if on_progress is None else (lambda n, done=first: on_progress(done + n))
+        results.extend(_run_chunk(act, env_cfg, episodes[first : first + batch], exact, stop, chunk_progress))
     return EvalReport(tuple(results))
 
 
 def _run_chunk(
-    act: ActFn, env_cfg: EnvConfig, episodes: list[SuiteEpisode], exact: bool, stop: threading.Event | None
+    act: ActFn, env_cfg: EnvConfig, episodes: list[SuiteEpisode], exact: bool, stop: threading.Event | None,
+    on_progress: Callable[[int], None] | None = None,
 ) -> list[TaskResult]:
     by_map: dict[str, list[tuple[int, SuiteEpisode]]] = {}
     for pos, ep in enumerate(episodes):
@@ -111,6 +115,8 @@ def _run_chunk(
             n = g.running.size
             g.step(actions[offset : offset + n])
             offset += n
+        if on_progress is not None:
+            on_progress(len(episodes) - sum(g.running.size for g in groups))
     ordered: list[TaskResult | None] = [None] * len(episodes)
     for g in groups:
         for pos, result in zip(g.members, g.results()):

@@ -39,6 +39,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.deploy.monitoring import report_summary_table
+from scenaug.deploy.progress import SuiteProgress
 from scenaug.common.suites import load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.checkpoint import load_checkpoint
@@ -156,7 +157,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     # One batched pass per suite, not one over all: a batched policy call rounds by what else is
     # in the block, so a suite scores the same whatever else is asked (and as `scenaug study` scores it).
-    reports = {s.name: evaluate_suite(act, cfg.env, s, batch=args.batch, exact=args.exact) for s in suites}
+    reports = {}
+    for i, suite in enumerate(suites, 1):
+        with SuiteProgress(suite.name, len(suite.episodes), f"{i}/{len(suites)}") as progress:
+            reports[suite.name] = evaluate_suite(act, cfg.env, suite, batch=args.batch, exact=args.exact,
+                                                 on_progress=progress.update)  # fmt: skip
+            progress.result = reports[suite.name].mean_score
     print(title)
     print(suite_table(reports))
     if args.json is not None:

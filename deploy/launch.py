@@ -64,8 +64,8 @@ class Board:
     """The latest stats of every process and the latest eval, for the display;
     the learner's step counter also feeds ``progress`` (budget, share done, ETA)."""
 
-    def __init__(self, topics: Topics, codec: Codec, budget: int = 0) -> None:
-        self.topics, self.codec = topics, codec
+    def __init__(self, topics: Topics, codec: Codec, budget: int = 0, min_size: int = 0) -> None:
+        self.topics, self.codec, self.min_size = topics, codec, min_size
         self.progress = Progress(budget)
         self.stats: dict[tuple[str, str], dict[str, object]] = {}
         self.last_eval: EvalResult | None = None
@@ -99,6 +99,21 @@ class Board:
             self.last_eval = msg
             self.evals += 1
 
+    def waiting_for(self) -> str:
+        """What the run waits for while the status line has no ETA (the first seconds of a launch)."""
+        with self.lock:
+            learner = self.stats.get(("learner", "learner"))
+        if learner is None:
+            return "waiting for the learner's first stats"
+        if _number(learner, "learner/actors_alive") < 1:
+            return "waiting for actors to join"
+        if learner.get("learner/warmup"):
+            return "PID warm-up; the ETA follows once training starts"
+        if _number(learner, "learner/updates") <= 0:
+            return (f"filling the replay ({int(_number(learner, 'learner/replay_size'))}/{self.min_size}) "
+                    "before the first update")  # fmt: skip
+        return "measuring the training speed"
+
     def line(self, alive: dict[str, bool]) -> str:
         with self.lock:
             learner = self.stats.get(("learner", "learner"), {})
@@ -110,7 +125,7 @@ class Board:
         n_actors = sum(1 for k in alive if k.startswith("actor"))
         score = f"{ev.mean_score:+.3f}" if ev is not None else "  -   "
         return (
-            f"steps {self.progress.status()} | env {steps_per_s:6.0f}/s | "
+            f"steps {self.progress.status(self.waiting_for())} | env {steps_per_s:6.0f}/s | "
             f"upd {_number(learner, 'learner/updates_per_s', 0.0):5.0f}/s "
             f"UTD {_number(learner, 'learner/utd_ratio', 0.0):.2f}/{_number(learner, 'learner/utd_target', 1.0):.2f} | "
             f"ep {int(_number(learner, 'learner/episodes')):>5d} "
@@ -341,7 +356,7 @@ def run(args: argparse.Namespace) -> int:
     sup = Supervisor(paths.logs)
     for spec in specs:
         sup.add(spec)
-    board = Board(Topics(run_id), Codec(), budget=cfg.train.steps)
+    board = Board(Topics(run_id), Codec(), budget=cfg.train.steps, min_size=cfg.replay.min_size)
     endpoint = args.listen or cfg.runtime.listen
     print(f"scenaug launch: run {run_id}, {args.actors} actor(s), learner on {endpoint}; logs in {paths.logs}", flush=True)
     notice = launch_notice(cfg, paths)

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import signal
 import socket
@@ -95,6 +96,7 @@ def test_ctrl_c_mid_evaluation_is_clean_and_the_resume_hint_works(tmp_path: Path
         out = launcher.output()
         assert "failed" not in out, out[-3000:]
         assert "still busy" not in out and "killed" not in out, out[-3000:]  # the evaluator stopped in time
+        assert "did not stop within" not in out, out[-3000:]  # nor was a clean stop taken for a hang
         evaluator_log = (tmp_path / run_id / "logs" / "evaluator.log").read_text()
         assert "cut short by the stop" in evaluator_log, evaluator_log[-2000:]
         assert f"run {run_id}: checkpoint {tmp_path / run_id / 'checkpoint.pt'}" in out
@@ -107,4 +109,27 @@ def test_ctrl_c_mid_evaluation_is_clean_and_the_resume_hint_works(tmp_path: Path
         wait_for(lambda: b"resumed" in learner_log.read_bytes()[offset:], 90, "the learner to resume the run")
         resumed.send(signal.SIGINT)
         assert resumed.wait(15) == 130, resumed.output()[-3000:]
-        assert "failed" not in resumed.output()
+        assert "failed" not in resumed.output() and "did not stop within" not in resumed.output()
+
+
+def test_launch_says_what_it_waits_for_and_ctrl_c_is_no_false_hang(tmp_path: Path) -> None:
+    """Before: ``0% ETA -`` for about 10 s with no word of why; and Ctrl-C ended with ``learner did
+    not stop within 4.5 s: killing it (what it had not saved is lost)`` although the learner's log
+    said ``learner done`` half a second after its SIGTERM (the interpreter's teardown of torch and
+    zenoh outlasted the grace on a loaded box: deploy/cli.py ``console`` now skips it)."""
+    run_id, ep = "notes", loopback(free_port())
+    argv = ["launch", "--actors", "1", "--steps", "50000", "--listen", ep, "--no-evaluator", *FAST,
+            "--run-dir", str(tmp_path), "--run-id", run_id]  # fmt: skip
+    waiting = re.compile(r"^steps +\d+/50000 +\d+% ETA - \((waiting for the learner's first stats|waiting for actors "
+                         r"to join|PID warm-up; the ETA follows once training starts|filling the replay \(\d+/200\) "
+                         r"before the first update|measuring the training speed)\) \|", re.MULTILINE)  # fmt: skip
+    with Processes() as procs:
+        launcher = procs.start("launch", argv, tmp_path)
+        wait_for(lambda: waiting.search(launcher.output()), 60, "a status line saying what the ETA waits for")
+        with StatsProbe(ep, run_id) as probe:
+            probe.wait_for(lambda: probe.learner().get("learner/updates", 0) > 0, 120, "the learner to train")
+        launcher.send(signal.SIGINT)
+        assert launcher.wait(30) == 130, launcher.output()[-3000:]
+        out = launcher.output()
+    assert "did not stop within" not in out and "failed" not in out, out[-3000:]
+    assert "learner done" in (tmp_path / run_id / "logs" / "learner.log").read_text()
