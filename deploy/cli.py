@@ -82,8 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(Status.USER_ERROR)
 
 
-SERVICES = frozenset({"learner", "actor", "evaluator"})
-"""Roles that a supervisor (``scenaug launch``, systemd) stops with SIGTERM and a grace period."""
+SERVICES = frozenset({"learner", "actor", "evaluator", "sim-robot", "drive"})
+"""Roles that a supervisor (``scenaug launch``, systemd, a robot's launch file) stops with SIGTERM
+or SIGINT and a grace period. ``sim-robot`` and ``drive`` close their zenoh session (and the drive
+node its rerun view, flushed) before they return; zenoh's runtime torn down by the interpreter after
+that once aborted a sim-robot (exit -6, SIGABRT) on Ctrl-C."""
 
 
 def console() -> None:

@@ -28,10 +28,11 @@ GOAL = (2.5, 1.2)
 NO_TORCH = (
     "import sys\n"
     "for m in ('torch', 'pymunk', 'gymnasium', 'rerun', 'msgpack'): sys.modules[m] = None\n"
-    "from scenaug.deploy.cli import main\n"
-    "sys.exit(main())\n"
+    "from scenaug.deploy.cli import console\n"
+    "console()\n"
 )
-"""Runs the CLI with torch, pymunk, gymnasium, rerun and msgpack unimportable: the robot install."""
+"""Runs the CLI with torch, pymunk, gymnasium, rerun and msgpack unimportable: the robot install
+(through ``console``, the ``scenaug`` script's entry point, as a robot runs it)."""
 
 
 def free_port() -> int:
