@@ -54,15 +54,51 @@ def describe(spec: MapSpec) -> str:
     return f"{spec.name:<6} {w:g} x {h:g} m, {len(spec.obstacles):>2} obstacles, {len(spec.tasks)} tasks  {spec.description}"
 
 
+MARGIN_PX = 30
+LEGEND_LINE_PX = 14
+LEGEND_GAP_PX = 16
+"""Space between two legend entries of a row."""
+Box = tuple[int, int, int, int]
+
+
+def legend_labels(spec: MapSpec) -> list[str]:
+    return [f"{task.name.split('/')[-1]}: S{i + 1} -> G{i + 1}" for i, task in enumerate(spec.tasks)]
+
+
+def legend_boxes(spec: MapSpec, px_per_m: float = 60.0) -> tuple[tuple[int, int], list[Box]]:
+    """The picture's size and each task's legend entry (x0, y0, x1, y1) in it, one per task:
+    entries flow in rows under the map and wrap at its width, and the picture grows by as many
+    rows as they take (in one row of fixed 150 px cells, a 20-task map showed 3 to 13 of them)."""
+    from PIL import ImageFont
+
+    font = ImageFont.load_default()
+    xmin, ymin, xmax, ymax = spec.bounds
+    width = int(round((xmax - xmin) * px_per_m)) + 2 * MARGIN_PX
+    top = int(round((ymax - ymin) * px_per_m)) + MARGIN_PX + 22  # under the border and the lowest S/G labels
+    right = width - MARGIN_PX // 2
+    boxes: list[Box] = []
+    x, y = MARGIN_PX, top
+    for label in legend_labels(spec):
+        x0, y0, x1, y1 = (int(v) for v in font.getbbox(label))
+        w = x1 - x0
+        if boxes and x + w > right:  # wrap; an entry wider than the picture still starts a row of its own
+            x, y = MARGIN_PX, y + LEGEND_LINE_PX
+        boxes.append((x, y, x + w, y + max(y1, LEGEND_LINE_PX - 2)))
+        x += w + LEGEND_GAP_PX
+    width = max([width] + [b[2] + MARGIN_PX // 2 for b in boxes])
+    height = (boxes[-1][3] if boxes else top) + MARGIN_PX // 2
+    return (width, height), boxes
+
+
 def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
     """Draw the map (obstacles grey, walls black) and each task (start disc of
-    the robot's size with a heading tick, goal cross, dashed start-goal line)."""
+    the robot's size with a heading tick, goal cross, dashed start-goal line),
+    with a legend that names every task (:func:`legend_boxes`)."""
     from PIL import Image, ImageDraw  # local: only this command needs Pillow
 
     xmin, ymin, xmax, ymax = spec.bounds
-    margin = 30
-    width = int(round((xmax - xmin) * px_per_m)) + 2 * margin
-    height = int(round((ymax - ymin) * px_per_m)) + 2 * margin + 20
+    margin = MARGIN_PX
+    (width, height), legend = legend_boxes(spec, px_per_m)
 
     def px(x: float, y: float) -> tuple[float, float]:
         return margin + (x - xmin) * px_per_m, margin + (ymax - y) * px_per_m
@@ -82,6 +118,7 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
     g.rectangle([px(xmin, ymax), px(xmax, ymin)], outline=(0, 0, 0), width=3)
     colours = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (148, 103, 189)]
     r_px = ROBOT_RADIUS_M * px_per_m
+    labels = legend_labels(spec)
     for i, task in enumerate(spec.tasks):
         col = colours[i % len(colours)]
         (sx, sy), (gx_, gy_) = task.start_xy, task.goal_xy
@@ -97,10 +134,9 @@ def draw(spec: MapSpec, path: Path, px_per_m: float = 60.0) -> Path:
         c = 0.6 * r_px
         g.line([(b[0] - c, b[1] - c), (b[0] + c, b[1] + c)], fill=col, width=3)
         g.line([(b[0] - c, b[1] + c), (b[0] + c, b[1] - c)], fill=col, width=3)
-        label = task.name.split("/")[-1]
         g.text((a[0] + r_px + 3, a[1] - r_px - 10), f"S{i + 1}", fill=col)
         g.text((b[0] + c + 3, b[1] - c - 10), f"G{i + 1}", fill=col)
-        g.text((margin + 150 * i, height - margin + 2), f"{label}: S{i + 1} -> G{i + 1}", fill=col)
+        g.text(legend[i][:2], labels[i], fill=col)
     w, h = spec.size
     g.text((margin, 8), f"{spec.name}  ({w:g} x {h:g} m, grid 1 m)", fill=(0, 0, 0))
     path.parent.mkdir(parents=True, exist_ok=True)

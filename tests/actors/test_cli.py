@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+from importlib import resources
 from pathlib import Path
 
 import pytest
@@ -85,3 +87,36 @@ def test_maps_build_suite_on_a_users_map_is_seeded(tmp_path: Path) -> None:
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     with pytest.raises(MapError, match="give a map .* and --name"):
         maps_cli.run(parse(maps_cli, ["build-suite", "env4"]))
+
+
+def _map_with_tasks(tmp_path: Path, n: int) -> Path:
+    """env1 with n of env1-50's tasks, as a user's map file (an imported map has 20)."""
+    data = json.loads((resources.files("scenaug.common") / "maps" / "env1.json").read_text())
+    suite = json.loads((resources.files("scenaug.common") / "suites" / "env1-50.json").read_text())
+    data["name"] = "lab"
+    data["tasks"] = [{**e["task"], "name": f"task{i + 1}"} for i, e in enumerate(suite["episodes"][:n])]
+    path = tmp_path / "lab.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("px_per_m", [60.0, 20.0])
+def test_maps_show_legend_names_every_task_inside_the_picture(tmp_path: Path, px_per_m: float) -> None:
+    # Issue 23: the legend was one row of 150 px cells, so a 20-task map showed 3 to 13 of them.
+    out = tmp_path / "lab.png"
+    path = _map_with_tasks(tmp_path, 20)
+    assert maps_cli.run(parse(maps_cli, ["show", str(path), "--png", str(out), "--px-per-m", str(px_per_m)])) == 0
+    spec = load_map(path)
+    size, boxes = maps_cli.legend_boxes(spec, px_per_m)
+    assert len(boxes) == len(spec.tasks) == 20
+    with Image.open(out) as img:
+        assert img.size == size
+        rgb = img.convert("RGB")
+        for x0, y0, x1, y1 in boxes:
+            assert 0 <= x0 < x1 <= img.size[0] and 0 <= y0 < y1 <= img.size[1], (x0, y0, x1, y1, img.size)
+            ink = [p for p in rgb.crop((x0, y0, x1, y1)).getdata() if p != (255, 255, 255)]
+            assert len(ink) > 20  # the entry's text is drawn there
+    # entries do not overlap one another
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1], (a, b)
