@@ -65,8 +65,16 @@ def seeds_phrase(counts: dict[str, int]) -> str:
 
 
 def learning_curves(table: Table, path: Path, seed: int = 0) -> Path | None:
+    """Fig. 5 (:func:`learning_figure`) saved to ``path``; None if the table has no paper8 rows."""
+    fig = learning_figure(table, seed)
+    return None if fig is None else _save(fig, path)
+
+
+def learning_figure(table: Table, seed: int = 0) -> Any:
     """Fig. 5: S over env steps per paper8 task and their mean; one line per method (mean over
-    seeds), shaded with the 95% bootstrap CI over seeds. None if the table has no paper8 rows."""
+    seeds), shaded with the 95% bootstrap CI over seeds. A method whose seeds share a single
+    evaluation point (one evaluation so far) is a marker there: a one-point line draws nothing.
+    None if the table has no paper8 rows."""
     tasks = table.tasks(PAPER8)
     if not tasks:
         return None
@@ -83,8 +91,13 @@ def learning_curves(table: Table, path: Path, seed: int = 0) -> Path | None:
             if not grid.size:
                 continue
             mean = values.mean(axis=0)
-            ax.plot(grid, mean, color=colours[method], lw=1.1, label=method)
             low, high = mean_ci(values, seed=seed, n_resamples=BAND_RESAMPLES)
+            if grid.size == 1:  # one point: a marker, with its CI as an error bar
+                err = np.abs(np.stack([mean - low, high - mean])) if np.isfinite(low).all() else None
+                ax.errorbar(grid, mean, yerr=err, color=colours[method], marker="o", ms=5, lw=1.1, capsize=3,
+                            label=method)  # fmt: skip
+                continue
+            ax.plot(grid, mean, color=colours[method], lw=1.1, label=method)
             if np.isfinite(low).any():
                 ax.fill_between(grid, low, high, color=colours[method], alpha=0.2, lw=0)
         ax.set_title(title, fontsize=10)
@@ -100,7 +113,7 @@ def learning_curves(table: Table, path: Path, seed: int = 0) -> Path | None:
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), frameon=False)
     fig.suptitle(f"paper8 score S over training: mean and 95% bootstrap CI over seeds ({seeds_phrase(counts)})")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.92, hspace=0.3, wspace=0.2)
-    return _save(fig, path)
+    return fig
 
 
 def _save(fig: Any, path: Path) -> Path:

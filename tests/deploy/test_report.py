@@ -196,3 +196,42 @@ def test_bad_compare_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureF
     path = _table(tmp_path, {"sac_saug": 0.5, "sac_sr": 0.2})
     assert main(["report", str(path), "--out", str(tmp_path / "out"), *args]) == int(Status.USER_ERROR)
     assert message in capsys.readouterr().err
+
+
+def _colour_pixels(monkeypatch: pytest.MonkeyPatch, colour: tuple[float, ...]) -> list[int]:
+    """Patch Figure.savefig to count, in each axes of every figure saved, the pixels of ``colour``
+    (the figure drawn for real at its own dpi, as it is saved); returns the list it fills."""
+    from matplotlib.figure import Figure
+
+    counts: list[int] = []
+    real_savefig = Figure.savefig
+    target = np.array(colour[:3]) * 255
+
+    def savefig(fig: Figure, *args: object, **kw: object) -> None:
+        real_savefig(fig, *args, **kw)
+        fig.canvas.draw()
+        image = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].astype(np.float64)  # type: ignore[attr-defined]
+        height = image.shape[0]
+        for ax in fig.axes:
+            if not ax.get_visible():
+                continue
+            b = ax.get_window_extent()
+            crop = image[int(height - b.y1) : int(height - b.y0), int(b.x0) : int(b.x1)]
+            counts.append(int((np.abs(crop - target).max(axis=2) < 30).sum()))
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return counts
+
+
+@pytest.mark.slow
+def test_fig5_draws_a_method_with_a_single_evaluation(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Issue 23: a method evaluated once was a one-point line, which draws nothing, in every panel.
+    from scenaug.deploy.report_figures import learning_curves, method_colours
+
+    rows = [_row("sac_sr", s, t, "env2/task1", 0.1 * k, "reached") for s in (0, 1) for k, t in enumerate((1000, 2000, 3000))]
+    rows += [_row("sac_saug", s, 1000, "env2/task1", 0.5, "reached") for s in (0, 1)]  # one evaluation so far
+    table = Table.of(read_table(write_table(tmp_path / "t.csv", rows)))
+    counts = _colour_pixels(monkeypatch, method_colours(table.methods)["sac_saug"])
+    assert learning_curves(table, tmp_path / "fig5.png") is not None
+    assert len(counts) == 2  # the task's panel and the mean's
+    assert all(n >= 20 for n in counts), counts  # sac_saug's marker is in each panel
