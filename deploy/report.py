@@ -105,8 +105,8 @@ def _cell(values: list[float], seed: int, fmt: str = "{:+.3f}") -> str:
         return "–"
     mean = float(np.mean(values))
     low, high = mean_ci(np.array(values), seed=seed)
-    if not np.isfinite(low):
-        return fmt.format(mean)
+    if not np.isfinite(low):  # a single seed: there is no interval over seeds to give
+        return f"{fmt.format(mean)} (n=1, no CI)"
     return f"{fmt.format(mean)} ± {(float(high) - float(low)) / 2:.3f}"
 
 
@@ -129,6 +129,14 @@ def suite_markdown(table: Table, suite: str, seed: int = 0) -> str:
     return "\n".join(lines)
 
 
+def _welch_line(comp: Comparison) -> str:
+    if not np.isfinite(comp.welch_low):
+        return ("- Welch's t 95% interval of the same difference: none (it needs 2 or more seeds per method"
+                " and some spread over seeds).")  # fmt: skip
+    return (f"- Welch's t 95% interval of the same difference (a cross-check; the bootstrap over "
+            f"{min(comp.n_a, comp.n_b)} seeds runs narrow): [{comp.welch_low:+.3f}, {comp.welch_high:+.3f}].")  # fmt: skip
+
+
 def markdown(name: str, table: Table, head: Headline, figures: list[Path], notes: list[str], seed: int = 0) -> str:
     comp = head.comparison
     lines = [f"# Study report: {name}", ""]
@@ -138,8 +146,7 @@ def markdown(name: str, table: Table, head: Headline, figures: list[Path], notes
             f"- {head.pooled}.",
             f"- IQM of the per-seed values: {comp.a} {comp.iqm_a:+.3f}, {comp.b} {comp.iqm_b:+.3f}; "
             f"probability that a seed of {comp.a} beats a seed of {comp.b}: {comp.p_improvement:.2f}.",
-            f"- Welch's t 95% interval of the same difference (a cross-check; the bootstrap over "
-            f"{min(comp.n_a, comp.n_b)} seeds runs narrow): [{comp.welch_low:+.3f}, {comp.welch_high:+.3f}].",
+            _welch_line(comp),
             "- Seeds are the unit: a CI resamples seeds (BCa bootstrap, scipy.stats.bootstrap), never episodes;"
             " with 5 or fewer seeds such intervals cover the truth less often than their nominal 95%"
             " (about 87% at 5 seeds in a 100-draw simulation).",
@@ -153,7 +160,7 @@ def markdown(name: str, table: Table, head: Headline, figures: list[Path], notes
         "Each cell: mean over seeds ± 95% bootstrap CI half-width. *final S*: the last evaluation;"
         " *late S*: the mean of the last 5 evaluations (the number to compare); success, SPL and the"
         " collision and timeout shares are over the same last 5 evaluations; *evals*: the fewest"
-        " evaluations any seed has.",
+        " evaluations any seed has; *n=1, no CI*: a single seed, which gives no interval.",
         "",
     ]
     for suite in table.suites:

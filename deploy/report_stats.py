@@ -128,8 +128,13 @@ class Comparison(NamedTuple):
     welch_high: float = float("nan")
 
     @property
+    def degenerate(self) -> bool:
+        """Every seed of each method has the same value: the bootstrap interval is the point diff."""
+        return bool(np.isfinite(self.low) and self.low == self.high)
+
+    @property
     def excludes_zero(self) -> bool:
-        return bool(np.isfinite(self.low) and (self.low > 0 or self.high < 0))
+        return bool(np.isfinite(self.low) and not self.degenerate and (self.low > 0 or self.high < 0))
 
 
 def compare(
@@ -145,17 +150,37 @@ def compare(
     if xa.size >= 2 and xb.size >= 2:
         lo, hi = _bootstrap((xa, xb), _diff, seed, N_RESAMPLES)
         low, high = float(lo), float(hi)
-    welch = (float("nan"), float("nan"))
-    if xa.size >= 2 and xb.size >= 2 and (xa.std() > 0 or xb.std() > 0):
-        interval = stats.ttest_ind(xa, xb, equal_var=False).confidence_interval(CONFIDENCE)
-        welch = (float(interval.low), float(interval.high))
     c = Comparison(name_a, name_b, xa.size, xb.size, diff, low, high, iqm(xa), iqm(xb),
-                   probability_of_improvement(xa, xb), "", *welch)  # fmt: skip
+                   probability_of_improvement(xa, xb), "", *welch_interval(xa, xb))  # fmt: skip
     return c._replace(sentence=_sentence(c, what))
 
 
+def welch_interval(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Welch's t interval of mean(a) − mean(b), written out: (NaN, NaN) with fewer than 2 seeds
+    on a side or no spread on either (every seed of each method equal: nothing to estimate).
+
+    With s² the sample variances and n the seed counts, the half-width is
+    t_{0.975, ν} · sqrt(s_a²/n_a + s_b²/n_b), ν the Welch-Satterthwaite degrees of freedom
+    (s_a²/n_a + s_b²/n_b)² / ((s_a²/n_a)²/(n_a − 1) + (s_b²/n_b)²/(n_b − 1)). Written here
+    rather than scipy's ttest_ind, which warns (a raw RuntimeWarning, "catastrophic
+    cancellation") when one method's seeds are all equal, e.g. all failed (S = −1)."""
+    if a.size < 2 or b.size < 2:
+        return float("nan"), float("nan")
+    va, vb = float(np.var(a, ddof=1)) / a.size, float(np.var(b, ddof=1)) / b.size
+    if va + vb <= 0.0:
+        return float("nan"), float("nan")
+    dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof)) * (va + vb) ** 0.5
+    diff = float(a.mean() - b.mean())
+    return diff - half, diff + half
+
+
+def _count(n: int) -> str:
+    return f"{n} seed{'s' if n != 1 else ''}"
+
+
 def _seeds(c: Comparison) -> str:
-    return f"{c.n_a} seeds each" if c.n_a == c.n_b else f"{c.n_a} and {c.n_b} seeds"
+    return f"{_count(c.n_a)} each" if c.n_a == c.n_b else f"{c.n_a} and {_count(c.n_b)}"
 
 
 def _sentence(c: Comparison, what: str) -> str:
@@ -163,6 +188,8 @@ def _sentence(c: Comparison, what: str) -> str:
     if not np.isfinite(c.low):
         return f"{head} over {_seeds(c)}: no CI can be given with fewer than 2 seeds per method"
     ci = f"{head} [95% CI {c.low:+.3f}, {c.high:+.3f}] over {_seeds(c)}"
+    if c.degenerate:
+        return f"{ci}: no spread over seeds (every seed of each method scored the same), so the interval is a point, not evidence"
     if not c.excludes_zero:
         return f"{ci}: no detectable difference (CI includes 0)"
     ahead = c.a if c.diff > 0 else c.b

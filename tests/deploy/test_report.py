@@ -6,6 +6,8 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -235,3 +237,22 @@ def test_fig5_draws_a_method_with_a_single_evaluation(tmp_path: Path, monkeypatc
     assert learning_curves(table, tmp_path / "fig5.png") is not None
     assert len(counts) == 2  # the task's panel and the mean's
     assert all(n >= 20 for n in counts), counts  # sac_saug's marker is in each panel
+
+
+@pytest.mark.slow
+def test_report_on_degenerate_seeds_warns_nothing_and_says_where_there_is_no_interval(tmp_path: Path) -> None:
+    # Issue 23: `scenaug report` leaked scipy's raw RuntimeWarning ("catastrophic cancellation")
+    # when every seed of a method scored the same (here: sac_sr failed everything, S = -1).
+    rows = synthetic_rows({"sac_saug": 0.4}, (0, 1), evals=3)
+    rows += synthetic_rows({"sac_sr": -1.0}, (0, 1), evals=3, seed_sd=0.0, task_sd=0.0)
+    rows += synthetic_rows({"sac_dr": 0.1}, (0,), evals=3)  # a single seed: no interval over seeds
+    path = write_table(tmp_path / "degenerate.csv", rows)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", "scenaug.deploy.cli", "report", str(path),
+                           "--out", str(out), "--no-trajectories"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "Warning" not in proc.stderr, proc.stderr
+    text = (out / "report.md").read_text()
+    assert "sac_saug − sac_sr on unseen suites: +1.4" in text and "over 2 seeds each" in text
+    line = next(x for x in text.splitlines() if x.startswith("| sac_dr | 1 |"))
+    assert "(n=1, no CI)" in line

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
+from scipy import stats
 
 from scenaug.common.seeding import derive_rng
-from scenaug.deploy.report_stats import compare, iqm, mean_ci, probability_of_improvement
+from scenaug.deploy.report_stats import compare, iqm, mean_ci, probability_of_improvement, welch_interval
 
 
 def _draw(i: int, effect: float) -> tuple[np.ndarray, np.ndarray]:
@@ -82,3 +85,35 @@ def test_welch_cross_check_is_wider_than_the_bootstrap_and_covers_as_nominal() -
     assert np.mean([c.welch_high - c.welch_low > c.high - c.low for c in comps]) > 0.9
     welch = np.mean([c.welch_low <= 0.3 <= c.welch_high for c in comps])
     assert welch >= 0.9 and welch >= np.mean([c.low <= 0.3 <= c.high for c in comps])
+
+
+@pytest.mark.parametrize(
+    ("a", "b"),
+    [([0.3, 0.3], [0.2, 0.1]), ([-1.0, -1.0, -1.0], [0.5, 0.52, 0.49]), ([0.2, 0.2], [0.2, 0.2]), ([0.3], [0.1])],
+)
+def test_degenerate_seeds_give_no_runtime_warning(a: list[float], b: list[float]) -> None:
+    # Issue 23: every seed of one method equal (e.g. all failed, S = -1) made scipy's ttest_ind
+    # warn "catastrophic cancellation" (a raw RuntimeWarning in `scenaug report`'s output).
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = compare(np.array(a), np.array(b), "sac_saug", "sac_sr")
+    assert np.isfinite(c.diff)
+    if len(a) < 2:
+        assert "no CI can be given with fewer than 2 seeds per method" in c.sentence and "1 seed each" in c.sentence
+
+
+def test_welch_interval_is_scipys_where_scipy_gives_one() -> None:
+    rng = derive_rng(7, "test-welch")
+    for n_a, n_b in ((5, 5), (3, 7), (2, 2)):
+        a, b = rng.normal(0.3, 0.1, n_a), rng.normal(0.1, 0.2, n_b)
+        ref = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+        assert welch_interval(a, b) == pytest.approx((ref.low, ref.high), rel=1e-9)
+    one_constant = welch_interval(np.array([0.3, 0.3]), np.array([0.2, 0.1]))  # the spread is all b's
+    assert one_constant == pytest.approx((0.15 - 12.7062 * 0.05, 0.15 + 12.7062 * 0.05), rel=1e-4)
+    assert np.isnan(welch_interval(np.array([0.2, 0.2]), np.array([0.1, 0.1]))).all()
+
+
+def test_no_spread_over_seeds_is_said_and_never_called_ahead() -> None:
+    c = compare(np.array([0.3, 0.3]), np.array([0.1, 0.1]), "sac_saug", "sac_sr")
+    assert c.degenerate and not c.excludes_zero
+    assert c.sentence.endswith("no spread over seeds (every seed of each method scored the same), so the interval is a point, not evidence")
