@@ -37,7 +37,8 @@ class ResultRow:
     seed: int
     env_steps: int
     wall_s: float
-    """Wall seconds of the run when it was evaluated (resumes included)."""
+    """Seconds the run had trained when it was evaluated (summed over its resumes); NaN where
+    the run's records do not say (written before they kept it), never a made-up 0."""
     suite: str
     family: str
     """The suite's breakdown: the map for env*-50, the generator family for generated-100."""

@@ -15,7 +15,11 @@ The test tasks never choose::
 An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
 ``validation`` (the mean) and ``validation_scores``; per task key also the
 ``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
-ones), which a study's results table needs, and ``wall_time`` (Unix seconds).
+ones), which a study's results table needs, ``wall_time`` (Unix seconds) and
+``wall_s``: the seconds the run has trained when it was evaluated, counted from
+the trainer's start and continued across a resume from the last record the
+checkpoint kept (the time from that record to the checkpoint, less than one
+``train.eval_interval``, is not counted twice, nor at all).
 
 With ``train.snapshot_interval`` = I > 0, the first record at or past each
 multiple of I also keeps its policy as ``snapshots/policy-<env_steps>.pt`` (the
@@ -91,12 +95,18 @@ class SerialSelection:
         self.best_validation = -float("inf")
         self.last_env_steps = 0
         """Env steps of the last record (0 before any): where the next snapshot is due."""
+        self.started_s = time.monotonic()
+        self.wall_base_s = 0.0
+        """Seconds trained before this process (a resumed run: its last record's ``wall_s``)."""
 
     def restore(self, records: Sequence[Mapping[str, object]]) -> None:
         """The best validation mean of a resumed run's history (best.pt already holds it)."""
         points = eval_points(records)
         self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
         self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
+        walls = [r["wall_s"] for r in records if isinstance(r.get("wall_s"), (int, float))]
+        self.wall_base_s = float(walls[-1]) if walls else 0.0
+        self.started_s = time.monotonic()
 
     def evaluate(
         self,
@@ -129,6 +139,7 @@ class SerialSelection:
             "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
             "validation_steps": validation.steps(), "path_m": report.path_lengths(),
             "validation_path_m": validation.path_lengths(), "wall_time": time.time(),
+            "wall_s": round(self.wall_base_s + time.monotonic() - self.started_s, 3),
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)

@@ -12,8 +12,9 @@ Per member (``runs[i]["dir"]`` of study.json):
 * ``eval.jsonl``: suite ``paper8`` from ``scores``/``outcomes``/``steps`` (family =
   the task's map), suite ``validation`` from the ``validation_*`` keys (family =
   the training map, ``env.map``). SPL is 0 (no optimal length is stored with
-  these records); time_s = steps × ``env.control_period_s``; wall_s =
-  ``wall_time_n − wall_time_1`` of the member's history.
+  these records); time_s = steps × ``env.control_period_s``; wall_s = the record's
+  ``wall_s`` (seconds the member had trained, :mod:`scenaug.deploy.serial_eval`),
+  NaN (unknown) for a record written before it was kept: never a made-up 0.
 * ``snapshots/policy-<n>.<suite>.json``: the per-episode scores of snapshot n on a
   broad suite, written by :func:`score_snapshots` and valid while the snapshot
   file is the one it scored (its size and mtime are kept in the cache).
@@ -142,12 +143,11 @@ def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
     kept = history(records)
     if not kept:
         return []
-    first_wall = float(kept[0].get("wall_time", 0.0))
     rows: list[ResultRow] = []
     for r in kept:
         if "outcomes" not in r:
             continue
-        steps, wall_s = int(r["env_steps"]), float(r.get("wall_time", first_wall)) - first_wall
+        steps, wall_s = int(r["env_steps"]), record_wall_s(r)
         for suite, prefix in ((PAPER8, ""), (VALIDATION, "validation_")):
             outcomes, counts = r.get(f"{prefix}outcomes", {}), r.get(f"{prefix}steps", {})
             paths = r.get(f"{prefix}path_m", {})
@@ -158,6 +158,12 @@ def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
                                        member.spl(task, outcome, paths.get(task)),
                                        int(counts[task]) * member.control_period_s))  # fmt: skip
     return rows
+
+
+def record_wall_s(record: Record) -> float:
+    """The seconds the member had trained at this evaluation; NaN where the record does not say."""
+    value = record.get("wall_s")
+    return float(value) if isinstance(value, (int, float)) else math.nan
 
 
 def snapshot_files(root: Path) -> list[tuple[int, Path]]:
@@ -188,15 +194,17 @@ def read_cache(snapshot: Path, suite: str) -> dict[str, Any] | None:
         return None
 
 
-def snapshot_rows(member: Member, first_wall: float, suites: Sequence[str]) -> list[ResultRow]:
-    """The broad-suite rows of a member's snapshots that are scored already."""
+def snapshot_rows(member: Member, walls: Mapping[int, float], suites: Sequence[str]) -> list[ResultRow]:
+    """The broad-suite rows of a member's snapshots that are scored already. ``walls``: env_steps ->
+    wall_s of the member's records; a snapshot is kept at a record, so it has that record's wall_s
+    (NaN where there is none)."""
     rows = []
     for env_steps, snapshot in snapshot_files(member.root):
         for suite in suites:
             data = read_cache(snapshot, suite)
             if data is None:
                 continue
-            wall_s = float(data["wall_time"]) - first_wall
+            wall_s = walls.get(env_steps, math.nan)
             for e in data["episodes"]:
                 rows.append(member.row(env_steps, wall_s, suite, e["family"], e["task"], e["score"], e["outcome"],
                                        e["spl"], e["time_s"]))  # fmt: skip
@@ -211,7 +219,7 @@ def study_rows(study_dir: Path, study: Mapping[str, Any]) -> list[ResultRow]:
         rows += record_rows(member, records)
         kept = history(records)
         if kept and suites:
-            rows += snapshot_rows(member, float(kept[0].get("wall_time", 0.0)), suites)
+            rows += snapshot_rows(member, {int(r["env_steps"]): record_wall_s(r) for r in kept}, suites)
     return rows
 
 
