@@ -8,6 +8,13 @@ Rerun stays the live view; these are static files drawn from the run's tables
     runs/<run>/plots/success_rate.png   training success rate per actor (the serial trainer: "trainer")
     runs/<run>/plots/losses.png         one panel per learner/loss/* metric
 
+A multi-seed run (``scenaug train --seeds K``: ``members.json`` and one
+``seed-<s>/`` per member, :mod:`scenaug.deploy.members`) gets each member's
+figures in ``plots/seed-<s>/`` and, across members::
+
+    runs/<run>/plots/eval_score.png     each member's test mean (thin), their mean over seeds
+                                        with its 95% bootstrap CI (shaded), the same for validation
+
 A figure whose data the run lacks (e.g. no evaluation yet) is skipped with a
 line saying so. Each curve keeps its metric's name as its label. What is drawn
 is computed apart from the drawing (:func:`eval_curves`, :func:`success_curves`,
@@ -26,13 +33,14 @@ import math
 from collections import defaultdict
 from collections.abc import Mapping
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from scenaug.common.errors import ScenaugError
 from scenaug.common.monitor.eval_csv import EVAL_CSV_FILE, SCORE, TEST_MEAN, VALIDATION_MEAN, eval_csv_text
 from scenaug.common.monitor.metrics_csv import METRICS_FILE
+from scenaug.deploy.members import MEMBERS_FILE, member_dir_name
 from scenaug.learner.selection import read_eval_log
 
 SUCCESS_RATES = ("actor/episode/success_rate", "actor/success_rate")
@@ -56,12 +64,31 @@ class PlotError(ScenaugError):
 
 
 # ---- the run's tables -------------------------------------------------------------------------------
+def _has_tables(root: Path) -> bool:
+    return root.is_dir() and any((root / f).is_file() for f in (EVAL_CSV_FILE, "eval.jsonl", METRICS_FILE))
+
+
+def members_of(root: Path) -> list[tuple[int, Path]]:
+    """(seed, directory) of a multi-seed run's members that have tables, in seed order; [] for a single run."""
+    if not root.is_dir() or (_has_tables(root) and not (root / MEMBERS_FILE).is_file()):
+        return []  # a single run (one that happens to hold a seed-<s>/ folder is still one)
+    found = []
+    for member in root.iterdir():
+        tail = member.name.rpartition("-")[2]
+        if tail.isdigit() and member.name == member_dir_name(int(tail)) and _has_tables(member):
+            found.append((int(tail), member))
+    return sorted(found)
+
+
 def find_run(run: str, run_dir: str = "runs") -> Path:
-    """``RUN`` as a run directory, or as a run id under ``run_dir``."""
+    """``RUN`` as a run directory (a single run, or a multi-seed root), or as a run id under ``run_dir``."""
     for candidate in (Path(run), Path(run_dir) / run):
-        if candidate.is_dir() and any((candidate / f).is_file() for f in (EVAL_CSV_FILE, "eval.jsonl", METRICS_FILE)):
+        if _has_tables(candidate) or (candidate.is_dir() and members_of(candidate)):
             return candidate
-    raise PlotError(f"run {run!r}: no run directory with eval.csv, eval.jsonl or metrics.csv (looked in . and {run_dir}/)")
+    raise PlotError(
+        f"run {run!r}: no run directory with eval.csv, eval.jsonl or metrics.csv, nor a multi-seed run"
+        f" with seed-<s>/ members (looked in . and {run_dir}/)"
+    )
 
 
 def read_eval_table(root: Path) -> dict[str, np.ndarray]:
@@ -126,6 +153,42 @@ def loss_curves(series: Series) -> list[Curve]:
     return [_env_axis(series, k) for k in keys]
 
 
+class Band(NamedTuple):
+    """Members' curves of one metric on their common env steps: per seed, mean and its 95% CI."""
+
+    label: str
+    x: np.ndarray
+    per_seed: dict[int, np.ndarray]
+    mean: np.ndarray
+    low: np.ndarray
+    """NaN with a single member (no interval over seeds)."""
+    high: np.ndarray
+
+
+def seed_bands(tables: Mapping[int, Mapping[str, np.ndarray]]) -> list[Band]:
+    """The test and validation means across members: each seed's curve, their mean and its 95%
+    bootstrap CI over seeds (the report's interval, :func:`scenaug.deploy.report_stats.mean_ci`)
+    at the env steps every member has evaluated (lockstep members share them)."""
+    from scenaug.deploy.report_stats import BAND_RESAMPLES, mean_ci
+
+    present = {s: t for s, t in tables.items() if t and len(t["env_step"])}
+    if not present:
+        return []
+    common = sorted(set.intersection(*(set(t["env_step"].tolist()) for t in present.values())))
+    if not common:
+        return []
+    x = np.array(common, dtype=np.float64)
+    bands = []
+    for column in (TEST_MEAN, VALIDATION_MEAN):
+        if not all(column in t for t in present.values()):
+            continue
+        per_seed = {s: t[column][np.searchsorted(t["env_step"], x)] for s, t in sorted(present.items())}
+        values = np.stack(list(per_seed.values()))
+        low, high = mean_ci(values, n_resamples=BAND_RESAMPLES)
+        bands.append(Band(column, x, per_seed, values.mean(axis=0), low, high))
+    return bands
+
+
 # ---- drawing ---------------------------------------------------------------------------------------------
 def _figure(curves: list[Curve], title: str, ylabel: str, path: Path, *, panels: bool = False) -> Path:
     import matplotlib
@@ -142,13 +205,54 @@ def _figure(curves: list[Curve], title: str, ylabel: str, path: Path, *, panels:
         ax.set_ylabel(curve.label if panels else ylabel)
         ax.grid(alpha=0.3)
     if not panels:
-        axes[0][0].legend(fontsize="x-small", ncol=2)
+        _legend_outside(axes[0][0])
     axes[-1][0].set_xlabel("env steps")
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _legend_outside(ax: Any) -> Any:
+    """The legend beside the axes, in as many columns as keep it about as tall as the axes, so
+    that it covers no curve and shows every entry however many tasks the suite has (an imported
+    map has 20). The figure is saved with ``bbox_inches="tight"``, which grows it to hold the legend."""
+    ncol = max(1, math.ceil(len(ax.get_legend_handles_labels()[1]) / 16))
+    return ax.legend(fontsize="x-small", ncol=ncol, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                     borderaxespad=0.0, frameon=False)  # fmt: skip
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _band_figure(bands: list[Band], title: str, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.5))
+    colours = {TEST_MEAN: "tab:blue", VALIDATION_MEAN: "tab:orange"}
+    for band in bands:
+        colour = colours.get(band.label, "black")
+        for seed, y in band.per_seed.items():  # past 5 seeds, the thin lines go unnamed
+            ax.plot(band.x, y, color=colour, lw=0.8, alpha=0.45, marker=".",
+                    label=f"{band.label} (seed {seed})" if len(band.per_seed) <= 5 else None)  # fmt: skip
+        name = f"{band.label}: mean over {len(band.per_seed)} seed{'s' if len(band.per_seed) != 1 else ''}"
+        ax.plot(band.x, band.mean, color=colour, lw=2.4, marker="o" if band.x.size == 1 else None, label=name)
+        if np.isfinite(band.low).all():
+            ax.fill_between(band.x, band.low, band.high, color=colour, alpha=0.2, lw=0, label=f"{band.label}: 95% CI")
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_ylabel("S (−1 … 1)")
+    ax.set_xlabel("env steps")
+    ax.grid(alpha=0.3)
+    _legend_outside(ax)
+    fig.suptitle(title)
+    return _save(fig, path)
 
 
 def _style(label: str) -> dict[str, object]:
@@ -180,6 +284,30 @@ def plot_run(root: Path, out: Path) -> list[Path]:
     return written
 
 
+def plot_multiseed(root: Path, members: list[tuple[int, Path]], out: Path) -> list[Path]:
+    """Each member's figures in ``out/seed-<s>/`` (:func:`plot_run`), then the members' test and
+    validation means in one figure; return the files written."""
+    written: list[Path] = []
+    tables: dict[int, dict[str, np.ndarray]] = {}
+    for seed, member in members:
+        print(f"{member.name}:")
+        try:
+            written += plot_run(member, out / member.name)
+        except PlotError as exc:
+            print(f"{member.name}: skipped: {exc}")
+        tables[seed] = read_eval_table(member)
+    bands = seed_bands(tables)
+    if bands:
+        out.mkdir(parents=True, exist_ok=True)
+        title = f"{root.name}: evaluation score S over {len(members)} seeds (mean, 95% bootstrap CI)"
+        written.append(_band_figure(bands, title, out / "eval_score.png"))
+    else:
+        print("eval_score.png: skipped, the members share no evaluation yet")
+    if not written:
+        raise PlotError(f"run {root}: nothing to plot yet in its {len(members)} members (no evaluations, no metrics)")
+    return written
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", metavar="RUN", help="a run directory, or a run id under --run-dir")
     parser.add_argument("--run-dir", default="runs", help="where runs live (default runs)")
@@ -188,6 +316,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     root = find_run(args.run, args.run_dir)
-    for path in plot_run(root, Path(args.out) if args.out else root / "plots"):
+    out = Path(args.out) if args.out else root / "plots"
+    members = members_of(root)
+    for path in plot_multiseed(root, members, out) if members else plot_run(root, out):
         print(path)
     return 0

@@ -104,8 +104,8 @@ class SerialSelection:
         points = eval_points(records)
         self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
         self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
-        walls = [r["wall_s"] for r in records if isinstance(r.get("wall_s"), (int, float))]
-        self.wall_base_s = float(walls[-1]) if walls else 0.0
+        walls = [float(w) for r in records if isinstance(w := r.get("wall_s"), (int, float))]
+        self.wall_base_s = walls[-1] if walls else 0.0
         self.started_s = time.monotonic()
 
     def evaluate(

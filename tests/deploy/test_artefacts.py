@@ -13,7 +13,10 @@ import numpy as np
 import pytest
 
 from scenaug.common.config import load_config
-from scenaug.deploy.plot import eval_curves, loss_curves, read_eval_table, read_metrics, success_curves
+from scenaug.common.monitor.eval_csv import eval_csv_text
+from scenaug.deploy.plot import (
+    eval_curves, find_run, loss_curves, plot_run, read_eval_table, read_metrics, seed_bands, success_curves,
+)  # fmt: skip
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 STEPS = 160
@@ -116,3 +119,77 @@ def test_learner_rows_take_their_env_step_from_learner_inserted() -> None:
     np.testing.assert_array_equal(loss.y, [0.5, 0.25])
     (success,) = success_curves(series)
     assert success.label == "actor/success_rate (actor-0)" and success.x.tolist() == [50.0, 90.0]
+
+
+def _records(n_tasks: int, steps: tuple[int, ...] = (40, 80, 120)) -> list[dict[str, object]]:
+    tasks = [f"lab/task{j + 1}" for j in range(n_tasks)]
+    return [{"env_steps": e, "updates": e // 2, "mean": 0.1 * k, "validation": 0.05 * k,
+             "scores": {t: 0.1 * k - 0.01 * j for j, t in enumerate(tasks)}} for k, e in enumerate(steps)]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_eval_legend_shows_every_task_of_a_20_task_map_inside_the_saved_figure(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 23: a legend inside the axes ran off the figure after 5 to 13 of 20 tasks. Each figure
+    is checked as it is saved: its legend's entries, and that the legend lies within the saved area."""
+    from matplotlib.figure import Figure
+    from matplotlib.transforms import Bbox
+
+    root = tmp_path / "own-map"
+    root.mkdir()
+    (root / "eval.csv").write_text(eval_csv_text(_records(20)))
+    seen: list[tuple[int, Bbox, list[Bbox], Bbox]] = []
+    real_savefig = Figure.savefig
+
+    def savefig(fig: Figure, path: object, **kw: object) -> None:
+        real_savefig(fig, path, **kw)
+        fig.canvas.draw()  # lay the texts out again at the figure's own dpi, then measure
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        legend = fig.axes[0].get_legend()
+        if legend is None:
+            return
+        saved = fig.get_tightbbox(renderer).transformed(fig.dpi_scale_trans) if kw.get("bbox_inches") == "tight" else fig.bbox
+        texts = [t.get_window_extent(renderer) for t in legend.get_texts()]
+        seen.append((len(texts), legend.get_window_extent(renderer), texts, saved))
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    written = plot_run(root, root / "plots")
+    assert [p.name for p in written] == ["eval_score.png"]
+    (entries, box, texts, saved) = seen[0]
+    assert entries == 20 + 2  # every task, the test mean and the validation mean
+    for b in [box, *texts]:
+        assert saved.x0 - 1 <= b.x0 and b.x1 <= saved.x1 + 1 and saved.y0 - 1 <= b.y0 and b.y1 <= saved.y1 + 1, (b, saved)
+
+
+@pytest.fixture(scope="module")
+def multiseed_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A `scenaug train --seeds 2` run of the tiny config: members.json and seed-0/, seed-1/."""
+    runs = tmp_path_factory.mktemp("runs")
+    argv = ["train", "--run-dir", str(runs), "--run-id", "m", "--steps", "80", "--seeds", "2"]
+    subprocess.run([*CLI, *argv, *(a for s in SETS for a in ("--set", s))], check=True, capture_output=True, timeout=300)
+    return runs / "m"
+
+
+@pytest.mark.slow
+def test_plot_of_a_multiseed_root_draws_each_member_and_their_mean(multiseed_root: Path) -> None:
+    # Issue 23: `scenaug plot` refused a `train --seeds K` root (it holds seed-<s>/, no tables of its own).
+    proc = subprocess.run([*CLI, "plot", str(multiseed_root)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    written = [Path(line) for line in proc.stdout.splitlines() if line.endswith(".png")]
+    plots = multiseed_root / "plots"
+    assert plots / "eval_score.png" in written
+    for seed in (0, 1):
+        assert {plots / f"seed-{seed}" / n for n in ("eval_score.png", "success_rate.png")} <= set(written)
+    for path in written:
+        width, height = _png_size(path)
+        assert width >= 600 and height >= 400
+    # what the across-seeds figure draws: each member's eval.csv, and their mean
+    tables = {s: read_eval_table(multiseed_root / f"seed-{s}") for s in (0, 1)}
+    test_band, validation_band = seed_bands(tables)
+    assert (test_band.label, validation_band.label) == ("evaluator/score/mean", "evaluator/validation/mean")
+    assert test_band.x.tolist() == [40.0, 80.0]
+    for s in (0, 1):
+        np.testing.assert_array_equal(test_band.per_seed[s], tables[s]["evaluator/score/mean"])
+    np.testing.assert_allclose(test_band.mean, (tables[0]["evaluator/score/mean"] + tables[1]["evaluator/score/mean"]) / 2)
+    assert find_run("m", str(multiseed_root.parent)) == multiseed_root  # by run id too
