@@ -1,5 +1,7 @@
-"""`scenaug evaluator`: scores the learner's latest weights on the 8 fixed tasks
-and on the validation suite (:mod:`scenaug.actors.validation`).
+"""`scenaug evaluator`: scores the learner's latest weights on the run's test tasks
+(``eval.suite``: the 8 fixed tasks on a built-in map, else the training map's own,
+:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite
+(:mod:`scenaug.actors.validation`).
 
 It follows the weights like an actor does and runs :func:`evaluate` (the
 deterministic policy tanh(mu), rho = 1, T_max steps) whenever the learner has
@@ -32,6 +34,7 @@ from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.suites import chosen_test_suite
 from scenaug.common.runs import (
     Identity,
     RunPaths,
@@ -84,6 +87,11 @@ class EvaluatorService:
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)
+        test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
+        self.tests = test.suite.tasks()
+        """The test tasks (``eval.suite``: by default the training map's, :func:`chosen_test_suite`)."""
+        if test.note is not None:
+            log.info("%s", test.note)
         self._warmup_notice_said = False
 
     def evaluate_now(self, weights: WeightClient, stop: threading.Event | None = None) -> EvalResult | None:
@@ -92,7 +100,7 @@ class EvaluatorService:
         t0 = time.monotonic()
         act = lambda obs: self.agent.act(obs, deterministic=True)  # noqa: E731
         try:
-            report = evaluate(act, self.cfg.env, stop=stop)
+            report = evaluate(act, self.cfg.env, self.tests, stop=stop)
             validation = evaluate(act, self.cfg.env, self.validation, stop=stop)
         except EvaluationStopped as cut:
             log.info("evaluation of policy v%d cut short by the stop (%s): nothing published", weights.version, cut)

@@ -27,6 +27,7 @@ from scenaug.common.errors import ConfigError
 from scenaug.common.method_config import (
     AlgorithmConfig,
     DDPGConfig,
+    EvalConfig,
     PretrainConfig,
     ReplayConfig,
     ScheduleConfig,
@@ -278,6 +279,7 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
     limiter: LimiterConfig = field(default_factory=LimiterConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)

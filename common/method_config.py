@@ -7,6 +7,7 @@ groups every section in :class:`~scenaug.common.config.Config`.
 * ``[pretrain]``: SAC_PreT's first stage (another map for a number of env steps).
 * ``[validation]``: the seeded start/goal pairs on the training map that
   ``best.pt`` is chosen on, so that model selection never sees the test tasks.
+* ``[eval]``: the test tasks every evaluation scores (by default: the training map's).
 """
 
 from __future__ import annotations
@@ -209,3 +210,20 @@ class ValidationConfig:
         check(self.clearance_margin_m >= 0, "validation.clearance_margin_m", "must be >= 0", self.clearance_margin_m)
         check(self.min_test_separation_m >= 0, "validation.min_test_separation_m", "must be >= 0",
               self.min_test_separation_m)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """The test tasks every evaluation of a run scores: eval.jsonl's ``scores``, the reported S.
+
+    By default they follow the training map (``env.map``;
+    :func:`scenaug.common.suites.chosen_test_suite`): on a built-in map (env1 ... env4) the
+    paper's 8 tasks (``paper8``, 2 on each of Env1-Env4); on any other map (a user's,
+    or one imported with ``scenaug maps import``) the tasks stored in it, as
+    ``scenaug eval --map`` scores them (suite ``map:<name>``), and the trainer says so
+    when it starts. ``best.pt`` is still chosen on ``[validation]``, never on these.
+    """
+
+    suite: str = ""
+    """A suite name (``scenaug maps suites``: paper8, env2-50, ...) or a suite .json; empty:
+    follow ``env.map``: paper8 on a built-in map, else the tasks stored in the training map."""

@@ -11,6 +11,7 @@ denominator, :func:`scenaug.common.planning.shortest_path_length`)::
     for ep in suite.episodes:          # SuiteEpisode(map_name, family, task, optimal_length_m)
         load_map(ep.map_name)          # a built-in name or an absolute path: load_map takes both
     suite.tasks()                      # [(map_name, Task), ...], the form evaluate() takes
+    chosen_test_suite("lab.yaml").suite   # what a run on that map is tested on: its own tasks (eval.suite)
 
 File format (lengths in metres, yaw in degrees)::
 
@@ -41,7 +42,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps import ROBOT_RADIUS_M, BUILTIN_MAPS, MapSpec, Task, load_map, placement_problem, read_json_file, unknown_key
@@ -266,3 +267,38 @@ def map_suite(ref: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Suite:
 
     episodes = tuple(SuiteEpisode(map_name, spec.name, task, length(task)) for task in spec.tasks)
     return Suite(f"map:{spec.name}", f"the {len(episodes)} tasks stored in map {spec.name}", episodes)
+
+
+PAPER8 = "paper8"
+"""The paper's 8 test tasks, 2 on each of Env1-Env4: what a run on a built-in map is scored on."""
+
+
+class ChosenSuite(NamedTuple):
+    """The tasks a run's evaluations score as its test tasks, and the line that says why, when
+    it is not what a reader of the paper would assume (the 8 tasks on Env1-Env4)."""
+
+    suite: Suite
+    note: str | None
+
+
+def chosen_test_suite(train_map: str, suite: str = "", robot_radius_m: float = ROBOT_RADIUS_M) -> ChosenSuite:
+    """The test suite of a run trained on ``train_map`` (``env.map``), given ``eval.suite``.
+
+    ``suite`` set: that suite (a shipped name or a suite file). Empty, it follows the training
+    map: ``paper8`` on a built-in map (env1 ... env4); on any other map (a user's .json, an
+    imported ROS map) the tasks stored in it, as ``scenaug eval --map`` scores them
+    (:func:`map_suite`, suite ``map:<name>``): a policy trained on a lab's map is tested
+    there, not on Env1-Env4. A map that stores no tasks falls back to ``paper8``, said in the note."""
+    if suite:
+        return ChosenSuite(load_suite(suite, robot_radius_m), None)
+    if train_map in BUILTIN_MAPS:
+        return ChosenSuite(load_suite(PAPER8, robot_radius_m), None)
+    spec = load_map(train_map, robot_radius_m)
+    if not spec.tasks:
+        note = (f"test tasks: {PAPER8} (the 8 tasks on Env1-Env4): the training map {spec.name} stores no tasks;"
+                " set eval.suite to score another suite")  # fmt: skip
+        return ChosenSuite(load_suite(PAPER8, robot_radius_m), note)
+    own = map_suite(train_map, robot_radius_m)
+    note = (f"test tasks: {own.name}, the {len(own.episodes)} tasks stored in the training map (not {PAPER8}"
+            f" on Env1-Env4; --set eval.suite={PAPER8} scores those)")  # fmt: skip
+    return ChosenSuite(own, note)

@@ -1,4 +1,8 @@
-"""`scenaug eval`: score a saved policy on the 8 tasks or on eval suites, offline.
+"""`scenaug eval`: score a saved policy on its run's test tasks or on eval suites, offline.
+
+Without ``--suite`` or ``--map`` it scores the tasks the run was tested on while it trained
+(``eval.suite``, :func:`scenaug.common.suites.chosen_test_suite`): the 8 tasks for a run on a
+built-in map, the training map's own tasks otherwise (said in one line).
 
 Takes any checkpoint the tool writes: ``best.pt`` (the policy best on validation),
 or a learner or serial-trainer ``checkpoint.pt``. The env settings come from
@@ -39,7 +43,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.deploy.monitoring import report_summary_table
-from scenaug.common.suites import load_suite, map_suite, suite_names
+from scenaug.common.suites import chosen_test_suite, load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.checkpoint import load_checkpoint
 
@@ -131,7 +135,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write scores and trajectories here (with --suite: one row per episode)")
     parser.add_argument(
         "--suite", dest="suites", action="append", default=[], metavar="NAME",
-        help="score an eval suite instead of the 8 tasks (repeatable; 'all' = every shipped suite; or a suite .json)",
+        help="score an eval suite instead of the run's test tasks (repeatable; 'all' = every shipped suite; or a suite .json)",
     )
     parser.add_argument(
         "--map", dest="maps", action="append", default=[], metavar="MAP",
@@ -148,8 +152,11 @@ def run(args: argparse.Namespace) -> int:
     suites += [map_suite(ref, cfg.env.robot_radius_m) for ref in dict.fromkeys(args.maps)]
     title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"
     act = lambda obs: agent.act(obs, deterministic=True)  # noqa: E731
-    if not suites:
-        report = evaluate(act, cfg.env)
+    if not suites:  # the run's own test tasks: paper8, or the training map's (eval.suite, chosen_test_suite)
+        test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
+        if test.note is not None:
+            print(test.note)
+        report = evaluate(act, cfg.env, test.suite.tasks())
         print(report_summary_table(report, cfg, title=title))
         if args.json is not None:
             args.json.write_text(json.dumps(report_json(report), indent=1))

@@ -13,7 +13,7 @@ seeds its own. Per env step::
     every member: store its W transitions in its replay slice
     the members out of warm-up: one stacked update each per transition (lockstep, deploy/members.py)
     every train.eval_interval steps: all trained members scored in one batched pass
-        (the 8 tasks and the validation suite); each member's best.pt on its own validation
+        (the test tasks, eval.suite, and the validation suite); each member's best.pt on its own validation
     every train.checkpoint_interval steps: each member's checkpoint, then the run's
 
 Each member writes ``runs/<run>/seed-<s>/`` in the single-run format
@@ -76,6 +76,8 @@ class MultiSeedTrainer:
         check_replay_memory(k, cfg.replay.capacity, row_width(self.layout.dim, ACTION_DIM))  # before any directory
         self.members = [Member.create(self.cfg, s, i, paths.root, open_member_monitor(self.cfg, s, paths.root))
                         for i, s in enumerate(seeds)]  # fmt: skip
+        if (note := self.members[0].selection.test.note) is not None:  # every member is tested alike
+            print(note, file=out, flush=True)
         self.learner = make_stacked_sac(self.layout, cfg.network, cfg.sac, [derive_seed(s, "learner") for s in seeds])
         self.replay = StackedReplay(k, self.layout.dim, ACTION_DIM, cfg.replay.capacity,
                                     [derive_seed(s, "replay") for s in seeds])  # fmt: skip
@@ -197,7 +199,7 @@ class MultiSeedTrainer:
             return
         agents = [self._agent(m) for m in trained]
         acts = [lambda obs, a=a: a.act(obs, deterministic=True) for a in agents]
-        reports = evaluate_members(acts, self.cfg.env)
+        reports = evaluate_members(acts, self.cfg.env, trained[0].selection.test_tasks)
         validations = evaluate_members(acts, self.cfg.env, trained[0].selection.tasks)
         lines = []
         for m, report, validation in zip(trained, reports, validations):

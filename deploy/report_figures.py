@@ -22,11 +22,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scenaug.common.maps import MapSpec
+from scenaug.common.suites import PAPER8
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.report_data import Table
 from scenaug.deploy.report_stats import BAND_RESAMPLES, mean_ci
 
-PAPER8 = "paper8"
 OUTCOME_COLOURS = {Outcome.REACHED.value: "tab:green", Outcome.COLLIDED.value: "tab:red", Outcome.TIMEOUT.value: "tab:orange"}
 
 

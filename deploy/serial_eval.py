@@ -1,7 +1,9 @@
 """The serial trainer's evaluations: test tasks, validation suite, ``best.pt``, ``summary.json``.
 
-At every evaluation the policy is scored on the 8 test tasks (reported) and
-on the validation suite of the training map (:mod:`scenaug.actors.validation`),
+At every evaluation the policy is scored on the test tasks (reported: ``paper8``
+on a built-in map, else the training map's own, ``eval.suite``,
+:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite of the
+training map (:mod:`scenaug.actors.validation`),
 and ``best.pt`` is rewritten when the validation mean beats the best so far,
 by the rule the learner service follows (:mod:`scenaug.learner.selection`).
 The test tasks never choose::
@@ -12,7 +14,8 @@ The test tasks never choose::
     record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
-An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
+An eval.jsonl record keeps the test keys (``mean``, ``scores``, and ``suite``: the
+test suite's name) and adds
 ``validation`` (the mean) and ``validation_scores``; per task key also the
 ``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
 ones), which a study's results table needs, ``wall_time`` (Unix seconds) and
@@ -44,6 +47,7 @@ from scenaug.common.config import Config
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.suites import chosen_test_suite
 from scenaug.common.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
     SUMMARY_FILE,
@@ -92,6 +96,9 @@ class SerialSelection:
     def __init__(self, cfg: Config, paths: RunPaths) -> None:
         self.cfg, self.paths = cfg, paths
         self.tasks = validation_tasks(cfg.env, cfg.validation)
+        self.test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
+        """The test tasks (``eval.suite``); ``test.note`` is the line the trainer says at its start."""
+        self.test_tasks = self.test.suite.tasks()
         self.best_validation = -float("inf")
         self.last_env_steps = 0
         """Env steps of the last record (0 before any): where the next snapshot is due."""
@@ -118,7 +125,7 @@ class SerialSelection:
     ) -> tuple[EvalReport, EvalReport, Record]:
         """Score ``act`` on the test tasks and the validation suite; save best.pt if it
         is the best on validation so far. ``weights`` gives the policy that acted."""
-        report = evaluate(act, self.cfg.env)
+        report = evaluate(act, self.cfg.env, self.test_tasks)
         validation = evaluate(act, self.cfg.env, self.tasks)
         return report, validation, self.record(report, validation, env_steps, updates, policy_version, weights)
 
@@ -134,7 +141,8 @@ class SerialSelection:
         """The eval.jsonl record of scores already computed (a multi-seed run scores
         every member in one batched pass); saves best.pt if validation is the best so far."""
         record: Record = {
-            "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
+            "env_steps": env_steps, "updates": updates, "suite": self.test.suite.name, "mean": report.mean_score,
+            "scores": report.scores(),
             "validation": validation.mean_score, "validation_scores": validation.scores(),
             "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
             "validation_steps": validation.steps(), "path_m": report.path_lengths(),

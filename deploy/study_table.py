@@ -9,7 +9,8 @@ rebuilt at any time, after any resume, and is never the only copy of a result::
 
 Per member (``runs[i]["dir"]`` of study.json):
 
-* ``eval.jsonl``: suite ``paper8`` from ``scores``/``outcomes``/``steps`` (family =
+* ``eval.jsonl``: the test suite (the record's ``suite``: ``paper8``, or ``map:<name>``
+  for a run on its own map, ``eval.suite``) from ``scores``/``outcomes``/``steps`` (family =
   the task's map), suite ``validation`` from the ``validation_*`` keys (family =
   the training map, ``env.map``). SPL is 0 (no optimal length is stored with
   these records); time_s = steps × ``env.control_period_s``; wall_s = the record's
@@ -39,7 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from scenaug.common.config import EnvConfig, ValidationConfig, load_config
-from scenaug.common.maps import eval_tasks, load_map
+from scenaug.common.maps import load_map
+from scenaug.common.suites import PAPER8, chosen_test_suite
 from scenaug.common.runs import SNAPSHOT_DIR, atomic_write_text
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.results_table import ResultRow, write_table
@@ -47,7 +49,7 @@ from scenaug.deploy.results_table import ResultRow, write_table
 log = logging.getLogger("scenaug.study")
 
 RESULTS_FILE = "results.csv"
-PAPER8, VALIDATION = "paper8", "validation"
+VALIDATION = "validation"
 Record = Mapping[str, Any]
 
 
@@ -115,21 +117,22 @@ def members(study_dir: Path, study: Mapping[str, Any]) -> list[Member]:
             continue
         cfg = load_config(root / "config.toml")
         out.append(Member(str(study["name"]), str(run["method"]), int(run["seed"]), root, cfg.env.map,
-                          cfg.env.control_period_s, task_optima(cfg.env, cfg.validation)))  # fmt: skip
+                          cfg.env.control_period_s, task_optima(cfg.env, cfg.validation, cfg.eval.suite)))  # fmt: skip
     return out
 
 
-def task_optima(env_cfg: EnvConfig, val_cfg: ValidationConfig) -> dict[str, float]:
-    """Shortest-path lengths of the tasks a trainer's eval records name (paper8 and its validation suite)."""
-    return dict(_optima(env_cfg.map, env_cfg.robot_radius_m, val_cfg))
+def task_optima(env_cfg: EnvConfig, val_cfg: ValidationConfig, eval_suite: str = "") -> dict[str, float]:
+    """Shortest-path lengths of the tasks a trainer's eval records name (its test suite and validation suite)."""
+    return dict(_optima(env_cfg.map, env_cfg.robot_radius_m, val_cfg, eval_suite))
 
 
 @lru_cache(maxsize=16)
-def _optima(train_map: str, radius_m: float, val_cfg: ValidationConfig) -> tuple[tuple[str, float], ...]:
+def _optima(train_map: str, radius_m: float, val_cfg: ValidationConfig, eval_suite: str) -> tuple[tuple[str, float], ...]:
     from scenaug.actors.validation import validation_tasks  # local: builds a world
     from scenaug.common.planning import shortest_path_length
 
-    tasks = [*eval_tasks(radius_m), *validation_tasks(EnvConfig(map=train_map, robot_radius_m=radius_m), val_cfg)]
+    tests = chosen_test_suite(train_map, eval_suite, radius_m).suite.tasks()
+    tasks = [*tests, *validation_tasks(EnvConfig(map=train_map, robot_radius_m=radius_m), val_cfg)]
     out = []
     for map_name, task in tasks:
         length = shortest_path_length(load_map(map_name, radius_m), task.start_xy, task.goal_xy, radius_m)
@@ -148,11 +151,11 @@ def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
         if "outcomes" not in r:
             continue
         steps, wall_s = int(r["env_steps"]), record_wall_s(r)
-        for suite, prefix in ((PAPER8, ""), (VALIDATION, "validation_")):
+        for suite, prefix in ((str(r.get("suite", PAPER8)), ""), (VALIDATION, "validation_")):
             outcomes, counts = r.get(f"{prefix}outcomes", {}), r.get(f"{prefix}steps", {})
             paths = r.get(f"{prefix}path_m", {})
             for task, score in r.get(f"{prefix}scores", {}).items():
-                family = task.split("/", 1)[0] if suite == PAPER8 else member.train_map
+                family = member.train_map if suite == VALIDATION else task.split("/", 1)[0]
                 outcome = str(outcomes[task])
                 rows.append(member.row(steps, wall_s, suite, family, task, score, outcome,
                                        member.spl(task, outcome, paths.get(task)),

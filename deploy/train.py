@@ -9,8 +9,8 @@ paper, per env step::
     a = PID(s) for the first warmup.pid_episodes episodes, else a ~ pi(.|s_i)
     store (s_i, a_i, r_i, s'_i, d_i)
     run the updates the schedule asks for (T at episode end, or a ratio)
-    every train.eval_interval steps: score the 8 tasks and the validation
-        suite deterministically; best.pt when validation improves (deploy/serial_eval.py)
+    every train.eval_interval steps: score the test tasks (eval.suite: the 8 tasks, or the
+        training map's own) and the validation suite deterministically; best.pt when validation improves (deploy/serial_eval.py)
     every train.checkpoint_interval steps: atomic checkpoint; a failed write (full or
         read-only disk) is one error line, the last good checkpoint is kept and the write
         retried (learner/keeper.py); runtime.max_checkpoint_failures > 0 stops cleanly
@@ -106,6 +106,8 @@ class SerialTrainer:
         self.last_metrics: dict[str, float] = {}
         self._warmup_notice_said = False
         self.selection = SerialSelection(cfg, self.paths)
+        if self.selection.test.note:  # a run on the user's own map is tested there: say so
+            print(self.selection.test.note, file=self.out, flush=True)
         self.keeper = CheckpointKeeper(
             self.save, self.paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )
