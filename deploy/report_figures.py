@@ -88,7 +88,8 @@ def learning_figure(table: Table, seed: int = 0) -> Any:
     for ax, (title, task) in zip(axes.flat, panels):
         for method in counts:
             grid, values, _seeds = table.curves(method, PAPER8, task)
-            if not grid.size:
+            if not grid.size:  # the seeds' evaluations share no range (e.g. one each, at other steps)
+                _seed_points(ax, table, method, task, colours[method])
                 continue
             mean = values.mean(axis=0)
             low, high = mean_ci(values, seed=seed, n_resamples=BAND_RESAMPLES)
@@ -114,6 +115,17 @@ def learning_figure(table: Table, seed: int = 0) -> Any:
     fig.suptitle(f"paper8 score S over training: mean and 95% bootstrap CI over seeds ({seeds_phrase(counts)})")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.92, hspace=0.3, wspace=0.2)
     return fig
+
+
+def _seed_points(ax: Any, table: Table, method: str, task: str | None, colour: Any) -> None:
+    """Each seed's own scores, as square markers: no mean can be formed where the seeds' evaluation
+    ranges do not overlap, but the method is not left out of the figure."""
+    label: str | None = f"{method} (per seed: no common range)"
+    for s in table.seeds(method, PAPER8):
+        x, y = table.eval_scores(method, s, PAPER8, task)
+        if x.size:
+            ax.plot(x, y, ls=":", lw=0.8, marker="s", ms=5, color=colour, label=label)
+            label = None
 
 
 def _save(fig: Any, path: Path) -> Path:

@@ -256,3 +256,16 @@ def test_report_on_degenerate_seeds_warns_nothing_and_says_where_there_is_no_int
     assert "sac_saug − sac_sr on unseen suites: +1.4" in text and "over 2 seeds each" in text
     line = next(x for x in text.splitlines() if x.startswith("| sac_dr | 1 |"))
     assert "(n=1, no CI)" in line
+
+
+@pytest.mark.slow
+def test_fig5_draws_a_method_whose_seeds_share_no_evaluation_step(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # seed 0 evaluated at 1000 only, seed 1 at 2000 only: no common range, no mean; still drawn, per seed
+    from scenaug.deploy.report_figures import learning_curves, method_colours
+
+    rows = [_row("sac_sr", s, t, "env2/task1", 0.1 * k, "reached") for s in (0, 1) for k, t in enumerate((1000, 2000, 3000))]
+    rows += [_row("sac_saug", s, 1000 * (s + 1), "env2/task1", 0.5, "reached") for s in (0, 1)]
+    table = Table.of(read_table(write_table(tmp_path / "t.csv", rows)))
+    counts = _colour_pixels(monkeypatch, method_colours(table.methods)["sac_saug"])
+    assert learning_curves(table, tmp_path / "fig5.png") is not None
+    assert len(counts) == 2 and all(n >= 20 for n in counts), counts
