@@ -87,6 +87,7 @@ def _json_lab(folder: Path, tasks: int = 3) -> Path:
     return path
 
 
+@pytest.mark.slow  # the planner finds the user's map's optimal lengths: about 2 s
 def test_the_test_suite_follows_the_training_map_unless_eval_suite_is_set(tmp_path: Path) -> None:
     paper8 = load_suite(PAPER8).tasks()
     assert chosen_test_suite("env3") == (load_suite(PAPER8), None)  # a built-in map: the paper's 8, silently
