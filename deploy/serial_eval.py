@@ -1,7 +1,9 @@
 """The serial trainer's evaluations: test tasks, validation suite, ``best.pt``, ``summary.json``.
 
-At every evaluation the policy is scored on the 8 test tasks (reported) and
-on the validation suite of the training map (:mod:`scenaug.actors.validation`),
+At every evaluation the policy is scored on the test tasks (reported: ``paper8``
+on a built-in map, else the training map's own, ``eval.suite``,
+:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite of the
+training map (:mod:`scenaug.actors.validation`),
 and ``best.pt`` is rewritten when the validation mean beats the best so far,
 by the rule the learner service follows (:mod:`scenaug.learner.selection`).
 The test tasks never choose::
@@ -12,10 +14,15 @@ The test tasks never choose::
     record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
-An eval.jsonl record keeps the test keys (``mean``, ``scores``) and adds
+An eval.jsonl record keeps the test keys (``mean``, ``scores``, and ``suite``: the
+test suite's name) and adds
 ``validation`` (the mean) and ``validation_scores``; per task key also the
 ``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
-ones), which a study's results table needs, and ``wall_time`` (Unix seconds).
+ones), which a study's results table needs, ``wall_time`` (Unix seconds) and
+``wall_s``: the seconds the run has trained when it was evaluated, counted from
+the trainer's start and continued across a resume from the last record the
+checkpoint kept (the time from that record to the checkpoint, less than one
+``train.eval_interval``, is not counted twice, nor at all).
 
 With ``train.snapshot_interval`` = I > 0, the first record at or past each
 multiple of I also keeps its policy as ``snapshots/policy-<env_steps>.pt`` (the
@@ -40,6 +47,7 @@ from scenaug.common.config import Config
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.suites import chosen_test_suite
 from scenaug.common.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
     SUMMARY_FILE,
@@ -88,15 +96,24 @@ class SerialSelection:
     def __init__(self, cfg: Config, paths: RunPaths) -> None:
         self.cfg, self.paths = cfg, paths
         self.tasks = validation_tasks(cfg.env, cfg.validation)
+        self.test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
+        """The test tasks (``eval.suite``); ``test.note`` is the line the trainer says at its start."""
+        self.test_tasks = self.test.suite.tasks()
         self.best_validation = -float("inf")
         self.last_env_steps = 0
         """Env steps of the last record (0 before any): where the next snapshot is due."""
+        self.started_s = time.monotonic()
+        self.wall_base_s = 0.0
+        """Seconds trained before this process (a resumed run: its last record's ``wall_s``)."""
 
     def restore(self, records: Sequence[Mapping[str, object]]) -> None:
         """The best validation mean of a resumed run's history (best.pt already holds it)."""
         points = eval_points(records)
         self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
         self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
+        walls = [float(w) for r in records if isinstance(w := r.get("wall_s"), (int, float))]
+        self.wall_base_s = walls[-1] if walls else 0.0
+        self.started_s = time.monotonic()
 
     def evaluate(
         self,
@@ -108,7 +125,7 @@ class SerialSelection:
     ) -> tuple[EvalReport, EvalReport, Record]:
         """Score ``act`` on the test tasks and the validation suite; save best.pt if it
         is the best on validation so far. ``weights`` gives the policy that acted."""
-        report = evaluate(act, self.cfg.env)
+        report = evaluate(act, self.cfg.env, self.test_tasks)
         validation = evaluate(act, self.cfg.env, self.tasks)
         return report, validation, self.record(report, validation, env_steps, updates, policy_version, weights)
 
@@ -124,11 +141,13 @@ class SerialSelection:
         """The eval.jsonl record of scores already computed (a multi-seed run scores
         every member in one batched pass); saves best.pt if validation is the best so far."""
         record: Record = {
-            "env_steps": env_steps, "updates": updates, "mean": report.mean_score, "scores": report.scores(),
+            "env_steps": env_steps, "updates": updates, "suite": self.test.suite.name, "mean": report.mean_score,
+            "scores": report.scores(),
             "validation": validation.mean_score, "validation_scores": validation.scores(),
             "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
             "validation_steps": validation.steps(), "path_m": report.path_lengths(),
             "validation_path_m": validation.path_lengths(), "wall_time": time.time(),
+            "wall_s": round(self.wall_base_s + time.monotonic() - self.started_s, 3),
         }  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)

@@ -9,11 +9,13 @@ rebuilt at any time, after any resume, and is never the only copy of a result::
 
 Per member (``runs[i]["dir"]`` of study.json):
 
-* ``eval.jsonl``: suite ``paper8`` from ``scores``/``outcomes``/``steps`` (family =
+* ``eval.jsonl``: the test suite (the record's ``suite``: ``paper8``, or ``map:<name>``
+  for a run on its own map, ``eval.suite``) from ``scores``/``outcomes``/``steps`` (family =
   the task's map), suite ``validation`` from the ``validation_*`` keys (family =
   the training map, ``env.map``). SPL is 0 (no optimal length is stored with
-  these records); time_s = steps × ``env.control_period_s``; wall_s =
-  ``wall_time_n − wall_time_1`` of the member's history.
+  these records); time_s = steps × ``env.control_period_s``; wall_s = the record's
+  ``wall_s`` (seconds the member had trained, :mod:`scenaug.deploy.serial_eval`),
+  NaN (unknown) for a record written before it was kept: never a made-up 0.
 * ``snapshots/policy-<n>.<suite>.json``: the per-episode scores of snapshot n on a
   broad suite, written by :func:`score_snapshots` and valid while the snapshot
   file is the one it scored (its size and mtime are kept in the cache).
@@ -38,7 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from scenaug.common.config import EnvConfig, ValidationConfig, load_config
-from scenaug.common.maps import eval_tasks, load_map
+from scenaug.common.maps import load_map
+from scenaug.common.suites import PAPER8, chosen_test_suite
 from scenaug.common.runs import SNAPSHOT_DIR, atomic_write_text
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.results_table import ResultRow, write_table
@@ -46,7 +49,7 @@ from scenaug.deploy.results_table import ResultRow, write_table
 log = logging.getLogger("scenaug.study")
 
 RESULTS_FILE = "results.csv"
-PAPER8, VALIDATION = "paper8", "validation"
+VALIDATION = "validation"
 Record = Mapping[str, Any]
 
 
@@ -114,21 +117,22 @@ def members(study_dir: Path, study: Mapping[str, Any]) -> list[Member]:
             continue
         cfg = load_config(root / "config.toml")
         out.append(Member(str(study["name"]), str(run["method"]), int(run["seed"]), root, cfg.env.map,
-                          cfg.env.control_period_s, task_optima(cfg.env, cfg.validation)))  # fmt: skip
+                          cfg.env.control_period_s, task_optima(cfg.env, cfg.validation, cfg.eval.suite)))  # fmt: skip
     return out
 
 
-def task_optima(env_cfg: EnvConfig, val_cfg: ValidationConfig) -> dict[str, float]:
-    """Shortest-path lengths of the tasks a trainer's eval records name (paper8 and its validation suite)."""
-    return dict(_optima(env_cfg.map, env_cfg.robot_radius_m, val_cfg))
+def task_optima(env_cfg: EnvConfig, val_cfg: ValidationConfig, eval_suite: str = "") -> dict[str, float]:
+    """Shortest-path lengths of the tasks a trainer's eval records name (its test suite and validation suite)."""
+    return dict(_optima(env_cfg.map, env_cfg.robot_radius_m, val_cfg, eval_suite))
 
 
 @lru_cache(maxsize=16)
-def _optima(train_map: str, radius_m: float, val_cfg: ValidationConfig) -> tuple[tuple[str, float], ...]:
+def _optima(train_map: str, radius_m: float, val_cfg: ValidationConfig, eval_suite: str) -> tuple[tuple[str, float], ...]:
     from scenaug.actors.validation import validation_tasks  # local: builds a world
     from scenaug.common.planning import shortest_path_length
 
-    tasks = [*eval_tasks(radius_m), *validation_tasks(EnvConfig(map=train_map, robot_radius_m=radius_m), val_cfg)]
+    tests = chosen_test_suite(train_map, eval_suite, radius_m).suite.tasks()
+    tasks = [*tests, *validation_tasks(EnvConfig(map=train_map, robot_radius_m=radius_m), val_cfg)]
     out = []
     for map_name, task in tasks:
         length = shortest_path_length(load_map(map_name, radius_m), task.start_xy, task.goal_xy, radius_m)
@@ -142,22 +146,27 @@ def record_rows(member: Member, records: Sequence[Record]) -> list[ResultRow]:
     kept = history(records)
     if not kept:
         return []
-    first_wall = float(kept[0].get("wall_time", 0.0))
     rows: list[ResultRow] = []
     for r in kept:
         if "outcomes" not in r:
             continue
-        steps, wall_s = int(r["env_steps"]), float(r.get("wall_time", first_wall)) - first_wall
-        for suite, prefix in ((PAPER8, ""), (VALIDATION, "validation_")):
+        steps, wall_s = int(r["env_steps"]), record_wall_s(r)
+        for suite, prefix in ((str(r.get("suite", PAPER8)), ""), (VALIDATION, "validation_")):
             outcomes, counts = r.get(f"{prefix}outcomes", {}), r.get(f"{prefix}steps", {})
             paths = r.get(f"{prefix}path_m", {})
             for task, score in r.get(f"{prefix}scores", {}).items():
-                family = task.split("/", 1)[0] if suite == PAPER8 else member.train_map
+                family = member.train_map if suite == VALIDATION else task.split("/", 1)[0]
                 outcome = str(outcomes[task])
                 rows.append(member.row(steps, wall_s, suite, family, task, score, outcome,
                                        member.spl(task, outcome, paths.get(task)),
                                        int(counts[task]) * member.control_period_s))  # fmt: skip
     return rows
+
+
+def record_wall_s(record: Record) -> float:
+    """The seconds the member had trained at this evaluation; NaN where the record does not say."""
+    value = record.get("wall_s")
+    return float(value) if isinstance(value, (int, float)) else math.nan
 
 
 def snapshot_files(root: Path) -> list[tuple[int, Path]]:
@@ -188,15 +197,17 @@ def read_cache(snapshot: Path, suite: str) -> dict[str, Any] | None:
         return None
 
 
-def snapshot_rows(member: Member, first_wall: float, suites: Sequence[str]) -> list[ResultRow]:
-    """The broad-suite rows of a member's snapshots that are scored already."""
+def snapshot_rows(member: Member, walls: Mapping[int, float], suites: Sequence[str]) -> list[ResultRow]:
+    """The broad-suite rows of a member's snapshots that are scored already. ``walls``: env_steps ->
+    wall_s of the member's records; a snapshot is kept at a record, so it has that record's wall_s
+    (NaN where there is none)."""
     rows = []
     for env_steps, snapshot in snapshot_files(member.root):
         for suite in suites:
             data = read_cache(snapshot, suite)
             if data is None:
                 continue
-            wall_s = float(data["wall_time"]) - first_wall
+            wall_s = walls.get(env_steps, math.nan)
             for e in data["episodes"]:
                 rows.append(member.row(env_steps, wall_s, suite, e["family"], e["task"], e["score"], e["outcome"],
                                        e["spl"], e["time_s"]))  # fmt: skip
@@ -211,7 +222,7 @@ def study_rows(study_dir: Path, study: Mapping[str, Any]) -> list[ResultRow]:
         rows += record_rows(member, records)
         kept = history(records)
         if kept and suites:
-            rows += snapshot_rows(member, float(kept[0].get("wall_time", 0.0)), suites)
+            rows += snapshot_rows(member, {int(r["env_steps"]): record_wall_s(r) for r in kept}, suites)
     return rows
 
 
