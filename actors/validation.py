@@ -14,11 +14,18 @@ radius plus a margin, their distance is within bounds, and the goal lies in
 the start's connected part of the free space (a grid flood fill at the robot
 radius, ``common/reachability.py``, so no task is impossible by construction). No task has both its start
 and its goal within ``min_test_separation_m`` of a test task's on that map.
+
+The draw fits the map: on a map whose largest free part is small (TurtleBot3's
+world is a 4 x 4 m room), ``min_distance_m`` is lowered to ``FIT_SHARE`` of
+that part's bounding-box diagonal, and a log line says so; where the draw still
+fails, the error names the keys to change.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -33,6 +40,11 @@ from scenaug.common.suite_pairs import near_pair
 
 MAX_DRAWS_PER_TASK = 500
 """Start/goal pairs tried per task before the map is declared too cluttered for the bounds."""
+FIT_SHARE = 0.35
+"""``min_distance_m`` is at most this share of the largest free part's bounding-box diagonal
+(Env1's is 10.7 m: 3.7 m, above the default 3 m, so the shipped maps draw as before)."""
+
+log = logging.getLogger(__name__)
 
 
 def validation_tasks(env_cfg: EnvConfig, val_cfg: ValidationConfig) -> list[tuple[str, Task]]:
@@ -52,6 +64,15 @@ def _suite(map_name: str, radius_m: float, val_cfg: ValidationConfig) -> tuple[t
     reach = Reachability(spec, radius_m)
     rng = derive_rng(val_cfg.seed, "validation", spec.name)
     clear = radius_m + val_cfg.clearance_margin_m
+    extent = largest_part_extent(reach)
+    fitted = min(val_cfg.min_distance_m, FIT_SHARE * extent)
+    if fitted < val_cfg.min_distance_m:
+        log.info(
+            "validation: map %s: its largest free part spans %.1f m, so validation tasks are drawn at least "
+            "%.2f m apart (validation.min_distance_m=%g; set it to choose)",
+            spec.name, extent, fitted, val_cfg.min_distance_m,
+        )
+        val_cfg = replace(val_cfg, min_distance_m=fitted, max_distance_m=max(fitted, val_cfg.max_distance_m))
     tasks: list[Task] = []
     for i in range(val_cfg.tasks):
         tasks.append(_draw_task(f"val/{i:02d}", world, reach, rng, clear, val_cfg))
@@ -63,8 +84,14 @@ def _draw_task(
 ) -> Task:
     """One feasible task, distinct from the map's test tasks (rejection sampling)."""
     for _ in range(MAX_DRAWS_PER_TASK):
-        start = world.sample_free(rng, clear)
-        goal = world.sample_free(rng, clear, avoid=start, min_avoid_dist=val_cfg.min_distance_m)
+        try:
+            start = world.sample_free(rng, clear)
+            goal = world.sample_free(rng, clear, avoid=start, min_avoid_dist=val_cfg.min_distance_m)
+        except MapError as exc:
+            raise MapError(
+                f"{exc} (drawing validation task {name}: lower validation.min_distance_m, now "
+                f"{val_cfg.min_distance_m:g} m, or validation.clearance_margin_m, now {val_cfg.clearance_margin_m:g} m)"
+            ) from None
         yaw = float(rng.uniform(-math.pi, math.pi))  # drawn every try: one stream, whatever is rejected
         if math.dist(start, goal) > val_cfg.max_distance_m or not reach.connected(start, goal):
             continue
@@ -73,8 +100,20 @@ def _draw_task(
             return task
     raise MapError(
         f"map {world.spec.name}: no validation task with start-goal distance in "
-        f"[{val_cfg.min_distance_m}, {val_cfg.max_distance_m}] m found in {MAX_DRAWS_PER_TASK} draws"
+        f"[{val_cfg.min_distance_m:g}, {val_cfg.max_distance_m:g}] m found in {MAX_DRAWS_PER_TASK} draws "
+        f"(validation.min_distance_m, validation.max_distance_m)"
     )
+
+
+def largest_part_extent(reach: Reachability) -> float:
+    """Diagonal (m) of the bounding box of the largest connected part of the free space."""
+    labels = reach.labels
+    if labels.max() < 0:
+        return 0.0
+    sizes = np.bincount(labels[labels >= 0].ravel())
+    ii, jj = np.nonzero(labels == int(np.argmax(sizes)))
+    cell = reach.grid.cell_m
+    return float(math.hypot((ii.max() - ii.min() + 1) * cell, (jj.max() - jj.min() + 1) * cell))
 
 
 def near_test_task(task: Task, spec: MapSpec, within_m: float) -> bool:

@@ -17,9 +17,13 @@ probability p = (255 - v) / 255, or p = v / 255 with ``negate: 1``. In
 free if p < free_thresh, unknown otherwise. ``scale`` mode differs from
 trinary only in the values it would publish between the thresholds, so its
 occupancy is the same three-way split here; ``raw`` mode publishes v itself
-as a probability and is refused. ``origin: [x, y, yaw]`` is the world pose
-of the image's lower-left corner; a nonzero yaw is refused. The image's row
-0 is its top, so cell (r, c) of an H-row image covers
+as a probability and is refused. A 16-bit grey image reads as map_server
+(GraphicsMagick) reads it, scaled to 8 bits: v = round(v16 / 257). A key
+map_server does not read (``map_type`` is common) is one warning line, not an
+error. ``origin: [x, y, yaw]`` is the world pose of the image's lower-left
+corner: the image is rotated by yaw about that corner. The image's row 0 is
+its top, so cell (r, c) of an H-row image covers, in the image's own frame
+(the world frame when yaw = 0),
 
     x in origin_x + [c, c + 1] * res,   y in origin_y + [H - 1 - r, H - r] * res.
 
@@ -31,6 +35,8 @@ exactly one rectangle, and no free cell in any.
 
 from __future__ import annotations
 
+import difflib
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +57,8 @@ OCCUPIED, FREE, UNKNOWN = 1, 0, -1
 MODES = ("trinary", "scale")
 YAML_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
 
+log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class OccupancyGrid:
@@ -63,6 +71,8 @@ class OccupancyGrid:
     """World position of the image's lower-left corner."""
     source: str
     """The YAML file, for messages."""
+    yaw_rad: float = 0.0
+    """The image's rotation about its lower-left corner (``origin[2]``)."""
 
     def occupied(self, unknown: UnknownAs = "occupied") -> npt.NDArray[np.bool_]:
         """(H, W) bool: occupied cells, and the unknown ones when ``unknown`` is "occupied"."""
@@ -73,7 +83,7 @@ class OccupancyGrid:
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
-        """(xmin, ymin, xmax, ymax) of the image in the world."""
+        """(xmin, ymin, xmax, ymax) of the image in its own frame (the world's when yaw = 0)."""
         h, w = self.state.shape
         x0, y0 = self.origin_xy
         return x0, y0, x0 + w * self.resolution_m, y0 + h * self.resolution_m
@@ -114,13 +124,13 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
-def _origin(src: str, raw: Any) -> tuple[float, float]:
+def _origin(src: str, raw: Any) -> tuple[float, float, float]:
+    """(x, y, yaw) with yaw wrapped to (-pi, pi]; a multiple of 2 pi reads as exactly 0."""
     if not isinstance(raw, list) or len(raw) not in (2, 3):
         raise MapError(f"map yaml {src}: origin: expected [x, y, yaw], got {raw!r}")
     x, y, yaw = (_number(src, f"origin[{k}]", v, -math.inf, math.inf) for k, v in enumerate([*raw, 0.0][:3]))
-    if yaw != 0.0:
-        raise MapError(f"map yaml {src}: origin: a rotated map (yaw {yaw:g} rad) is not supported; rotate the image instead")
-    return x, y
+    wrapped = math.atan2(math.sin(yaw), math.cos(yaw))
+    return x, y, 0.0 if abs(wrapped) < 1e-12 else wrapped
 
 
 def image_path(path: Path, data: dict[str, Any]) -> Path:
@@ -135,14 +145,20 @@ def image_path(path: Path, data: dict[str, Any]) -> Path:
 
 
 def _pixels(src: str, image: Path) -> npt.NDArray[np.float64]:
-    """The image's values in [0, 255] as float64 (H, W): grey as is, colour as the mean of R, G, B."""
+    """The image's values in [0, 255] as float64 (H, W): grey as is, colour as the mean of R, G, B,
+    16-bit grey scaled to 8 bits as GraphicsMagick's ScaleQuantumToChar does, (v16 + 128) // 257."""
     from PIL import Image, UnidentifiedImageError  # local: only importing a ROS map needs it
 
     try:
         with Image.open(image) as img:
             bands = img.getbands()
-            if img.mode in ("I", "I;16", "F"):
-                raise MapError(f"map yaml {src}: image {image}: {img.mode} pixels are not 8-bit grey or colour")
+            if img.mode.startswith("I;16") or img.mode == "I":  # a 16-bit PNG opens as I;16 (or I)
+                wide = np.asarray(img, dtype=np.int64)
+                if wide.min() < 0 or wide.max() > 65535:
+                    raise MapError(f"map yaml {src}: image {image}: {img.mode} pixels outside 0..65535")
+                return ((wide + 128) // 257).astype(np.float64)
+            if img.mode == "F":
+                raise MapError(f"map yaml {src}: image {image}: {img.mode} pixels are not 8- or 16-bit grey or colour")
             colour = len(bands) >= 3 or img.mode == "P"  # a palette image: the mean of its colours' R, G, B
             arr = np.asarray(img.convert("RGBA" if "A" in bands else ("RGB" if colour else "L")), dtype=np.float64)
     except (OSError, UnidentifiedImageError) as exc:
@@ -154,9 +170,11 @@ def read_map_yaml(path: Path) -> OccupancyGrid:
     """Read a map_server YAML and its image (path relative to the YAML's folder)."""
     src = str(path)
     data = read_yaml(path)
-    unknown = [k for k in data if k not in YAML_KEYS]
-    if unknown:
-        raise MapError(f"map yaml {src}: unknown key {unknown[0]!r} (known keys: {', '.join(YAML_KEYS)})")
+    unknown = [str(k) for k in data if k not in YAML_KEYS]
+    if unknown:  # map_server ignores keys it does not read (map_type is common): one line, not a refusal
+        close = [f"{k!r} (did you mean {m[0]!r}?)" if (m := difflib.get_close_matches(k, YAML_KEYS, n=1)) else repr(k)
+                 for k in unknown]
+        log.warning("map yaml %s: ignoring unknown key%s %s", src, "s" if len(unknown) > 1 else "", ", ".join(close))
     for key in ("image", "resolution", "origin"):
         if key not in data:
             raise MapError(f"map yaml {src}: missing key {key!r}")
@@ -171,9 +189,9 @@ def read_map_yaml(path: Path) -> OccupancyGrid:
     mode = data.get("mode", "trinary")
     if mode not in MODES:
         raise MapError(f"map yaml {src}: mode: {mode!r} is not supported (supported: {', '.join(MODES)})")
-    origin = _origin(src, data["origin"])
+    x, y, yaw = _origin(src, data["origin"])
     state = classify(_pixels(src, image_path(path, data)), bool(negate), occ_th, free_th)
-    return OccupancyGrid(state, resolution, origin, src)
+    return OccupancyGrid(state, resolution, (x, y), src, yaw)
 
 
 # ------------------------------------------------------------- geometry

@@ -49,6 +49,14 @@ EPS_M = 1e-9
 """Geometric tolerance: a segment touching a grown obstacle's boundary is free."""
 _CHUNK = 4096
 """Queries box-tested against every polygon at once."""
+_BUCKET_M = 0.5
+"""Side of the buckets that index the grown obstacles' boxes for point queries."""
+_RASTER_M = 0.025
+"""Cell side of the raster that proves segments blocked before the exact test (:meth:`_Free.clear`)."""
+_RASTER_MIN_SEGMENTS = 256
+"""Fewer segments than this go straight to the exact test (the raster is not worth building)."""
+_SEGMENT_CHUNK = 8192
+"""Segments tested at once (the memory of the exact test grows with their count)."""
 
 
 def inflate(poly: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> np.ndarray:
@@ -56,7 +64,26 @@ def inflate(poly: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> np.nda
     plus every vertex q_k = r / cos(π/N) · (cos 2πk/N, sin 2πk/N) of Q_N, convex hull."""
     k = np.arange(sides)
     ring = radius_m / math.cos(math.pi / sides) * np.stack([np.cos(2 * np.pi * k / sides), np.sin(2 * np.pi * k / sides)], 1)
+    if radius_m > 0 and sides % 4 == 0 and _axis_aligned_rect(poly):
+        return _rect_hull(poly, ring)
     return convex_hull((poly[:, None, :] + ring[None, :, :]).reshape(-1, 2))
+
+
+def _axis_aligned_rect(poly: np.ndarray) -> bool:
+    return len(poly) == 4 and len(set(poly[:, 0].tolist())) == 2 and len(set(poly[:, 1].tolist())) == 2
+
+
+def _rect_hull(poly: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    """:func:`convex_hull` of an axis-aligned rectangle plus the ring, without the sort: each corner
+    keeps the ring's vertices of its own quadrant (both ends included), in the order and with the
+    rounding that the monotone chain gives (from the lowest-left point counter-clockwise). An
+    imported map holds thousands of rectangles; the general hull is the slow part of growing them."""
+    (x0, x1), (y0, y1) = sorted(set(poly[:, 0].tolist())), sorted(set(poly[:, 1].tolist()))
+    q = len(ring) // 4
+    corners = ((x0, y0, [*range(2 * q, 3 * q + 1)]), (x1, y0, [*range(3 * q, 4 * q), 0]),
+               (x1, y1, [*range(0, q + 1)]), (x0, y1, [*range(q, 2 * q + 1)]))
+    pts = np.concatenate([np.array([x, y]) + ring[idx] for x, y, idx in corners])
+    return np.round(pts, 12) + 0.0  # + 0.0: no -0.0, as the chain's float tuples give none
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
@@ -111,6 +138,48 @@ class _Free:
         self.has_core = np.array(rect, dtype=bool)
         self.core_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) + 2 * EPS_M
         self.core_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) - 2 * EPS_M
+        self._index_boxes()
+        self.radius_m, self.bounds = radius_m, spec.bounds
+        self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
+        self.raster: np.ndarray | None = None
+        """Lazily built: upper bounds of the obstacles' distance at the raster's cell centres."""
+
+    def _index_boxes(self) -> None:
+        """A uniform grid of ``_BUCKET_M`` buckets over the polygons' boxes: bucket b holds every
+        polygon whose box overlaps it (sorted by bucket, ``bucket_poly[bucket_start[b]:bucket_start[b + 1]]``).
+        A point query meets only its bucket's polygons: a superset of the boxes that hold it."""
+        if not len(self.polys):
+            self.bucket_origin, self.bucket_shape = np.zeros(2), (1, 1)
+            self.bucket_start, self.bucket_poly = np.zeros(2, dtype=np.intp), np.zeros(0, dtype=np.intp)
+            return
+        self.bucket_origin = self.poly_lo.min(axis=0)
+        top = np.floor((self.poly_hi.max(axis=0) - self.bucket_origin) / _BUCKET_M).astype(np.intp)
+        self.bucket_shape = (int(top[0]) + 1, int(top[1]) + 1)
+        lo = np.floor((self.poly_lo - self.bucket_origin) / _BUCKET_M).astype(np.intp)
+        hi = np.floor((self.poly_hi - self.bucket_origin) / _BUCKET_M).astype(np.intp)
+        nx, ny = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+        count = nx * ny
+        poly = np.repeat(np.arange(len(self.polys)), count)
+        k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        bx, by = lo[poly, 0] + k // ny[poly], lo[poly, 1] + k % ny[poly]
+        bucket = bx * self.bucket_shape[1] + by
+        order = np.argsort(bucket, kind="stable")
+        self.bucket_poly = poly[order]
+        self.bucket_start = np.searchsorted(bucket[order], np.arange(self.bucket_shape[0] * self.bucket_shape[1] + 1))
+
+    def _near_points(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point, polygon) index pairs for every polygon whose box may hold the point (its bucket's)."""
+        b = np.floor((pts - self.bucket_origin) / _BUCKET_M).astype(np.intp)
+        inside = (b[:, 0] >= 0) & (b[:, 0] < self.bucket_shape[0]) & (b[:, 1] >= 0) & (b[:, 1] < self.bucket_shape[1])
+        item = np.nonzero(inside)[0]
+        bucket = b[item, 0] * self.bucket_shape[1] + b[item, 1]
+        first, count = self.bucket_start[bucket], self.bucket_start[bucket + 1] - self.bucket_start[bucket]
+        rep = np.repeat(np.arange(len(item)), count)
+        k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        poly = self.bucket_poly[first[rep] + k]
+        p = pts[item[rep]]
+        hit = np.all((p >= self.poly_lo[poly]) & (p <= self.poly_hi[poly]), axis=1)
+        return item[rep][hit], poly[hit]
 
     def _near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(item, polygon) index pairs whose boxes overlap, for items with boxes [lo_e, hi_e]."""
@@ -132,11 +201,13 @@ class _Free:
 
     def free(self, pts: np.ndarray) -> np.ndarray:
         """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
+        if len(pts) > _SEGMENT_CHUNK:  # bounded memory, as in clear()
+            return np.concatenate([self.free(pts[k : k + _SEGMENT_CHUNK]) for k in range(0, len(pts), _SEGMENT_CHUNK)])
         xmin, ymin, xmax, ymax = self.box
         ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
         ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
         if len(self.polys) and len(pts):
-            item, poly = self._near(pts, pts)
+            item, poly = self._near_points(pts)
             rows, first, pair = self._rows(poly)
             if len(item):
                 p = pts[item[pair]]
@@ -148,8 +219,79 @@ class _Free:
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(E,) whether each segment a_e b_e (endpoints free) crosses no grown obstacle's interior.
 
-        Cyrus-Beck: on a_e + t d_e, half-plane h holds strictly where f_h(t) = α_eh + t β_eh < -ε;
-        the segment enters polygon j's interior iff max_h lower bound < min_h upper bound in [0, 1]."""
+        Many segments are first sieved by :meth:`_surely_blocked` (a segment it marks is blocked
+        for the exact test too), and the rest get the exact test, :meth:`_clear_exact`."""
+        if len(a) > _SEGMENT_CHUNK:  # bounded memory: the exact test's rows grow with polygons x segments
+            return np.concatenate([self.clear(a[k : k + _SEGMENT_CHUNK], b[k : k + _SEGMENT_CHUNK])
+                                   for k in range(0, len(a), _SEGMENT_CHUNK)])
+        if len(a) < _RASTER_MIN_SEGMENTS or not len(self.polys) or self.radius_m <= 4 * _RASTER_M:
+            return self._clear_exact(a, b)
+        ok = ~self._surely_blocked(a, b)
+        rest = np.nonzero(ok)[0]
+        ok[rest] = self._clear_exact(a[rest], b[rest])
+        return ok
+
+    def _build_raster(self) -> np.ndarray:
+        """(nx, ny) upper bounds u_c of the distance from cell centre c to the nearest obstacle:
+        the distance to the nearest centre that lies in an obstacle (scipy's exact Euclidean
+        distance transform); inf where no centre lies in one."""
+        from scipy import ndimage  # local: only a planner over many obstacles needs it
+
+        xmin, ymin, xmax, ymax = self.bounds
+        self.raster_origin = np.array([xmin, ymin])
+        nx, ny = max(1, math.ceil((xmax - xmin) / _RASTER_M)), max(1, math.ceil((ymax - ymin) / _RASTER_M))
+        inside = np.zeros((nx, ny), dtype=bool)
+        xs, ys = xmin + (np.arange(nx) + 0.5) * _RASTER_M, ymin + (np.arange(ny) + 0.5) * _RASTER_M
+        for poly in self.obstacles:
+            (x0, y0), (x1, y1) = poly.min(axis=0), poly.max(axis=0)
+            i0, i1 = np.searchsorted(xs, x0), np.searchsorted(xs, x1, side="right")
+            j0, j1 = np.searchsorted(ys, y0), np.searchsorted(ys, y1, side="right")
+            if i0 >= i1 or j0 >= j1:
+                continue
+            gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
+            e = np.roll(poly, -1, axis=0) - poly  # CCW: inside is left of every edge
+            cross = e[:, 0, None, None] * (gy - poly[:, 1, None, None]) - e[:, 1, None, None] * (gx - poly[:, 0, None, None])
+            inside[i0:i1, j0:j1] |= np.all(cross >= 0, axis=0)
+        if not inside.any():
+            return np.full((nx, ny), np.inf)
+        return np.asarray(ndimage.distance_transform_edt(~inside), dtype=np.float64) * _RASTER_M
+
+    def _surely_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(E,) segments proven to cross a grown obstacle's interior: a point p on the segment
+        whose obstacle distance is below r - 1e-6 lies inside the obstacle grown by the disc,
+        which lies inside the grown polygon (module docstring), so the exact test blocks it too.
+        The distance is bounded above by |p - c| + u_c for p's raster cell c (1-Lipschitz).
+        Points every 0.5 m first, then every 0.1 m on the segments still open."""
+        if self.raster is None:
+            self.raster = self._build_raster()
+        raster, nx, ny = self.raster, self.raster.shape[0], self.raster.shape[1]
+        out = np.zeros(len(a), dtype=bool)
+        limit = self.radius_m - 1e-6
+        for spacing in (0.5, 0.1):
+            todo = np.nonzero(~out)[0]
+            count = np.ceil(np.linalg.norm(b[todo] - a[todo], axis=1) / spacing).astype(np.intp) + 1
+            edges = np.concatenate([[0], np.cumsum(count)])
+            k0 = 0
+            while k0 < len(todo):  # chunks of about 400k sample points
+                k1 = int(np.searchsorted(edges, edges[k0] + 400_000, side="right")) - 1
+                k1 = max(k1, k0 + 1)
+                seg = np.repeat(np.arange(k0, k1), count[k0:k1])
+                step = np.arange(len(seg)) - (edges[seg] - edges[k0])
+                t = step / np.maximum(count[seg] - 1, 1)
+                e = todo[seg]
+                p = a[e] + t[:, None] * (b[e] - a[e])
+                cell = np.floor((p - self.raster_origin) / _RASTER_M).astype(np.intp)
+                ci, cj = np.clip(cell[:, 0], 0, nx - 1), np.clip(cell[:, 1], 0, ny - 1)
+                centre = self.raster_origin + (np.stack([ci, cj], axis=1) + 0.5) * _RASTER_M
+                upper = np.linalg.norm(p - centre, axis=1) + raster[ci, cj]
+                out[np.unique(e[upper < limit])] = True
+                k0 = k1
+        return out
+
+    def _clear_exact(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """:meth:`clear` by Cyrus-Beck: on a_e + t d_e, half-plane h holds strictly where
+        f_h(t) = α_eh + t β_eh < -ε; the segment enters polygon j's interior iff max_h lower
+        bound < min_h upper bound in [0, 1]."""
         ok = np.ones(len(a), dtype=bool)
         if not len(self.polys) or not len(a):
             return ok
@@ -206,6 +348,9 @@ class _Graph:
             nxt.append(np.roll(poly, -1, axis=0))
         all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
         keep = self.space.free(all_v)
+        if verts:
+            owner = np.repeat(np.arange(len(verts)), [len(v) for v in verts])
+            keep[np.nonzero(keep)[0][self._flat(all_v[keep], owner[keep])]] = False
         self.nodes = all_v[keep]
         self.to_prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep] - self.nodes
         self.to_next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep] - self.nodes
@@ -222,6 +367,35 @@ class _Graph:
                 self.adj[u].append((v, w))
                 self.adj[v].append((u, w))
 
+    def _flat(self, nodes: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        """(N,) whether each free vertex touches another grown polygon so that, at the vertex,
+        the two polygons together fill at least a half-plane: there the free space is flat or
+        concave, and a shortest path never bends at a point where the free space is not reflex
+        (module docstring), so the vertex is no node. An imported map's rectangles meet along
+        shared sides, and their grown corners there would otherwise be thousands of idle nodes."""
+        out = np.zeros(len(nodes), dtype=bool)
+        space = self.space
+        item, poly = space._near_points(nodes)
+        other = owner[item] != poly
+        item, poly = item[other], poly[other]
+        if not len(item):
+            return out
+        rows, first, pair = space._rows(poly)
+        p = nodes[item[pair]]
+        f = p[:, 0] * space.normals[rows, 0] + p[:, 1] * space.normals[rows, 1] - space.offsets[rows]
+        touching = np.maximum.reduceat(f, first) <= 1e-7  # in the closed polygon
+        for k, b in zip(item[touching].tolist(), poly[touching].tolist()):
+            if out[k]:
+                continue
+            a_start, a_span = _cone_arc(self._own_polygon(owner[k], nodes[k]))
+            b_start, b_span = _cone_arc(_local_cone(space.polys[b], nodes[k]))
+            out[k] = _arc_union(a_start, a_span, b_start, b_span) >= math.pi - 1e-9
+        return out
+
+    def _own_polygon(self, j: int, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(to_next, to_prev) of vertex ``v`` of grown polygon ``j``."""
+        return _local_cone(self.space.polys[j], v)
+
     def _tangent(self, idx: np.ndarray, other: np.ndarray) -> np.ndarray:
         """Whether the line from node idx_e to point other_e is tangent to the node's polygon there
         (both polygon neighbours on one side): only such edges can lie on a shortest path."""
@@ -236,6 +410,39 @@ class _Graph:
         cand = idx[self._tangent(idx, np.broadcast_to(p, (n, 2)))]
         ok = self.space.clear(np.broadcast_to(p, (len(cand), 2)), self.nodes[cand])
         return [(int(k), math.dist(p, self.nodes[k])) for k in cand[ok]]
+
+
+def _local_cone(poly: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The directions (to_next, to_prev) that bound convex CCW ``poly``'s interior at the boundary
+    point ``v``: its neighbours' directions at a vertex, (e, -e) on the interior of an edge e."""
+    gap = np.linalg.norm(poly - v, axis=1)
+    k = int(np.argmin(gap))
+    if gap[k] <= 1e-7:
+        return poly[(k + 1) % len(poly)] - poly[k], poly[k - 1] - poly[k]
+    e = np.roll(poly, -1, axis=0) - poly
+    cross = e[:, 0] * (v[1] - poly[:, 1]) - e[:, 1] * (v[0] - poly[:, 0])
+    k = int(np.argmin(np.abs(cross) / np.linalg.norm(e, axis=1)))  # the edge v lies on
+    return e[k], -e[k]
+
+
+def _cone_arc(cone: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """(start angle, span) of the interior cone from to_next counter-clockwise to to_prev."""
+    to_next, to_prev = cone
+    start = math.atan2(float(to_next[1]), float(to_next[0]))
+    span = (math.atan2(float(to_prev[1]), float(to_prev[0])) - start) % (2 * math.pi)
+    return start, span
+
+
+def _arc_union(a0: float, a_span: float, b0: float, b_span: float) -> float:
+    """The angle the union of two arcs of the circle covers when they meet (0.0 when they do not)."""
+    tol = 1e-9
+    d = (b0 - a0) % (2 * math.pi)
+    if d <= a_span + tol:
+        return min(2 * math.pi, max(a_span, d + b_span))
+    d = (a0 - b0) % (2 * math.pi)
+    if d <= b_span + tol:
+        return min(2 * math.pi, max(b_span, d + a_span))
+    return 0.0
 
 
 def _cone(d: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray) -> np.ndarray:
