@@ -311,7 +311,7 @@ def cached_import(yaml_path: Path, options: ImportOptions = ImportOptions()) -> 
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            log.info("map %s: another process is converting it into %s; waiting for it", yaml_path, out)
+            log.info("map %s: waiting for another process that is converting it (%s)", yaml_path, out)
             fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             if out.is_file():  # the other process wrote it while this one waited

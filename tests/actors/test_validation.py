@@ -93,9 +93,13 @@ def test_reachability_separates_walled_off_parts() -> None:
     assert not reach.connected((4.0, 4.0), (4.0, 4.0))  # inside the wall: in no part
 
 
-def test_impossible_bounds_fail_with_the_map_named() -> None:
-    with pytest.raises(MapError, match="env1"):
-        validation_tasks(CFG.env, ValidationConfig(tasks=2, min_distance_m=11.0, max_distance_m=12.0))
+def test_bounds_the_map_cannot_hold_are_fitted_to_it_and_said(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("INFO", logger="scenaug.actors.validation"):
+        tasks = validation_tasks(CFG.env, ValidationConfig(tasks=2, min_distance_m=11.0, max_distance_m=12.0))
+    assert len(tasks) == 2  # env1's free part spans 10.7 m: drawn at least 3.7 m apart
+    assert any("validation.min_distance_m=11" in r.getMessage() and "env1" in r.getMessage() for r in caplog.records)
+    with pytest.raises(MapError, match=r"env1.*validation\.min_distance_m"):
+        validation_tasks(CFG.env, ValidationConfig(tasks=2, min_distance_m=11.0, max_distance_m=12.0, clearance_margin_m=3.5))
 
 
 @pytest.mark.parametrize(

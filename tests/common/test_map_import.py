@@ -56,7 +56,7 @@ def test_office_tasks_are_clear_solvable_and_their_stored_lengths_recompute(offi
         assert task.optimal_length_m >= math.dist(task.start_xy, task.goal_xy) - 1e-5
         blocked += not line_of_sight(spec, task.start_xy, task.goal_xy)
     assert blocked >= 16  # the suites' generator: at least 80% go round something
-    assert data["bounds"] == [-10.0, -10.0, 10.0, 10.0]  # the image extent from the origin
+    assert data["bounds"] == pytest.approx([-9.4, -9.4, 9.45, 9.45])  # the free part's box, in the image's frame
 
 
 def test_tasks_are_seeded(tmp_path: Path) -> None:
@@ -71,7 +71,7 @@ def test_the_written_file_loads_with_its_walls_and_stored_lengths(tmp_path: Path
     path = write_room(tmp_path, room_pixels())
     data = import_map(path, ImportOptions(pairs=3))
     spec = load_map(write_map(data, tmp_path / "out" / "room.json"))
-    assert spec.name == "room" and spec.bounds == (1.0, -2.0, 5.0, 1.0)
+    assert spec.name == "room" and spec.bounds == pytest.approx((1.1, -1.9, 4.9, 0.9))  # cropped to the free cells
     assert len(spec.walls) == len(data["walls"]) > 0
     assert [t.optimal_length_m for t in spec.tasks] == [t["optimal_length_m"] for t in data["tasks"]]
     seg_a, _ = spec.segments()

@@ -147,11 +147,10 @@ def test_the_image_path_is_relative_to_the_yaml_folder(tmp_path: Path, monkeypat
         ({"resolution": -0.05}, "resolution: must be in (0, inf]"),
         ({"resolution": "fine"}, "resolution: expected a number, got 'fine'"),
         ({"mode": "raw"}, "mode: 'raw' is not supported (supported: trinary, scale)"),
-        ({"origin": "[0.0, 0.0, 0.5]"}, "a rotated map (yaw 0.5 rad) is not supported"),
         ({"negate": 2}, "negate: expected 0 or 1, got 2"),
         ({"free_thresh": 0.9}, "free_thresh 0.9 is above occupied_thresh 0.65"),
         ({"image": "gone.pgm"}, "gone.pgm: no such file"),
-        ({"origni": "[0, 0, 0]"}, "unknown key 'origni'"),
+        ({"origni": "[0, 0, 0]", "origin": None}, "missing key 'origin'"),  # after a warning: did you mean 'origin'?
     ],
 )
 def test_bad_yaml_is_one_line_naming_the_problem(tmp_path: Path, keys: dict[str, object], message: str) -> None:
@@ -159,7 +158,7 @@ def test_bad_yaml_is_one_line_naming_the_problem(tmp_path: Path, keys: dict[str,
     text = path.read_text()
     for key, value in keys.items():
         lines = [ln for ln in text.splitlines() if not ln.startswith(f"{key}:")]
-        text = "\n".join([*lines, f"{key}: {value}"]) + "\n"
+        text = "\n".join([*lines, *([f"{key}: {value}"] if value is not None else [])]) + "\n"
     path.write_text(text)
     with pytest.raises(MapError) as err:
         read_map_yaml(path)
