@@ -1,6 +1,7 @@
 """Importing a ROS map, and the env on it: the office floor of the tests' data.
 
     .venv/bin/python bench/map_import.py [--rounds 5] [--round-s 1.0] [--imports 3] [--jagged P]
+    .venv/bin/python bench/map_import.py --public      # the public maps' import table, then exit
 
 The map is ``tests/common/data/office.yaml`` (20 x 20 m at 5 cm, 400 x 400
 cells: rooms, corridors, 1 m doors, desks, pillars, specks; written by
@@ -24,12 +25,21 @@ free cell touching an obstacle turned occupied with probability P, seeded):
 the rectangle count and the import time it costs (minutes at P = 0.3; the
 planner's visibility graph over thousands of small rectangles dominates).
 
+``--public`` prints the import table of the public ROS maps vendored in
+``tests/common/data/`` (TurtleBot3's ``map.yaml``, nav2's ``tb3_sandbox``,
+``depot``, ``warehouse`` and ``map_circular``) and of a 4000 x 4000 image at
+5 cm holding one 8 x 6 m room in unknown space: each imported with the default
+options (20 tasks) in a fresh interpreter, its wall seconds and peak RSS
+(``ru_maxrss``), as a Markdown table.
+
 Not a test: nothing asserts on speed.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import os
 import statistics
 import subprocess
@@ -48,7 +58,46 @@ from scenaug.common.map_import import ImportOptions, import_map
 from scenaug.common.maps import load_map
 from scenaug.common.occupancy import UNKNOWN, read_map_yaml
 
-OFFICE = Path(__file__).resolve().parents[1] / "tests" / "common" / "data" / "office.yaml"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "common" / "data"
+OFFICE = DATA / "office.yaml"
+PUBLIC = [("TurtleBot3 `map.yaml`", DATA / "turtlebot3" / "map.yaml"), ("nav2 `tb3_sandbox`", DATA / "nav2" / "tb3_sandbox.yaml"),
+          ("nav2 `depot` (trinary)", DATA / "nav2" / "depot.yaml"), ("nav2 `warehouse` (0.03 m)", DATA / "nav2" / "warehouse.yaml"),
+          ("nav2 `map_circular`", DATA / "nav2" / "map_circular.yaml")]
+MEASURE = """
+import json, resource, sys, time
+from pathlib import Path
+from scenaug.common.errors import MapError
+from scenaug.common.map_import import ImportOptions, import_map
+t0 = time.perf_counter()
+try:
+    data = import_map(Path(sys.argv[1]), ImportOptions())
+    result = f"imports: {len(data['obstacles'])} rectangles, {len(data['tasks'])} tasks"
+except MapError as exc:
+    result = f"fails: {exc}"
+print(json.dumps({"s": time.perf_counter() - t0, "mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "result": result}))
+"""
+
+
+def public_table(scratch: Path) -> None:
+    """The ``--public`` table (module docstring), one fresh interpreter per map."""
+    from PIL import Image
+
+    px = np.full((4000, 4000), 205, dtype=np.uint8)
+    px[1940:2060, 1920:2080] = 0
+    px[1943:2057, 1923:2077] = 254
+    px[1980:2020, 1998:2001] = 0
+    Image.fromarray(px).save(scratch / "vast.png")
+    (scratch / "vast.yaml").write_text("image: vast.png\nresolution: 0.05\norigin: [-100.0, -100.0, 0.0]\n"
+                                       "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    print("| map (public repos) | size | import | peak memory | result |")
+    print("|---|---|---|---|---|")
+    for label, path in [*PUBLIC, ("a 4000² map with an 8×6 m room in unknown space", scratch / "vast.yaml")]:
+        grid = read_map_yaml(path)
+        h, w = grid.state.shape
+        size = f"{w}² px at {grid.resolution_m:g} m" if w == h else f"{w}×{h} px at {grid.resolution_m:g} m"
+        done = subprocess.run([sys.executable, "-c", MEASURE, str(path)], capture_output=True, text=True, check=True)
+        got = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"| {label} | {size} | {got['s']:.1f} s | {got['mb']:.0f} MB | {got['result']} |", flush=True)
 
 
 def time_import(n: int) -> tuple[float, float, dict[str, object]]:
@@ -140,8 +189,14 @@ def main() -> int:
     ap.add_argument("--round-s", type=float, default=1.0)
     ap.add_argument("--imports", type=int, default=3)
     ap.add_argument("--jagged", type=float, default=None, metavar="P", help="also import the office with ragged walls")
+    ap.add_argument("--public", action="store_true", help="the public maps' import table, then exit")
     args = ap.parse_args()
     print(machine_line("numpy", "scipy", "pillow", "pymunk"))
+    if args.public:
+        logging.disable(logging.WARNING)  # map_circular's map_type warning is not a figure
+        with tempfile.TemporaryDirectory(prefix="scenaug-bench-public-") as scratch:
+            public_table(Path(scratch))
+        return 0
     with tempfile.TemporaryDirectory(prefix="scenaug-bench-maps-") as scratch:
         os.environ["SCENAUG_CACHE"] = scratch  # env.map=office.yaml converts into it, and it goes at the end
         rates = measure(args)
