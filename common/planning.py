@@ -138,6 +138,8 @@ class _Free:
         self.has_core = np.array(rect, dtype=bool)
         self.core_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) + 2 * EPS_M
         self.core_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) - 2 * EPS_M
+        self.rect_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
+        self.rect_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
         self._index_boxes()
         self.radius_m, self.bounds = radius_m, spec.bounds
         self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
@@ -185,8 +187,11 @@ class _Free:
         """(item, polygon) index pairs whose boxes overlap, for items with boxes [lo_e, hi_e]."""
         items, polys = [], []
         for k in range(0, len(lo), _CHUNK):  # (chunk, P) box tests keep the memory bounded
-            hit = np.all(lo[k : k + _CHUNK, None, :] <= self.poly_hi[None], axis=2)
-            hit &= np.all(hi[k : k + _CHUNK, None, :] >= self.poly_lo[None], axis=2)
+            lo_k, hi_k = lo[k : k + _CHUNK], hi[k : k + _CHUNK]
+            hit = lo_k[:, 0, None] <= self.poly_hi[None, :, 0]  # 2-D compares: no (chunk, P, 2) arrays
+            hit &= lo_k[:, 1, None] <= self.poly_hi[None, :, 1]
+            hit &= hi_k[:, 0, None] >= self.poly_lo[None, :, 0]
+            hit &= hi_k[:, 1, None] >= self.poly_lo[None, :, 1]
             e, p = np.nonzero(hit)
             items.append(e + k)
             polys.append(p)
@@ -288,6 +293,37 @@ class _Free:
                 k0 = k1
         return out
 
+    def _rect_distance_sieve(
+        self, a: np.ndarray, b: np.ndarray, item: np.ndarray, poly: np.ndarray, ok: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Settle (segment, grown rectangle) pairs by the segment's distance δ to the rectangle R:
+        R ⊕ D(r) ⊆ G ⊆ R ⊕ D(r') with r' = r / cos(π/N). If 0 < δ and δ >= r' - ε/2, no point of
+        the segment lies deeper than ε/2 in G, so Cyrus-Beck (which needs depth > ε) passes it: the
+        pair is dropped. If δ < r - 1e-6, a point of the segment lies 1e-6 deep in G, and not at an
+        end (the ends are free): the segment is blocked. Only the pairs in between stay; a segment
+        along a wall's grown face (δ = r') no longer costs a Cyrus-Beck per rectangle it passes."""
+        rect = self.has_core[poly]
+        e, j = item[rect], poly[rect]
+        lo, hi = self.rect_lo[j], self.rect_hi[j]
+        pa, pb = a[e], b[e]
+        d = pb - pa
+        apart = _slab_span(pa, d, lo, hi) < 0
+        box_a = np.linalg.norm(np.maximum(np.maximum(lo - pa, pa - hi), 0.0), axis=1)
+        box_b = np.linalg.norm(np.maximum(np.maximum(lo - pb, pb - hi), 0.0), axis=1)
+        gap = np.minimum(box_a, box_b)
+        dd = np.maximum(np.einsum("nk,nk->n", d, d), 1e-300)
+        for cx, cy in ((lo[:, 0], lo[:, 1]), (hi[:, 0], lo[:, 1]), (hi[:, 0], hi[:, 1]), (lo[:, 0], hi[:, 1])):
+            t = np.clip(((cx - pa[:, 0]) * d[:, 0] + (cy - pa[:, 1]) * d[:, 1]) / dd, 0.0, 1.0)
+            gap = np.minimum(gap, np.hypot(pa[:, 0] + t * d[:, 0] - cx, pa[:, 1] + t * d[:, 1] - cy))
+        gap = np.where(apart, gap, 0.0)
+        outer = self.radius_m / math.cos(math.pi / ARC_SIDES)
+        settled_clear = apart & (gap > 0) & (gap >= outer - EPS_M / 2)
+        blocked = gap < self.radius_m - 1e-6
+        ok[e[blocked]] = False
+        keep = np.ones(len(item), dtype=bool)
+        keep[np.nonzero(rect)[0][settled_clear | blocked]] = False
+        return item[keep], poly[keep]
+
     def _clear_exact(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """:meth:`clear` by Cyrus-Beck: on a_e + t d_e, half-plane h holds strictly where
         f_h(t) = α_eh + t β_eh < -ε; the segment enters polygon j's interior iff max_h lower
@@ -301,6 +337,9 @@ class _Free:
         core = self.has_core[poly]
         through = _slab_span(a[item[core]], b[item[core]] - a[item[core]], self.core_lo[poly[core]], self.core_hi[poly[core]])
         ok[item[core][through > 2 * EPS_M]] = False
+        item, poly = item[ok[item]], poly[ok[item]]
+        if self.has_core.any():  # grown rectangles: their distance to the segment decides most pairs
+            item, poly = self._rect_distance_sieve(a, b, item, poly, ok)
         item, poly = item[ok[item]], poly[ok[item]]  # Cyrus-Beck for the segments still open
         if not len(item):
             return ok
