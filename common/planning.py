@@ -64,7 +64,10 @@ def inflate(poly: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> np.nda
     plus every vertex q_k = r / cos(π/N) · (cos 2πk/N, sin 2πk/N) of Q_N, convex hull."""
     k = np.arange(sides)
     ring = radius_m / math.cos(math.pi / sides) * np.stack([np.cos(2 * np.pi * k / sides), np.sin(2 * np.pi * k / sides)], 1)
-    if radius_m > 0 and sides % 4 == 0 and _axis_aligned_rect(poly):
+    if sides % 4 == 0 and _axis_aligned_rect(poly):
+        if radius_m == 0:  # the ring is the origin repeated: the hull is the rectangle, lowest-left first
+            (x0, x1), (y0, y1) = sorted(set(poly[:, 0].tolist())), sorted(set(poly[:, 1].tolist()))
+            return np.round(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), 12) + 0.0
         return _rect_hull(poly, ring)
     return convex_hull((poly[:, None, :] + ring[None, :, :]).reshape(-1, 2))
 
@@ -121,7 +124,7 @@ class _Free:
         self.polys = [inflate(np.asarray(p, dtype=np.float64), radius_m) for p in spec.obstacles]
         normals, offsets, starts = [], [], [0]
         for poly in self.polys:
-            e = np.roll(poly, -1, axis=0) - poly
+            e = np.concatenate([poly[1:], poly[:1]]) - poly  # np.roll, without its overhead per polygon
             n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]  # outward for CCW
             normals.append(n)
             offsets.append(np.einsum("vk,vk->v", n, poly))
@@ -383,8 +386,8 @@ class _Graph:
         verts, prev, nxt = [], [], []
         for poly in self.space.polys:
             verts.append(poly)
-            prev.append(np.roll(poly, 1, axis=0))
-            nxt.append(np.roll(poly, -1, axis=0))
+            prev.append(np.concatenate([poly[-1:], poly[:-1]]))
+            nxt.append(np.concatenate([poly[1:], poly[:1]]))
         all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
         keep = self.space.free(all_v)
         if verts:
