@@ -71,7 +71,8 @@ from scenaug.common.map_import import ImportOptions, import_map
 t0 = time.perf_counter()
 try:
     data = import_map(Path(sys.argv[1]), ImportOptions())
-    result = f"imports: {len(data['obstacles'])} rectangles, {len(data['tasks'])} tasks"
+    n = len(data['obstacles'])
+    result = f"imports: {n} rectangle{'s' if n != 1 else ''}, {len(data['tasks'])} tasks"
 except MapError as exc:
     result = f"fails: {exc}"
 print(json.dumps({"s": time.perf_counter() - t0, "mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "result": result}))

@@ -3,7 +3,7 @@
 them, once per fleet, and train by default.
 
 Time and memory are measured in a fresh interpreter (``resource.getrusage`` ru_maxrss), with
-generous bounds: CI is a busy 2-core box.
+generous bounds: CI is a busy 2-core box. Tests that start processes are in the slow tier.
 """
 
 from __future__ import annotations
@@ -33,8 +33,7 @@ from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 DATA = Path(__file__).resolve().parent / "data"
 TB3 = DATA / "turtlebot3" / "map.yaml"
 NAV2 = DATA / "nav2"
-FAST_MAPS = [TB3, pytest.param(NAV2 / "tb3_sandbox.yaml", marks=pytest.mark.slow),
-             pytest.param(NAV2 / "map_circular.yaml", marks=pytest.mark.slow)]
+FAST_MAPS = [TB3, NAV2 / "tb3_sandbox.yaml", NAV2 / "map_circular.yaml"]
 IMPORT_S, PEAK_MB = 15.0, 500.0
 
 MEASURE = """
@@ -68,6 +67,7 @@ def room_in_unknown(folder: Path, side_cells: int = 4000) -> Path:
 # ---------------------------------------------------------------- speed and memory
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", FAST_MAPS, ids=["turtlebot3", "tb3_sandbox", "map_circular"])
 def test_the_canonical_384_square_maps_import_within_bounds(path: Path) -> None:
     got = measure_import(path)
@@ -75,6 +75,7 @@ def test_the_canonical_384_square_maps_import_within_bounds(path: Path) -> None:
     assert got["seconds"] <= IMPORT_S and got["peak_mb"] <= PEAK_MB, got  # 122-182 s before the crop and the grid draw
 
 
+@pytest.mark.slow
 def test_a_small_room_in_a_vast_unknown_image_imports_within_bounds(tmp_path: Path) -> None:
     got = measure_import(room_in_unknown(tmp_path))
     assert got["tasks"] == 20
@@ -172,6 +173,7 @@ print(f"loaded {len(spec.tasks)} tasks", flush=True)
 """
 
 
+@pytest.mark.slow
 def test_processes_with_a_cold_cache_convert_a_map_once_and_the_others_wait(tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     env = {**os.environ, "SCENAUG_CACHE": str(cache)}
@@ -191,6 +193,7 @@ def test_processes_with_a_cold_cache_convert_a_map_once_and_the_others_wait(tmp_
     assert [p.name for p in cache.iterdir()] == [p.name for p in cache.glob("map-*.json")]  # no lock left
 
 
+@pytest.mark.slow
 def test_a_waiter_says_so_while_the_lock_is_held(tmp_path: Path) -> None:
     import fcntl
 
@@ -217,6 +220,7 @@ def test_a_waiter_says_so_while_the_lock_is_held(tmp_path: Path) -> None:
 # ---------------------------------------------------------------- it trains by default
 
 
+@pytest.mark.slow
 def test_the_validation_draw_fits_a_small_map(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from scenaug.actors.validation import validation_tasks
 
