@@ -33,10 +33,10 @@ def test_import_writes_a_map_that_loads_and_says_what_it_holds(tmp_path: Path, c
     assert main(argv) == 0
     spec = load_map(out)
     assert len(spec.tasks) == 3 and all(t.optimal_length_m for t in spec.tasks)
-    # the speck dropped: outer walls at the image border (4 rectangles) + the pillar; no wall touches the speck
-    assert len(spec.obstacles) == 5
+    # the speck dropped, the outer walls cropped away (the bounds are the walls there): the pillar is left
+    assert len(spec.obstacles) == 1 and spec.bounds == pytest.approx((0.1, 0.1, 3.9, 2.9))
     line = capsys.readouterr().out.strip()
-    assert line.startswith(f"wrote {out}: lab 4 x 3 m, 5 rectangles, ") and " 3 tasks (converted in " in line
+    assert line.startswith(f"wrote {out}: lab 3.8 x 2.8 m, 1 rectangles, ") and " 3 tasks (converted in " in line
 
 
 def test_show_draws_the_yaml_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -46,8 +46,9 @@ def test_show_draws_the_yaml_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert main(["maps", "show", str(source), "--png", str(png), "--px-per-m", "40"]) == 0
     with Image.open(png) as img:
         pixels = np.asarray(img.convert("RGB"))
-    # the pillar (x 1.5..2 m, y 1.25..1.75 m) is drawn grey at 40 px/m inside the 30 px margin
-    assert tuple(pixels[30 + int((3.0 - 1.5) * 40), 30 + int(1.75 * 40)]) == (150, 150, 150)
+    # the pillar (x 1.5..2 m, y 1.25..1.75 m) is drawn grey at 40 px/m inside the 30 px margin; the map is
+    # cropped to its free cells, x 0.1..3.9 m, y 0.1..2.9 m
+    assert tuple(pixels[30 + int((2.9 - 1.5) * 40), 30 + int((1.75 - 0.1) * 40)]) == (150, 150, 150)
     assert len(list((tmp_path / "cache").iterdir())) == 1
 
 
