@@ -44,6 +44,7 @@ import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -51,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from scenaug.common.errors import MapError
-from scenaug.common.map_geometry import Walls, parse_walls, polygon_signed_distance
+from scenaug.common.map_geometry import Walls, parse_walls
 
 Point = tuple[float, float]
 Polygon = tuple[Point, ...]
@@ -151,9 +152,43 @@ class MapSpec:
         best = np.minimum.reduce(
             [pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]]
         )
-        for poly in self.obstacles:
-            best = np.minimum(best, polygon_signed_distance(np.array(poly), pts))
+        if self.obstacles and len(pts):
+            best = np.minimum(best, obstacle_signed_distances(self, pts).min(axis=1))
         return best
+
+
+@lru_cache(maxsize=16)
+def _edge_table(spec: MapSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every obstacle's edges a -> b (each polygon's vertices and their roll by one), stacked,
+    and the first edge of each polygon: one numpy pass measures every obstacle."""
+    polys = [np.array(poly) for poly in spec.obstacles]
+    a = np.concatenate(polys)
+    b = np.concatenate([np.roll(poly, -1, axis=0) for poly in polys])
+    starts = np.cumsum([0] + [len(poly) for poly in polys[:-1]])
+    return a, b, starts
+
+
+_POINTS_PER_PASS = 256
+"""Points measured against every edge at once (memory: points x edges)."""
+
+
+def obstacle_signed_distances(spec: MapSpec, pts: np.ndarray) -> np.ndarray:
+    """(N, P) :func:`polygon_signed_distance` of each point to each obstacle, the same arithmetic
+    on all obstacles' edges at once (an imported map holds thousands of rectangles, and one
+    call per rectangle was most of loading its file)."""
+    a, b, starts = _edge_table(spec)
+    e = b - a
+    ee = np.einsum("vk,vk->v", e, e)
+    out = []
+    for k in range(0, len(pts), _POINTS_PER_PASS):
+        rel = pts[k : k + _POINTS_PER_PASS, None, :] - a[None, :, :]
+        t = np.clip(np.einsum("nvk,vk->nv", rel, e) / ee, 0.0, 1.0)
+        nearest = rel - t[..., None] * e[None]
+        dist = np.minimum.reduceat(np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)), starts, axis=1)
+        cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
+        inside = np.logical_and.reduceat(cross > 0, starts, axis=1)
+        out.append(np.where(inside, -dist, dist))
+    return np.concatenate(out) if out else np.zeros((0, len(spec.obstacles)))
 
 
 # ---------------------------------------------------------------- parsing
@@ -329,9 +364,10 @@ def placement_problem(spec: MapSpec, xy: Point, robot_radius_m: float) -> str:
     if not (xmin < xy[0] < xmax and ymin < xy[1] < ymax):
         return f"{xy} is outside the map (bounds [{xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}])"
     pts = np.array([xy], dtype=np.float64)
-    for k, poly in enumerate(spec.obstacles):
-        if polygon_signed_distance(np.array(poly), pts)[0] <= 0:
-            return f"{xy} is inside obstacles[{k}]"
+    if spec.obstacles:
+        within = np.flatnonzero(obstacle_signed_distances(spec, pts)[0] <= 0)
+        if len(within):
+            return f"{xy} is inside obstacles[{int(within[0])}]"
     gap = float(spec.clearance(pts)[0])
     if gap <= robot_radius_m:
         return (

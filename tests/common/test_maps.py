@@ -154,3 +154,16 @@ def test_obstacle_overlapping_a_task_start_is_rejected(tmp_path: Path) -> None:
     near_wall = {**GOOD, "tasks": [{"start": [0.1, 1.0], "goal": [4, 4]}]}
     with pytest.raises(MapError, match=r"tasks\[0\].start.*robot radius"):
         load_map(write(tmp_path, near_wall))
+
+
+def test_all_obstacles_at_once_measure_as_each_alone() -> None:
+    """MapSpec.clearance and placement checks measure every obstacle in one pass (an imported
+    warehouse's file took 18 s to load with one call per rectangle); the figures are the same."""
+    from scenaug.common.map_geometry import polygon_signed_distance
+    from scenaug.common.maps import obstacle_signed_distances
+
+    for name in ("env1", "env2", "env3", "env4"):
+        spec = load_map(name)
+        pts = np.random.default_rng(0).uniform(spec.bounds[:2], spec.bounds[2:], (700, 2))
+        alone = np.stack([polygon_signed_distance(np.array(p), pts) for p in spec.obstacles], axis=1)
+        assert np.array_equal(obstacle_signed_distances(spec, pts), alone)
