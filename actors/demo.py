@@ -20,7 +20,7 @@ from scenaug.common.errors import ConfigError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--map", default="env1", help="map name or .json file")
+    parser.add_argument("--map", default="env1", help="map name, map .json or ROS map .yaml file")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rho", type=float, default=2.0, help="scale factor (1 = no augmentation)")
     parser.add_argument("--task", type=int, default=0, help="1-based task of the map (0: random start/goal)")

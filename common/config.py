@@ -47,7 +47,7 @@ class EnvConfig:
     """The simulated navigation world (robot, LiDAR, episodes, rewards)."""
 
     map: str = "env1"
-    """Map name (see `scenaug maps`) or a path to a map JSON file."""
+    """Map name (see `scenaug maps`), a map .json file, or a ROS map .yaml (converted once, then cached)."""
     robot_radius_m: float = 0.2
     """Radius of the full-size robot; the simulated one is robot_radius_m / rho."""
     control_period_s: float = 0.2

@@ -371,7 +371,7 @@ def load_map(name_or_path: str | Path, robot_radius_m: float = ROBOT_RADIUS_M) -
     if not path.is_file():
         if looks_like_path:
             raise MapError(f"map file {text}: no such file")
-        raise MapError(f"unknown map {text!r}; known maps: {', '.join(map_names())} (or a path to a .json file)")
+        raise MapError(f"unknown map {text!r}; known maps: {', '.join(map_names())} (or a map .json or ROS map .yaml file)")
     return parse_map(read_json_file(path, "map file"), str(path), robot_radius_m)
 
 

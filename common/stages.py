@@ -47,7 +47,7 @@ class Stage:
     """0-based position in the run (what Control's ``stage`` carries)."""
     name: StageName
     map: str  # noqa: A003 - the config's own key name (env.map, pretrain.map)
-    """Map name or map JSON path, as in ``env.map``."""
+    """Map name, map .json or ROS map .yaml path, as in ``env.map``."""
     start_step: int
     """Env steps taken before this stage's first transition."""
 

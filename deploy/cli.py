@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import logging
 import os
 import sys
@@ -44,6 +45,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scenaug", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"scenaug {package_version()}")
     parser.add_argument(
         "--log-level", default=os.environ.get("SCENAUG_LOG", "INFO"), metavar="LEVEL",
         help="logging level: DEBUG, INFO, WARNING or ERROR (default: $SCENAUG_LOG, else INFO); before COMMAND",
@@ -55,6 +57,14 @@ def build_parser() -> argparse.ArgumentParser:
         if name in _chosen_commands():
             importlib.import_module(module_name).add_arguments(p)
     return parser
+
+
+def package_version() -> str:
+    """The installed distribution's version (pyproject.toml's, as pip recorded it)."""
+    try:
+        return importlib.metadata.version("scenaug")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def _chosen_commands() -> set[str]:

@@ -149,7 +149,7 @@ def serve(transport: Transport, robot: SimRobot, keys: RosKeys, period_s: float,
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--map", default="env3", help="map name (see `scenaug maps`) or map JSON file")
+    parser.add_argument("--map", default="env3", help="map name (see `scenaug maps`), map .json or ROS map .yaml file")
     parser.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the endpoint the drive node connects to")
     parser.add_argument("--zenoh", action="append", default=[], metavar="KEY:VALUE", help="zenoh config override")
     parser.add_argument("--task", default=None, help="start at this task's start pose (default: the map's first)")
