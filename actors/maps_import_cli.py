@@ -18,6 +18,7 @@ from pathlib import Path
 
 from scenaug.common.errors import MapError
 from scenaug.common.map_import import ImportOptions, import_map, write_map
+from scenaug.common.runs import check_output_file
 from scenaug.common.maps import load_map
 
 DEFAULT_PAIRS = 20
@@ -45,11 +46,12 @@ def run_import(args: argparse.Namespace) -> int:
     if not args.name or not str(args.name).endswith((".yaml", ".yml")):
         raise MapError(f"maps import: give a ROS map .yaml file, got {args.name!r}")
     source = Path(args.name)
+    out = args.out if args.out is not None else source.with_suffix(".json")
+    check_output_file(out, "--out")  # before the conversion, not after it
     opts = options(args)
     t0 = time.perf_counter()
     data = import_map(source, opts)
     seconds = time.perf_counter() - t0
-    out = args.out if args.out is not None else source.with_suffix(".json")
     write_map(data, out)
     spec = load_map(out)  # what every command will read: the file parses as a map
     w, h = spec.size

@@ -236,6 +236,30 @@ def describe_os_error(exc: OSError) -> str:
     return f"{exc.strerror or exc} (errno {exc.errno}, {name})"
 
 
+def check_output_file(path: Path, flag: str) -> None:
+    """Refuse, with one line naming ``flag``, an output file that could not be written:
+    a directory, a path under a file, a read-only or missing place. Called before the
+    work whose result it holds (an evaluation, a map conversion), so that a typo costs
+    a second, not the whole run and then a traceback. The nearest existing folder on
+    the way is probed with a real temporary file (permission bits say nothing to root,
+    nor about a read-only mount); folders still missing are created only when writing."""
+    if path.is_dir():
+        raise RunDirError(f"{flag} {path}: is a directory; give a file name, e.g. {path / 'out.json'}")
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise RunDirError(f"{flag} {path}: {folder} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-check.", dir=folder)
+    except OSError as exc:
+        raise RunDirError(f"{flag} {path}: cannot write in {folder}: {describe_os_error(exc)}") from exc
+    os.close(fd)
+    Path(probe).unlink(missing_ok=True)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise RunDirError(f"{flag} {path}: the file is not writable")
+
+
 def write_text_safely(path: Path, text: str, what: str) -> bool:
     """Write ``text`` to ``path`` atomically (temp file, rename); on an OSError log one
     line and return False. For end-of-run records (summaries): a full or read-only

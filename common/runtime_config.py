@@ -14,6 +14,44 @@ from scenaug.common.typed_config import check_choices
 
 RerunSink = Literal["off", "save", "spawn", "connect", "serve"]
 
+IP_PROTOCOLS = ("tcp", "tls", "udp", "quic", "ws")
+"""zenoh's link protocols whose address is ``<host>:<port>``."""
+PATH_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
+"""zenoh's other link protocols (a path or a device: not checked further here)."""
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """What is wrong with a zenoh endpoint (``<protocol>/<address>[?<metadata>][#<config>]``),
+    or None. Checked with the config, so that ``--listen foo:bar`` is one line naming the
+    flag's value and the expected form, not zenoh's ``Json5Err(Message {...})`` from
+    deep inside the session open, after the run directory was made.
+
+        >>> endpoint_problem("tcp/127.0.0.1:7447") is None, endpoint_problem("tls/[::1]:7447") is None
+        (True, True)
+        >>> endpoint_problem("foo:bar")
+        'no protocol: expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447'
+        >>> endpoint_problem("tcp/localhost")
+        "no port in 'localhost': expected <host>:<port>, e.g. tcp/127.0.0.1:7447"
+    """
+    protocol, slash, rest = endpoint.partition("/")
+    if not slash or not protocol:
+        return "no protocol: expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447"
+    if protocol in PATH_PROTOCOLS:
+        return None if rest else f"no address after {protocol}/"
+    if protocol not in IP_PROTOCOLS:
+        return f"unknown protocol {protocol!r}: one of {', '.join(IP_PROTOCOLS + PATH_PROTOCOLS)}"
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    host, colon, port = address.rpartition(":")
+    if not colon:
+        return f"no port in {address!r}: expected <host>:<port>, e.g. {protocol}/127.0.0.1:7447"
+    if not host or host == "[]":
+        return f"no host in {address!r}: expected <host>:<port>, e.g. {protocol}/127.0.0.1:{port or 7447}"
+    if ":" in host and not (host.startswith("[") and host.endswith("]")):
+        return f"IPv6 host in {address!r} without brackets: write {protocol}/[{host}]:{port}"
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        return f"port {port!r} in {address!r}: expected a number from 0 to 65535"
+    return None
+
 
 @dataclass(frozen=True)
 class LimiterConfig:
@@ -73,6 +111,9 @@ class RuntimeConfig:
     (314 bytes a transition with the 34-value observation: 5 MB at the default)."""
 
     def __post_init__(self) -> None:
+        for key, flag, endpoint in (("listen", "--listen", self.listen), ("connect", "--connect", self.connect)):
+            problem = endpoint_problem(endpoint)
+            _check(problem is None, f"runtime.{key} ({flag}) {endpoint!r}", f"not a zenoh endpoint: {problem}")
         _check(self.unacked_max_rows > 0, "runtime.unacked_max_rows", "must be > 0", self.unacked_max_rows)
         _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
         _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)

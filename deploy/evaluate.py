@@ -7,6 +7,7 @@ trained for; ``--set`` overrides them (e.g. ``--set env.eval_max_steps=1200``).
 Nothing is unpickled: ``torch.load(weights_only=True)`` reads plain tensors.
 
     scenaug eval runs/<run>/best.pt
+    scenaug eval runs/<run>                              # its best.pt, else its final checkpoint.pt (said which)
     scenaug eval runs/<run>/checkpoint.pt --json scores.json
     scenaug eval runs/<run>/best.pt --suite env2-50 --suite paper8 --json rows.json
     scenaug eval runs/<run>/best.pt --suite all          # every shipped suite (`scenaug maps suites`)
@@ -38,6 +39,7 @@ from scenaug.actors.evaluate_suite import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
+from scenaug.common.runs import RunPaths, atomic_write_text, check_output_file
 from scenaug.deploy.monitoring import report_summary_table
 from scenaug.common.suites import load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
@@ -69,6 +71,23 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Agent, 
     keys = ("policy_version", "learner_updates", "validation_mean", "mean_score", "env_steps")
     meta: dict[str, Any] = {k: state[k] for k in keys if k in state}
     return agent, cfg, meta
+
+
+def checkpoint_in(path: Path) -> Path:
+    """``path`` itself, or for a run directory the checkpoint in it to score: ``best.pt``
+    (the policy best on validation), else ``checkpoint.pt`` (the final state); which one
+    is said on stdout, so a score is never read as the other's."""
+    if not path.is_dir():
+        return path
+    run = RunPaths(path.parent, path.name)
+    for found, what in ((run.best_checkpoint, "the policy best on validation"),
+                        (run.checkpoint, "its final checkpoint: the run has no best.pt")):  # fmt: skip
+        if found.is_file():
+            print(f"scenaug eval: {path} is a run directory: scoring {found} ({what})", flush=True)
+            return found
+    members = sorted(p.parent.name for p in path.glob("*/best.pt"))
+    hint = f"; it holds the runs {', '.join(members)}: name one, e.g. {path / members[0]}" if members else ""
+    raise CheckpointError(f"{path}: a directory with neither best.pt nor checkpoint.pt{hint}")
 
 
 def report_json(report: EvalReport) -> dict[str, Any]:
@@ -123,7 +142,7 @@ def chosen_suites(names: list[str]) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", type=Path, help="best.pt or checkpoint.pt of a run")
+    parser.add_argument("checkpoint", type=Path, help="best.pt or checkpoint.pt of a run, or the run's directory (its best.pt)")
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
         help="override the saved config (repeatable), e.g. --set env.eval_max_steps=1200",
@@ -143,6 +162,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
+    if args.json is not None:
+        check_output_file(args.json, "--json")  # before the evaluation, not after it
+    args.checkpoint = checkpoint_in(args.checkpoint)
     agent, cfg, meta = load_policy(args.checkpoint, args.overrides)
     suites = [load_suite(name, cfg.env.robot_radius_m) for name in chosen_suites(args.suites)]  # a bad name fails before any episode
     suites += [map_suite(ref, cfg.env.robot_radius_m) for ref in dict.fromkeys(args.maps)]
@@ -152,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         report = evaluate(act, cfg.env)
         print(report_summary_table(report, cfg, title=title))
         if args.json is not None:
-            args.json.write_text(json.dumps(report_json(report), indent=1))
+            _write(args.json, json.dumps(report_json(report), indent=1))
         return 0
     # One batched pass per suite, not one over all: a batched policy call rounds by what else is
     # in the block, so a suite scores the same whatever else is asked (and as `scenaug study` scores it).
@@ -161,5 +183,10 @@ def run(args: argparse.Namespace) -> int:
     print(suite_table(reports))
     if args.json is not None:
         rows = [episode_row(name, r) for name, rep in reports.items() for r in rep.results]
-        args.json.write_text(json.dumps(rows, indent=1))
+        _write(args.json, json.dumps(rows, indent=1))
     return 0
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)  # check_output_file checked the way there
+    atomic_write_text(path, text)

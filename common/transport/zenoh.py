@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -63,6 +64,26 @@ def init_logging() -> None:
         _log_initialised = True
 
 
+_SOURCE_AT = re.compile(r"\s+at \S+\.rs:\d+\.?")
+_JSON5_MSG = re.compile(r'Json5Err\(Message \{ msg: "(.*?)", location: .*\}\)', re.DOTALL)
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """zenoh's error text without what only its developers need: the Rust source
+    locations (`` at /root/.cargo/.../endpoint.rs:615.``) and the ``Json5Err(Message {...})``
+    wrapping around the sentence that says what is wrong.
+
+        >>> zenoh_message(ValueError('Json5Err(Message { msg: "Endpoints must be ...: foo at /x/endpoint.rs:615.", '
+        ...                          'location: Some(Location { line: 1, column: 1 }) }) at /x/config.rs:86.'))
+        'Endpoints must be ...: foo'
+    """
+    text = str(exc)
+    wrapped = _JSON5_MSG.search(text)
+    if wrapped:
+        text = wrapped.group(1)
+    return _SOURCE_AT.sub("", text).strip()
+
+
 def _unset(conf: zenoh.Config, key: str) -> bool:
     return json.loads(conf.get_json(key)) is None
 
@@ -73,7 +94,7 @@ def _insert(conf: zenoh.Config, key: str, value: Any, origin: str) -> None:
     try:
         conf.insert_json5(key, text)
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh config {origin} {key}: {exc}") from exc
+        raise ConfigError(f"zenoh config {origin} {key}: {zenoh_message(exc)}") from exc
 
 
 def make_zenoh_config(
@@ -100,7 +121,7 @@ def make_zenoh_config(
         try:
             conf = zenoh.Config.from_file(config_file)
         except zenoh.ZError as exc:
-            raise ConfigError(f"zenoh config file {config_file}: {exc}") from exc
+            raise ConfigError(f"zenoh config file {config_file}: {zenoh_message(exc)}") from exc
     else:
         conf = zenoh.Config()
     _insert(conf, "mode", mode, "field")
@@ -161,7 +182,7 @@ class ZenohTransport:
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
-            raise TransportError(f"zenoh session failed to open: {exc}") from exc
+            raise TransportError(f"zenoh session failed to open: {zenoh_message(exc)}") from exc
         self._owned: list[Closeable] = []
         self._lock = threading.Lock()
         self._closed = False
