@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import errno as _errno
 import hashlib
@@ -30,7 +31,7 @@ import logging
 import os
 import secrets
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -132,6 +133,9 @@ class PublicIdentity(NamedTuple):
 class RunPaths:
     run_dir: Path
     run_id: str
+    created: bool = field(default=False, compare=False)
+    """Whether :meth:`ensure` made ``root`` in this process: a start that fails removes it
+    again when nothing but its start-up files are in it (:mod:`scenaug.common.shell`)."""
 
     @property
     def root(self) -> Path:
@@ -185,11 +189,18 @@ class RunPaths:
     def ensure(self) -> RunPaths:
         """Create runs/<run>/ and check that it takes writes, so that a read-only or
         full run directory is one error line at start, not a crash hours later."""
+        created = False
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
+            self.root.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.root.mkdir()  # exclusive: of two starts racing, one made it
+                created = True
+            except FileExistsError:
+                if not self.root.is_dir():
+                    raise
         except OSError as exc:
             raise RunDirError(f"run directory {self.root}: cannot create it: {describe_os_error(exc)}") from exc
-        return self.check_writable()
+        return dataclasses.replace(self, created=created or self.created).check_writable()
 
     def check_writable(self) -> RunPaths:
         """Write, fsync and delete a small probe file in runs/<run>/ (RunDirError if that fails)."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import shutil
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,12 +27,12 @@ from dataclasses import dataclass
 import torch
 
 from scenaug.common.config import Config
-from scenaug.common.config_file import write_config_toml
+from scenaug.common.config_file import CONFIG_FILE, write_config_toml
 from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
 from scenaug.common.maps import check_maps
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import role_config
-from scenaug.common.run_lock import RunLock
+from scenaug.common.run_lock import LOCK_NAME, RunInUse, RunLock
 from scenaug.common.runargs import check_id_flags
 from scenaug.common.runs import RunPaths
 from scenaug.common.stages import Stages
@@ -78,11 +79,41 @@ def run_role(
     # A bad map is a config error: one line, and before paths() creates runs/<run>/.
     check_maps([stage.map for stage in Stages.from_config(cfg)], cfg.env.robot_radius_m)
     run_dir = paths(cfg)
-    with contextlib.ExitStack() as held:
-        if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
-            held.enter_context(RunLock(run_dir.root, role.value))
-            write_config_toml(cfg, run_dir.root)  # the run's writer records what it runs (config.toml)
-        return _run_body(args, cfg, run_dir, role, ident, body, transport, after, monitored)
+    code = int(Status.USER_ERROR)
+    try:
+        with contextlib.ExitStack() as held:
+            if lock and run_dir.root.is_dir():  # a resume of a missing run fails in the body, with its own line
+                held.enter_context(RunLock(run_dir.root, role.value))
+                write_config_toml(cfg, run_dir.root)  # the run's writer records what it runs (config.toml)
+            code = _run_body(args, cfg, run_dir, role, ident, body, transport, after, monitored)
+            return code
+    finally:
+        if code == Status.USER_ERROR:  # refused at start (an exception on its way out, or exit 2)
+            remove_failed_start(run_dir)
+
+
+START_FILES = frozenset({CONFIG_FILE, LOCK_NAME})
+"""What the shell itself puts in runs/<run>/ before a role's work starts."""
+
+
+def remove_failed_start(paths: RunPaths) -> bool:
+    """Remove runs/<run>/ if this start made it and nothing but :data:`START_FILES` and
+    empty folders are in it, so that each failed start (a config error, a busy port, a
+    refused join) does not leave a ``config.toml`` and a ``.lock`` behind. A directory
+    that existed before (a resume, another writer's run) or that holds anything else (a
+    checkpoint, a summary, a recording) or that a live writer holds (an actor that made the
+    folder, then a learner on this host took it) is left whole. True if it was removed."""
+    if not paths.created or not paths.root.is_dir():
+        return False
+    try:
+        with RunLock(paths.root, "clean-up"):  # a writer that started meanwhile (same --run-id) holds it: keep
+            for path in paths.root.rglob("*"):
+                if not path.is_dir() and not (path.parent == paths.root and path.name in START_FILES):
+                    return False
+            shutil.rmtree(paths.root, ignore_errors=True)
+    except RunInUse:
+        return False
+    return not paths.root.exists()
 
 
 def _run_body(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -128,3 +129,58 @@ def test_a_bad_zenoh_override_is_zenohs_sentence_without_its_source_locations(tm
     assert done.returncode == Status.USER_ERROR
     assert line == ("scenaug learner: error: zenoh config override listen/endpoints: Endpoints must be of the form "
                     "<protocol>/<address>[?<metadata>][#<config>]: foo:bar")  # fmt: skip
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_failed_start_leaves_no_run_directory(tmp_path: Path) -> None:
+    """Before: a learner refused at start (here: its port is taken) left runs/bp/ with
+    config.toml and .lock, and each retry with a fresh id another such directory."""
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        done = _run(tmp_path, "learner", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "bp", timeout_s=120)
+    line = _one_error_line(done, "learner")
+    assert done.returncode == Status.USER_ERROR and "Address already in use" in line
+    assert not (tmp_path / "runs" / "bp").exists(), sorted(p.name for p in (tmp_path / "runs" / "bp").iterdir())
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_a_refused_second_writer_leaves_the_first_runs_directory_as_it_is(tmp_path: Path) -> None:
+    """The clean-up removes only a directory its own start made: never another writer's run."""
+    port = _free_port()
+    argv = [*CLI, "learner", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "shared", "--steps", "1000000"]
+    run = tmp_path / "runs" / "shared"
+    first = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not ((run / ".lock").is_file() and (run / "config.toml").is_file()):
+            assert first.poll() is None and time.monotonic() < deadline, "the first learner's run directory"
+            time.sleep(0.05)
+        before = sorted(p.name for p in run.iterdir())
+        second = _run(tmp_path, "learner", "--listen", f"tcp/127.0.0.1:{_free_port()}", "--run-id", "shared")
+        assert second.returncode == Status.USER_ERROR
+        assert "is in use" in _one_error_line(second, "learner")
+        assert set(before) <= {p.name for p in run.iterdir()}  # all still there (the first keeps writing)
+        assert first.poll() is None
+    finally:
+        first.terminate()
+        first.communicate(timeout=60)
+
+
+def test_a_clean_exit_removes_the_lock_and_a_second_run_takes_the_directory(tmp_path: Path) -> None:
+    """Before: runs/<run>/.lock stayed after every clean exit."""
+    argv = ["train", "--config", "sac_sr", "--steps", "60", "--run-id", "t", "--set", "train.eval_interval=1000000"]
+    done = _run(tmp_path, *argv)
+    assert done.returncode == 0, done.stderr
+    run = tmp_path / "runs" / "t"
+    assert (run / "checkpoint.pt").is_file() and (run / "config.toml").is_file()
+    assert not (run / ".lock").exists(), sorted(p.name for p in run.iterdir())
+    again = _run(tmp_path, *argv[:-2], "--resume", "--steps", "90")
+    assert again.returncode == 0, again.stderr
+    assert not (run / ".lock").exists()
