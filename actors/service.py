@@ -186,7 +186,7 @@ class ActorService:
                     self._publish_stats(weights, rate)
                     next_stats = now + STATS_PERIOD_S
             sink.close()  # Ctrl-C / SIGTERM: hand over what was collected if the learner takes it soon
-            self._publish_stats(weights, 0.0)
+            self._publish_stats(weights, 0.0, leaving=True)  # the goodbye: the learner logs a leave, not a loss
         status = Status.INTERRUPTED if stop.is_set() else Status.SUCCESS
         self._write_summary()
         log.info(
@@ -226,7 +226,9 @@ class ActorService:
             "env_steps_by_map": self.env_steps_by_map,
         }), "the actor summary")
 
-    def _publish_stats(self, weights: WeightClient, steps_per_s: float) -> None:
+    def _publish_stats(self, weights: WeightClient, steps_per_s: float, leaving: bool = False) -> None:
+        """``leaving``: the last Stats of a normal stop, sent just before the token goes
+        (``actor/leaving``: the learner then logs ``left``, not ``gone``: learner/fleet.py)."""
         metrics: dict[str, float | int | str | bool] = {
             "actor/env_steps": self.rollout.env_steps,
             "actor/episodes": self.rollout.episodes,
@@ -242,6 +244,8 @@ class ActorService:
             "actor/unacked": self.sink.unacked.rows if self.sink is not None else 0,
             "actor/resent": self.sink.resent if self.sink is not None else 0,
         }
+        if leaving:
+            metrics["actor/leaving"] = 1
         steps = self.rollout.controller_steps.copy()
         metrics.update(controller_shares(steps - self._controller_steps_reported))  # who acted this period
         self._controller_steps_reported = steps

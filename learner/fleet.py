@@ -14,6 +14,14 @@ durable reservations on disk before any actor can see them (see
     credit = fleet.grants(limiter, budget_spent=False)  # -> Control.credit
     Ingest(..., on_position=fleet.credit.on_received)   # every batch within credit, duplicates too
     transport.subscribe(topics.all_stats, fleet.hearing(on_stats))  # heartbeats (learner/silence.py)
+    fleet.said_goodbye(who)                    # its last Stats say it is leaving (``actor/leaving``)
+
+An actor that stops normally says so in its last Stats before its token goes; its leave
+is then logged as ``actor b-0 left`` (info). A token that goes without that goodbye is an
+actor that vanished (killed, crashed, its link cut): ``actor b-0 gone`` (a warning). zenoh
+delivers the token's end before the Stats sent just ahead of it (a few ms apart, in either
+order), so a leave without a goodbye waits :data:`GOODBYE_WAIT_S` in the main loop before
+it is called a vanishing.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +48,10 @@ from scenaug.learner.silence import SilenceWatch
 
 log = logging.getLogger("scenaug.learner")
 
+GOODBYE_WAIT_S = 0.5
+"""How long a token's end waits for its actor's goodbye before it is logged as a vanishing
+(the goodbye arrived at most 8 ms after the token's end in 100 clean leaves on loopback)."""
+
 
 class Fleet:
     """Actor incarnations known by liveliness, the evaluator's presence, and the credit."""
@@ -56,6 +69,10 @@ class Fleet:
         self._events: deque[tuple[PublicIdentity, bool]] = deque()
         self._reservations_failing = False
         self._bad_token_noted = False
+        self._leaving: set[PublicIdentity] = set()
+        """Live incarnations whose goodbye arrived before their token's end."""
+        self._vanishing: dict[PublicIdentity, float] = {}
+        """Incarnations whose token ended with no goodbye yet, and when (monotonic)."""
 
     # ---- transport threads -------------------------------------------
     def on_token(self, joined: bool) -> Callable[[str], None]:
@@ -83,10 +100,46 @@ class Fleet:
             log.info("actor %s joined (%d alive)", who.actor_id, n)
             if self.admissions.has_actor(who.actor_id):  # only admitted ids are watched: tokens cost nothing
                 self.silence.heard(who.actor_id)
-        else:
-            log.warning("actor %s gone (%d alive)", who.actor_id, n)
+            self._tell(f"actor {who.actor_id} joined", "info")
+            return
+        with self._lock:
+            said = who in self._leaving
+            self._leaving.discard(who)
+            if not said:
+                self._vanishing[who] = time.monotonic()  # a vanishing unless its goodbye follows soon
+        if said:
+            self._left(who, n)
+
+    def said_goodbye(self, who: PublicIdentity) -> None:
+        """``who`` said in its last Stats that it is leaving (any thread). Only a live or
+        just-ended incarnation is noted, so stats alone cannot grow this set."""
+        with self._lock:
+            ended = self._vanishing.pop(who, None) is not None
+            if not ended and who in self.alive:
+                self._leaving.add(who)
+            n = len(self.alive)
+        if ended:
+            self._left(who, n)
+
+    def _left(self, who: PublicIdentity, n: int) -> None:
+        log.info("actor %s left (%d alive)", who.actor_id, n)
+        self._tell(f"actor {who.actor_id} left", "info")
+
+    def _note_vanished(self) -> None:
+        """Warn of each token that ended :data:`GOODBYE_WAIT_S` ago with no goodbye (main loop)."""
+        now = time.monotonic()
+        with self._lock:
+            gone = [who for who, at in self._vanishing.items() if now - at >= GOODBYE_WAIT_S]
+            for who in gone:
+                del self._vanishing[who]
+            n = len(self.alive)
+        for who in gone:
+            log.warning("actor %s gone (%d alive) without leaving: killed, crashed or cut off", who.actor_id, n)
+            self._tell(f"actor {who.actor_id} gone", "warning")
+
+    def _tell(self, text: str, level: str) -> None:
         if self.monitor is not None:
-            self.monitor.text(f"actor {who.actor_id} {'joined' if joined else 'gone'}", "info" if joined else "warning")
+            self.monitor.text(text, level)
 
     def hearing(self, on_stats: Callback) -> Callback:
         """``on_stats``, after noting that an actor's stats key was heard from (its heartbeat)."""
@@ -116,6 +169,7 @@ class Fleet:
         """Apply queued joins, leaves and admissions to the credit; tell the monitor who is
         live; return the incarnations admission forgot (their credit is gone already)."""
         self.silence.tick()
+        self._note_vanished()
         with self._lock:
             events, self._events = list(self._events), deque()
             alive = set(self.alive)

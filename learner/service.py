@@ -35,7 +35,7 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.resume import add_resume_arguments
 from scenaug.common.runargs import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import RunPaths, config_fingerprint, run_paths
+from scenaug.common.runs import PublicIdentity, RunPaths, config_fingerprint, incarnation_tag, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Mode, Subscription, Transport
@@ -235,6 +235,9 @@ class LearnerService:
         except SchemaError as err:
             self.ingest.rejections.record(self.topics.sender(key), err)
             return
+        incarnation = stats.metrics.get("actor/incarnation")
+        if stats.role == Role.ACTOR and stats.metrics.get("actor/leaving") == 1 and isinstance(incarnation, str):
+            self.fleet.said_goodbye(PublicIdentity(stats.sender_id, incarnation_tag(incarnation)))
         latency = self.publisher.note_stats(stats)
         if self.monitor is not None:
             tabulate_fleet_stats(self.monitor, stats)
