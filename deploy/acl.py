@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import secrets
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +140,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", default="tls/127.0.0.1:7447", help="the router's endpoint")
 
 
+def certificate_recipe(certificate: Path, key: Path, listen: str) -> list[str]:
+    """The shell commands that make ``certificate`` and ``key`` (deploy/README.md, "TLS"):
+    a small CA beside the certificate (rustls refuses a bare self-signed one) and a router
+    certificate it signs (with the CA there, if ``ca.crt`` and ``ca.key`` exist), naming ``localhost``, ``127.0.0.1`` and the host ``listen`` names
+    (a wildcard address names none: add the names clients connect to)."""
+    host = listen.partition("/")[2].rpartition(":")[0].strip("[]")
+    names = ["DNS:localhost", "IP:127.0.0.1"]
+    if host and host not in ("0.0.0.0", "::", "127.0.0.1", "localhost"):
+        names.append(f"{'IP' if host.replace('.', '').isdigit() or ':' in host else 'DNS'}:{host}")
+    folder = certificate.parent
+    ca_key, ca, csr, ext = (shlex.quote(str(folder / n)) for n in ("ca.key", "ca.crt", "router.csr", "router.ext"))
+    cert, router_key = shlex.quote(str(certificate)), shlex.quote(str(key))
+    extensions = f"subjectAltName={','.join(names)}\\nbasicConstraints=CA:FALSE\\nkeyUsage=digitalSignature,keyEncipherment\\nextendedKeyUsage=serverAuth\\n"
+    folders = " ".join(dict.fromkeys(shlex.quote(str(p)) for p in (folder, key.parent)))
+    have_ca = (folder / "ca.crt").is_file() and (folder / "ca.key").is_file()
+    return [
+        f"mkdir -p {folders}",
+        *([] if have_ca else [  # a CA there already signs this certificate too
+            f'openssl req -x509 -newkey rsa:3072 -nodes -days 365 -keyout {ca_key} -out {ca} -subj "/CN=scenaug CA"']),
+        f'openssl req -newkey rsa:3072 -nodes -keyout {router_key} -out {csr} -subj "/CN=learner-host"',
+        f"printf '{extensions}' > {ext}",
+        f"openssl x509 -req -in {csr} -CA {ca} -CAkey {ca_key} -CAcreateserial -days 365 -out {cert} -extfile {ext}",
+        f"chmod 600 {ca_key} {router_key}",
+    ]
+
+
 def _names(text: str) -> list[str]:
     return [a.strip() for a in text.split(",") if a.strip()]
 
@@ -154,4 +181,13 @@ def run(args: argparse.Namespace) -> int:
     added = update_credentials(Path(args.credentials), [*RESERVED, *actors, *viewers])
     print(f"wrote {out} ({len(actors)} actor, {len(viewers)} viewer accounts); passwords added to {args.credentials} for: "
           f"{', '.join(added) or 'nobody (all present)'}")  # fmt: skip
+    print(f"each account's password is its line in {args.credentials}, e.g. {actors[0]}'s: "
+          f"sed -n 's/^{actors[0]}://p' {shlex.quote(args.credentials)}")  # fmt: skip
+    certificate, key = Path(args.certificate), Path(args.key)
+    missing = [str(p) for p in (certificate, key) if not p.is_file()]
+    if missing and args.listen.startswith("tls/"):
+        print(f"{' and '.join(missing)} must be made before the router starts (no such file; "
+              "deploy/README.md, \"TLS\"); these commands make a CA beside the certificate and sign it:")
+        print("".join(f"  {line}\n" for line in certificate_recipe(certificate, key, args.listen)), end="")
+        print(f"then give clients {certificate.parent / 'ca.crt'} (transport/link/tls/root_ca_certificate); keep ca.key offline")
     return 0

@@ -184,3 +184,42 @@ def test_a_clean_exit_removes_the_lock_and_a_second_run_takes_the_directory(tmp_
     again = _run(tmp_path, *argv[:-2], "--resume", "--steps", "90")
     assert again.returncode == 0, again.stderr
     assert not (run / ".lock").exists()
+
+
+README = Path(__file__).resolve().parents[2] / "deploy" / "README.md"
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI")
+def test_secure_router_says_how_to_make_its_certificate_and_the_readmes_password_path_works(tmp_path: Path) -> None:
+    """Before: secure-router named certs/router.crt without saying that it must be made, and
+    deploy/README.md read b-0's password from ~/.scenaug/b-0-password, a file nothing writes.
+
+    Here: the commands it prints make a certificate that a TLS router serves, and the README's
+    command reads b-0's password from the file secure-router wrote; b-0 logs in with it."""
+    from scenaug.common.transport.zenoh import ZenohTransport
+
+    done = _run(tmp_path, "secure-router", "--actors", "b-0,b-1", "--out", "secrets/router.json5", timeout_s=60)
+    assert done.returncode == 0, done.stderr
+    assert "certs/router.crt and certs/router.key must be made before the router starts" in done.stdout
+    commands = [ln[2:] for ln in done.stdout.splitlines() if ln.startswith("  ")]
+    assert any(c.startswith("openssl x509 -req") and "-out certs/router.crt" in c for c in commands), done.stdout
+    made = subprocess.run(["bash", "-euc", "\n".join(commands)], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    again = _run(tmp_path, "secure-router", "--actors", "b-0,b-1", "--out", "secrets/router.json5", timeout_s=60)
+    assert again.returncode == 0 and "must be made" not in again.stdout, again.stdout
+
+    section = README.read_text().split("#### Per-actor accounts", 1)[1]
+    documented = next(ln for ln in section.splitlines() if ln.startswith("sed -n 's/^b-0://p' "))
+    assert documented in done.stdout  # the command's own hint is the README's
+    password = subprocess.run(["bash", "-c", documented], cwd=tmp_path, capture_output=True, text=True, timeout=30)
+    assert password.returncode == 0 and password.stdout.strip(), password
+    endpoint = f"tls/127.0.0.1:{_free_port()}"
+    tls = [f'transport/link/tls/{k}:"{tmp_path / "certs" / v}"'
+           for k, v in (("listen_certificate", "router.crt"), ("listen_private_key", "router.key"))]  # fmt: skip
+    creds = f'transport/auth/usrpwd/dictionary_file:"{tmp_path / "secrets" / "credentials.txt"}"'
+    client_conf = str(README.parent / "zenoh" / "secure-client.json5")
+    ca = f'transport/link/tls/root_ca_certificate:"{tmp_path / "certs" / "ca.crt"}"'
+    with ZenohTransport.open("router", [endpoint], [], str(tmp_path / "secrets" / "router.json5"), [*tls, creds]):
+        user = ['transport/auth/usrpwd/user:"b-0"', f'transport/auth/usrpwd/password:"{password.stdout.strip()}"']
+        with ZenohTransport.open("client", [], [endpoint], client_conf, [*user, ca], connect_timeout_s=10):
+            pass  # b-0 logged in over TLS with the documented password
