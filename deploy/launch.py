@@ -214,9 +214,24 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
     return specs
 
 
+def remote_actors_notice(endpoint: str, run_id: str) -> str:
+    """What ``--actors 0`` means, said at once: without it the launcher sat at ``0% ETA -``
+    with ``actors 0/0`` and looked hung, though it waits, as intended, for actors from other
+    hosts (deploy/README.md, "The learner host"). A loopback endpoint is named as such:
+    no other host can reach it."""
+    host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]")
+    where = " (a loopback address: only actors on this host can reach it)" if host in ("127.0.0.1", "::1", "localhost") else ""
+    return (f"--actors 0: no actors on this host; the learner waits for actors of other hosts to join run {run_id} at "
+            f"{endpoint}{where}. Start each with: scenaug actor --connect {endpoint} --run-id {run_id} --actor-id b-0 "
+            "(its own id each). Ctrl-C stops")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--actors", type=int, default=2, help="actor processes (default 2)")
+    parser.add_argument(
+        "--actors", type=int, default=2,
+        help="actor processes (default 2); 0: none here, the learner waits for actors of other hosts (it says how to start them)",
+    )  # fmt: skip
     parser.add_argument("--worlds", type=int, default=None, help="worlds per actor (runtime.worlds_per_actor)")
     parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
     parser.add_argument("--listen", default=None, help="learner endpoint (runtime.listen)")
@@ -344,6 +359,8 @@ def run(args: argparse.Namespace) -> int:
     board = Board(Topics(run_id), Codec(), budget=cfg.train.steps)
     endpoint = args.listen or cfg.runtime.listen
     print(f"scenaug launch: run {run_id}, {args.actors} actor(s), learner on {endpoint}; logs in {paths.logs}", flush=True)
+    if args.actors == 0:
+        print(remote_actors_notice(endpoint, run_id), flush=True)
     notice = launch_notice(cfg, paths)
     if notice:
         print(notice, flush=True)
