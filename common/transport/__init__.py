@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import Literal, TextIO
+from typing import TYPE_CHECKING, Literal, TextIO
 
 from scenaug.common.config import RuntimeConfig
 from scenaug.common.transport.base import (
@@ -31,6 +31,9 @@ from scenaug.common.transport.base import (
     Transport,
     TransportError,
 )
+
+if TYPE_CHECKING:
+    from scenaug.common.transport.zenoh import RefusalWatch
 
 Mode = Literal["router", "client", "peer"]
 
@@ -92,11 +95,36 @@ def open_when_reachable(
     ``stop`` is set (Ctrl-C, SIGTERM). ``timeout_s`` turns the wait into a
     TransportError naming the endpoint. A router (the learner) opens at once.
     ``peer`` names what is waited for ("waiting for the robot's zenoh router at ...").
+    A router that answers and turns the session away (:class:`~scenaug.common.transport.zenoh.RefusalWatch`
+    reads zenoh's log for it) ends the wait with a TransportError saying ``authentication
+    refused``, instead of zenoh's colored refusal on every retry between "waiting" lines.
     A caller that got None should leave with :func:`~scenaug.common.lifecycle.exit_now`:
     the abandoned open cannot be cancelled and holds the interpreter's teardown.
     """
     if mode == "router":
         return open_transport(runtime, mode, overrides)
+    from scenaug.common.transport.zenoh import RefusalWatch
+
+    with RefusalWatch() as watch:
+        return _wait_for_open(runtime, mode, overrides, stop, timeout_s, say, remind_every_s, peer, watch)
+
+
+REFUSALS_TO_FAIL = 2
+"""Refused session opens after which the wait ends in an error: a router that answers and
+turns the client away twice (about 0.2 s apart) refuses its credentials, which no retry mends."""
+
+
+def _wait_for_open(
+    runtime: RuntimeConfig,
+    mode: Mode,
+    overrides: Iterable[str],
+    stop: threading.Event,
+    timeout_s: float | None,
+    say: Callable[[str], None] | None,
+    remind_every_s: float,
+    peer: str,
+    watch: RefusalWatch,
+) -> Transport | None:
     tell = say or _say_on(sys.stderr)
     opened: list[Transport] = []
     failed: list[BaseException] = []
@@ -117,6 +145,9 @@ def open_when_reachable(
         now = time.monotonic()
         if stop.is_set():
             return None
+        if watch.refusals >= REFUSALS_TO_FAIL:
+            watch.hold_until_exit()  # zenoh's abandoned open retries until the process ends
+            raise TransportError(refused_line(runtime, overrides, peer))
         if timeout_s is not None and now - start >= timeout_s:
             raise TransportError(f"no {peer} answered at {runtime.connect} within {timeout_s:g} s (--connect-timeout)")
         if now >= next_say:
@@ -126,3 +157,13 @@ def open_when_reachable(
     if failed:
         raise failed[0]
     return opened[0]
+
+
+def refused_line(runtime: RuntimeConfig, overrides: Iterable[str], peer: str) -> str:
+    """The one line for a client whose router turns it away: who it logged in as, and where to look."""
+    from scenaug.common.transport.zenoh import auth_user
+
+    user = auth_user(runtime, overrides)
+    who = f"user {user!r}" if user else "this client gives no user and password"
+    return (f"authentication refused by the router at {runtime.connect} ({who}; the {peer} may be up): check "
+            "transport/auth/usrpwd/user and password (--zenoh, --zenoh-config; deploy/README.md, \"Passwords\")")

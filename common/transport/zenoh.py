@@ -21,9 +21,12 @@ itself after the router restarts and keeps its subscriptions.
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
+import os
 import re
+import sys
 import threading
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -57,7 +60,7 @@ _log_initialised = False
 
 
 def init_logging() -> None:
-    """Route zenoh's own logs to stderr at the ``RUST_LOG`` level, ``error`` by default."""
+    """Route zenoh's own logs (to stdout: tracing's default writer) at the ``RUST_LOG`` level, ``error`` by default."""
     global _log_initialised
     if not _log_initialised:
         zenoh.init_log_from_env_or("error")
@@ -82,6 +85,101 @@ def zenoh_message(exc: BaseException) -> str:
     if wrapped:
         text = wrapped.group(1)
     return _SOURCE_AT.sub("", text).strip()
+
+
+REFUSED = re.compile(r"Received a close message \(reason [^)]*\) in response to an (InitSyn|OpenSyn)")
+"""What zenoh 1.x logs (an ERROR line, colored, on stdout) each time a router closes the
+session a client is opening: ``... (reason GENERIC) in response to an OpenSyn`` for a wrong
+user or password, ``... (reason 0) in response to an InitSyn`` for none at all. A router that
+answers, then turns the session away, refuses its credentials."""
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+class RefusalWatch:
+    """While entered, this process's stdout (fd 1, where zenoh's Rust log writes: tracing's
+    default) runs through a pipe: each line that says the router refused the session is
+    counted (:attr:`refusals`) and kept back, every other line goes on to the real stdout as
+    it came (print's lines as well).
+
+    A client whose password is wrong used to print zenoh's colored refusal every retry,
+    between its own ``waiting for the learner`` lines, and so look like a client whose
+    learner is down; :func:`~scenaug.common.transport.open_when_reachable` reads the count
+    and says ``authentication refused`` instead, once::
+
+        with RefusalWatch() as watch:
+            ...  # zenoh.open in another thread
+            if watch.refusals: ...
+    """
+
+    FD = 1
+
+    def __init__(self) -> None:
+        self.refusals = 0
+        self._held = False
+        self._drained = threading.Event()
+        self._saved: int | None = None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> RefusalWatch:
+        sys.stdout.flush()
+        self._saved = os.dup(self.FD)
+        read_end, write_end = os.pipe()
+        os.dup2(write_end, self.FD)
+        os.close(write_end)
+        self._thread = threading.Thread(target=self._pump, args=(read_end, self._saved), name="zenoh-log-watch", daemon=True)
+        self._thread.start()
+        return self
+
+    def _pump(self, read_end: int, out: int) -> None:
+        with os.fdopen(read_end, "rb") as pipe:
+            for line in pipe:
+                if line == self._DRAINED:
+                    self._drained.set()
+                    continue
+                if REFUSED.search(_ANSI.sub("", line.decode(errors="replace"))):
+                    self.refusals += 1
+                    continue
+                try:
+                    os.write(out, line)
+                except OSError:  # the real stdout is gone: nothing left to tell
+                    pass
+
+    _DRAINED = b"\0scenaug: stdout drained\n"
+
+    def hold_until_exit(self) -> None:
+        """Keep watching until the process is gone (a refused client on its way out: the open
+        it abandoned retries in zenoh until the end, and each retry would print the refusal
+        again, also while the interpreter finalizes). At exit, what this process printed is
+        forwarded first; the pipe then stays, so later retries never reach the console."""
+        self._held = True
+        atexit.register(self._drain)
+
+    def _drain(self) -> None:
+        sys.stdout.flush()
+        os.write(self.FD, self._DRAINED)
+        self._drained.wait(timeout=2.0)
+
+    def __exit__(self, *_exc: object) -> None:
+        if not self._held:
+            self._restore()
+
+    def _restore(self) -> None:
+        if self._saved is None:
+            return
+        sys.stdout.flush()
+        os.dup2(self._saved, self.FD)  # the pipe's last write end closes: the pump reads what is left, then ends
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._thread is None or not self._thread.is_alive():
+            os.close(self._saved)  # else a forked child still holds the pipe: the pump keeps its fd
+        self._saved = None
+
+
+def auth_user(runtime: RuntimeConfig, overrides: Iterable[str] = ()) -> str | None:
+    """The user a client of ``runtime`` logs in as (``transport/auth/usrpwd/user``), or None."""
+    conf = make_zenoh_config("client", (), (), runtime.zenoh_config or None, overrides)
+    user = json.loads(conf.get_json("transport/auth/usrpwd/user"))
+    return user if isinstance(user, str) and user else None
 
 
 def _unset(conf: zenoh.Config, key: str) -> bool:

@@ -428,3 +428,30 @@ def test_bad_actor_ids_are_refused() -> None:
     with pytest.raises(ConfigError, match="viewer 'evaluator': that name is the evaluator's account"):
         access_control(["x"], ["evaluator"])
     assert "viewers" not in {s["id"] for s in access_control(["x"], [])["subjects"]}
+
+
+# ---- a refused client says so (issue 23) ------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("login", ["wrong-password", "no-user"])
+def test_a_refused_actor_says_authentication_refused_in_one_line(secure_router: str, tmp_path: Path, login: str) -> None:
+    """Before: zenoh's colored `Received a close message ... in response to an OpenSyn` on every
+    retry, between `waiting for the learner` lines, forever: it looked like a learner that is down."""
+    creds = [f"--zenoh-config={CLIENT_CONF}", f"--zenoh={NO_TLS}"]
+    if login == "wrong-password":
+        creds += ['--zenoh=transport/auth/usrpwd/user:"actor"', '--zenoh=transport/auth/usrpwd/password:"not-it"']
+    else:
+        creds += ["--zenoh=transport/auth/usrpwd:{}"]
+    argv = [sys.executable, "-m", "scenaug.deploy.cli", "actor", "--connect", secure_router, "--run-id", "sec",
+            "--actor-id", "b-0", *creds]  # fmt: skip
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, (done.stdout[-2000:], done.stderr[-2000:])
+    errors = [ln for ln in done.stderr.splitlines() if "error" in ln.lower()]
+    who = "user 'actor'" if login == "wrong-password" else "this client gives no user and password"
+    assert errors == [
+        f"scenaug actor: error: authentication refused by the router at {secure_router} ({who}; the learner may be up): "
+        'check transport/auth/usrpwd/user and password (--zenoh, --zenoh-config; deploy/README.md, "Passwords")'
+    ], done.stderr[-2000:]
+    assert "in response to an" not in done.stdout + done.stderr and "\x1b[" not in done.stdout + done.stderr
+    assert not (tmp_path / "runs" / "sec").exists()  # the refused start left nothing behind
