@@ -122,7 +122,10 @@ class RefusalWatch:
 
     def __enter__(self) -> RefusalWatch:
         sys.stdout.flush()
-        self._saved = os.dup(self.FD)
+        try:
+            self._saved = os.dup(self.FD)
+        except OSError:  # no stdout at all (closed by the parent): nothing to watch, nothing to spam
+            return self
         read_end, write_end = os.pipe()
         os.dup2(write_end, self.FD)
         os.close(write_end)
@@ -155,6 +158,8 @@ class RefusalWatch:
         atexit.register(self._drain)
 
     def _drain(self) -> None:
+        if self._saved is None:
+            return
         sys.stdout.flush()
         os.write(self.FD, self._DRAINED)
         self._drained.wait(timeout=2.0)
