@@ -223,3 +223,22 @@ def test_secure_router_says_how_to_make_its_certificate_and_the_readmes_password
         user = ['transport/auth/usrpwd/user:"b-0"', f'transport/auth/usrpwd/password:"{password.stdout.strip()}"']
         with ZenohTransport.open("client", [], [endpoint], client_conf, [*user, ca], connect_timeout_s=10):
             pass  # b-0 logged in over TLS with the documented password
+
+
+@pytest.mark.parametrize(
+    ("argv", "text"),
+    [
+        (["demo", "--help"], "map name, map .json or ROS map .yaml file"),
+        (["sim-robot", "--help"], "map .json or ROS map .yaml file"),
+        (["config", "show"], "# Map name (see `scenaug maps`), a map .json file, or a ROS map .yaml (converted once, then cached)."),
+        (["demo", "--map", "nope"], "known maps: env1, env2, env3, env4"),
+    ],
+)
+def test_help_names_the_ros_map_yaml_where_it_works(tmp_path: Path, argv: list[str], text: str) -> None:
+    """Before: 'map name or .json file', 'a path to a map JSON file', '(or a path to a .json file)',
+    though every map option takes a ROS map .yaml as well."""
+    done = _run(tmp_path, *argv, timeout_s=60)
+    out = " ".join((done.stdout + done.stderr).split())  # argparse wraps help lines
+    assert text in out, out[-3000:]
+    if argv[-1] == "nope":
+        assert done.returncode == Status.USER_ERROR and out.endswith("(or a map .json or ROS map .yaml file)")
