@@ -23,6 +23,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import errno as _errno
 import hashlib
@@ -31,7 +32,7 @@ import logging
 import os
 import secrets
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -133,6 +134,9 @@ class PublicIdentity(NamedTuple):
 class RunPaths:
     run_dir: Path
     run_id: str
+    created: bool = field(default=False, compare=False)
+    """Whether :meth:`ensure` made ``root`` in this process: a start that fails removes it
+    again when nothing but its start-up files are in it (:mod:`scenaug.common.shell`)."""
 
     @property
     def root(self) -> Path:
@@ -191,11 +195,18 @@ class RunPaths:
     def ensure(self) -> RunPaths:
         """Create runs/<run>/ and check that it takes writes, so that a read-only or
         full run directory is one error line at start, not a crash hours later."""
+        created = False
         try:
-            self.root.mkdir(parents=True, exist_ok=True)
+            self.root.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.root.mkdir()  # exclusive: of two starts racing, one made it
+                created = True
+            except FileExistsError:
+                if not self.root.is_dir():
+                    raise
         except OSError as exc:
             raise RunDirError(f"run directory {self.root}: cannot create it: {describe_os_error(exc)}") from exc
-        return self.check_writable()
+        return dataclasses.replace(self, created=created or self.created).check_writable()
 
     def check_writable(self) -> RunPaths:
         """Write, fsync and delete a small probe file in runs/<run>/ (RunDirError if that fails)."""
@@ -240,6 +251,30 @@ def describe_os_error(exc: OSError) -> str:
     """'No space left on device (errno 28, ENOSPC)': what a person needs from an OSError."""
     name = _errno.errorcode.get(exc.errno or 0, "?")
     return f"{exc.strerror or exc} (errno {exc.errno}, {name})"
+
+
+def check_output_file(path: Path, flag: str) -> None:
+    """Refuse, with one line naming ``flag``, an output file that could not be written:
+    a directory, a path under a file, a read-only or missing place. Called before the
+    work whose result it holds (an evaluation, a map conversion), so that a typo costs
+    a second, not the whole run and then a traceback. The nearest existing folder on
+    the way is probed with a real temporary file (permission bits say nothing to root,
+    nor about a read-only mount); folders still missing are created only when writing."""
+    if path.is_dir():
+        raise RunDirError(f"{flag} {path}: is a directory; give a file name, e.g. {path / 'out.json'}")
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise RunDirError(f"{flag} {path}: {folder} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-check.", dir=folder)
+    except OSError as exc:
+        raise RunDirError(f"{flag} {path}: cannot write in {folder}: {describe_os_error(exc)}") from exc
+    os.close(fd)
+    Path(probe).unlink(missing_ok=True)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise RunDirError(f"{flag} {path}: the file is not writable")
 
 
 def write_text_safely(path: Path, text: str, what: str) -> bool:
