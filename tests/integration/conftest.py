@@ -30,6 +30,11 @@ from scenaug.common.wire.topics import Topics
 T = TypeVar("T")
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 """The ``scenaug`` console script, run by the interpreter that runs the tests."""
+SMALL_NETS = ["--set", "network.hidden_units=16", "--set", "sac.batch_size=32"]
+"""Networks too small to learn anything, for the fleets that test the runtime (credit, exactly
+once, crashes, identities) and not learning: a learner's update is most of a fleet's CPU, and
+these make it 3x cheaper (1.6 ms against 4.5 ms per update, one thread), so a budget is spent
+sooner. The limiter counts updates per inserted row, whatever the batch size."""
 
 
 def free_port(host: str = "127.0.0.1") -> int:

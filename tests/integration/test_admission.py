@@ -33,13 +33,13 @@ from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConf
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.common.wire.topics import Topics
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback, read_json, wait_for
+from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, read_json, wait_for
 
 CODEC = Codec(34, 2)
 FAST = [
     "--seed", "3", "--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100",
     "--set", "limiter.tolerance=200",  # the insert cap binds: 6 silent windows of 64 would stop every grant
-    "--set", "limiter.idle_credit_s=2", "--set", "limiter.max_incarnations=16",
+    "--set", "limiter.idle_credit_s=2", "--set", "limiter.max_incarnations=16", *SMALL_NETS,
 ]  # fmt: skip
 HONEST = ("a0", "a1")
 WINDOW_S = 6.0
@@ -304,10 +304,11 @@ def test_sessions_that_join_and_leave_leave_bounded_state(run: Run) -> None:
 
 @pytest.mark.slow
 def test_minting_cannot_spend_past_the_budget(tmp_path: Path) -> None:
-    """Item 4: with a 3,000-step budget, a client minting incarnations as fast as it can until
+    """Item 4: with a 1,500-step budget, a client minting incarnations as fast as it can until
     the learner ends: the learner stores no row of theirs, and ``inserted`` stays within the
-    honest actors' credit of the budget."""
-    budget = 3000
+    honest actors' credit of the budget. (Each minted batch costs the learner a decode and a
+    refusal: a larger budget only makes the flood, and the test, longer.)"""
+    budget = 1500
     with Processes() as procs:
         run = start_run(tmp_path, "mint", budget, procs)
         hostile = Hostile(run.endpoint, run.run_id)

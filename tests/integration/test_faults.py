@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback
+from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback
 
 FAST = [
     "--seed", "11",
     "--set", "warmup.pid_episodes=3",
     "--set", "replay.min_size=100",
     "--set", "limiter.tolerance=100",
+    *SMALL_NETS,
 ]  # fmt: skip
 
 

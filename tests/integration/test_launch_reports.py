@@ -19,13 +19,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from .conftest import Processes, StatsProbe, free_port, loopback, wait_for
+from .conftest import Processes, SMALL_NETS, StatsProbe, free_port, loopback, wait_for
 
 FAST = [
     "--seed", "7",
     "--set", "warmup.pid_episodes=5",
     "--set", "replay.min_size=200",
     "--set", "limiter.tolerance=150",
+    *SMALL_NETS,
 ]  # fmt: skip
 
 

@@ -26,7 +26,7 @@ import pytest
 from scenaug.learner.replay_chunks import chunk_name, npy_header, record_dtype
 from scenaug.learner.replay_log import ReplayLog
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback, read_json, wait_for
+from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, read_json, wait_for
 
 RUN, ACTORS, KILL_AFTER, BUDGET = "crash", ("a0", "a1"), 800, 2400
 ROW_WIDTH = 2 * 34 + 2 + 2
@@ -37,6 +37,7 @@ FAST = [
     "--set", "limiter.tolerance=100",
     "--set", "runtime.checkpoint_period_s=2",
     "--set", "replay.fsync_period_s=30",  # commits (and acknowledgements) come with the checkpoints
+    *SMALL_NETS,
 ]  # fmt: skip
 """Training within seconds; the log fsynced every 2 s (each checkpoint commits it first)."""
 

@@ -34,7 +34,7 @@ from scenaug.common.wire.topics import Topics
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.report import accepted_key
 
-from .conftest import Proc, Processes, StatsProbe, free_port, loopback, wait_for
+from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, wait_for
 
 FAST = [
     "--seed", "13",
@@ -42,6 +42,7 @@ FAST = [
     "--set", "replay.min_size=100",
     "--set", "limiter.tolerance=100",
     "--set", "runtime.checkpoint_period_s=2",
+    *SMALL_NETS,
 ]  # fmt: skip
 LONG_ACTOR = "a" * 100
 TRAIN_S = 120.0

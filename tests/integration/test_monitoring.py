@@ -35,9 +35,11 @@ from scenaug.deploy.monitoring import (
     summary_table,
 )
 
+from .conftest import SMALL_NETS
+
 RUN_ID = "monitoring-it"
 ACTORS = ("actor-0", "actor-1")
-TINY = ["--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100", "--set", "train.eval_interval=300"]
+TINY = ["--set", "warmup.pid_episodes=3", "--set", "replay.min_size=100", "--set", "train.eval_interval=300", *SMALL_NETS]
 Rows = dict[str, list[dict[str, Any]]]
 
 

@@ -38,6 +38,7 @@ from scenaug.common.wire.topics import Topics
 
 from .conftest import (
     CLI,
+    SMALL_NETS,
     Proc,
     Processes,
     StatsProbe,
@@ -56,9 +57,11 @@ FAST = [
     "--set", "limiter.tolerance=150",
 ]  # fmt: skip
 """Small warm-up and replay so that training starts within seconds."""
+FLEET = [*FAST, *SMALL_NETS]
+"""The fleets that test the runtime, not the budget run's measured speed."""
 BUDGET = 1500
-FINGERPRINT = config_fingerprint(load_config("sac_saug"))
-"""The fleets' (FAST changes neither env nor network)."""
+FINGERPRINT = config_fingerprint(load_config("sac_saug", SMALL_NETS[1::2]))
+"""The fleets' (FAST changes no env key; SMALL_NETS the network)."""
 MAX_MESSAGE_BYTES = 1 << 20
 
 
@@ -289,7 +292,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
     root = tmp_path_factory.mktemp("fleet")
     run_id, ep = "fleet", loopback(free_port())
     argv = [
-        "launch", "--actors", "2", "--steps", "0", "--listen", ep, "--no-evaluator", *FAST,
+        "launch", "--actors", "2", "--steps", "0", "--listen", ep, "--no-evaluator", *FLEET,
         "--set", f"runtime.max_message_bytes={MAX_MESSAGE_BYTES}", "--run-dir", str(root), "--run-id", run_id,
         "--quiet",
     ]  # fmt: skip
@@ -448,7 +451,7 @@ def test_sigterm_stops_every_child_within_5s(fleet: Fleet) -> None:
 def test_ctrl_c_stops_every_child_within_5s(tmp_path: Path) -> None:
     run_id, ep = "sigint", loopback(free_port())
     argv = [
-        "launch", "--actors", "1", "--steps", "0", "--listen", ep, "--no-evaluator", *FAST,
+        "launch", "--actors", "1", "--steps", "0", "--listen", ep, "--no-evaluator", *FLEET,
         "--run-dir", str(tmp_path), "--run-id", run_id, "--quiet",
     ]  # fmt: skip
     with Processes() as procs:
@@ -480,7 +483,7 @@ def test_dead_learner_resumes_and_the_actor_reconnects(tmp_path: Path) -> None:
 
     run_id, ep = "resume", loopback(free_port())
     common = [
-        *FAST,
+        *FLEET,
         "--set",
         "runtime.checkpoint_period_s=1.0",
         "--run-dir",
