@@ -30,7 +30,8 @@ planner's visibility graph over thousands of small rectangles dominates).
 ``depot``, ``warehouse`` and ``map_circular``) and of a 4000 x 4000 image at
 5 cm holding one 8 x 6 m room in unknown space: each imported with the default
 options (20 tasks) in a fresh interpreter, its wall seconds and peak RSS
-(``ru_maxrss``), as a Markdown table.
+(``VmHWM``, the process image's own peak: ``ru_maxrss`` carries a
+larger parent's peak across exec), as a Markdown table.
 
 Not a test: nothing asserts on speed.
 """
@@ -64,7 +65,7 @@ PUBLIC = [("TurtleBot3 `map.yaml`", DATA / "turtlebot3" / "map.yaml"), ("nav2 `t
           ("nav2 `depot` (trinary)", DATA / "nav2" / "depot.yaml"), ("nav2 `warehouse` (0.03 m)", DATA / "nav2" / "warehouse.yaml"),
           ("nav2 `map_circular`", DATA / "nav2" / "map_circular.yaml")]
 MEASURE = """
-import json, resource, sys, time
+import json, sys, time
 from pathlib import Path
 from scenaug.common.errors import MapError
 from scenaug.common.map_import import ImportOptions, import_map
@@ -75,7 +76,7 @@ try:
     result = f"imports: {n} rectangle{'s' if n != 1 else ''}, {len(data['tasks'])} tasks"
 except MapError as exc:
     result = f"fails: {exc}"
-print(json.dumps({"s": time.perf_counter() - t0, "mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "result": result}))
+print(json.dumps({"s": time.perf_counter() - t0, "mb": int(next(l for l in open("/proc/self/status") if l.startswith("VmHWM:")).split()[1]) / 1024, "result": result}))
 """
 
 

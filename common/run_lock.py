@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import socket
 import time
@@ -30,6 +31,8 @@ from pathlib import Path
 from types import TracebackType
 
 from scenaug.common.errors import RunDirError
+
+log = logging.getLogger(__name__)
 
 LOCK_NAME = ".lock"
 
@@ -96,7 +99,10 @@ class RunLock:
     ) -> None:
         if self._fd is not None:
             if _same_file(self._fd, self.path):  # delete it while it is still held (see the module doc)
-                self.path.unlink(missing_ok=True)
+                try:
+                    self.path.unlink(missing_ok=True)
+                except OSError as exc:  # a run directory turned read-only (or gone): a stale .lock is harmless
+                    log.info("left %s in place: %s", self.path, exc.strerror or exc)
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None

@@ -2,7 +2,7 @@
 ``data/turtlebot3`` with their Apache-2.0 notices) import fast and small, as map_server reads
 them, once per fleet, and train by default.
 
-Time and memory are measured in a fresh interpreter (``resource.getrusage`` ru_maxrss), with
+Time and memory are measured in a fresh interpreter (``VmHWM`` of ``/proc/self/status``: ``ru_maxrss`` would report the pytest worker's own peak, which Linux carries across exec), with
 generous bounds: CI is a busy 2-core box. Tests that start processes are in the slow tier.
 """
 
@@ -37,12 +37,15 @@ FAST_MAPS = [TB3, NAV2 / "tb3_sandbox.yaml", NAV2 / "map_circular.yaml"]
 IMPORT_S, PEAK_MB = 15.0, 500.0
 
 MEASURE = """
-import json, resource, sys, time
+import json, sys, time
 from pathlib import Path
 from scenaug.common.map_import import ImportOptions, import_map
+def peak_rss_mb():  # VmHWM: this process image's own peak (ru_maxrss keeps the forking parent's across exec)
+    line = next(l for l in open("/proc/self/status") if l.startswith("VmHWM:"))
+    return int(line.split()[1]) / 1024
 t0 = time.perf_counter()
 data = import_map(Path(sys.argv[1]), ImportOptions())
-print(json.dumps({"seconds": time.perf_counter() - t0, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+print(json.dumps({"seconds": time.perf_counter() - t0, "peak_mb": peak_rss_mb(),
                   "tasks": len(data["tasks"])}))
 """
 

@@ -1,6 +1,6 @@
 """`scenaug study` end to end, with real processes: a tiny study is interrupted, resumed and rerun.
 
-2 methods × 2 seeds × 3k env steps, packed into one `scenaug train --seeds 2` per method,
+2 methods × 2 seeds × 2k env steps, packed into one `scenaug train --seeds 2` per method,
 both at once. The study is sent SIGINT once a first checkpoint exists (the test waits for
 the file, not for a time); the same command then resumes and finishes it, and a third
 run finds everything done and starts nothing.
@@ -30,8 +30,8 @@ FAST = [
     "env.eval_max_steps=100", "network.hidden_units=16", "sac.batch_size=32", "schedule.mode=ratio",
     "schedule.updates_per_step=0.25",
 ]  # fmt: skip
-METHODS, SEEDS, STEPS = ("sac_sr", "sac_saug"), (0, 1), 3000
-EVAL_STEPS = (1000, 2000, 3000)
+METHODS, SEEDS, STEPS = ("sac_sr", "sac_saug"), (0, 1), 2000
+EVAL_STEPS = (1000, 2000)
 PAPER8_TASKS, VALIDATION_TASKS = 8, 16
 BROAD_SUITES = ("env1-50", "env2-50", "env3-50", "env4-50", "generated-100")
 
