@@ -271,6 +271,10 @@ class SerialTrainer:
                 line = self.progress_line(rate)
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
                 next_line = now + (1.0 if tty else 10.0)
+        if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
+            now = time.monotonic()
+            line = self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9))
+            print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
         if stop.is_set():
             self.keeper.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
