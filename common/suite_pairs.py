@@ -187,6 +187,18 @@ def draw_pairs(
     return tasks
 
 
+def _acceptable(spec: MapSpec, task: Task, must_block: bool, radius_m: float, taken: Sequence[Task],
+                within_m: float) -> bool:
+    """The checks every drawn pair passes, whichever sampler drew it: not near a pair already
+    taken, no line of sight when ``must_block``, and a path for the robot (the planner, last:
+    the costly one)."""
+    if any(near_pair(task, other, within_m) for other in taken):
+        return False
+    if must_block and line_of_sight(spec, task.start_xy, task.goal_xy):
+        return False
+    return shortest_path_length(spec, task.start_xy, task.goal_xy, radius_m) is not None
+
+
 GOALS_PER_START = 64
 """Goal candidates (distance in the band, uniform direction) checked at once for each start."""
 
@@ -229,15 +241,10 @@ def _draw_on_cells(
         start: Point = (float(sxy[0, 0]), float(sxy[0, 1]))
         goal: Point = (float(goals[ok[0], 0]), float(goals[ok[0], 1]))
         task = Task(name, start, math.radians(yaw_deg), goal)
-        if any(near_pair(task, other, within_m) for other in taken):
+        if free.apart(start, goal, radius_m):  # the grid proves them apart: no planner call
             continue
-        if free.apart(start, goal, radius_m):
-            continue
-        if must_block and line_of_sight(spec, start, goal):
-            continue
-        if shortest_path_length(spec, start, goal, radius_m) is None:
-            continue
-        return task
+        if _acceptable(spec, task, must_block, radius_m, taken, within_m):
+            return task
     raise MapError(
         f"map {spec.name}: no pair for {name} with distance in [{band[0]:.2f}, {band[1]:.2f}] m "
         f"found in {MAX_DRAWS_PER_PAIR} draws"
@@ -269,13 +276,8 @@ def _draw(
         if float(spec.clearance(np.array([start, goal])).min()) <= clear_m:
             continue
         task = Task(name, start, math.radians(yaw_deg), goal)
-        if any(near_pair(task, other, within_m) for other in taken):
-            continue
-        if must_block and line_of_sight(spec, start, goal):
-            continue
-        if shortest_path_length(spec, start, goal, radius_m) is None:
-            continue
-        return task
+        if _acceptable(spec, task, must_block, radius_m, taken, within_m):
+            return task
     raise MapError(
         f"map {spec.name}: no pair for {name} with distance in [{band[0]:.2f}, {band[1]:.2f}] m "
         f"found in {MAX_DRAWS_PER_PAIR} draws"
