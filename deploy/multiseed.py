@@ -48,7 +48,7 @@ from scenaug.deploy.serial_eval import log_record
 from scenaug.deploy.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
-from scenaug.deploy.progress import Progress
+from scenaug.deploy.progress import Progress, show_line
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
@@ -282,13 +282,11 @@ class MultiSeedTrainer:
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps
-                line = self.progress_line(rate)
-                print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
+                show_line(self.out, self.progress_line(rate))
                 next_line = now + (1.0 if tty else 10.0)
         if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
             now = time.monotonic()
-            line = self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9))
-            print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
+            show_line(self.out, self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9)))
         if stop.is_set():
             self.keeper.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)

@@ -150,6 +150,12 @@ class Progress:
         return f"{steps:>7d}/{self.budget} {steps / self.budget:4.0%} {self.eta_text(waiting)}"
 
 
+def show_line(out: TextIO, line: str) -> None:
+    """One progress line of a serial trainer: rewritten in place on a terminal, one line each
+    in a log (the trainers print one a second, or every 10 s when ``out`` is not a tty)."""
+    print(("\r" + line) if out.isatty() else line, end="" if out.isatty() else "\n", file=out, flush=True)
+
+
 PROGRESS_PERIOD_S = 5.0
 """How often a suite being scored says how far it is (on stderr: stdout keeps the tables)."""
 

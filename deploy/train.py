@@ -53,7 +53,7 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.members import member_dir_name, member_seeds, read_members_file
-from scenaug.deploy.progress import Progress
+from scenaug.deploy.progress import Progress, show_line
 from scenaug.deploy.serial_eval import SerialSelection, log_record
 from scenaug.deploy.trainer_state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
@@ -268,13 +268,11 @@ class SerialTrainer:
             if now >= next_line:
                 rate = (self.env_steps - last_steps) / (now - last_t)
                 last_t, last_steps = now, self.env_steps
-                line = self.progress_line(rate)
-                print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
+                show_line(self.out, self.progress_line(rate))
                 next_line = now + (1.0 if tty else 10.0)
         if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
             now = time.monotonic()
-            line = self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9))
-            print(("\r" + line) if tty else line, end="" if tty else "\n", file=self.out, flush=True)
+            show_line(self.out, self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9)))
         if stop.is_set():
             self.keeper.save()
             print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
