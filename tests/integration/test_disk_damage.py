@@ -24,20 +24,16 @@ import numpy as np
 
 from scenaug.learner.replay_chunks import chunk_name, npy_header, record_dtype
 
-from .conftest import Processes, StatsProbe, free_port, loopback, read_json
-from .test_learner_crash import ACTORS, BUDGET, FAST, KILL_AFTER, ROW_WIDTH, stored_by_identity
+from .conftest import Processes, StatsProbe, read_json
+from .test_learner_crash import BUDGET, KILL_AFTER, ROW_WIDTH, start_fleet, stored_by_identity
 
 RUN = "damage"
 
 
 def test_a_flipped_log_byte_and_a_damaged_checkpoint_cost_one_record_and_fall_back(tmp_path: Path) -> None:
-    ep = loopback(free_port())
-    common = [*FAST, "--run-dir", str(tmp_path), "--run-id", RUN]
-    learner_argv = ["learner", "--listen", ep, "--steps", str(BUDGET), *common]
     run, replay = tmp_path / RUN, tmp_path / RUN / "replay"
     with Processes() as procs:
-        learner = procs.start("learner", learner_argv, tmp_path)
-        actors = [procs.start(a, ["actor", "--connect", ep, "--actor-id", a, *common], tmp_path) for a in ACTORS]
+        ep, learner_argv, learner, actors = start_fleet(procs, tmp_path, RUN)
         with StatsProbe(ep, RUN) as probe:
             probe.wait_for(
                 lambda: (run / "checkpoint.prev.pt").exists() and probe.learner().get("learner/inserted", 0) >= KILL_AFTER,

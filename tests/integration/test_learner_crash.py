@@ -79,15 +79,22 @@ def stored_by_identity(replay: Path) -> dict[str, list[int]]:
     return out
 
 
+def start_fleet(procs: Processes, root: Path, run_id: str) -> tuple[str, list[str], Proc, list[Proc]]:
+    """A learner with the BUDGET under ``root`` and the ACTORS streaming to it: the endpoint,
+    the learner's argv (a resume adds ``--resume``), the learner and the actors."""
+    ep = loopback(free_port())
+    common = [*FAST, "--run-dir", str(root), "--run-id", run_id]
+    learner_argv = ["learner", "--listen", ep, "--steps", str(BUDGET), *common]
+    learner = procs.start("learner", learner_argv, root)
+    actors = [procs.start(a, ["actor", "--connect", ep, "--actor-id", a, *common], root) for a in ACTORS]
+    return ep, learner_argv, learner, actors
+
+
 @pytest.mark.parametrize("power_loss", [False, True], ids=["kill-9", "kill-9+power-loss"])
 def test_after_kill_9_and_resume_sent_equals_stored_for_every_identity(tmp_path: Path, power_loss: bool) -> None:
-    ep = loopback(free_port())
-    common = [*FAST, "--run-dir", str(tmp_path), "--run-id", RUN]
-    learner_argv = ["learner", "--listen", ep, "--steps", str(BUDGET), *common]
     run, replay = tmp_path / RUN, tmp_path / RUN / "replay"
     with Processes() as procs:
-        learner = procs.start("learner", learner_argv, tmp_path)
-        actors = [procs.start(a, ["actor", "--connect", ep, "--actor-id", a, *common], tmp_path) for a in ACTORS]
+        ep, learner_argv, learner, actors = start_fleet(procs, tmp_path, RUN)
         with StatsProbe(ep, RUN) as probe:
             probe.wait_for(
                 lambda: all(probe.latest("actor", a).get("actor/sent", 0) > 0 for a in ACTORS)
