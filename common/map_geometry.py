@@ -28,15 +28,20 @@ Walls = tuple[Wall, ...]
 
 def polygon_signed_distance(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Distance from points to a convex CCW polygon's boundary, negative inside."""
-    a = poly
-    b = np.roll(poly, -1, axis=0)
+    return polygons_signed_distance(poly, np.roll(poly, -1, axis=0), np.zeros(1, dtype=np.intp), pts)[:, 0]
+
+
+def polygons_signed_distance(a: np.ndarray, b: np.ndarray, starts: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(N, P) :func:`polygon_signed_distance` of each point to each of P convex CCW polygons,
+    given as their edges a -> b stacked (polygon p's from ``starts[p]``): one numpy pass over
+    all of them, for a map of thousands of rectangles. Memory is N x (edges) per call."""
     e = b - a  # (V, 2)
     rel = pts[:, None, :] - a[None, :, :]  # (N, V, 2)
     t = np.clip(np.einsum("nvk,vk->nv", rel, e) / np.einsum("vk,vk->v", e, e), 0.0, 1.0)
     nearest = rel - t[..., None] * e[None]
-    dist = np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)).min(axis=1)
+    dist = np.minimum.reduceat(np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)), starts, axis=1)
     cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
-    inside = np.all(cross > 0, axis=1)
+    inside = np.logical_and.reduceat(cross > 0, starts, axis=1)
     return np.where(inside, -dist, dist)
 
 

@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from scenaug.common.errors import MapError
-from scenaug.common.map_geometry import Walls, parse_walls
+from scenaug.common.map_geometry import Walls, parse_walls, polygons_signed_distance
 
 Point = tuple[float, float]
 Polygon = tuple[Point, ...]
@@ -173,21 +173,12 @@ _POINTS_PER_PASS = 256
 
 
 def obstacle_signed_distances(spec: MapSpec, pts: np.ndarray) -> np.ndarray:
-    """(N, P) :func:`polygon_signed_distance` of each point to each obstacle, the same arithmetic
-    on all obstacles' edges at once (an imported map holds thousands of rectangles, and one
-    call per rectangle was most of loading its file)."""
+    """(N, P) :func:`~scenaug.common.map_geometry.polygon_signed_distance` of each point to each
+    obstacle, all obstacles at once (an imported map holds thousands of rectangles, and one
+    call per rectangle was most of loading its file), ``_POINTS_PER_PASS`` points at a time."""
     a, b, starts = _edge_table(spec)
-    e = b - a
-    ee = np.einsum("vk,vk->v", e, e)
-    out = []
-    for k in range(0, len(pts), _POINTS_PER_PASS):
-        rel = pts[k : k + _POINTS_PER_PASS, None, :] - a[None, :, :]
-        t = np.clip(np.einsum("nvk,vk->nv", rel, e) / ee, 0.0, 1.0)
-        nearest = rel - t[..., None] * e[None]
-        dist = np.minimum.reduceat(np.sqrt(np.einsum("nvk,nvk->nv", nearest, nearest)), starts, axis=1)
-        cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
-        inside = np.logical_and.reduceat(cross > 0, starts, axis=1)
-        out.append(np.where(inside, -dist, dist))
+    out = [polygons_signed_distance(a, b, starts, pts[k : k + _POINTS_PER_PASS])
+           for k in range(0, len(pts), _POINTS_PER_PASS)]  # fmt: skip
     return np.concatenate(out) if out else np.zeros((0, len(spec.obstacles)))
 
 
