@@ -12,4 +12,4 @@ import gymnasium
 ENV_ID = "scenaug/Nav-v0"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="scenaug.actors.env:NavEnv")
+    gymnasium.register(id=ENV_ID, entry_point="scenaug.actors.world.env:NavEnv")

@@ -22,7 +22,7 @@ import torch
 from scenaug.actors.pid import pid_action
 from scenaug.common.augment import ObsLayout
 from scenaug.common.agent import Agent, Decision, controllers
-from scenaug.common.config import Config, WarmupConfig
+from scenaug.common.config.sections import Config, WarmupConfig
 from scenaug.common.networks import Policy, build_policy, load_policy_weights
 from scenaug.common.wire.vocabulary import Controller
 

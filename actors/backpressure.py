@@ -15,7 +15,7 @@ with B = ``runtime.transition_batch``, W = ``runtime.worlds_per_actor``, U =
 * **in flight**: published and not taken in: encoded copies in zenoh's buffers (in
   this process) or in the kernel's sockets, within both U and the credit the
   learner granted. A top-up waits until less than C is unused and a comeback
-  grants C more (:mod:`scenaug.learner.credit`), so at most 3C - 1 rows.
+  grants C more (:mod:`scenaug.learner.fleet.credit`), so at most 3C - 1 rows.
 
 Nothing else grows: the acting loop itself is blocked in ``add``.
 
@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.runs import config_fingerprint, new_incarnation
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import COLUMNS, TransitionColumns

@@ -24,7 +24,7 @@ Each wait for the learner is said after half a second and every few seconds, end
 Ctrl-C (None), and ``--connect-timeout`` bounds it as it bounds the wait for the router.
 
 An actor then joins once more per incarnation, holding its liveliness token, to be admitted
-(:func:`admit`, :mod:`scenaug.learner.admission`): the verdict carries the key its batches
+(:func:`admit`, :mod:`scenaug.learner.fleet.admission`): the verdict carries the key its batches
 are signed with. A refusal marked ``retry`` (its id is alive: an old process whose token the
 zenoh lease has not yet ended, after a crash) is asked again for up to :data:`ADMIT_WAIT_S`;
 any other refusal, or the wait running out, is the learner's one line (a ConfigError: exit 2).
@@ -40,18 +40,18 @@ import time
 from collections.abc import Callable
 from typing import TypeVar
 
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import ConfigError, SchemaError
-from scenaug.common.maps import check_maps
-from scenaug.common.runargs import explicit_overrides, given_preset
+from scenaug.common.maps.catalog import check_maps
+from scenaug.common.config.cli_options import explicit_overrides, given_preset
 from scenaug.common.runs import Identity, config_fingerprint
-from scenaug.common.served_config import (
+from scenaug.common.config.served import (
     JoinPlan, admission_line, flat_values, host_defaults, plan_join, refusal_line, served_config,
 )  # fmt: skip
 from scenaug.common.shell import RoleContext
 from scenaug.common.stages import Stages
 from scenaug.common.transport import REMIND_EVERY_S, Transport, TransportError
-from scenaug.common.typed_config import unflatten
+from scenaug.common.config.typed import unflatten
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import MAC_KEY_BYTES, Message

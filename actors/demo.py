@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import argparse
 
-from scenaug.actors.env import NavEnv
+from scenaug.actors.world.env import NavEnv
 from scenaug.actors.pid import pid_action
-from scenaug.common.config import EnvConfig, WarmupConfig
+from scenaug.common.config.sections import EnvConfig, WarmupConfig
 from scenaug.common.errors import ConfigError
 
 

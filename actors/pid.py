@@ -14,7 +14,7 @@ imagined observation like the policy, so under augmentation it acts in the
 imagined world exactly as the policy would.
 
     >>> import numpy as np
-    >>> from scenaug.common.config import EnvConfig, WarmupConfig
+    >>> from scenaug.common.config.sections import EnvConfig, WarmupConfig
     >>> layout = ObsLayout.from_env(EnvConfig())
     >>> obs = np.zeros(layout.dim, np.float32); obs[layout.goal_dist] = 2.0   # goal 2 m ahead
     >>> pid_action(obs, layout, WarmupConfig())
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from scenaug.common.augment import ObsLayout, velocity_to_action
-from scenaug.common.config import WarmupConfig
+from scenaug.common.config.sections import WarmupConfig
 
 
 def pid_action(obs: np.ndarray, layout: ObsLayout, cfg: WarmupConfig) -> np.ndarray:

@@ -36,17 +36,17 @@ from pathlib import Path
 
 
 from scenaug.actors.agent import make_agent
-from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.config_client import ADMIT_WAIT_S, LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry, controller_shares
 from scenaug.actors.weights import ControlState, WeightClient
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.config.cli_options import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation, run_paths, write_text_safely
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
@@ -228,7 +228,7 @@ class ActorService:
 
     def _publish_stats(self, weights: WeightClient, steps_per_s: float, leaving: bool = False) -> None:
         """``leaving``: the last Stats of a normal stop, sent just before the token goes
-        (``actor/leaving``: the learner then logs ``left``, not ``gone``: learner/fleet.py)."""
+        (``actor/leaving``: the learner then logs ``left``, not ``gone``: learner/fleet/roster.py)."""
         metrics: dict[str, float | int | str | bool] = {
             "actor/env_steps": self.rollout.env_steps,
             "actor/episodes": self.rollout.episodes,

@@ -27,11 +27,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.evaluate import EvalReport
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.evaluation.paper_tasks import EvalReport
 from scenaug.actors.rollout import EpisodeSummary
 from scenaug.common.augment import simulated_radius
-from scenaug.common.maps import MapSpec, load_map
+from scenaug.common.maps.catalog import MapSpec, load_map
 from scenaug.common.monitor.recording import Monitor, Scope
 from scenaug.common.wire.vocabulary import Controller
 

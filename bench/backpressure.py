@@ -35,7 +35,7 @@ import psutil
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scaling import StatsFeed, free_endpoint  # a sibling script
 from scenaug.actors.backpressure import hold_bound
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 FAST = ["warmup.pid_episodes=3", "replay.min_size=100"]

@@ -29,8 +29,8 @@ from typing import Any, NamedTuple
 
 from scenaug.common.errors import CheckpointError
 from scenaug.common.checkpoint import TEMP_PATTERNS, load_checkpoint
-from scenaug.learner.replay_chunks import INDEX
-from scenaug.learner.replay_log import ReplayLog
+from scenaug.learner.replay.chunks import INDEX
+from scenaug.learner.replay.log import ReplayLog
 
 
 # ---- exactly once ------------------------------------------------------------

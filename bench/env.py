@@ -33,11 +33,11 @@ from types import ModuleType
 import numpy as np
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from raycast import BruteForceLidar
-from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.env import NavEnv
-from scenaug.actors.world import World
-from scenaug.common.config import EnvConfig
-from scenaug.common.maps import load_map
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.world.env import NavEnv
+from scenaug.actors.world.scene import World
+from scenaug.common.config.sections import EnvConfig
+from scenaug.common.maps.catalog import load_map
 
 Stepper = Callable[[int], None]
 """stepper(n) takes n env steps."""

@@ -26,11 +26,11 @@ from pathlib import Path
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.actors.agent import Agent, make_agent
-from scenaug.actors.evaluate import ActFn, EvalReport, evaluate
-from scenaug.actors.evaluate_members import evaluate_members
-from scenaug.actors.validation import validation_tasks
+from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
+from scenaug.actors.evaluation.member_policies import evaluate_members
+from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.deploy.evaluate import load_policy
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "tests" / "deploy" / "data" / "env3_sac_sr.pt"

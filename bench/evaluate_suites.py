@@ -24,9 +24,9 @@ from pathlib import Path
 
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.actors.evaluate import EvalReport, run_task
-from scenaug.actors.evaluate_suite import evaluate_suite
-from scenaug.common.suites import load_suite, suite_names
+from scenaug.actors.evaluation.paper_tasks import EvalReport, run_task
+from scenaug.actors.evaluation.suite_episodes import evaluate_suite
+from scenaug.common.maps.eval_suites import load_suite, suite_names
 from scenaug.deploy.evaluate import load_policy
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "tests" / "deploy" / "data" / "env3_sac_sr.pt"

@@ -38,7 +38,7 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE), str(HERE.parent / "tests")]  # machine.py; the fuzz engines (tests/wire*.py)
-TARGETS = ["scenaug.common.wire", "scenaug.learner.ingest", "scenaug.learner.replay", "scenaug.learner.credit"]
+TARGETS = ["scenaug.common.wire", "scenaug.learner.fleet.ingest", "scenaug.learner.replay.uniform", "scenaug.learner.fleet.credit"]
 
 
 class Tally:
@@ -137,7 +137,7 @@ def run_atheris(seed: int, tally: Tally, seconds: float) -> None:
 
     with atheris.instrument_imports(include=TARGETS):
         import scenaug.common.wire.codec  # noqa: F401 - instrumented here, used through the engines
-        import scenaug.learner.ingest  # noqa: F401
+        import scenaug.learner.fleet.ingest  # noqa: F401
     import numpy as np
     from ingestfuzz import IngestRig
     from wireedits import mutate_tree

@@ -30,10 +30,10 @@ from typing import Any
 
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.runs import RunPaths
-from scenaug.deploy.train import SerialTrainer
+from scenaug.deploy.train.serial import SerialTrainer
 
 METHODS = ("sac_sr", "sac_saug")
 

@@ -38,8 +38,8 @@ import numpy as np
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
-from scenaug.learner.replay import Batch, ReplayBuffer
+from scenaug.common.config.sections import NetworkConfig, SACConfig
+from scenaug.learner.replay.uniform import Batch, ReplayBuffer
 from scenaug.learner.reference import AutogradDelayedSAC
 from scenaug.learner.sac import DelayedSAC
 from torch import nn

@@ -52,12 +52,12 @@ from pathlib import Path
 import numpy as np
 from env import env_stepper, nav_env  # noqa: E402  (bench/ is on sys.path)
 from machine import machine_line  # noqa: E402
-from scenaug.actors.env import NavEnv
-from scenaug.actors.lidar import Lidar
-from scenaug.common import planning
-from scenaug.common.map_import import ImportOptions, import_map
-from scenaug.common.maps import load_map
-from scenaug.common.occupancy import UNKNOWN, read_map_yaml
+from scenaug.actors.world.env import NavEnv
+from scenaug.actors.world.lidar import Lidar
+from scenaug.common.maps import planning
+from scenaug.common.maps.ros_import import ImportOptions, import_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.occupancy import UNKNOWN, read_map_yaml
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "common" / "data"
 OFFICE = DATA / "office.yaml"
@@ -68,7 +68,7 @@ MEASURE = """
 import json, sys, time
 from pathlib import Path
 from scenaug.common.errors import MapError
-from scenaug.common.map_import import ImportOptions, import_map
+from scenaug.common.maps.ros_import import ImportOptions, import_map
 t0 = time.perf_counter()
 try:
     data = import_map(Path(sys.argv[1]), ImportOptions())

@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.actors.env import NavEnv
-from scenaug.common.config import EnvConfig
-from scenaug.common.mapgen import FAMILIES, shipped, world_name
-from scenaug.common.maps import load_map
+from scenaug.actors.world.env import NavEnv
+from scenaug.common.config.sections import EnvConfig
+from scenaug.common.maps.generator.worlds import FAMILIES, shipped, world_name
+from scenaug.common.maps.catalog import load_map
 
 
 def heaviest(family: str) -> str:

@@ -24,10 +24,10 @@ from pathlib import Path
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.actors.agent import make_agent
-from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry
-from scenaug.common.config import AugmentConfig, Config, MonitorConfig
+from scenaug.common.config.sections import AugmentConfig, Config, MonitorConfig
 from scenaug.common.monitor.recording import Monitor
 
 STATS_PERIOD_S = 1.0  # as actors/service.py

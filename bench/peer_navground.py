@@ -27,8 +27,8 @@ from navground import core, sim
 from navground.learning.config import ControlActionConfig, DefaultObservationConfig
 from navground.learning.env import NavgroundEnv
 from navground.sim.state_estimations import LidarStateEstimation
-from scenaug.common.config import EnvConfig
-from scenaug.common.maps import MapSpec, load_map
+from scenaug.common.config.sections import EnvConfig
+from scenaug.common.maps.catalog import MapSpec, load_map
 
 Segment = tuple[tuple[float, float], tuple[float, float]]
 DiscSpec = tuple[tuple[float, float], float]

@@ -27,15 +27,15 @@ from pathlib import Path
 
 import numpy as np
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.common.config import ReplayConfig
+from scenaug.common.config.sections import ReplayConfig
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import TransitionBatch
-from scenaug.learner.ingest import Ingest
-from scenaug.learner.persistence import ReplayPersistence
+from scenaug.learner.fleet.ingest import Ingest
+from scenaug.learner.replay.persistence import ReplayPersistence
 from scenaug.common.runs import Identity
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.learner.replay import ReplayBuffer, row_checks, row_width
-from scenaug.learner.replay_log import ReplayLog
+from scenaug.learner.replay.uniform import ReplayBuffer, row_checks, row_width
+from scenaug.learner.replay.log import ReplayLog
 
 OBS, ACT = 34, 2
 CAPACITY = 500_000

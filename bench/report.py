@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.common.maps import eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
 from scenaug.common.seeding import derive_rng
-from scenaug.deploy.results_table import ResultRow, write_table
+from scenaug.deploy.study.results import ResultRow, write_table
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = ROOT / "tests" / "deploy" / "data" / "env3_sac_sr.pt"

@@ -13,7 +13,7 @@ explains most of the spread on a shared box):
 
 * RSS, open file descriptors and threads of every process (psutil), after
   warm-up and at the end. The learner's replay is a lazily touched ring
-  buffer (``learner/replay.py``), so its RSS grows by one row per transition
+  buffer (``learner/replay/uniform.py``), so its RSS grows by one row per transition
   until the buffer is full; the learner's growth is also shown net of that
   (rows added x bytes per row). Target: growth < 5 %. With ``--rerun save``
   (``make run``'s sink) each process also grows with what it has written to its
@@ -47,7 +47,7 @@ import psutil
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scaling import Fleet  # a sibling script, not a package
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 
 LATENCY = "learner/broadcast_latency_ms"
 WARMUP_TIMEOUT_S = 900.0

@@ -5,7 +5,7 @@
 
 The baseline is the single learner's ``DelayedSAC.update`` (``sac.impl =
 "fused"``), measured in the same run; the contender is ``StackedSAC.update``
-with K members (learner/stacked.py), whose throughput counts K member-updates
+with K members (learner/stacked/sac.py), whose throughput counts K member-updates
 per call. Batch 100, obs 34, the default network (100 units, 3 hidden layers,
 policy dropout 0.1, as in the sac_saug preset), batches pre-sampled from a
 replay buffer (the update alone is timed). Other processes share this machine,
@@ -35,10 +35,10 @@ import numpy as np
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
-from scenaug.learner.replay import Batch, ReplayBuffer
+from scenaug.common.config.sections import NetworkConfig, SACConfig
+from scenaug.learner.replay.uniform import Batch, ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
-from scenaug.learner.stacked import StackedSAC
+from scenaug.learner.stacked.sac import StackedSAC
 
 OBS, ACT, BATCH, POOL = 34, 2, 100, 8
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.common.config import NetworkConfig, RuntimeConfig
+from scenaug.common.config.sections import NetworkConfig, RuntimeConfig
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import PolicyWeights, TransitionBatch
 from scenaug.common.wire.topics import Topics

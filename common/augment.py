@@ -37,7 +37,7 @@ from functools import cached_property
 import numpy as np
 import numpy.typing as npt
 
-from scenaug.common.config import AugmentConfig, EnvConfig
+from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.wire.vocabulary import Outcome
 
 FloatArray = npt.NDArray[np.floating]

@@ -21,7 +21,7 @@ Wire format of the published weights (what ``DDPGSG.policy_weights`` gives and
                                 (exact to 2^24 steps; beyond, off by a step or two)
 
     >>> import numpy as np
-    >>> from scenaug.common.config import EnvConfig, NetworkConfig
+    >>> from scenaug.common.config.sections import EnvConfig, NetworkConfig
     >>> from scenaug.common.augment import ObsLayout
     >>> layout = ObsLayout.from_env(EnvConfig())
     >>> actor, switch = DDPGActor(layout, NetworkConfig()), SwitchNet(layout, NetworkConfig())
@@ -39,7 +39,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig
+from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.errors import WeightsError
 from scenaug.common.networks import ACTION_DIM, _obs_scale, load_policy_weights, policy_weights
 from scenaug.common.wire.vocabulary import Controller

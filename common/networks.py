@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig
+from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.errors import WeightsError
 
 ACTION_DIM = 2

@@ -2,13 +2,13 @@
 
     runs/<run_id>/
         checkpoint.pt        latest learner state (atomic: temp, fsync, rename)
-        checkpoint.replay.pt a serial run's replay at that checkpoint (replay.persist; learner/replay_snapshot.py)
+        checkpoint.replay.pt a serial run's replay at that checkpoint (replay.persist; learner/replay/snapshot.py)
         best.pt              the policy with the best validation score (and its test scores)
         policy_version       highest policy version announced (so a resume continues after it)
         credit_reserved.json bound on every credit limit granted (so a resume can check sequence numbers)
         accepted             transitions accepted so far (so a resume can say what a crash lost)
         replay/              the replay log: every accepted transition, fsynced chunk files
-                             (learner/replay_log.py; a resume rebuilds the replay from it)
+                             (learner/replay/log.py; a resume rebuilds the replay from it)
         config.toml          the resolved config, as run (--config runs/<run>/config.toml reruns it)
         eval.jsonl           one line per evaluation (test tasks and validation suite)
         eval.csv             the same, one row per evaluation (common/monitor/eval_csv.py)
@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from scenaug.common.config import Config, TrainConfig, to_dict
+from scenaug.common.config.sections import Config, TrainConfig, to_dict
 from scenaug.common.errors import CheckpointError, ConfigError, RunDirError
 
 log = logging.getLogger(__name__)
@@ -58,7 +58,7 @@ def config_fingerprint(cfg: Config) -> str:
     batch and every Control so that a process on another config is refused, not
     silently mixed into replay.
 
-        >>> from scenaug.common.config import load_config
+        >>> from scenaug.common.config.sections import load_config
         >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_saug"))
         True
         >>> config_fingerprint(load_config("sac_sr")) == config_fingerprint(load_config("sac_dr"))
@@ -89,7 +89,7 @@ def new_incarnation() -> str:
     64 random bits, so that no two starts share one. Only its :func:`incarnation_tag`
     names it on the shared keys (liveliness, credit); its batches carry it, so it is no
     secret from whoever reads ``transitions/*``: what makes a batch unforgeable is the
-    HMAC under the key the incarnation receives at its join (:mod:`scenaug.learner.admission`)."""
+    HMAC under the key the incarnation receives at its join (:mod:`scenaug.learner.fleet.admission`)."""
     return f"{os.getpid():x}-{secrets.token_hex(8)}"
 
 

@@ -7,7 +7,7 @@ Each role's ``run(args)`` is one call::
                         paths=lambda cfg: run_paths(cfg.train, joining="actor").ensure(), transport="client")
 
 and the shell does, in order: the config from the command line (with ``--resume``,
-the run's saved config plus the given changes: :mod:`scenaug.common.resume`), the run paths
+the run's saved config plus the given changes: :mod:`scenaug.common.config.resume`), the run paths
 (checked before anything opens), SIGINT/SIGTERM handlers, one torch thread,
 the monitor, the transport (a zenoh session, or none for the serial trainer),
 then the body; and on the way out it closes the transport before the monitor,
@@ -26,14 +26,14 @@ from dataclasses import dataclass
 
 import torch
 
-from scenaug.common.config import Config
-from scenaug.common.config_file import CONFIG_FILE, write_config_toml
+from scenaug.common.config.sections import Config
+from scenaug.common.config.toml_file import CONFIG_FILE, write_config_toml
 from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
-from scenaug.common.maps import check_maps
+from scenaug.common.maps.catalog import check_maps
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.resume import role_config
+from scenaug.common.config.resume import role_config
 from scenaug.common.run_lock import LOCK_NAME, RunInUse, RunLock
-from scenaug.common.runargs import check_id_flags
+from scenaug.common.config.cli_options import check_id_flags
 from scenaug.common.runs import RunPaths
 from scenaug.common.stages import Stages
 from scenaug.common.transport import Mode, Transport, open_when_reachable

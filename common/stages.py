@@ -16,7 +16,7 @@ before it) belongs to ``stages.at(n)``. So with ``pretrain.steps = S``,
 transitions ``0 .. S-1`` are stage 0 and transition ``S`` is the first of
 stage 1; a run resumed at exactly ``S`` env steps is in stage 1::
 
-    >>> from scenaug.common.config import load_config
+    >>> from scenaug.common.config.sections import load_config
     >>> stages = Stages.from_config(load_config("sac_pret", ["pretrain.steps=30"]))
     >>> [(s.index, s.name, s.map, s.start_step) for s in stages]
     [(0, 'pretrain', 'env4', 0), (1, 'main', 'env1', 30)]
@@ -33,7 +33,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
-from scenaug.common.config import Config, EnvConfig
+from scenaug.common.config.sections import Config, EnvConfig
 from scenaug.common.seeding import derive_seed
 
 StageName = Literal["pretrain", "main"]

@@ -25,21 +25,21 @@ from scenaug.common.lifecycle import Status, exit_now
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("scenaug.actors.demo", "run one short demo episode and print what happened"),
-    "maps": ("scenaug.actors.maps_cli", "list the maps and eval suites, draw a map, build suites"),
-    "train": ("scenaug.deploy.train", "serial trainer: env, replay and learner in one process"),
+    "maps": ("scenaug.actors.map_tools.cli", "list the maps and eval suites, draw a map, build suites"),
+    "train": ("scenaug.deploy.train.serial", "serial trainer: env, replay and learner in one process"),
     "learner": ("scenaug.learner.service", "the learner service (zenoh router by default)"),
     "actor": ("scenaug.actors.service", "one actor process streaming transitions"),
-    "evaluator": ("scenaug.actors.evaluator_service", "evaluate the latest weights on the 8 tasks"),
-    "launch": ("scenaug.deploy.launch", "start learner, N actors and the evaluator on this machine"),
+    "evaluator": ("scenaug.actors.evaluation.evaluator", "evaluate the latest weights on the 8 tasks"),
+    "launch": ("scenaug.deploy.launch.launcher", "start learner, N actors and the evaluator on this machine"),
     "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks or eval suites"),
     "export": ("scenaug.deploy.robot.export", "write a checkpoint's deterministic policy as ONNX (runs without torch)"),
     "drive": ("scenaug.deploy.robot.drive", "drive a ROS 2 robot over zenoh with an exported ONNX policy"),
     "sim-robot": ("scenaug.deploy.robot.sim_robot", "one simulated robot speaking ROS 2 (CDR) over zenoh"),
     "config": ("scenaug.deploy.config_cli", "print every config key with its value and docstring (config show)"),
-    "study": ("scenaug.deploy.study", "methods x seeds in packed, resumable processes; one results table"),
-    "plot": ("scenaug.deploy.plot", "write PNG learning curves of a run (eval scores, success rate, losses)"),
-    "report": ("scenaug.deploy.report", "a study's figures, Markdown table and headline (A − B with a bootstrap CI)"),
-    "secure-router": ("scenaug.deploy.acl", "write a router config with one account and ACL rule per actor"),
+    "study": ("scenaug.deploy.study.cli", "methods x seeds in packed, resumable processes; one results table"),
+    "plot": ("scenaug.deploy.report.plot", "write PNG learning curves of a run (eval scores, success rate, losses)"),
+    "report": ("scenaug.deploy.report.cli", "a study's figures, Markdown table and headline (A − B with a bootstrap CI)"),
+    "secure-router": ("scenaug.deploy.launch.acl", "write a router config with one account and ACL rule per actor"),
 }
 
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from scenaug.common.config import PRESETS, load_config
-from scenaug.common.config_file import config_toml, shown_docs
+from scenaug.common.config.sections import PRESETS, load_config
+from scenaug.common.config.toml_file import config_toml, shown_docs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

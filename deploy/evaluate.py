@@ -38,15 +38,15 @@ import numpy as np
 import torch
 
 from scenaug.actors.agent import Agent, make_agent
-from scenaug.actors.evaluate import EvalReport, TaskResult, evaluate
-from scenaug.actors.evaluate_suite import DEFAULT_BATCH, evaluate_suite
+from scenaug.actors.evaluation.paper_tasks import EvalReport, TaskResult, evaluate
+from scenaug.actors.evaluation.suite_episodes import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError, WeightsError
 from scenaug.common.runs import RunPaths, atomic_write_text, check_output_file
-from scenaug.deploy.monitoring import report_summary_table
-from scenaug.deploy.progress import SuiteProgress
-from scenaug.common.suites import chosen_test_suite, load_suite, map_suite, suite_names
+from scenaug.deploy.launch.monitoring import report_summary_table
+from scenaug.deploy.launch.progress import SuiteProgress
+from scenaug.common.maps.eval_suites import chosen_test_suite, load_suite, map_suite, suite_names
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.checkpoint import load_checkpoint
 

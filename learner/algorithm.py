@@ -23,11 +23,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.networks import ACTION_DIM
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay import Batch, ReplayBuffer
+from scenaug.learner.replay.uniform import Batch, ReplayBuffer
 
 
 class Algorithm(Protocol):
@@ -105,7 +105,7 @@ def make_replay(cfg: Config, layout: ObsLayout, seed: int) -> Replay:
     """Uniform replay, or the prioritized replay DDPG_SG's code uses; seeded from the run seed."""
     rng_seed = derive_seed(seed, "replay")
     if cfg.algorithm.name == "ddpg_sg":
-        from scenaug.learner.prioritized import PrioritizedReplay
+        from scenaug.learner.replay.prioritized import PrioritizedReplay
 
         return PrioritizedReplay(layout.dim, ACTION_DIM, cfg.replay.capacity, rng_seed, cfg.ddpg)
     return ReplayBuffer(layout.dim, ACTION_DIM, cfg.replay.capacity, rng_seed)

@@ -39,14 +39,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, NetworkConfig
+from scenaug.common.config.sections import Config, NetworkConfig
 from scenaug.common.ddpg_networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import ACTION_DIM, _obs_scale
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
-from scenaug.learner.replay import Batch
+from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import make_adam
 from scenaug.learner.switch import (
     Baseline,

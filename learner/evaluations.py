@@ -29,7 +29,7 @@ from collections.abc import Mapping
 from typing import Any
 
 
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
@@ -37,7 +37,7 @@ from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.learner.publisher import WeightPublisher
+from scenaug.learner.fleet.publisher import WeightPublisher
 from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
 
 log = logging.getLogger("scenaug.learner")

@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from scenaug.common.config import SACConfig
+from scenaug.common.config.sections import SACConfig
 from scenaug.common.networks import Policy, TwinQ, ValueNet
 
 

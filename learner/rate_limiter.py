@@ -10,7 +10,7 @@ ahead waits:
 
 * the learner may update only while ``r·(I - I_0) - (U + 1) ≥ -e``;
 * actors may insert only while ``r·(I + 1 - I_0) - U ≤ e``. They are told so
-  through *credit* (:mod:`scenaug.learner.credit`): the sequence number each
+  through *credit* (:mod:`scenaug.learner.fleet.credit`): the sequence number each
   actor incarnation may send up to. A throttled actor pauses; it never drops
   data.
 
@@ -34,7 +34,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from scenaug.common.config import LimiterConfig
+from scenaug.common.config.sections import LimiterConfig
 
 
 @dataclass

@@ -23,8 +23,8 @@ import torch
 import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
-from scenaug.learner.replay import Batch
+from scenaug.common.config.sections import NetworkConfig, SACConfig
+from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import Losses, SACBase, make_adam, sac_targets
 
 

@@ -48,13 +48,13 @@ import numpy.typing as npt
 import torch
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
+from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
 from scenaug.learner.fused import Forward, FusedSAC
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay import Batch
+from scenaug.learner.replay.uniform import Batch
 
 METRIC_NAMES = (
     "learner/loss/q1",

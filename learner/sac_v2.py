@@ -36,12 +36,12 @@ import torch
 import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig
+from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay import Batch
+from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import METRIC_NAMES, make_adam
 
 SAC_V2_METRICS: tuple[str, ...] = tuple(name for name in METRIC_NAMES if name != "learner/loss/v")

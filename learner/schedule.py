@@ -24,7 +24,7 @@ from __future__ import annotations
 from fractions import Fraction
 from typing import Any
 
-from scenaug.common.config import ScheduleConfig
+from scenaug.common.config.sections import ScheduleConfig
 from scenaug.common.errors import CheckpointError
 
 

@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenaug.common.config import Config, to_dict
+from scenaug.common.config.sections import Config, to_dict
 from scenaug.common.runs import write_text_safely
 
 LAST_K = 5

@@ -1,7 +1,7 @@
 """`scenaug learner`: the delayed-SAC learner as a zenoh service.
 
 One loop, one thread for learning (transport callbacks only hand over bytes).
-The fleet (liveliness, identities, credit) is :mod:`scenaug.learner.fleet`,
+The fleet (liveliness, identities, credit) is :mod:`scenaug.learner.fleet.roster`,
 evaluations and ``best.pt`` are :mod:`scenaug.learner.evaluations`; this
 module is the worker loop that ties them to ingest, the limiter and SAC::
 
@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, to_dict
+from scenaug.common.config.sections import Config, to_dict
 from scenaug.common.errors import CheckpointError, ScenaugError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.resume import add_resume_arguments
-from scenaug.common.runargs import add_run_arguments, add_transport_arguments
+from scenaug.common.config.resume import add_resume_arguments
+from scenaug.common.config.cli_options import add_run_arguments, add_transport_arguments
 from scenaug.common.runs import PublicIdentity, RunPaths, config_fingerprint, incarnation_tag, run_paths
 from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
@@ -43,21 +43,21 @@ from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
-from scenaug.learner.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
-from scenaug.learner.admission import Admissions
+from scenaug.learner.replay.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
+from scenaug.learner.fleet.admission import Admissions
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
-from scenaug.learner.config_server import ConfigServer
-from scenaug.learner.credit import CreditLedger
+from scenaug.learner.fleet.config_server import ConfigServer
+from scenaug.learner.fleet.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
-from scenaug.learner.fleet import Fleet
-from scenaug.learner.ingest import Ingest
+from scenaug.learner.fleet.roster import Fleet
+from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
-from scenaug.learner.persistence import ReplayPersistence
-from scenaug.learner.publisher import WeightPublisher
+from scenaug.learner.replay.persistence import ReplayPersistence
+from scenaug.learner.fleet.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
-from scenaug.learner.report import learner_stats, write_learner_summary
-from scenaug.learner.stages import StageTracker
+from scenaug.learner.summary import learner_stats, write_learner_summary
+from scenaug.learner.stage_change import StageTracker
 from scenaug.learner.telemetry import log_learner, tabulate_fleet_stats
 
 log = logging.getLogger("scenaug.learner")

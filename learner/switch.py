@@ -41,7 +41,7 @@ import torch
 from torch import nn
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import DDPGConfig
+from scenaug.common.config.sections import DDPGConfig
 from scenaug.common.ddpg_networks import SwitchNet
 from scenaug.common.networks import _obs_scale
 from scenaug.common.wire.columns import TransitionColumns

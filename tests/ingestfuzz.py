@@ -40,10 +40,10 @@ from wiretree import Reasons
 from scenaug.common.runs import Identity
 from scenaug.common.wire.checks import MAX_SEQ
 from scenaug.common.wire.messages import TransitionBatch
-from scenaug.learner.credit import CreditLedger
-from scenaug.learner.ingest import Ingest
+from scenaug.learner.fleet.credit import CreditLedger
+from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.rate_limiter import RateLimiter
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.replay.uniform import ReplayBuffer
 
 ACCEPT: Reasons = frozenset()
 """The payload must be stored (an empty set of acceptable rejection reasons)."""

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.actors.env import NavEnv
-from scenaug.actors.world import World
-from scenaug.common.config import EnvConfig, load_config
-from scenaug.common.maps import load_map
+from scenaug.actors.world.env import NavEnv
+from scenaug.actors.world.scene import World
+from scenaug.common.config.sections import EnvConfig, load_config
+from scenaug.common.maps.catalog import load_map
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 ROOM = str(BENCH / "scenes" / "navground_room.json")

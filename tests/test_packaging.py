@@ -31,7 +31,7 @@ def test_wheel_has_one_top_level_package_and_its_data(tmp_path: Path) -> None:
     for sub in ("common", "actors", "learner", "deploy"):
         assert f"scenaug/{sub}/__init__.py" in names
     assert not any(n.startswith(("common/", "actors/", "learner/")) for n in names)
-    for data in ("common/maps/env1.json", "common/presets/sac_saug.toml", "common/suites/env1-50.json", "deploy/zenoh/router.json5"):
+    for data in ("common/maps/env1.json", "common/config/presets/sac_saug.toml", "common/maps/suites/env1-50.json", "deploy/launch/zenoh/router.json5"):
         assert f"scenaug/{data}" in names
     entry_points = next(n for n in names if n.endswith("entry_points.txt"))
     assert "scenaug = scenaug.deploy.cli:console" in zipfile.ZipFile(wheel).read(entry_points).decode()

@@ -131,7 +131,7 @@ def show_fleet(monitor: Monitor, actor_ids: Sequence[str]) -> None:
     layout only grows; the learner reports who is live and never builds layout."""
     if not monitor.enabled:
         return
-    from scenaug.common.maps import map_names
+    from scenaug.common.maps.catalog import map_names
 
     shown = sorted(set(actor_ids) | set(monitor.layout_actors))
     if shown != monitor.layout_actors:

@@ -69,7 +69,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 import rerun as rr
-from scenaug.common.config import MonitorConfig
+from scenaug.common.config.sections import MonitorConfig
 from scenaug.common.wire.vocabulary import Outcome, Role
 from scenaug.common.monitor.episodes import EpisodeBatch
 from scenaug.common.monitor.metrics_csv import METRICS_FILE, MetricsCsv

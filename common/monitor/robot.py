@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
-from scenaug.common.config import MonitorConfig
+from scenaug.common.config.sections import MonitorConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.monitor.sinks import SinkChoice, attach_sink
 

@@ -35,7 +35,7 @@ import rerun as rr
 
 from scenaug.common.wire.vocabulary import Role
 from rerun.chunk import RrdReader
-from scenaug.common.config import MonitorConfig
+from scenaug.common.config.sections import MonitorConfig
 from scenaug.common.errors import ScenaugError
 
 __all__ = [

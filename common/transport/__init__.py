@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Literal, TextIO
 
-from scenaug.common.config import RuntimeConfig
+from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.transport.base import (
     DEFAULT_CAPACITY,
     Callback,

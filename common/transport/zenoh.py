@@ -6,7 +6,7 @@ the evaluator open ``client`` sessions that connect to it, or everyone
 connects to an external ``zenohd``::
 
     conf = make_zenoh_config("client", connect=["tcp/127.0.0.1:7447"],
-                             config_file="deploy/zenoh/client.json5",
+                             config_file="deploy/launch/zenoh/client.json5",
                              overrides=["transport/auth/usrpwd/user:\\"actor\\""])
     with ZenohTransport(conf) as transport:
         publisher = transport.declare_publisher(topics.transitions("a0"))  # reliable, BLOCK
@@ -33,7 +33,7 @@ from typing import Any
 
 import zenoh
 
-from scenaug.common.config import RuntimeConfig
+from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.transport import Mode
 from scenaug.common.transport.base import (

@@ -5,7 +5,7 @@ Messages like those of :mod:`scenaug.common.wire.messages` (the same
 in their own module so that each stays under 400 lines. Config values travel flat, in
 ``--set`` spelling (``{"env.reward": "sparse", ...}``); the wire checks their shape
 (keys, scalar types, finite floats, printable text), and
-:mod:`scenaug.common.served_config` whether they make a Config::
+:mod:`scenaug.common.config.served` whether they make a Config::
 
     learner:  config             -> RunConfig(fingerprint, values)
     actor:    config/join/<role>/<id>, payload ConfigJoin(values, source, tag)

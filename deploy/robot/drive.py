@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from scenaug.common.config import RuntimeConfig
+from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
 from scenaug.common.transport import Transport, open_when_reachable

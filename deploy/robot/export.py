@@ -31,7 +31,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.deploy.robot.policy import FORMAT
 
@@ -162,7 +162,7 @@ def metadata(cfg: Config, meta: dict[str, Any]) -> dict[str, str]:
 def save_policy_checkpoint(path: Path, weights: dict[str, np.ndarray], cfg: Config, meta: dict[str, Any]) -> None:
     """The policy alone in ``best.pt``'s format (kind "scenaug-policy"): about 100 KB instead of a
     training checkpoint's megabytes, and still loadable by ``scenaug eval`` and ``scenaug export``."""
-    from scenaug.common.config import to_dict
+    from scenaug.common.config.sections import to_dict
     from scenaug.common.checkpoint import save_checkpoint
 
     state: dict[str, Any] = {"kind": "scenaug-policy", "policy": weights, "config": to_dict(cfg)}

@@ -1,7 +1,7 @@
 """Any robot's LaserScan pooled into the policy's training sectors, by angle.
 
 Training pools a 1080-beam, 270° scan into 30 sectors by the minimum
-(``actors/lidar.py``): beam j points at alpha_j = -fov/2 + (j + 1/2) fov/N
+(``actors/world/lidar.py``): beam j points at alpha_j = -fov/2 + (j + 1/2) fov/N
 and sector k holds beams [k N/30, (k+1) N/30). A real LiDAR has its own beam
 count, start angle and field of view, so here each real beam i, at
 

@@ -32,13 +32,13 @@ import time
 
 import numpy as np
 
-from scenaug.actors.lidar import Lidar
-from scenaug.actors.robot import Pose
-from scenaug.actors.world import World, goal_polar
-from scenaug.common.config import EnvConfig, RuntimeConfig
+from scenaug.actors.world.lidar import Lidar
+from scenaug.actors.world.robot import Pose
+from scenaug.actors.world.scene import World, goal_polar
+from scenaug.common.config.sections import EnvConfig, RuntimeConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.lifecycle import Status, install_stop_handlers
-from scenaug.common.maps import load_map
+from scenaug.common.maps.catalog import load_map
 from scenaug.common.transport import Transport, open_transport
 from scenaug.deploy.robot.cdr import LASER_SCAN, ODOMETRY, POSE_STAMPED, TWIST, CdrError, Goal, Odom, RosKeys, Scan
 from scenaug.deploy.robot.cdr import decode_goal, decode_twist, encode_goal, encode_odom, encode_scan

@@ -1,4 +1,4 @@
-"""The two ablations in real worlds (actors/batched.py, actors/members.py): pinned worlds
+"""The two ablations in real worlds (actors/world/batched.py, actors/member_rollout.py): pinned worlds
 act at rho = 1 on every episode while the others draw Eq. 12; pinning nothing changes
 nothing; the goal-distance cap is what every env and evaluation world observes; and the
 cap of the sac_sr_goalcap preset is the training sampler's largest start-goal distance."""
@@ -10,14 +10,14 @@ import math
 
 import numpy as np
 
-from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.env import NavEnv
-from scenaug.actors.episode import new_episode
-from scenaug.actors.members import MemberRollout, trainer_env_seed
-from scenaug.actors.world import World
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.world.env import NavEnv
+from scenaug.actors.world.episode import new_episode
+from scenaug.actors.member_rollout import MemberRollout, trainer_env_seed
+from scenaug.actors.world.scene import World
 from scenaug.common.augment import pinned_worlds
-from scenaug.common.config import AugmentConfig, EnvConfig, load_config
-from scenaug.common.maps import Task, load_map
+from scenaug.common.config.sections import AugmentConfig, EnvConfig, load_config
+from scenaug.common.maps.catalog import Task, load_map
 
 SHORT = EnvConfig(max_steps=1)
 """Episodes of ceil(rho) steps (the cap scales with rho): many episodes in few steps."""
@@ -111,7 +111,7 @@ def test_every_world_observes_the_goal_distance_capped_and_nearer_goals_untouche
     assert seen["cap"][0, d] == np.float32(cap) and seen["plain"][0, d] == np.float32(10.0)  # 15 m away
     assert seen["cap"][1, d] == np.float32(3.0)
     np.testing.assert_array_equal(seen["cap"][1], seen["plain"][1])
-    single = NavEnv(goalcap.env, AugmentConfig(enabled=False), evaluation=True)  # actors/evaluate.py's env
+    single = NavEnv(goalcap.env, AugmentConfig(enabled=False), evaluation=True)  # actors/evaluation/paper_tasks.py's env
     for i, task in enumerate(far_and_near_tasks()):
         np.testing.assert_array_equal(single.reset(options={"task": task})[0], seen["cap"][i])
     # In training the cap clips what rho scaled: 3 m at rho = 2.5 is seen at the cap, not at 7.5 m.

@@ -14,13 +14,13 @@ import numpy as np
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from scenaug.actors.episode import advance, finish_step, new_episode, observe
-from scenaug.actors.world import World
+from scenaug.actors.world.episode import advance, finish_step, new_episode, observe
+from scenaug.actors.world.scene import World
 from scenaug.common.augment import ObsLayout
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.actors.pid import pid_action
-from scenaug.common.config import AugmentConfig, EnvConfig, WarmupConfig
-from scenaug.common.maps import Task, load_map
+from scenaug.common.config.sections import AugmentConfig, EnvConfig, WarmupConfig
+from scenaug.common.maps.catalog import Task, load_map
 
 CFG = EnvConfig(reward="dense", max_steps=60, scale_max_steps_with_rho=False)
 LAYOUT = ObsLayout.from_env(CFG)
@@ -71,7 +71,7 @@ def test_simulated_world_equals_scaled_world(map_name: str, rho: float, seed: in
 
 
 def test_rho_one_is_the_plain_env() -> None:
-    from scenaug.actors.env import NavEnv
+    from scenaug.actors.world.env import NavEnv
 
     plain = NavEnv(map="env1", augment=False)
     forced = NavEnv(map="env1", augment=True)

@@ -14,7 +14,7 @@ from scenaug.actors.backpressure import hold_bound, row_bytes
 from scenaug.actors.sink import TransitionSink
 from scenaug.actors.weights import ControlState
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec

@@ -10,10 +10,12 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from scenaug.actors import demo, maps_cli
+from scenaug.actors import demo
+
+from scenaug.actors.map_tools import cli as maps_cli
 from scenaug.common.errors import ConfigError, MapError
-from scenaug.common.mapgen import generate, map_text
-from scenaug.common.maps import load_map
+from scenaug.common.maps.generator.worlds import generate, map_text
+from scenaug.common.maps.catalog import load_map
 
 
 def parse(module, argv: list[str]) -> argparse.Namespace:
@@ -92,7 +94,7 @@ def test_maps_build_suite_on_a_users_map_is_seeded(tmp_path: Path) -> None:
 def _map_with_tasks(tmp_path: Path, n: int) -> Path:
     """env1 with n of env1-50's tasks, as a user's map file (an imported map has 20)."""
     data = json.loads((resources.files("scenaug.common") / "maps" / "env1.json").read_text())
-    suite = json.loads((resources.files("scenaug.common") / "suites" / "env1-50.json").read_text())
+    suite = json.loads((resources.files("scenaug.common.maps") / "suites" / "env1-50.json").read_text())
     data["name"] = "lab"
     data["tasks"] = [{**e["task"], "name": f"task{i + 1}"} for i, e in enumerate(suite["episodes"][:n])]
     path = tmp_path / "lab.json"

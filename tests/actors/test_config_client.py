@@ -3,7 +3,7 @@
 A router session in the test answers ``config`` and ``config/join/*/*`` as a learner
 would, or as a broken or hostile one would; :func:`join_run` runs in a real client
 session exactly as the actor's body calls it. (The real learner's side is
-tests/learner/test_config_server.py; both together, in real processes,
+tests/learner/fleet/test_config_server.py; both together, in real processes,
 tests/integration/test_served_config.py.)
 """
 
@@ -19,14 +19,14 @@ from pathlib import Path
 import pytest
 
 from scenaug.actors.config_client import LearnerQueries, join_run
-from scenaug.actors.evaluator_service import add_arguments as add_evaluator_arguments
+from scenaug.actors.evaluation.evaluator import add_arguments as add_evaluator_arguments
 from scenaug.actors.service import add_arguments
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.errors import ConfigError
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.runargs import config_from_args
+from scenaug.common.config.cli_options import config_from_args
 from scenaug.common.runs import RunPaths
-from scenaug.common.served_config import run_config_message
+from scenaug.common.config.served import run_config_message
 from scenaug.common.shell import RoleContext
 from scenaug.common.transport import TransportError
 from scenaug.common.transport.zenoh import ZenohTransport

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.actors.world import World
-from scenaug.common.config import EnvConfig
-from scenaug.common.map_import import geometry
-from scenaug.common.maps import MapSpec, parse_map
-from scenaug.common.occupancy import clean, read_map_yaml
+from scenaug.actors.world.scene import World
+from scenaug.common.config.sections import EnvConfig
+from scenaug.common.maps.ros_import import geometry
+from scenaug.common.maps.catalog import MapSpec, parse_map
+from scenaug.common.maps.occupancy import clean, read_map_yaml
 
 OFFICE = Path(__file__).resolve().parents[1] / "common" / "data" / "office.yaml"
 
@@ -107,7 +107,7 @@ def test_the_physics_boxes_and_the_map_agree_on_clearance() -> None:
 
 def test_rerun_draws_an_imported_map_by_its_walls(tmp_path: Path) -> None:
     from scenaug.actors.telemetry import log_map
-    from scenaug.common.config import MonitorConfig
+    from scenaug.common.config.sections import MonitorConfig
     from scenaug.common.monitor.recording import Monitor
     from scenaug.common.monitor.sinks import read_recording
 

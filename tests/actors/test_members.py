@@ -1,6 +1,6 @@
 """MemberRollout: member k of K runs in one env replays the serial run with seed S + k.
 
-Each reference is built literally as deploy/train.py's SerialTrainer builds its
+Each reference is built literally as deploy/train/serial.py's SerialTrainer builds its
 rollout (``BatchedNavEnv(W, env_cfg, augment, seed=derive_seed(seed, "trainer",
 episodes))``, ``make_agent(cfg, layout, derive_seed(seed, "trainer-agent",
 episodes))``), so these tests fail if either side's seeding drifts.
@@ -13,12 +13,12 @@ import pytest
 import torch
 
 from scenaug.actors.agent import make_agent
-from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.members import MemberRollout
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.member_rollout import MemberRollout
 from scenaug.actors.pid import pid_action
 from scenaug.actors.rollout import Rollout, RolloutStep
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, EnvConfig, load_config
+from scenaug.common.config.sections import Config, EnvConfig, load_config
 from scenaug.common.networks import build_policy, policy_weights
 from scenaug.common.seeding import derive_seed
 from scenaug.common.stages import Stages

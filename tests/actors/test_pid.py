@@ -1,6 +1,6 @@
 """The PID guide in an empty room: it reaches the goal from any start pose.
 
-tests/actors/test_env.py drives the guide on one fixed env4 task and checks
+tests/actors/world/test_env.py drives the guide on one fixed env4 task and checks
 that it is batched; here hypothesis draws the start pose and the goal in an
 empty 8 x 8 m room (a map file written to tmp), so the property covers every
 heading, every side the goal may lie on, and short and long distances.
@@ -21,10 +21,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from scenaug.actors.env import NavEnv
+from scenaug.actors.world.env import NavEnv
 from scenaug.actors.pid import pid_action
-from scenaug.common.config import WarmupConfig
-from scenaug.common.maps import Task
+from scenaug.common.config.sections import WarmupConfig
+from scenaug.common.maps.catalog import Task
 
 ROOM = 8.0
 MARGIN = 0.7

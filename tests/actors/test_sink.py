@@ -22,7 +22,7 @@ from scenaug.actors.agent import SACAgent, make_agent
 from scenaug.actors.sink import ColumnQueue, TransitionSink
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.networks import policy_weights
 from scenaug.common.runs import Identity
 from scenaug.common.transport import Subscription, Transport

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from scenaug.actors.agent import make_agent
-from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.rollout import Rollout
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.stages import Stages, stage_seed
 
 

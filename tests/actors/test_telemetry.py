@@ -8,12 +8,12 @@ from typing import Any
 import numpy as np
 import pytest
 from scenaug.actors.agent import make_agent
-from scenaug.actors.batched import BatchedNavEnv
-from scenaug.actors.evaluate import evaluate
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.evaluation.paper_tasks import evaluate
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry, log_eval
-from scenaug.common.config import AugmentConfig, Config, EnvConfig, MonitorConfig
-from scenaug.common.maps import eval_tasks, load_map
+from scenaug.common.config.sections import AugmentConfig, Config, EnvConfig, MonitorConfig
+from scenaug.common.maps.catalog import eval_tasks, load_map
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.monitor.sinks import read_recording
 from scenaug.learner.telemetry import log_learner, policy_lag_counts

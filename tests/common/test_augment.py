@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 from scenaug.common import augment
 from scenaug.common.augment import ObsLayout
 from scenaug.common.wire.vocabulary import Outcome
-from scenaug.common.config import AugmentConfig, EnvConfig
+from scenaug.common.config.sections import AugmentConfig, EnvConfig
 
 ENV = EnvConfig()
 LAYOUT = ObsLayout.from_env(ENV)

@@ -11,7 +11,7 @@ import pytest
 
 from scenaug.common import augment
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import AugmentConfig, EnvConfig, load_config
+from scenaug.common.config.sections import AugmentConfig, EnvConfig, load_config
 from scenaug.common.errors import ConfigError
 from scenaug.common.runs import config_fingerprint
 

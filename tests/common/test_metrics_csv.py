@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from scenaug.common.config import MonitorConfig
+from scenaug.common.config.sections import MonitorConfig
 from scenaug.common.monitor.metrics_csv import COLUMNS, METRICS_FILE, MetricsCsv
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.wire.messages import Stats

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 from scenaug.common.monitor.blueprint import build_blueprint
-from scenaug.common.config import MonitorConfig
+from scenaug.common.config.sections import MonitorConfig
 from scenaug.common.monitor.console import render_summary_table
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.monitor.sinks import MonitorError, merge_recordings, probe_grpc_url
@@ -32,7 +32,7 @@ WORKER = textwrap.dedent(
     import numpy as np
     from pathlib import Path
     from scenaug.common.monitor.blueprint import send_blueprint
-    from scenaug.common.config import MonitorConfig
+    from scenaug.common.config.sections import MonitorConfig
     from scenaug.common.monitor.recording import Monitor
 
     role, ident, run_dir, mode, url, port = sys.argv[1:7]

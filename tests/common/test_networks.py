@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig
+from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.errors import ScenaugError, WeightsError
 from scenaug.common.networks import (
     Policy,

@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from scenaug.common.config import EnvConfig
+from scenaug.common.config.sections import EnvConfig
 from scenaug.common.errors import MapError
-from scenaug.common.map_import import TASK_MARGIN_M, ImportOptions, cache_dir, import_map
-from scenaug.common.maps import ROBOT_RADIUS_M, load_map, parse_map
-from scenaug.common.method_config import ValidationConfig
-from scenaug.common.occupancy import read_map_yaml
+from scenaug.common.maps.ros_import import TASK_MARGIN_M, ImportOptions, cache_dir, import_map
+from scenaug.common.maps.catalog import ROBOT_RADIUS_M, load_map, parse_map
+from scenaug.common.config.method import ValidationConfig
+from scenaug.common.maps.occupancy import read_map_yaml
 from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -39,7 +39,7 @@ IMPORT_S, PEAK_MB = 15.0, 500.0
 MEASURE = """
 import json, sys, time
 from pathlib import Path
-from scenaug.common.map_import import ImportOptions, import_map
+from scenaug.common.maps.ros_import import ImportOptions, import_map
 def peak_rss_mb():  # VmHWM: this process image's own peak (ru_maxrss keeps the forking parent's across exec)
     line = next(l for l in open("/proc/self/status") if l.startswith("VmHWM:"))
     return int(line.split()[1]) / 1024
@@ -107,7 +107,7 @@ def test_the_crop_keeps_the_free_space_and_the_tasks_are_clear_and_solvable(tmp_
 
 
 def test_an_unknown_yaml_key_is_one_warning_not_a_refusal(caplog: pytest.LogCaptureFixture) -> None:
-    with caplog.at_level(logging.WARNING, logger="scenaug.common.occupancy"):
+    with caplog.at_level(logging.WARNING, logger="scenaug.common.maps.occupancy"):
         grid = read_map_yaml(NAV2 / "map_circular.yaml")  # map_type: occupancy
     assert grid.state.shape == (384, 384)
     lines = [r.getMessage() for r in caplog.records]
@@ -166,7 +166,7 @@ CONVERT = """
 import logging, sys, time
 from pathlib import Path
 logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-from scenaug.common.maps import load_map
+from scenaug.common.maps.catalog import load_map
 go = Path(sys.argv[2])
 deadline = time.monotonic() + 60
 while not go.exists() and time.monotonic() < deadline:  # all start converting together
@@ -200,7 +200,7 @@ def test_processes_with_a_cold_cache_convert_a_map_once_and_the_others_wait(tmp_
 def test_a_waiter_says_so_while_the_lock_is_held(tmp_path: Path) -> None:
     import fcntl
 
-    from scenaug.common.map_import import cache_key
+    from scenaug.common.maps.ros_import import cache_key
 
     cache = tmp_path / "cache"
     cache.mkdir()
@@ -225,7 +225,7 @@ def test_a_waiter_says_so_while_the_lock_is_held(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_the_validation_draw_fits_a_small_map(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from scenaug.actors.validation import validation_tasks
+    from scenaug.actors.evaluation.validation import validation_tasks
 
     monkeypatch.setenv("SCENAUG_CACHE", str(tmp_path / "cache"))
     tasks = validation_tasks(EnvConfig(map=str(TB3)), ValidationConfig())  # default min_distance_m = 3

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from scenaug.common.config import PRESETS, load_config
+from scenaug.common.config.sections import PRESETS, load_config
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.seeding import derive_seed
 from scenaug.common.stages import Stage, Stages, stage_seed

@@ -21,7 +21,7 @@ from scenaug.common.transport.zenoh import ZenohTransport, make_zenoh_config
 
 WAIT_S = 10.0
 """Upper bound of every wait; the waits end on events, usually within milliseconds."""
-DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "launch" / "zenoh"
 
 
 def free_port() -> int:

@@ -4,7 +4,7 @@ and a few hundred hypothesis examples, 0 crashes, every rejection with the reaso
 A crash is any exception other than MessageError out of ``Codec.decode``, or a
 MessageError of reason ``internal`` (the codec's name for an exception no check
 anticipated). The learner's path for transitions, replay included, is fuzzed in
-tests/learner/test_ingest_fuzz.py; the engines are tests/wirefuzz.py and tests/wiretree.py.
+tests/learner/fleet/test_ingest_fuzz.py; the engines are tests/wirefuzz.py and tests/wiretree.py.
 """
 
 from __future__ import annotations

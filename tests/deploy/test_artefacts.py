@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.monitor.eval_csv import eval_csv_text
-from scenaug.deploy.plot import (
+from scenaug.deploy.report.plot import (
     eval_curves, find_run, loss_curves, plot_run, read_eval_table, read_metrics, seed_bands, success_curves,
 )  # fmt: skip
 
@@ -25,7 +25,7 @@ SETS = [
     "replay.min_size=16", "sac.batch_size=16", "network.hidden_units=16", "train.eval_interval=40",
     "train.checkpoint_interval=40", "validation.tasks=2",
 ]  # fmt: skip
-"""tests/deploy/test_train.py's tiny run, with a smaller validation suite."""
+"""tests/deploy/train/test_train.py's tiny run, with a smaller validation suite."""
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import tomllib
 
 import pytest
 
-from scenaug.common.config import load_config, to_dict
-from scenaug.common.config_file import config_docs, shown_docs
+from scenaug.common.config.sections import load_config, to_dict
+from scenaug.common.config.toml_file import config_docs, shown_docs
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 

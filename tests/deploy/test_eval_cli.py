@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from scenaug.common.config import load_config, to_dict
+from scenaug.common.config.sections import load_config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.cli import main
 from scenaug.deploy.evaluate import load_policy
-from scenaug.deploy.train import SerialTrainer
+from scenaug.deploy.train.serial import SerialTrainer
 from scenaug.common.checkpoint import save_checkpoint
 
 torch.set_num_threads(1)

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from scenaug.actors.evaluate_suite import evaluate_suite
+from scenaug.actors.evaluation.suite_episodes import evaluate_suite
 from scenaug.common.lifecycle import Status
-from scenaug.common.maps import Task
-from scenaug.common.suites import load_suite, suite_names, write_suite
+from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.eval_suites import load_suite, suite_names, write_suite
 from scenaug.deploy.cli import main
 from scenaug.deploy.evaluate import chosen_suites, load_policy
 

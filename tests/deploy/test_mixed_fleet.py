@@ -13,16 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.actors.batched import BatchedNavEnv
+from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.service import ActorService
 from scenaug.actors.service import add_arguments as add_actor_arguments
-from scenaug.common.config import load_config
-from scenaug.common.runargs import config_from_args
+from scenaug.common.config.sections import load_config
+from scenaug.common.config.cli_options import config_from_args
 from scenaug.common.runs import RunPaths
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.deploy.cli import build_parser
-from scenaug.deploy.launch import build_children
-from scenaug.deploy.train import SerialTrainer
+from scenaug.deploy.launch.launcher import build_children
+from scenaug.deploy.train.serial import SerialTrainer
 
 
 def free_port() -> int:

@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.deploy.test_train import TINY as TRAIN_TINY
+from tests.deploy.train.test_train import TINY as TRAIN_TINY
 from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.lifecycle import Status
-from scenaug.common.maps import eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
 from scenaug.common.runs import RunPaths
-from scenaug.common.suites import PAPER8, chosen_test_suite, load_suite
-from scenaug.deploy.train import SerialTrainer
+from scenaug.common.maps.eval_suites import PAPER8, chosen_test_suite, load_suite
+from scenaug.deploy.train.serial import SerialTrainer
 
 CLI = [sys.executable, "-m", "scenaug.deploy.cli"]
 TINY = [
@@ -79,7 +79,7 @@ def test_train_on_a_ros_map_then_evaluate_the_checkpoint_on_its_tasks(tmp_path: 
 def _json_lab(folder: Path, tasks: int = 3) -> Path:
     """A user's map file: Env1's geometry, named lab, with ``tasks`` of env1-50's start/goal pairs."""
     data = json.loads((resources.files("scenaug.common") / "maps" / "env1.json").read_text())
-    suite = json.loads((resources.files("scenaug.common") / "suites" / "env1-50.json").read_text())
+    suite = json.loads((resources.files("scenaug.common.maps") / "suites" / "env1-50.json").read_text())
     data["name"] = "lab"
     data["tasks"] = [{**e["task"], "name": f"task{i + 1}"} for i, e in enumerate(suite["episodes"][:tasks])]
     path = folder / "lab.json"

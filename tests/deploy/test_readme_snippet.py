@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.actors.env import NavEnv
-from scenaug.common.config import load_config
+from scenaug.actors.world.env import NavEnv
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
-from scenaug.deploy.train import SerialTrainer
+from scenaug.deploy.train.serial import SerialTrainer
 
 torch.set_num_threads(1)
 README = Path(__file__).resolve().parents[2] / "README.md"

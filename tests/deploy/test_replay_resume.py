@@ -1,4 +1,4 @@
-"""A resumed serial run continues with its replay (learner/replay_snapshot.py), or says in one line
+"""A resumed serial run continues with its replay (learner/replay/snapshot.py), or says in one line
 that it cannot: `scenaug train`, `scenaug train --seeds K` (so a study's resumes too).
 
 Before: ``replay.save_with_checkpoint`` was false by default, so every resume started from an
@@ -16,12 +16,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
-from scenaug.deploy.multiseed import MultiSeedTrainer
-from scenaug.deploy.train import SerialTrainer
-from tests.deploy.test_train import TINY, state_equal
+from scenaug.deploy.train.multiseed import MultiSeedTrainer
+from scenaug.deploy.train.serial import SerialTrainer
+from tests.deploy.train.test_train import TINY, state_equal
 
 torch.set_num_threads(1)
 

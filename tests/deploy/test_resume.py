@@ -1,4 +1,4 @@
-"""``--resume`` restores the run's saved config (common/resume.py), through the real CLI.
+"""``--resume`` restores the run's saved config (common/config/resume.py), through the real CLI.
 
 A tiny serial run is made once per test; the resumes then run the README's own
 command, the run-directory form, a budget extension, and the refusals.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from scenaug.common.config import load_config, to_dict
+from scenaug.common.config.sections import load_config, to_dict
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 
 TINY = [
@@ -119,7 +119,7 @@ def test_learner_resume_takes_a_run_dir_and_refuses_a_data_change(tmp_path: Path
 
 
 def test_harmless_keys_are_the_budget_intervals_and_plumbing() -> None:
-    from scenaug.common.resume import is_harmless  # here, so that the CLI tests also run against older code
+    from scenaug.common.config.resume import is_harmless  # here, so that the CLI tests also run against older code
 
     assert all(map(is_harmless, ["train.steps", "train.eval_interval", "runtime.listen", "monitor.rerun"]))
     assert not any(map(is_harmless, ["train.seed", "name", "algorithm.name", "augment.enabled", "env.map", "sac.lr"]))
@@ -132,9 +132,9 @@ def test_launch_resume_refuses_a_data_change_and_pins_the_saved_config_for_its_c
     """The launcher resolves the resume once; its children run exactly the resumed config."""
     import argparse
 
-    from scenaug.common.resume import pinned_overrides, role_config
+    from scenaug.common.config.resume import pinned_overrides, role_config
     from scenaug.deploy.cli import build_parser
-    from scenaug.deploy.launch import build_children
+    from scenaug.deploy.launch.launcher import build_children
 
     refused = _cli(run_t1, "launch", "--resume", "runs/t1", "--set", "augment.probability=0.9")
     assert refused.returncode == 2 and "augment.probability: 0.5 → 0.9" in refused.stderr, refused.stderr
@@ -156,7 +156,7 @@ def test_launch_resume_hint_drops_the_resumed_run_dir() -> None:
     """The interrupted launcher's hint repeats its options: ``--resume RUN_DIR`` must not leave RUN_DIR behind."""
     import shlex
 
-    from scenaug.deploy.reports import resume_command
+    from scenaug.deploy.launch.exit_report import resume_command
 
     command = shlex.split(resume_command(["--resume", "runs/t1", "--actors", "2", "--resume=runs/t1"], "t1"))
     assert command[-6:] == ["launch", "--actors", "2", "--run-id", "t1", "--resume"]

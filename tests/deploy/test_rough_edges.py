@@ -217,7 +217,7 @@ def test_secure_router_says_how_to_make_its_certificate_and_the_readmes_password
     tls = [f'transport/link/tls/{k}:"{tmp_path / "certs" / v}"'
            for k, v in (("listen_certificate", "router.crt"), ("listen_private_key", "router.key"))]  # fmt: skip
     creds = f'transport/auth/usrpwd/dictionary_file:"{tmp_path / "secrets" / "credentials.txt"}"'
-    client_conf = str(README.parent / "zenoh" / "secure-client.json5")
+    client_conf = str(README.parent / "launch" / "zenoh" / "secure-client.json5")
     ca = f'transport/link/tls/root_ca_certificate:"{tmp_path / "certs" / "ca.crt"}"'
     with ZenohTransport.open("router", [endpoint], [], str(tmp_path / "secrets" / "router.json5"), [*tls, creds]):
         user = ['transport/auth/usrpwd/user:"b-0"', f'transport/auth/usrpwd/password:"{password.stdout.strip()}"']

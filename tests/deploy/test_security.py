@@ -1,7 +1,7 @@
 """The secure configs: passwords, TLS and the access-control policies, on loopback.
 
 Real zenoh sessions in this process: a router built from
-``deploy/zenoh/secure-router.json5`` and clients from ``secure-client.json5``,
+``deploy/launch/zenoh/secure-router.json5`` and clients from ``secure-client.json5``,
 with endpoints, the password file and certificate paths overridden per test.
 """
 
@@ -27,10 +27,10 @@ from scenaug.common.wire.messages import Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Subscription, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
-from scenaug.deploy.acl import access_control
+from scenaug.deploy.launch.acl import access_control
 from scenaug.deploy.cli import main
 
-DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "launch" / "zenoh"
 ROUTER_CONF = str(DEPLOY / "secure-router.json5")
 CLIENT_CONF = str(DEPLOY / "secure-client.json5")
 WAIT_S = 10.0

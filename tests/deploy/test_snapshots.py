@@ -16,11 +16,11 @@ import torch
 
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.evaluate import load_policy
-from scenaug.deploy.multiseed import MultiSeedTrainer
-from scenaug.deploy.study_table import snapshot_files
-from scenaug.deploy.train import SerialTrainer
+from scenaug.deploy.train.multiseed import MultiSeedTrainer
+from scenaug.deploy.study.table import snapshot_files
+from scenaug.deploy.train.serial import SerialTrainer
 from scenaug.common.checkpoint import load_checkpoint
-from tests.deploy.test_train import paths_of, tiny
+from tests.deploy.train.test_train import paths_of, tiny
 
 torch.set_num_threads(1)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.eval_gate import WARMUP_NOTICE
-from scenaug.deploy.serial_eval import eval_points
+from scenaug.deploy.train.evaluation import eval_points
 
 TINY = [
     "env.max_steps=20", "env.scale_max_steps_with_rho=false", "env.eval_max_steps=20", "warmup.pid_episodes=1",

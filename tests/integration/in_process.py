@@ -17,9 +17,9 @@ import threading
 from collections.abc import Callable, Sequence
 from types import TracebackType
 
-from scenaug.actors.evaluator_service import EvaluatorService
+from scenaug.actors.evaluation.evaluator import EvaluatorService
 from scenaug.actors.service import ActorService
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import RunPaths
 from scenaug.common.transport.zenoh import ZenohTransport

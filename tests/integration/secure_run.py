@@ -29,7 +29,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
@@ -41,7 +41,7 @@ from .netns import NamespaceLink, free_port_in, in_ns
 from .probes import Probe
 
 Router = Literal["generated", "shipped"]
-DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "launch" / "zenoh"
 SERVER_ADDR, CLIENT_ADDR = "10.214.0.1", "10.214.0.2"
 RUN_ID = "secure"
 ACTOR_ID = "a-0"

@@ -20,7 +20,7 @@ from pathlib import Path
 import psutil
 import pytest
 from scenaug.actors.backpressure import hold_bound
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 
 from .conftest import Proc, Processes, StatsProbe, free_port, loopback, read_json, wait_for
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from scenaug.actors.ddpg_sg import DDPGSGAgent
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
-from scenaug.learner.prioritized import PrioritizedReplay
+from scenaug.learner.replay.prioritized import PrioritizedReplay
 
 from .conftest import free_port, loopback
 from .in_process import InProcessFleet

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from scenaug.learner.replay_chunks import chunk_name, npy_header, record_dtype
+from scenaug.learner.replay.chunks import chunk_name, npy_header, record_dtype
 
 from .conftest import Processes, StatsProbe, read_json
 from .test_learner_crash import BUDGET, KILL_AFTER, ROW_WIDTH, start_fleet, stored_by_identity

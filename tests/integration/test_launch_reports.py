@@ -38,7 +38,7 @@ def _launch_to_its_end(tmp_path: Path, argv: list[str], timeout_s: float = 90) -
 
 
 def test_corrupt_checkpoint_is_one_line_before_any_child_starts(tmp_path: Path) -> None:
-    """The launcher reads the run's saved config first (common/resume.py), so it says so itself."""
+    """The launcher reads the run's saved config first (common/config/resume.py), so it says so itself."""
     run_root = tmp_path / "cc"
     run_root.mkdir()
     (run_root / "checkpoint.pt").write_text("not a checkpoint")

@@ -23,8 +23,8 @@ from typing import Any
 
 import pytest
 
-from scenaug.learner.replay_chunks import chunk_name, npy_header, record_dtype
-from scenaug.learner.replay_log import ReplayLog
+from scenaug.learner.replay.chunks import chunk_name, npy_header, record_dtype
+from scenaug.learner.replay.log import ReplayLog
 
 from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, read_json, wait_for
 

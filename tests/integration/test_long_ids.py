@@ -25,14 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import Identity, config_fingerprint
 from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_METRIC_NAME_CHARS
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import TransitionBatch
 from scenaug.common.wire.topics import Topics
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.learner.report import accepted_key
+from scenaug.learner.summary import accepted_key
 
 from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, wait_for
 

@@ -22,13 +22,13 @@ import numpy as np
 import pytest
 import rerun.blueprint as rrb
 from scenaug.common.monitor.blueprint import build_blueprint
-from scenaug.common.config import Config, EnvConfig, MonitorConfig
-from scenaug.common.maps import eval_tasks, map_names
+from scenaug.common.config.sections import Config, EnvConfig, MonitorConfig
+from scenaug.common.maps.catalog import eval_tasks, map_names
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.monitor.sinks import Recording, read_recording
 from scenaug.common.runs import RunPaths
 from scenaug.learner.sac import METRIC_NAMES
-from scenaug.deploy.monitoring import (
+from scenaug.deploy.launch.monitoring import (
     finish_recordings,
     launch_notice,
     open_command,

@@ -149,7 +149,7 @@ publishing them into the dead link."""
 
 
 def silences(log: str, actor_id: str) -> list[float]:
-    """The learner's "actor <id> silent for N s, back" lines (learner/silence.py), in seconds."""
+    """The learner's "actor <id> silent for N s, back" lines (learner/fleet/silence.py), in seconds."""
     return [float(s) for s in re.findall(rf"actor {re.escape(actor_id)} silent for ([0-9.]+) s, back", log)]
 
 

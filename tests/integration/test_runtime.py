@@ -29,7 +29,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.codec import Codec
@@ -176,7 +176,7 @@ def test_weights_reach_the_actors(budget_run: BudgetRun) -> None:
 
 def expected_rhos(actor_id: str, world: int, n: int) -> list[float]:
     """World ``world`` of ``actor_id`` replays NavEnv.reset(seed=derive_seed(actor seed, world)) and successors."""
-    from scenaug.actors.env import NavEnv
+    from scenaug.actors.world.env import NavEnv
 
     cfg = load_config("sac_saug", [f"train.seed={SEED}"])
     env = NavEnv(cfg.env, cfg.augment)

@@ -20,7 +20,7 @@ from typing import Any
 
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.transport.zenoh import ZenohTransport

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
 from scenaug.common.checkpoint import load_checkpoint
 

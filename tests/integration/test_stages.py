@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
 
 from .conftest import CLI, free_port, loopback, read_json

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from scenaug.actors.evaluator_service import EvaluatorService
-from scenaug.common.config import load_config
+from scenaug.actors.evaluation.evaluator import EvaluatorService
+from scenaug.common.config.sections import load_config
 from scenaug.common.eval_gate import WARMUP_NOTICE
 from scenaug.common.runs import RunPaths
 

@@ -5,7 +5,7 @@ the test gives it.
     python tests/integration/zenoh_probe.py --connect tls/10.214.0.1:7447 --ca ca.crt \\
         --user viewer --password pw < commands > events
 
-It opens one client session from ``deploy/zenoh/secure-client.json5`` (the
+It opens one client session from ``deploy/launch/zenoh/secure-client.json5`` (the
 shipped client config: TLS, user and password) and says ``{"ev": "opened"}``,
 or ``{"ev": "refused", "error": ...}`` and exits 3 when the router refuses it.
 Then it reads one JSON command per line on stdin, each with a ``ref`` that its
@@ -40,7 +40,7 @@ from typing import IO, Any
 from scenaug.common.transport import Closeable, TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
 
-CLIENT_CONF = Path(__file__).resolve().parents[2] / "deploy" / "zenoh" / "secure-client.json5"
+CLIENT_CONF = Path(__file__).resolve().parents[2] / "deploy" / "launch" / "zenoh" / "secure-client.json5"
 REFUSED = 3
 _out = threading.Lock()
 _events: list[IO[str]] = []

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig
-from scenaug.learner.replay import Batch
+from scenaug.common.config.sections import NetworkConfig
+from scenaug.learner.replay.uniform import Batch
 
 torch.set_num_threads(1)
 

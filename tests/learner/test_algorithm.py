@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from scenaug.actors.agent import make_agent
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.learner.algorithm import Algorithm, batch_size, make_algorithm, make_replay, train_on
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.replay.uniform import ReplayBuffer
 
 
 CASES = {

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.common.config import SACConfig, ScheduleConfig
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.common.config.sections import SACConfig, ScheduleConfig
+from scenaug.learner.replay.uniform import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
 

@@ -12,14 +12,14 @@ import pytest
 import torch
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import Config, load_config
+from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
 from scenaug.learner.algorithm import make_algorithm, make_replay, train_on
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.ddpg_sg import DDPGSG, METRIC_NAMES, SWITCH_SHARE_NAMES, SWITCH_UPDATE_NAMES
-from scenaug.learner.prioritized import PrioritizedReplay
+from scenaug.learner.replay.prioritized import PrioritizedReplay
 from scenaug.learner.switch import EpisodeTracker
 
 torch.set_num_threads(1)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.common.runs import RunPaths
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec, RejectionCounter
@@ -22,7 +22,7 @@ from scenaug.common.wire.messages import EvalResult
 from scenaug.common.wire.topics import Topics
 from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.evaluations import Evaluations
-from scenaug.learner.publisher import WeightPublisher
+from scenaug.learner.fleet.publisher import WeightPublisher
 
 TESTS = ("env1/task1", "env1/task2")
 VALS = ("val/00", "val/01", "val/02")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from scenaug.common.config import NetworkConfig
+from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.networks import Policy, TwinQ, ValueNet
 from scenaug.learner.fused import CriticGroup, flatten_parameters, policy_forward
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.common.config import LimiterConfig
+from scenaug.common.config.sections import LimiterConfig
 from scenaug.common.errors import ConfigError
-from scenaug.common.runargs import check_id_flags
+from scenaug.common.config.cli_options import check_id_flags
 from scenaug.common.runs import Identity
 from scenaug.common.wire.checks import (
     MAX_ID_BYTES,
@@ -25,12 +25,12 @@ from scenaug.common.wire.checks import (
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
-from scenaug.learner.admission import Admissions
-from scenaug.learner.credit import CreditLedger
-from scenaug.learner.fleet import Fleet
-from scenaug.learner.ingest import Ingest
-from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.report import accepted_key
+from scenaug.learner.fleet.admission import Admissions
+from scenaug.learner.fleet.credit import CreditLedger
+from scenaug.learner.fleet.roster import Fleet
+from scenaug.learner.fleet.ingest import Ingest
+from scenaug.learner.replay.uniform import ReplayBuffer
+from scenaug.learner.summary import accepted_key
 from scenaug.learner.service import LoopGuard
 
 OBS, ACT = 34, 2

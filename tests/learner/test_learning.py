@@ -21,9 +21,9 @@ import torch
 
 from scenaug.actors.agent import make_agent
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config import NetworkConfig, SACConfig, ScheduleConfig, load_config
+from scenaug.common.config.sections import NetworkConfig, SACConfig, ScheduleConfig, load_config
 from scenaug.learner.algorithm import make_algorithm, train_on
-from scenaug.learner.replay import ReplayBuffer
+from scenaug.learner.replay.uniform import ReplayBuffer
 from scenaug.learner.sac import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.common.config import Config, NetworkConfig, SACConfig, load_config
+from scenaug.common.config.sections import Config, NetworkConfig, SACConfig, load_config
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.reference import AutogradDelayedSAC

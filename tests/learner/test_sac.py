@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.common.config import NetworkConfig, SACConfig
+from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.learner.fused import policy_forward
 from scenaug.learner.sac import DelayedSAC

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from scenaug.common.config import ScheduleConfig
+from scenaug.common.config.sections import ScheduleConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.learner.schedule import UpdateSchedule
 

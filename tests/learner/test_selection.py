@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenaug.common.config import Config
+from scenaug.common.config.sections import Config
 from scenaug.learner.selection import (
     EvalPoint,
     best_index,

@@ -1,4 +1,4 @@
-"""StageTracker (learner/stages.py): the switch as one event, and the replay per pretrain.keep_replay."""
+"""StageTracker (learner/stage_change.py): the switch as one event, and the replay per pretrain.keep_replay."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import logging
 import numpy as np
 import pytest
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.learner.rate_limiter import RateLimiter
-from scenaug.learner.replay import ReplayBuffer
-from scenaug.learner.stages import StageTracker
+from scenaug.learner.replay.uniform import ReplayBuffer
+from scenaug.learner.stage_change import StageTracker
 
 
 def _filled(n: int) -> ReplayBuffer:

@@ -5,7 +5,7 @@ import json
 import sys
 from pathlib import Path
 
-from scenaug.common.config import load_config
+from scenaug.common.config.sections import load_config
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.selection import policy_checkpoint
 

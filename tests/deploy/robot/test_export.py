@@ -10,9 +10,9 @@ import pytest
 import torch
 from robot_testing import CHECKPOINT
 
-from scenaug.actors.env import NavEnv
+from scenaug.actors.world.env import NavEnv
 from scenaug.common.augment import ObsLayout, action_to_velocity
-from scenaug.common.config import load_config, to_dict
+from scenaug.common.config.sections import load_config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import build_policy, policy_weights
 from scenaug.deploy.cli import main

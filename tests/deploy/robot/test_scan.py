@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from scenaug.actors.env import NavEnv
-from scenaug.actors.lidar import Lidar
-from scenaug.common.maps import load_map
+from scenaug.actors.world.env import NavEnv
+from scenaug.actors.world.lidar import Lidar
+from scenaug.common.maps.catalog import load_map
 from scenaug.deploy.robot.cdr import Scan
 from scenaug.deploy.robot.scan import ScanGeometryError, SectorPooler, TrainedLidar
 

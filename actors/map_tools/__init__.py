@@ -1,0 +1,1 @@
+"""`scenaug maps`: listing, drawing, generating and importing maps, and building suites."""

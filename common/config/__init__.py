@@ -1,0 +1,1 @@
+"""Configuration: the typed sections, presets, TOML machinery, the served config and resumes."""

@@ -1,0 +1,205 @@
+"""The serial trainer's evaluations: test tasks, validation suite, ``best.pt``, ``summary.json``.
+
+At every evaluation the policy is scored on the test tasks (reported: ``paper8``
+on a built-in map, else the training map's own, ``eval.suite``,
+:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite of the
+training map (:mod:`scenaug.actors.evaluation.validation`),
+and ``best.pt`` is rewritten when the validation mean beats the best so far,
+by the rule the learner service follows (:mod:`scenaug.learner.selection`).
+The test tasks never choose::
+
+    sel = SerialSelection(cfg, paths)
+    sel.restore(evals)                          # a resumed run: its eval history
+    report, validation, record = sel.evaluate(act, env_steps, updates, policy_version, algo.policy_weights)
+    record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
+    print(sel.finish(evals))                    # end of run: summary.json and its lines
+
+An eval.jsonl record keeps the test keys (``mean``, ``scores``, and ``suite``: the
+test suite's name) and adds
+``validation`` (the mean) and ``validation_scores``; per task key also the
+``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
+ones), which a study's results table needs, ``wall_time`` (Unix seconds) and
+``wall_s``: the seconds the run has trained when it was evaluated, counted from
+the trainer's start and continued across a resume from the last record the
+checkpoint kept (the time from that record to the checkpoint, less than one
+``train.eval_interval``, is not counted twice, nor at all).
+
+With ``train.snapshot_interval`` = I > 0, the first record at or past each
+multiple of I also keeps its policy as ``snapshots/policy-<env_steps>.pt`` (the
+best.pt format, ``scenaug eval`` loads it), so a study can score broad suites
+at several points of training: record n is kept when
+``env_steps_n // I > env_steps_{n-1} // I`` (env_steps_0 = 0).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
+from scenaug.actors.evaluation.validation import validation_tasks
+from scenaug.common.config.sections import Config
+from scenaug.common.eval_gate import is_trained
+from scenaug.common.monitor.eval_csv import write_eval_csv
+from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.maps.eval_suites import chosen_test_suite
+from scenaug.common.checkpoint import save_checkpoint
+from scenaug.learner.selection import (
+    SUMMARY_FILE,
+    EvalPoint,
+    RunSummary,
+    policy_checkpoint,
+    summarize,
+    summary_lines,
+    write_summary,
+)
+
+log = logging.getLogger("scenaug.train")
+
+Record = dict[str, object]
+
+
+def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
+    """The serial eval.jsonl records as selection sees them. Records without a
+    validation score (from before it existed) take no part, nor do scores of an
+    untrained policy (0 updates: older runs evaluated during the PID warm-up)."""
+    return [EvalPoint(int(_number(r, "env_steps")), _number(r, "mean"), _number(r, "validation"))
+            for r in records if "validation" in r and is_trained(int(_number(r, "updates")))]  # fmt: skip
+
+
+def _number(record: Mapping[str, object], key: str) -> float:
+    value = record[key]
+    assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
+    return float(value)
+
+
+def log_record(paths: RunPaths, evals: list[Record], record: Record) -> None:
+    """Add ``record`` to the run's history: ``evals``, a line of eval.jsonl and the
+    rewritten eval.csv. A full disk costs the log line (said once), not the run."""
+    evals.append(record)
+    try:
+        with paths.eval_log.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+    except OSError as exc:
+        log.error("could not append to %s: %s", paths.eval_log, describe_os_error(exc))
+    write_eval_csv(paths.root, evals)
+
+
+class SerialSelection:
+    """Scores both suites, keeps ``best.pt`` on validation, writes the run's summary."""
+
+    def __init__(self, cfg: Config, paths: RunPaths) -> None:
+        self.cfg, self.paths = cfg, paths
+        self.tasks = validation_tasks(cfg.env, cfg.validation)
+        self.test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
+        """The test tasks (``eval.suite``); ``test.note`` is the line the trainer says at its start."""
+        self.test_tasks = self.test.suite.tasks()
+        self.best_validation = -float("inf")
+        self.last_env_steps = 0
+        """Env steps of the last record (0 before any): where the next snapshot is due."""
+        self.started_s = time.monotonic()
+        self.wall_base_s = 0.0
+        """Seconds trained before this process (a resumed run: its last record's ``wall_s``)."""
+
+    def restore(self, records: Sequence[Mapping[str, object]]) -> None:
+        """The best validation mean of a resumed run's history (best.pt already holds it)."""
+        points = eval_points(records)
+        self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
+        self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
+        walls = [float(w) for r in records if isinstance(w := r.get("wall_s"), (int, float))]
+        self.wall_base_s = walls[-1] if walls else 0.0
+        self.started_s = time.monotonic()
+
+    def evaluate(
+        self,
+        act: ActFn,
+        env_steps: int,
+        updates: int,
+        policy_version: int,
+        weights: Callable[[], Mapping[str, np.ndarray]],
+    ) -> tuple[EvalReport, EvalReport, Record]:
+        """Score ``act`` on the test tasks and the validation suite; save best.pt if it
+        is the best on validation so far. ``weights`` gives the policy that acted."""
+        report = evaluate(act, self.cfg.env, self.test_tasks)
+        validation = evaluate(act, self.cfg.env, self.tasks)
+        return report, validation, self.record(report, validation, env_steps, updates, policy_version, weights)
+
+    def record(
+        self,
+        report: EvalReport,
+        validation: EvalReport,
+        env_steps: int,
+        updates: int,
+        policy_version: int,
+        weights: Callable[[], Mapping[str, np.ndarray]],
+    ) -> Record:
+        """The eval.jsonl record of scores already computed (a multi-seed run scores
+        every member in one batched pass); saves best.pt if validation is the best so far."""
+        record: Record = {
+            "env_steps": env_steps, "updates": updates, "suite": self.test.suite.name, "mean": report.mean_score,
+            "scores": report.scores(),
+            "validation": validation.mean_score, "validation_scores": validation.scores(),
+            "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
+            "validation_steps": validation.steps(), "path_m": report.path_lengths(),
+            "validation_path_m": validation.path_lengths(), "wall_time": time.time(),
+            "wall_s": round(self.wall_base_s + time.monotonic() - self.started_s, 3),
+        }  # fmt: skip
+        if validation.mean_score > self.best_validation:
+            self._save_best(weights(), policy_version, env_steps, updates, report, validation)
+        interval = self.cfg.train.snapshot_interval
+        if interval > 0 and env_steps // interval > self.last_env_steps // interval:
+            state = self._policy_state(weights(), policy_version, env_steps, updates, report, validation)
+            self._save(self.paths.snapshot(env_steps), {**state, "wall_time": record["wall_time"]}, "snapshot")
+        self.last_env_steps = env_steps
+        return record
+
+    def _policy_state(
+        self,
+        weights: Mapping[str, np.ndarray],
+        policy_version: int,
+        env_steps: int,
+        updates: int,
+        report: EvalReport,
+        validation: EvalReport,
+    ) -> dict[str, object]:
+        return policy_checkpoint(
+            self.cfg, weights, policy_version=policy_version, env_steps=env_steps,
+            validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
+        )  # fmt: skip
+
+    def _save_best(
+        self,
+        weights: Mapping[str, np.ndarray],
+        policy_version: int,
+        env_steps: int,
+        updates: int,
+        report: EvalReport,
+        validation: EvalReport,
+    ) -> None:
+        state = self._policy_state(weights, policy_version, env_steps, updates, report, validation)
+        if self._save(self.paths.best_checkpoint, state, "best checkpoint"):
+            self.best_validation = validation.mean_score
+
+    def _save(self, path: Path, state: dict[str, object], what: str) -> bool:
+        """Write one policy file; a full disk costs that file (one error line), not the run."""
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_checkpoint(path, state)
+        except OSError as exc:
+            log.error("%s %s failed: %s", what, path, describe_os_error(exc))
+            return False
+        return True
+
+    def finish(self, records: Sequence[Mapping[str, object]]) -> str:
+        """Write ``summary.json`` from the run's eval history; its console lines."""
+        points = eval_points(records)
+        if not points:
+            return ""
+        summary: RunSummary = summarize(points)
+        write_summary(self.paths.root / SUMMARY_FILE, summary)
+        return summary_lines(summary)

@@ -1,0 +1,366 @@
+"""`scenaug train`: the serial trainer (env, replay and learner in one process).
+
+It wires the same pieces the distributed runtime uses, unchanged: the batched
+env and :class:`Rollout` (actors/), the PID guide, :class:`ReplayBuffer`,
+:class:`Algorithm` (delayed SAC, SAC-v2 or DDPG_SG) with its agent, and :func:`evaluate`. That makes it the debugging path and
+the baseline that distributed runs are measured against. Algorithm 1 of the
+paper, per env step::
+
+    a = PID(s) for the first warmup.pid_episodes episodes, else a ~ pi(.|s_i)
+    store (s_i, a_i, r_i, s'_i, d_i)
+    run the updates the schedule asks for (T at episode end, or a ratio)
+    every train.eval_interval steps: score the test tasks (eval.suite: the 8 tasks, or the
+        training map's own) and the validation suite deterministically; best.pt when validation improves (deploy/train/evaluation.py)
+    every train.checkpoint_interval steps: atomic checkpoint; a failed write (full or
+        read-only disk) is one error line, the last good checkpoint is kept and the write
+        retried (learner/keeper.py); runtime.max_checkpoint_failures > 0 stops cleanly
+
+SAC_PreT (:mod:`scenaug.common.stages`): env steps ``0 .. pretrain.steps - 1``
+run on ``pretrain.map``, the rest on ``env.map``; one world, so the switch
+falls exactly at ``pretrain.steps``. The same networks, optimisers and counters
+go on; the replay is kept or emptied per ``pretrain.keep_replay``
+(:class:`~scenaug.learner.stages.StageTracker`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from typing import TextIO
+
+
+from scenaug.actors.agent import make_agent
+from scenaug.actors.world.batched import BatchedNavEnv
+from scenaug.actors.member_rollout import trainer_agent_seed, trainer_env_seed
+from scenaug.actors.evaluation.paper_tasks import EvalReport
+from scenaug.actors.rollout import Rollout
+from scenaug.actors.telemetry import ActorTelemetry, log_eval, log_validation
+from scenaug.common.augment import ObsLayout, pinned_worlds, pinning_warning
+from scenaug.common.config.sections import Config
+from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
+from scenaug.common.lifecycle import Status
+from scenaug.common.monitor.blueprint import show_fleet
+from scenaug.common.monitor.recording import Monitor
+from scenaug.common.errors import ConfigError
+from scenaug.common.config.resume import add_resume_arguments, run_root
+from scenaug.common.config.cli_options import add_run_arguments
+from scenaug.common.runs import RunPaths, run_paths
+from scenaug.common.seeding import derive_seed
+from scenaug.common.shell import RoleContext, run_role
+from scenaug.common.wire.vocabulary import Role
+from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
+from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
+from scenaug.deploy.launch.progress import Progress, show_line
+from scenaug.deploy.train.evaluation import SerialSelection, log_record
+from scenaug.deploy.train.state import read_trainer_state, trainer_state
+from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
+from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.replay.snapshot import restore_replay, save_replay_snapshot, snapshots
+from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
+from scenaug.learner.schedule import UpdateSchedule
+from scenaug.learner.stage_change import StageTracker
+from scenaug.learner.telemetry import log_learner
+
+log = logging.getLogger("scenaug.train")
+
+
+def _writable(paths: RunPaths, resume: bool) -> RunPaths:
+    """A resume checks the existing runs/<run>/; a fresh run creates it, then checks it."""
+    if not resume:
+        return paths.ensure()
+    return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
+
+
+SAMPLE_PERIOD_S = 1.0
+"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
+
+
+def crossed(before: int, after: int, interval: int) -> bool:
+    """Whether a step from ``before`` to ``after`` env steps passed a multiple of
+    ``interval`` (with W worlds a step adds W, so ``after % interval`` can skip it)."""
+    return after // interval > before // interval
+
+
+class SerialTrainer:
+    """Everything in one process; ``run`` returns a Status."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        paths: RunPaths,
+        resume: bool = False,
+        monitor: Monitor | None = None,
+        out: TextIO = sys.stdout,
+    ) -> None:
+        # A resume reads runs/<run>/ and must not create it (a mistyped run id
+        # is a one-line error, not a stray empty run folder).
+        # Either way the run directory must take writes (one error line now, not a crash at the first save).
+        self.cfg, self.paths, self.monitor, self.out = cfg, _writable(paths, resume), monitor, out
+        remove_stale_temps(paths.root)
+        self.layout = ObsLayout.from_env(cfg.env)
+        seed = cfg.train.seed
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.replay = make_replay(cfg, self.layout, seed)
+        self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
+        self.env_steps = 0
+        self.episodes = 0
+        self.evals: list[dict[str, object]] = []
+        self.last_report: EvalReport | None = None
+        self.last_metrics: dict[str, float] = {}
+        self._warmup_notice_said = False
+        self.selection = SerialSelection(cfg, self.paths)
+        self.progress = Progress(cfg.train.steps)
+        """The ETA of the progress line, measured from training steps (deploy/launch/progress.py)."""
+        if self.selection.test.note:  # a run on the user's own map is tested there: say so
+            print(self.selection.test.note, file=self.out, flush=True)
+        self.keeper = CheckpointKeeper(
+            self.save, self.paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
+        )
+        if resume:
+            self._restore()
+            self.selection.restore(self.evals)
+        # After the restore: the stage follows from the counters (mid stage, or at the boundary).
+        self.stages = StageTracker.for_config(cfg, self.env_steps, self.replay, monitor)
+        self._build_rollout()
+
+    # ---- pieces ------------------------------------------------------
+    def _build_rollout(self) -> None:
+        env_cfg = self.stages.current.env_config(self.cfg.env)
+        # Seeded by the episode count, so a resumed run replays what a fresh
+        # run from the same counters would have done.
+        worlds = self.cfg.runtime.worlds_per_actor
+        if (warning := pinning_warning(self.cfg.augment, worlds, "worlds per run")) is not None:
+            log.warning("%s", warning)
+        envs = BatchedNavEnv(
+            worlds, env_cfg, self.cfg.augment, seed=trainer_env_seed(self.cfg.train.seed, self.episodes),
+            pinned=pinned_worlds(self.cfg.augment, worlds),  # a mixed fleet: the first worlds at rho = 1
+        )  # fmt: skip
+        # The agent acts as an actor's would: built from the config, loaded with
+        # the learner's weights whenever the policy version moves (_sync_agent).
+        self.agent = make_agent(self.cfg, self.layout, trainer_agent_seed(self.cfg.train.seed, self.episodes))
+        self._agent_version = -1
+        self._sync_agent()
+        self.rollout = Rollout(envs, self.agent)
+        self.current_map = env_cfg.map
+        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
+
+    def _state(self, replay_snapshot: str | None = None) -> dict[str, object]:
+        replay = self.replay.state_dict() if self.cfg.replay.save_with_checkpoint else None
+        return trainer_state(
+            algorithm=self.algo.state_dict(), policy=self.algo.policy_weights(), schedule=self.schedule.state_dict(),
+            env_steps=self.env_steps, episodes=self.episodes, evals=self.evals, cfg=self.cfg, replay=replay,
+            replay_snapshot=replay_snapshot,
+        )  # fmt: skip
+
+    def save(self) -> None:
+        """The replay snapshot first, then the checkpoint that names it (learner/replay/snapshot.py):
+        a failed checkpoint write leaves the previous checkpoint paired with the previous snapshot."""
+        token = save_replay_snapshot(self.paths.replay_snapshot, [self.replay]) if snapshots(self.cfg.replay) else None
+        save_checkpoint(self.paths.checkpoint, self._state(token), keep_previous=True)
+
+    def _restore(self) -> None:
+        saved = read_trainer_state(*load_resumable(self.paths.checkpoint))  # the previous one if the newest is damaged
+        self.algo.load_state_dict(saved.algorithm)
+        self.schedule.load_state_dict(saved.schedule)
+        self.env_steps, self.episodes, self.evals = saved.env_steps, saved.episodes, saved.evals
+        if saved.replay is not None:
+            self.replay.load_state_dict(saved.replay)
+        elif (problem := restore_replay(self.paths.replay_snapshot, self.cfg.replay, saved.replay_snapshot,
+                                        [self.replay])) is not None:  # fmt: skip
+            log.warning("%s", problem)
+        log.info("resumed at %d env steps, %d updates, %d transitions in the replay", self.env_steps,
+                 self.algo.updates, len(self.replay))  # fmt: skip
+
+    def _sync_agent(self) -> None:
+        if self._agent_version != self.algo.policy_version:
+            self.agent.load_weights(self.algo.policy_weights())
+            self._agent_version = self.algo.policy_version
+
+    # ---- the loop ----------------------------------------------------
+    def warmup(self) -> bool:
+        return self.episodes < self.cfg.warmup.pid_episodes
+
+    def train_step(self) -> None:
+        """One env step plus the updates it makes due."""
+        warm = self.warmup()
+        self._sync_agent()
+        tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
+        cols = tr.columns
+        self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
+        observed = self.algo.observe(cols, "trainer")
+        self.env_steps += tr.count
+        # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
+        due = 0 if warm else sum(self.schedule.on_step(len(self.replay)) for _ in range(tr.count))
+        for ep in tr.finished:
+            self.episodes += 1
+            if not warm:
+                due += self.schedule.on_episode_end(ep.length, len(self.replay))
+            self.telemetry.episode(ep, self.env_steps, self.algo.updates)
+        size = batch_size(self.cfg)
+        for _ in range(due):
+            self.last_metrics = train_on(self.algo, self.replay, size)
+        if observed:
+            self.last_metrics = {**self.last_metrics, **observed}
+        self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
+        if due and self.monitor is not None and self.algo.updates % 100 < due:
+            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
+        if self.stages.advance(self.env_steps, self.algo.updates) is not None:
+            self._build_rollout()  # what a resume at this step builds, so both go on identically
+
+    def evaluate(self) -> EvalReport:
+        self._sync_agent()
+        report, validation, record = self.selection.evaluate(
+            lambda obs: self.agent.act(obs, deterministic=True),
+            self.env_steps, self.algo.updates, self.algo.policy_version, self.algo.policy_weights,
+        )  # fmt: skip
+        self.last_report = report
+        log_record(self.paths, self.evals, record)
+        print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
+              f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
+              f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip
+        if self.monitor is not None:
+            log_eval(self.monitor, self.algo.updates, report)
+            log_validation(self.monitor, self.algo.updates, validation)
+        return report
+
+    def evaluate_if_trained(self) -> EvalReport | None:
+        """Evaluate, unless no update has trained the policy yet (common/eval_gate.py):
+        then say so, once, and record nothing."""
+        if is_trained(self.algo.updates):
+            return self.evaluate()
+        if not self._warmup_notice_said:
+            print(f"\n{WARMUP_NOTICE} (at {self.env_steps} steps)", file=self.out, flush=True)
+            self._warmup_notice_said = True
+        return None
+
+    def progress_line(self, steps_per_s: float) -> str:
+        ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
+        phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
+        return (
+            f"step {self.env_steps:>8d}/{self.cfg.train.steps} | {steps_per_s:6.0f} steps/s | "
+            f"{self.progress.eta_text()} | ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
+        )
+
+    def run(self, stop: threading.Event | None = None) -> Status:
+        stop = stop or threading.Event()
+        cfg = self.cfg.train
+        tty = self.out.isatty()
+        last_t, last_steps = time.monotonic(), self.env_steps
+        next_line, next_sample = last_t + 1.0, last_t
+        rates = TrainerRates()
+        while self.env_steps < cfg.steps and not stop.is_set():
+            before = self.env_steps
+            self.train_step()
+            if crossed(before, self.env_steps, cfg.eval_interval):
+                self.evaluate_if_trained()
+            # After a failed write, retry when the keeper says (doubling delays), not every interval.
+            due = self.keeper.due() if self.keeper.failing else crossed(before, self.env_steps, cfg.checkpoint_interval)
+            if due and not self.keeper.save() and self.keeper.exhausted:
+                return self._give_up()
+            now = time.monotonic()
+            rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
+            if now >= next_sample:
+                self.progress.sample(now, self.env_steps, training=not self.warmup())
+                next_sample = now + SAMPLE_PERIOD_S
+            if now >= next_line:
+                rate = (self.env_steps - last_steps) / (now - last_t)
+                last_t, last_steps = now, self.env_steps
+                show_line(self.out, self.progress_line(rate))
+                next_line = now + (1.0 if tty else 10.0)
+        if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
+            now = time.monotonic()
+            show_line(self.out, self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9)))
+        if stop.is_set():
+            self.keeper.save()
+            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
+                  file=self.out)
+            return Status.INTERRUPTED
+        # The final eval goes before the final save, so the checkpoint's eval
+        # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
+        if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
+            self.evaluate_if_trained()
+        self.keeper.save()
+        if self.last_report is not None:
+            title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
+            print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
+            print(self.selection.finish(self.evals), file=self.out)
+        print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
+              f"{self.algo.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
+        return Status.SUCCESS
+
+    def _give_up(self) -> Status:
+        """runtime.max_checkpoint_failures consecutive failed writes: stop, summary written."""
+        log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
+                  self.keeper.failures)  # fmt: skip
+        print(self.selection.finish(self.evals), file=self.out)
+        return Status.FAILURE
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
+    parser.add_argument(
+        "--seeds", type=int, default=None, metavar="K",
+        help="train K independent runs, seeds S..S+K-1 (S = --seed), stacked in one process (delayed SAC); "
+        "each member writes runs/<run>/seed-<s>/",
+    )  # fmt: skip
+    add_resume_arguments(parser, "a serial run")
+
+
+def _print_recordings(cfg: Config, paths: RunPaths) -> None:
+    line = finish_recordings(cfg, paths)  # after close: the .rrd footer is written
+    if line:
+        print(line, flush=True)
+
+
+def _stacked_seeds(args: argparse.Namespace) -> list[int] | None:
+    """The saved seeds of a resumed multi-seed run, or None; ConfigError when --seeds contradicts them."""
+    if not args.resume:
+        return None
+    saved = read_members_file(run_root(args))
+    if saved is None and args.seeds not in (None, 1):
+        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} is a single run; resume it without --seeds")
+    if saved is not None and args.seeds is not None and args.seeds != len(saved):
+        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} holds {len(saved)} seeds {saved}")
+    return saved
+
+
+def run(args: argparse.Namespace) -> int:
+    resume = bool(args.resume)  # True, or the run directory it names
+    saved_seeds = _stacked_seeds(args)
+    if saved_seeds is not None or (args.seeds or 1) > 1:
+        return _run_stacked(args, resume, saved_seeds)
+
+    def body(ctx: RoleContext) -> Status:
+        show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
+        return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
+
+    return run_role(
+        args, Role.TRAINER, "trainer", body,
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
+        transport=None, after=_print_recordings, lock=True,
+    )  # fmt: skip
+
+
+def _run_stacked(args: argparse.Namespace, resume: bool, saved_seeds: list[int] | None) -> int:
+    """``--seeds K``: K runs in one process (deploy/train/multiseed.py), each member monitored on its own."""
+    from scenaug.deploy.train.multiseed import MultiSeedTrainer
+
+    seeds: list[int] = []
+
+    def body(ctx: RoleContext) -> Status:
+        seeds.extend(saved_seeds or member_seeds(ctx.cfg.train.seed, int(args.seeds)))
+        return MultiSeedTrainer(ctx.cfg, ctx.paths, seeds, resume, sys.stdout).run(ctx.stop)
+
+    def after(cfg: Config, paths: RunPaths) -> None:
+        for seed in seeds:
+            _print_recordings(cfg, RunPaths(paths.root, member_dir_name(seed)))
+
+    return run_role(
+        args, Role.TRAINER, "trainer", body,
+        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),
+        transport=None, after=after, lock=True, monitored=False,
+    )  # fmt: skip
