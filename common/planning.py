@@ -207,22 +207,65 @@ class _Free:
         pair = np.repeat(np.arange(len(poly)), count)
         return np.arange(int(count.sum())) - first[pair] + self.starts[poly][pair], first, pair
 
-    def free(self, pts: np.ndarray) -> np.ndarray:
-        """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
+    def free(self, pts: np.ndarray, owner: np.ndarray | None = None) -> np.ndarray:
+        """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle
+        (max_h f_h(p) < -ε over some polygon's half-planes, f_h = n_h · p - c_h).
+
+        ``owner`` (optional, (N,)) names for each point a grown polygon on whose boundary it lies:
+        the graph asks this for every grown vertex (tens of thousands on an imported map), and the
+        polygon owning a vertex cannot hold it strictly inside (the two edges through the vertex
+        give f_h = 0 up to rounding, about 1e-14 ≪ ε), so that pair is not tested. Grown
+        rectangles are then settled by the point's distance to the rectangle
+        (:meth:`_rect_point_sieve`); only the pairs it leaves get the half-plane test."""
         if len(pts) > _SEGMENT_CHUNK:  # bounded memory, as in clear()
-            return np.concatenate([self.free(pts[k : k + _SEGMENT_CHUNK]) for k in range(0, len(pts), _SEGMENT_CHUNK)])
+            return np.concatenate([self.free(pts[k : k + _SEGMENT_CHUNK], None if owner is None else owner[k : k + _SEGMENT_CHUNK])
+                                   for k in range(0, len(pts), _SEGMENT_CHUNK)])
         xmin, ymin, xmax, ymax = self.box
         ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
         ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
         if len(self.polys) and len(pts):
             item, poly = self._near_points(pts)
-            rows, first, pair = self._rows(poly)
-            if len(item):
-                p = pts[item[pair]]
-                f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
-                inside = np.maximum.reduceat(f, first) < -EPS_M  # f < 0 inside half-plane h
-                ok[item[inside]] = False
+            if owner is not None:
+                other = poly != owner[item]
+                item, poly = item[other], poly[other]
+            if self.has_core.any():
+                item, poly = self._rect_point_sieve(pts, item, poly, ok)
+                item, poly = item[ok[item]], poly[ok[item]]
+            ok[self._inside(pts, item, poly)] = False
         return ok
+
+    def _inside(self, pts: np.ndarray, item: np.ndarray, poly: np.ndarray) -> np.ndarray:
+        """The points pts[item_k] that lie strictly inside grown polygon poly_k (max_h f_h < -ε):
+        the exact test of :meth:`free`, one (point, polygon) pair at a time."""
+        if not len(item):
+            return item
+        rows, first, pair = self._rows(poly)
+        p = pts[item[pair]]
+        f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
+        inside = np.maximum.reduceat(f, first) < -EPS_M  # f < 0 inside half-plane h
+        return item[inside]
+
+    def _rect_point_sieve(self, pts: np.ndarray, item: np.ndarray, poly: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Settle (point, grown rectangle) pairs of :meth:`free` by the point's distance δ to the
+        rectangle R, as :meth:`_rect_distance_sieve` does for segments: R ⊕ D(r) ⊆ G ⊆ R ⊕ D(r')
+        with r' = r / cos(π/N) (the grown vertices' rounding to 1e-12 and the half-planes' own
+        rounding, about 1e-13 for coordinates of hundreds of metres, are far inside both margins).
+        If δ < r - 1e-6, the point lies more than 1e-6 (> ε) deep in G: it is not free. If 0 < δ and
+        δ >= r' - ε/2, it lies at most ε/2 deep in G, so some f_h >= -ε/2 and G does not hold it
+        strictly: the pair is dropped. Only the pairs in between (a band of r' - r, 1 mm for
+        r = 0.2 m, around the grown rectangle's boundary) stay for the half-plane test: 5 numbers
+        per pair instead of the 36 half-planes of a grown rectangle."""
+        rect = self.has_core[poly]
+        e, j = item[rect], poly[rect]
+        p = pts[e]
+        gap = np.linalg.norm(np.maximum(np.maximum(self.rect_lo[j] - p, p - self.rect_hi[j]), 0.0), axis=1)
+        outer = self.radius_m / math.cos(math.pi / ARC_SIDES)
+        settled_free = (gap > 0) & (gap >= outer - EPS_M / 2)
+        blocked = gap < self.radius_m - 1e-6
+        ok[e[blocked]] = False
+        keep = np.ones(len(item), dtype=bool)
+        keep[np.nonzero(rect)[0][settled_free | blocked]] = False
+        return item[keep], poly[keep]
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(E,) whether each segment a_e b_e (endpoints free) crosses no grown obstacle's interior.
@@ -389,9 +432,9 @@ class _Graph:
             prev.append(np.concatenate([poly[-1:], poly[:-1]]))
             nxt.append(np.concatenate([poly[1:], poly[:1]]))
         all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
-        keep = self.space.free(all_v)
+        owner = np.repeat(np.arange(len(verts)), [len(v) for v in verts]).astype(np.intp)
+        keep = self.space.free(all_v, owner)  # a vertex lies on its own polygon's boundary
         if verts:
-            owner = np.repeat(np.arange(len(verts)), [len(v) for v in verts])
             keep[np.nonzero(keep)[0][self._flat(all_v[keep], owner[keep])]] = False
         self.nodes = all_v[keep]
         self.to_prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep] - self.nodes
