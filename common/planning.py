@@ -293,11 +293,14 @@ class _Free:
         nx, ny = max(1, math.ceil((xmax - xmin) / _RASTER_M)), max(1, math.ceil((ymax - ymin) / _RASTER_M))
         inside = np.zeros((nx, ny), dtype=bool)
         xs, ys = xmin + (np.arange(nx) + 0.5) * _RASTER_M, ymin + (np.arange(ny) + 0.5) * _RASTER_M
-        for poly in self.obstacles:
-            (x0, y0), (x1, y1) = poly.min(axis=0), poly.max(axis=0)
-            i0, i1 = np.searchsorted(xs, x0), np.searchsorted(xs, x1, side="right")
-            j0, j1 = np.searchsorted(ys, y0), np.searchsorted(ys, y1, side="right")
+        # Each obstacle's box of centres, all at once: [i0, i1) the centres with x0 <= x <= x1.
+        i0s, i1s = np.searchsorted(xs, self.rect_lo[:, 0]), np.searchsorted(xs, self.rect_hi[:, 0], side="right")
+        j0s, j1s = np.searchsorted(ys, self.rect_lo[:, 1]), np.searchsorted(ys, self.rect_hi[:, 1], side="right")
+        for poly, is_rect, i0, i1, j0, j1 in zip(self.obstacles, self.has_core.tolist(), i0s.tolist(), i1s.tolist(), j0s.tolist(), j1s.tolist()):
             if i0 >= i1 or j0 >= j1:
+                continue
+            if is_rect:  # every centre of an axis-aligned rectangle's box is in it: the edge test below says so too
+                inside[i0:i1, j0:j1] = True
                 continue
             gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
             e = np.roll(poly, -1, axis=0) - poly  # CCW: inside is left of every edge
@@ -441,11 +444,7 @@ class _Graph:
         self.to_next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep] - self.nodes
         n = len(self.nodes)
         self.adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-        for i, j in _pair_blocks(n):
-            d = self.nodes[j] - self.nodes[i]
-            # The line i-j must be tangent at both ends; d_ji = -d_ij, and the sign cancels in _cone.
-            cand = _cone(d, self.to_prev[i], self.to_next[i]) & _cone(d, self.to_prev[j], self.to_next[j])
-            i, j = i[cand], j[cand]
+        for i, j in _tangent_pairs(self.nodes, self.to_prev, self.to_next):
             ok = self.space.clear(self.nodes[i], self.nodes[j])
             for u, v in zip(i[ok].tolist(), j[ok].tolist()):
                 w = math.dist(self.nodes[u], self.nodes[v])
@@ -537,17 +536,38 @@ def _cone(d: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray) -> np.ndarray
     return side_p * side_n >= -1e-12
 
 
-def _pair_blocks(n: int, block: int = 1 << 20) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Every pair i < j of n nodes, in blocks of about ``block`` pairs (rows i, then j > i)."""
+def _tangent_pairs(
+    nodes: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray, block: int = 1 << 20
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Every pair i < j of nodes whose line is tangent at both ends, i.e. :func:`_cone` holds at i
+    and at j for d = p_j - p_i (d_ji = -d_ij, and the sign cancels in the cone test), in blocks of
+    rows i, ordered by i then j.
+
+    The arithmetic is :func:`_cone`'s, operation for operation, so the answers are the same; only
+    the work is less. All n²/2 pairs are tested at i (a map's few thousand nodes give millions),
+    a block of about ``block`` pairs at a time: rows i0..i1 against the columns j > i0 by
+    broadcasting, with no gathered copy of each pair's coordinates. The test at j then runs only
+    on the pairs that pass at i: a grown vertex's tangent directions are two wedges of its
+    exterior angle (2π/32 at a grown rectangle's vertex), so about 6 % of them."""
+    n = len(nodes)
+    x, y = np.ascontiguousarray(nodes[:, 0]), np.ascontiguousarray(nodes[:, 1])
+    px, py = np.ascontiguousarray(to_prev[:, 0]), np.ascontiguousarray(to_prev[:, 1])
+    qx, qy = np.ascontiguousarray(to_next[:, 0]), np.ascontiguousarray(to_next[:, 1])
     i0 = 0
     while i0 < n - 1:
-        i1 = i0 + 1
-        while i1 < n - 1 and (i1 - i0 + 1) * (n - i1) <= block:
-            i1 += 1
-        rows = np.arange(i0, i1)
-        i = np.repeat(rows, n - 1 - rows)
-        j = np.arange(len(i)) - np.repeat(np.cumsum(n - 1 - rows) - (n - 1 - rows), n - 1 - rows) + i + 1
-        yield i, j
+        i1 = min(n - 1, i0 + max(1, block // (n - 1 - i0)))
+        rows = slice(i0, i1)
+        dx = x[None, i0 + 1 :] - x[rows, None]  # column c is node j = i0 + 1 + c
+        dy = y[None, i0 + 1 :] - y[rows, None]
+        side_p = dx * py[rows, None] - dy * px[rows, None]
+        side_n = dx * qy[rows, None] - dy * qx[rows, None]
+        hit = side_p * side_n >= -1e-12
+        hit &= np.arange(n - 1 - i0)[None, :] >= np.arange(i1 - i0)[:, None]  # j > i
+        r, c = np.nonzero(hit)
+        i, j = r + i0, c + i0 + 1
+        dx_ij, dy_ij = dx[r, c], dy[r, c]
+        at_j = (dx_ij * py[j] - dy_ij * px[j]) * (dx_ij * qy[j] - dy_ij * qx[j]) >= -1e-12
+        yield i[at_j], j[at_j]
         i0 = i1
 
 
