@@ -89,6 +89,35 @@ def _rect_hull(poly: np.ndarray, ring: np.ndarray) -> np.ndarray:
     return np.round(pts, 12) + 0.0  # + 0.0: no -0.0, as the chain's float tuples give none
 
 
+def _grow_all(obstacles: list[np.ndarray], is_rect: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> list[np.ndarray]:
+    """:func:`inflate` of every obstacle, the axis-aligned rectangles (``is_rect``) all at once: an
+    imported map holds thousands of them, and one call each was a third of its planner's set-up.
+    The rectangles get :func:`_rect_hull`'s vertices by the same additions and rounding, so the
+    same numbers; the other polygons go through :func:`inflate`."""
+    grown: list[np.ndarray] = [np.zeros((0, 2))] * len(obstacles)
+    rects = np.nonzero(is_rect)[0] if sides % 4 == 0 else np.zeros(0, dtype=np.intp)
+    for j in np.setdiff1d(np.arange(len(obstacles)), rects).tolist():
+        grown[j] = inflate(obstacles[j], radius_m, sides)
+    if not len(rects):
+        return grown
+    box = np.stack([obstacles[j] for j in rects.tolist()])  # (R, 4, 2)
+    x0, x1, y0, y1 = box[:, :, 0].min(axis=1), box[:, :, 0].max(axis=1), box[:, :, 1].min(axis=1), box[:, :, 1].max(axis=1)
+    if radius_m == 0:  # as inflate: the rectangle itself, lowest-left first
+        pts = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1), np.stack([x0, y1], 1)], 1)
+    else:
+        k = np.arange(sides)
+        ring = radius_m / math.cos(math.pi / sides) * np.stack([np.cos(2 * np.pi * k / sides), np.sin(2 * np.pi * k / sides)], 1)
+        q = sides // 4  # _rect_hull's corners: (x0, y0), (x1, y0), (x1, y1), (x0, y1), each with its quadrant
+        idx = np.array([*range(2 * q, 3 * q + 1), *range(3 * q, 4 * q), 0, *range(0, q + 1), *range(q, 2 * q + 1)])
+        cx = np.concatenate([np.repeat(c[:, None], q + 1, axis=1) for c in (x0, x1, x1, x0)], axis=1)
+        cy = np.concatenate([np.repeat(c[:, None], q + 1, axis=1) for c in (y0, y0, y1, y1)], axis=1)
+        pts = np.stack([cx + ring[idx, 0], cy + ring[idx, 1]], axis=2)
+    pts = np.round(pts, 12) + 0.0
+    for n, j in enumerate(rects.tolist()):
+        grown[j] = pts[n]
+    return grown
+
+
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull (Andrew's monotone chain), collinear points dropped."""
     pts = sorted(set(map(tuple, np.round(points, 12).tolist())))
@@ -121,31 +150,35 @@ class _Free:
     def __init__(self, spec: MapSpec, radius_m: float) -> None:
         xmin, ymin, xmax, ymax = spec.bounds
         self.box = (xmin + radius_m, ymin + radius_m, xmax - radius_m, ymax - radius_m)
-        self.polys = [inflate(np.asarray(p, dtype=np.float64), radius_m) for p in spec.obstacles]
-        normals, offsets, starts = [], [], [0]
-        for poly in self.polys:
-            e = np.concatenate([poly[1:], poly[:1]]) - poly  # np.roll, without its overhead per polygon
-            n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]  # outward for CCW
-            normals.append(n)
-            offsets.append(np.einsum("vk,vk->v", n, poly))
-            starts.append(starts[-1] + len(poly))
-        self.normals = np.concatenate(normals) if normals else np.zeros((0, 2))
-        self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
-        self.starts = np.array(starts)
-        self.sizes = np.diff(self.starts)
-        self.poly_lo = np.array([p.min(axis=0) for p in self.polys]).reshape(-1, 2) - EPS_M
-        self.poly_hi = np.array([p.max(axis=0) for p in self.polys]).reshape(-1, 2) + EPS_M
+        self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
         # An axis-aligned rectangle obstacle lies inside its grown polygon: a segment through the
         # rectangle shrunk by 2ε (for more than 2ε) is blocked, which a slab test shows cheaply.
         rect = [len(q) == 4 and len({x for x, _ in q}) == 2 and len({y for _, y in q}) == 2 for q in spec.obstacles]
         self.has_core = np.array(rect, dtype=bool)
-        self.core_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) + 2 * EPS_M
-        self.core_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) - 2 * EPS_M
-        self.rect_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
-        self.rect_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
+        self.polys = _grow_all(self.obstacles, self.has_core, radius_m)
+        # Every polygon's half-planes at once: e_v = v_next - v, n_v = (e_y, -e_x) / |e_v| (outward
+        # for CCW), elementwise as one polygon at a time would compute them. The offsets n_v · v
+        # stay one einsum per polygon, the reduction exactly as before.
+        sizes = np.array([len(q) for q in self.polys], dtype=np.intp)
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+        self.sizes = np.diff(self.starts)
+        verts = np.concatenate(self.polys) if self.polys else np.zeros((0, 2))
+        following = np.arange(len(verts)) + 1
+        following[self.starts[1:] - 1] = self.starts[:-1]  # each polygon's last vertex is followed by its first
+        e = verts[following] - verts
+        self.normals = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]
+        offsets = [np.einsum("vk,vk->v", self.normals[a:b], poly) for a, b, poly in zip(self.starts[:-1].tolist(), self.starts[1:].tolist(), self.polys)]
+        self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
+        first = self.starts[:-1]
+        self.poly_lo = (np.minimum.reduceat(verts, first, axis=0) if len(first) else np.zeros((0, 2))) - EPS_M
+        self.poly_hi = (np.maximum.reduceat(verts, first, axis=0) if len(first) else np.zeros((0, 2))) + EPS_M
+        corners = np.concatenate(self.obstacles) if self.obstacles else np.zeros((0, 2))
+        corner_first = np.concatenate([[0], np.cumsum([len(q) for q in self.obstacles])[:-1]]).astype(np.intp)
+        self.rect_lo = np.minimum.reduceat(corners, corner_first, axis=0) if len(self.obstacles) else np.zeros((0, 2))
+        self.rect_hi = np.maximum.reduceat(corners, corner_first, axis=0) if len(self.obstacles) else np.zeros((0, 2))
+        self.core_lo, self.core_hi = self.rect_lo + 2 * EPS_M, self.rect_hi - 2 * EPS_M
         self._index_boxes()
         self.radius_m, self.bounds = radius_m, spec.bounds
-        self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
         self.raster: np.ndarray | None = None
         """Lazily built: upper bounds of the obstacles' distance at the raster's cell centres."""
 
