@@ -134,3 +134,104 @@ def test_pruned_segment_tests_equal_the_plain_test_on_many_touching_rectangles(r
     box = space.box
     in_box = (pts[:, 0] >= box[0] - 1e-9) & (pts[:, 0] <= box[2] + 1e-9) & (pts[:, 1] >= box[1] - 1e-9) & (pts[:, 1] <= box[3] + 1e-9)
     assert np.array_equal(space.free(pts), in_box & ~inside.any(axis=1))
+
+
+def _sieve_map() -> MapSpec:
+    """Touching and overlapping axis-aligned rectangles (an imported floor plan's), a duplicate,
+    a thin one, a triangle and a rotated square (these two get no rectangle sieve)."""
+    rng = np.random.default_rng(23)
+    cells = rng.random((8, 8)) < 0.4
+    obstacles = tuple(rect(c * 0.5 - 2, r * 0.5 - 2, c * 0.5 - 1.5, r * 0.5 - 1.5) for r, c in zip(*np.nonzero(cells)))
+    obstacles += (square(0.3, 0.2, 0.6), square(0.3, 0.2, 0.6), rect(3.0, -4.0, 3.03, -1.0))
+    obstacles += (((1.0, 3.0), (2.0, 3.5), (1.2, 4.4)), ((-3.5, 3.0), (-3.0, 3.5), (-3.5, 4.0), (-4.0, 3.5)))
+    return room(*obstacles)
+
+
+def _plain_free(space: object, pts: np.ndarray) -> np.ndarray:
+    """Every point against every grown polygon's half-planes, with the arithmetic of the exact
+    test (f_h = p_x n_x + p_y n_y - c_h, inside where max_h f_h < -ε): no bucket index, no
+    rectangle sieve, no owner skipped."""
+    from scenaug.common.planning import EPS_M
+
+    normals, offsets, starts = space.normals, space.offsets, space.starts  # type: ignore[attr-defined]
+    f = pts[:, 0, None] * normals[None, :, 0] + pts[:, 1, None] * normals[None, :, 1] - offsets[None, :]
+    inside = (np.maximum.reduceat(f, starts[:-1], axis=1) < -EPS_M).any(axis=1)
+    x0, y0, x1, y1 = space.box  # type: ignore[attr-defined]
+    in_box = (pts[:, 0] >= x0 - EPS_M) & (pts[:, 0] <= x1 + EPS_M) & (pts[:, 1] >= y0 - EPS_M) & (pts[:, 1] <= y1 + EPS_M)
+    return in_box & ~inside
+
+
+@pytest.mark.parametrize("radius", [0.0, R, 0.35])
+def test_point_sieve_agrees_with_the_half_plane_test_on_random_and_boundary_points(radius: float) -> None:
+    """free()'s rectangle sieve and its skipping of a vertex's own polygon give the exact test's
+    answer: on random points, on every grown vertex and points of the grown edges (with their
+    owner), at the sieve's thresholds (distance r - 1e-6 and r' - ε/2 from a rectangle) and
+    just around depth ε inside a grown edge, where the exact test itself flips."""
+    from scenaug.common.planning import EPS_M, _Free
+
+    rng = np.random.default_rng(5)
+    space = _Free(_sieve_map(), radius)
+    outer = radius / math.cos(math.pi / ARC_SIDES)
+    verts = np.concatenate(space.polys)
+    owner = np.repeat(np.arange(len(space.polys)), space.sizes)
+    nxt = np.arange(len(verts)) + 1
+    nxt[space.starts[1:] - 1] = space.starts[:-1]
+    t = rng.random(len(verts))[:, None]
+    on_edge = verts + t * (verts[nxt] - verts)  # on grown edge v -> next, owned by v's polygon
+    # At depth ε (times 1 ± a few ulps, 0.5, 2) inside the middle of every grown edge.
+    mid = (verts + verts[nxt]) / 2
+    depth = EPS_M * np.array([0.0, 0.5, 1 - 1e-6, 1.0, 1 + 1e-6, 2.0, 1e3])
+    near_eps = (mid[:, None, :] - space.normals[:, None, :] * depth[None, :, None]).reshape(-1, 2)
+    # At the thresholds from each rectangle: beside a side's middle and off a corner diagonally.
+    lo, hi = space.rect_lo[space.has_core], space.rect_hi[space.has_core]
+    gaps = np.array([0.0, radius - 1e-6, radius, (radius + outer) / 2, outer - EPS_M / 2, outer, outer + 1e-6])
+    side = np.stack([hi[:, 0, None] + gaps[None, :], np.repeat(((lo[:, 1] + hi[:, 1]) / 2)[:, None], len(gaps), 1)], 2)
+    angle = rng.uniform(0, math.pi / 2, (len(hi), len(gaps)))
+    corner = hi[:, None, :] + gaps[None, :, None] * np.stack([np.cos(angle), np.sin(angle)], 2)
+    thresholds = np.concatenate([side.reshape(-1, 2), corner.reshape(-1, 2)])
+    scattered = rng.uniform(-5.5, 5.5, (5000, 2))
+    loose = np.concatenate([scattered, near_eps, thresholds])
+
+    for pts, own in ((loose, None), (verts, owner), (on_edge, owner)):
+        got = space.free(pts, own)
+        assert np.array_equal(got, _plain_free(space, pts))
+        assert 0.05 < got.mean() < 0.95  # both answers are common
+    # The sieve does the work: most (point, rectangle) pairs of scattered points are settled
+    # before the exact test, and some points are found blocked by it alone.
+    if radius > 0:
+        item, poly = space._near_points(scattered)
+        rect = space.has_core[poly]
+        ok = np.ones(len(scattered), dtype=bool)
+        left, _ = space._rect_point_sieve(scattered, item[rect], poly[rect], ok)
+        assert len(left) < 0.1 * rect.sum() and not ok.all()
+
+
+def test_batched_growth_and_tangent_pairs_equal_the_one_at_a_time_arithmetic() -> None:
+    """The set-up done in batches gives the numbers that one polygon (one pair) at a time gives:
+    the grown polygons, their half-planes and boxes, and the visibility graph's tangent pairs."""
+    from scenaug.common.planning import EPS_M, _cone, _Free, _Graph, _tangent_pairs, inflate
+
+    spec = _sieve_map()
+    for radius in (0.0, R):
+        space = _Free(spec, radius)
+        grown = [inflate(np.asarray(q, dtype=np.float64), radius) for q in spec.obstacles]
+        assert len(grown) == len(space.polys)
+        assert all(a.dtype == b.dtype and np.array_equal(a, b) for a, b in zip(grown, space.polys))
+        normals, offsets = [], []
+        for poly in grown:  # the planner's arithmetic before the batches
+            e = np.concatenate([poly[1:], poly[:1]]) - poly
+            n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]
+            normals.append(n)
+            offsets.append(np.einsum("vk,vk->v", n, poly))
+        assert np.array_equal(space.normals, np.concatenate(normals))
+        assert np.array_equal(space.offsets, np.concatenate(offsets))
+        assert np.array_equal(space.poly_lo, np.array([p.min(axis=0) for p in grown]) - EPS_M)
+        assert np.array_equal(space.rect_hi, np.array([np.max(q, axis=0) for q in spec.obstacles]))
+    graph = _Graph(spec, R)
+    i, j = np.triu_indices(len(graph.nodes), 1)
+    d = graph.nodes[j] - graph.nodes[i]
+    keep = _cone(d, graph.to_prev[i], graph.to_next[i]) & _cone(d, graph.to_prev[j], graph.to_next[j])
+    got = list(_tangent_pairs(graph.nodes, graph.to_prev, graph.to_next, block=5000))  # many blocks
+    assert len(got) > 3 and keep.sum() > 100
+    assert np.array_equal(np.concatenate([a for a, _ in got]), i[keep])
+    assert np.array_equal(np.concatenate([b for _, b in got]), j[keep])
