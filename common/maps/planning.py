@@ -89,6 +89,35 @@ def _rect_hull(poly: np.ndarray, ring: np.ndarray) -> np.ndarray:
     return np.round(pts, 12) + 0.0  # + 0.0: no -0.0, as the chain's float tuples give none
 
 
+def _grow_all(obstacles: list[np.ndarray], is_rect: np.ndarray, radius_m: float, sides: int = ARC_SIDES) -> list[np.ndarray]:
+    """:func:`inflate` of every obstacle, the axis-aligned rectangles (``is_rect``) all at once: an
+    imported map holds thousands of them, and one call each was a third of its planner's set-up.
+    The rectangles get :func:`_rect_hull`'s vertices by the same additions and rounding, so the
+    same numbers; the other polygons go through :func:`inflate`."""
+    grown: list[np.ndarray] = [np.zeros((0, 2))] * len(obstacles)
+    rects = np.nonzero(is_rect)[0] if sides % 4 == 0 else np.zeros(0, dtype=np.intp)
+    for j in np.setdiff1d(np.arange(len(obstacles)), rects).tolist():
+        grown[j] = inflate(obstacles[j], radius_m, sides)
+    if not len(rects):
+        return grown
+    box = np.stack([obstacles[j] for j in rects.tolist()])  # (R, 4, 2)
+    x0, x1, y0, y1 = box[:, :, 0].min(axis=1), box[:, :, 0].max(axis=1), box[:, :, 1].min(axis=1), box[:, :, 1].max(axis=1)
+    if radius_m == 0:  # as inflate: the rectangle itself, lowest-left first
+        pts = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1), np.stack([x0, y1], 1)], 1)
+    else:
+        k = np.arange(sides)
+        ring = radius_m / math.cos(math.pi / sides) * np.stack([np.cos(2 * np.pi * k / sides), np.sin(2 * np.pi * k / sides)], 1)
+        q = sides // 4  # _rect_hull's corners: (x0, y0), (x1, y0), (x1, y1), (x0, y1), each with its quadrant
+        idx = np.array([*range(2 * q, 3 * q + 1), *range(3 * q, 4 * q), 0, *range(0, q + 1), *range(q, 2 * q + 1)])
+        cx = np.concatenate([np.repeat(c[:, None], q + 1, axis=1) for c in (x0, x1, x1, x0)], axis=1)
+        cy = np.concatenate([np.repeat(c[:, None], q + 1, axis=1) for c in (y0, y0, y1, y1)], axis=1)
+        pts = np.stack([cx + ring[idx, 0], cy + ring[idx, 1]], axis=2)
+    pts = np.round(pts, 12) + 0.0
+    for n, j in enumerate(rects.tolist()):
+        grown[j] = pts[n]
+    return grown
+
+
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull (Andrew's monotone chain), collinear points dropped."""
     pts = sorted(set(map(tuple, np.round(points, 12).tolist())))
@@ -121,31 +150,35 @@ class _Free:
     def __init__(self, spec: MapSpec, radius_m: float) -> None:
         xmin, ymin, xmax, ymax = spec.bounds
         self.box = (xmin + radius_m, ymin + radius_m, xmax - radius_m, ymax - radius_m)
-        self.polys = [inflate(np.asarray(p, dtype=np.float64), radius_m) for p in spec.obstacles]
-        normals, offsets, starts = [], [], [0]
-        for poly in self.polys:
-            e = np.concatenate([poly[1:], poly[:1]]) - poly  # np.roll, without its overhead per polygon
-            n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]  # outward for CCW
-            normals.append(n)
-            offsets.append(np.einsum("vk,vk->v", n, poly))
-            starts.append(starts[-1] + len(poly))
-        self.normals = np.concatenate(normals) if normals else np.zeros((0, 2))
-        self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
-        self.starts = np.array(starts)
-        self.sizes = np.diff(self.starts)
-        self.poly_lo = np.array([p.min(axis=0) for p in self.polys]).reshape(-1, 2) - EPS_M
-        self.poly_hi = np.array([p.max(axis=0) for p in self.polys]).reshape(-1, 2) + EPS_M
+        self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
         # An axis-aligned rectangle obstacle lies inside its grown polygon: a segment through the
         # rectangle shrunk by 2ε (for more than 2ε) is blocked, which a slab test shows cheaply.
         rect = [len(q) == 4 and len({x for x, _ in q}) == 2 and len({y for _, y in q}) == 2 for q in spec.obstacles]
         self.has_core = np.array(rect, dtype=bool)
-        self.core_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) + 2 * EPS_M
-        self.core_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2) - 2 * EPS_M
-        self.rect_lo = np.array([np.min(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
-        self.rect_hi = np.array([np.max(q, axis=0) for q in spec.obstacles]).reshape(-1, 2)
+        self.polys = _grow_all(self.obstacles, self.has_core, radius_m)
+        # Every polygon's half-planes at once: e_v = v_next - v, n_v = (e_y, -e_x) / |e_v| (outward
+        # for CCW), elementwise as one polygon at a time would compute them. The offsets n_v · v
+        # stay one einsum per polygon, the reduction exactly as before.
+        sizes = np.array([len(q) for q in self.polys], dtype=np.intp)
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.intp)
+        self.sizes = np.diff(self.starts)
+        verts = np.concatenate(self.polys) if self.polys else np.zeros((0, 2))
+        following = np.arange(len(verts)) + 1
+        following[self.starts[1:] - 1] = self.starts[:-1]  # each polygon's last vertex is followed by its first
+        e = verts[following] - verts
+        self.normals = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1)[:, None]
+        offsets = [np.einsum("vk,vk->v", self.normals[a:b], poly) for a, b, poly in zip(self.starts[:-1].tolist(), self.starts[1:].tolist(), self.polys)]
+        self.offsets = np.concatenate(offsets) if offsets else np.zeros(0)
+        first = self.starts[:-1]
+        self.poly_lo = (np.minimum.reduceat(verts, first, axis=0) if len(first) else np.zeros((0, 2))) - EPS_M
+        self.poly_hi = (np.maximum.reduceat(verts, first, axis=0) if len(first) else np.zeros((0, 2))) + EPS_M
+        corners = np.concatenate(self.obstacles) if self.obstacles else np.zeros((0, 2))
+        corner_first = np.concatenate([[0], np.cumsum([len(q) for q in self.obstacles])[:-1]]).astype(np.intp)
+        self.rect_lo = np.minimum.reduceat(corners, corner_first, axis=0) if len(self.obstacles) else np.zeros((0, 2))
+        self.rect_hi = np.maximum.reduceat(corners, corner_first, axis=0) if len(self.obstacles) else np.zeros((0, 2))
+        self.core_lo, self.core_hi = self.rect_lo + 2 * EPS_M, self.rect_hi - 2 * EPS_M
         self._index_boxes()
         self.radius_m, self.bounds = radius_m, spec.bounds
-        self.obstacles = [np.asarray(q, dtype=np.float64) for q in spec.obstacles]
         self.raster: np.ndarray | None = None
         """Lazily built: upper bounds of the obstacles' distance at the raster's cell centres."""
 
@@ -207,22 +240,65 @@ class _Free:
         pair = np.repeat(np.arange(len(poly)), count)
         return np.arange(int(count.sum())) - first[pair] + self.starts[poly][pair], first, pair
 
-    def free(self, pts: np.ndarray) -> np.ndarray:
-        """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle."""
+    def free(self, pts: np.ndarray, owner: np.ndarray | None = None) -> np.ndarray:
+        """(N,) whether each point lies in the shrunk bounds and strictly inside no grown obstacle
+        (max_h f_h(p) < -ε over some polygon's half-planes, f_h = n_h · p - c_h).
+
+        ``owner`` (optional, (N,)) names for each point a grown polygon on whose boundary it lies:
+        the graph asks this for every grown vertex (tens of thousands on an imported map), and the
+        polygon owning a vertex cannot hold it strictly inside (the two edges through the vertex
+        give f_h = 0 up to rounding, about 1e-14 ≪ ε), so that pair is not tested. Grown
+        rectangles are then settled by the point's distance to the rectangle
+        (:meth:`_rect_point_sieve`); only the pairs it leaves get the half-plane test."""
         if len(pts) > _SEGMENT_CHUNK:  # bounded memory, as in clear()
-            return np.concatenate([self.free(pts[k : k + _SEGMENT_CHUNK]) for k in range(0, len(pts), _SEGMENT_CHUNK)])
+            return np.concatenate([self.free(pts[k : k + _SEGMENT_CHUNK], None if owner is None else owner[k : k + _SEGMENT_CHUNK])
+                                   for k in range(0, len(pts), _SEGMENT_CHUNK)])
         xmin, ymin, xmax, ymax = self.box
         ok = (pts[:, 0] >= xmin - EPS_M) & (pts[:, 0] <= xmax + EPS_M)
         ok &= (pts[:, 1] >= ymin - EPS_M) & (pts[:, 1] <= ymax + EPS_M)
         if len(self.polys) and len(pts):
             item, poly = self._near_points(pts)
-            rows, first, pair = self._rows(poly)
-            if len(item):
-                p = pts[item[pair]]
-                f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
-                inside = np.maximum.reduceat(f, first) < -EPS_M  # f < 0 inside half-plane h
-                ok[item[inside]] = False
+            if owner is not None:
+                other = poly != owner[item]
+                item, poly = item[other], poly[other]
+            if self.has_core.any():
+                item, poly = self._rect_point_sieve(pts, item, poly, ok)
+                item, poly = item[ok[item]], poly[ok[item]]
+            ok[self._inside(pts, item, poly)] = False
         return ok
+
+    def _inside(self, pts: np.ndarray, item: np.ndarray, poly: np.ndarray) -> np.ndarray:
+        """The points pts[item_k] that lie strictly inside grown polygon poly_k (max_h f_h < -ε):
+        the exact test of :meth:`free`, one (point, polygon) pair at a time."""
+        if not len(item):
+            return item
+        rows, first, pair = self._rows(poly)
+        p = pts[item[pair]]
+        f = p[:, 0] * self.normals[rows, 0] + p[:, 1] * self.normals[rows, 1] - self.offsets[rows]
+        inside = np.maximum.reduceat(f, first) < -EPS_M  # f < 0 inside half-plane h
+        return item[inside]
+
+    def _rect_point_sieve(self, pts: np.ndarray, item: np.ndarray, poly: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Settle (point, grown rectangle) pairs of :meth:`free` by the point's distance δ to the
+        rectangle R, as :meth:`_rect_distance_sieve` does for segments: R ⊕ D(r) ⊆ G ⊆ R ⊕ D(r')
+        with r' = r / cos(π/N) (the grown vertices' rounding to 1e-12 and the half-planes' own
+        rounding, about 1e-13 for coordinates of hundreds of metres, are far inside both margins).
+        If δ < r - 1e-6, the point lies more than 1e-6 (> ε) deep in G: it is not free. If 0 < δ and
+        δ >= r' - ε/2, it lies at most ε/2 deep in G, so some f_h >= -ε/2 and G does not hold it
+        strictly: the pair is dropped. Only the pairs in between (a band of r' - r, 1 mm for
+        r = 0.2 m, around the grown rectangle's boundary) stay for the half-plane test: 5 numbers
+        per pair instead of the 36 half-planes of a grown rectangle."""
+        rect = self.has_core[poly]
+        e, j = item[rect], poly[rect]
+        p = pts[e]
+        gap = np.linalg.norm(np.maximum(np.maximum(self.rect_lo[j] - p, p - self.rect_hi[j]), 0.0), axis=1)
+        outer = self.radius_m / math.cos(math.pi / ARC_SIDES)
+        settled_free = (gap > 0) & (gap >= outer - EPS_M / 2)
+        blocked = gap < self.radius_m - 1e-6
+        ok[e[blocked]] = False
+        keep = np.ones(len(item), dtype=bool)
+        keep[np.nonzero(rect)[0][settled_free | blocked]] = False
+        return item[keep], poly[keep]
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(E,) whether each segment a_e b_e (endpoints free) crosses no grown obstacle's interior.
@@ -250,11 +326,14 @@ class _Free:
         nx, ny = max(1, math.ceil((xmax - xmin) / _RASTER_M)), max(1, math.ceil((ymax - ymin) / _RASTER_M))
         inside = np.zeros((nx, ny), dtype=bool)
         xs, ys = xmin + (np.arange(nx) + 0.5) * _RASTER_M, ymin + (np.arange(ny) + 0.5) * _RASTER_M
-        for poly in self.obstacles:
-            (x0, y0), (x1, y1) = poly.min(axis=0), poly.max(axis=0)
-            i0, i1 = np.searchsorted(xs, x0), np.searchsorted(xs, x1, side="right")
-            j0, j1 = np.searchsorted(ys, y0), np.searchsorted(ys, y1, side="right")
+        # Each obstacle's box of centres, all at once: [i0, i1) the centres with x0 <= x <= x1.
+        i0s, i1s = np.searchsorted(xs, self.rect_lo[:, 0]), np.searchsorted(xs, self.rect_hi[:, 0], side="right")
+        j0s, j1s = np.searchsorted(ys, self.rect_lo[:, 1]), np.searchsorted(ys, self.rect_hi[:, 1], side="right")
+        for poly, is_rect, i0, i1, j0, j1 in zip(self.obstacles, self.has_core.tolist(), i0s.tolist(), i1s.tolist(), j0s.tolist(), j1s.tolist()):
             if i0 >= i1 or j0 >= j1:
+                continue
+            if is_rect:  # every centre of an axis-aligned rectangle's box is in it: the edge test below says so too
+                inside[i0:i1, j0:j1] = True
                 continue
             gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1], indexing="ij")
             e = np.roll(poly, -1, axis=0) - poly  # CCW: inside is left of every edge
@@ -389,20 +468,16 @@ class _Graph:
             prev.append(np.concatenate([poly[-1:], poly[:-1]]))
             nxt.append(np.concatenate([poly[1:], poly[:1]]))
         all_v = np.concatenate(verts) if verts else np.zeros((0, 2))
-        keep = self.space.free(all_v)
+        owner = np.repeat(np.arange(len(verts)), [len(v) for v in verts]).astype(np.intp)
+        keep = self.space.free(all_v, owner)  # a vertex lies on its own polygon's boundary
         if verts:
-            owner = np.repeat(np.arange(len(verts)), [len(v) for v in verts])
             keep[np.nonzero(keep)[0][self._flat(all_v[keep], owner[keep])]] = False
         self.nodes = all_v[keep]
         self.to_prev = (np.concatenate(prev) if prev else np.zeros((0, 2)))[keep] - self.nodes
         self.to_next = (np.concatenate(nxt) if nxt else np.zeros((0, 2)))[keep] - self.nodes
         n = len(self.nodes)
         self.adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-        for i, j in _pair_blocks(n):
-            d = self.nodes[j] - self.nodes[i]
-            # The line i-j must be tangent at both ends; d_ji = -d_ij, and the sign cancels in _cone.
-            cand = _cone(d, self.to_prev[i], self.to_next[i]) & _cone(d, self.to_prev[j], self.to_next[j])
-            i, j = i[cand], j[cand]
+        for i, j in _tangent_pairs(self.nodes, self.to_prev, self.to_next):
             ok = self.space.clear(self.nodes[i], self.nodes[j])
             for u, v in zip(i[ok].tolist(), j[ok].tolist()):
                 w = math.dist(self.nodes[u], self.nodes[v])
@@ -494,17 +569,38 @@ def _cone(d: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray) -> np.ndarray
     return side_p * side_n >= -1e-12
 
 
-def _pair_blocks(n: int, block: int = 1 << 20) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Every pair i < j of n nodes, in blocks of about ``block`` pairs (rows i, then j > i)."""
+def _tangent_pairs(
+    nodes: np.ndarray, to_prev: np.ndarray, to_next: np.ndarray, block: int = 1 << 20
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Every pair i < j of nodes whose line is tangent at both ends, i.e. :func:`_cone` holds at i
+    and at j for d = p_j - p_i (d_ji = -d_ij, and the sign cancels in the cone test), in blocks of
+    rows i, ordered by i then j.
+
+    The arithmetic is :func:`_cone`'s, operation for operation, so the answers are the same; only
+    the work is less. All n²/2 pairs are tested at i (a map's few thousand nodes give millions),
+    a block of about ``block`` pairs at a time: rows i0..i1 against the columns j > i0 by
+    broadcasting, with no gathered copy of each pair's coordinates. The test at j then runs only
+    on the pairs that pass at i: a grown vertex's tangent directions are two wedges of its
+    exterior angle (2π/32 at a grown rectangle's vertex), so about 6 % of them."""
+    n = len(nodes)
+    x, y = np.ascontiguousarray(nodes[:, 0]), np.ascontiguousarray(nodes[:, 1])
+    px, py = np.ascontiguousarray(to_prev[:, 0]), np.ascontiguousarray(to_prev[:, 1])
+    qx, qy = np.ascontiguousarray(to_next[:, 0]), np.ascontiguousarray(to_next[:, 1])
     i0 = 0
     while i0 < n - 1:
-        i1 = i0 + 1
-        while i1 < n - 1 and (i1 - i0 + 1) * (n - i1) <= block:
-            i1 += 1
-        rows = np.arange(i0, i1)
-        i = np.repeat(rows, n - 1 - rows)
-        j = np.arange(len(i)) - np.repeat(np.cumsum(n - 1 - rows) - (n - 1 - rows), n - 1 - rows) + i + 1
-        yield i, j
+        i1 = min(n - 1, i0 + max(1, block // (n - 1 - i0)))
+        rows = slice(i0, i1)
+        dx = x[None, i0 + 1 :] - x[rows, None]  # column c is node j = i0 + 1 + c
+        dy = y[None, i0 + 1 :] - y[rows, None]
+        side_p = dx * py[rows, None] - dy * px[rows, None]
+        side_n = dx * qy[rows, None] - dy * qx[rows, None]
+        hit = side_p * side_n >= -1e-12
+        hit &= np.arange(n - 1 - i0)[None, :] >= np.arange(i1 - i0)[:, None]  # j > i
+        r, c = np.nonzero(hit)
+        i, j = r + i0, c + i0 + 1
+        dx_ij, dy_ij = dx[r, c], dy[r, c]
+        at_j = (dx_ij * py[j] - dy_ij * px[j]) * (dx_ij * qy[j] - dy_ij * qx[j]) >= -1e-12
+        yield i[at_j], j[at_j]
         i0 = i1
 
 
