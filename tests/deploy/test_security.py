@@ -305,7 +305,7 @@ def test_tls_with_password(credentials: Path, tmp_path: Path, opened: list[Zenoh
 
 def viewer_snippet(replacements: dict[str, str]) -> str:
     """deploy/README.md's viewer snippet, as written there, with this test's addresses and paths."""
-    section = (DEPLOY.parent / "README.md").read_text().split("### A read-only view", 1)[1]
+    section = (DEPLOY.parents[1] / "README.md").read_text().split("### A read-only view", 1)[1]
     match = re.search(r"```python\n(.*?)```", section, re.S)
     assert match, "no python block under 'A read-only view'"
     code = match.group(1)
@@ -327,7 +327,7 @@ def test_the_readme_viewer_snippet_reads_the_stats(credentials: Path, tmp_path: 
     ])  # fmt: skip
     opened.append(router)
     code = viewer_snippet({"certs/ca.crt": str(ca), "tls/192.168.1.10:7447": endpoint, '"exp1"': '"sec"'})
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=DEPLOY.parents[1], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=DEPLOY.parents[2], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "SCENAUG_VIEWER_PASSWORD": PASSWORDS["viewer"]})  # fmt: skip
     stats = Codec().encode(Stats(role="learner", sender_id="learner", metrics={"learner/updates": 3, "learner/inserted": 96}))
     deadline = time.monotonic() + 60
