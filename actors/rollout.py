@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenaug.actors.agent import Agent
+from scenaug.common.agent import Agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller

@@ -35,7 +35,6 @@ import time
 from pathlib import Path
 
 
-from scenaug.actors.agent import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.config_client import ADMIT_WAIT_S, LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout
@@ -88,6 +87,8 @@ class ActorService:
         self.env_steps_by_map: dict[str, int] = {}
         self.layout = self.envs.layout
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        from scenaug.actors.agent import make_agent  # torch: once the shell has checked the flags and joined
+
         self.agent = make_agent(cfg, self.layout, derive_seed(seed, "actor", actor_id, "policy"))
         self.rollout = Rollout(self.envs, self.agent)
         self.sink: TransitionSink | None = None

@@ -48,13 +48,18 @@ import struct
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from scenaug.common.errors import CheckpointError
 from scenaug.common.runs import atomic_write_text
+
+if TYPE_CHECKING:
+    import torch
+# torch is imported where a checkpoint is written or read, not with this module: every command
+# imports it, and one that stops at a bad flag or a missing run (a one-line error) then never
+# pays torch's 2-3 s of start-up.
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +72,8 @@ the write then completes)."""
 
 
 def _to_storable(obj: Any, where: str) -> Any:
+    import torch
+
     if isinstance(obj, np.ndarray):
         return torch.from_numpy(np.ascontiguousarray(obj).copy())
     if isinstance(obj, np.generic):
@@ -91,6 +98,8 @@ DIGEST_SCHEME = 1
 def _digest_parts(obj: Any) -> Iterator[bytes | memoryview]:
     """A canonical byte stream of a storable state: a type tag, then the value (lengths framed,
     so that no two different states give the same stream)."""
+    import torch
+
     if isinstance(obj, torch.Tensor):
         t = obj.detach().cpu().contiguous()
         yield b"T" + str(t.dtype).encode() + struct.pack("<I", t.dim()) + struct.pack(f"<{t.dim()}q", *t.shape)
@@ -128,6 +137,8 @@ def previous_path(path: str | Path) -> Path:
 def save_checkpoint(path: str | Path, state: dict[str, Any], keep_previous: bool = False) -> None:
     """Write ``state`` to ``path`` atomically (temp file, fsync, rename), with its digest.
     ``keep_previous``: the file it replaces becomes :func:`previous_path` (the fallback)."""
+    import torch
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     storable = _to_storable({k: v for k, v in state.items() if k != INTEGRITY_KEY}, "state")
@@ -234,6 +245,8 @@ def load_checkpoint(path: str | Path, mmap: bool = False) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path}: no such file")
+    import torch
+
     try:
         state = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files

@@ -24,8 +24,6 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import torch
-
 from scenaug.common.config.sections import Config
 from scenaug.common.config.toml_file import CONFIG_FILE, write_config_toml
 from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
@@ -128,6 +126,8 @@ def _run_body(
     monitored: bool,
 ) -> int:
     stop = install_stop_handlers()
+    import torch  # here, not at the top: every check above answers (a one-line error) without torch's start-up
+
     torch.set_num_threads(1)
     if monitored:
         monitor = Monitor.open(cfg.monitor, run_dir.run_id, run_dir.root, role.value, ident)

@@ -35,9 +35,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from scenaug.actors.agent import Agent, make_agent
+from scenaug.common.agent import Agent
 from scenaug.actors.evaluation.paper_tasks import EvalReport, TaskResult, evaluate
 from scenaug.actors.evaluation.suite_episodes import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout
@@ -68,6 +67,8 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Agent, 
     tensors = state.get("policy") or state.get("sac", {}).get("policy")
     if not isinstance(tensors, dict):
         raise CheckpointError(f"{path}: holds no policy weights")
+    from scenaug.actors.agent import make_agent  # torch: only once there is a policy to load
+
     agent = make_agent(cfg, ObsLayout.from_env(cfg.env), seed=0)
     try:
         agent.load_weights({k: np.asarray(v, dtype=np.float32) for k, v in tensors.items()})
@@ -166,11 +167,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    torch.set_num_threads(1)
     if args.json is not None:
         check_output_file(args.json, "--json")  # before the evaluation, not after it
     args.checkpoint = checkpoint_in(args.checkpoint)
-    agent, cfg, meta = load_policy(args.checkpoint, args.overrides)
+    agent, cfg, meta = load_policy(args.checkpoint, args.overrides)  # a bad path: one line, before torch starts
+    import torch
+
+    torch.set_num_threads(1)
     suites = [load_suite(name, cfg.env.robot_radius_m) for name in chosen_suites(args.suites)]  # a bad name fails before any episode
     suites += [map_suite(ref, cfg.env.robot_radius_m) for ref in dict.fromkeys(args.maps)]
     title = f"{args.checkpoint} ({cfg.name}" + "".join(f", {k} {v}" for k, v in meta.items()) + "):"

@@ -22,7 +22,6 @@ import time
 
 import numpy as np
 
-from scenaug.actors.agent import make_agent
 from scenaug.actors.config_client import join_run
 from scenaug.actors.evaluation.paper_tasks import EvalReport, EvaluationStopped, evaluate
 from scenaug.actors.telemetry import log_eval, log_validation
@@ -84,6 +83,8 @@ class EvaluatorService:
         self.topics = Topics(run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        from scenaug.actors.agent import make_agent  # torch: once the shell has checked the flags and joined
+
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)

@@ -24,9 +24,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
-from scenaug.actors.agent import Agent
+from scenaug.common.agent import Agent
 from scenaug.actors.evaluation.paper_tasks import ActFn
 from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.common.config.sections import EnvConfig
@@ -92,6 +91,8 @@ def find_policies(study_dir: Path, all_seeds: bool = False) -> tuple[list[Policy
 
 def policy_paths(policies: Sequence[Policy]) -> dict[str, list[Path2D]]:
     """Every policy's paths on the 8 paper tasks, evaluated in one batched pass per env config."""
+    import torch  # here: a report without trajectories (or one refused for bad input) never starts torch
+
     torch.set_num_threads(1)
     groups: list[tuple[EnvConfig, list[tuple[Policy, ActFn]]]] = []
     for policy in policies:
