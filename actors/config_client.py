@@ -5,7 +5,7 @@ The role's body calls it first, before it builds anything from the config::
     cfg = join_run(ctx, args, Role.ACTOR, args.actor_id)   # None: stopped while waiting
     service = ActorService(cfg, ...)
 
-1. ask ``config`` for the learner's :class:`~scenaug.common.wire.config_messages.RunConfig`
+1. ask ``config`` for the learner's :class:`~scenaug.common.wire.messages.RunConfig`
    and build it (:func:`~scenaug.common.served_config.served_config`: a garbled,
    hostile or forged reply is one ConfigError line, and nothing runs on it);
 2. make this process's own config. **No --config given** is
@@ -53,8 +53,7 @@ from scenaug.common.stages import Stages
 from scenaug.common.transport import REMIND_EVERY_S, Transport, TransportError
 from scenaug.common.config.typed import unflatten
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
-from scenaug.common.wire.messages import MAC_KEY_BYTES, Message
+from scenaug.common.wire.messages import MAC_KEY_BYTES, ConfigJoin, JoinVerdict, Message, RunConfig
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 

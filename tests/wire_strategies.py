@@ -26,13 +26,15 @@ from scenaug.common.wire.checks import (
     MAX_TEXT_CHARS,
 )
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
     MAX_STAGE,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     Message,
     PolicyWeights,
+    RunConfig,
     Stats,
     TransitionBatch,
 )

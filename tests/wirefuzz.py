@@ -31,15 +31,17 @@ from scenaug.common.seeding import derive_rng
 from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_METRIC_NAME_CHARS, MAX_SEQ, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
     MAX_STAGE,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     Message,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )

@@ -1,6 +1,6 @@
 """One source of truth for a run's config: what a joining actor or evaluator may differ in.
 
-The learner serves its config (a :class:`~scenaug.common.wire.config_messages.RunConfig` on
+The learner serves its config (a :class:`~scenaug.common.wire.messages.RunConfig` on
 ``scenaug/<run>/config``). A process that joins the run takes it, or brings its own;
 either way the learner checks it key by key when it asks to join
 (``config/join/<role>/<id>``), and both sides say the same one line on a refusal::
@@ -52,7 +52,7 @@ from scenaug.common.errors import ConfigError
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.config.typed import flatten, unflatten
 from scenaug.common.wire.checks import MAX_TEXT_CHARS
-from scenaug.common.wire.config_messages import ConfigValue, RunConfig
+from scenaug.common.wire.messages import ConfigValue, RunConfig
 
 
 class KeyClass(str, Enum):

@@ -30,15 +30,17 @@ import msgpack
 import numpy as np
 
 from scenaug.common.errors import SchemaError
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     Message,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )

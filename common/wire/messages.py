@@ -15,6 +15,20 @@ version, type, field set, dtype, shape, a NaN or infinity, an oversized or a gar
 payload raise :class:`MessageError` (a :class:`~scenaug.common.errors.SchemaError`)
 whose ``reason`` says which rule failed and whose message names the field. The
 learner counts rejections per sender with :class:`~scenaug.common.wire.codec.RejectionCounter`.
+
+The served config's three messages (a run's config, a join request and the verdict) are
+at the end. Config values travel flat, in ``--set`` spelling (``{"env.reward": "sparse", ...}``);
+the wire checks their shape (keys, scalar types, finite floats, printable text), and
+:mod:`scenaug.common.config.served` whether they make a Config::
+
+    learner:  config             -> RunConfig(fingerprint, values)
+    actor:    config/join/<role>/<id>, payload ConfigJoin(values, source, tag)
+    learner:  -> JoinVerdict(accepted, fingerprint, differences, batch_key, retry)
+
+An actor joins twice: once to learn the config it runs with (``tag`` empty), then once per
+incarnation, holding its liveliness token, to be admitted (``tag``: its incarnation tag). The
+admission's verdict carries the incarnation's ``batch_key``; a query's reply goes only to the
+querier, so nobody else who listens on the run's keys learns it (tests/integration/test_admission.py).
 """
 
 from __future__ import annotations
@@ -36,11 +50,14 @@ from scenaug.common.wire.checks import (
     Reason,
     check_array,
     check_bool,
+    check_config_values,
     check_float,
     check_id,
     check_int,
     check_str,
     check_tensors,
+    check_text,
+    check_verdict,
 )
 from scenaug.common.wire.columns import COLUMNS, F32, FloatArray, IntArray, TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
@@ -55,7 +72,7 @@ them, never on the test tasks), so an old evaluator cannot feed selection.
 6: Control acknowledges, per incarnation tag, the transitions the learner has on disk
 (``acked``); actors keep and resend the rest, and nothing else could release them.
 7: the served config, one source of truth for a run's config (RunConfig, ConfigJoin, JoinVerdict:
-:mod:`scenaug.common.wire.config_messages`, on this base and version).
+below).
 8: a join admits one incarnation: ConfigJoin carries its ``tag``, JoinVerdict the ``batch_key``
 it receives (and ``retry``: refused for now, its id is alive), and every TransitionBatch a ``mac``,
 the HMAC of its whole content under that key, so that nobody who reads it can forge another."""
@@ -101,7 +118,7 @@ class TransitionBatch(TransitionColumns, Message):
     :func:`~scenaug.common.config.config_fingerprint`; the learner refuses
     batches from a config other than its own. ``mac`` is
     :meth:`authenticator` under the key the incarnation received at its join
-    (:class:`~scenaug.common.wire.config_messages.JoinVerdict`): whoever reads a
+    (:class:`~scenaug.common.wire.messages.JoinVerdict`): whoever reads a
     batch learns its incarnation, but cannot make another one it would accept.
     """
 
@@ -403,7 +420,75 @@ class EvalResult(Message):
         check_tensors("trajectories", self.trajectories, self.WIRE_DTYPES["trajectories"])
 
 
+# The served config (the module docstring says how a join goes).
+
+ConfigValue = bool | int | float | str
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig(Message):
+    """The run's config as the learner serves it on ``config``, and its fingerprint
+    (which the receiver recomputes: a reply whose values are not its config's is refused)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"fingerprint": "scalar", "values": "scalar"}
+    fingerprint: str
+    values: dict[str, ConfigValue]
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_str("fingerprint", self.fingerprint)
+        check_config_values("values", self.values)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConfigJoin(Message):
+    """A join request on ``config/join/<role>/<id>`` (the key says who): the config the
+    sender would run with, ``source``, its ``--config`` ("" when it took the learner's), and
+    ``tag``, the incarnation tag an actor asks to be admitted with ("": the config alone)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {"source": "scalar", "values": "scalar", "tag": "scalar"}
+    source: str
+    values: dict[str, ConfigValue]
+    tag: str = ""
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_text("source", self.source, allow_empty=True)
+        check_config_values("values", self.values)
+        check_str("tag", self.tag, allow_empty=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class JoinVerdict(Message):
+    """The learner's answer to a ConfigJoin: accepted, or refused with one text per differing
+    key; ``fingerprint`` is the learner's, so an answer for another config is told apart.
+    An admission (a ConfigJoin with a ``tag``) carries the incarnation's ``batch_key`` (hex:
+    every batch's ``mac`` is keyed by it); ``retry`` marks a refusal that may pass later
+    (the actor id is alive: an old incarnation whose token the zenoh lease has not yet ended)."""
+
+    WIRE_KINDS: ClassVar[dict[str, str]] = {
+        "accepted": "scalar", "fingerprint": "scalar", "differences": "str_tuple", "batch_key": "scalar",
+        "retry": "scalar",
+    }  # fmt: skip
+    accepted: bool
+    fingerprint: str
+    differences: tuple[str, ...] = ()
+    batch_key: str = ""
+    retry: bool = False
+
+    def __post_init__(self) -> None:
+        self._check_version()
+        check_str("fingerprint", self.fingerprint)
+        check_verdict(self.accepted, self.differences)
+        check_str("batch_key", self.batch_key, allow_empty=True)
+        check_bool("retry", self.retry)
+        if self.batch_key and (not self.accepted or not all(c in "0123456789abcdef" for c in self.batch_key)):
+            raise MessageError(Reason.VALUE, "batch_key: lowercase hex, and only in an acceptance")
+        if self.retry and self.accepted:
+            raise MessageError(Reason.VALUE, "retry: only a refusal may be retried")
+
+
 __all__ = [
-    "MAC_KEY_BYTES", "SCHEMA_VERSION", "Control", "EvalResult", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
-    "TransitionBatch",
+    "MAC_KEY_BYTES", "SCHEMA_VERSION", "ConfigJoin", "ConfigValue", "Control", "EvalResult", "JoinVerdict", "Message", "MessageError", "PolicyWeights", "Reason", "Stats",
+    "RunConfig", "TransitionBatch",
 ]  # fmt: skip

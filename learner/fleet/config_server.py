@@ -34,7 +34,7 @@ from scenaug.common.config.served import (
 from scenaug.common.transport import Transport
 from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict
+from scenaug.common.wire.messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.fleet.admission import Admitted, Refused

@@ -31,7 +31,7 @@ from scenaug.common.shell import RoleContext
 from scenaug.common.transport import TransportError
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.config_messages import JoinVerdict, RunConfig
+from scenaug.common.wire.messages import JoinVerdict, RunConfig
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 

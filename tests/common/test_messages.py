@@ -13,14 +13,16 @@ from hypothesis.extra import numpy as hnp
 
 from scenaug.common.errors import SchemaError
 from scenaug.common.wire.codec import Codec, RejectionCounter, decode, encode
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
+    ConfigJoin,
     Control,
     EvalResult,
+    JoinVerdict,
     MessageError,
     PolicyWeights,
     Reason,
+    RunConfig,
     Stats,
     TransitionBatch,
 )

@@ -22,10 +22,10 @@ from wireedits import TREE_EDITS, applicable_edits, mutate_tree
 from wiretree import BAD_VERSIONS, NANS_F8, float_paths, poison
 
 from scenaug.common.wire.codec import RejectionCounter
-from scenaug.common.wire.config_messages import JoinVerdict
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
     Control,
+    JoinVerdict,
     Message,
     MessageError,
     Reason,

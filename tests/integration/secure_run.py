@@ -32,8 +32,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import load_config
 from scenaug.common.runs import Identity, config_fingerprint, new_incarnation
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
-from scenaug.common.wire.messages import PolicyWeights, Stats, TransitionBatch
+from scenaug.common.wire.messages import ConfigJoin, JoinVerdict, PolicyWeights, RunConfig, Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
 
 from .conftest import CLI, Proc, Processes

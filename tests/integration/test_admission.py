@@ -29,8 +29,7 @@ from scenaug.common.errors import SchemaError
 from scenaug.common.runs import Identity, incarnation_tag, new_incarnation
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
-from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.messages import ConfigJoin, JoinVerdict, RunConfig, TransitionBatch
 from scenaug.common.wire.topics import Topics
 
 from .conftest import Proc, Processes, SMALL_NETS, StatsProbe, free_port, loopback, read_json, wait_for

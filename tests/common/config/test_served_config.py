@@ -18,7 +18,7 @@ from scenaug.common.config.served import (
     run_config_message,
     served_config,
 )
-from scenaug.common.wire.config_messages import RunConfig
+from scenaug.common.wire.messages import RunConfig
 
 LEARNER = load_config("sac_saug", ["env.reward=dense", "train.steps=3000", "runtime.listen=\"tcp/0.0.0.0:7447\""])
 

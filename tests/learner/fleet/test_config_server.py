@@ -14,7 +14,7 @@ import pytest
 from scenaug.common.config.sections import load_config
 from scenaug.common.config.served import flat_values, refusal_line, served_config
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict, RunConfig
+from scenaug.common.wire.messages import ConfigJoin, JoinVerdict, RunConfig
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.fleet.config_server import ConfigServer
 
