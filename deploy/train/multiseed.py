@@ -44,6 +44,7 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.networks import ACTION_DIM
 from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
+from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.evaluation import log_record
 from scenaug.deploy.train.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
@@ -258,8 +259,6 @@ class MultiSeedTrainer:
                 m.monitor.close()
 
     def _loop(self, stop: threading.Event) -> Status:
-        from scenaug.deploy.train.serial import SAMPLE_PERIOD_S, crossed
-
         cfg = self.cfg.train
         tty = self.out.isatty()
         last_t, last_steps = time.monotonic(), self.env_steps

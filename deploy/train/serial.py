@@ -52,6 +52,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
+from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.launch.progress import Progress, show_line
 from scenaug.deploy.train.evaluation import SerialSelection, log_record
@@ -72,16 +73,6 @@ def _writable(paths: RunPaths, resume: bool) -> RunPaths:
     if not resume:
         return paths.ensure()
     return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
-
-
-SAMPLE_PERIOD_S = 1.0
-"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
-
-
-def crossed(before: int, after: int, interval: int) -> bool:
-    """Whether a step from ``before`` to ``after`` env steps passed a multiple of
-    ``interval`` (with W worlds a step adds W, so ``after % interval`` can skip it)."""
-    return after // interval > before // interval
 
 
 class SerialTrainer:
