@@ -96,7 +96,7 @@ def make_algorithm(cfg: Config, layout: ObsLayout, seed: int) -> Algorithm:
         from scenaug.learner.sac_v2 import SACv2
 
         return SACv2(layout, cfg.network, cfg.sac, seed)
-    from scenaug.learner.sac import make_sac
+    from scenaug.learner.reference import make_sac
 
     return make_sac(layout, cfg.network, cfg.sac, seed)
 

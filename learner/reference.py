@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import Losses, SACBase, make_adam, sac_targets
+from scenaug.learner.sac import DelayedSAC, Losses, SACBase, make_adam, sac_targets
 
 
 class AutogradDelayedSAC(SACBase):
@@ -101,3 +101,11 @@ class AutogradDelayedSAC(SACBase):
         self.policy_opt.load_state_dict(state["policy"])
         if self.alpha_opt is not None:
             self.alpha_opt.load_state_dict(state["alpha"])
+
+
+def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
+    """The delayed-SAC learner ``sac_cfg.impl`` names (through
+    :func:`scenaug.learner.algorithm.make_algorithm`)."""
+    if sac_cfg.impl == "autograd":
+        return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
+    return DelayedSAC(layout, net_cfg, sac_cfg, seed)

@@ -16,7 +16,8 @@ from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, load_policy_weights
 from scenaug.learner.reference import AutogradDelayedSAC
 from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import DelayedSAC, SACBase, make_sac
+from scenaug.learner.reference import make_sac
+from scenaug.learner.sac import DelayedSAC, SACBase
 from scenaug.learner.stacked.sac import StackedSAC, make_stacked_sac
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.reference import StackedAutogradSAC
