@@ -12,15 +12,47 @@ from __future__ import annotations
 
 import json
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-from scenaug.common.runs import write_text_safely
+from scenaug.common.runs import RunPaths, write_text_safely
 from scenaug.common.wire.checks import metric_name
+from scenaug.learner.algorithm import Algorithm, Replay
+from scenaug.learner.evaluations import Evaluations
+from scenaug.learner.fleet.config_server import ConfigServer
+from scenaug.learner.fleet.ingest import Ingest
+from scenaug.learner.fleet.publisher import WeightPublisher
+from scenaug.learner.fleet.roster import Fleet
+from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.rate_limiter import RateLimiter
+from scenaug.learner.replay.persistence import ReplayPersistence
+from scenaug.learner.stage_change import StageTracker
 
-if TYPE_CHECKING:
-    from scenaug.learner.service import LearnerService
+
+class LearnerService(Protocol):
+    """The parts of :class:`scenaug.learner.service.LearnerService` the stats are read from,
+    named here so that this module does not import the service that imports it."""
+
+    algo: Algorithm
+    replay: Replay
+    fleet: Fleet
+    persist: ReplayPersistence
+    ingest: Ingest
+    limiter: RateLimiter
+    config_server: ConfigServer
+    generation: str
+    publisher: WeightPublisher
+    evals: Evaluations
+    metrics: dict[str, float]
+    keeper: CheckpointKeeper
+    stages: StageTracker
+    paths: RunPaths
+
+    @property
+    def policy_version(self) -> int: ...
+
+    def warmup(self) -> bool: ...
 
 
 def learner_stats(svc: LearnerService) -> dict[str, float | int | str]:
