@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Literal, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.transport.base import (
@@ -22,6 +22,7 @@ from scenaug.common.transport.base import (
     Closeable,
     Handle,
     KeyCallback,
+    Mode,
     Publisher,
     QueryHandler,
     Received,
@@ -34,8 +35,6 @@ from scenaug.common.transport.base import (
 
 if TYPE_CHECKING:
     from scenaug.common.transport.zenoh import RefusalWatch
-
-Mode = Literal["router", "client", "peer"]
 
 __all__ = [
     "DEFAULT_CAPACITY",

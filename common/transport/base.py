@@ -29,9 +29,12 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 from scenaug.common.errors import ScenaugError
+
+Mode = Literal["router", "client", "peer"]
+"""How a session joins zenoh: it runs the router, connects to one, or meets peers."""
 
 log = logging.getLogger(__name__)
 

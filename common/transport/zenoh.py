@@ -35,13 +35,13 @@ import zenoh
 
 from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.errors import ConfigError
-from scenaug.common.transport import Mode
 from scenaug.common.transport.base import (
     DEFAULT_CAPACITY,
     Callback,
     Closeable,
     Handle,
     KeyCallback,
+    Mode,
     QueryHandler,
     Received,
     RequestHandler,
