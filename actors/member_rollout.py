@@ -42,11 +42,12 @@ from scenaug.actors.rollout import EpisodeLedger, RolloutStep, WorldsStep, choos
 from scenaug.common.augment import ObsLayout, pinned_worlds
 from scenaug.common.config.sections import AugmentConfig, Config, EnvConfig
 from scenaug.common.seeding import derive_seed
+from scenaug.common.wire.vocabulary import Role
 
 
 def trainer_env_seed(run_seed: int, episodes: int) -> int:
     """The env seed of a serial run's worlds built after ``episodes`` episodes (deploy/train/serial.py)."""
-    return derive_seed(run_seed, "trainer", episodes)
+    return derive_seed(run_seed, Role.TRAINER, episodes)
 
 
 def trainer_agent_seed(run_seed: int, episodes: int) -> int:

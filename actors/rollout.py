@@ -30,7 +30,7 @@ import numpy as np
 from scenaug.actors.agent import Agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.vocabulary import Controller
+from scenaug.common.wire.vocabulary import Controller, Outcome
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ class EpisodeLedger:
     def success_rate(self) -> float:
         if not self.recent:
             return 0.0
-        return sum(e.outcome == "reached" for e in self.recent) / len(self.recent)
+        return sum(e.outcome == Outcome.REACHED for e in self.recent) / len(self.recent)
 
     def record(self, obs: np.ndarray, chosen: Chosen, env: WorldsStep, policy_version: int) -> RolloutStep:
         """The W transitions of the step just taken from ``obs``; numbers the episodes it ended."""

@@ -88,7 +88,7 @@ class ActorService:
         self.env_steps_by_map: dict[str, int] = {}
         self.layout = self.envs.layout
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
-        self.agent = make_agent(cfg, self.layout, derive_seed(seed, "actor", actor_id, "policy"))
+        self.agent = make_agent(cfg, self.layout, derive_seed(seed, Role.ACTOR, actor_id, "policy"))
         self.rollout = Rollout(self.envs, self.agent)
         self.sink: TransitionSink | None = None
         """Made in :meth:`run`, once the ControlState it sends by exists."""
@@ -102,7 +102,7 @@ class ActorService:
         self.summary_dir = summary_dir
 
     def _make_envs(self, stage: Stage) -> BatchedNavEnv:
-        seed = stage_seed(self.cfg.train.seed, stage, "actor", self.actor_id)
+        seed = stage_seed(self.cfg.train.seed, stage, Role.ACTOR, self.actor_id)
         env_cfg = stage.env_config(self.cfg.env)
         return BatchedNavEnv(self.cfg.runtime.worlds_per_actor, env_cfg, self.cfg.augment, seed=seed)
 
@@ -140,7 +140,7 @@ class ActorService:
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
         initial_window = self.cfg.limiter.credit_batch
-        with self.transport.liveliness_token(t.alive("actor", self.actor_id, self.identity.public.tag)):
+        with self.transport.liveliness_token(t.alive(Role.ACTOR, self.actor_id, self.identity.public.tag)):
             queries = LearnerQueries(self.transport, t, self.cfg.runtime.connect, stop)
             batch_key = admit(queries, self.codec, self.cfg, self.identity, self.admit_wait_s)  # the token first: admission needs it
             if batch_key is None:
@@ -249,8 +249,8 @@ class ActorService:
         steps = self.rollout.controller_steps.copy()
         metrics.update(controller_shares(steps - self._controller_steps_reported))  # who acted this period
         self._controller_steps_reported = steps
-        stats = Stats(role="actor", sender_id=self.actor_id, metrics=metrics)
-        self.transport.publish(self.topics.stats("actor", self.actor_id), self.codec.encode(stats))
+        stats = Stats(role=Role.ACTOR, sender_id=self.actor_id, metrics=metrics)
+        self.transport.publish(self.topics.stats(Role.ACTOR, self.actor_id), self.codec.encode(stats))
         self.telemetry.stats(metrics, self.rollout.env_steps, weights.learner_updates)
 
 
@@ -275,6 +275,6 @@ def run(args: argparse.Namespace) -> int:
 
     return run_role(
         args, Role.ACTOR, args.actor_id, body,
-        paths=lambda cfg: run_paths(cfg.train, joining="actor").ensure(),  # it writes its summary there
+        paths=lambda cfg: run_paths(cfg.train, joining=Role.ACTOR).ensure(),  # it writes its summary there
         transport="client",
     )  # fmt: skip

@@ -33,7 +33,7 @@ from scenaug.actors.rollout import EpisodeSummary
 from scenaug.common.augment import simulated_radius
 from scenaug.common.maps.catalog import MapSpec, load_map
 from scenaug.common.monitor.recording import Monitor, Scope
-from scenaug.common.wire.vocabulary import Controller
+from scenaug.common.wire.vocabulary import Controller, Outcome, Role
 
 NAMESPACE = "actor/"
 """An actor's metrics, and only those, start with this."""
@@ -141,15 +141,15 @@ def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
         report.mean_score,
         trajectories={r.key: (specs[r.map_name].name, r.trajectory) for r in report.results},
         success={r.key: float(r.success) for r in report.results},
-        collision={r.key: float(r.outcome == "collided") for r in report.results},
+        collision={r.key: float(r.outcome == Outcome.COLLIDED) for r in report.results},
     )
     monitor.text(
         f"eval at {learner_step} updates: mean score {report.mean_score:+.3f}, success {report.success_rate:.0%}",
-        scope="evaluator",
+        scope=Role.EVALUATOR,
     )
 
 
 def log_validation(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
     """The validation suite's mean S (the model-selection score) beside the test tasks' mean."""
     if monitor.enabled:
-        monitor.scalars({"evaluator/validation/mean": report.mean_score}, learner_step=learner_step, scope="evaluator")
+        monitor.scalars({"evaluator/validation/mean": report.mean_score}, learner_step=learner_step, scope=Role.EVALUATOR)

@@ -31,6 +31,7 @@ from scenaug.common.wire.messages import Control, PolicyWeights
 from scenaug.common.runs import Identity, config_mismatch
 from scenaug.common.wire.topics import Topics
 from scenaug.common.transport import Handle, Subscription, Transport
+from scenaug.common.wire.vocabulary import Role
 
 log = logging.getLogger(__name__)
 
@@ -167,7 +168,7 @@ class ControlState:
         self._handles.append(self.transport.subscribe(self.topics.control, self._on_control))
         self._handles.append(
             self.transport.watch_liveliness(
-                self.topics.all_alive("learner"), lambda k: self._set_alive(k, True), lambda k: self._set_alive(k, False)
+                self.topics.all_alive(Role.LEARNER), lambda k: self._set_alive(k, True), lambda k: self._set_alive(k, False)
             )
         )
         return self

@@ -21,15 +21,16 @@ import threading
 
 from scenaug.common.errors import ScenaugError
 from scenaug.common.lifecycle import Status, exit_now
+from scenaug.common.wire.vocabulary import Role
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("scenaug.actors.demo", "run one short demo episode and print what happened"),
     "maps": ("scenaug.actors.map_tools.cli", "list the maps and eval suites, draw a map, build suites"),
     "train": ("scenaug.deploy.train.serial", "serial trainer: env, replay and learner in one process"),
-    "learner": ("scenaug.learner.service", "the learner service (zenoh router by default)"),
-    "actor": ("scenaug.actors.service", "one actor process streaming transitions"),
-    "evaluator": ("scenaug.actors.evaluation.evaluator", "evaluate the latest weights on the 8 tasks"),
+    Role.LEARNER: ("scenaug.learner.service", "the learner service (zenoh router by default)"),
+    Role.ACTOR: ("scenaug.actors.service", "one actor process streaming transitions"),
+    Role.EVALUATOR: ("scenaug.actors.evaluation.evaluator", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch.launcher", "start learner, N actors and the evaluator on this machine"),
     "eval": ("scenaug.deploy.evaluate", "score a saved policy (best.pt or checkpoint.pt) on the 8 tasks or eval suites"),
     "export": ("scenaug.deploy.robot.export", "write a checkpoint's deterministic policy as ONNX (runs without torch)"),
@@ -92,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(Status.USER_ERROR)
 
 
-SERVICES = frozenset({"learner", "actor", "evaluator", "sim-robot", "drive"})
+SERVICES = frozenset({Role.LEARNER, Role.ACTOR, Role.EVALUATOR, "sim-robot", "drive"})
 """Roles that a supervisor (``scenaug launch``, systemd, a robot's launch file) stops with SIGTERM
 or SIGINT and a grace period. ``sim-robot`` and ``drive`` close their zenoh session (and the drive
 node its rerun view, flushed) before they return; zenoh's runtime torn down by the interpreter after

@@ -121,7 +121,7 @@ def episode_row(suite: str, r: TaskResult) -> dict[str, Any]:
 
 def suite_table(reports: dict[str, EvalReport]) -> str:
     """Per suite: episodes, mean S, success, mean SPL, collided and timeout shares; then per family."""
-    head = f"{'suite / family':<24} {'episodes':>8} {'mean S':>7} {'success':>8} {'SPL':>6} {'collided':>9} {'timeout':>8}"
+    head = f"{'suite / family':<24} {'episodes':>8} {'mean S':>7} {'success':>8} {'SPL':>6} {Outcome.COLLIDED:>9} {Outcome.TIMEOUT:>8}"
 
     def row(label: str, rep: EvalReport) -> str:
         return (

@@ -194,7 +194,7 @@ class DDPGSG:
         return ddpg_weights(self.actor, self.switch, self._env_steps)
 
     # ---- checkpoints -------------------------------------------------
-    _MODULES = ("actor", "critic", "actor_targ", "critic_targ", "switch", "baseline")
+    _MODULES = ("actor", "critic", "actor_targ", "critic_targ", "switch", "baseline")  # vocabulary: the actor network, not the role
     _OPTIMS = ("opt_actor", "opt_critic", "opt_switch")
 
     def state_dict(self) -> dict[str, Any]:

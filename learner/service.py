@@ -110,7 +110,7 @@ class LearnerService:
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
         self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
-        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, Role.LEARNER))
         self.replay = make_replay(cfg, self.layout, seed)
         credit = CreditLedger(cfg.limiter.credit_batch, cfg.limiter.credit_batch, cfg.limiter.idle_credit_s)
         self.admissions = Admissions(paths.incarnation_keys, cfg.limiter, paths.run_id)
@@ -251,8 +251,8 @@ class LearnerService:
         stats = self.stats()
         stats["learner/updates_per_s"] = (self.algo.updates - updates) / dt
         stats["learner/ingest_per_s"] = (self.ingest.inserted - inserted) / dt
-        msg = Stats(role="learner", sender_id="learner", metrics=stats)
-        self.transport.publish(self.topics.stats("learner", "learner"), self.codec.encode(msg))
+        msg = Stats(role=Role.LEARNER, sender_id=Role.LEARNER, metrics=stats)
+        self.transport.publish(self.topics.stats(Role.LEARNER, Role.LEARNER), self.codec.encode(msg))
         if self.monitor is not None:
             log_learner(self.monitor, stats, self.algo.updates, self.ingest.policy_lag)
         self.ingest.policy_lag.clear()
@@ -266,13 +266,13 @@ class LearnerService:
             self.transport.subscribe(t.all_stats, self.fleet.hearing(self._on_stats)),
             self.transport.declare_queryable(t.policy_latest, self.publisher.answer_latest),
             self.config_server.serve(self.transport),
-            self.transport.liveliness_token(t.alive("learner", "learner", self.session)),
+            self.transport.liveliness_token(t.alive(Role.LEARNER, Role.LEARNER, self.session)),
             self.transport.watch_liveliness(
-                t.all_alive("evaluator"),
+                t.all_alive(Role.EVALUATOR),
                 lambda _k: self.fleet.evaluator_alive.set(),
                 lambda _k: self.fleet.evaluator_alive.clear(),
             ),
-            self.transport.watch_liveliness(t.all_alive("actor"), self.fleet.on_token(True), self.fleet.on_token(False)),
+            self.transport.watch_liveliness(t.all_alive(Role.ACTOR), self.fleet.on_token(True), self.fleet.on_token(False)),
         ):
             self._sub = sub
             self.publish_weights()
@@ -423,4 +423,4 @@ def run(args: argparse.Namespace) -> int:
             log.error("learner failed after start-up: %s", err)
             return Status.FAILURE
 
-    return run_role(args, Role.LEARNER, "learner", body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)
+    return run_role(args, Role.LEARNER, Role.LEARNER, body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)

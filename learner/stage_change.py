@@ -25,6 +25,7 @@ from typing import Protocol
 from scenaug.common.config.sections import Config
 from scenaug.common.monitor.recording import Monitor
 from scenaug.common.stages import Stage, Stages
+from scenaug.common.wire.vocabulary import Role
 
 log = logging.getLogger("scenaug.stages")
 
@@ -103,5 +104,5 @@ class StageTracker:
         )
         log.info("%s", line)
         if self.monitor is not None:
-            self.monitor.text(line, "info", scope="learner")
-            self.monitor.scalars({STAGE_METRIC: float(new.index)}, learner_step=learner_step, scope="learner")
+            self.monitor.text(line, "info", scope=Role.LEARNER)
+            self.monitor.scalars({STAGE_METRIC: float(new.index)}, learner_step=learner_step, scope=Role.LEARNER)

@@ -19,6 +19,7 @@ import numpy as np
 
 from scenaug.common.monitor.recording import Monitor, Scope
 from scenaug.common.wire.messages import Stats
+from scenaug.common.wire.vocabulary import Role
 
 NAMESPACE = "learner/"
 """The learner's metrics, and only those, start with this."""
@@ -75,7 +76,7 @@ def tabulate_fleet_stats(monitor: Monitor, stats: Stats) -> None:
     are left out: :func:`log_learner` adds them.
     """
     table = monitor.table
-    if table is None or stats.role == "learner":
+    if table is None or stats.role == Role.LEARNER:
         return
     prefix, metrics = f"{stats.role}/", stats.metrics
     values = {k: float(v) for k, v in metrics.items() if k.startswith(prefix) and isinstance(v, (int, float))}

@@ -84,7 +84,7 @@ class EvaluatorService:
         self.topics = Topics(run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
-        self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, "evaluator"))
+        self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, Role.EVALUATOR))
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)
         test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
@@ -137,9 +137,9 @@ class EvaluatorService:
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
         interval = self.cfg.train.eval_interval
-        me = Identity("evaluator", new_incarnation())
+        me = Identity(Role.EVALUATOR, new_incarnation())
         with (
-            self.transport.liveliness_token(t.alive("evaluator", me.actor_id, me.public.tag)),
+            self.transport.liveliness_token(t.alive(Role.EVALUATOR, me.actor_id, me.public.tag)),
             ControlState(self.transport, t, self.codec, me, 0, config_fingerprint(self.cfg)) as control,
             WeightClient(self.transport, t, self.codec, self.agent) as weights,
         ):
@@ -177,13 +177,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _evaluator_paths(cfg: Config) -> RunPaths:
-    paths = run_paths(cfg.train, joining="evaluator")
+    paths = run_paths(cfg.train, joining=Role.EVALUATOR)
     return paths.ensure() if cfg.monitor.rerun == "save" else paths  # its recording is all it writes
 
 
 def run(args: argparse.Namespace) -> int:
     def body(ctx: RoleContext) -> Status:
-        cfg = join_run(ctx, args, Role.EVALUATOR, "evaluator")  # the learner's config, or its own checked
+        cfg = join_run(ctx, args, Role.EVALUATOR, Role.EVALUATOR)  # the learner's config, or its own checked
         return Status.INTERRUPTED if cfg is None else EvaluatorService(cfg, ctx.paths.run_id, ctx.network, ctx.monitor).run(ctx.stop)
 
-    return run_role(args, Role.EVALUATOR, "evaluator", body, paths=_evaluator_paths, transport="client")
+    return run_role(args, Role.EVALUATOR, Role.EVALUATOR, body, paths=_evaluator_paths, transport="client")

@@ -61,7 +61,7 @@ class KeyClass(str, Enum):
     MATCH = "match"
     OVERRIDE = "override"
     HOST = "host"
-    LEARNER = "learner"
+    LEARNER = "learner"  # vocabulary: a key class (keys only the learner sets), named like the role
 
 
 _DDPG_ACTING = ("ou_sigma", "ou_theta", "ou_dt", "noise_end_steps", "switch_hold_steps",

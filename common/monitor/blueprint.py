@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import rerun.blueprint as rrb
 
-from scenaug.common.wire.vocabulary import Controller
+from scenaug.common.wire.vocabulary import Controller, Role
 
 if TYPE_CHECKING:
     from scenaug.common.monitor.recording import Monitor
@@ -47,7 +47,7 @@ def _series(name: str, *paths: str) -> rrb.TimeSeriesView:
 
 def _actor_label(actor_id: str) -> str:
     """``actor-0`` stays as it is; a bare ``0`` reads ``actor 0``."""
-    return actor_id if actor_id.startswith(("actor", "trainer")) else f"actor {actor_id}"
+    return actor_id if actor_id.startswith((Role.ACTOR, Role.TRAINER)) else f"actor {actor_id}"
 
 
 def build_blueprint(map_names: Sequence[str], actor_ids: Sequence[str]) -> rrb.Blueprint:

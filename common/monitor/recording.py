@@ -81,13 +81,13 @@ __all__ = ["APP_ID", "DEFAULT_GRPC_PORT", "DEFAULT_WEB_PORT", "Monitor", "Monito
 __all__ += ["MetricsCsv", "merge_recordings", "probe_grpc_url"]
 
 APP_ID = "scenaug"
-Scope = Literal["learner", "actor", "evaluator"]
+Scope = Literal[Role.LEARNER, Role.ACTOR, Role.EVALUATOR]
 """The subtree a process logs under (the serial trainer logs as both learner and actor)."""
 Points2D = npt.NDArray[np.float32]  # (N, 2)
 WORLD_VIEW_MIN_PERIOD_S = 0.25
 """The live world view is drawn at most 4 times a second, however fast the actor steps."""
 
-_ROLE_SCOPE: dict[str, Scope] = {"learner": "learner", "trainer": "learner", "actor": "actor", "evaluator": "evaluator"}
+_ROLE_SCOPE: dict[str, Scope] = {Role.LEARNER: Role.LEARNER, Role.TRAINER: Role.LEARNER, Role.ACTOR: Role.ACTOR, Role.EVALUATOR: Role.EVALUATOR}
 _LEVELS = {"debug": "DEBUG", "info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR"}
 
 
@@ -211,7 +211,7 @@ class Monitor:
     def root(self, scope: Scope | None = None) -> str:
         """The subtree of this process's 2-D views and event log, or of ``scope`` (``actors/<id>`` for an actor)."""
         scope = scope or _ROLE_SCOPE[self.role]
-        return f"actors/{self.ident}" if scope == "actor" else scope
+        return f"actors/{self.ident}" if scope == Role.ACTOR else scope
 
     def metric_path(self, name: str, scope: Scope | None = None) -> str:
         """The entity path of metric ``name``: the name itself, plus ``/<actor id>`` for an actor's.
@@ -222,7 +222,7 @@ class Monitor:
         'learner/alpha'
         """
         scope = scope or _ROLE_SCOPE[self.role]
-        return f"{name}/{self.ident}" if scope == "actor" else name
+        return f"{name}/{self.ident}" if scope == Role.ACTOR else name
 
     # --- plots ------------------------------------------------------------------------------
     def scalars(
@@ -274,8 +274,8 @@ class Monitor:
             "actor/episode/rho": float(rho),
             f"actor/episode/outcome/{outcome}": 1.0,
         }
-        scope = scope or "actor"
-        named = self._episodes.add(values, reached=outcome == "reached", path=lambda name: self.metric_path(name, scope),
+        scope = scope or Role.ACTOR
+        named = self._episodes.add(values, reached=outcome == Outcome.REACHED, path=lambda name: self.metric_path(name, scope),
                                    learner_step=self._learner_step, env_step=self._env_step)  # fmt: skip
         self._tabulate(named, None, None, scope)
         if self._episodes.due():
@@ -355,7 +355,7 @@ class Monitor:
         values = {f"evaluator/score/{t}": s for t, s in per_task_scores.items()} | {"evaluator/score/mean": mean}
         values |= {f"evaluator/success/{t}": s for t, s in (success or {}).items()}
         values |= {f"evaluator/collision/{t}": s for t, s in (collision or {}).items()}
-        self.scalars(values, learner_step=learner_step, scope="evaluator")
+        self.scalars(values, learner_step=learner_step, scope=Role.EVALUATOR)
         rec = self._rec
         if rec is not None and not self._closed and trajectories:
             paint_eval_trajectories(rec, trajectories)

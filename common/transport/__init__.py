@@ -32,6 +32,7 @@ from scenaug.common.transport.base import (
     Transport,
     TransportError,
 )
+from scenaug.common.wire.vocabulary import Role
 
 if TYPE_CHECKING:
     from scenaug.common.transport.zenoh import RefusalWatch
@@ -82,7 +83,7 @@ def open_when_reachable(
     timeout_s: float | None = None,
     say: Callable[[str], None] | None = None,
     remind_every_s: float = REMIND_EVERY_S,
-    peer: str = "learner",
+    peer: str = Role.LEARNER,
 ) -> Transport | None:
     """:func:`open_transport`, with the wait for a router made visible and interruptible.
 

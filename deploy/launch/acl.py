@@ -29,6 +29,7 @@ from typing import Any
 
 from scenaug.common.errors import ConfigError
 from scenaug.common.wire.topics import validate_id
+from scenaug.common.wire.vocabulary import Role
 
 RECEIVE = ["put", "delete", "query", "reply", "declare_subscriber", "declare_queryable",
            "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
@@ -40,7 +41,7 @@ SHARED_KEYS = ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control
 """What every authenticated client may receive: everything but the transitions."""
 VIEWER_KEYS = ["scenaug/*/stats/**"]
 """All a viewer may subscribe to and receive: the metrics every process publishes."""
-RESERVED = ("learner", "evaluator")
+RESERVED = (Role.LEARNER, Role.EVALUATOR)
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
@@ -74,11 +75,11 @@ def access_control(actor_ids: list[str], viewers: list[str] | None = None) -> di
         _rule("learner-receive-transitions", "egress", RECEIVE, ["scenaug/*/transitions/*"]),
         _rule("learner-publish", "ingress", ["put", "declare_queryable", "reply", "liveliness_token"],
               ["scenaug/*/policy", "scenaug/*/policy/latest", "scenaug/*/control", *CONFIG_KEYS,
-               *_own_keys("learner", "learner")]),
+               *_own_keys(Role.LEARNER, Role.LEARNER)]),
         _rule("evaluator-publish", "ingress", ["put", "liveliness_token"],
-              ["scenaug/*/eval", *_own_keys("evaluator", "evaluator")]),
+              ["scenaug/*/eval", *_own_keys(Role.EVALUATOR, Role.EVALUATOR)]),
     ]  # fmt: skip
-    subjects = [{"id": "learners", "usernames": ["learner"]}, {"id": "evaluators", "usernames": ["evaluator"]}]
+    subjects = [{"id": "learners", "usernames": [Role.LEARNER]}, {"id": "evaluators", "usernames": [Role.EVALUATOR]}]
     everyone = ["learners", "evaluators"]
     policies = [
         {"rules": ["learner-receive-transitions", "learner-publish"], "subjects": ["learners"]},
@@ -86,7 +87,7 @@ def access_control(actor_ids: list[str], viewers: list[str] | None = None) -> di
     ]
     for actor in actor_ids:
         rules.append(_rule(f"actor-{actor}-publish", "ingress", ["put", "liveliness_token"],
-                           [f"scenaug/*/transitions/{actor}", *_own_keys("actor", actor)]))  # fmt: skip
+                           [f"scenaug/*/transitions/{actor}", *_own_keys(Role.ACTOR, actor)]))  # fmt: skip
         subjects.append({"id": f"actor-{actor}", "usernames": [actor]})
         policies.append({"rules": [f"actor-{actor}-publish"], "subjects": [f"actor-{actor}"]})
         everyone.append(f"actor-{actor}")

@@ -47,6 +47,7 @@ from scenaug.deploy.launch.monitoring import finish_recordings, launch_notice, r
 from scenaug.deploy.launch.progress import Progress
 from scenaug.deploy.launch.exit_report import Snapshot, checkpoint_files, failure_lines, resume_hint, saved_line, stop_notes
 from scenaug.deploy.launch.supervisor import ChildExit, ChildSpec, Supervisor
+from scenaug.common.wire.vocabulary import Role
 
 log = logging.getLogger("scenaug.launch")
 STOP_GRACE_S = 4.5
@@ -79,7 +80,7 @@ class Board:
             return
         with self.lock:
             self.stats[(msg.role, msg.sender_id)] = dict(msg.metrics)
-        if (msg.role, msg.sender_id) == ("learner", "learner"):
+        if (msg.role, msg.sender_id) == (Role.LEARNER, Role.LEARNER):
             m = msg.metrics
             training = not m.get("learner/warmup") and _number(m, "learner/updates") > 0
             self.progress.sample(time.monotonic(), int(_number(m, "learner/inserted")), training)
@@ -87,7 +88,7 @@ class Board:
     def learner_steps(self) -> int | None:
         """The learner's last ``learner/inserted``, or None if no stats came."""
         with self.lock:
-            learner = self.stats.get(("learner", "learner"))
+            learner = self.stats.get((Role.LEARNER, Role.LEARNER))
         return None if learner is None else int(_number(learner, "learner/inserted"))
 
     def on_eval(self, _key: str, payload: bytes) -> None:
@@ -102,7 +103,7 @@ class Board:
     def waiting_for(self) -> str:
         """What the run waits for while the status line has no ETA (the first seconds of a launch)."""
         with self.lock:
-            learner = self.stats.get(("learner", "learner"))
+            learner = self.stats.get((Role.LEARNER, Role.LEARNER))
         if learner is None:
             return "waiting for the learner's first stats"
         if _number(learner, "learner/actors_alive") < 1:
@@ -116,13 +117,13 @@ class Board:
 
     def line(self, alive: dict[str, bool]) -> str:
         with self.lock:
-            learner = self.stats.get(("learner", "learner"), {})
-            actors = {i: s for (r, i), s in self.stats.items() if r == "actor"}
+            learner = self.stats.get((Role.LEARNER, Role.LEARNER), {})
+            actors = {i: s for (r, i), s in self.stats.items() if r == Role.ACTOR}
             ev = self.last_eval
         steps_per_s = sum(_number(s, "actor/steps_per_s") for s in actors.values())
         success = [_number(s, "actor/success_rate") for s in actors.values()]
-        n_alive = sum(v for k, v in alive.items() if k.startswith("actor"))
-        n_actors = sum(1 for k in alive if k.startswith("actor"))
+        n_alive = sum(v for k, v in alive.items() if k.startswith(Role.ACTOR))
+        n_actors = sum(1 for k in alive if k.startswith(Role.ACTOR))
         score = f"{ev.mean_score:+.3f}" if ev is not None else "  -   "
         return (
             f"steps {self.progress.status(self.waiting_for())} | env {steps_per_s:6.0f}/s | "
@@ -210,7 +211,7 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
     if args.resume:  # the learner resumes the run this launcher resolved (and checks the config again)
         learner_extra += ["--resume", str(Path(cfg.train.run_dir) / run_id)]
         learner_extra += ["--force-config"] if args.force_config else []
-    specs = [ChildSpec("learner", child_argv("learner", args, run_id, learner_extra), essential=True)]
+    specs = [ChildSpec(Role.LEARNER, child_argv(Role.LEARNER, args, run_id, learner_extra), essential=True)]
     per_actor = actor_overrides(args.actor_set, args.actors)
     if args.actors and (warning := pinning_warning(cfg.augment, args.actors, "actors")) is not None:
         log.warning("%s", warning)
@@ -222,10 +223,10 @@ def build_children(args: argparse.Namespace, cfg: Config, run_id: str) -> list[C
             extra += ["--set", "augment.pinned=true"]
         for item in per_actor.get(f"actor-{i}", []):
             extra += ["--set", item]
-        specs.append(ChildSpec(f"actor-{i}", child_argv("actor", args, run_id, extra), restart=True))
+        specs.append(ChildSpec(f"actor-{i}", child_argv(Role.ACTOR, args, run_id, extra), restart=True))
     if not args.no_evaluator:
-        argv = child_argv("evaluator", args, run_id, ["--connect", endpoint])
-        specs.append(ChildSpec("evaluator", argv, restart=True, expendable=True))
+        argv = child_argv(Role.EVALUATOR, args, run_id, ["--connect", endpoint])
+        specs.append(ChildSpec(Role.EVALUATOR, argv, restart=True, expendable=True))
     return specs
 
 

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 from scenaug.common.config.sections import Config, EnvConfig
 from scenaug.common.monitor.console import render_summary_table
 from scenaug.common.runs import RunPaths
+from scenaug.common.wire.vocabulary import Outcome, Role
 
 if TYPE_CHECKING:
     from scenaug.actors.evaluation.paper_tasks import EvalReport
@@ -167,7 +168,7 @@ class TrainerRates:
 
         telemetry.stats({"actor/steps_per_s": (env_steps - steps0) / dt}, env_steps, updates)
         stats = {"learner/updates_per_s": (updates - updates0) / dt, "learner/replay_size": replay_size}
-        log_learner(monitor, stats, updates, scope="learner")
+        log_learner(monitor, stats, updates, scope=Role.LEARNER)
 
 
 def summary_rows(
@@ -184,11 +185,11 @@ def summary_rows(
     """
     rows: dict[str, dict[str, float]] = {}
     for name, s, outcome, n in zip(task_names, scores, outcomes, steps):
-        reached = outcome == "reached"
+        reached = outcome == Outcome.REACHED
         rows[name] = {
             "score": float(s),
             "success_rate": 1.0 if reached else 0.0,
-            "collision_rate": 1.0 if outcome == "collided" else 0.0,
+            "collision_rate": 1.0 if outcome == Outcome.COLLIDED else 0.0,
             "time_s": float(n) * env.control_period_s if reached else math.nan,
         }
     return rows

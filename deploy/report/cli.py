@@ -39,6 +39,7 @@ from scenaug.deploy.report.figures import learning_curves, suite_summary, trajec
 from scenaug.deploy.report.stats import Comparison, compare, mean_ci
 from scenaug.deploy.report.trajectories import STUDY_FILE, find_policies, policy_paths, read_study
 from scenaug.deploy.study.results import read_table
+from scenaug.common.wire.vocabulary import Outcome
 
 DEFAULT_COMPARE = ("sac_saug", "sac_sr")
 TABLE_FILES = ("results.csv", "results.parquet")
@@ -124,7 +125,7 @@ def suite_markdown(table: Table, suite: str, seed: int = 0) -> str:
             continue
         evals = min(x.evaluations for x in lates)
         cells = [_cell([getattr(x, f) for x in lates], seed, "{:+.3f}" if f in ("final", "late") else "{:.3f}")
-                 for f in ("final", "late", "success", "spl", "collided", "timeout")]  # fmt: skip
+                 for f in ("final", "late", "success", "spl", Outcome.COLLIDED, Outcome.TIMEOUT)]  # fmt: skip
         lines.append(f"| {method} | {len(lates)} | {evals} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

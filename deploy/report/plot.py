@@ -42,6 +42,7 @@ from scenaug.common.monitor.eval_csv import EVAL_CSV_FILE, SCORE, TEST_MEAN, VAL
 from scenaug.common.monitor.metrics_csv import METRICS_FILE
 from scenaug.deploy.train.members import MEMBERS_FILE, member_dir_name
 from scenaug.learner.selection import read_eval_log
+from scenaug.common.wire.vocabulary import Role
 
 SUCCESS_RATES = ("actor/episode/success_rate", "actor/success_rate")
 """The first that a run's metrics.csv holds is plotted: the trainer logs episodes itself, a
@@ -149,7 +150,7 @@ def success_curves(series: Series) -> list[Curve]:
 
 def loss_curves(series: Series) -> list[Curve]:
     """Every ``learner/loss/*`` metric of the learner (or the serial trainer) over env steps."""
-    keys = sorted(k for k in series if k[0] == "learner" and k[2].startswith(LOSS_PREFIX))
+    keys = sorted(k for k in series if k[0] == Role.LEARNER and k[2].startswith(LOSS_PREFIX))
     return [_env_axis(series, k) for k in keys]
 
 

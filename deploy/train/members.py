@@ -34,6 +34,7 @@ from scenaug.common.monitor.recording import Monitor
 from scenaug.common.runs import RunPaths, atomic_write_text
 from scenaug.deploy.train.evaluation import SerialSelection
 from scenaug.learner.schedule import UpdateSchedule
+from scenaug.common.wire.vocabulary import Role
 
 MEMBERS_FILE = "members.json"
 MULTISEED_KIND = "scenaug-multiseed"
@@ -132,4 +133,4 @@ def open_member_monitor(base: Config, seed: int, run_root: Path) -> Monitor:
     shows members side by side under the same entity paths) and its own metrics.csv."""
     root = run_root / member_dir_name(seed)
     root.mkdir(parents=True, exist_ok=True)
-    return Monitor.open(base.monitor, f"{run_root.name}/{member_dir_name(seed)}", root, "trainer", member_dir_name(seed))
+    return Monitor.open(base.monitor, f"{run_root.name}/{member_dir_name(seed)}", root, Role.TRAINER, member_dir_name(seed))

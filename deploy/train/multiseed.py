@@ -59,6 +59,7 @@ from scenaug.learner.replay.uniform import row_width
 from scenaug.learner.stacked.replay import StackedReplay, check_replay_memory
 from scenaug.learner.stage_change import StageTracker
 from scenaug.learner.telemetry import log_learner
+from scenaug.common.wire.vocabulary import Role
 
 import torch
 
@@ -81,7 +82,7 @@ class MultiSeedTrainer:
                         for i, s in enumerate(seeds)]  # fmt: skip
         if (note := self.members[0].selection.test.note) is not None:  # every member is tested alike
             print(note, file=out, flush=True)
-        self.learner = make_stacked_sac(self.layout, cfg.network, cfg.sac, [derive_seed(s, "learner") for s in seeds])
+        self.learner = make_stacked_sac(self.layout, cfg.network, cfg.sac, [derive_seed(s, Role.LEARNER) for s in seeds])
         self.replay = StackedReplay(k, self.layout.dim, ACTION_DIM, cfg.replay.capacity,
                                     [derive_seed(s, "replay") for s in seeds])  # fmt: skip
         if resume:
@@ -120,7 +121,7 @@ class MultiSeedTrainer:
             log.warning("%s", warning)
         self.rollout = MemberRollout(env_cfg, self.cfg.augment, agents, env_seeds, worlds)
         self.current_map = env_cfg.map
-        self.telemetry = [ActorTelemetry(m.monitor, self.rollout.envs, scope="actor") for m in self.members]
+        self.telemetry = [ActorTelemetry(m.monitor, self.rollout.envs, scope=Role.ACTOR) for m in self.members]
 
     def _member_state(self, member: Member, with_replay: bool) -> dict[str, object]:
         k = member.index
@@ -209,7 +210,7 @@ class MultiSeedTrainer:
                 m.last_metrics = got
                 updates = self.learner.updates(m.index)
                 if m.monitor.enabled and updates % 100 == 0:
-                    log_learner(m.monitor, got, updates, scope="learner")
+                    log_learner(m.monitor, got, updates, scope=Role.LEARNER)
 
     def evaluate(self) -> None:
         """Score every trained member on both suites in one batched pass per suite."""

@@ -93,7 +93,7 @@ class SerialTrainer:
         remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
-        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, Role.LEARNER))
         self.replay = make_replay(cfg, self.layout, seed)
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0
@@ -136,7 +136,7 @@ class SerialTrainer:
         self._sync_agent()
         self.rollout = Rollout(envs, self.agent)
         self.current_map = env_cfg.map
-        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
+        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope=Role.ACTOR)
 
     def _state(self, replay_snapshot: str | None = None) -> dict[str, object]:
         replay = self.replay.state_dict() if self.cfg.replay.save_with_checkpoint else None
@@ -181,7 +181,7 @@ class SerialTrainer:
         tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
         cols = tr.columns
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
-        observed = self.algo.observe(cols, "trainer")
+        observed = self.algo.observe(cols, Role.TRAINER)
         self.env_steps += tr.count
         # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
         due = 0 if warm else sum(self.schedule.on_step(len(self.replay)) for _ in range(tr.count))
@@ -197,7 +197,7 @@ class SerialTrainer:
             self.last_metrics = {**self.last_metrics, **observed}
         self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
         if due and self.monitor is not None and self.algo.updates % 100 < due:
-            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
+            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope=Role.LEARNER)
         if self.stages.advance(self.env_steps, self.algo.updates) is not None:
             self._build_rollout()  # what a resume at this step builds, so both go on identically
 
@@ -326,11 +326,11 @@ def run(args: argparse.Namespace) -> int:
         return _run_stacked(args, resume, saved_seeds)
 
     def body(ctx: RoleContext) -> Status:
-        show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
+        show_fleet(ctx.monitor, [Role.TRAINER])  # the trainer logs its acting under actors/trainer
         return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
 
     return run_role(
-        args, Role.TRAINER, "trainer", body,
+        args, Role.TRAINER, Role.TRAINER, body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
         transport=None, after=_print_recordings, lock=True,
     )  # fmt: skip
@@ -351,7 +351,7 @@ def _run_stacked(args: argparse.Namespace, resume: bool, saved_seeds: list[int] 
             _print_recordings(cfg, RunPaths(paths.root, member_dir_name(seed)))
 
     return run_role(
-        args, Role.TRAINER, "trainer", body,
+        args, Role.TRAINER, Role.TRAINER, body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),
         transport=None, after=after, lock=True, monitored=False,
     )  # fmt: skip

@@ -136,7 +136,7 @@ class ConfigServer:
         return self.codec.encode(JoinVerdict(accepted=False, fingerprint=self.fingerprint, differences=texts))
 
     def _record(self, role: str, sender: str, source: str, plan: JoinPlan | None, texts: tuple[str, ...]) -> None:
-        entry: dict[str, Any] = {"config": source or "learner", "accepted": not texts}
+        entry: dict[str, Any] = {"config": source or Role.LEARNER, "accepted": not texts}
         if plan is not None:
             entry["overrides"] = dict(plan.overrides)
             entry["ignored"] = list(plan.ignored)
