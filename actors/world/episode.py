@@ -22,9 +22,10 @@ import numpy as np
 
 from scenaug.actors.world.lidar import pool_min
 from scenaug.actors.world.robot import Pose
-from scenaug.actors.world.scene import World, goal_polar, real_observation
+from scenaug.actors.world.scene import World, real_observation
 from scenaug.common import augment
 from scenaug.common.augment import ObsLayout
+from scenaug.common.frames import goal_polar
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError

@@ -27,7 +27,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-Pose = tuple[float, float, float]
+from scenaug.common.frames import Pose, wrap_angle
+
 Clearance = Callable[[float, float], float]
 """clearance(x, y): signed distance from (x, y) to the nearest obstacle."""
 
@@ -35,14 +36,6 @@ CONTACT_TOL_M = 1e-9
 """How far past the exact contact the reported contact point may be."""
 _MIN_SPLIT_M = 1e-7
 """Intervals shorter than this with clear ends are accepted as clear (graze bound)."""
-
-
-def wrap_angle(a: float) -> float:
-    """Angle in (-pi, pi]."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
 
 
 def arc_pose(pose: Pose, v: float, w: float, t: float) -> Pose:

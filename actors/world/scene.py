@@ -24,9 +24,10 @@ import numpy as np
 import pymunk
 
 from scenaug.actors.world.lidar import Lidar, reference_scan
-from scenaug.actors.world.robot import Pose, arc_pose, first_contact, wrap_angle
+from scenaug.actors.world.robot import Pose, arc_pose, first_contact
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.errors import MapError
+from scenaug.common.frames import goal_polar
 from scenaug.common.maps.catalog import MapSpec
 
 LidarBackend = Literal["numpy", "pymunk"]
@@ -132,12 +133,6 @@ class World:
             f"map {self.spec.name}: found no free point with clearance > {min_clearance:.3f} m "
             f"in {max_tries} tries; the map may be too cluttered for this robot"
         )
-
-
-def goal_polar(pose: Pose, goal: tuple[float, float]) -> tuple[float, float]:
-    """Goal distance and angle in the robot frame, angle in (-pi, pi]."""
-    dx, dy = goal[0] - pose[0], goal[1] - pose[1]
-    return math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - pose[2])
 
 
 def real_observation(

@@ -40,6 +40,7 @@ import numpy.typing as npt
 
 from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.errors import ConfigError
+from scenaug.common.frames import goal_polar
 from scenaug.common.lifecycle import Status, exit_now, install_stop_handlers
 from scenaug.common.transport import Transport, open_when_reachable
 from scenaug.deploy.robot.cdr import LASER_SCAN, ODOMETRY, POSE_STAMPED, TWIST, CdrError, Goal, Odom, RosKeys, Scan
@@ -143,13 +144,6 @@ class CollisionGuard:
         return float(r[i]), float((theta[i] + math.pi) % (2.0 * math.pi) - math.pi)
 
 
-def goal_polar(odom: Odom, goal: Goal) -> tuple[float, float]:
-    """Goal distance and angle in the robot frame, angle in [-pi, pi) (``world.goal_polar``)."""
-    dx, dy = goal.x - odom.x, goal.y - odom.y
-    phi = math.atan2(dy, dx) - odom.yaw
-    return math.hypot(dx, dy), (phi + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Controller:
     """The drive node's pure core: ``step(now, inputs)`` -> the command to publish."""
 
@@ -178,7 +172,7 @@ class Controller:
             return Command(0.0, 0.0, StopReason.GOAL_FRAME,
                            f"goal frame {goal.frame_id!r} is not the odometry frame {odom.frame_id!r} and no "
                            f"transform is known here: send the goal in {odom.frame_id!r}")
-        d, phi = goal_polar(odom, goal)
+        d, phi = goal_polar((odom.x, odom.y, odom.yaw), (goal.x, goal.y))
         if goal == self.reached_goal or d < self.reach_m:
             self.reached_goal = goal
             return Command(0.0, 0.0, StopReason.REACHED, f"({goal.x:.2f}, {goal.y:.2f}), {d:.3f} m away")

@@ -34,9 +34,10 @@ import numpy as np
 
 from scenaug.actors.world.lidar import Lidar
 from scenaug.actors.world.robot import Pose
-from scenaug.actors.world.scene import World, goal_polar
+from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig, RuntimeConfig
 from scenaug.common.errors import ConfigError
+from scenaug.common.frames import goal_polar
 from scenaug.common.lifecycle import Status, install_stop_handlers
 from scenaug.common.maps.catalog import load_map
 from scenaug.common.transport import Transport, open_transport

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scenaug.actors.world.robot import arc_pose, arc_poses, first_contact, wrap_angle
+from scenaug.actors.world.robot import arc_pose, arc_poses, first_contact
+from scenaug.common.frames import wrap_angle
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.maps.catalog import parse_map

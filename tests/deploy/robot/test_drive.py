@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from robot_testing import Procs, free_port, loopback, wait_for
 
+from scenaug.actors.world.scene import real_observation
 from scenaug.common.transport.zenoh import ZenohTransport
 from scenaug.deploy.robot import cdr
 from scenaug.deploy.robot.cdr import Goal, Odom, RosKeys, Scan
@@ -50,6 +51,16 @@ def test_controller_goal_angle_is_in_the_robot_frame(onnx_path: Path) -> None:
     odom = Odom(0.0, "odom", 1.0, 1.0, math.pi / 2, 0.3, 0.1)  # facing +y
     cmd = ctl.step(0.0, open_scan(), 0.0, odom, 0.0, Goal(0.0, "odom", 0.0, 1.0))  # goal 1 m to the robot's left
     assert cmd.obs is not None and cmd.obs[30:].tolist() == pytest.approx([1.0, math.pi / 2, 0.3, 0.1], abs=1e-6)
+
+
+def test_controller_sees_a_goal_behind_as_the_simulator_does(onnx_path: Path) -> None:
+    """A goal straight behind is +pi in training (the world's (-pi, pi]); the drive node once
+    wrapped to [-pi, pi) and showed the policy -pi, an input it never saw there."""
+    ctl = Controller(OnnxPolicy.load(onnx_path), stale_after_s=0.5, reach_m=0.2)
+    odom = Odom(0.0, "odom", 1.0, 1.0, 0.0, 0.0, 0.0)  # facing +x; the goal 1 m behind
+    cmd = ctl.step(0.0, open_scan(), 0.0, odom, 0.0, Goal(0.0, "odom", 0.0, 1.0))
+    sim = real_observation(np.zeros(30), (1.0, 1.0, 0.0), (0.0, 1.0), 0.0, 0.0)
+    assert cmd.obs is not None and cmd.obs[31] == np.float32(sim[31]) == np.float32(math.pi)
 
 
 def test_controller_refuses_a_scan_narrower_than_training(onnx_path: Path) -> None:
