@@ -33,10 +33,8 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config
 from scenaug.common.runs import config_fingerprint, new_incarnation
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.columns import COLUMNS, TransitionColumns
+from scenaug.common.wire.columns import ACTION_DIM, COLUMNS, TransitionColumns
 from scenaug.common.wire.messages import TransitionBatch
-
-ACT_DIM = 2
 
 
 class HoldBound(NamedTuple):
@@ -68,7 +66,7 @@ class HoldBound(NamedTuple):
         )
 
 
-def row_bytes(obs_dim: int, act_dim: int = ACT_DIM) -> int:
+def row_bytes(obs_dim: int, act_dim: int = ACTION_DIM) -> int:
     """Sum over the columns of itemsize x width (obs_dim, act_dim or 1)."""
     width = {"": 1, "obs": obs_dim, "act": act_dim}
     return sum(spec.dtype.itemsize * width[spec.width] for spec in COLUMNS.values())
@@ -78,7 +76,7 @@ def message_bytes(cfg: Config, actor_id: str = "actor-0") -> int:
     """Bytes of an encoded one-row batch of ``actor_id`` beyond its row, with this
     config's fingerprint and a real incarnation (the header's strings count)."""
     dim = ObsLayout.from_env(cfg.env).dim
-    width = {"obs": dim, "act": ACT_DIM}
+    width = {"obs": dim, "act": ACTION_DIM}
     one = TransitionColumns.of(**{
         name: np.zeros((1, width[spec.width]) if spec.width else (1,), spec.dtype) for name, spec in COLUMNS.items()
     })  # fmt: skip
@@ -86,7 +84,7 @@ def message_bytes(cfg: Config, actor_id: str = "actor-0") -> int:
         one, actor_id=actor_id, incarnation=new_incarnation(), batch_seq=2**40, first_seq=2**40,
         policy_generation="0" * 8, config_fingerprint=config_fingerprint(cfg),
     )  # fmt: skip
-    return len(Codec(dim, ACT_DIM, cfg.runtime.max_message_bytes).encode(batch)) - row_bytes(dim)
+    return len(Codec(dim, ACTION_DIM, cfg.runtime.max_message_bytes).encode(batch)) - row_bytes(dim)
 
 
 def hold_bound(cfg: Config, actor_id: str = "actor-0") -> HoldBound:

@@ -53,6 +53,7 @@ from scenaug.common.augment import ObsLayout, velocity_to_action
 from scenaug.common.config.sections import Config, DDPGConfig, WarmupConfig
 from scenaug.common.ddpg_networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
 from scenaug.common.seeding import derive_rng, derive_seed
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.vocabulary import Controller
 
 
@@ -84,11 +85,11 @@ class OUNoise:
 
     def __init__(self, cfg: DDPGConfig, rng: np.random.Generator) -> None:
         self.theta, self.sigma, self.dt, self.rng = cfg.ou_theta, cfg.ou_sigma, cfg.ou_dt, rng
-        self.level = np.zeros((0, 2))
+        self.level = np.zeros((0, ACTION_DIM))
 
     def resize(self, k: int) -> None:
         if self.level.shape[0] < k:
-            self.level = np.concatenate([self.level, np.zeros((k - self.level.shape[0], 2))])
+            self.level = np.concatenate([self.level, np.zeros((k - self.level.shape[0], ACTION_DIM))])
 
     def reset(self, worlds: npt.NDArray[np.intp]) -> None:
         self.level[worlds] = 0.0

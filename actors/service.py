@@ -53,6 +53,7 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.stages import Stage, Stages, stage_seed
 from scenaug.common.transport import Transport
 from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.messages import Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
@@ -87,7 +88,7 @@ class ActorService:
         self.envs = self._make_envs(self.stage)
         self.env_steps_by_map: dict[str, int] = {}
         self.layout = self.envs.layout
-        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.codec = Codec(self.layout.dim, ACTION_DIM, cfg.runtime.max_message_bytes)
         self.agent = make_agent(cfg, self.layout, derive_seed(seed, Role.ACTOR, actor_id, "policy"))
         self.rollout = Rollout(self.envs, self.agent)
         self.sink: TransitionSink | None = None

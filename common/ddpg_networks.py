@@ -41,8 +41,9 @@ from torch import nn
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.errors import WeightsError
-from scenaug.common.networks import ACTION_DIM, _obs_scale, load_policy_weights, policy_weights
+from scenaug.common.networks import _obs_scale, load_policy_weights, policy_weights
 from scenaug.common.wire.vocabulary import Controller
+from scenaug.common.wire.columns import ACTION_DIM
 
 N_CONTROLLERS = len(Controller)
 ACTOR_PREFIX, SWITCH_PREFIX = "actor/", "switch/"

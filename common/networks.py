@@ -37,9 +37,8 @@ from torch import nn
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.errors import WeightsError
+from scenaug.common.wire.columns import ACTION_DIM
 
-ACTION_DIM = 2
-"""(v, ω) in [-1, 1]², see ``augment.action_to_velocity``."""
 
 _LOG_2 = math.log(2.0)
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)

@@ -24,7 +24,7 @@ import numpy as np
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config
-from scenaug.common.networks import ACTION_DIM
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.learner.replay.uniform import Batch, ReplayBuffer

@@ -42,7 +42,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, NetworkConfig
 from scenaug.common.ddpg_networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
 from scenaug.common.errors import CheckpointError
-from scenaug.common.networks import ACTION_DIM, _obs_scale
+from scenaug.common.networks import _obs_scale
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
@@ -56,6 +56,7 @@ from scenaug.learner.switch import (
     switch_entropy,
     switch_losses,
 )
+from scenaug.common.wire.columns import ACTION_DIM
 
 METRIC_NAMES = ("learner/loss/critic", "learner/loss/actor", "learner/q/mean", "learner/td/abs_mean")
 """The metrics of one ``update``, named once."""

@@ -40,6 +40,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Mode, Subscription, Transport
 from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.messages import Control, Stats
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
@@ -107,7 +108,7 @@ class LearnerService:
         self.cfg, self.paths, self.transport, self.monitor = cfg, paths.ensure(), transport, monitor
         self.topics = Topics(paths.run_id)
         self.layout = ObsLayout.from_env(cfg.env)
-        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.codec = Codec(self.layout.dim, ACTION_DIM, cfg.runtime.max_message_bytes)
         self.fingerprint = config_fingerprint(cfg)
         seed = cfg.train.seed
         self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, Role.LEARNER))
@@ -115,7 +116,7 @@ class LearnerService:
         credit = CreditLedger(cfg.limiter.credit_batch, cfg.limiter.credit_batch, cfg.limiter.idle_credit_s)
         self.admissions = Admissions(paths.incarnation_keys, cfg.limiter, paths.run_id)
         self.fleet = Fleet(credit, paths.credit_reservations, self.topics, monitor, self.admissions)
-        self.persist = ReplayPersistence(cfg.replay, paths.replay_log, self.layout.dim, 2)
+        self.persist = ReplayPersistence(cfg.replay, paths.replay_log, self.layout.dim, ACTION_DIM)
         self.ingest = Ingest(self.replay, self.codec, self.fingerprint, credit.bound, self.admissions.key_for,
                              augmenting=cfg.augment.enabled, on_position=credit.on_received,
                              on_stored=self.persist.on_stored)  # fmt: skip

@@ -46,6 +46,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.transport import Transport
 from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
@@ -83,7 +84,7 @@ class EvaluatorService:
         self.cfg, self.transport, self.monitor = cfg, transport, monitor
         self.topics = Topics(run_id)
         self.layout = ObsLayout.from_env(cfg.env)
-        self.codec = Codec(self.layout.dim, 2, cfg.runtime.max_message_bytes)
+        self.codec = Codec(self.layout.dim, ACTION_DIM, cfg.runtime.max_message_bytes)
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, Role.EVALUATOR))
         self.evaluated: list[EvalResult] = []
         self.validation = validation_tasks(cfg.env, cfg.validation)

@@ -30,6 +30,7 @@ import msgpack
 import numpy as np
 
 from scenaug.common.errors import SchemaError
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
     ConfigJoin,
@@ -163,12 +164,12 @@ class Codec:
     receiver's, never the sender's, so a mis-configured actor is rejected
     instead of silently corrupting replay::
 
-        codec = Codec(obs_dim=layout.dim, act_dim=2, max_bytes=cfg.runtime.max_message_bytes)
+        codec = Codec(obs_dim=layout.dim, act_dim=ACTION_DIM, max_bytes=cfg.runtime.max_message_bytes)
         payload = codec.encode(batch)                  # actor side
         batch = codec.decode(payload, TransitionBatch)  # learner side; raises MessageError
     """
 
-    def __init__(self, obs_dim: int = 34, act_dim: int = 2, max_bytes: int = DEFAULT_MAX_BYTES):
+    def __init__(self, obs_dim: int = 34, act_dim: int = ACTION_DIM, max_bytes: int = DEFAULT_MAX_BYTES):
         if obs_dim <= 0 or act_dim <= 0 or max_bytes <= 0:
             raise ValueError("obs_dim, act_dim and max_bytes must be > 0")
         self.obs_dim = obs_dim
@@ -275,7 +276,7 @@ def decode(
     expected: type[Message] | None = None,
     *,
     obs_dim: int = 34,
-    act_dim: int = 2,
+    act_dim: int = ACTION_DIM,
     max_bytes: int = DEFAULT_MAX_BYTES,
 ) -> Message:
     """One-shot decode; prefer a long-lived :class:`Codec` on hot paths."""

@@ -33,6 +33,10 @@ IntArray = npt.NDArray[np.int64]
 Int32Array = npt.NDArray[np.int32]
 BoolArray = npt.NDArray[np.bool_]
 
+ACTION_DIM = 2
+"""An action is (v, ω) in [-1, 1]² (``augment.action_to_velocity``): the width of the
+"act" column, of every replay's action and of the policy's output."""
+
 
 class ColumnSpec(NamedTuple):
     """How one column travels and what a receiver requires of it."""

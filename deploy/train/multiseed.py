@@ -41,7 +41,7 @@ from scenaug.common.config.sections import Config, to_dict
 from scenaug.common.errors import CheckpointError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
-from scenaug.common.networks import ACTION_DIM
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
 from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed

@@ -34,7 +34,6 @@ from torch import nn
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.networks import (
-    ACTION_DIM,
     Policy,
     TwinQ,
     ValueNet,
@@ -45,6 +44,7 @@ from scenaug.common.networks import (
 )
 from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import METRIC_NAMES, SACBase
+from scenaug.common.wire.columns import ACTION_DIM
 
 MODULES = ("policy", "q", "v", "v_targ")
 """The networks of a member, by their names in ``SACBase`` and its state dict."""

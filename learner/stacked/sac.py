@@ -40,12 +40,13 @@ import torch
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
-from scenaug.common.networks import ACTION_DIM, Policy
+from scenaug.common.networks import Policy
 from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import DelayedSAC, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.passes import StackedCritic, StackedPolicy, Workspace, stacked_value
+from scenaug.common.wire.columns import ACTION_DIM
 
 
 class StackedForward(NamedTuple):
