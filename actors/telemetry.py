@@ -141,7 +141,7 @@ def log_eval(monitor: Monitor, learner_step: int, report: EvalReport) -> None:
         report.mean_score,
         trajectories={r.key: (specs[r.map_name].name, r.trajectory) for r in report.results},
         success={r.key: float(r.success) for r in report.results},
-        collision={r.key: float(r.outcome == Outcome.COLLIDED) for r in report.results},
+        collided={r.key: float(r.outcome == Outcome.COLLIDED) for r in report.results},
     )
     monitor.text(
         f"eval at {learner_step} updates: mean score {report.mean_score:+.3f}, success {report.success_rate:.0%}",

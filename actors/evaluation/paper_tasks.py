@@ -124,7 +124,7 @@ class EvalReport:
         return {r.key: r.score for r in self.results}
 
     def outcomes(self) -> dict[str, str]:
-        """Task key -> outcome (reached, collision, timeout): a -1 score does not say which."""
+        """Task key -> outcome (reached, collided, timeout): a -1 score does not say which."""
         return {r.key: r.outcome for r in self.results}
 
     def steps(self) -> dict[str, int]:

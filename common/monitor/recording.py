@@ -343,18 +343,20 @@ class Monitor:
         trajectories: Mapping[str, tuple[str, npt.ArrayLike]] | None = None,
         *,
         success: Mapping[str, float] | None = None,
-        collision: Mapping[str, float] | None = None,
+        collided: Mapping[str, float] | None = None,
     ) -> None:
         """Log one evaluation under ``evaluator/``: a score line per task plus the mean, and each
         task's trajectory on its map.
 
         :param trajectories: ``{task: (map_name, (N, 2) xy)}``, drawn at ``maps/<map>/eval/<task>``
             (a task key that starts with ``<map>/``, like ``env1/task1``, loses that prefix there).
-        :param success: optional per-task success rates; ``collision`` likewise.
+        :param success: optional per-task success rates; ``collided`` likewise, the share of
+            episodes that ended :attr:`Outcome.COLLIDED` (logged at ``evaluator/collision/<t>``, a
+            metric path kept as users' recordings have it).
         """
         values = {f"evaluator/score/{t}": s for t, s in per_task_scores.items()} | {"evaluator/score/mean": mean}
         values |= {f"evaluator/success/{t}": s for t, s in (success or {}).items()}
-        values |= {f"evaluator/collision/{t}": s for t, s in (collision or {}).items()}
+        values |= {f"evaluator/collision/{t}": s for t, s in (collided or {}).items()}
         self.scalars(values, learner_step=learner_step, scope=Role.EVALUATOR)
         rec = self._rec
         if rec is not None and not self._closed and trajectories:
