@@ -50,7 +50,7 @@ from scenaug.deploy.robot.rmw_zenoh import RosNode
 from scenaug.deploy.robot.scan import SectorPooler
 
 if TYPE_CHECKING:  # rerun is imported only when --rerun asks for the view
-    from scenaug.common.monitor.robot import DriveView
+    from scenaug.common.monitor.drive_view import DriveView
 
 log = logging.getLogger("scenaug.drive")
 
@@ -391,7 +391,7 @@ def run(args: argparse.Namespace) -> int:
              f"on (radius {guard.radius_m:g} m + margin {guard.margin_m:g} m)" if guard else "off")
     view: DriveView | None = None
     if args.rerun:
-        from scenaug.common.monitor.robot import DriveView
+        from scenaug.common.monitor.drive_view import DriveView
 
         view = DriveView.open(args.rerun, info.lidar.fov_deg, info.lidar.sectors)
     runtime = RuntimeConfig(connect=args.connect, zenoh_config=args.zenoh_config)

@@ -4,7 +4,7 @@
     scenaug study --preset small                   # deploy/study/presets/small.toml, into studies/small
     scenaug study --preset small                   # again, after Ctrl-C or a crash: goes on where it was
 
-What it does, in order (deploy/study/plan.py, deploy/study/runner.py, deploy/study/table.py):
+What it does, in order (deploy/study/plan.py, deploy/study/runner.py, deploy/study/collect.py):
 
 1. plan: every method (a preset or a TOML file, plus its ``--set`` overrides and the
    study's) × seeds S … S+K−1 at ``--steps``; pack each delayed-SAC method's seeds into

@@ -1,4 +1,5 @@
-"""A study's tidy results table, rebuilt from what its members wrote.
+"""The rows of a study's results table (:mod:`scenaug.deploy.study.results`), collected from
+what its members wrote.
 
 Every row comes from a file a member run already keeps, so the table can be
 rebuilt at any time, after any resume, and is never the only copy of a result::

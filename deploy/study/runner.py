@@ -34,7 +34,7 @@ import numpy as np
 from scenaug.common.lifecycle import Status
 from scenaug.deploy.launch.progress import Progress, format_duration
 from scenaug.deploy.study.plan import RUNS_DIR, Action, MethodSpec, RunGroup, StudyPlan, decide, group_facts
-from scenaug.deploy.study.table import history, read_records, score_snapshots, write_results
+from scenaug.deploy.study.collect import history, read_records, score_snapshots, write_results
 from scenaug.deploy.launch.supervisor import ChildSpec, Supervisor
 
 log = logging.getLogger("scenaug.study")

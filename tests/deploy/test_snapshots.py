@@ -17,7 +17,7 @@ import torch
 from scenaug.common.runs import RunPaths
 from scenaug.deploy.evaluate import load_policy
 from scenaug.deploy.train.multiseed import MultiSeedTrainer
-from scenaug.deploy.study.table import snapshot_files
+from scenaug.deploy.study.collect import snapshot_files
 from scenaug.deploy.train.serial import SerialTrainer
 from scenaug.common.checkpoint import load_checkpoint
 from tests.deploy.train.test_train import paths_of, tiny

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from scenaug.common.lifecycle import Status
-from scenaug.deploy.study.table import (
+from scenaug.deploy.study.collect import (
     Member, cache_path, read_cache, record_rows, snapshot_rows, write_cache,
 )  # fmt: skip
 from scenaug.deploy.train.serial import SerialTrainer

@@ -16,7 +16,7 @@ from scenaug.deploy.study.cli import add_arguments, build_plan, prepare, stackab
 from scenaug.deploy.study.plan import (
     Action, GroupFacts, MemberFacts, MethodSpec, RunGroup, StudyPlan, decide, group_facts, pack, plan_differences,
 )  # fmt: skip
-from scenaug.deploy.study.table import history
+from scenaug.deploy.study.collect import history
 
 
 def plan_of(seeds: list[int], *methods: str, steps: int = 3000) -> StudyPlan:
