@@ -31,7 +31,8 @@ from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.evaluation.paper_tasks import EvalReport
 from scenaug.actors.rollout import EpisodeSummary
 from scenaug.common.augment import simulated_radius
-from scenaug.common.maps.catalog import MapSpec, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec
 from scenaug.common.monitor.recording import Monitor, Scope
 from scenaug.common.wire.vocabulary import Controller, Outcome, Role
 

@@ -28,7 +28,8 @@ from navground.learning.config import ControlActionConfig, DefaultObservationCon
 from navground.learning.env import NavgroundEnv
 from navground.sim.state_estimations import LidarStateEstimation
 from scenaug.common.config.sections import EnvConfig
-from scenaug.common.maps.catalog import MapSpec, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec
 
 Segment = tuple[tuple[float, float], tuple[float, float]]
 DiscSpec = tuple[tuple[float, float], float]

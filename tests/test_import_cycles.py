@@ -17,11 +17,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = ("common", "actors", "learner", "deploy")
-DEBT = {("scenaug.common.maps.catalog", "scenaug.common.maps.ros_import")}
-"""The one back edge left (issue 24): ``catalog.load_map`` converts a ROS map .yaml through
-``ros_import``, which builds on ``catalog``, the planner, the suites and the generator.
-Breaking it moves ``load_map`` (and ``check_maps``) above ``ros_import``; until then the test
-drops this edge, so that no other cycle can form."""
 
 _EDGES = """
 import json, grimp
@@ -92,7 +87,5 @@ def cycles(graph: dict[str, list[str]]) -> list[list[str]]:
 def test_no_import_cycles(tmp_path: Path) -> None:
     graph = package_graph(tmp_path)
     assert len(graph) > 100  # the whole package, not an empty one
-    for importer, imported in DEBT:
-        graph[importer].remove(imported)
     found = cycles(graph)
     assert not found, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in found)

@@ -32,7 +32,8 @@ import numpy as np
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, EvaluationStopped, TaskResult, task_result
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 from scenaug.common.wire.vocabulary import Outcome
 
 

@@ -22,7 +22,8 @@ import numpy as np
 from scenaug.common.augment import score
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 

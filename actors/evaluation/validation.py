@@ -33,7 +33,8 @@ import numpy as np
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig, ValidationConfig
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import MapSpec, Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec, Task
 from scenaug.common.maps.reachability import Reachability
 from scenaug.common.seeding import derive_rng
 from scenaug.common.maps.suite_pairs import near_pair

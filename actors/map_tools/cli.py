@@ -24,7 +24,8 @@ from scenaug.actors.map_tools import import_cli
 from scenaug.common.errors import MapError
 from scenaug.common.maps.generator.worlds import FAMILIES, generated_dir, write_world
 from scenaug.common.maps.generator.held_out import SUITE_NAME, build_generated_suite, write_shipped_maps
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, load_map, map_names
+from scenaug.common.maps.catalog import load_map, map_names
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec
 from scenaug.common.maps.eval_suites import Suite, load_suite, suite_names, suites_dir
 
 

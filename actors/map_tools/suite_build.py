@@ -28,7 +28,8 @@ from pathlib import Path
 
 from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.config.sections import EnvConfig, ValidationConfig
-from scenaug.common.maps.catalog import BUILTIN_MAPS, ROBOT_RADIUS_M, Task, eval_tasks, load_map
+from scenaug.common.maps.catalog import BUILTIN_MAPS, eval_tasks, load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, Task
 from scenaug.common.seeding import derive_rng
 from scenaug.common.maps.suite_pairs import draw_pairs
 from scenaug.common.maps.eval_suites import Suite, resolve_map, write_suite

@@ -61,7 +61,7 @@ from scenaug.actors.world.scene import World
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
-from scenaug.common.maps.catalog import MapSpec, Task
+from scenaug.common.maps.spec import MapSpec, Task
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.vocabulary import Outcome
 

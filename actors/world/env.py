@@ -50,7 +50,7 @@ from scenaug.actors.world.scene import LidarBackend, World
 from scenaug.common.augment import ObsLayout, simulated_radius
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
-from scenaug.common.maps.catalog import MapSpec
+from scenaug.common.maps.spec import MapSpec
 
 
 class NavEnv(gym.Env[np.ndarray, np.ndarray]):

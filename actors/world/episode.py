@@ -29,7 +29,8 @@ from scenaug.common.frames import goal_polar
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
-from scenaug.common.maps.catalog import MapSpec, Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec, Task
 
 START_MARGIN_M = 0.1
 """Imagined clearance beyond the robot radius required at a random start."""

@@ -25,7 +25,7 @@ import numpy.typing as npt
 from PIL import Image, ImageDraw, ImageFont
 
 from scenaug.actors.world.robot import Pose
-from scenaug.common.maps.catalog import MapSpec
+from scenaug.common.maps.spec import MapSpec
 
 Frame = npt.NDArray[np.uint8]
 """An RGB image (H, W, 3)."""

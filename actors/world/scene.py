@@ -28,7 +28,7 @@ from scenaug.actors.world.robot import Pose, arc_pose, first_contact
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.errors import MapError
 from scenaug.common.frames import goal_polar
-from scenaug.common.maps.catalog import MapSpec
+from scenaug.common.maps.spec import MapSpec
 
 LidarBackend = Literal["numpy", "pymunk"]
 

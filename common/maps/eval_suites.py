@@ -45,8 +45,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, BUILTIN_MAPS, MapSpec, Task, load_map, placement_problem, read_json_file, unknown_key
-from scenaug.common.maps.planning import shortest_path_length
+from scenaug.common.maps.catalog import BUILTIN_MAPS, load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Task, placement_problem, read_json_file, unknown_key
+from scenaug.common.maps.planning import optimal_length
 
 _TOP_KEYS = ("name", "description", "seed", "episodes")
 _EPISODE_KEYS = ("map", "family", "task", "optimal_length_m")
@@ -205,14 +206,6 @@ def parse_suite(data: Any, src: str, base_dir: Path | None = None, robot_radius_
 
 
 # ---------------------------------------------------------------- building
-
-
-def optimal_length(spec: MapSpec, task: Task, robot_radius_m: float = ROBOT_RADIUS_M) -> float:
-    """The task's shortest feasible path length; MapError when the goal is unreachable."""
-    length = shortest_path_length(spec, task.start_xy, task.goal_xy, robot_radius_m)
-    if length is None:
-        raise MapError(f"map {spec.name}: task {task.name}: goal {task.goal_xy} unreachable from {task.start_xy}")
-    return length
 
 
 def write_suite(

@@ -41,7 +41,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from scenaug.common.maps.catalog import MapSpec, Point
+from scenaug.common.errors import MapError
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task
 
 ARC_SIDES = 32
 """Sides of the polygon that stands for the robot's disc (see the module docstring)."""
@@ -585,3 +586,11 @@ def _length(spec: MapSpec, start: Point, goal: Point, radius_m: float) -> float 
     """Cached: a pair generator checks a pair's path, then its writer stores the same length."""
     path = shortest_path(spec, start, goal, radius_m)
     return None if path is None else path_length(path)
+
+
+def optimal_length(spec: MapSpec, task: Task, robot_radius_m: float = ROBOT_RADIUS_M) -> float:
+    """The task's shortest feasible path length; MapError when the goal is unreachable."""
+    length = shortest_path_length(spec, task.start_xy, task.goal_xy, robot_radius_m)
+    if length is None:
+        raise MapError(f"map {spec.name}: task {task.name}: goal {task.goal_xy} unreachable from {task.start_xy}")
+    return length

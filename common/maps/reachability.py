@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from scenaug.common.maps.geometry import polygon_signed_distance
-from scenaug.common.maps.catalog import MapSpec, Point
+from scenaug.common.maps.spec import MapSpec, Point
 
 GRID_CELL_M = 0.05
 """Cell size of the reachability grid: finer than the narrowest gap a 0.2 m robot can pass."""

@@ -52,7 +52,7 @@ import numpy.typing as npt
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps.generator.worlds import map_text
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, parse_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, parse_map
 from scenaug.common.maps.occupancy import (
     UnknownAs, boundary_segments, clean, image_path, read_map_yaml, read_yaml, rectangles,
 )
@@ -60,7 +60,7 @@ from scenaug.common.maps.occupancy import OccupancyGrid
 from scenaug.common.runs import atomic_write_text
 from scenaug.common.seeding import derive_rng
 from scenaug.common.maps.suite_pairs import FreeCells, draw_pairs
-from scenaug.common.maps.eval_suites import optimal_length
+from scenaug.common.maps.planning import optimal_length
 
 log = logging.getLogger(__name__)
 

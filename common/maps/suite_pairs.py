@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, Point, Task
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task
 from scenaug.common.maps.planning import line_of_sight, shortest_path_length
 
 MAX_DRAWS_PER_PAIR = 20000

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenaug.common.maps.catalog import MapSpec
+from scenaug.common.maps.spec import MapSpec
 from scenaug.common.maps.eval_suites import PAPER8
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.report.data import Table

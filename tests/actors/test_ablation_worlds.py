@@ -17,7 +17,8 @@ from scenaug.actors.member_rollout import MemberRollout, trainer_env_seed
 from scenaug.actors.world.scene import World
 from scenaug.common.augment import pinned_worlds
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, load_config
-from scenaug.common.maps.catalog import Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import Task
 
 SHORT = EnvConfig(max_steps=1)
 """Episodes of ceil(rho) steps (the cap scales with rho): many episodes in few steps."""

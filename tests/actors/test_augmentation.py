@@ -20,7 +20,8 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.actors.pid import pid_action
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, WarmupConfig
-from scenaug.common.maps.catalog import Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import Task
 
 CFG = EnvConfig(reward="dense", max_steps=60, scale_max_steps_with_rho=False)
 LAYOUT = ObsLayout.from_env(CFG)

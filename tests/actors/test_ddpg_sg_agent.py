@@ -24,7 +24,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, load_config
 from scenaug.common.ddpg_networks import SWITCH_PREFIX, ddpg_weights
 from scenaug.common.errors import WeightsError
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 from scenaug.common.wire.vocabulary import Controller
 
 ROOM = 8.0

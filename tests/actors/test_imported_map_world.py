@@ -11,7 +11,7 @@ import pytest
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.maps.ros_import import geometry
-from scenaug.common.maps.catalog import MapSpec, parse_map
+from scenaug.common.maps.spec import MapSpec, parse_map
 from scenaug.common.maps.occupancy import clean, read_map_yaml
 
 OFFICE = Path(__file__).resolve().parents[1] / "common" / "data" / "office.yaml"

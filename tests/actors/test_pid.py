@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from scenaug.actors.world.env import NavEnv
 from scenaug.actors.pid import pid_action
 from scenaug.common.config.sections import WarmupConfig
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 
 ROOM = 8.0
 MARGIN = 0.7

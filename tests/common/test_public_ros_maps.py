@@ -25,7 +25,8 @@ from PIL import Image
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.errors import MapError
 from scenaug.common.maps.ros_import import TASK_MARGIN_M, ImportOptions, cache_dir, import_map
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, load_map, parse_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, parse_map
 from scenaug.common.config.method import ValidationConfig
 from scenaug.common.maps.occupancy import read_map_yaml
 from tests.ros_maps import MAP_SAVER_KEYS, write_ros_map

@@ -10,7 +10,7 @@ import torch
 
 from scenaug.actors.evaluation.suite_episodes import evaluate_suite
 from scenaug.common.lifecycle import Status
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 from scenaug.common.maps.eval_suites import load_suite, suite_names, write_suite
 from scenaug.deploy.cli import main
 from scenaug.deploy.evaluate import chosen_suites, load_policy

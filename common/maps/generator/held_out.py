@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, Task
 from scenaug.common.maps.generator.worlds import generated_dir, shipped, world_name, write_world
 from scenaug.common.maps.eval_suites import Suite, write_suite
 

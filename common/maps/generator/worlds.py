@@ -38,7 +38,7 @@ from scenaug.common.errors import MapError
 from scenaug.common.maps.generator.families import FAMILIES as BUILDERS
 from scenaug.common.maps.generator.families import Draft
 from scenaug.common.maps.planning import shortest_path_length
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, Point, Task, parse_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task, parse_map
 from scenaug.common.maps.reachability import ClearanceGrid, bottleneck_clearance, solvable
 from scenaug.common.seeding import derive_rng
 

@@ -16,7 +16,8 @@ import pytest
 
 from scenaug.actors.evaluation.paper_tasks import EvalReport, evaluate, run_task
 from scenaug.common.config.sections import EnvConfig
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 
 FORWARD = np.array([1.0, 0.0], np.float32)
 STOP = np.array([-1.0, 0.0], np.float32)

@@ -23,7 +23,7 @@ from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, EnvConfig
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 from scenaug.deploy.evaluate import load_policy
 
 CHECKPOINT = Path(__file__).resolve().parents[2] / "deploy" / "data" / "env3_sac_sr.pt"

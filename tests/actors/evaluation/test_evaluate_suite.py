@@ -14,7 +14,7 @@ from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, EvaluationS
 from scenaug.actors.evaluation.suite_episodes import evaluate_suite
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, EnvConfig
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 from scenaug.common.maps.eval_suites import SuiteEpisode, load_suite, write_suite
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.evaluate import load_policy

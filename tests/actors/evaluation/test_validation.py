@@ -19,7 +19,8 @@ from scenaug.actors.evaluation.validation import Reachability, near_test_task, v
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, Config, EnvConfig, ValidationConfig, WarmupConfig, load_config
 from scenaug.common.errors import ConfigError, MapError
-from scenaug.common.maps.catalog import MapSpec, Task, eval_tasks, load_map, parse_map
+from scenaug.common.maps.catalog import eval_tasks, load_map
+from scenaug.common.maps.spec import MapSpec, Task, parse_map
 
 CFG = Config()
 SUITE = validation_tasks(CFG.env, CFG.validation)

@@ -18,7 +18,8 @@ from scenaug.actors.pid import pid_action
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, WarmupConfig
 from scenaug.common.errors import ActionError, MapError
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 from scenaug.common.seeding import derive_seed
 
 FULL = np.array([1.0, 0.0], dtype=np.float32)

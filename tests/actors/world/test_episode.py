@@ -21,7 +21,8 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
-from scenaug.common.maps.catalog import Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import Task
 
 CFG = EnvConfig(reward="dense", max_steps=3, scale_max_steps_with_rho=True)
 WORLD = World(load_map("env1"), CFG)

@@ -12,7 +12,8 @@ from scenaug.actors.world.lidar import Lidar, pool_min, reference_scan
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig
 from scenaug.common.errors import ConfigError, MapError
-from scenaug.common.maps.catalog import MapSpec, load_map, parse_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec, parse_map
 
 CFG = EnvConfig()
 

@@ -21,7 +21,8 @@ from scenaug.actors.world.env import NavEnv
 from scenaug.actors.world.render import BLOCK_PX, MapCanvas, caption
 from scenaug.actors.world.viewer import DisplayUnavailable
 from scenaug.common.config.sections import EnvConfig
-from scenaug.common.maps.catalog import BUILTIN_MAPS, Task, load_map
+from scenaug.common.maps.catalog import BUILTIN_MAPS, load_map
+from scenaug.common.maps.spec import Task
 
 # In env1's open space: nothing within 1 m, the bottom wall 0.5 m ahead when facing down.
 OPEN = Task("open", (6.0, 0.5), -math.pi / 2, (6.5, 2.0))

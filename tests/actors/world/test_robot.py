@@ -13,7 +13,7 @@ from scenaug.actors.world.robot import arc_pose, arc_poses, first_contact
 from scenaug.common.frames import wrap_angle
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig
-from scenaug.common.maps.catalog import parse_map
+from scenaug.common.maps.spec import parse_map
 
 CFG = EnvConfig()
 WALL_X = 2.0

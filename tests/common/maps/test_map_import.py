@@ -14,7 +14,8 @@ from PIL import Image
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps.ros_import import ImportOptions, TASK_MARGIN_M, cache_dir, import_map, write_map
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, load_map, parse_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, parse_map
 from scenaug.common.maps.planning import line_of_sight, shortest_path_length
 from scenaug.common.maps.reachability import solvable
 from scenaug.common.maps.eval_suites import map_suite

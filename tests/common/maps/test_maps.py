@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import BUILTIN_MAPS, eval_tasks, load_map, map_names, parse_map
+from scenaug.common.maps.catalog import BUILTIN_MAPS, eval_tasks, load_map, map_names
+from scenaug.common.maps.spec import parse_map
 
 T_MAX, STEP_M = 800, 0.1  # eval cap, and v_max * control period
 
@@ -160,7 +161,7 @@ def test_all_obstacles_at_once_measure_as_each_alone() -> None:
     """MapSpec.clearance and placement checks measure every obstacle in one pass (an imported
     warehouse's file took 18 s to load with one call per rectangle); the figures are the same."""
     from scenaug.common.maps.geometry import polygon_signed_distance
-    from scenaug.common.maps.catalog import obstacle_signed_distances
+    from scenaug.common.maps.spec import obstacle_signed_distances
 
     for name in ("env1", "env2", "env3", "env4"):
         spec = load_map(name)

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from scenaug.common.maps.catalog import BUILTIN_MAPS, MapSpec, Polygon, load_map
+from scenaug.common.maps.catalog import BUILTIN_MAPS, load_map
+from scenaug.common.maps.spec import MapSpec, Polygon
 from scenaug.common.maps.planning import ARC_SIDES, line_of_sight, path_length, shortest_path, shortest_path_length
 
 R = 0.2

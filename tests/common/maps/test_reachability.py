@@ -7,7 +7,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from scenaug.common.maps.catalog import load_map, parse_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import parse_map
 from scenaug.common.maps.reachability import ClearanceGrid, bottleneck_clearance, label_parts, solvable
 
 

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import Task, eval_tasks, load_map, placement_problem
+from scenaug.common.maps.catalog import eval_tasks, load_map
+from scenaug.common.maps.spec import Task, placement_problem
 from scenaug.common.maps.planning import line_of_sight, shortest_path_length
 from scenaug.common.maps.suite_pairs import near_pair
 from scenaug.common.maps.eval_suites import load_suite, suite_names, write_suite

@@ -13,7 +13,7 @@ import torch
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, load_config, to_dict
-from scenaug.common.maps.catalog import Task
+from scenaug.common.maps.spec import Task
 from scenaug.common.networks import build_policy, policy_weights
 from scenaug.deploy.robot.cdr import Goal, Odom, Scan
 from scenaug.deploy.robot.drive import Controller

@@ -24,7 +24,8 @@ from scenaug.common.maps.generator.worlds import (
     straight_line_blocked,
     world_name,
 )
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, load_map, parse_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, parse_map
 from scenaug.common.maps.reachability import solvable
 
 R = ROBOT_RADIUS_M
