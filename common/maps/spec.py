@@ -372,3 +372,12 @@ def read_json_file(path: Path, what: str) -> Any:
         raise MapError(f"{what} {path}: cannot read: {exc}") from exc
     except json.JSONDecodeError as exc:
         raise MapError(f"{what} {path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
+
+
+def map_text(data: dict[str, Any]) -> str:
+    """The file bytes of a generated (or imported) map: one obstacle, task or wall per line,
+    sorted nowhere, so that the same dict always gives the same text."""
+    head = [f" {json.dumps(key)}: {json.dumps(data[key])}" for key in ("name", "description", "bounds")]
+    lists = [key for key in ("obstacles", "tasks", "walls") if key in data]
+    body = [f' "{key}": [\n' + ",\n".join(f"  {json.dumps(item)}" for item in data[key]) + "\n ]" for key in lists]
+    return "{\n" + ",\n".join([*head, *body]) + "\n}\n"

@@ -14,7 +14,8 @@ from scenaug.actors import demo
 
 from scenaug.actors.map_tools import cli as maps_cli
 from scenaug.common.errors import ConfigError, MapError
-from scenaug.common.maps.generator.worlds import generate, map_text
+from scenaug.common.maps.generator.worlds import generate
+from scenaug.common.maps.spec import map_text
 from scenaug.common.maps.catalog import load_map
 
 

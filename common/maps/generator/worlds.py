@@ -26,7 +26,6 @@ rebuild`` rewrites them and the suite file (``common/maps/generator/held_out.py`
 
 from __future__ import annotations
 
-import json
 import math
 from importlib import resources
 from pathlib import Path
@@ -38,7 +37,7 @@ from scenaug.common.errors import MapError
 from scenaug.common.maps.generator.families import FAMILIES as BUILDERS
 from scenaug.common.maps.generator.families import Draft
 from scenaug.common.maps.planning import shortest_path_length
-from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task, parse_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task, map_text, parse_map
 from scenaug.common.maps.reachability import ClearanceGrid, bottleneck_clearance, solvable
 from scenaug.common.seeding import derive_rng
 
@@ -176,15 +175,6 @@ def narrowest_gap_m(spec: MapSpec, start: Point, goal: Point) -> float:
 
 
 # ---------------------------------------------------------------- files
-
-
-def map_text(data: dict[str, Any]) -> str:
-    """The file bytes of a generated (or imported) map: one obstacle, task or wall per line,
-    sorted nowhere, so that the same dict always gives the same text."""
-    head = [f" {json.dumps(key)}: {json.dumps(data[key])}" for key in ("name", "description", "bounds")]
-    lists = [key for key in ("obstacles", "tasks", "walls") if key in data]
-    body = [f' "{key}": [\n' + ",\n".join(f"  {json.dumps(item)}" for item in data[key]) + "\n ]" for key in lists]
-    return "{\n" + ",\n".join([*head, *body]) + "\n}\n"
 
 
 def write_world(family: str, seed: int, out_dir: Path) -> Path:
