@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from scenaug.common.runs import RunPaths, write_text_safely
-from scenaug.common.wire.checks import metric_name
+from scenaug.common.wire.messages import metric_name
 from scenaug.learner.algorithm import Algorithm, Replay
 from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet.config_server import ConfigServer
@@ -96,7 +96,7 @@ def learner_stats(svc: LearnerService) -> dict[str, float | int | str]:
 
 def accepted_key(ident: str) -> str:
     """``learner/accepted/<actor id>:<incarnation>``: the full identity when it fits a metrics
-    key (always, for identities accepted now: :data:`~scenaug.common.wire.checks.MAX_METRIC_NAME_CHARS`),
+    key (always, for identities accepted now: :data:`~scenaug.common.wire.messages.MAX_METRIC_NAME_CHARS`),
     a stable short form for one an older learner stored (``learner_summary.json`` keeps it whole)."""
     return metric_name(f"learner/accepted/{ident}")
 

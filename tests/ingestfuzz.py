@@ -38,8 +38,7 @@ from wireedits import TREE_EDITS, mutate_tree
 from wiretree import Reasons
 
 from scenaug.common.runs import Identity
-from scenaug.common.wire.checks import MAX_SEQ
-from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.messages import MAX_SEQ, TransitionBatch
 from scenaug.learner.fleet.credit import CreditLedger
 from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.rate_limiter import RateLimiter

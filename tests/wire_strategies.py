@@ -17,17 +17,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from wirefuzz import ACT_DIM, OBS_DIM
 
-from scenaug.common.wire.checks import (
+from scenaug.common.wire.messages import (
     MAX_DIFFERENCES,
     MAX_ID_BYTES,
     MAX_ID_CHARS,
     MAX_INCARNATION_CHARS,
     MAX_SEQ,
-    MAX_TEXT_CHARS,
-)
-from scenaug.common.wire.columns import TransitionColumns
-from scenaug.common.wire.messages import (
     MAX_STAGE,
+    MAX_TEXT_CHARS,
     ConfigJoin,
     Control,
     EvalResult,
@@ -38,6 +35,7 @@ from scenaug.common.wire.messages import (
     Stats,
     TransitionBatch,
 )
+from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
 U64 = 2**64 - 1
@@ -48,7 +46,7 @@ key_chunks = st.text(
 ) | st.text(st.characters(min_codepoint=0x21, max_codepoint=0x7E, exclude_characters="*$/#?@"), min_size=1,
             max_size=MAX_ID_CHARS)  # fmt: skip
 """Any actor id (or incarnation, up to its own limit) a TransitionBatch may carry: a key chunk
-(:func:`~scenaug.common.wire.checks.id_problem`), up to 128 ASCII characters or 200 bytes of any."""
+(:func:`~scenaug.common.wire.messages.id_problem`), up to 128 ASCII characters or 200 bytes of any."""
 counters = st.integers(0, U64)
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 f64 = st.floats(allow_nan=False, allow_infinity=False)

@@ -28,11 +28,13 @@ import msgpack
 import numpy as np
 
 from scenaug.common.seeding import derive_rng
-from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_ID_CHARS, MAX_METRIC_NAME_CHARS, MAX_SEQ, MAX_TEXT_CHARS
-from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.messages import (
+    MAX_DIFFERENCES,
+    MAX_ID_CHARS,
+    MAX_METRIC_NAME_CHARS,
+    MAX_SEQ,
     MAX_STAGE,
+    MAX_TEXT_CHARS,
     ConfigJoin,
     Control,
     EvalResult,
@@ -45,6 +47,8 @@ from scenaug.common.wire.messages import (
     Stats,
     TransitionBatch,
 )
+from scenaug.common.wire.codec import Codec
+from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import OUTCOMES, ROLES, Controller
 
 __all__ = ["derive_rng"]
@@ -59,7 +63,7 @@ MAX_ROWS = 32
 """Rows of a generated batch: small, so that 10k batches take seconds."""
 
 _ID_CHARS = "abcdefghijklmnopqrstuvwxyz0123456789-_.:é中"
-"""No ``/``: an actor id or an incarnation is one key chunk (common/wire/checks.py ``id_problem``)."""
+"""No ``/``: an actor id or an incarnation is one key chunk (common/wire/messages.py ``id_problem``)."""
 F32_EDGES = np.array([0.0, -0.0, 1e-45, -1e-45, 3.4028235e38, -3.4028235e38, 1.0, -1.0], np.float32)
 
 

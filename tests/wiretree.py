@@ -27,8 +27,7 @@ from typing import Any
 import numpy as np
 from wirefuzz import CODEC, MESSAGE_TYPES, decoded, derive_rng, pick, too_long, valid_message
 
-from scenaug.common.wire.checks import MAX_SEQ
-from scenaug.common.wire.messages import MAX_STAGE, SCHEMA_VERSION, Message, PolicyWeights, Stats
+from scenaug.common.wire.messages import MAX_SEQ, MAX_STAGE, SCHEMA_VERSION, Message, PolicyWeights, Stats
 
 Reasons = frozenset[str] | None
 Body = dict[Any, Any]

@@ -35,7 +35,7 @@ from scenaug.common.config.method import (
 )
 from scenaug.common.config.typed import build_dataclass, check_choices, merge_override, parse_override
 from scenaug.common.config.typed import check as _check
-from scenaug.common.wire.checks import id_problem
+from scenaug.common.wire.messages import id_problem
 
 RewardKind = Literal["sparse", "dense"]
 Device = Literal["cpu", "cuda", "auto"]

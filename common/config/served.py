@@ -51,8 +51,7 @@ from scenaug.common.config.sections import Config, load_config, to_dict
 from scenaug.common.errors import ConfigError
 from scenaug.common.runs import config_fingerprint
 from scenaug.common.config.typed import flatten, unflatten
-from scenaug.common.wire.checks import MAX_TEXT_CHARS
-from scenaug.common.wire.messages import ConfigValue, RunConfig
+from scenaug.common.wire.messages import MAX_TEXT_CHARS, ConfigValue, RunConfig
 
 
 class KeyClass(str, Enum):

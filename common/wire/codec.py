@@ -6,7 +6,7 @@ little-endian bytes]`` and come back as read-only ``np.frombuffer`` views.
 :meth:`Codec.decode` checks size, msgpack framing (read within the bounds of
 :mod:`~scenaug.common.wire.reader`), version, type and the field
 set before a message class validates its own contents, so a payload is either
-returned whole or rejected with a :class:`~scenaug.common.wire.checks.MessageError`::
+returned whole or rejected with a :class:`~scenaug.common.wire.messages.MessageError`::
 
     >>> codec = Codec(obs_dim=34, act_dim=2)
     >>> msg = Stats(role="actor", sender_id="a0", metrics={"actor/steps": 10})
@@ -15,7 +15,7 @@ returned whole or rejected with a :class:`~scenaug.common.wire.checks.MessageErr
     >>> codec.decode(b"\\x93garbage")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    scenaug.common.wire.checks.MessageError: garbage: not a msgpack message (...)
+    scenaug.common.wire.messages.MessageError: garbage: not a msgpack message (...)
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ payload (reason ``structure``) as soon as it holds more than any message could::
     >>> read_message(msgpack.packb({"a": [[]] * 70_000}), WireLimits(max_bytes=10**6, max_depth=2))
     Traceback (most recent call last):
     ...
-    scenaug.common.wire.checks.MessageError: a: a list of 70000 values would pass the 65536 values a message may hold
+    scenaug.common.wire.messages.MessageError: a: a list of 70000 values would pass the 65536 values a message may hold
 """
 
 from __future__ import annotations

@@ -27,14 +27,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from scenaug.common.errors import ConfigError
-from scenaug.common.wire.checks import id_problem
+from scenaug.common.wire.messages import id_problem
 from scenaug.common.wire.vocabulary import ROLES
 
 ROOT = "scenaug"
 
 def validate_id(value: str, what: str = "id") -> str:
     """Return ``value`` if it is a valid single key chunk, else raise ConfigError
-    (the rule, and :data:`~scenaug.common.wire.checks.MAX_ID_CHARS`, are :func:`~scenaug.common.wire.checks.id_problem`)."""
+    (the rule, and :data:`~scenaug.common.wire.messages.MAX_ID_CHARS`, are :func:`~scenaug.common.wire.messages.id_problem`)."""
     problem = id_problem(value)
     if problem is not None:
         shown = f"{value[:20]!r}..." if isinstance(value, str) and len(value) > 20 else repr(value)

@@ -32,9 +32,8 @@ from scenaug.common.config.served import (
     JoinPlan, admission_line, config_from_values, plan_join, refusal_line, run_config_message,
 )  # fmt: skip
 from scenaug.common.transport import Transport
-from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
+from scenaug.common.wire.messages import MAX_DIFFERENCES, MAX_TEXT_CHARS, ConfigJoin, JoinVerdict
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.fleet.admission import Admitted, Refused

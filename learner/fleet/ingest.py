@@ -23,7 +23,7 @@ Every payload on ``transitions/<actor>`` goes through :meth:`Ingest.accept`:
    and count episodes ended (for the fleet-wide warm-up).
 
 Every payload offered is either returned (its new rows stored) or counted once in
-``rejections`` under one :class:`~scenaug.common.wire.checks.Reason`, so
+``rejections`` under one :class:`~scenaug.common.wire.messages.Reason`, so
 accepted + rejected = offered; the learner's stats show them as
 ``learner/rejected/<reason>``. The transport never calls the replay buffer
 directly, so the same code is used by the service and by the tests without

@@ -27,9 +27,8 @@ import numpy as np
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import load_config
 from scenaug.common.runs import Identity, config_fingerprint
-from scenaug.common.wire.checks import MAX_ID_CHARS, MAX_METRIC_NAME_CHARS
+from scenaug.common.wire.messages import MAX_ID_CHARS, MAX_METRIC_NAME_CHARS, TransitionBatch
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import TransitionBatch
 from scenaug.common.wire.topics import Topics
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.summary import accepted_key

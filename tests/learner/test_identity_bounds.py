@@ -15,15 +15,16 @@ from scenaug.common.config.sections import LimiterConfig
 from scenaug.common.errors import ConfigError
 from scenaug.common.config.cli_options import check_id_flags
 from scenaug.common.runs import Identity
-from scenaug.common.wire.checks import (
+from scenaug.common.wire.messages import (
     MAX_ID_BYTES,
     MAX_ID_CHARS,
     MAX_INCARNATION_CHARS,
     MAX_METRIC_NAME_CHARS,
+    Stats,
+    TransitionBatch,
     metric_name,
 )
 from scenaug.common.wire.codec import Codec
-from scenaug.common.wire.messages import Stats, TransitionBatch
 from scenaug.common.wire.topics import Topics
 from scenaug.learner.fleet.admission import Admissions
 from scenaug.learner.fleet.credit import CreditLedger

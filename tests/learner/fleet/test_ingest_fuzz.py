@@ -18,8 +18,7 @@ from ingestfuzz import ACTORS, STEP_KINDS, IngestRig
 from wirefuzz import CODEC, FINGERPRINT, decoded, derive_rng, packed, valid_batch
 from wireedits import TREE_EDITS, applicable_edits
 
-from scenaug.common.wire.checks import Reason
-from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.messages import Reason, TransitionBatch
 from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.replay.uniform import ReplayBuffer
 
