@@ -1,10 +1,6 @@
-"""The catalog of maps: the ones that ship, and loading one by name or by file.
-
-The four maps of the paper ship in ``common/maps/*.json`` (generated worlds under
-``common/maps/generated/``); a user loads their own by path, a map .json
-(:mod:`scenaug.common.maps.spec` says its format) or a ROS map .yaml, converted once by
-:mod:`scenaug.common.maps.ros_import` and then loaded from its cache. This module sits above
-both, so that neither imports it back.
+"""The catalog of maps: the four that ship (``common/maps/*.json``, generated worlds under
+``generated/``) and loading one by name or by file, a map .json (format: :mod:`scenaug.common.maps.spec`)
+or a ROS map .yaml (:mod:`scenaug.common.maps.ros_import`, converted once, then cached).
 
     >>> [t.name for t in load_map("env1").tasks]
     ['env1/task1', 'env1/task2']
