@@ -6,11 +6,11 @@ The role's body calls it first, before it builds anything from the config::
     service = ActorService(cfg, ...)
 
 1. ask ``config`` for the learner's :class:`~scenaug.common.wire.messages.RunConfig`
-   and build it (:func:`~scenaug.common.served_config.served_config`: a garbled,
+   and build it (:func:`~scenaug.common.config.served.served_config`: a garbled,
    hostile or forged reply is one ConfigError line, and nothing runs on it);
 2. make this process's own config. **No --config given** is
-   :func:`~scenaug.common.runargs.given_preset` false (``--config`` left at its
-   :class:`~scenaug.common.runargs.DefaultPreset`): the own config is then the
+   :func:`~scenaug.common.config.cli_options.given_preset` false (``--config`` left at its
+   :class:`~scenaug.common.config.cli_options.DefaultPreset`): the own config is then the
    learner's (its HOST keys, e.g. the learner's endpoint and rerun sink, at their
    defaults) with this command line's ``--set`` and flags on top. With ``--config``, it
    is that config with ``--set`` and flags, as the shell loaded it;
@@ -18,7 +18,7 @@ The role's body calls it first, before it builds anything from the config::
    key by key, logs the outcome and answers a JoinVerdict. A refusal is the one line
    both sides print (a ConfigError here: exit 2);
 4. run with the learner's config plus this process's own per-process and host keys
-   (:meth:`~scenaug.common.served_config.JoinPlan.effective`), and say so in one line.
+   (:meth:`~scenaug.common.config.served.JoinPlan.effective`), and say so in one line.
 
 Each wait for the learner is said after half a second and every few seconds, ends on
 Ctrl-C (None), and ``--connect-timeout`` bounds it as it bounds the wait for the router.

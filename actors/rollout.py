@@ -15,7 +15,7 @@ only for reach and crash, so that a timeout bootstraps.
 
 The bookkeeping of a group of worlds (episode ids, steps, returns, counters,
 recent outcomes) is an :class:`EpisodeLedger`: a Rollout keeps one for its K
-worlds, and the multi-seed :class:`~scenaug.actors.members.MemberRollout` one
+worlds, and the multi-seed :class:`~scenaug.actors.member_rollout.MemberRollout` one
 per member over that member's slice of a shared env.
 """
 

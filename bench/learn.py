@@ -4,7 +4,7 @@
     .venv/bin/python bench/learn.py --steps 3000            # smoke run
     .venv/bin/python bench/learn.py --methods sac_saug --seed 1 --set replay.min_size=500
 
-Each method is one :class:`scenaug.deploy.train.SerialTrainer` run (the same
+Each method is one :class:`scenaug.deploy.train.serial.SerialTrainer` run (the same
 code as ``scenaug train --config <method>``), seeded, under
 ``<run-dir>/bench-<method>-s<seed>-<stamp>/`` with its checkpoint, eval.jsonl
 and the trainer's own output in train.log. While it runs this prints one line

@@ -3,7 +3,7 @@
     .venv/bin/python bench/replay_log.py [--rows 200000] [--rounds 3] [--fsync-period-s 1]
 
 One process, no zenoh: pre-encoded TransitionBatches go through the learner's
-:class:`~scenaug.learner.ingest.Ingest` (decode, validate, exactly-once, replay insert)
+:class:`~scenaug.learner.fleet.ingest.Ingest` (decode, validate, exactly-once, replay insert)
 into a ReplayBuffer, with the replay log (append per batch; ``tick`` per batch, which
 fsyncs and commits every ``--fsync-period-s``) and, as the baseline in the same run,
 without it; rounds alternate, and the medians are reported. The ratio is the log's

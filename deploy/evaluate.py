@@ -1,7 +1,7 @@
 """`scenaug eval`: score a saved policy on its run's test tasks or on eval suites, offline.
 
 Without ``--suite`` or ``--map`` it scores the tasks the run was tested on while it trained
-(``eval.suite``, :func:`scenaug.common.suites.chosen_test_suite`): the 8 tasks for a run on a
+(``eval.suite``, :func:`scenaug.common.maps.eval_suites.chosen_test_suite`): the 8 tasks for a run on a
 built-in map, the training map's own tasks otherwise (said in one line).
 
 Takes any checkpoint the tool writes: ``best.pt`` (the policy best on validation),
@@ -18,12 +18,12 @@ Nothing is unpickled: ``torch.load(weights_only=True)`` reads plain tensors.
     scenaug eval runs/<run>/best.pt --map lab.yaml       # the tasks stored in a map (a ROS map, a .json, a name)
 
 With ``--suite`` (repeatable; a shipped name, ``all``, or a suite file), every
-suite's episodes run batched (:func:`scenaug.actors.evaluate_suite.evaluate_suite`;
+suite's episodes run batched (:func:`scenaug.actors.evaluation.suite_episodes.evaluate_suite`;
 ``--exact`` calls the policy one observation at a time, equal to the 8-task loop bit
 for bit), and a table per suite gives mean S, success, SPL and the collided and
 timeout shares, then the same per family; ``--json`` writes one row per episode.
 ``--map`` (repeatable) scores a map's own tasks the same way, as the suite ``map:<name>``
-(:func:`scenaug.common.suites.map_suite`).
+(:func:`scenaug.common.maps.eval_suites.map_suite`).
 """
 
 from __future__ import annotations

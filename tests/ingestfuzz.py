@@ -2,9 +2,9 @@
 
 :class:`IngestRig` wires what :class:`~scenaug.learner.service.LearnerService`
 wires, minus zenoh: a :class:`~scenaug.common.wire.codec.Codec`, the
-:class:`~scenaug.learner.ingest.Ingest` with this learner's config fingerprint
-and the bound of a real :class:`~scenaug.learner.credit.CreditLedger`, and a
-real :class:`~scenaug.learner.replay.ReplayBuffer`. A few actor incarnations send
+:class:`~scenaug.learner.fleet.ingest.Ingest` with this learner's config fingerprint
+and the bound of a real :class:`~scenaug.learner.fleet.credit.CreditLedger`, and a
+real :class:`~scenaug.learner.replay.uniform.ReplayBuffer`. A few actor incarnations send
 honest batches, and :meth:`IngestRig.step` mixes in hostile ones: resends,
 overlaps, out-of-order pairs, gaps, jumps past the credit, another config's
 fingerprint, another actor's id, another message type, and every structured

@@ -1,6 +1,6 @@
 """`scenaug evaluator`: scores the learner's latest weights on the run's test tasks
 (``eval.suite``: the 8 fixed tasks on a built-in map, else the training map's own,
-:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite
+:func:`scenaug.common.maps.eval_suites.chosen_test_suite`) and on the validation suite
 (:mod:`scenaug.actors.evaluation.validation`).
 
 It follows the weights like an actor does and runs :func:`evaluate` (the

@@ -4,7 +4,7 @@ The multi-seed trainer scores K members at each evaluation. Run one by one,
 that is K x tasks single-robot episodes, each scanning one pose per LiDAR call.
 Here all K copies of a map's tasks share one :class:`BatchedNavEnv` (rho = 1,
 the evaluation cap, augmentation off, each world started on its task as
-:func:`~scenaug.actors.evaluate.run_task` starts it), stepped until every copy
+:func:`~scenaug.actors.evaluation.paper_tasks.run_task` starts it), stepped until every copy
 has ended, with one LiDAR call per step for every running copy::
 
     reports = evaluate_members([act_0, act_1, act_2], cfg.env)          # the 8 test tasks

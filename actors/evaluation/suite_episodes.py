@@ -4,7 +4,7 @@ A suite holds hundreds of episodes on many maps (``env1-50`` … ``generated-100
 Run one by one, each step scans one pose and calls the policy on one
 observation. Here each map's episodes share one :class:`BatchedNavEnv`
 (rho = 1, the evaluation cap, augmentation off, each world started on its
-task as :func:`~scenaug.actors.evaluate.run_task` starts it); at every step
+task as :func:`~scenaug.actors.evaluation.paper_tasks.run_task` starts it); at every step
 the running worlds of *all* maps are stepped together: one policy call on
 their stacked observations (n, dim), then one LiDAR call per map::
 

@@ -4,8 +4,8 @@
     scenaug maps import lab.yaml --min-blob 4 --inflate 0.05 --pairs 50 --seed 1 --unknown free
     scenaug maps show lab.json --png lab.png                      # or the YAML itself: converted once, cached
 
-The conversion is :func:`scenaug.common.map_import.import_map`; this shell
-parses the flags into :class:`~scenaug.common.map_import.ImportOptions`,
+The conversion is :func:`scenaug.common.maps.ros_import.import_map`; this shell
+parses the flags into :class:`~scenaug.common.maps.ros_import.ImportOptions`,
 writes the file and says what it holds (cells, rectangles, wall segments,
 tasks and the time it took).
 """

@@ -7,18 +7,18 @@ them byte for byte; a test rebuilds them into a temp folder and compares)::
     build_shipped(Path("common/maps/suites"))                     # paper8, env1-50 ... env4-50, validation
     build_map_suite("my_map.json", "mine-50", 50, seed=0, out=Path("mine-50.json"))
 
-- ``paper8``: the 8 tasks of :func:`~scenaug.common.maps.eval_tasks`, in order.
-- ``envN-50``: 50 pairs on envN from :func:`~scenaug.common.suite_pairs.draw_pairs`
+- ``paper8``: the 8 tasks of :func:`~scenaug.common.maps.catalog.eval_tasks`, in order.
+- ``envN-50``: 50 pairs on envN from :func:`~scenaug.common.maps.suite_pairs.draw_pairs`
   (stream ``derive_rng(seed, "suite", name)``), none repeating a paper8 task nor,
   on env1, a validation task.
 - ``validation``: exactly the trainers' default validation suite,
-  :func:`~scenaug.actors.validation.validation_tasks` (``EnvConfig()``,
+  :func:`~scenaug.actors.evaluation.validation.validation_tasks` (``EnvConfig()``,
   ``ValidationConfig()``), so that the file and the trainers cannot disagree
   (the suite's tests compare them). It lives in ``actors/`` because that
   suite is drawn with the physics world's sampler.
 
 ``generated-100`` is written by the map generator through the same
-:func:`scenaug.common.suites.write_suite`, which adds the optimal lengths.
+:func:`scenaug.common.maps.eval_suites.write_suite`, which adds the optimal lengths.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The episode kernel: one robot's episode in the real map, seen in the imagined world.
 
-Both the gymnasium wrapper (:class:`~scenaug.actors.env.NavEnv`) and the
-batched env (:class:`~scenaug.actors.batched.BatchedNavEnv`) run this code, so
+Both the gymnasium wrapper (:class:`~scenaug.actors.world.env.NavEnv`) and the
+batched env (:class:`~scenaug.actors.world.batched.BatchedNavEnv`) run this code, so
 one seed gives the same episodes whichever wrapper steps it. Per episode rho is
 drawn (Eq. 12); the simulated robot has radius r / rho and executes (v / rho, w)
 (Eq. 11); the policy observes the imagined world (Eq. 10)::

@@ -1,6 +1,6 @@
 """Config sections that say which method trains: the algorithm, its stages and
 how a model is chosen. Re-exported by :mod:`scenaug.common.config.sections`, which
-groups every section in :class:`~scenaug.common.config.Config`.
+groups every section in :class:`~scenaug.common.config.sections.Config`.
 
 * ``[algorithm]``: which learner/agent pair runs (delayed SAC, SAC-v2, DDPG_SG).
 * ``[replay]``, ``[schedule]``: what the learner keeps and when it updates.
@@ -224,7 +224,7 @@ class EvalConfig:
     """The test tasks every evaluation of a run scores: eval.jsonl's ``scores``, the reported S.
 
     By default they follow the training map (``env.map``;
-    :func:`scenaug.common.suites.chosen_test_suite`): on a built-in map (env1 ... env4) the
+    :func:`scenaug.common.maps.eval_suites.chosen_test_suite`): on a built-in map (env1 ... env4) the
     paper's 8 tasks (``paper8``, 2 on each of Env1-Env4); on any other map (a user's,
     or one imported with ``scenaug maps import``) the tasks stored in it, as
     ``scenaug eval --map`` scores them (suite ``map:<name>``), and the trainer says so

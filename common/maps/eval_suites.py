@@ -4,7 +4,7 @@ Eight tasks are eight episodes: one lucky turn moves their mean by 0.25. A
 suite is a larger fixed set, stored as JSON in ``common/maps/suites/<name>.json``
 so that every run, study and report scores the same episodes, and each
 episode carries the length of its shortest feasible path (the SPL
-denominator, :func:`scenaug.common.planning.shortest_path_length`)::
+denominator, :func:`scenaug.common.maps.planning.shortest_path_length`)::
 
     suite_names()                      # ['env1-50', ..., 'paper8', 'validation', ...]
     suite = load_suite("env2-50")      # or a path to a user's suite file
@@ -77,7 +77,7 @@ class Suite:
     seed: int = 0
 
     def tasks(self) -> list[tuple[str, Task]]:
-        """(map, task) pairs in suite order, as :func:`scenaug.actors.evaluate.evaluate` takes them."""
+        """(map, task) pairs in suite order, as :func:`scenaug.actors.evaluation.paper_tasks.evaluate` takes them."""
         return [(ep.map_name, ep.task) for ep in self.episodes]
 
     def families(self) -> list[str]:

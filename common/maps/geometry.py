@@ -4,7 +4,7 @@
 (``MapSpec.clearance`` takes the minimum over all of them). ``parse_walls``
 reads a map file's optional ``"walls"``: segments [x0, y0, x1, y1] with free
 space on their left, the exact boundary of the obstacles' union that
-``scenaug maps import`` writes (:func:`scenaug.common.occupancy.boundary_segments`).
+``scenaug maps import`` writes (:func:`scenaug.common.maps.occupancy.boundary_segments`).
 An imported floor plan is hundreds of touching rectangles; their shared
 sides are interior and no beam can reach them, so the LiDAR casts against
 the boundary alone::

@@ -9,7 +9,7 @@ what the room costs). Its occupied cells become ``rect`` obstacles (the exact
 cover), the union's boundary becomes the map's ``walls`` (what the LiDAR
 casts against), the bounds are the crop's extent in the world, and ``pairs``
 start/goal tasks are drawn by the suites' generator
-(:func:`scenaug.common.suite_pairs.draw_pairs`, on the grid's free cells: clear
+(:func:`scenaug.common.maps.suite_pairs.draw_pairs`, on the grid's free cells: clear
 of obstacles by the full-size robot radius + 0.1 m, solvable, seeded by the
 map's content, not its file name), each stored with its optimal length::
 

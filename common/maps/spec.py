@@ -169,7 +169,7 @@ _POINTS_PER_PASS = 256
 
 
 def obstacle_signed_distances(spec: MapSpec, pts: np.ndarray) -> np.ndarray:
-    """(N, P) :func:`~scenaug.common.map_geometry.polygon_signed_distance` of each point to each
+    """(N, P) :func:`~scenaug.common.maps.geometry.polygon_signed_distance` of each point to each
     obstacle, all obstacles at once (an imported map holds thousands of rectangles, and one
     call per rectangle was most of loading its file), ``_POINTS_PER_PASS`` points at a time."""
     a, b, starts = _edge_table(spec)

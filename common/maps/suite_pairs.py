@@ -3,7 +3,7 @@
 A pair says something about navigation when its goal is not in plain sight:
 a straight drive would be a test of the controller, not of the policy's
 judgement. So most pairs are drawn with the straight line *blocked*: it
-crosses an obstacle (:func:`~scenaug.common.planning.line_of_sight`), so the
+crosses an obstacle (:func:`~scenaug.common.maps.planning.line_of_sight`), so the
 robot must go round; their straight distances
 are spread evenly from ``min_distance_m`` to ``max_distance_m`` (pair i draws
 its distance in the i-th of n equal bands), and every start and goal is

@@ -241,7 +241,7 @@ def check_verdict(accepted: Any, differences: Any) -> None:
 def check_config_values(name: str, values: Any) -> None:
     """A flat config in ``--set`` spelling: ``{"env.reward": "sparse", ...}``, each value a
     bool, an int, a finite float or a string. Whether the keys and values make a valid
-    :class:`~scenaug.common.config.Config` is for the receiver to say (the wire knows no config)."""
+    :class:`~scenaug.common.config.sections.Config` is for the receiver to say (the wire knows no config)."""
     if not isinstance(values, dict) or not values:
         raise MessageError(Reason.FIELD, f"{name}: expected a non-empty map of config keys")
     if len(values) > MAX_CONFIG_KEYS:
@@ -324,7 +324,7 @@ class TransitionBatch(TransitionColumns, Message):
     PID guide drove every step). An actor flushes its batch when the generation
     of its weights changes, so one generation per batch is exact.
     ``config_fingerprint`` is the sender's
-    :func:`~scenaug.common.config.config_fingerprint`; the learner refuses
+    :func:`~scenaug.common.runs.config_fingerprint`; the learner refuses
     batches from a config other than its own. ``mac`` is
     :meth:`authenticator` under the key the incarnation received at its join
     (:class:`~scenaug.common.wire.messages.JoinVerdict`): whoever reads a

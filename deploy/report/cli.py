@@ -2,7 +2,7 @@
 
 STUDY is a study directory (``study.json`` + ``results.csv`` or ``results.parquet``,
 written by ``scenaug study``) or a results table itself. The table is read
-only through :func:`scenaug.deploy.results_table.read_table`. Into DIR go::
+only through :func:`scenaug.deploy.study.results.read_table`. Into DIR go::
 
     fig5_paper8.png        S over env steps per paper8 task and their mean, 95% bootstrap CI over seeds
     suites.png             the late average per suite and per family, with CIs

@@ -168,7 +168,7 @@ class Band(NamedTuple):
 
 def seed_bands(tables: Mapping[int, Mapping[str, np.ndarray]]) -> list[Band]:
     """The test and validation means across members: each seed's curve, their mean and its 95%
-    bootstrap CI over seeds (the report's interval, :func:`scenaug.deploy.report_stats.mean_ci`)
+    bootstrap CI over seeds (the report's interval, :func:`scenaug.deploy.report.stats.mean_ci`)
     at the env steps every member has evaluated (lockstep members share them)."""
     from scenaug.deploy.report.stats import BAND_RESAMPLES, mean_ci
 

@@ -4,7 +4,7 @@ The paper's Fig. 7 shows where the robots went. The table has no paths, so
 the report evaluates the policies again: each method's member runs listed in
 ``study.json`` (the lowest seed, or every seed), their final ``checkpoint.pt``
 (the newest ``snapshots/policy-<env_steps>.pt`` where a run has none), all in
-one batched pass per env config (:func:`scenaug.actors.evaluate_members.evaluate_members`:
+one batched pass per env config (:func:`scenaug.actors.evaluation.member_policies.evaluate_members`:
 K policies, K copies of each task)::
 
     found = find_policies(study_dir, all_seeds=False)        # [(method, seed, checkpoint path)], missing

@@ -12,7 +12,7 @@ compares its plan with that file and goes on only if they agree::
 
 Packing: the seeds of one delayed-SAC method go into ``scenaug train --seeds K``
 processes of ``pack_size`` seeds each (all of them by default); a method the
-stacked trainer refuses (:func:`scenaug.deploy.members.check_stackable`) gets
+stacked trainer refuses (:func:`scenaug.deploy.train.members.check_stackable`) gets
 one serial process per seed. A group of one seed is a single run (``--seeds 1``
 writes the single-run layout), so its member directory is the group directory.
 

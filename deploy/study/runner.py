@@ -1,7 +1,7 @@
 """Running a study's groups as child processes, at most ``jobs`` at once, with one progress view.
 
 Each group is one ``scenaug train`` child (``--seeds K`` for a packed group),
-started through :class:`~scenaug.deploy.supervisor.Supervisor`: in its own
+started through :class:`~scenaug.deploy.launch.supervisor.Supervisor`: in its own
 session (the terminal's Ctrl-C reaches only the study), with PR_SET_PDEATHSIG
 (a killed study leaves no orphans), its output in ``studies/<name>/logs/<group>.log``::
 

@@ -2,7 +2,7 @@
 
 At every evaluation the policy is scored on the test tasks (reported: ``paper8``
 on a built-in map, else the training map's own, ``eval.suite``,
-:func:`scenaug.common.suites.chosen_test_suite`) and on the validation suite of the
+:func:`scenaug.common.maps.eval_suites.chosen_test_suite`) and on the validation suite of the
 training map (:mod:`scenaug.actors.evaluation.validation`),
 and ``best.pt`` is rewritten when the validation mean beats the best so far,
 by the rule the learner service follows (:mod:`scenaug.learner.selection`).

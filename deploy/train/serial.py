@@ -19,7 +19,7 @@ SAC_PreT (:mod:`scenaug.common.stages`): env steps ``0 .. pretrain.steps - 1``
 run on ``pretrain.map``, the rest on ``env.map``; one world, so the switch
 falls exactly at ``pretrain.steps``. The same networks, optimisers and counters
 go on; the replay is kept or emptied per ``pretrain.keep_replay``
-(:class:`~scenaug.learner.stages.StageTracker`).
+(:class:`~scenaug.learner.stage_change.StageTracker`).
 """
 
 from __future__ import annotations

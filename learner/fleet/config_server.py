@@ -12,7 +12,7 @@ then also an admission (:mod:`scenaug.learner.fleet.admission`), whose verdict c
 incarnation's batch key, or a refusal (``retry`` when it may pass later: the id is alive).
 
 A refused join is logged here as the same one line the joining process exits with
-(:func:`~scenaug.common.served_config.refusal_line`); an accepted one as one info line
+(:func:`~scenaug.common.config.served.refusal_line`); an accepted one as one info line
 with its per-process overrides. Handlers run on transport threads: nothing they receive
 can raise out of them (a garbled request is a counted rejection and a refusal).
 """
@@ -41,7 +41,7 @@ from scenaug.learner.fleet.admission import Admitted, Refused
 MAX_REFUSALS_NOTED = 1024
 """Refusals remembered so as to log each once; beyond, they are forgotten (and may log again)."""
 Admit = Callable[[str, str], Admitted | Refused]
-"""Admission of (actor id, incarnation tag): :meth:`~scenaug.learner.admission.Admissions.admit`."""
+"""Admission of (actor id, incarnation tag): :meth:`~scenaug.learner.fleet.admission.Admissions.admit`."""
 
 log = logging.getLogger("scenaug.learner")
 

@@ -12,7 +12,7 @@ chunk (``.npy.part``) has the same header and fewer records so far, and is renam
     >>> bool((record_crc(records) == records["crc"]).all())
     True
 
-A record is one replay row (the layout of :func:`scenaug.learner.replay.row_slices`), the
+A record is one replay row (the layout of :func:`scenaug.learner.replay.uniform.row_slices`), the
 index of its identity in the log's table, flags (:data:`TERMINAL`, :data:`TRUNCATED`), its
 sequence number and a CRC32 of the bytes before the CRC. :mod:`scenaug.learner.replay.log`
 writes and reads them.

@@ -28,7 +28,7 @@ Durability, in order:
   acknowledgements stop and the actors keep (and, after a restart, resend) what is not on disk.
 
 :meth:`ReplayLog.open` checks every record on disk, sealed chunks included (its CRC, its
-identity, its values as ingest checks them: :func:`~scenaug.learner.replay_chunks.scan_chunk`):
+identity, its values as ingest checks them: :func:`~scenaug.learner.replay.chunks.scan_chunk`):
 
 * after the last commit (rows no actor was acknowledged): the first bad or short record is
   a write torn by a crash; it and the rest of the open chunk are cut off with one line and

@@ -146,7 +146,7 @@ class ReplayBuffer:
 
     ``table`` lends the rows' storage, a (capacity, width) float32 array the
     buffer writes into: one member's plane of a
-    :class:`~scenaug.learner.stacked_replay.StackedReplay`. By default the
+    :class:`~scenaug.learner.stacked.replay.StackedReplay`. By default the
     buffer allocates its own.
     """
 

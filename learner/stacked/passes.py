@@ -20,7 +20,7 @@ that member.
   the 2-core dev box, bench/stacked_update.py.)
 
 Gradients go straight into preallocated buffers shaped like the parameters
-(``grads``), which ``scenaug.learner.stacked_adam.StackedAdam`` steps.
+(``grads``), which ``scenaug.learner.stacked.adam.StackedAdam`` steps.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ losses per member, and ``backward()`` on their sum over members: member k's
 loss depends only on member k's parameters, so ∂(Σ_k J_k)/∂θ_k = ∂J_k/∂θ_k
 exactly. Nothing here knows how the gradients are formed, which makes it the
 learner to use after changing the networks (``sac.impl = "autograd"``) and the
-oracle ``scenaug.learner.stacked.StackedSAC`` is tested against.
+oracle ``scenaug.learner.stacked.sac.StackedSAC`` is tested against.
 
     learner = StackedAutogradSAC(layout, net_cfg, sac_cfg, seeds=[s0, s1])
     metrics = learner.update(batch, active)      # as StackedSAC.update

@@ -9,9 +9,9 @@ rewrites them byte for byte (the tests regenerate and compare)::
     write_shipped_maps(generated_dir())          # the 100 map files
     build_generated_suite(Path("common/maps/suites/generated-100.json"))
 
-The suite goes through ``scenaug.common.suites.write_suite``, the one
+The suite goes through ``scenaug.common.maps.eval_suites.write_suite``, the one
 builder of every suite file (it computes the optimal lengths with
-``scenaug.common.planning.shortest_path_length``).
+``scenaug.common.maps.planning.shortest_path_length``).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def suite_groups(maps_dir: Path) -> list[tuple[str, str, list[Task]]]:
 
 def build_generated_suite(path: Path) -> Suite:
     """Write the ``generated-100`` suite file to ``path`` from the shipped worlds, and
-    return it as ``scenaug.common.suites.load_suite`` reads it.
+    return it as ``scenaug.common.maps.eval_suites.load_suite`` reads it.
 
     The suite file refers to the shipped map files, so rebuild those first."""
     groups = suite_groups(generated_dir())

@@ -125,7 +125,7 @@ def planner_length_m(spec: MapSpec, task: Task, radius_m: float = ROBOT_RADIUS_M
     """The shortest collision-free route from the task's start to its goal, in m (None: none).
 
     The one place the generator meets the planner: it calls
-    ``scenaug.common.planning.shortest_path_length(spec, start, goal, radius_m)``
+    ``scenaug.common.maps.planning.shortest_path_length(spec, start, goal, radius_m)``
     (a visibility graph over the map inflated by the robot radius)."""
     length = shortest_path_length(spec, task.start_xy, task.goal_xy, radius_m)
     return None if length is None else float(length)
