@@ -24,7 +24,7 @@ import numpy as np
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config
-from scenaug.common.networks import ACTION_DIM
+from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.learner.replay.uniform import Batch, ReplayBuffer
@@ -96,7 +96,7 @@ def make_algorithm(cfg: Config, layout: ObsLayout, seed: int) -> Algorithm:
         from scenaug.learner.sac_v2 import SACv2
 
         return SACv2(layout, cfg.network, cfg.sac, seed)
-    from scenaug.learner.sac import make_sac
+    from scenaug.learner.reference import make_sac
 
     return make_sac(layout, cfg.network, cfg.sac, seed)
 

@@ -42,7 +42,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, NetworkConfig
 from scenaug.common.ddpg_networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
 from scenaug.common.errors import CheckpointError
-from scenaug.common.networks import ACTION_DIM, _obs_scale
+from scenaug.common.networks import _obs_scale
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
@@ -56,6 +56,7 @@ from scenaug.learner.switch import (
     switch_entropy,
     switch_losses,
 )
+from scenaug.common.wire.columns import ACTION_DIM
 
 METRIC_NAMES = ("learner/loss/critic", "learner/loss/actor", "learner/q/mean", "learner/td/abs_mean")
 """The metrics of one ``update``, named once."""
@@ -194,7 +195,7 @@ class DDPGSG:
         return ddpg_weights(self.actor, self.switch, self._env_steps)
 
     # ---- checkpoints -------------------------------------------------
-    _MODULES = ("actor", "critic", "actor_targ", "critic_targ", "switch", "baseline")
+    _MODULES = ("actor", "critic", "actor_targ", "critic_targ", "switch", "baseline")  # vocabulary: the actor network, not the role
     _OPTIMS = ("opt_actor", "opt_critic", "opt_switch")
 
     def state_dict(self) -> dict[str, Any]:

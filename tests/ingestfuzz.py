@@ -2,9 +2,9 @@
 
 :class:`IngestRig` wires what :class:`~scenaug.learner.service.LearnerService`
 wires, minus zenoh: a :class:`~scenaug.common.wire.codec.Codec`, the
-:class:`~scenaug.learner.ingest.Ingest` with this learner's config fingerprint
-and the bound of a real :class:`~scenaug.learner.credit.CreditLedger`, and a
-real :class:`~scenaug.learner.replay.ReplayBuffer`. A few actor incarnations send
+:class:`~scenaug.learner.fleet.ingest.Ingest` with this learner's config fingerprint
+and the bound of a real :class:`~scenaug.learner.fleet.credit.CreditLedger`, and a
+real :class:`~scenaug.learner.replay.uniform.ReplayBuffer`. A few actor incarnations send
 honest batches, and :meth:`IngestRig.step` mixes in hostile ones: resends,
 overlaps, out-of-order pairs, gaps, jumps past the credit, another config's
 fingerprint, another actor's id, another message type, and every structured
@@ -38,8 +38,7 @@ from wireedits import TREE_EDITS, mutate_tree
 from wiretree import Reasons
 
 from scenaug.common.runs import Identity
-from scenaug.common.wire.checks import MAX_SEQ
-from scenaug.common.wire.messages import TransitionBatch
+from scenaug.common.wire.messages import MAX_SEQ, TransitionBatch
 from scenaug.learner.fleet.credit import CreditLedger
 from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.rate_limiter import RateLimiter

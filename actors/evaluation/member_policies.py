@@ -4,7 +4,7 @@ The multi-seed trainer scores K members at each evaluation. Run one by one,
 that is K x tasks single-robot episodes, each scanning one pose per LiDAR call.
 Here all K copies of a map's tasks share one :class:`BatchedNavEnv` (rho = 1,
 the evaluation cap, augmentation off, each world started on its task as
-:func:`~scenaug.actors.evaluate.run_task` starts it), stepped until every copy
+:func:`~scenaug.actors.evaluation.paper_tasks.run_task` starts it), stepped until every copy
 has ended, with one LiDAR call per step for every running copy::
 
     reports = evaluate_members([act_0, act_1, act_2], cfg.env)          # the 8 test tasks
@@ -32,7 +32,8 @@ import numpy as np
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, EvaluationStopped, TaskResult, task_result
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 from scenaug.common.wire.vocabulary import Outcome
 
 

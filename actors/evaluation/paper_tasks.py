@@ -22,7 +22,8 @@ import numpy as np
 from scenaug.common.augment import score
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
-from scenaug.common.maps.catalog import Task, eval_tasks
+from scenaug.common.maps.catalog import eval_tasks
+from scenaug.common.maps.spec import Task
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -124,7 +125,7 @@ class EvalReport:
         return {r.key: r.score for r in self.results}
 
     def outcomes(self) -> dict[str, str]:
-        """Task key -> outcome (reached, collision, timeout): a -1 score does not say which."""
+        """Task key -> outcome (reached, collided, timeout): a -1 score does not say which."""
         return {r.key: r.outcome for r in self.results}
 
     def steps(self) -> dict[str, int]:

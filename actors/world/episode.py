@@ -1,7 +1,7 @@
 """The episode kernel: one robot's episode in the real map, seen in the imagined world.
 
-Both the gymnasium wrapper (:class:`~scenaug.actors.env.NavEnv`) and the
-batched env (:class:`~scenaug.actors.batched.BatchedNavEnv`) run this code, so
+Both the gymnasium wrapper (:class:`~scenaug.actors.world.env.NavEnv`) and the
+batched env (:class:`~scenaug.actors.world.batched.BatchedNavEnv`) run this code, so
 one seed gives the same episodes whichever wrapper steps it. Per episode rho is
 drawn (Eq. 12); the simulated robot has radius r / rho and executes (v / rho, w)
 (Eq. 11); the policy observes the imagined world (Eq. 10)::
@@ -22,13 +22,15 @@ import numpy as np
 
 from scenaug.actors.world.lidar import pool_min
 from scenaug.actors.world.robot import Pose
-from scenaug.actors.world.scene import World, goal_polar, real_observation
+from scenaug.actors.world.scene import World, real_observation
 from scenaug.common import augment
 from scenaug.common.augment import ObsLayout
+from scenaug.common.frames import goal_polar
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.errors import ActionError
-from scenaug.common.maps.catalog import MapSpec, Task, load_map
+from scenaug.common.maps.catalog import load_map
+from scenaug.common.maps.spec import MapSpec, Task
 
 START_MARGIN_M = 0.1
 """Imagined clearance beyond the robot radius required at a random start."""

@@ -4,7 +4,7 @@ Eight tasks are eight episodes: one lucky turn moves their mean by 0.25. A
 suite is a larger fixed set, stored as JSON in ``common/maps/suites/<name>.json``
 so that every run, study and report scores the same episodes, and each
 episode carries the length of its shortest feasible path (the SPL
-denominator, :func:`scenaug.common.planning.shortest_path_length`)::
+denominator, :func:`scenaug.common.maps.planning.shortest_path_length`)::
 
     suite_names()                      # ['env1-50', ..., 'paper8', 'validation', ...]
     suite = load_suite("env2-50")      # or a path to a user's suite file
@@ -45,8 +45,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, BUILTIN_MAPS, MapSpec, Task, load_map, placement_problem, read_json_file, unknown_key
-from scenaug.common.maps.planning import shortest_path_length
+from scenaug.common.maps.catalog import BUILTIN_MAPS, load_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Task, placement_problem, read_json_file, unknown_key
+from scenaug.common.maps.planning import optimal_length
 
 _TOP_KEYS = ("name", "description", "seed", "episodes")
 _EPISODE_KEYS = ("map", "family", "task", "optimal_length_m")
@@ -76,7 +77,7 @@ class Suite:
     seed: int = 0
 
     def tasks(self) -> list[tuple[str, Task]]:
-        """(map, task) pairs in suite order, as :func:`scenaug.actors.evaluate.evaluate` takes them."""
+        """(map, task) pairs in suite order, as :func:`scenaug.actors.evaluation.paper_tasks.evaluate` takes them."""
         return [(ep.map_name, ep.task) for ep in self.episodes]
 
     def families(self) -> list[str]:
@@ -205,14 +206,6 @@ def parse_suite(data: Any, src: str, base_dir: Path | None = None, robot_radius_
 
 
 # ---------------------------------------------------------------- building
-
-
-def optimal_length(spec: MapSpec, task: Task, robot_radius_m: float = ROBOT_RADIUS_M) -> float:
-    """The task's shortest feasible path length; MapError when the goal is unreachable."""
-    length = shortest_path_length(spec, task.start_xy, task.goal_xy, robot_radius_m)
-    if length is None:
-        raise MapError(f"map {spec.name}: task {task.name}: goal {task.goal_xy} unreachable from {task.start_xy}")
-    return length
 
 
 def write_suite(

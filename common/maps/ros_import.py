@@ -9,7 +9,7 @@ what the room costs). Its occupied cells become ``rect`` obstacles (the exact
 cover), the union's boundary becomes the map's ``walls`` (what the LiDAR
 casts against), the bounds are the crop's extent in the world, and ``pairs``
 start/goal tasks are drawn by the suites' generator
-(:func:`scenaug.common.suite_pairs.draw_pairs`, on the grid's free cells: clear
+(:func:`scenaug.common.maps.suite_pairs.draw_pairs`, on the grid's free cells: clear
 of obstacles by the full-size robot radius + 0.1 m, solvable, seeded by the
 map's content, not its file name), each stored with its optimal length::
 
@@ -51,8 +51,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.generator.worlds import map_text
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, parse_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, map_text, parse_map
 from scenaug.common.maps.occupancy import (
     UnknownAs, boundary_segments, clean, image_path, read_map_yaml, read_yaml, rectangles,
 )
@@ -60,7 +59,7 @@ from scenaug.common.maps.occupancy import OccupancyGrid
 from scenaug.common.runs import atomic_write_text
 from scenaug.common.seeding import derive_rng
 from scenaug.common.maps.suite_pairs import FreeCells, draw_pairs
-from scenaug.common.maps.eval_suites import optimal_length
+from scenaug.common.maps.planning import optimal_length
 
 log = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 A pair says something about navigation when its goal is not in plain sight:
 a straight drive would be a test of the controller, not of the policy's
 judgement. So most pairs are drawn with the straight line *blocked*: it
-crosses an obstacle (:func:`~scenaug.common.planning.line_of_sight`), so the
+crosses an obstacle (:func:`~scenaug.common.maps.planning.line_of_sight`), so the
 robot must go round; their straight distances
 are spread evenly from ``min_distance_m`` to ``max_distance_m`` (pair i draws
 its distance in the i-th of n equal bands), and every start and goal is
@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.catalog import ROBOT_RADIUS_M, MapSpec, Point, Task
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Point, Task
 from scenaug.common.maps.planning import line_of_sight, shortest_path_length
 
 MAX_DRAWS_PER_PAIR = 20000

@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Literal, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from scenaug.common.config.sections import RuntimeConfig
 from scenaug.common.transport.base import (
@@ -22,6 +22,7 @@ from scenaug.common.transport.base import (
     Closeable,
     Handle,
     KeyCallback,
+    Mode,
     Publisher,
     QueryHandler,
     Received,
@@ -31,11 +32,10 @@ from scenaug.common.transport.base import (
     Transport,
     TransportError,
 )
+from scenaug.common.wire.vocabulary import Role
 
 if TYPE_CHECKING:
     from scenaug.common.transport.zenoh import RefusalWatch
-
-Mode = Literal["router", "client", "peer"]
 
 __all__ = [
     "DEFAULT_CAPACITY",
@@ -83,7 +83,7 @@ def open_when_reachable(
     timeout_s: float | None = None,
     say: Callable[[str], None] | None = None,
     remind_every_s: float = REMIND_EVERY_S,
-    peer: str = "learner",
+    peer: str = Role.LEARNER,
 ) -> Transport | None:
     """:func:`open_transport`, with the wait for a router made visible and interruptible.
 

@@ -19,7 +19,7 @@ SAC_PreT (:mod:`scenaug.common.stages`): env steps ``0 .. pretrain.steps - 1``
 run on ``pretrain.map``, the rest on ``env.map``; one world, so the switch
 falls exactly at ``pretrain.steps``. The same networks, optimisers and counters
 go on; the replay is kept or emptied per ``pretrain.keep_replay``
-(:class:`~scenaug.learner.stages.StageTracker`).
+(:class:`~scenaug.learner.stage_change.StageTracker`).
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
+from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.launch.progress import Progress, show_line
 from scenaug.deploy.train.evaluation import SerialSelection, log_record
@@ -74,16 +75,6 @@ def _writable(paths: RunPaths, resume: bool) -> RunPaths:
     return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
 
 
-SAMPLE_PERIOD_S = 1.0
-"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
-
-
-def crossed(before: int, after: int, interval: int) -> bool:
-    """Whether a step from ``before`` to ``after`` env steps passed a multiple of
-    ``interval`` (with W worlds a step adds W, so ``after % interval`` can skip it)."""
-    return after // interval > before // interval
-
-
 class SerialTrainer:
     """Everything in one process; ``run`` returns a Status."""
 
@@ -102,7 +93,7 @@ class SerialTrainer:
         remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
-        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, "learner"))
+        self.algo = make_algorithm(cfg, self.layout, derive_seed(seed, Role.LEARNER))
         self.replay = make_replay(cfg, self.layout, seed)
         self.schedule = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
         self.env_steps = 0
@@ -145,7 +136,7 @@ class SerialTrainer:
         self._sync_agent()
         self.rollout = Rollout(envs, self.agent)
         self.current_map = env_cfg.map
-        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope="actor")
+        self.telemetry = ActorTelemetry(self.monitor or Monitor.off(), envs, scope=Role.ACTOR)
 
     def _state(self, replay_snapshot: str | None = None) -> dict[str, object]:
         replay = self.replay.state_dict() if self.cfg.replay.save_with_checkpoint else None
@@ -190,7 +181,7 @@ class SerialTrainer:
         tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
         cols = tr.columns
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
-        observed = self.algo.observe(cols, "trainer")
+        observed = self.algo.observe(cols, Role.TRAINER)
         self.env_steps += tr.count
         # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
         due = 0 if warm else sum(self.schedule.on_step(len(self.replay)) for _ in range(tr.count))
@@ -206,7 +197,7 @@ class SerialTrainer:
             self.last_metrics = {**self.last_metrics, **observed}
         self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
         if due and self.monitor is not None and self.algo.updates % 100 < due:
-            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
+            log_learner(self.monitor, self.last_metrics, self.algo.updates, scope=Role.LEARNER)
         if self.stages.advance(self.env_steps, self.algo.updates) is not None:
             self._build_rollout()  # what a resume at this step builds, so both go on identically
 
@@ -335,11 +326,11 @@ def run(args: argparse.Namespace) -> int:
         return _run_stacked(args, resume, saved_seeds)
 
     def body(ctx: RoleContext) -> Status:
-        show_fleet(ctx.monitor, ["trainer"])  # the trainer logs its acting under actors/trainer
+        show_fleet(ctx.monitor, [Role.TRAINER])  # the trainer logs its acting under actors/trainer
         return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
 
     return run_role(
-        args, Role.TRAINER, "trainer", body,
+        args, Role.TRAINER, Role.TRAINER, body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
         transport=None, after=_print_recordings, lock=True,
     )  # fmt: skip
@@ -360,7 +351,7 @@ def _run_stacked(args: argparse.Namespace, resume: bool, saved_seeds: list[int] 
             _print_recordings(cfg, RunPaths(paths.root, member_dir_name(seed)))
 
     return run_role(
-        args, Role.TRAINER, "trainer", body,
+        args, Role.TRAINER, Role.TRAINER, body,
         paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),
         transport=None, after=after, lock=True, monitored=False,
     )  # fmt: skip

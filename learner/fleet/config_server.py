@@ -12,7 +12,7 @@ then also an admission (:mod:`scenaug.learner.fleet.admission`), whose verdict c
 incarnation's batch key, or a refusal (``retry`` when it may pass later: the id is alive).
 
 A refused join is logged here as the same one line the joining process exits with
-(:func:`~scenaug.common.served_config.refusal_line`); an accepted one as one info line
+(:func:`~scenaug.common.config.served.refusal_line`); an accepted one as one info line
 with its per-process overrides. Handlers run on transport threads: nothing they receive
 can raise out of them (a garbled request is a counted rejection and a refusal).
 """
@@ -32,9 +32,8 @@ from scenaug.common.config.served import (
     JoinPlan, admission_line, config_from_values, plan_join, refusal_line, run_config_message,
 )  # fmt: skip
 from scenaug.common.transport import Transport
-from scenaug.common.wire.checks import MAX_DIFFERENCES, MAX_TEXT_CHARS
+from scenaug.common.wire.messages import MAX_DIFFERENCES, MAX_TEXT_CHARS, ConfigJoin, JoinVerdict
 from scenaug.common.wire.codec import Codec, RejectionCounter
-from scenaug.common.wire.config_messages import ConfigJoin, JoinVerdict
 from scenaug.common.wire.topics import Topics
 from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.fleet.admission import Admitted, Refused
@@ -42,7 +41,7 @@ from scenaug.learner.fleet.admission import Admitted, Refused
 MAX_REFUSALS_NOTED = 1024
 """Refusals remembered so as to log each once; beyond, they are forgotten (and may log again)."""
 Admit = Callable[[str, str], Admitted | Refused]
-"""Admission of (actor id, incarnation tag): :meth:`~scenaug.learner.admission.Admissions.admit`."""
+"""Admission of (actor id, incarnation tag): :meth:`~scenaug.learner.fleet.admission.Admissions.admit`."""
 
 log = logging.getLogger("scenaug.learner")
 
@@ -136,7 +135,7 @@ class ConfigServer:
         return self.codec.encode(JoinVerdict(accepted=False, fingerprint=self.fingerprint, differences=texts))
 
     def _record(self, role: str, sender: str, source: str, plan: JoinPlan | None, texts: tuple[str, ...]) -> None:
-        entry: dict[str, Any] = {"config": source or "learner", "accepted": not texts}
+        entry: dict[str, Any] = {"config": source or Role.LEARNER, "accepted": not texts}
         if plan is not None:
             entry["overrides"] = dict(plan.overrides)
             entry["ignored"] = list(plan.ignored)

@@ -40,12 +40,13 @@ import torch
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
-from scenaug.common.networks import ACTION_DIM, Policy
+from scenaug.common.networks import Policy
 from scenaug.learner.replay.uniform import Batch
 from scenaug.learner.sac import DelayedSAC, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.passes import StackedCritic, StackedPolicy, Workspace, stacked_value
+from scenaug.common.wire.columns import ACTION_DIM
 
 
 class StackedForward(NamedTuple):
@@ -182,7 +183,7 @@ class StackedSAC(StackedBase):
 def make_stacked_sac(
     layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seeds: Sequence[int]
 ) -> StackedBase:
-    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.learner.sac.make_sac``."""
+    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.learner.reference.make_sac``."""
     if sac_cfg.impl == "autograd":
         from scenaug.learner.stacked.reference import StackedAutogradSAC
 
