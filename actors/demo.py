@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 from scenaug.actors.world.env import NavEnv
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.config.sections import EnvConfig, WarmupConfig
 from scenaug.common.errors import ConfigError
 

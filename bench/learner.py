@@ -4,11 +4,11 @@
 
 Contenders, batch 100, obs 34, act 2, at widths 100 (the authors') and 256:
 
-* ``fused``: scenaug.learner.sac.DelayedSAC.update (``sac.impl = "fused"``: Q1,
+* ``fused``: scenaug.common.algorithms.sac.learning.DelayedSAC.update (``sac.impl = "fused"``: Q1,
   Q2 and V as one stacked network, hand-written backward passes instead of
   autograd, one fused Adam on flat parameter tensors, foreach target update,
   one sync for metrics).
-* ``tuned-autograd``: scenaug.learner.reference.AutogradDelayedSAC.update
+* ``tuned-autograd``: scenaug.common.algorithms.sac.reference.AutogradDelayedSAC.update
   (``sac.impl = "autograd"``): the same networks and update with autograd, tuned
   the ordinary ways: one fused Adam per role, one backward pass for
   J_Q1 + J_Q2 + J_V, one policy sample shared by y^V and J_π, foreach Polyak
@@ -40,8 +40,8 @@ from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.learner.replay.uniform import Batch, ReplayBuffer
-from scenaug.learner.reference import AutogradDelayedSAC
-from scenaug.learner.sac import DelayedSAC
+from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 from torch import nn
 
 OBS, ACT, BATCH = 34, 2, 100

@@ -37,7 +37,7 @@ from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.learner.replay.uniform import Batch, ReplayBuffer
-from scenaug.learner.sac import DelayedSAC
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 from scenaug.learner.stacked.sac import StackedSAC
 
 OBS, ACT, BATCH, POOL = 34, 2, 100, 8

@@ -8,8 +8,8 @@ learner cannot disagree on the scaling.
 
 Only what an actor needs too lives here: module definitions, acting,
 sampling and the weight wire format. The learner's fast path
-(``scenaug.learner.fused``) trains these same modules with hand-written
-backward passes; the plain autograd learner (``scenaug.learner.reference``)
+(``scenaug.common.algorithms.sac.fused``) trains these same modules with hand-written
+backward passes; the plain autograd learner (``scenaug.common.algorithms.sac.reference``)
 trains them as they are.
 
 The policy lives in ``common/`` because both sides need it: actors act with it

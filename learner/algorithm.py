@@ -1,7 +1,9 @@
-"""The one interface between a training loop and an algorithm (Acme's learner side).
+"""The one construction point of a training loop's algorithm and replay (Acme's learner side).
 
 The serial trainer, the distributed learner service and the multi-seed path
-drive every method through :class:`Algorithm` and nothing else:
+drive every method through :class:`~scenaug.common.algorithms.interface.Algorithm`
+and nothing else, built from its registry line
+(:func:`~scenaug.common.config.method.algorithm_spec`), never by testing a name:
 
     algo = make_algorithm(cfg, layout, seed)
     replay = make_replay(cfg, layout, seed)
@@ -11,9 +13,9 @@ drive every method through :class:`Algorithm` and nothing else:
     state = algo.state_dict(); algo.load_state_dict(state)
 
 The acting half is the :class:`~scenaug.common.agent.Agent` that
-``scenaug.actors.agent.make_agent`` builds for ``algorithm.name``: the
-learner never imports actors/ (nor they it); the two meet in the weights'
-wire format, ``policy_weights()`` being exactly what ``load_weights`` takes.
+``scenaug.actors.agent.make_agent`` builds from the same line: the learner
+never imports actors/ (nor they it); the two meet in the weights' wire
+format, ``policy_weights()`` being exactly what ``load_weights`` takes.
 """
 
 from __future__ import annotations
@@ -22,52 +24,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from scenaug.common.algorithms.interface import Algorithm, Batch
 from scenaug.common.augment import ObsLayout
+from scenaug.common.config.method import algorithm_spec
 from scenaug.common.config.sections import Config
 from scenaug.common.networks import ACTION_DIM
 from scenaug.common.seeding import derive_seed
-from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay.uniform import Batch, ReplayBuffer
+from scenaug.learner.replay.prioritized import PrioritizedReplay
+from scenaug.learner.replay.uniform import ReplayBuffer
 
-
-class Algorithm(Protocol):
-    """What a training loop uses of a learning algorithm."""
-
-    name: str
-    """The ``algorithm.name`` it implements."""
-    metric_names: tuple[str, ...]
-    """The keys ``update`` returns (defined once, used as stats and rerun paths)."""
-
-    @property
-    def updates(self) -> int:
-        """Completed ``update`` calls."""
-        ...
-
-    @property
-    def policy_version(self) -> int:
-        """How many times the acting policy changed (the version actors see)."""
-        ...
-
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One gradient step on ``batch``; returns ``metric_names`` (and extras)."""
-        ...
-
-    def priorities(self) -> np.ndarray | None:
-        """New priorities of the last batch's rows (prioritized replay); None for uniform replay."""
-        ...
-
-    def observe(self, columns: TransitionColumns, source: str) -> dict[str, float]:
-        """See transitions as they are stored (``source`` names the sending actor
-        incarnation): DDPG_SG trains its switch on the episodes they finish.
-        Returns metrics of any training this did (empty for SAC)."""
-        ...
-
-    def policy_weights(self) -> dict[str, np.ndarray]:
-        """Name -> float32 array: everything the agent needs to act."""
-        ...
-
-    def state_dict(self) -> dict[str, Any]: ...
-    def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
 class Replay(Protocol):
@@ -87,33 +52,22 @@ class Replay(Protocol):
 
 def make_algorithm(cfg: Config, layout: ObsLayout, seed: int) -> Algorithm:
     """The algorithm ``cfg.algorithm.name`` names: the one construction point of every loop."""
-    name = cfg.algorithm.name
-    if name == "ddpg_sg":
-        from scenaug.learner.ddpg_sg import DDPGSG
-
-        return DDPGSG(layout, cfg, seed)
-    if name == "sac_v2":
-        from scenaug.learner.sac_v2 import SACv2
-
-        return SACv2(layout, cfg.network, cfg.sac, seed)
-    from scenaug.learner.sac import make_sac
-
-    return make_sac(layout, cfg.network, cfg.sac, seed)
+    algo: Algorithm = algorithm_spec(cfg.algorithm.name).load("learning")(cfg, layout, seed)
+    return algo
 
 
 def make_replay(cfg: Config, layout: ObsLayout, seed: int) -> Replay:
-    """Uniform replay, or the prioritized replay DDPG_SG's code uses; seeded from the run seed."""
+    """The replay the algorithm's registry line asks for (uniform, or prioritized with
+    ``[ddpg]``'s exponents, as DDPG_SG's code uses it); seeded from the run seed."""
     rng_seed = derive_seed(seed, "replay")
-    if cfg.algorithm.name == "ddpg_sg":
-        from scenaug.learner.replay.prioritized import PrioritizedReplay
-
+    if algorithm_spec(cfg.algorithm.name).replay == "prioritized":
         return PrioritizedReplay(layout.dim, ACTION_DIM, cfg.replay.capacity, rng_seed, cfg.ddpg)
     return ReplayBuffer(layout.dim, ACTION_DIM, cfg.replay.capacity, rng_seed)
 
 
 def batch_size(cfg: Config) -> int:
-    """The minibatch size of the configured algorithm."""
-    return cfg.ddpg.batch_size if cfg.algorithm.name == "ddpg_sg" else cfg.sac.batch_size
+    """The minibatch size of the configured algorithm: its config section's ``batch_size``."""
+    return int(getattr(cfg, algorithm_spec(cfg.algorithm.name).section).batch_size)
 
 
 def train_on(algo: Algorithm, replay: Replay, size: int) -> dict[str, float]:

@@ -2,7 +2,8 @@
 how a model is chosen. Re-exported by :mod:`scenaug.common.config.sections`, which
 groups every section in :class:`~scenaug.common.config.Config`.
 
-* ``[algorithm]``: which learner/agent pair runs (delayed SAC, SAC-v2, DDPG_SG).
+* ``[algorithm]``: which learner/agent pair runs, by a name of the algorithm
+  registry (:data:`BUILT_IN` and the ``scenaug.algorithms`` entry points).
 * ``[replay]``, ``[schedule]``: what the learner keeps and when it updates.
 * ``[pretrain]``: SAC_PreT's first stage (another map for a number of env steps).
 * ``[validation]``: the seeded start/goal pairs on the training map that
@@ -12,24 +13,104 @@ groups every section in :class:`~scenaug.common.config.Config`.
 
 from __future__ import annotations
 
+import functools
+import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from importlib.metadata import entry_points
+from typing import Any, Literal
 
 from scenaug.common.config.typed import check, check_choices
+from scenaug.common.errors import ConfigError
 
-AlgorithmName = Literal["delayed_sac", "sac_v2", "ddpg_sg"]
 ScheduleMode = Literal["episode_end", "ratio"]
+ENTRY_POINT_GROUP = "scenaug.algorithms"
+"""Installed distributions add algorithms here: ``name = "module:SPEC"``, SPEC an :class:`AlgorithmSpec`."""
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """One line of the algorithm registry: where an algorithm's two halves live (its folder,
+    ``scenaug/common/algorithms/<name>/`` for the built-in ones) and the few facts the loops,
+    the join check and the exporter need of it, so that none of them tests a name.
+
+    The halves are named as ``"module:function"`` strings, each ``f(cfg, layout, seed)``,
+    and imported only when built: an actor imports the acting module alone and never
+    pulls in an update (nor torch optimisers), and this config package imports neither."""
+
+    name: str
+    """The ``algorithm.name`` it answers to."""
+    learning: str
+    """Builds its :class:`~scenaug.common.algorithms.interface.Algorithm` (the learner side only)."""
+    acting: str
+    """Builds its :class:`~scenaug.common.agent.Agent` (what actors, evaluators and ``scenaug eval`` run)."""
+    section: str = "sac"
+    """The config section of its hyper-parameters; ``<section>.batch_size`` is its minibatch size."""
+    replay: Literal["uniform", "prioritized"] = "uniform"
+    """Its replay (prioritized: ``update`` leaves |TD errors| in ``priorities()``)."""
+    acting_keys: tuple[str, ...] = ()
+    """Keys of ``section`` its agent reads: a joining actor must agree with the learner on them."""
+    onnx_policy: bool = False
+    """Its ``policy_weights`` are a :class:`~scenaug.common.networks.Policy`, which ``scenaug export`` writes as ONNX."""
+    stackable: bool = False
+    """``--seeds K`` steps its K members at once on the stacked engine (learner/stacked/)."""
+
+    def load(self, half: str) -> Callable[..., Any]:
+        """The factory ``half`` ("learning" or "acting") names; ConfigError if it does not import."""
+        module, _, attr = getattr(self, half).partition(":")
+        try:
+            factory: Callable[..., Any] = getattr(importlib.import_module(module), attr)
+            return factory
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(f"algorithm {self.name!r}: its {half} half {getattr(self, half)!r} does not load: {exc}") from exc
+
+
+_SAC = "scenaug.common.algorithms.sac"
+_DDPG_ACTING = ("ou_sigma", "ou_theta", "ou_dt", "noise_end_steps", "switch_hold_steps",
+                "switch_decay_start_steps", "switch_decay_end_steps", "oa_threshold_m")  # fmt: skip
+BUILT_IN = (
+    AlgorithmSpec("delayed_sac", f"{_SAC}.learning:make_learner", f"{_SAC}.acting:make_agent", onnx_policy=True, stackable=True),
+    AlgorithmSpec("sac_v2", "scenaug.common.algorithms.sac_v2.learning:make_learner", f"{_SAC}.acting:make_agent", onnx_policy=True),
+    AlgorithmSpec("ddpg_sg", "scenaug.common.algorithms.ddpg_sg.learning:make_learner",
+                  "scenaug.common.algorithms.ddpg_sg.acting:make_ddpg_sg_agent", "ddpg", "prioritized",
+                  tuple(f"ddpg.{k}" for k in _DDPG_ACTING)),  # fmt: skip
+)
+"""The registry's lines for the algorithms that ship with scenaug."""
+
+
+@functools.cache
+def algorithms() -> dict[str, AlgorithmSpec]:
+    """Every registered algorithm by name: :data:`BUILT_IN`, then the installed
+    ``scenaug.algorithms`` entry points (read once, on first use)."""
+    found = {spec.name: spec for spec in BUILT_IN}
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        spec = point.load()
+        if not isinstance(spec, AlgorithmSpec):
+            raise ConfigError(f"entry point {point.name} = {point.value!r} ({ENTRY_POINT_GROUP}) is not an AlgorithmSpec")
+        if spec.name in found:
+            raise ConfigError(f"entry point {point.name} = {point.value!r} registers {spec.name!r} a second time")
+        found[spec.name] = spec
+    return found
+
+
+def algorithm_spec(name: str) -> AlgorithmSpec:
+    """The registry line of ``name``; ConfigError naming the known ones."""
+    known = algorithms()
+    if name not in known:
+        raise ConfigError(f"algorithm.name: {name!r} is not one of {', '.join(map(repr, known))}")
+    return known[name]
 
 
 @dataclass(frozen=True)
 class AlgorithmConfig:
-    name: AlgorithmName = "delayed_sac"
-    """'delayed_sac': the paper's learner (policy, V and its target, twin Q; ``[sac]``);
-    'sac_v2': SAC as in SB3 and CleanRL (twin target Qs, no V; ``[sac]``);
-    'ddpg_sg': DDPG with stochastic guidance (Xie et al. 2020; ``[ddpg]``)."""
+    name: str = "delayed_sac"
+    """A registered algorithm: 'delayed_sac': the paper's learner (policy, V and its
+    target, twin Q; ``[sac]``); 'sac_v2': SAC as in SB3 and CleanRL (twin target Qs,
+    no V; ``[sac]``); 'ddpg_sg': DDPG with stochastic guidance (Xie et al. 2020;
+    ``[ddpg]``); or one an installed plugin registers (README, "Adding an algorithm")."""
 
     def __post_init__(self) -> None:
-        check_choices(self, "algorithm.")
+        algorithm_spec(self.name)
 
 
 @dataclass(frozen=True)

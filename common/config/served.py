@@ -20,7 +20,7 @@ Every key falls in one :class:`KeyClass` (:func:`key_class`, the most specific e
   also ``algorithm.name`` (which agent acts: SAC's sampled policy or DDPG_SG's switch
   and OU noise), ``warmup.*`` (the PID guide that drives the first episodes: its
   gains are in every warm-up transition), DDPG_SG's acting keys (noise, switch
-  schedule, obstacle-avoidance threshold), ``validation.*``, ``eval.*`` and ``train.eval_interval``
+  schedule, obstacle-avoidance threshold: its registry line's ``acting_keys``), ``validation.*``, ``eval.*`` and ``train.eval_interval``
   (what and when the evaluator scores; ``best.pt`` is chosen on it) and ``train.seed``
   (the root of every actor's random streams: the run is reproducible from it).
 * ``OVERRIDE``: meant to differ per process, kept and recorded: ``augment.*`` (a mixed
@@ -47,6 +47,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, NamedTuple
 
+from scenaug.common.config.method import algorithms
 from scenaug.common.config.sections import Config, load_config, to_dict
 from scenaug.common.errors import ConfigError
 from scenaug.common.runs import config_fingerprint
@@ -64,14 +65,12 @@ class KeyClass(str, Enum):
     LEARNER = "learner"
 
 
-_DDPG_ACTING = ("ou_sigma", "ou_theta", "ou_dt", "noise_end_steps", "switch_hold_steps",
-                "switch_decay_start_steps", "switch_decay_end_steps", "oa_threshold_m")  # fmt: skip
 _LEARNER_RUNTIME = ("publish_every_updates", "checkpoint_period_s", "max_checkpoint_failures", "max_message_bytes")
 
 KEY_CLASSES: dict[str, KeyClass] = {
     **dict.fromkeys(("env.", "network.", "pretrain.", "algorithm.", "warmup.", "validation.", "eval."), KeyClass.MATCH),
     **dict.fromkeys(("train.seed", "train.eval_interval"), KeyClass.MATCH),
-    **dict.fromkeys((f"ddpg.{k}" for k in _DDPG_ACTING), KeyClass.MATCH),
+    **dict.fromkeys((key for spec in algorithms().values() for key in spec.acting_keys), KeyClass.MATCH),
     **dict.fromkeys(("augment.", "runtime.worlds_per_actor", "runtime.transition_batch", "runtime.unacked_max_rows"),
                     KeyClass.OVERRIDE),  # fmt: skip
     **dict.fromkeys(("runtime.listen", "runtime.connect", "runtime.zenoh_config", "monitor."), KeyClass.HOST),

@@ -15,7 +15,8 @@ torch at all beyond reading the checkpoint. Per row s of the input::
 
 The model's metadata (``metadata_props``, read back with onnxruntime's
 ``custom_metadata_map``) holds what a robot needs to feed it: see
-:data:`METADATA_KEYS`. Only SAC policies (delayed SAC, SAC-v2) are exported.
+:data:`METADATA_KEYS`. Only SAC policies are exported (registry lines with ``onnx_policy``:
+delayed SAC, SAC-v2).
 """
 
 from __future__ import annotations
@@ -31,14 +32,13 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from scenaug.common.augment import ObsLayout
+from scenaug.common.config.method import algorithms
 from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.deploy.robot.policy import FORMAT
 
 log = logging.getLogger("scenaug.export")
 
-EXPORTABLE = ("delayed_sac", "sac_v2")
-"""Algorithms whose policy is the squashed-Gaussian ``networks.Policy``."""
 OPSET = 17
 SCORE_KEYS = ("policy_version", "env_steps", "selected_on", "validation_mean", "validation_scores", "mean_score", "scores")
 """What a checkpoint says about the policy's scores (best.pt: validation suite and test tasks)."""
@@ -58,9 +58,10 @@ def read_checkpoint(path: Path) -> tuple[dict[str, np.ndarray], Config, dict[str
     if not isinstance(state.get("config"), dict):
         raise CheckpointError(f"{path}: has no config; not a scenaug checkpoint")
     cfg = load_config(state["config"])
-    if cfg.algorithm.name not in EXPORTABLE:
+    exportable = [spec.name for spec in algorithms().values() if spec.onnx_policy]
+    if cfg.algorithm.name not in exportable:
         raise CheckpointError(
-            f"{path}: algorithm {cfg.algorithm.name!r} cannot be exported (only {', '.join(EXPORTABLE)} policies)"
+            f"{path}: algorithm {cfg.algorithm.name!r} cannot be exported (only {', '.join(exportable)} policies)"
         )
     tensors = state.get("policy") or state.get("sac", {}).get("policy")
     if not isinstance(tensors, dict):

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from scenaug.actors.evaluation.paper_tasks import EvalReport
+from scenaug.common.config.method import algorithm_spec
 from scenaug.common.config.sections import Config, ScheduleConfig
 from scenaug.common.config.toml_file import write_config_toml
 from scenaug.common.errors import ConfigError
@@ -59,8 +60,9 @@ def lockstep_config(cfg: Config) -> Config:
 
 
 def check_stackable(cfg: Config) -> None:
-    """Only delayed SAC is stacked (both sac.impl); the others run one process per seed."""
-    if cfg.algorithm.name != "delayed_sac":
+    """Only a ``stackable`` algorithm (delayed SAC, both sac.impl: learner/stacked/) is
+    stacked; the others run one process per seed."""
+    if not algorithm_spec(cfg.algorithm.name).stackable:
         raise ConfigError(
             f"--seeds stacks delayed-SAC runs only; algorithm.name = {cfg.algorithm.name!r}: "
             "train its seeds as separate `scenaug train --seed S` processes"

@@ -31,7 +31,7 @@ from typing import TextIO
 
 import numpy as np
 
-from scenaug.actors.agent import SACAgent
+from scenaug.common.algorithms.sac.acting import SACAgent
 from scenaug.actors.evaluation.paper_tasks import EvalReport
 from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.actors.member_rollout import MemberRollout, trainer_agent_seed, trainer_env_seed

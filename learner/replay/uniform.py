@@ -29,40 +29,12 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from scenaug.common.algorithms.interface import Batch
 from scenaug.common.errors import CheckpointError, ScenaugError
 
 
 class TransitionError(ScenaugError):
     """A transition batch whose columns do not fit this buffer's rows (a caller's bug)."""
-
-
-class Batch(NamedTuple):
-    """A sampled minibatch as CPU float32 torch tensors (column views of one
-    contiguous gather). ``rew`` and ``done`` have shape (B,); done is 1.0 for a
-    terminal transition and 0.0 otherwise (including timeouts).
-
-    A prioritized sample also carries the importance-sampling ``weight`` of
-    each row and the ``rows`` it drew (for the new priorities);
-    a uniform sample leaves both None."""
-
-    obs: torch.Tensor
-    act: torch.Tensor
-    rew: torch.Tensor
-    next_obs: torch.Tensor
-    done: torch.Tensor
-    weight: torch.Tensor | None = None
-    rows: npt.NDArray[np.int64] | None = None
-
-    @property
-    def transitions(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(s, a, r, s', d)."""
-        return self.obs, self.act, self.rew, self.next_obs, self.done
-
-    def to(self, device: torch.device | str) -> Batch:
-        """The same batch on ``device`` (a no-op on CPU)."""
-        s, a, r, s2, d = (t.to(device, non_blocking=True) for t in self.transitions)
-        weight = None if self.weight is None else self.weight.to(device, non_blocking=True)
-        return Batch(s, a, r, s2, d, weight, self.rows)
 
 
 def _rng_state_array(rng: np.random.Generator) -> np.ndarray:

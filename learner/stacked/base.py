@@ -1,6 +1,6 @@
 """State every stacked delayed-SAC learner holds: K members along a leading axis.
 
-Member k of a stacked learner is the single learner (``scenaug.learner.sac``)
+Member k of a stacked learner is the single learner (``scenaug.common.algorithms.sac.learning``)
 of seed ``seeds[k]``: the same initial networks, log α, generators and
 counters (they are imported from one built for that seed), the same noise
 drawn in the same order, the same schedule on its own counter. ``StackedBase``
@@ -43,8 +43,8 @@ from scenaug.common.networks import (
     policy_weights,
     resolve_device,
 )
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import METRIC_NAMES, SACBase
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import METRIC_NAMES, SACBase
 
 MODULES = ("policy", "q", "v", "v_targ")
 """The networks of a member, by their names in ``SACBase`` and its state dict."""

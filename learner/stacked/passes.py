@@ -1,4 +1,4 @@
-"""The hand-written passes of ``scenaug.learner.fused``, for K members at once.
+"""The hand-written passes of ``scenaug.common.algorithms.sac.fused``, for K members at once.
 
 Every tensor gains a member axis k = 0..K-1 and every matmul becomes a
 batched one over it, so one kernel serves all members and the per-op cost of
@@ -28,7 +28,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from scenaug.learner.fused import _leaky_relu_backward_
+from scenaug.common.algorithms.sac.fused import _leaky_relu_backward_
 
 
 def _zeros(shapes: list[tuple[int, ...]], device: torch.device) -> list[torch.Tensor]:

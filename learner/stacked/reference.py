@@ -1,5 +1,5 @@
 """The stacked delayed-SAC update with plain torch autograd: K members of
-``scenaug.learner.reference.AutogradDelayedSAC`` at once.
+``scenaug.common.algorithms.sac.reference.AutogradDelayedSAC`` at once.
 
 The same networks as the single learner written with a leading member axis
 (batched matmuls, ``torch.matmul`` broadcasting for the twin Qs), the same
@@ -22,9 +22,9 @@ import torch
 import torch.nn.functional as F
 
 from scenaug.common.networks import Policy
-from scenaug.learner.reference import AutogradDelayedSAC
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import Losses, SACBase, sac_targets
+from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import Losses, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
 from scenaug.learner.stacked.base import StackedBase
 

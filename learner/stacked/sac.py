@@ -1,4 +1,4 @@
-"""K independent delayed-SAC learners in one: the update of ``scenaug.learner.sac``
+"""K independent delayed-SAC learners in one: the update of ``scenaug.common.algorithms.sac.learning``
 for seeds s_0, …, s_{K-1} at once, stacked along a leading member axis.
 
 Why: a multi-seed study (``scenaug train --seeds K``) runs K learners; one
@@ -41,8 +41,8 @@ import torch
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.networks import ACTION_DIM, Policy
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import DelayedSAC, SACBase, sac_targets
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import DelayedSAC, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.passes import StackedCritic, StackedPolicy, Workspace, stacked_value
@@ -182,7 +182,7 @@ class StackedSAC(StackedBase):
 def make_stacked_sac(
     layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seeds: Sequence[int]
 ) -> StackedBase:
-    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.learner.sac.make_sac``."""
+    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.common.algorithms.sac.learning.make_sac``."""
     if sac_cfg.impl == "autograd":
         from scenaug.learner.stacked.reference import StackedAutogradSAC
 

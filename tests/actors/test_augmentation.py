@@ -18,7 +18,7 @@ from scenaug.actors.world.episode import advance, finish_step, new_episode, obse
 from scenaug.actors.world.scene import World
 from scenaug.common.augment import ObsLayout
 from scenaug.common.wire.vocabulary import Outcome
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, WarmupConfig
 from scenaug.common.maps.catalog import Task, load_map
 

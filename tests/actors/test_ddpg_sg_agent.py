@@ -16,13 +16,13 @@ import pytest
 import torch
 
 from scenaug.actors.world.batched import BatchedNavEnv
-from scenaug.actors.ddpg_sg import DDPGSGAgent, forced_probability, make_ddpg_sg_agent, oa_action
+from scenaug.common.algorithms.ddpg_sg.acting import DDPGSGAgent, forced_probability, make_ddpg_sg_agent, oa_action
 from scenaug.actors.world.env import NavEnv
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.actors.rollout import Rollout
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, load_config
-from scenaug.common.ddpg_networks import SWITCH_PREFIX, ddpg_weights
+from scenaug.common.algorithms.ddpg_sg.networks import SWITCH_PREFIX, ddpg_weights
 from scenaug.common.errors import WeightsError
 from scenaug.common.maps.catalog import Task
 from scenaug.common.wire.vocabulary import Controller

@@ -15,7 +15,7 @@ import torch
 from scenaug.actors.agent import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.member_rollout import MemberRollout
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.actors.rollout import Rollout, RolloutStep
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, EnvConfig, load_config

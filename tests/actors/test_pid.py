@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from scenaug.actors.world.env import NavEnv
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.config.sections import WarmupConfig
 from scenaug.common.maps.catalog import Task
 

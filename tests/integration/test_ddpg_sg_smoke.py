@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from scenaug.actors.ddpg_sg import DDPGSGAgent
+from scenaug.common.algorithms.ddpg_sg.acting import DDPGSGAgent
 from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
 from scenaug.learner.replay.prioritized import PrioritizedReplay

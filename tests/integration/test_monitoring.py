@@ -27,7 +27,7 @@ from scenaug.common.maps.catalog import eval_tasks, map_names
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.monitor.sinks import Recording, read_recording
 from scenaug.common.runs import RunPaths
-from scenaug.learner.sac import METRIC_NAMES
+from scenaug.common.algorithms.sac.learning import METRIC_NAMES
 from scenaug.deploy.launch.monitoring import (
     finish_recordings,
     launch_notice,

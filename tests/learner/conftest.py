@@ -10,7 +10,7 @@ import torch
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig
-from scenaug.learner.replay.uniform import Batch
+from scenaug.common.algorithms.interface import Batch
 
 torch.set_num_threads(1)
 

@@ -11,7 +11,7 @@ import torch
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.common.config.sections import SACConfig, ScheduleConfig
 from scenaug.learner.replay.uniform import ReplayBuffer
-from scenaug.learner.sac import DelayedSAC
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
 
 

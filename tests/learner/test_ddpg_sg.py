@@ -18,9 +18,9 @@ from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
 from scenaug.learner.algorithm import make_algorithm, make_replay, train_on
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.learner.ddpg_sg import DDPGSG, METRIC_NAMES, SWITCH_SHARE_NAMES, SWITCH_UPDATE_NAMES
+from scenaug.common.algorithms.ddpg_sg.learning import DDPGSG, METRIC_NAMES, SWITCH_SHARE_NAMES, SWITCH_UPDATE_NAMES
 from scenaug.learner.replay.prioritized import PrioritizedReplay
-from scenaug.learner.switch import EpisodeTracker
+from scenaug.common.algorithms.ddpg_sg.switch import EpisodeTracker
 
 torch.set_num_threads(1)
 

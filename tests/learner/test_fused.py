@@ -6,7 +6,7 @@ import torch
 
 from scenaug.common.config.sections import NetworkConfig
 from scenaug.common.networks import Policy, TwinQ, ValueNet
-from scenaug.learner.fused import CriticGroup, flatten_parameters, policy_forward
+from scenaug.common.algorithms.sac.fused import CriticGroup, flatten_parameters, policy_forward
 
 
 def _inputs(layout, n: int = 9) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # noqa: ANN001

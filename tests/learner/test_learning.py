@@ -24,7 +24,7 @@ from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig, ScheduleConfig, load_config
 from scenaug.learner.algorithm import make_algorithm, train_on
 from scenaug.learner.replay.uniform import ReplayBuffer
-from scenaug.learner.sac import DelayedSAC
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 from scenaug.learner.schedule import UpdateSchedule
 
 STEP, TOL, MAX_STEPS = 0.15, 0.1, 25

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from scenaug.actors.world.env import NavEnv
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.actors.evaluation.validation import Reachability, near_test_task, validation_tasks
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, Config, EnvConfig, ValidationConfig, WarmupConfig, load_config

@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import scenaug.actors  # noqa: F401 - registers scenaug/Nav-v0
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.world.env import NavEnv
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, WarmupConfig
 from scenaug.common.errors import ActionError, MapError

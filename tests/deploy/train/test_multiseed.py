@@ -29,7 +29,7 @@ from scenaug.deploy.train.multiseed import MultiSeedTrainer
 from scenaug.deploy.train.serial import SerialTrainer
 from scenaug.deploy.train.state import read_trainer_state
 from scenaug.common.checkpoint import load_checkpoint
-from scenaug.learner.sac import DelayedSAC
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 from tests.deploy.train.test_train import TINY, state_equal
 
 torch.set_num_threads(1)

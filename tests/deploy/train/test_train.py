@@ -391,7 +391,7 @@ def test_every_eval_scores_the_validation_suite_and_best_pt_holds_its_best(tmp_p
 def test_selection_follows_validation_when_the_test_tasks_disagree(tmp_path: Path) -> None:
     """Scripted policies: stop (-1 everywhere), the PID guide (some short validation
     tasks reached), stop again. Only the PID evaluation may write best.pt."""
-    from scenaug.actors.pid import pid_action
+    from scenaug.common.algorithms.pid import pid_action
     from scenaug.common.augment import ObsLayout
     from scenaug.deploy.train.evaluation import SerialSelection
 

@@ -42,7 +42,7 @@ from torch import nn
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import DDPGConfig
-from scenaug.common.ddpg_networks import SwitchNet
+from scenaug.common.algorithms.ddpg_sg.networks import SwitchNet
 from scenaug.common.networks import _obs_scale
 from scenaug.common.wire.columns import TransitionColumns
 

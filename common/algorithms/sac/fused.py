@@ -1,6 +1,6 @@
 """The fast path of the delayed-SAC update: no autograd graph at all.
 
-``scenaug.learner.sac.DelayedSAC`` composes the losses of the paper from the
+``scenaug.common.algorithms.sac.learning.DelayedSAC`` composes the losses of the paper from the
 two passes here; everything in this module exists only to make that update
 cheap on small layers, where per-op overhead, not arithmetic, is the cost:
 
@@ -14,7 +14,7 @@ cheap on small layers, where per-op overhead, not arithmetic, is the cost:
   J_Q1 + J_Q2 + J_V (+ J_π and J(α) on policy calls) through them.
 
 The modules (``Policy``, ``TwinQ``, ``ValueNet``) stay ordinary nn.Modules, so
-acting, state dicts and ``scenaug.learner.reference`` (plain autograd, which the
+acting, state dicts and ``scenaug.common.algorithms.sac.reference`` (plain autograd, which the
 tests check this path against) use them unchanged.
 """
 

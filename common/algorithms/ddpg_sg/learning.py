@@ -1,7 +1,7 @@
 """DDPG with stochastic guidance, learning side (Xie et al. 2020; Lillicrap et al. 2016 for DDPG).
 
 Networks: actor μ_θ, critic Q_φ, their targets μ_θ̄, Q_φ̄, the switch π_ω and
-its baselines b_c, b_x (:mod:`scenaug.learner.switch`). For a prioritized
+its baselines b_c, b_x (:mod:`.switch`). For a prioritized
 batch {(s_j, a_j, r_j, s'_j, d_j, w_j)}_{j=1..B} (w_j the IS weights):
 
     y_j    = r_j + γ (1 - d_j) Q_φ̄(s'_j, μ_θ̄(s'_j))               (TD target, constant)
@@ -15,7 +15,7 @@ d_j = 1 only for reach and crash, so a timeout bootstraps. Every update steps
 the actor: ``policy_version`` = ``updates``.
 
 The switch learns in ``observe``, from the episodes the stored transitions
-finish (REINFORCE, one step per episode, see :mod:`scenaug.learner.switch`),
+finish (REINFORCE, one step per episode, see :mod:`.switch`),
 until the run's env-step count T reaches ``switch_decay_end_steps`` (from
 there the switch never acts). T is the number of transitions observed, and
 ``policy_weights`` publishes it as ``schedule/env_steps`` with the networks,
@@ -38,17 +38,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from scenaug.common.algorithms.ddpg_sg.networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import make_adam
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, NetworkConfig
-from scenaug.common.ddpg_networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import ACTION_DIM, _obs_scale
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import make_adam
-from scenaug.learner.switch import (
+from scenaug.common.algorithms.ddpg_sg.switch import (
     Baseline,
     ControllerShares,
     EpisodeTracker,
@@ -91,7 +91,7 @@ class Critic(nn.Module):
 
 
 class DDPGSG:
-    """The learner of the module docstring (the :class:`~scenaug.learner.algorithm.Algorithm` interface)."""
+    """The learner of the module docstring (the :class:`~scenaug.common.algorithms.interface.Algorithm` interface)."""
 
     name = "ddpg_sg"
     metric_names: tuple[str, ...] = METRIC_NAMES
@@ -190,7 +190,7 @@ class DDPGSG:
         return dict(zip(SWITCH_UPDATE_NAMES, [*(sums / n).tolist(), entropy, float(self._switch_updates)]))
 
     def policy_weights(self) -> dict[str, np.ndarray]:
-        """μ_θ, π_ω and T (the wire format of :mod:`scenaug.common.ddpg_networks`)."""
+        """μ_θ, π_ω and T (the wire format of :mod:`.networks`)."""
         return ddpg_weights(self.actor, self.switch, self._env_steps)
 
     # ---- checkpoints -------------------------------------------------
@@ -227,3 +227,8 @@ class DDPGSG:
             raise CheckpointError(f"ddpg_sg: checkpoint does not fit this learner: {first}") from exc
         self.tracker = EpisodeTracker(self.cfg)
         self._priorities = None
+
+
+def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> DDPGSG:
+    """The registry's factory (``ddpg_sg``'s learning half)."""
+    return DDPGSG(layout, cfg, seed)

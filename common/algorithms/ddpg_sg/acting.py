@@ -47,11 +47,11 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.agent import Decision
 from scenaug.common.augment import ObsLayout, velocity_to_action
 from scenaug.common.config.sections import Config, DDPGConfig, WarmupConfig
-from scenaug.common.ddpg_networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
+from scenaug.common.algorithms.ddpg_sg.networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
 from scenaug.common.seeding import derive_rng, derive_seed
 from scenaug.common.wire.vocabulary import Controller
 

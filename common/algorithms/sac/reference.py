@@ -1,4 +1,4 @@
-"""Delayed SAC with plain torch autograd: the update of ``scenaug.learner.sac``,
+"""Delayed SAC with plain torch autograd: the update of ``scenaug.common.algorithms.sac.learning``,
 written the obvious way.
 
 Same networks (``Policy``, ``TwinQ``, ``ValueNet``), same seeded init and noise
@@ -24,8 +24,8 @@ import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import Losses, SACBase, make_adam, sac_targets
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import Losses, SACBase, make_adam, sac_targets
 
 
 class AutogradDelayedSAC(SACBase):
@@ -71,7 +71,7 @@ class AutogradDelayedSAC(SACBase):
         """One delayed-SAC step on ``batch``; returns metrics (one device sync).
 
         All gradients are taken before any step, so J_π sees the critics as
-        y^V did (the update of the module docstring of ``scenaug.learner.sac``).
+        y^V did (the update of the module docstring of ``scenaug.common.algorithms.sac.learning``).
         """
         batch, update_policy = self._begin_update(batch)
         out = self.compute_losses(batch, *self.draw_noise(batch.obs.shape[0]), update_policy)

@@ -23,15 +23,19 @@ and J_π sees the critics before this call's step.
 Two learners implement this, chosen by ``sac.impl`` through ``make_sac``:
 
 * ``DelayedSAC`` (``"fused"``, the default): no autograd graph; the gradients
-  come from the hand-written passes of ``scenaug.learner.fused`` (about 1.4x
+  come from the hand-written passes of :mod:`.fused` (about 1.4x
   the updates/s of the tuned autograd update on a 2-core CPU, bench/learner.py).
-* ``AutogradDelayedSAC`` (``"autograd"``, ``scenaug.learner.reference``): the
+* ``AutogradDelayedSAC`` (``"autograd"``, :mod:`.reference`): the
   same update with torch autograd, for users who change the networks (the
   fused backward passes are written for exactly these MLPs).
 
 Both share the state handling of ``SACBase`` (seeded init, noise streams,
 acting, weights, checkpoints), so the same seed gives both the same initial
-networks and the same noise.
+networks and the same noise; SAC-v2 (``scenaug.common.algorithms.sac_v2``)
+shares it too, with its own networks. The stacked K-member engine of
+``--seeds K`` (``scenaug.learner.stacked``) builds on these learners from the
+learner side: it is a training loop's engine, not part of the algorithm a
+single learner runs.
 
     >>> learner = make_sac(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
     >>> metrics = learner.update(replay.sample(100))                     # doctest: +SKIP
@@ -47,14 +51,14 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.fused import Forward, FusedSAC
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config.sections import NetworkConfig, SACConfig
+from scenaug.common.config.sections import Config, NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
-from scenaug.learner.fused import Forward, FusedSAC
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay.uniform import Batch
 
 METRIC_NAMES = (
     "learner/loss/q1",
@@ -112,36 +116,48 @@ def make_adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
 
 
 class SACBase:
-    """State every delayed-SAC learner holds: networks (seeded init), log α, the
-    update counter and two generators, plus acting, weights and checkpoints.
+    """State every SAC learner holds (delayed SAC, both impls, and SAC-v2): networks
+    (seeded init), log α, the update counter and two generators, plus acting,
+    weights and checkpoints.
 
     ``update`` depends only on this state and the batch: the exploration noise
     and the dropout masks of the training pass come from ``gen``, saved with the
     state. Subclasses set ``IMPL``, build their optimiser state and implement
-    ``update``, ``_optim_state`` and ``_load_optim_state``.
+    ``update``, ``_optim_state`` and ``_load_optim_state``; one with other
+    networks than delayed SAC's also sets ``MODULES`` and ``_build_networks``.
     """
 
     IMPL = ""
+    IMPL_UNSAID = "fused"
+    """The ``impl`` of a checkpoint that does not say (older than the choice: the fused learner)."""
     name = "delayed_sac"
+    who = "sac"
+    """How its one-line checkpoint errors begin."""
     metric_names: tuple[str, ...] = METRIC_NAMES
+    MODULES: tuple[str, ...] = ("policy", "v", "v_targ", "q")
+    """Its networks, by attribute and state-dict key."""
 
     def __init__(self, layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> None:
         self.layout, self.net_cfg, self.cfg = layout, net_cfg, sac_cfg
         self.device = resolve_device(sac_cfg.device)
         with torch.random.fork_rng(devices=[]):  # seeded init without touching global RNG
             torch.manual_seed(derive_seed(seed, "init"))
-            self.policy = Policy(layout, net_cfg).train()
-            self.v = ValueNet(layout, net_cfg)
-            self.q = TwinQ(layout, net_cfg)
+            self._build_networks()
+        self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
+        self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
+        self.act_gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "act"))
+        self._updates = 0
+
+    def _build_networks(self) -> None:
+        """π_θ, V_ψ, twin Q_φ (drawn in this order from the init seed) and the target V_ψ̄."""
+        self.policy = Policy(self.layout, self.net_cfg).train()
+        self.v = ValueNet(self.layout, self.net_cfg)
+        self.q = TwinQ(self.layout, self.net_cfg)
         self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
         for module in (self.policy, self.v, self.v_targ, self.q):
             module.to(self.device)
         self._v_params: list[torch.Tensor] = list(self.v.parameters())
         self._v_targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
-        self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
-        self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
-        self.act_gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "act"))
-        self._updates = 0
 
     @property
     def updates(self) -> int:
@@ -183,9 +199,13 @@ class SACBase:
         return masks, zeta
 
     def _metrics(self, out: Losses, update_policy: bool) -> dict[str, float]:
-        """The metrics of one update, with one device sync."""
+        """The metrics of one delayed-SAC update, with one device sync."""
         values = [out.loss_q1, out.loss_q2, out.loss_v, out.loss_policy, out.q_data.mean(), -out.log_prob.mean()]
-        metrics = dict(zip(METRIC_NAMES, torch.stack([*values, self.log_alpha.exp()]).tolist()))
+        return self._report(values, update_policy)
+
+    def _report(self, values: list[torch.Tensor], update_policy: bool) -> dict[str, float]:
+        """``metric_names`` from ``values`` and α (one device sync), and whether θ stepped."""
+        metrics = dict(zip(self.metric_names, torch.stack([*values, self.log_alpha.detach().exp()]).tolist()))
         if not self.cfg.auto_alpha:
             metrics["learner/alpha"] = self.cfg.alpha
         metrics["learner/policy/updated"] = 1.0 if update_policy else 0.0
@@ -220,10 +240,7 @@ class SACBase:
         """All networks, the optimiser, α, the counter and both RNG states, as
         plain tensors and Python scalars (loadable with weights_only=True)."""
         return {
-            "policy": self.policy.state_dict(),
-            "v": self.v.state_dict(),
-            "v_targ": self.v_targ.state_dict(),
-            "q": self.q.state_dict(),
+            **{name: getattr(self, name).state_dict() for name in self.MODULES},
             "log_alpha": self.log_alpha.detach().clone(),
             "optim": self._optim_state(),
             "updates": self._updates,
@@ -237,32 +254,37 @@ class SACBase:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output; raises CheckpointError on a mismatch
         (other network widths, auto_alpha setting or sac.impl). A checkpoint
-        without "impl" predates the choice and comes from the fused learner."""
+        without "algorithm" is a delayed SAC's, one without "impl" is ``IMPL_UNSAID``'s,
+        and one without "act_gen" (SAC-v2's before it shared this state) keeps the
+        fresh acting stream."""
+        who = self.who
         try:
-            if state.get("algorithm", self.name) != self.name:
-                raise CheckpointError(f"sac: checkpoint is of algorithm {state['algorithm']!r}, config has {self.name!r}")
+            found = state.get("algorithm", "delayed_sac")
+            if found != self.name:
+                raise CheckpointError(f"{who}: checkpoint is of algorithm {found!r}, config has {self.name!r}")
             if bool(state["auto_alpha"]) != self.cfg.auto_alpha:
                 raise CheckpointError(
-                    f"sac: checkpoint has auto_alpha={state['auto_alpha']}, config has {self.cfg.auto_alpha}"
+                    f"{who}: checkpoint has auto_alpha={state['auto_alpha']}, config has {self.cfg.auto_alpha}"
                 )
-            impl = state.get("impl", DelayedSAC.IMPL)
+            impl = state.get("impl", self.IMPL_UNSAID)
             if impl != self.IMPL:
-                raise CheckpointError(f"sac: checkpoint has sac.impl={impl!r}, config has {self.IMPL!r}")
-            for name in ("policy", "v", "v_targ", "q"):
+                raise CheckpointError(f"{who}: checkpoint has sac.impl={impl!r}, config has {self.IMPL!r}")
+            for name in self.MODULES:
                 getattr(self, name).load_state_dict(state[name])
             with torch.no_grad():
                 self.log_alpha.copy_(state["log_alpha"])
             self._load_optim_state(state["optim"])
             self.gen.set_state(state["gen"].cpu())
-            self.act_gen.set_state(state["act_gen"].cpu())
+            if "act_gen" in state:
+                self.act_gen.set_state(state["act_gen"].cpu())
             self._updates = int(state["updates"])
         except KeyError as exc:
-            raise CheckpointError(f"sac: checkpoint lacks {exc}") from exc
+            raise CheckpointError(f"{who}: checkpoint lacks {exc}") from exc
         except (RuntimeError, ValueError) as exc:
             if isinstance(exc, CheckpointError):
                 raise
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CheckpointError(f"sac: checkpoint does not fit this learner: {first}") from exc
+            raise CheckpointError(f"{who}: checkpoint does not fit this learner: {first}") from exc
 
 
 class DelayedSAC(SACBase):
@@ -346,11 +368,15 @@ class DelayedSAC(SACBase):
 
 
 def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
-    """The delayed-SAC learner ``sac_cfg.impl`` names (through
-    :func:`scenaug.learner.algorithm.make_algorithm`)."""
+    """The delayed-SAC learner ``sac_cfg.impl`` names."""
     if sac_cfg.impl == "autograd":
         # Imported here: reference.py builds on SACBase and Losses of this module.
-        from scenaug.learner.reference import AutogradDelayedSAC
+        from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
 
         return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
     return DelayedSAC(layout, net_cfg, sac_cfg, seed)
+
+
+def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> SACBase:
+    """The registry's factory (``delayed_sac``'s learning half)."""
+    return make_sac(layout, cfg.network, cfg.sac, seed)

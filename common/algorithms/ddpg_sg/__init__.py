@@ -1,0 +1,1 @@
+"""DDPG with stochastic guidance (Xie et al. 2020): acting.py, learning.py, networks.py, switch.py."""
