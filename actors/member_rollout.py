@@ -36,7 +36,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from scenaug.actors.agent import Agent, make_agent
+from scenaug.common.algorithms.interface import Agent, make_agent
 from scenaug.actors.world.batched import BatchedNavEnv, world_seeds_of
 from scenaug.actors.rollout import EpisodeLedger, RolloutStep, WorldsStep, choose
 from scenaug.common.augment import ObsLayout, pinned_worlds

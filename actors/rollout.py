@@ -1,6 +1,6 @@
 """Acting in K worlds: the one rollout path of the serial trainer and the actors.
 
-Each :meth:`Rollout.step` asks the :class:`~scenaug.actors.agent.Agent` for
+Each :meth:`Rollout.step` asks the :class:`~scenaug.common.algorithms.interface.Agent` for
 every world's action in the imagined space (SAC: the PID guide during the
 warm-up, else the stochastic policy; DDPG_SG: whichever controller its switch
 picks), steps the batched env once, and returns the K imagined transitions exactly as they must be
@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenaug.actors.agent import Agent
+from scenaug.common.algorithms.interface import Agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.common.wire.columns import TransitionColumns
 from scenaug.common.wire.vocabulary import Controller

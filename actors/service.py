@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.config_client import ADMIT_WAIT_S, LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout

@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from scenaug.actors.agent import Agent
+from scenaug.common.algorithms.interface import Agent
 from scenaug.common.errors import ConfigError, SchemaError, ScenaugError
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import Control, PolicyWeights

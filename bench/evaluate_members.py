@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.actors.agent import Agent, make_agent
+from scenaug.common.algorithms.interface import Agent, make_agent
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
 from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.actors.evaluation.validation import validation_tasks

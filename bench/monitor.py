@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 from machine import machine_line  # noqa: E402  (bench/ is on sys.path)
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.rollout import Rollout
 from scenaug.actors.telemetry import ActorTelemetry

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from scenaug.actors.agent import Agent, make_agent
+from scenaug.common.algorithms.interface import Agent, make_agent
 from scenaug.actors.evaluation.paper_tasks import EvalReport, TaskResult, evaluate
 from scenaug.actors.evaluation.suite_episodes import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout

@@ -12,10 +12,8 @@ and nothing else, built from its registry line
     weights = algo.policy_weights()        # what the agent of algo.name loads
     state = algo.state_dict(); algo.load_state_dict(state)
 
-The acting half is the :class:`~scenaug.common.agent.Agent` that
-``scenaug.actors.agent.make_agent`` builds from the same line: the learner
-never imports actors/ (nor they it); the two meet in the weights' wire
-format, ``policy_weights()`` being exactly what ``load_weights`` takes.
+The acting half is the :class:`~scenaug.common.algorithms.interface.Agent` that
+:func:`~scenaug.common.algorithms.interface.make_agent` builds from the same line.
 """
 
 from __future__ import annotations
@@ -32,7 +30,6 @@ from scenaug.common.networks import ACTION_DIM
 from scenaug.common.seeding import derive_seed
 from scenaug.learner.replay.prioritized import PrioritizedReplay
 from scenaug.learner.replay.uniform import ReplayBuffer
-
 
 
 class Replay(Protocol):

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.config_client import join_run
 from scenaug.actors.evaluation.paper_tasks import EvalReport, EvaluationStopped, evaluate
 from scenaug.actors.telemetry import log_eval, log_validation

@@ -1,26 +1,75 @@
-"""What a training loop and an algorithm's learning half agree on: the minibatch
-they pass and the :class:`Algorithm` interface every learner implements.
+"""The two interfaces of an algorithm, which its folder implements and the loops drive:
+the :class:`Agent` every process that acts runs (actors, evaluator, ``scenaug eval``,
+the serial trainer), and the :class:`Algorithm` a learner trains, with the
+:class:`Batch` it trains on. The sides meet here and in the weights' wire format,
+never by importing each other: ``algorithm.policy_weights()`` is exactly what
+``agent.load_weights`` takes. :func:`make_agent` builds the acting half that the
+registry line of ``algorithm.name`` names (the learning half: ``scenaug.learner.algorithm``).
 
-Both live in common/ because the algorithm folders (``common/algorithms/<name>/``)
-implement them and the loops in learner/ and deploy/ drive them; the acting
-half's interface is :class:`scenaug.common.agent.Agent`. Call sequence::
+Call sequence in a rollout over K worlds::
 
-    algo = make_algorithm(cfg, layout, seed)   # scenaug.learner.algorithm, via the registry
-    algo.observe(columns, source)              # every transition, as it is stored
-    metrics = algo.update(replay.sample(size))
-    weights = algo.policy_weights()            # exactly what the agent's load_weights takes
-    state = algo.state_dict(); algo.load_state_dict(state)
+    agent = make_agent(cfg, layout, seed)            # fresh weights; seed seeds its exploration
+    agent.load_weights(weights)                      # name -> float32 array, from the wire
+    decision = agent.decide(obs, warmup=False)       # (K, 2) actions and (K,) controllers
+    agent.episodes_started(np.array([3]))            # world 3 began a new episode
+    agent.act(obs, deterministic=True)               # evaluation: the policy alone, no noise nor guide
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
+from scenaug.common.augment import ObsLayout
+from scenaug.common.config.method import algorithm_spec
+from scenaug.common.config.sections import Config
 from scenaug.common.wire.columns import TransitionColumns
+from scenaug.common.wire.vocabulary import Controller
+
+
+class Decision(NamedTuple):
+    """What a rollout executes in K worlds, and who chose it."""
+
+    action: npt.NDArray[np.float32]
+    """(K, 2) normalised (v, ω) in [-1, 1]."""
+    controller: npt.NDArray[np.int32]
+    """(K,) :class:`Controller` values."""
+
+
+class Agent(Protocol):
+    """The acting side of an algorithm (see the module docstring)."""
+
+    def load_weights(self, weights: Mapping[str, np.ndarray]) -> None:
+        """Load published weights; raises WeightsError when they do not fit."""
+        ...
+
+    def act(self, obs: npt.NDArray[np.floating], deterministic: bool) -> np.ndarray:
+        """The policy's own action(s) for obs (dim,) or (N, dim): tanh(μ) when deterministic."""
+        ...
+
+    def decide(self, obs: npt.NDArray[np.floating], warmup: bool) -> Decision:
+        """The training-time actions for K worlds (exploration, guides, switches)."""
+        ...
+
+    def episodes_started(self, worlds: npt.NDArray[np.intp]) -> None:
+        """Reset whatever per-episode state these worlds hold (noise processes, held switches)."""
+        ...
+
+
+def controllers(k: int, who: Controller) -> npt.NDArray[np.int32]:
+    """K copies of one controller, as the ``controller`` column wants them."""
+    return np.full(k, int(who), dtype=np.int32)
+
+
+def make_agent(cfg: Config, layout: ObsLayout, seed: int) -> Agent:
+    """The agent of ``cfg.algorithm.name`` with freshly initialised weights (an actor
+    loads the learner's before its first policy step); ``seed`` seeds its exploration."""
+    agent: Agent = algorithm_spec(cfg.algorithm.name).load("acting")(cfg, layout, seed)
+    return agent
 
 
 class Batch(NamedTuple):

@@ -31,19 +31,17 @@ ENTRY_POINT_GROUP = "scenaug.algorithms"
 @dataclass(frozen=True)
 class AlgorithmSpec:
     """One line of the algorithm registry: where an algorithm's two halves live (its folder,
-    ``scenaug/common/algorithms/<name>/`` for the built-in ones) and the few facts the loops,
-    the join check and the exporter need of it, so that none of them tests a name.
-
-    The halves are named as ``"module:function"`` strings, each ``f(cfg, layout, seed)``,
-    and imported only when built: an actor imports the acting module alone and never
-    pulls in an update (nor torch optimisers), and this config package imports neither."""
+    ``common/algorithms/<name>/`` for the built-in ones) and the few facts the loops, the
+    join check and the exporter need of it, so that none of them tests a name. The halves
+    are ``"module:function"`` strings, each ``f(cfg, layout, seed)``, imported only when
+    built: an actor imports the acting module alone, and config imports neither."""
 
     name: str
     """The ``algorithm.name`` it answers to."""
     learning: str
     """Builds its :class:`~scenaug.common.algorithms.interface.Algorithm` (the learner side only)."""
     acting: str
-    """Builds its :class:`~scenaug.common.agent.Agent` (what actors, evaluators and ``scenaug eval`` run)."""
+    """Builds its :class:`~scenaug.common.algorithms.interface.Agent` (what actors, evaluators and ``scenaug eval`` run)."""
     section: str = "sac"
     """The config section of its hyper-parameters; ``<section>.batch_size`` is its minibatch size."""
     replay: Literal["uniform", "prioritized"] = "uniform"
@@ -56,13 +54,18 @@ class AlgorithmSpec:
     """``--seeds K`` steps its K members at once on the stacked engine (learner/stacked/)."""
 
     def load(self, half: str) -> Callable[..., Any]:
-        """The factory ``half`` ("learning" or "acting") names; ConfigError if it does not import."""
-        module, _, attr = getattr(self, half).partition(":")
-        try:
-            factory: Callable[..., Any] = getattr(importlib.import_module(module), attr)
-            return factory
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"algorithm {self.name!r}: its {half} half {getattr(self, half)!r} does not load: {exc}") from exc
+        """The factory ``half`` ("learning" or "acting") names."""
+        factory: Callable[..., Any] = _resolve(getattr(self, half), f"algorithm {self.name!r}: its {half} half")
+        return factory
+
+
+def _resolve(ref: str, what: str) -> Any:
+    """The object ``"module:attr"`` names; ConfigError (one line) if it does not import."""
+    module, _, attr = ref.partition(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"{what} {ref!r} does not load: {exc}") from exc
 
 
 _SAC = "scenaug.common.algorithms.sac"
@@ -84,7 +87,7 @@ def algorithms() -> dict[str, AlgorithmSpec]:
     ``scenaug.algorithms`` entry points (read once, on first use)."""
     found = {spec.name: spec for spec in BUILT_IN}
     for point in entry_points(group=ENTRY_POINT_GROUP):
-        spec = point.load()
+        spec = _resolve(point.value, f"entry point {point.name} ({ENTRY_POINT_GROUP})")
         if not isinstance(spec, AlgorithmSpec):
             raise ConfigError(f"entry point {point.name} = {point.value!r} ({ENTRY_POINT_GROUP}) is not an AlgorithmSpec")
         if spec.name in found:

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from scenaug.actors.agent import Agent
+from scenaug.common.algorithms.interface import Agent
 from scenaug.actors.evaluation.paper_tasks import ActFn
 from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.common.config.sections import EnvConfig

@@ -32,7 +32,7 @@ import time
 from typing import TextIO
 
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.member_rollout import trainer_agent_seed, trainer_env_seed
 from scenaug.actors.evaluation.paper_tasks import EvalReport

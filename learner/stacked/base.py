@@ -184,10 +184,7 @@ class StackedBase:
             for name, module in self._shells[k].items()
         }
         return {
-            "policy": nets["policy"],
-            "v": nets["v"],
-            "v_targ": nets["v_targ"],
-            "q": nets["q"],
+            **nets,
             "log_alpha": self.log_alpha[k].detach().clone(),
             "optim": self._optim_state(k),
             "updates": int(self._updates[k]),

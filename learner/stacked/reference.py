@@ -26,7 +26,7 @@ from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
 from scenaug.common.algorithms.interface import Batch
 from scenaug.common.algorithms.sac.learning import Losses, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
-from scenaug.learner.stacked.base import StackedBase
+from scenaug.learner.stacked.base import MODULES, StackedBase
 
 
 def _stack_like(params: list[torch.nn.Parameter], members: int, grad: bool) -> list[torch.Tensor]:
@@ -71,15 +71,7 @@ class StackedAutogradSAC(StackedBase):
         self.alpha_adam = adam([self.log_alpha], single.alpha_opt) if single.alpha_opt is not None else None
 
     def _member_views(self, k: int) -> dict[str, list[torch.Tensor]]:
-        def views(params: list[torch.Tensor]) -> list[torch.Tensor]:
-            return [p.detach()[k] for p in params]
-
-        return {
-            "policy": views(self.policy_params),
-            "q": views(self.q_params),
-            "v": views(self.v_params),
-            "v_targ": views(self.v_targ_params),
-        }
+        return {name: [p.detach()[k] for p in getattr(self, f"{name}_params")] for name in MODULES}
 
     # --- the networks, batched over members --------------------------------------
 

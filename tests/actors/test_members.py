@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.member_rollout import MemberRollout
 from scenaug.common.algorithms.pid import pid_action

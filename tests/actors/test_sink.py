@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from scenaug.actors import sink as sink_module
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.common.algorithms.sac.acting import SACAgent
 from scenaug.actors.sink import ColumnQueue, TransitionSink
 from scenaug.actors.weights import ControlState, WeightClient

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.rollout import Rollout
 from scenaug.common.config.sections import load_config

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.evaluation.paper_tasks import evaluate
 from scenaug.actors.rollout import Rollout

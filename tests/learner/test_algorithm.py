@@ -9,10 +9,12 @@ for SAC-v2 through the same protocol.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.learner.algorithm import Algorithm, batch_size, make_algorithm, make_replay, train_on
@@ -116,3 +118,18 @@ def test_sac_v2_presets_are_sb3_style() -> None:
         assert cfg.algorithm.name == "sac_v2" and cfg.augment.enabled is augmented
         assert (cfg.sac.policy_delay, cfg.sac.target_update_every, cfg.sac.auto_alpha) == (1, 1, True)
         assert cfg.network.policy_dropout == 0.0 and cfg.env.reward == "sparse"
+
+
+@pytest.mark.parametrize("variant", ["fixed_alpha", "auto_alpha"])
+def test_a_sac_v2_checkpoint_from_before_it_shared_sacbase_loads_and_trains_on(variant: str, layout, make_batch) -> None:  # noqa: ANN001
+    """data/sac_v2_before_shared_base.pt was written by SACv2 at commit 0cd260e, before it built on
+    SACBase (no "impl", no "act_gen"): it still loads, and the next two updates give the
+    metrics the old code gave (stored beside the state)."""
+    saved = load_checkpoint(Path(__file__).parent / "data" / "sac_v2_before_shared_base.pt")
+    sets = {"fixed_alpha": ["sac.policy_delay=1"], "auto_alpha": ["sac.policy_delay=2", "sac.auto_alpha=true", "sac.alpha=1.0"]}
+    cfg = load_config(None, ["algorithm.name=sac_v2", *sets[variant], "network.hidden_units=16", "network.policy_dropout=0.1"])
+    algo = make_algorithm(cfg, layout, seed=77)
+    algo.load_state_dict(saved[variant])
+    assert algo.updates == 3
+    got = [algo.update(make_batch(layout, 32, seed=k)) for k in (3, 4)]
+    assert [[m[n] for n in sorted(m)] for m in got] == saved[f"{variant}/next"].tolist()

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig, ScheduleConfig, load_config
 from scenaug.learner.algorithm import make_algorithm, train_on

@@ -48,7 +48,7 @@ import numpy.typing as npt
 import torch
 
 from scenaug.common.algorithms.pid import pid_action
-from scenaug.common.agent import Decision
+from scenaug.common.algorithms.interface import Decision
 from scenaug.common.augment import ObsLayout, velocity_to_action
 from scenaug.common.config.sections import Config, DDPGConfig, WarmupConfig
 from scenaug.common.algorithms.ddpg_sg.networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
@@ -108,7 +108,7 @@ def forced_probability(env_steps: int, cfg: DDPGConfig) -> float:
 
 
 class DDPGSGAgent:
-    """The guided DDPG agent of the module docstring (the :class:`~scenaug.common.agent.Agent` interface)."""
+    """The guided DDPG agent of the module docstring (the :class:`~scenaug.common.algorithms.interface.Agent` interface)."""
 
     def __init__(
         self, actor: DDPGActor, switch: SwitchNet, layout: ObsLayout, cfg: DDPGConfig, warmup: WarmupConfig,

@@ -40,7 +40,7 @@ from torch import nn
 
 from scenaug.common.algorithms.ddpg_sg.networks import OUT_INIT, DDPGActor, SwitchNet, ddpg_weights
 from scenaug.common.algorithms.interface import Batch
-from scenaug.common.algorithms.sac.learning import make_adam
+from scenaug.common.algorithms.sac.learning import make_adam, unfit
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, NetworkConfig
 from scenaug.common.errors import CheckpointError
@@ -220,11 +220,10 @@ class DDPGSG:
             self.shares.counts = counts.copy()
             self._updates, self._switch_updates = int(state["updates"]), int(state["switch_updates"])
             self._env_steps = int(state["env_steps"])
-        except KeyError as exc:
-            raise CheckpointError(f"ddpg_sg: checkpoint lacks {exc}") from exc
-        except (RuntimeError, ValueError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CheckpointError(f"ddpg_sg: checkpoint does not fit this learner: {first}") from exc
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise unfit(self.name, exc) from exc
         self.tracker = EpisodeTracker(self.cfg)
         self._priorities = None
 

@@ -1,11 +1,5 @@
-"""SAC's acting half (delayed SAC and SAC-v2 alike): the :class:`~scenaug.common.agent.Agent`
-an actor runs of them, built through the registry by ``scenaug.actors.agent.make_agent``.
-
-It imports the policy network and the PID guide and nothing of the learning half.
-
-    agent = make_agent(cfg, layout, seed)
-    agent.load_weights(algorithm.policy_weights())
-"""
+"""SAC's acting half (delayed SAC and SAC-v2 alike): the policy network and the PID
+guide, nothing of the learning half (``interface.make_agent`` builds it)."""
 
 from __future__ import annotations
 
@@ -15,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.common.agent import Decision, controllers
+from scenaug.common.algorithms.interface import Decision, controllers
 from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, WarmupConfig

@@ -31,11 +31,7 @@ Two learners implement this, chosen by ``sac.impl`` through ``make_sac``:
 
 Both share the state handling of ``SACBase`` (seeded init, noise streams,
 acting, weights, checkpoints), so the same seed gives both the same initial
-networks and the same noise; SAC-v2 (``scenaug.common.algorithms.sac_v2``)
-shares it too, with its own networks. The stacked K-member engine of
-``--seeds K`` (``scenaug.learner.stacked``) builds on these learners from the
-learner side: it is a training loop's engine, not part of the algorithm a
-single learner runs.
+networks and the same noise; SAC-v2 (``..sac_v2``) shares it with its own networks.
 
     >>> learner = make_sac(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
     >>> metrics = learner.update(replay.sample(100))                     # doctest: +SKIP
@@ -115,6 +111,14 @@ def make_adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+def unfit(who: str, exc: Exception) -> CheckpointError:
+    """The one line of a checkpoint whose state does not fit a learner (a missing key, a shape)."""
+    if isinstance(exc, KeyError):
+        return CheckpointError(f"{who}: checkpoint lacks {exc}")
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return CheckpointError(f"{who}: checkpoint does not fit this learner: {first}")
+
+
 class SACBase:
     """State every SAC learner holds (delayed SAC, both impls, and SAC-v2): networks
     (seeded init), log α, the update counter and two generators, plus acting,
@@ -122,9 +126,8 @@ class SACBase:
 
     ``update`` depends only on this state and the batch: the exploration noise
     and the dropout masks of the training pass come from ``gen``, saved with the
-    state. Subclasses set ``IMPL``, build their optimiser state and implement
-    ``update``, ``_optim_state`` and ``_load_optim_state``; one with other
-    networks than delayed SAC's also sets ``MODULES`` and ``_build_networks``.
+    state. Subclasses set ``IMPL``, build their optimisers and implement ``update``;
+    one with other networks than delayed SAC's also sets ``MODULES`` and ``_build_networks``.
     """
 
     IMPL = ""
@@ -230,11 +233,23 @@ class SACBase:
     def update(self, batch: Batch) -> dict[str, float]:
         raise NotImplementedError
 
+    def _make_optimisers(self, critic_params: list[torch.nn.Parameter]) -> None:
+        """The autograd learners' Adams: critics, θ and (auto_alpha) α; the fused one has its own."""
+        self.critic_opt = make_adam(critic_params, self.cfg.lr)
+        self.policy_opt = make_adam(list(self.policy.parameters()), self.cfg.lr)
+        self.alpha_opt = make_adam([self.log_alpha], self.cfg.lr) if self.cfg.auto_alpha else None
+
     def _optim_state(self) -> dict[str, Any]:
-        raise NotImplementedError
+        state = {"critic": self.critic_opt.state_dict(), "policy": self.policy_opt.state_dict()}
+        if self.alpha_opt is not None:
+            state["alpha"] = self.alpha_opt.state_dict()
+        return state
 
     def _load_optim_state(self, state: dict[str, Any]) -> None:
-        raise NotImplementedError
+        self.critic_opt.load_state_dict(state["critic"])
+        self.policy_opt.load_state_dict(state["policy"])
+        if self.alpha_opt is not None:
+            self.alpha_opt.load_state_dict(state["alpha"])
 
     def state_dict(self) -> dict[str, Any]:
         """All networks, the optimiser, α, the counter and both RNG states, as
@@ -278,13 +293,10 @@ class SACBase:
             if "act_gen" in state:
                 self.act_gen.set_state(state["act_gen"].cpu())
             self._updates = int(state["updates"])
-        except KeyError as exc:
-            raise CheckpointError(f"{who}: checkpoint lacks {exc}") from exc
-        except (RuntimeError, ValueError) as exc:
-            if isinstance(exc, CheckpointError):
-                raise
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CheckpointError(f"{who}: checkpoint does not fit this learner: {first}") from exc
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise unfit(who, exc) from exc
 
 
 class DelayedSAC(SACBase):

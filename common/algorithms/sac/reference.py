@@ -17,7 +17,6 @@ instead of hand-written passes. That makes it three things:
 
 from __future__ import annotations
 
-from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -25,7 +24,7 @@ import torch.nn.functional as F
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.algorithms.interface import Batch
-from scenaug.common.algorithms.sac.learning import Losses, SACBase, make_adam, sac_targets
+from scenaug.common.algorithms.sac.learning import Losses, SACBase, sac_targets
 
 
 class AutogradDelayedSAC(SACBase):
@@ -37,9 +36,7 @@ class AutogradDelayedSAC(SACBase):
         super().__init__(layout, net_cfg, sac_cfg, seed)
         self.critic_params = [*self.q.parameters(), *self.v.parameters()]
         self.policy_params = list(self.policy.parameters())
-        self.critic_opt = make_adam(self.critic_params, sac_cfg.lr)
-        self.policy_opt = make_adam(self.policy_params, sac_cfg.lr)
-        self.alpha_opt = make_adam([self.log_alpha], sac_cfg.lr) if sac_cfg.auto_alpha else None
+        self._make_optimisers(self.critic_params)
 
     def compute_losses(
         self, batch: Batch, masks: torch.Tensor | None, zeta: torch.Tensor, update_policy: bool = True
@@ -89,15 +86,3 @@ class AutogradDelayedSAC(SACBase):
         self._update_target()
         with torch.no_grad():
             return self._metrics(out, update_policy)
-
-    def _optim_state(self) -> dict[str, Any]:
-        state = {"critic": self.critic_opt.state_dict(), "policy": self.policy_opt.state_dict()}
-        if self.alpha_opt is not None:
-            state["alpha"] = self.alpha_opt.state_dict()
-        return state
-
-    def _load_optim_state(self, state: dict[str, Any]) -> None:
-        self.critic_opt.load_state_dict(state["critic"])
-        self.policy_opt.load_state_dict(state["policy"])
-        if self.alpha_opt is not None:
-            self.alpha_opt.load_state_dict(state["alpha"])

@@ -29,13 +29,12 @@ the checkpoint format are delayed SAC's (``SACBase``), with SAC-v2's networks.
 from __future__ import annotations
 
 import copy
-from typing import Any
 
 import torch
 import torch.nn.functional as F
 
 from scenaug.common.algorithms.interface import Batch
-from scenaug.common.algorithms.sac.learning import METRIC_NAMES, SACBase, make_adam
+from scenaug.common.algorithms.sac.learning import METRIC_NAMES, SACBase
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, NetworkConfig, SACConfig
 from scenaug.common.networks import Policy, TwinQ
@@ -54,9 +53,7 @@ class SACv2(SACBase):
 
     def __init__(self, layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> None:
         super().__init__(layout, net_cfg, sac_cfg, seed)
-        self.critic_opt = make_adam(list(self.q.parameters()), self.cfg.lr)
-        self.policy_opt = make_adam(list(self.policy.parameters()), self.cfg.lr)
-        self.alpha_opt = make_adam([self.log_alpha], self.cfg.lr) if self.cfg.auto_alpha else None
+        self._make_optimisers(list(self.q.parameters()))
 
     def _build_networks(self) -> None:
         """π_θ and twin Q_φ (in this order from the init seed) and the twin target Q_φ̄."""
@@ -112,18 +109,6 @@ class SACv2(SACBase):
             with torch.no_grad():
                 torch._foreach_lerp_(self._q_targ_params, self._q_params, self.cfg.tau)
         return self._report([loss_q1, loss_q2, loss_policy, q_data.mean(), -log_prob.mean()], update_policy)
-
-    def _optim_state(self) -> dict[str, Any]:
-        optim = {"critic": self.critic_opt.state_dict(), "policy": self.policy_opt.state_dict()}
-        if self.alpha_opt is not None:
-            optim["alpha"] = self.alpha_opt.state_dict()
-        return optim
-
-    def _load_optim_state(self, state: dict[str, Any]) -> None:
-        self.critic_opt.load_state_dict(state["critic"])
-        self.policy_opt.load_state_dict(state["policy"])
-        if self.alpha_opt is not None:
-            self.alpha_opt.load_state_dict(state["alpha"])
 
 
 def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> SACv2:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, EvaluationStopped, evaluate
 from scenaug.actors.evaluation.member_policies import evaluate_members
 from scenaug.actors.evaluation.validation import validation_tasks

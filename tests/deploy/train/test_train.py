@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.actors.agent import make_agent
+from scenaug.common.algorithms.interface import make_agent
 from scenaug.common.config.sections import Config, MonitorConfig, load_config
 from scenaug.common.lifecycle import Status
 from scenaug.common.maps.catalog import eval_tasks

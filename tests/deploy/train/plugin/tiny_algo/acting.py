@@ -8,7 +8,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.common.agent import Decision, controllers
+from scenaug.common.algorithms.interface import Decision, controllers
 from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config
