@@ -11,9 +11,6 @@ and nothing else, built from its registry line
     metrics = train_on(algo, replay, cfg)  # one update: sample, step, priorities back
     weights = algo.policy_weights()        # what the agent of algo.name loads
     state = algo.state_dict(); algo.load_state_dict(state)
-
-The acting half is the :class:`~scenaug.common.algorithms.interface.Agent` that
-:func:`~scenaug.common.algorithms.interface.make_agent` builds from the same line.
 """
 
 from __future__ import annotations
@@ -49,8 +46,7 @@ class Replay(Protocol):
 
 def make_algorithm(cfg: Config, layout: ObsLayout, seed: int) -> Algorithm:
     """The algorithm ``cfg.algorithm.name`` names: the one construction point of every loop."""
-    algo: Algorithm = algorithm_spec(cfg.algorithm.name).load("learning")(cfg, layout, seed)
-    return algo
+    return algorithm_spec(cfg.algorithm.name).load("learning")(cfg, layout, seed)
 
 
 def make_replay(cfg: Config, layout: ObsLayout, seed: int) -> Replay:

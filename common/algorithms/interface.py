@@ -68,8 +68,7 @@ def controllers(k: int, who: Controller) -> npt.NDArray[np.int32]:
 def make_agent(cfg: Config, layout: ObsLayout, seed: int) -> Agent:
     """The agent of ``cfg.algorithm.name`` with freshly initialised weights (an actor
     loads the learner's before its first policy step); ``seed`` seeds its exploration."""
-    agent: Agent = algorithm_spec(cfg.algorithm.name).load("acting")(cfg, layout, seed)
-    return agent
+    return algorithm_spec(cfg.algorithm.name).load("acting")(cfg, layout, seed)
 
 
 class Batch(NamedTuple):

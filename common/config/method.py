@@ -55,8 +55,7 @@ class AlgorithmSpec:
 
     def load(self, half: str) -> Callable[..., Any]:
         """The factory ``half`` ("learning" or "acting") names."""
-        factory: Callable[..., Any] = _resolve(getattr(self, half), f"algorithm {self.name!r}: its {half} half")
-        return factory
+        return _resolve(getattr(self, half), f"algorithm {self.name!r}: its {half} half")
 
 
 def _resolve(ref: str, what: str) -> Any:

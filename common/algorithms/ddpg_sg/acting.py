@@ -165,7 +165,9 @@ class DDPGSGAgent:
         forced = self.rng.random(k) < p_forced
         executed = np.where(forced, self.choice[:k], int(Controller.POLICY)).astype(np.int32)
         action = self.actor.act(x)
-        for who, guide in ((Controller.PID, self._pid), (Controller.OBSTACLE_AVOIDANCE, self._oa)):
+        guides = ((Controller.PID, lambda o: pid_action(o, self.layout, self.warmup_cfg)),
+                  (Controller.OBSTACLE_AVOIDANCE, lambda o: oa_action(o, self.layout, self.cfg.oa_threshold_m)))
+        for who, guide in guides:
             rows = executed == int(who)
             if rows.any():
                 action[rows] = guide(x[rows])
@@ -177,12 +179,6 @@ class DDPGSGAgent:
         cdf = np.cumsum(self.switch.probabilities(obs), axis=-1)
         u = self.rng.random((obs.shape[0], 1))
         return np.minimum((u > cdf).sum(-1), N_CONTROLLERS - 1).astype(np.int32)
-
-    def _pid(self, obs: np.ndarray) -> np.ndarray:
-        return pid_action(obs, self.layout, self.warmup_cfg)
-
-    def _oa(self, obs: np.ndarray) -> np.ndarray:
-        return oa_action(obs, self.layout, self.cfg.oa_threshold_m)
 
     def _add_noise(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         """a + OU in (v, ω) units (as Xie adds it to the velocities), clipped back to [-1, 1]²."""

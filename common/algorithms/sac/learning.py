@@ -134,8 +134,6 @@ class SACBase:
     IMPL_UNSAID = "fused"
     """The ``impl`` of a checkpoint that does not say (older than the choice: the fused learner)."""
     name = "delayed_sac"
-    who = "sac"
-    """How its one-line checkpoint errors begin."""
     metric_names: tuple[str, ...] = METRIC_NAMES
     MODULES: tuple[str, ...] = ("policy", "v", "v_targ", "q")
     """Its networks, by attribute and state-dict key."""
@@ -159,8 +157,8 @@ class SACBase:
         self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
         for module in (self.policy, self.v, self.v_targ, self.q):
             module.to(self.device)
-        self._v_params: list[torch.Tensor] = list(self.v.parameters())
-        self._v_targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
+        self._src_params: list[torch.Tensor] = list(self.v.parameters())  # what _update_target tracks
+        self._targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
 
     @property
     def updates(self) -> int:
@@ -219,7 +217,7 @@ class SACBase:
         """ψ̄ ← τ ψ + (1 - τ) ψ̄ = ψ̄ + τ (ψ - ψ̄), as one multi-tensor lerp, on every
         ``target_update_every``-th critic update (the authors' code: every 2nd)."""
         if self._updates % self.cfg.target_update_every == 0:
-            torch._foreach_lerp_(self._v_targ_params, self._v_params, self.cfg.tau)
+            torch._foreach_lerp_(self._targ_params, self._src_params, self.cfg.tau)
 
     def act(self, obs: npt.NDArray[np.floating], deterministic: bool = False) -> np.ndarray:
         """Act like an actor would (dropout off), drawing from a generator of its
@@ -268,11 +266,9 @@ class SACBase:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output; raises CheckpointError on a mismatch
-        (other network widths, auto_alpha setting or sac.impl). A checkpoint
-        without "algorithm" is a delayed SAC's, one without "impl" is ``IMPL_UNSAID``'s,
-        and one without "act_gen" (SAC-v2's before it shared this state) keeps the
-        fresh acting stream."""
-        who = self.who
+        (other network widths, auto_alpha setting or sac.impl). Older checkpoints may lack
+        "algorithm" (delayed SAC's), "impl" (``IMPL_UNSAID``) or "act_gen" (SAC-v2's)."""
+        who = self.name
         try:
             found = state.get("algorithm", "delayed_sac")
             if found != self.name:

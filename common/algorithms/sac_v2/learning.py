@@ -47,7 +47,7 @@ class SACv2(SACBase):
     """SAC with twin target critics and no value net (see the module docstring)."""
 
     IMPL = IMPL_UNSAID = ""
-    name = who = "sac_v2"
+    name = "sac_v2"
     metric_names = SAC_V2_METRICS
     MODULES = ("policy", "q", "q_targ")
 
@@ -60,8 +60,8 @@ class SACv2(SACBase):
         self.policy = Policy(self.layout, self.net_cfg).train().to(self.device)
         self.q = TwinQ(self.layout, self.net_cfg).to(self.device)
         self.q_targ = copy.deepcopy(self.q).requires_grad_(False)
-        self._q_params: list[torch.Tensor] = list(self.q.parameters())
-        self._q_targ_params: list[torch.Tensor] = list(self.q_targ.parameters())
+        self._src_params: list[torch.Tensor] = list(self.q.parameters())  # what _update_target tracks
+        self._targ_params: list[torch.Tensor] = list(self.q_targ.parameters())
 
     def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """ã ~ π_θ(·|s) with dropout masks and ζ from the update generator."""
@@ -105,9 +105,7 @@ class SACv2(SACBase):
         loss_policy, log_prob = (
             self._policy_step(batch.obs, alpha) if update_policy else (torch.zeros(()), torch.zeros(1))
         )
-        if self._updates % self.cfg.target_update_every == 0:
-            with torch.no_grad():
-                torch._foreach_lerp_(self._q_targ_params, self._q_params, self.cfg.tau)
+        self._update_target()  # φ̄ ← τ φ + (1 - τ) φ̄ every target_update_every-th call
         return self._report([loss_q1, loss_q2, loss_policy, q_data.mean(), -log_prob.mean()], update_policy)
 
 
