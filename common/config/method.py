@@ -71,7 +71,7 @@ _SAC = "scenaug.common.algorithms.sac"
 _DDPG_ACTING = ("ou_sigma", "ou_theta", "ou_dt", "noise_end_steps", "switch_hold_steps",
                 "switch_decay_start_steps", "switch_decay_end_steps", "oa_threshold_m")  # fmt: skip
 BUILT_IN = (
-    AlgorithmSpec("delayed_sac", f"{_SAC}.learning:make_learner", f"{_SAC}.acting:make_agent", onnx_policy=True, stackable=True),
+    AlgorithmSpec("delayed_sac", f"{_SAC}.reference:make_learner", f"{_SAC}.acting:make_agent", onnx_policy=True, stackable=True),
     AlgorithmSpec("sac_v2", "scenaug.common.algorithms.sac_v2.learning:make_learner", f"{_SAC}.acting:make_agent", onnx_policy=True),
     AlgorithmSpec("ddpg_sg", "scenaug.common.algorithms.ddpg_sg.learning:make_learner",
                   "scenaug.common.algorithms.ddpg_sg.acting:make_ddpg_sg_agent", "ddpg", "prioritized",

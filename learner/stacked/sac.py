@@ -182,7 +182,7 @@ class StackedSAC(StackedBase):
 def make_stacked_sac(
     layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seeds: Sequence[int]
 ) -> StackedBase:
-    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.common.algorithms.sac.learning.make_sac``."""
+    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.common.algorithms.sac.reference.make_sac``."""
     if sac_cfg.impl == "autograd":
         from scenaug.learner.stacked.reference import StackedAutogradSAC
 

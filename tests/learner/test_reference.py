@@ -11,8 +11,8 @@ import torch
 from scenaug.common.config.sections import Config, NetworkConfig, SACConfig, load_config
 from scenaug.common.errors import CheckpointError, ConfigError
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
-from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
-from scenaug.common.algorithms.sac.learning import DelayedSAC, make_sac
+from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC, make_sac
+from scenaug.common.algorithms.sac.learning import DelayedSAC
 
 VARIANTS = [
     ({}, {}),

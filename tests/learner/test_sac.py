@@ -184,7 +184,7 @@ def test_update_on_cuda(layout, small_net, make_batch) -> None:  # noqa: ANN001 
 @pytest.mark.parametrize("impl", ["fused", "autograd"])
 def test_target_v_moves_on_every_nth_critic_update(layout, small_net, make_batch, impl: str) -> None:  # noqa: ANN001
     """The default ``sac.target_update_every=2`` is the authors' period (1 moves it on every update)."""
-    from scenaug.common.algorithms.sac.learning import make_sac
+    from scenaug.common.algorithms.sac.reference import make_sac
 
     assert SACConfig().target_update_every == 2
     sac = make_sac(layout, small_net, SACConfig(impl=impl), seed=3)

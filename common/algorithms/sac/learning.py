@@ -20,7 +20,8 @@ call by default. d_j = 1 only for terminal transitions (reach, crash); a timeout
 has d_j = 0 and bootstraps from V_ψ̄(s'_j). One sample ã serves both y^V and J_π,
 and J_π sees the critics before this call's step.
 
-Two learners implement this, chosen by ``sac.impl`` through ``make_sac``:
+Two learners implement this, chosen by ``sac.impl`` through ``reference.make_sac``
+(there because it builds on this module):
 
 * ``DelayedSAC`` (``"fused"``, the default): no autograd graph; the gradients
   come from the hand-written passes of :mod:`.fused` (about 1.4x
@@ -33,7 +34,7 @@ Both share the state handling of ``SACBase`` (seeded init, noise streams,
 acting, weights, checkpoints), so the same seed gives both the same initial
 networks and the same noise; SAC-v2 (``..sac_v2``) shares it with its own networks.
 
-    >>> learner = make_sac(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
+    >>> learner = DelayedSAC(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
     >>> metrics = learner.update(replay.sample(100))                     # doctest: +SKIP
 """
 
@@ -50,7 +51,7 @@ import torch
 from scenaug.common.algorithms.interface import Batch
 from scenaug.common.algorithms.sac.fused import Forward, FusedSAC
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config.sections import Config, NetworkConfig, SACConfig
+from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
@@ -374,17 +375,3 @@ class DelayedSAC(SACBase):
     def _load_optim_state(self, state: dict[str, Any]) -> None:
         self.opt.load_state_dict(state)
 
-
-def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
-    """The delayed-SAC learner ``sac_cfg.impl`` names."""
-    if sac_cfg.impl == "autograd":
-        # Imported here: reference.py builds on SACBase and Losses of this module.
-        from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
-
-        return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
-    return DelayedSAC(layout, net_cfg, sac_cfg, seed)
-
-
-def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> SACBase:
-    """The registry's factory (``delayed_sac``'s learning half)."""
-    return make_sac(layout, cfg.network, cfg.sac, seed)

@@ -13,18 +13,19 @@ instead of hand-written passes. That makes it three things:
   fused Adam per role (critics, policy, α), one backward pass for
   J_Q1 + J_Q2 + J_V, one policy sample shared by y^V and J_π, a foreach Polyak
   step, no policy graph on the calls that do not step θ, one sync for metrics.
+
+``make_sac``, the choice between the two learners, lives here because it builds on both.
 """
 
 from __future__ import annotations
-
 
 import torch
 import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config.sections import NetworkConfig, SACConfig
+from scenaug.common.config.sections import Config, NetworkConfig, SACConfig
 from scenaug.common.algorithms.interface import Batch
-from scenaug.common.algorithms.sac.learning import Losses, SACBase, sac_targets
+from scenaug.common.algorithms.sac.learning import DelayedSAC, Losses, SACBase, sac_targets
 
 
 class AutogradDelayedSAC(SACBase):
@@ -86,3 +87,15 @@ class AutogradDelayedSAC(SACBase):
         self._update_target()
         with torch.no_grad():
             return self._metrics(out, update_policy)
+
+
+def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
+    """The delayed-SAC learner ``sac_cfg.impl`` names."""
+    if sac_cfg.impl == "autograd":
+        return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
+    return DelayedSAC(layout, net_cfg, sac_cfg, seed)
+
+
+def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> SACBase:
+    """The registry's factory (``delayed_sac``'s learning half)."""
+    return make_sac(layout, cfg.network, cfg.sac, seed)

@@ -54,3 +54,18 @@ def test_a_plugin_algorithm_trains_and_evaluates_through_the_cli(tmp_path: Path)
     assert scored.returncode == 0, scored.stderr
     report = json.loads((tmp_path / "eval.json").read_text())
     assert len(report["tasks"]) == 8 and -1.0 <= report["mean_score"] <= 1.0
+
+
+@pytest.mark.parametrize(("entry", "says"), [
+    ("tiny_algo.learning:TinyLinear", "is not an AlgorithmSpec"),
+    ("tiny_algo:NOPE", "does not load"),
+    ("no_such_module:SPEC", "does not load"),
+])  # fmt: skip
+def test_a_broken_plugin_entry_point_is_one_line_at_start_up(tmp_path: Path, entry: str, says: str) -> None:
+    """An installed entry point that names no AlgorithmSpec stops every command with exit 2 and one line."""
+    info = tmp_path / "site" / "bad_algo-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: bad-algo\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[scenaug.algorithms]\nbad = {entry}\n")
+    proc = _cli(tmp_path, [tmp_path / "site", PLUGIN], "config", "show")
+    assert proc.returncode == 2 and says in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr

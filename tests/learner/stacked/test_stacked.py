@@ -16,7 +16,8 @@ from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, load_policy_weights
 from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
 from scenaug.common.algorithms.interface import Batch
-from scenaug.common.algorithms.sac.learning import DelayedSAC, SACBase, make_sac
+from scenaug.common.algorithms.sac.learning import DelayedSAC, SACBase
+from scenaug.common.algorithms.sac.reference import make_sac
 from scenaug.learner.stacked.sac import StackedSAC, make_stacked_sac
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.reference import StackedAutogradSAC
