@@ -9,6 +9,8 @@ for SAC-v2 through the same protocol.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -133,3 +135,22 @@ def test_a_sac_v2_checkpoint_from_before_it_shared_sacbase_loads_and_trains_on(v
     assert algo.updates == 3
     got = [algo.update(make_batch(layout, 32, seed=k)) for k in (3, 4)]
     assert [[m[n] for n in sorted(m)] for m in got] == saved[f"{variant}/next"].tolist()
+
+
+def test_building_and_running_an_agent_imports_no_learning_half() -> None:
+    """make_agent loads its half by name (import-linter cannot see that import), so check the
+    modules a process that only acts ends up with: no learning module of any algorithm."""
+    code = (
+        "import sys, numpy as np\n"
+        "from scenaug.common.algorithms.interface import make_agent\n"
+        "from scenaug.common.augment import ObsLayout\n"
+        "from scenaug.common.config.sections import load_config\n"
+        "for name in ('delayed_sac', 'sac_v2', 'ddpg_sg'):\n"
+        "    cfg = load_config(None, [f'algorithm.name={name}'])\n"
+        "    layout = ObsLayout.from_env(cfg.env)\n"
+        "    make_agent(cfg, layout, 0).decide(np.zeros((2, layout.dim), np.float32), warmup=False)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('scenaug.') and m.rsplit('.', 1)[-1] in\n"
+        "             ('learning', 'fused', 'reference', 'switch') or m.startswith('scenaug.learner')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout
