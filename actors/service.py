@@ -88,7 +88,7 @@ class ActorService:
         self.env_steps_by_map: dict[str, int] = {}
         self.layout = self.envs.layout
         self.codec = Codec(self.layout.dim, ACTION_DIM, cfg.runtime.max_message_bytes)
-        from scenaug.actors.agent import make_agent  # torch: once the shell has checked the flags and joined
+        from scenaug.common.algorithms.interface import make_agent  # torch: once the shell has checked the flags and joined
 
         self.agent = make_agent(cfg, self.layout, derive_seed(seed, Role.ACTOR, actor_id, "policy"))
         self.rollout = Rollout(self.envs, self.agent)

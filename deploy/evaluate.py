@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from scenaug.common.agent import Agent
+from scenaug.common.algorithms.interface import Agent
 from scenaug.actors.evaluation.paper_tasks import EvalReport, TaskResult, evaluate
 from scenaug.actors.evaluation.suite_episodes import DEFAULT_BATCH, evaluate_suite
 from scenaug.common.augment import ObsLayout
@@ -67,7 +67,7 @@ def load_policy(path: Path, overrides: list[str] | None = None) -> tuple[Agent, 
     tensors = state.get("policy") or state.get("sac", {}).get("policy")
     if not isinstance(tensors, dict):
         raise CheckpointError(f"{path}: holds no policy weights")
-    from scenaug.actors.agent import make_agent  # torch: only once there is a policy to load
+    from scenaug.common.algorithms.interface import make_agent  # torch: only once there is a policy to load
 
     agent = make_agent(cfg, ObsLayout.from_env(cfg.env), seed=0)
     try:

@@ -84,7 +84,7 @@ class EvaluatorService:
         self.topics = Topics(run_id)
         self.layout = ObsLayout.from_env(cfg.env)
         self.codec = Codec(self.layout.dim, ACTION_DIM, cfg.runtime.max_message_bytes)
-        from scenaug.actors.agent import make_agent  # torch: once the shell has checked the flags and joined
+        from scenaug.common.algorithms.interface import make_agent  # torch: once the shell has checked the flags and joined
 
         self.agent = make_agent(cfg, self.layout, derive_seed(cfg.train.seed, Role.EVALUATOR))
         self.evaluated: list[EvalResult] = []

@@ -1,6 +1,6 @@
 """State every stacked delayed-SAC learner holds: K members along a leading axis.
 
-Member k of a stacked learner is the single learner (``scenaug.learner.sac``)
+Member k of a stacked learner is the single learner (``scenaug.common.algorithms.sac.learning``)
 of seed ``seeds[k]``: the same initial networks, log α, generators and
 counters (they are imported from one built for that seed), the same noise
 drawn in the same order, the same schedule on its own counter. ``StackedBase``
@@ -42,8 +42,8 @@ from scenaug.common.networks import (
     policy_weights,
     resolve_device,
 )
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import METRIC_NAMES, SACBase
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import METRIC_NAMES, SACBase
 from scenaug.common.wire.columns import ACTION_DIM
 
 MODULES = ("policy", "q", "v", "v_targ")
@@ -184,10 +184,7 @@ class StackedBase:
             for name, module in self._shells[k].items()
         }
         return {
-            "policy": nets["policy"],
-            "v": nets["v"],
-            "v_targ": nets["v_targ"],
-            "q": nets["q"],
+            **nets,
             "log_alpha": self.log_alpha[k].detach().clone(),
             "optim": self._optim_state(k),
             "updates": int(self._updates[k]),

@@ -1,5 +1,5 @@
 """The stacked delayed-SAC update with plain torch autograd: K members of
-``scenaug.learner.reference.AutogradDelayedSAC`` at once.
+``scenaug.common.algorithms.sac.reference.AutogradDelayedSAC`` at once.
 
 The same networks as the single learner written with a leading member axis
 (batched matmuls, ``torch.matmul`` broadcasting for the twin Qs), the same
@@ -22,11 +22,11 @@ import torch
 import torch.nn.functional as F
 
 from scenaug.common.networks import Policy
-from scenaug.learner.reference import AutogradDelayedSAC
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import Losses, SACBase, sac_targets
+from scenaug.common.algorithms.sac.reference import AutogradDelayedSAC
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import Losses, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
-from scenaug.learner.stacked.base import StackedBase
+from scenaug.learner.stacked.base import MODULES, StackedBase
 
 
 def _stack_like(params: list[torch.nn.Parameter], members: int, grad: bool) -> list[torch.Tensor]:
@@ -71,15 +71,7 @@ class StackedAutogradSAC(StackedBase):
         self.alpha_adam = adam([self.log_alpha], single.alpha_opt) if single.alpha_opt is not None else None
 
     def _member_views(self, k: int) -> dict[str, list[torch.Tensor]]:
-        def views(params: list[torch.Tensor]) -> list[torch.Tensor]:
-            return [p.detach()[k] for p in params]
-
-        return {
-            "policy": views(self.policy_params),
-            "q": views(self.q_params),
-            "v": views(self.v_params),
-            "v_targ": views(self.v_targ_params),
-        }
+        return {name: [p.detach()[k] for p in getattr(self, f"{name}_params")] for name in MODULES}
 
     # --- the networks, batched over members --------------------------------------
 

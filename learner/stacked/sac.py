@@ -1,4 +1,4 @@
-"""K independent delayed-SAC learners in one: the update of ``scenaug.learner.sac``
+"""K independent delayed-SAC learners in one: the update of ``scenaug.common.algorithms.sac.learning``
 for seeds s_0, …, s_{K-1} at once, stacked along a leading member axis.
 
 Why: a multi-seed study (``scenaug train --seeds K``) runs K learners; one
@@ -41,8 +41,9 @@ import torch
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.networks import Policy
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import DelayedSAC, SACBase, sac_targets
+from scenaug.common.wire.columns import ACTION_DIM
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import DelayedSAC, SACBase, sac_targets
 from scenaug.learner.stacked.adam import StackedAdam
 from scenaug.learner.stacked.base import StackedBase
 from scenaug.learner.stacked.passes import StackedCritic, StackedPolicy, Workspace, stacked_value
@@ -183,7 +184,7 @@ class StackedSAC(StackedBase):
 def make_stacked_sac(
     layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seeds: Sequence[int]
 ) -> StackedBase:
-    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.learner.reference.make_sac``."""
+    """The stacked learner ``sac_cfg.impl`` names, like ``scenaug.common.algorithms.sac.reference.make_sac``."""
     if sac_cfg.impl == "autograd":
         from scenaug.learner.stacked.reference import StackedAutogradSAC
 

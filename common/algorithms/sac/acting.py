@@ -1,15 +1,5 @@
-"""The agents: what an actor runs of each algorithm (the acting half of Acme's
-learner/actor split; the interface is :class:`scenaug.common.agent.Agent`).
-
-Every process that acts builds its agent here, from the config, and loads the
-learner's published weights into it: the actors, the evaluator, ``scenaug
-eval`` and the serial trainer, which loads its own learner's weights whenever
-the policy version changes, exactly as an actor does. Evaluation uses
-``act(obs, deterministic=True)``: the policy alone, no noise and no guide.
-
-    agent = make_agent(cfg, layout, seed)
-    agent.load_weights(algorithm.policy_weights())
-"""
+"""SAC's acting half (delayed SAC and SAC-v2 alike): the policy network and the PID
+guide, nothing of the learning half (``interface.make_agent`` builds it)."""
 
 from __future__ import annotations
 
@@ -19,9 +9,9 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.actors.pid import pid_action
+from scenaug.common.algorithms.interface import Decision, controllers
+from scenaug.common.algorithms.pid import pid_action
 from scenaug.common.augment import ObsLayout
-from scenaug.common.agent import Agent, Decision, controllers
 from scenaug.common.config.sections import Config, WarmupConfig
 from scenaug.common.networks import Policy, build_policy, load_policy_weights
 from scenaug.common.wire.vocabulary import Controller
@@ -50,13 +40,7 @@ class SACAgent:
         """SAC explores with independent Gaussian noise: no per-episode state."""
 
 
-def make_agent(cfg: Config, layout: ObsLayout, seed: int) -> Agent:
-    """The agent of ``cfg.algorithm.name`` with freshly initialised weights
-    (an actor loads the learner's before its first policy step); ``seed``
-    seeds its exploration noise."""
-    if cfg.algorithm.name == "ddpg_sg":
-        from scenaug.actors.ddpg_sg import make_ddpg_sg_agent  # the guided DDPG agent and its controllers
-
-        return make_ddpg_sg_agent(cfg, layout, seed)
+def make_agent(cfg: Config, layout: ObsLayout, seed: int) -> SACAgent:
+    """A SAC agent with a freshly initialised policy; ``seed`` seeds its exploration noise."""
     policy = build_policy(layout, cfg.network).eval()
     return SACAgent(policy, torch.Generator().manual_seed(seed), layout, cfg.warmup)

@@ -20,19 +20,19 @@ call by default. d_j = 1 only for terminal transitions (reach, crash); a timeout
 has d_j = 0 and bootstraps from V_ψ̄(s'_j). One sample ã serves both y^V and J_π,
 and J_π sees the critics before this call's step.
 
-Two learners implement this, chosen by ``sac.impl`` through ``scenaug.learner.reference.make_sac``
+Two learners implement this, chosen by ``sac.impl`` through ``reference.make_sac``
 (there because it builds on this module):
 
 * ``DelayedSAC`` (``"fused"``, the default): no autograd graph; the gradients
-  come from the hand-written passes of ``scenaug.learner.fused`` (about 1.4x
+  come from the hand-written passes of :mod:`.fused` (about 1.4x
   the updates/s of the tuned autograd update on a 2-core CPU, bench/learner.py).
-* ``AutogradDelayedSAC`` (``"autograd"``, ``scenaug.learner.reference``): the
+* ``AutogradDelayedSAC`` (``"autograd"``, :mod:`.reference`): the
   same update with torch autograd, for users who change the networks (the
   fused backward passes are written for exactly these MLPs).
 
 Both share the state handling of ``SACBase`` (seeded init, noise streams,
 acting, weights, checkpoints), so the same seed gives both the same initial
-networks and the same noise.
+networks and the same noise; SAC-v2 (``..sac_v2``) shares it with its own networks.
 
     >>> learner = DelayedSAC(layout, NetworkConfig(), SACConfig(), seed=0)  # doctest: +SKIP
     >>> metrics = learner.update(replay.sample(100))                     # doctest: +SKIP
@@ -48,14 +48,14 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.fused import Forward, FusedSAC
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import NetworkConfig, SACConfig
 from scenaug.common.errors import CheckpointError
 from scenaug.common.networks import Policy, TwinQ, ValueNet, policy_weights, resolve_device
 from scenaug.common.seeding import derive_seed
-from scenaug.learner.fused import Forward, FusedSAC
 from scenaug.common.wire.columns import TransitionColumns
-from scenaug.learner.replay.uniform import Batch
 
 METRIC_NAMES = (
     "learner/loss/q1",
@@ -112,37 +112,54 @@ def make_adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+def unfit(who: str, exc: Exception) -> CheckpointError:
+    """The one line of a checkpoint whose state does not fit a learner (a missing key, a shape)."""
+    if isinstance(exc, KeyError):
+        return CheckpointError(f"{who}: checkpoint lacks {exc}")
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return CheckpointError(f"{who}: checkpoint does not fit this learner: {first}")
+
+
 class SACBase:
-    """State every delayed-SAC learner holds: networks (seeded init), log α, the
-    update counter and two generators, plus acting, weights and checkpoints.
+    """State every SAC learner holds (delayed SAC, both impls, and SAC-v2): networks
+    (seeded init), log α, the update counter and two generators, plus acting,
+    weights and checkpoints.
 
     ``update`` depends only on this state and the batch: the exploration noise
     and the dropout masks of the training pass come from ``gen``, saved with the
-    state. Subclasses set ``IMPL``, build their optimiser state and implement
-    ``update``, ``_optim_state`` and ``_load_optim_state``.
+    state. Subclasses set ``IMPL``, build their optimisers and implement ``update``;
+    one with other networks than delayed SAC's also sets ``MODULES`` and ``_build_networks``.
     """
 
     IMPL = ""
+    IMPL_UNSAID = "fused"
+    """The ``impl`` of a checkpoint that does not say (older than the choice: the fused learner)."""
     name = "delayed_sac"
     metric_names: tuple[str, ...] = METRIC_NAMES
+    MODULES: tuple[str, ...] = ("policy", "v", "v_targ", "q")
+    """Its networks, by attribute and state-dict key."""
 
     def __init__(self, layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> None:
         self.layout, self.net_cfg, self.cfg = layout, net_cfg, sac_cfg
         self.device = resolve_device(sac_cfg.device)
         with torch.random.fork_rng(devices=[]):  # seeded init without touching global RNG
             torch.manual_seed(derive_seed(seed, "init"))
-            self.policy = Policy(layout, net_cfg).train()
-            self.v = ValueNet(layout, net_cfg)
-            self.q = TwinQ(layout, net_cfg)
-        self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
-        for module in (self.policy, self.v, self.v_targ, self.q):
-            module.to(self.device)
-        self._v_params: list[torch.Tensor] = list(self.v.parameters())
-        self._v_targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
+            self._build_networks()
         self.log_alpha = torch.nn.Parameter(torch.tensor(math.log(sac_cfg.alpha), device=self.device))
         self.gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "update"))
         self.act_gen = torch.Generator(self.device).manual_seed(derive_seed(seed, "act"))
         self._updates = 0
+
+    def _build_networks(self) -> None:
+        """π_θ, V_ψ, twin Q_φ (drawn in this order from the init seed) and the target V_ψ̄."""
+        self.policy = Policy(self.layout, self.net_cfg).train()
+        self.v = ValueNet(self.layout, self.net_cfg)
+        self.q = TwinQ(self.layout, self.net_cfg)
+        self.v_targ = copy.deepcopy(self.v).requires_grad_(False)
+        for module in (self.policy, self.v, self.v_targ, self.q):
+            module.to(self.device)
+        self._src_params: list[torch.Tensor] = list(self.v.parameters())  # what _update_target tracks
+        self._targ_params: list[torch.Tensor] = list(self.v_targ.parameters())
 
     @property
     def updates(self) -> int:
@@ -184,9 +201,13 @@ class SACBase:
         return masks, zeta
 
     def _metrics(self, out: Losses, update_policy: bool) -> dict[str, float]:
-        """The metrics of one update, with one device sync."""
+        """The metrics of one delayed-SAC update, with one device sync."""
         values = [out.loss_q1, out.loss_q2, out.loss_v, out.loss_policy, out.q_data.mean(), -out.log_prob.mean()]
-        metrics = dict(zip(METRIC_NAMES, torch.stack([*values, self.log_alpha.exp()]).tolist()))
+        return self._report(values, update_policy)
+
+    def _report(self, values: list[torch.Tensor], update_policy: bool) -> dict[str, float]:
+        """``metric_names`` from ``values`` and α (one device sync), and whether θ stepped."""
+        metrics = dict(zip(self.metric_names, torch.stack([*values, self.log_alpha.detach().exp()]).tolist()))
         if not self.cfg.auto_alpha:
             metrics["learner/alpha"] = self.cfg.alpha
         metrics["learner/policy/updated"] = 1.0 if update_policy else 0.0
@@ -197,7 +218,7 @@ class SACBase:
         """ψ̄ ← τ ψ + (1 - τ) ψ̄ = ψ̄ + τ (ψ - ψ̄), as one multi-tensor lerp, on every
         ``target_update_every``-th critic update (the authors' code: every 2nd)."""
         if self._updates % self.cfg.target_update_every == 0:
-            torch._foreach_lerp_(self._v_targ_params, self._v_params, self.cfg.tau)
+            torch._foreach_lerp_(self._targ_params, self._src_params, self.cfg.tau)
 
     def act(self, obs: npt.NDArray[np.floating], deterministic: bool = False) -> np.ndarray:
         """Act like an actor would (dropout off), drawing from a generator of its
@@ -211,20 +232,29 @@ class SACBase:
     def update(self, batch: Batch) -> dict[str, float]:
         raise NotImplementedError
 
+    def _make_optimisers(self, critic_params: list[torch.nn.Parameter]) -> None:
+        """The autograd learners' Adams: critics, θ and (auto_alpha) α; the fused one has its own."""
+        self.critic_opt = make_adam(critic_params, self.cfg.lr)
+        self.policy_opt = make_adam(list(self.policy.parameters()), self.cfg.lr)
+        self.alpha_opt = make_adam([self.log_alpha], self.cfg.lr) if self.cfg.auto_alpha else None
+
     def _optim_state(self) -> dict[str, Any]:
-        raise NotImplementedError
+        state = {"critic": self.critic_opt.state_dict(), "policy": self.policy_opt.state_dict()}
+        if self.alpha_opt is not None:
+            state["alpha"] = self.alpha_opt.state_dict()
+        return state
 
     def _load_optim_state(self, state: dict[str, Any]) -> None:
-        raise NotImplementedError
+        self.critic_opt.load_state_dict(state["critic"])
+        self.policy_opt.load_state_dict(state["policy"])
+        if self.alpha_opt is not None:
+            self.alpha_opt.load_state_dict(state["alpha"])
 
     def state_dict(self) -> dict[str, Any]:
         """All networks, the optimiser, α, the counter and both RNG states, as
         plain tensors and Python scalars (loadable with weights_only=True)."""
         return {
-            "policy": self.policy.state_dict(),
-            "v": self.v.state_dict(),
-            "v_targ": self.v_targ.state_dict(),
-            "q": self.q.state_dict(),
+            **{name: getattr(self, name).state_dict() for name in self.MODULES},
             "log_alpha": self.log_alpha.detach().clone(),
             "optim": self._optim_state(),
             "updates": self._updates,
@@ -237,33 +267,33 @@ class SACBase:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore ``state_dict()`` output; raises CheckpointError on a mismatch
-        (other network widths, auto_alpha setting or sac.impl). A checkpoint
-        without "impl" predates the choice and comes from the fused learner."""
+        (other network widths, auto_alpha setting or sac.impl). Older checkpoints may lack
+        "algorithm" (delayed SAC's), "impl" (``IMPL_UNSAID``) or "act_gen" (SAC-v2's)."""
+        who = self.name
         try:
-            if state.get("algorithm", self.name) != self.name:
-                raise CheckpointError(f"sac: checkpoint is of algorithm {state['algorithm']!r}, config has {self.name!r}")
+            found = state.get("algorithm", "delayed_sac")
+            if found != self.name:
+                raise CheckpointError(f"{who}: checkpoint is of algorithm {found!r}, config has {self.name!r}")
             if bool(state["auto_alpha"]) != self.cfg.auto_alpha:
                 raise CheckpointError(
-                    f"sac: checkpoint has auto_alpha={state['auto_alpha']}, config has {self.cfg.auto_alpha}"
+                    f"{who}: checkpoint has auto_alpha={state['auto_alpha']}, config has {self.cfg.auto_alpha}"
                 )
-            impl = state.get("impl", DelayedSAC.IMPL)
+            impl = state.get("impl", self.IMPL_UNSAID)
             if impl != self.IMPL:
-                raise CheckpointError(f"sac: checkpoint has sac.impl={impl!r}, config has {self.IMPL!r}")
-            for name in ("policy", "v", "v_targ", "q"):
+                raise CheckpointError(f"{who}: checkpoint has sac.impl={impl!r}, config has {self.IMPL!r}")
+            for name in self.MODULES:
                 getattr(self, name).load_state_dict(state[name])
             with torch.no_grad():
                 self.log_alpha.copy_(state["log_alpha"])
             self._load_optim_state(state["optim"])
             self.gen.set_state(state["gen"].cpu())
-            self.act_gen.set_state(state["act_gen"].cpu())
+            if "act_gen" in state:
+                self.act_gen.set_state(state["act_gen"].cpu())
             self._updates = int(state["updates"])
-        except KeyError as exc:
-            raise CheckpointError(f"sac: checkpoint lacks {exc}") from exc
-        except (RuntimeError, ValueError) as exc:
-            if isinstance(exc, CheckpointError):
-                raise
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise CheckpointError(f"sac: checkpoint does not fit this learner: {first}") from exc
+        except CheckpointError:
+            raise
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise unfit(who, exc) from exc
 
 
 class DelayedSAC(SACBase):
@@ -344,3 +374,4 @@ class DelayedSAC(SACBase):
 
     def _load_optim_state(self, state: dict[str, Any]) -> None:
         self.opt.load_state_dict(state)
+

@@ -1,4 +1,4 @@
-"""Delayed SAC with plain torch autograd: the update of ``scenaug.learner.sac``,
+"""Delayed SAC with plain torch autograd: the update of ``scenaug.common.algorithms.sac.learning``,
 written the obvious way.
 
 Same networks (``Policy``, ``TwinQ``, ``ValueNet``), same seeded init and noise
@@ -13,19 +13,19 @@ instead of hand-written passes. That makes it three things:
   fused Adam per role (critics, policy, α), one backward pass for
   J_Q1 + J_Q2 + J_V, one policy sample shared by y^V and J_π, a foreach Polyak
   step, no policy graph on the calls that do not step θ, one sync for metrics.
+
+``make_sac``, the choice between the two learners, lives here because it builds on both.
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import torch
 import torch.nn.functional as F
 
 from scenaug.common.augment import ObsLayout
-from scenaug.common.config.sections import NetworkConfig, SACConfig
-from scenaug.learner.replay.uniform import Batch
-from scenaug.learner.sac import DelayedSAC, Losses, SACBase, make_adam, sac_targets
+from scenaug.common.config.sections import Config, NetworkConfig, SACConfig
+from scenaug.common.algorithms.interface import Batch
+from scenaug.common.algorithms.sac.learning import DelayedSAC, Losses, SACBase, sac_targets
 
 
 class AutogradDelayedSAC(SACBase):
@@ -37,9 +37,7 @@ class AutogradDelayedSAC(SACBase):
         super().__init__(layout, net_cfg, sac_cfg, seed)
         self.critic_params = [*self.q.parameters(), *self.v.parameters()]
         self.policy_params = list(self.policy.parameters())
-        self.critic_opt = make_adam(self.critic_params, sac_cfg.lr)
-        self.policy_opt = make_adam(self.policy_params, sac_cfg.lr)
-        self.alpha_opt = make_adam([self.log_alpha], sac_cfg.lr) if sac_cfg.auto_alpha else None
+        self._make_optimisers(self.critic_params)
 
     def compute_losses(
         self, batch: Batch, masks: torch.Tensor | None, zeta: torch.Tensor, update_policy: bool = True
@@ -71,7 +69,7 @@ class AutogradDelayedSAC(SACBase):
         """One delayed-SAC step on ``batch``; returns metrics (one device sync).
 
         All gradients are taken before any step, so J_π sees the critics as
-        y^V did (the update of the module docstring of ``scenaug.learner.sac``).
+        y^V did (the update of the module docstring of ``scenaug.common.algorithms.sac.learning``).
         """
         batch, update_policy = self._begin_update(batch)
         out = self.compute_losses(batch, *self.draw_noise(batch.obs.shape[0]), update_policy)
@@ -90,22 +88,14 @@ class AutogradDelayedSAC(SACBase):
         with torch.no_grad():
             return self._metrics(out, update_policy)
 
-    def _optim_state(self) -> dict[str, Any]:
-        state = {"critic": self.critic_opt.state_dict(), "policy": self.policy_opt.state_dict()}
-        if self.alpha_opt is not None:
-            state["alpha"] = self.alpha_opt.state_dict()
-        return state
-
-    def _load_optim_state(self, state: dict[str, Any]) -> None:
-        self.critic_opt.load_state_dict(state["critic"])
-        self.policy_opt.load_state_dict(state["policy"])
-        if self.alpha_opt is not None:
-            self.alpha_opt.load_state_dict(state["alpha"])
-
 
 def make_sac(layout: ObsLayout, net_cfg: NetworkConfig, sac_cfg: SACConfig, seed: int) -> SACBase:
-    """The delayed-SAC learner ``sac_cfg.impl`` names (through
-    :func:`scenaug.learner.algorithm.make_algorithm`)."""
+    """The delayed-SAC learner ``sac_cfg.impl`` names."""
     if sac_cfg.impl == "autograd":
         return AutogradDelayedSAC(layout, net_cfg, sac_cfg, seed)
     return DelayedSAC(layout, net_cfg, sac_cfg, seed)
+
+
+def make_learner(cfg: Config, layout: ObsLayout, seed: int) -> SACBase:
+    """The registry's factory (``delayed_sac``'s learning half)."""
+    return make_sac(layout, cfg.network, cfg.sac, seed)

@@ -47,11 +47,11 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from scenaug.actors.pid import pid_action
-from scenaug.common.agent import Decision
+from scenaug.common.algorithms.pid import pid_action
+from scenaug.common.algorithms.interface import Decision
 from scenaug.common.augment import ObsLayout, velocity_to_action
 from scenaug.common.config.sections import Config, DDPGConfig, WarmupConfig
-from scenaug.common.ddpg_networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
+from scenaug.common.algorithms.ddpg_sg.networks import N_CONTROLLERS, DDPGActor, SwitchNet, load_ddpg_weights
 from scenaug.common.seeding import derive_rng, derive_seed
 from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.vocabulary import Controller
@@ -109,7 +109,7 @@ def forced_probability(env_steps: int, cfg: DDPGConfig) -> float:
 
 
 class DDPGSGAgent:
-    """The guided DDPG agent of the module docstring (the :class:`~scenaug.common.agent.Agent` interface)."""
+    """The guided DDPG agent of the module docstring (the :class:`~scenaug.common.algorithms.interface.Agent` interface)."""
 
     def __init__(
         self, actor: DDPGActor, switch: SwitchNet, layout: ObsLayout, cfg: DDPGConfig, warmup: WarmupConfig,
@@ -166,7 +166,9 @@ class DDPGSGAgent:
         forced = self.rng.random(k) < p_forced
         executed = np.where(forced, self.choice[:k], int(Controller.POLICY)).astype(np.int32)
         action = self.actor.act(x)
-        for who, guide in ((Controller.PID, self._pid), (Controller.OBSTACLE_AVOIDANCE, self._oa)):
+        guides = ((Controller.PID, lambda o: pid_action(o, self.layout, self.warmup_cfg)),
+                  (Controller.OBSTACLE_AVOIDANCE, lambda o: oa_action(o, self.layout, self.cfg.oa_threshold_m)))
+        for who, guide in guides:
             rows = executed == int(who)
             if rows.any():
                 action[rows] = guide(x[rows])
@@ -178,12 +180,6 @@ class DDPGSGAgent:
         cdf = np.cumsum(self.switch.probabilities(obs), axis=-1)
         u = self.rng.random((obs.shape[0], 1))
         return np.minimum((u > cdf).sum(-1), N_CONTROLLERS - 1).astype(np.int32)
-
-    def _pid(self, obs: np.ndarray) -> np.ndarray:
-        return pid_action(obs, self.layout, self.warmup_cfg)
-
-    def _oa(self, obs: np.ndarray) -> np.ndarray:
-        return oa_action(obs, self.layout, self.cfg.oa_threshold_m)
 
     def _add_noise(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         """a + OU in (v, ω) units (as Xie adds it to the velocities), clipped back to [-1, 1]²."""
