@@ -152,7 +152,7 @@ def _plain_free(space: object, pts: np.ndarray) -> np.ndarray:
     """Every point against every grown polygon's half-planes, with the arithmetic of the exact
     test (f_h = p_x n_x + p_y n_y - c_h, inside where max_h f_h < -ε): no bucket index, no
     rectangle sieve, no owner skipped."""
-    from scenaug.common.planning import EPS_M
+    from scenaug.common.maps.planning import EPS_M
 
     normals, offsets, starts = space.normals, space.offsets, space.starts  # type: ignore[attr-defined]
     f = pts[:, 0, None] * normals[None, :, 0] + pts[:, 1, None] * normals[None, :, 1] - offsets[None, :]
@@ -168,7 +168,7 @@ def test_point_sieve_agrees_with_the_half_plane_test_on_random_and_boundary_poin
     answer: on random points, on every grown vertex and points of the grown edges (with their
     owner), at the sieve's thresholds (distance r - 1e-6 and r' - ε/2 from a rectangle) and
     just around depth ε inside a grown edge, where the exact test itself flips."""
-    from scenaug.common.planning import EPS_M, _Free
+    from scenaug.common.maps.planning import EPS_M, _Free
 
     rng = np.random.default_rng(5)
     space = _Free(_sieve_map(), radius)
@@ -210,7 +210,7 @@ def test_point_sieve_agrees_with_the_half_plane_test_on_random_and_boundary_poin
 def test_batched_growth_and_tangent_pairs_equal_the_one_at_a_time_arithmetic() -> None:
     """The set-up done in batches gives the numbers that one polygon (one pair) at a time gives:
     the grown polygons, their half-planes and boxes, and the visibility graph's tangent pairs."""
-    from scenaug.common.planning import EPS_M, _cone, _Free, _Graph, _tangent_pairs, inflate
+    from scenaug.common.maps.planning import EPS_M, _cone, _Free, _Graph, _tangent_pairs, inflate
 
     spec = _sieve_map()
     for radius in (0.0, R):
