@@ -14,13 +14,18 @@ No update is due while the replay holds fewer than ``min_replay`` transitions,
 and steps taken then earn no credit (like SB3's learning_starts)::
 
     sched = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
-    for each env step:   n = sched.on_step(len(replay))
-    at each episode end: n += sched.on_episode_end(steps, len(replay))
+    n = sched.on_insert(count, episode_lengths, len(replay))   # after storing count transitions
     run n updates
+
+(``on_insert`` is ``on_step`` per transition, then ``on_episode_end`` per
+finished episode.) It is the one scheduler of updates per insert: the training
+loop (learner/loop.py) asks it after every insert, and the learner service's
+rate limiter (learner/rate_limiter.py) holds the same ratio arithmetic.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from fractions import Fraction
 from typing import Any
 
@@ -55,6 +60,12 @@ class UpdateSchedule:
         self._credit -= due
         self.updates_due += due
         return due
+
+    def on_insert(self, count: int, episode_lengths: Sequence[int], replay_size: int) -> int:
+        """Updates due after storing ``count`` transitions that finished episodes of
+        ``episode_lengths`` steps, the replay then holding ``replay_size``."""
+        due = sum(self.on_step(replay_size) for _ in range(count))
+        return due + sum(self.on_episode_end(steps, replay_size) for steps in episode_lengths)
 
     def on_episode_end(self, episode_steps: int, replay_size: int) -> int:
         """Updates due at an episode's end: T in episode_end mode, else 0."""

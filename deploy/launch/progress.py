@@ -32,6 +32,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import TextIO
 
 STEADY_S = 10.0
@@ -154,6 +155,42 @@ def show_line(out: TextIO, line: str) -> None:
     """One progress line of a serial trainer: rewritten in place on a terminal, one line each
     in a log (the trainers print one a second, or every 10 s when ``out`` is not a tty)."""
     print(("\r" + line) if out.isatty() else line, end="" if out.isatty() else "\n", file=out, flush=True)
+
+
+SAMPLE_PERIOD_S = 1.0
+"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
+
+
+class TrainerLine:
+    """A serial trainer's progress: its env steps sampled once a second (the ETA), and its
+    line (:func:`show_line`) every second on a terminal, every 10 s in a log, and once where
+    training ended (a run under 1 s has no other)::
+
+        line = TrainerLine(cfg.train.steps, out, env_steps)
+        line.tick(now, env_steps, training, text)          # text(steps_per_s) -> the line
+        line.tick(now, env_steps, training, text, final=True)
+    """
+
+    def __init__(self, budget: int, out: TextIO, env_steps: int) -> None:
+        self.progress = Progress(budget)
+        self.out, self._tty = out, out.isatty()
+        now = time.monotonic()
+        self._last_t, self._last_steps = now, env_steps
+        self._next_line, self._next_sample = now + 1.0, now
+
+    def tick(self, now: float, env_steps: int, training: bool, text: Callable[[float], str], final: bool = False) -> None:
+        if final:
+            if env_steps != self._last_steps:
+                show_line(self.out, text((env_steps - self._last_steps) / max(now - self._last_t, 1e-9)))
+            return
+        if now >= self._next_sample:
+            self.progress.sample(now, env_steps, training=training)
+            self._next_sample = now + SAMPLE_PERIOD_S
+        if now >= self._next_line:
+            rate = (env_steps - self._last_steps) / (now - self._last_t)
+            self._last_t, self._last_steps = now, env_steps
+            show_line(self.out, text(rate))
+            self._next_line = now + (1.0 if self._tty else 10.0)
 
 
 PROGRESS_PERIOD_S = 5.0

@@ -7,7 +7,8 @@ for all members, :mod:`scenaug.learner.stacked.sac`), one replay array with a
 member axis (each member samples from its own generator), and one batched env
 of K × W worlds (W = ``runtime.worlds_per_actor``), each member's worlds,
 agent and warm-up seeded from (S + k) exactly as a single run of seed S + k
-seeds its own. Per env step::
+seeds its own. The loop is the one training core (:class:`~scenaug.learner.loop.TrainingLoop`),
+as for a single run; this class is its shell. Per env step::
 
     every member: act (its PID guide until its own warm-up.pid_episodes are done, else its policy)
     every member: store its W transitions in its replay slice
@@ -26,7 +27,6 @@ from __future__ import annotations
 import logging
 import sys
 import threading
-import time
 from typing import TextIO
 
 import numpy as np
@@ -48,7 +48,7 @@ from scenaug.deploy.train.evaluation import log_record
 from scenaug.deploy.train.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
-from scenaug.deploy.launch.progress import Progress, show_line
+from scenaug.deploy.launch.progress import TrainerLine
 from scenaug.deploy.train.state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
@@ -56,6 +56,7 @@ from scenaug.learner.replay.snapshot import restore_replay, save_replay_snapshot
 from scenaug.learner.stacked.sac import make_stacked_sac
 from scenaug.learner.replay.uniform import row_width
 from scenaug.learner.stacked.replay import StackedReplay, check_replay_memory
+from scenaug.learner.loop import Insert, TrainingLoop
 from scenaug.learner.stage_change import StageTracker
 from scenaug.learner.telemetry import log_learner
 
@@ -87,13 +88,14 @@ class MultiSeedTrainer:
             self._restore()
         else:
             write_members_file(paths.root, seeds)
-        self.progress = Progress(cfg.train.steps)
-        """The ETA of the progress line, from the members' lockstep env steps (deploy/launch/progress.py)."""
         self.keeper = CheckpointKeeper(
             self.save, paths.checkpoint, cfg.runtime.checkpoint_period_s, cfg.runtime.max_checkpoint_failures
         )  # a full or read-only disk: one line per failed write, the last good checkpoint kept
         self.stages = StageTracker.for_config(self.cfg, self.env_steps, self.replay, self.members[0].monitor)
         self._build_rollout()
+        self.line = TrainerLine(cfg.train.steps, out, self.env_steps)
+        """The progress line and its ETA, from the members' lockstep env steps (deploy/launch/progress.py)."""
+        self.loop = TrainingLoop(self, cfg.train, self.keeper)
 
     @property
     def env_steps(self) -> int:
@@ -171,36 +173,34 @@ class MultiSeedTrainer:
         log.info("resumed %d members at %d env steps, %s transitions in their replays", len(self.members),
                  self.env_steps, "/".join(str(self.replay.size(m.index)) for m in self.members))  # fmt: skip
 
-    # ---- the loop ----------------------------------------------------
+    # ---- the loop's hooks (learner/loop.py) ----------------------------
     def train_step(self) -> None:
         """One env step of every member, then the updates it makes due (lockstep)."""
+        self.loop.step()
+
+    def collect(self) -> list[Insert]:
         warm = [m.warmup() for m in self.members]
         versions = [self.learner.policy_version(m.index) for m in self.members]
         steps = self.rollout.step(warm, versions)
-        due = np.zeros(len(self.members), dtype=np.int64)
+        inserts = []
         for m, st, is_warm in zip(self.members, steps, warm):
             cols = st.columns
             self.replay.add_batch(m.index, cols.observation, cols.action, cols.reward, cols.next_observation,
                                   cols.terminal)  # fmt: skip
             m.env_steps += st.count
-            size = self.replay.size(m.index)
-            if not is_warm:
-                due[m.index] = sum(m.schedule.on_step(size) for _ in range(st.count))
             for ep in st.finished:
                 m.episodes += 1
-                if not is_warm:
-                    due[m.index] += m.schedule.on_episode_end(ep.length, size)
                 self.telemetry[m.index].episode(ep, m.env_steps, self.learner.updates(m.index))
-        self._train(due)
-        self.telemetry[0].step(self.env_steps, self.learner.updates(0), self.rollout.obs)
-        if self.stages.advance(self.env_steps, self.learner.updates(0)) is not None:
-            self._build_rollout()
+            inserts.append(Insert(m.schedule, st.count, [ep.length for ep in st.finished],
+                                  self.replay.size(m.index), is_warm))  # fmt: skip
+        return inserts
 
-    def _train(self, due: np.ndarray) -> None:
+    def update(self, due: list[int]) -> None:
         """``due[k]`` updates for member k: round r updates the members with more than r due."""
+        counts = np.asarray(due, dtype=np.int64)
         size = self.cfg.sac.batch_size
-        for r in range(int(due.max(initial=0))):
-            active = due > r
+        for r in range(int(counts.max(initial=0))):
+            active = counts > r
             metrics = self.learner.update(self.replay.sample(size, active), active)
             for m, got in zip(self.members, metrics):
                 if got is None:
@@ -209,6 +209,12 @@ class MultiSeedTrainer:
                 updates = self.learner.updates(m.index)
                 if m.monitor.enabled and updates % 100 == 0:
                     log_learner(m.monitor, got, updates, scope="learner")
+        self.telemetry[0].step(self.env_steps, self.learner.updates(0), self.rollout.obs)
+
+    def publish(self) -> None:
+        """The agents act with views of the stacked weights (always the latest): only a stage switch to make."""
+        if self.stages.advance(self.env_steps, self.learner.updates(0)) is not None:
+            self._build_rollout()
 
     def evaluate(self) -> None:
         """Score every trained member on both suites in one batched pass per suite."""
@@ -246,58 +252,28 @@ class MultiSeedTrainer:
         phase = f"{warm} in warm-up" if warm else f"{min(self.updates())} upd"
         return (
             f"step {self.env_steps:>8d}/{self.cfg.train.steps} x {len(self.members)} seeds | "
-            f"{steps_per_s * len(self.members):6.0f} member-steps/s | {self.progress.eta_text()} | ep {sum(m.episodes for m in self.members):>6d} | "
+            f"{steps_per_s * len(self.members):6.0f} member-steps/s | {self.line.progress.eta_text()} | ep {sum(m.episodes for m in self.members):>6d} | "
             f"succ {np.mean(self.rollout.success_rates()):4.0%} | eval {ev} | {phase} | {self.current_map}"
         )
 
+    def evaluated_now(self) -> bool:
+        return all(m.evals and m.evals[-1]["env_steps"] == self.env_steps for m in self.members)
+
+    def tick(self, now: float, final: bool = False) -> None:
+        training = not all(m.warmup() for m in self.members)
+        self.line.tick(now, self.env_steps, training, self.progress_line, final)
+
+    def interrupted(self) -> None:
+        print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)
+
     def run(self, stop: threading.Event | None = None) -> Status:
         try:
-            return self._loop(stop or threading.Event())
+            return self.loop.run(stop)
         finally:
             for m in self.members:
                 m.monitor.close()
 
-    def _loop(self, stop: threading.Event) -> Status:
-        from scenaug.deploy.train.serial import SAMPLE_PERIOD_S, crossed
-
-        cfg = self.cfg.train
-        tty = self.out.isatty()
-        last_t, last_steps = time.monotonic(), self.env_steps
-        next_line, next_sample = last_t + 1.0, last_t
-        while self.env_steps < cfg.steps and not stop.is_set():
-            before = self.env_steps
-            self.train_step()
-            if crossed(before, self.env_steps, cfg.eval_interval):
-                self.evaluate()
-            due = self.keeper.due() if self.keeper.failing else crossed(before, self.env_steps, cfg.checkpoint_interval)
-            if due and not self.keeper.save() and self.keeper.exhausted:
-                log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
-                          self.keeper.failures)  # fmt: skip
-                self._finish()
-                return Status.FAILURE
-            now = time.monotonic()
-            if now >= next_sample:
-                self.progress.sample(now, self.env_steps, training=not all(m.warmup() for m in self.members))
-                next_sample = now + SAMPLE_PERIOD_S
-            if now >= next_line:
-                rate = (self.env_steps - last_steps) / (now - last_t)
-                last_t, last_steps = now, self.env_steps
-                show_line(self.out, self.progress_line(rate))
-                next_line = now + (1.0 if tty else 10.0)
-        if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
-            now = time.monotonic()
-            show_line(self.out, self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9)))
-        if stop.is_set():
-            self.keeper.save()
-            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)
-            return Status.INTERRUPTED
-        if any(not m.evals or m.evals[-1]["env_steps"] != self.env_steps for m in self.members):
-            self.evaluate()
-        self.keeper.save()
-        self._finish()
-        return Status.SUCCESS
-
-    def _finish(self) -> None:
+    def finish(self, status: Status) -> None:
         """Each member's summary.json, and one line per member plus their mean."""
         finals = []
         for m in self.members:

@@ -3,7 +3,9 @@
 It wires the same pieces the distributed runtime uses, unchanged: the batched
 env and :class:`Rollout` (actors/), the PID guide, :class:`ReplayBuffer`,
 :class:`Algorithm` (delayed SAC, SAC-v2 or DDPG_SG) with its agent, and :func:`evaluate`. That makes it the debugging path and
-the baseline that distributed runs are measured against. Algorithm 1 of the
+the baseline that distributed runs are measured against. The loop is the one
+training core (:class:`~scenaug.learner.loop.TrainingLoop`); this class is its
+shell: how to act and store, update, evaluate and report. Algorithm 1 of the
 paper, per env step::
 
     a = PID(s) for the first warmup.pid_episodes episodes, else a ~ pi(.|s_i)
@@ -28,7 +30,6 @@ import argparse
 import logging
 import sys
 import threading
-import time
 from typing import TextIO
 
 
@@ -53,13 +54,14 @@ from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
-from scenaug.deploy.launch.progress import Progress, show_line
+from scenaug.deploy.launch.progress import TrainerLine
 from scenaug.deploy.train.evaluation import SerialSelection, log_record
 from scenaug.deploy.train.state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.replay.snapshot import restore_replay, save_replay_snapshot, snapshots
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
+from scenaug.learner.loop import Insert, TrainingLoop
 from scenaug.learner.schedule import UpdateSchedule
 from scenaug.learner.stage_change import StageTracker
 from scenaug.learner.telemetry import log_learner
@@ -72,16 +74,6 @@ def _writable(paths: RunPaths, resume: bool) -> RunPaths:
     if not resume:
         return paths.ensure()
     return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
-
-
-SAMPLE_PERIOD_S = 1.0
-"""How often a serial trainer reads its env-step counter into its Progress (the ETA)."""
-
-
-def crossed(before: int, after: int, interval: int) -> bool:
-    """Whether a step from ``before`` to ``after`` env steps passed a multiple of
-    ``interval`` (with W worlds a step adds W, so ``after % interval`` can skip it)."""
-    return after // interval > before // interval
 
 
 class SerialTrainer:
@@ -111,9 +103,8 @@ class SerialTrainer:
         self.last_report: EvalReport | None = None
         self.last_metrics: dict[str, float] = {}
         self._warmup_notice_said = False
+        self._observed: dict[str, float] = {}
         self.selection = SerialSelection(cfg, self.paths)
-        self.progress = Progress(cfg.train.steps)
-        """The ETA of the progress line, measured from training steps (deploy/launch/progress.py)."""
         if self.selection.test.note:  # a run on the user's own map is tested there: say so
             print(self.selection.test.note, file=self.out, flush=True)
         self.keeper = CheckpointKeeper(
@@ -125,6 +116,10 @@ class SerialTrainer:
         # After the restore: the stage follows from the counters (mid stage, or at the boundary).
         self.stages = StageTracker.for_config(cfg, self.env_steps, self.replay, monitor)
         self._build_rollout()
+        self.line = TrainerLine(cfg.train.steps, out, self.env_steps)
+        """The progress line and its ETA, measured from training steps (deploy/launch/progress.py)."""
+        self.rates = TrainerRates()
+        self.loop = TrainingLoop(self, cfg.train, self.keeper)
 
     # ---- pieces ------------------------------------------------------
     def _build_rollout(self) -> None:
@@ -179,38 +174,50 @@ class SerialTrainer:
             self.agent.load_weights(self.algo.policy_weights())
             self._agent_version = self.algo.policy_version
 
-    # ---- the loop ----------------------------------------------------
+    # ---- the loop's hooks (learner/loop.py) ----------------------------
     def warmup(self) -> bool:
         return self.episodes < self.cfg.warmup.pid_episodes
 
     def train_step(self) -> None:
         """One env step plus the updates it makes due."""
+        self.loop.step()
+
+    def collect(self) -> list[Insert]:
         warm = self.warmup()
-        self._sync_agent()
         tr = self.rollout.step(warm, policy_version=self.algo.policy_version)
         cols = tr.columns
         self.replay.add_batch(cols.observation, cols.action, cols.reward, cols.next_observation, cols.terminal)
-        observed = self.algo.observe(cols, "trainer")
+        self._observed = self.algo.observe(cols, "trainer")
         self.env_steps += tr.count
-        # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
-        due = 0 if warm else sum(self.schedule.on_step(len(self.replay)) for _ in range(tr.count))
         for ep in tr.finished:
             self.episodes += 1
-            if not warm:
-                due += self.schedule.on_episode_end(ep.length, len(self.replay))
             self.telemetry.episode(ep, self.env_steps, self.algo.updates)
+        # Credit per transition: with W worlds a step is W transitions (UTD as in the distributed runtime).
+        return [Insert(self.schedule, tr.count, [ep.length for ep in tr.finished], len(self.replay), warm)]
+
+    def update(self, due: list[int]) -> None:
         size = batch_size(self.cfg)
-        for _ in range(due):
+        for _ in range(due[0]):
             self.last_metrics = train_on(self.algo, self.replay, size)
-        if observed:
-            self.last_metrics = {**self.last_metrics, **observed}
+        if self._observed:
+            self.last_metrics = {**self.last_metrics, **self._observed}
         self.telemetry.step(self.env_steps, self.algo.updates, self.rollout.obs)
-        if due and self.monitor is not None and self.algo.updates % 100 < due:
+        if due[0] and self.monitor is not None and self.algo.updates % 100 < due[0]:
             log_learner(self.monitor, self.last_metrics, self.algo.updates, scope="learner")
+
+    def publish(self) -> None:
         if self.stages.advance(self.env_steps, self.algo.updates) is not None:
             self._build_rollout()  # what a resume at this step builds, so both go on identically
+        self._sync_agent()
 
-    def evaluate(self) -> EvalReport:
+    def evaluate(self) -> EvalReport | None:
+        """Score both suites and record them, unless no update has trained the policy yet
+        (common/eval_gate.py): then say so, once, and record nothing."""
+        if not is_trained(self.algo.updates):
+            if not self._warmup_notice_said:
+                print(f"\n{WARMUP_NOTICE} (at {self.env_steps} steps)", file=self.out, flush=True)
+                self._warmup_notice_said = True
+            return None
         self._sync_agent()
         report, validation, record = self.selection.evaluate(
             lambda obs: self.agent.act(obs, deterministic=True),
@@ -226,77 +233,39 @@ class SerialTrainer:
             log_validation(self.monitor, self.algo.updates, validation)
         return report
 
-    def evaluate_if_trained(self) -> EvalReport | None:
-        """Evaluate, unless no update has trained the policy yet (common/eval_gate.py):
-        then say so, once, and record nothing."""
-        if is_trained(self.algo.updates):
-            return self.evaluate()
-        if not self._warmup_notice_said:
-            print(f"\n{WARMUP_NOTICE} (at {self.env_steps} steps)", file=self.out, flush=True)
-            self._warmup_notice_said = True
-        return None
+    def evaluated_now(self) -> bool:
+        return bool(self.evals) and self.evals[-1]["env_steps"] == self.env_steps
 
     def progress_line(self, steps_per_s: float) -> str:
         ev = f"{self.last_report.mean_score:+.3f}" if self.last_report else "  -   "
         phase = "warm-up" if self.warmup() else f"{self.algo.updates} upd"
         return (
             f"step {self.env_steps:>8d}/{self.cfg.train.steps} | {steps_per_s:6.0f} steps/s | "
-            f"{self.progress.eta_text()} | ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
+            f"{self.line.progress.eta_text()} | ep {self.episodes:>5d} | succ {self.rollout.success_rate():4.0%} | eval {ev} | {phase} | {self.current_map}"
         )
 
-    def run(self, stop: threading.Event | None = None) -> Status:
-        stop = stop or threading.Event()
-        cfg = self.cfg.train
-        tty = self.out.isatty()
-        last_t, last_steps = time.monotonic(), self.env_steps
-        next_line, next_sample = last_t + 1.0, last_t
-        rates = TrainerRates()
-        while self.env_steps < cfg.steps and not stop.is_set():
-            before = self.env_steps
-            self.train_step()
-            if crossed(before, self.env_steps, cfg.eval_interval):
-                self.evaluate_if_trained()
-            # After a failed write, retry when the keeper says (doubling delays), not every interval.
-            due = self.keeper.due() if self.keeper.failing else crossed(before, self.env_steps, cfg.checkpoint_interval)
-            if due and not self.keeper.save() and self.keeper.exhausted:
-                return self._give_up()
-            now = time.monotonic()
-            rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
-            if now >= next_sample:
-                self.progress.sample(now, self.env_steps, training=not self.warmup())
-                next_sample = now + SAMPLE_PERIOD_S
-            if now >= next_line:
-                rate = (self.env_steps - last_steps) / (now - last_t)
-                last_t, last_steps = now, self.env_steps
-                show_line(self.out, self.progress_line(rate))
-                next_line = now + (1.0 if tty else 10.0)
-        if not stop.is_set() and self.env_steps != last_steps:  # where training ended (a run under 1 s had no line)
-            now = time.monotonic()
-            show_line(self.out, self.progress_line((self.env_steps - last_steps) / max(now - last_t, 1e-9)))
-        if stop.is_set():
-            self.keeper.save()
-            print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}",
-                  file=self.out)
-            return Status.INTERRUPTED
-        # The final eval goes before the final save, so the checkpoint's eval
-        # history matches eval.jsonl, and resuming a finished run evaluates nothing twice.
-        if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
-            self.evaluate_if_trained()
-        self.keeper.save()
+    def tick(self, now: float, final: bool = False) -> None:
+        if not final:
+            self.rates.tick(self.monitor, self.telemetry, self.env_steps, self.algo.updates, len(self.replay), now)
+        self.line.tick(now, self.env_steps, not self.warmup(), self.progress_line, final)
+
+    def interrupted(self) -> None:
+        print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)
+
+    def finish(self, status: Status) -> None:
+        """summary.json and its lines; after a finished run, the final table first."""
+        if status == Status.FAILURE:  # runtime.max_checkpoint_failures: stopped, summary written
+            print(self.selection.finish(self.evals), file=self.out)
+            return
         if self.last_report is not None:
             title = f"final evaluation ({self.env_steps} steps, {self.algo.updates} updates):"
             print("\n" + report_summary_table(self.last_report, self.cfg, title), file=self.out)
             print(self.selection.finish(self.evals), file=self.out)
         print(f"\nrun {self.paths.run_id}: {self.env_steps} steps, {self.episodes} episodes, "
               f"{self.algo.updates} updates; checkpoint {self.paths.checkpoint}", file=self.out)
-        return Status.SUCCESS
 
-    def _give_up(self) -> Status:
-        """runtime.max_checkpoint_failures consecutive failed writes: stop, summary written."""
-        log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
-                  self.keeper.failures)  # fmt: skip
-        print(self.selection.finish(self.evals), file=self.out)
-        return Status.FAILURE
+    def run(self, stop: threading.Event | None = None) -> Status:
+        return self.loop.run(stop)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
