@@ -2,7 +2,7 @@
 
 The evaluator publishes an :class:`EvalResult` per scored policy version. The
 transport thread only decodes and queues it; the main loop appends it to
-``runs/<run>/eval.jsonl`` and, when its *validation* mean beats the best so
+``runs/<run>/eval.jsonl`` (the one record schema, :func:`~scenaug.learner.selection.eval_record`) and, when its *validation* mean beats the best so
 far in this generation, writes ``best.pt`` with the policy that *earned* the
 score (the publisher keeps recent versions' tensors), not the learner's state
 by the time the result arrived. The test tasks never choose
@@ -21,7 +21,6 @@ cannot take a file costs that file, not the run.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 from collections import deque
@@ -38,7 +37,9 @@ from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
 from scenaug.learner.fleet.publisher import WeightPublisher
-from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
+from scenaug.learner.selection import (
+    SUMMARY_FILE, append_eval_record, eval_points, eval_record, policy_checkpoint, read_eval_log, summarize, write_summary,
+)  # fmt: skip
 
 log = logging.getLogger("scenaug.learner")
 
@@ -119,29 +120,17 @@ class Evaluations:
         except (OSError, ValueError) as exc:
             log.error("summary not written: %s", exc)
             return
-        points = [
-            EvalPoint(int(r["env_steps"]), float(r["mean_score"]), float(r["validation"]))
-            for r in records if "validation" in r and is_trained(int(r.get("learner_updates", 1)))
-        ]  # fmt: skip
-        if points:
+        if points := eval_points(records):
             write_summary(self.paths.root / SUMMARY_FILE, summarize(points))
         write_eval_csv(self.paths.root, records)
 
     def _append(self, result: EvalResult) -> None:
-        line = json.dumps({
-            "policy_version": result.policy_version,
-            "learner_updates": result.learner_updates,
-            "env_steps": result.env_steps,
-            "mean_score": result.mean_score,
-            "scores": dict(zip(result.task_names, map(float, result.scores))),
-            "validation": result.validation_mean,
-            "validation_scores": dict(zip(result.validation_names, map(float, result.validation_scores))),
-        })  # fmt: skip
-        try:
-            with self.paths.eval_log.open("a") as f:
-                f.write(line + "\n")
-        except OSError as exc:
-            log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
+        append_eval_record(self.paths.eval_log, eval_record(
+            env_steps=result.env_steps, updates=result.learner_updates, policy_version=result.policy_version,
+            mean=result.mean_score, scores=dict(zip(result.task_names, map(float, result.scores))),
+            validation=result.validation_mean,
+            validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
+        ))  # fmt: skip
 
     def _save_best(self, result: EvalResult) -> None:
         tensors = self.publisher.tensors_of(result.policy_version)

@@ -9,7 +9,10 @@ the same rule and report the same figures, so that their runs compare:
   the last :data:`LAST_K` evaluations' test means, never a maximum over
   evaluations, which would select on the test tasks.
 
-    points = [EvalPoint(env_steps, test_mean, validation_mean), ...]   # one per evaluation
+    record = eval_record(env_steps=..., updates=..., policy_version=..., mean=..., scores=...,
+                         validation=..., validation_scores=...)
+    append_eval_record(paths.eval_log, record)        # the one writer of eval.jsonl
+    points = eval_points(read_eval_log(paths.eval_log))   # one EvalPoint per trained evaluation
     summary = summarize(points)
     write_summary(paths.root / "summary.json", summary)
     print(summary_lines(summary))
@@ -18,6 +21,7 @@ the same rule and report the same figures, so that their runs compare:
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,7 +30,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scenaug.common.config.sections import Config, to_dict
-from scenaug.common.runs import write_text_safely
+from scenaug.common.eval_gate import is_trained
+from scenaug.common.runs import describe_os_error, write_text_safely
+
+log = logging.getLogger("scenaug.learner")
 
 LAST_K = 5
 """The reported mean covers this many final evaluations: one evaluation of 8
@@ -117,6 +124,67 @@ def read_eval_log(path: Path) -> list[dict[str, Any]]:
                 break
             raise ValueError(f"{path}: line {i + 1} is not JSON: {exc}") from exc
     return records
+
+
+def eval_record(
+    *,
+    env_steps: int,
+    updates: int,
+    policy_version: int,
+    mean: float,
+    scores: Mapping[str, float],
+    validation: float,
+    validation_scores: Mapping[str, float],
+    **details: object,
+) -> dict[str, object]:
+    """One ``eval.jsonl`` record, the same from every trainer (the one schema).
+
+    ``updates`` are the learner's updates when the policy was taken, ``mean`` and
+    ``scores`` the test tasks' S, ``validation`` and ``validation_scores`` the
+    validation suite's; ``details`` are a trainer's extras (the serial trainers'
+    ``suite``, ``outcomes``, ``steps``, ``path_m`` and ``wall_s``, the learner's
+    ``learner_generation``)."""
+    return {
+        "env_steps": env_steps, "updates": updates, "policy_version": policy_version, "mean": mean,
+        "scores": dict(scores), "validation": validation, "validation_scores": dict(validation_scores), **details,
+    }  # fmt: skip
+
+
+def append_eval_record(path: Path, record: Mapping[str, object]) -> None:
+    """Add ``record`` as a line of ``eval.jsonl``; a full disk costs the line (one error line), not the run."""
+    try:
+        with path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+    except OSError as exc:
+        log.error("could not append to %s: %s", path, describe_os_error(exc))
+
+
+OLD_LEARNER_KEYS = {"mean": "mean_score", "updates": "learner_updates"}
+"""The keys a learner service wrote before issue 24 gave eval.jsonl one schema; read, never written."""
+
+
+def record_value(record: Mapping[str, object], key: str) -> object:
+    """``record[key]``, or the old learner key it replaced (a run written before the one schema)."""
+    if key in record or key not in OLD_LEARNER_KEYS:
+        return record.get(key)
+    return record.get(OLD_LEARNER_KEYS[key])
+
+
+def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
+    """eval.jsonl records as selection sees them. Records without a validation score
+    (from before it existed) take no part, nor do scores of an untrained policy
+    (0 updates: older runs evaluated during the PID warm-up)."""
+    return [EvalPoint(int(record_number(r, "env_steps")), record_number(r, "mean"), record_number(r, "validation"))
+            for r in records if "validation" in r and is_trained(int(record_number(r, "updates", 1)))]  # fmt: skip
+
+
+def record_number(record: Mapping[str, object], key: str, default: float | None = None) -> float:
+    """A number of an eval.jsonl record (:func:`record_value`); ``default`` if it has none."""
+    value = record_value(record, key)
+    if value is None and default is not None:
+        return default
+    assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
+    return float(value)
 
 
 def policy_checkpoint(

@@ -7,10 +7,11 @@ have in rerun (:meth:`~scenaug.common.monitor.recording.Monitor.eval_result`):
 
     env_step,learner_step,policy_version,evaluator/score/mean,evaluator/validation/mean,evaluator/score/env1/task1,...
 
-The two trainers write eval.jsonl with their own keys (the serial trainer:
-``updates`` and ``mean``; the learner: ``learner_updates``, ``mean_score`` and
-``policy_version``); :func:`eval_row` reads either. A column a record lacks is
-empty (e.g. ``policy_version`` of a serial run).
+Every trainer writes eval.jsonl in one schema (``updates``, ``mean``,
+``policy_version``: :func:`scenaug.learner.selection.eval_record`). A learner service
+of before issue 24 wrote ``learner_updates`` and ``mean_score`` instead, and a serial
+run no ``policy_version``: :func:`eval_row` still reads those runs' records, and a
+column a record lacks is empty.
 
     write_eval_csv(paths.root, records)      # records: every eval.jsonl record, oldest first
 """
@@ -39,7 +40,7 @@ def _first(record: Record, *keys: str) -> object:
 
 
 def eval_row(record: Record) -> dict[str, float | int | None]:
-    """One eval.jsonl record (either trainer's) by column name.
+    """One eval.jsonl record by column name (old learner keys read too: the module docstring).
 
     >>> row = eval_row({"env_steps": 40, "updates": 7, "mean": 0.5, "validation": 0.25, "scores": {"env1/task1": 0.5}})
     >>> row["learner_step"], row["evaluator/score/mean"], row["evaluator/score/env1/task1"], row["policy_version"]

@@ -14,9 +14,9 @@ The test tasks never choose::
     record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
-An eval.jsonl record keeps the test keys (``mean``, ``scores``, and ``suite``: the
-test suite's name) and adds
-``validation`` (the mean) and ``validation_scores``; per task key also the
+An eval.jsonl record has the one schema (:func:`scenaug.learner.selection.eval_record`:
+``env_steps``, ``updates``, ``policy_version``, the test ``mean`` and ``scores``,
+``validation`` and ``validation_scores``) and adds ``suite`` (the test suite's name); per task key also the
 ``outcomes``, ``steps`` and ``path_m`` (metres driven; and the ``validation_``
 ones), which a study's results table needs, ``wall_time`` (Unix seconds) and
 ``wall_s``: the seconds the run has trained when it was evaluated, counted from
@@ -33,7 +33,6 @@ at several points of training: record n is kept when
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -44,16 +43,18 @@ import numpy as np
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
 from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.config.sections import Config
-from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths, describe_os_error
 from scenaug.common.maps.eval_suites import chosen_test_suite
 from scenaug.common.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
     SUMMARY_FILE,
-    EvalPoint,
     RunSummary,
+    append_eval_record,
+    eval_points,
+    eval_record,
     policy_checkpoint,
+    record_number,
     summarize,
     summary_lines,
     write_summary,
@@ -64,29 +65,11 @@ log = logging.getLogger("scenaug.train")
 Record = dict[str, object]
 
 
-def eval_points(records: Sequence[Mapping[str, object]]) -> list[EvalPoint]:
-    """The serial eval.jsonl records as selection sees them. Records without a
-    validation score (from before it existed) take no part, nor do scores of an
-    untrained policy (0 updates: older runs evaluated during the PID warm-up)."""
-    return [EvalPoint(int(_number(r, "env_steps")), _number(r, "mean"), _number(r, "validation"))
-            for r in records if "validation" in r and is_trained(int(_number(r, "updates")))]  # fmt: skip
-
-
-def _number(record: Mapping[str, object], key: str) -> float:
-    value = record[key]
-    assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
-    return float(value)
-
-
 def log_record(paths: RunPaths, evals: list[Record], record: Record) -> None:
     """Add ``record`` to the run's history: ``evals``, a line of eval.jsonl and the
     rewritten eval.csv. A full disk costs the log line (said once), not the run."""
     evals.append(record)
-    try:
-        with paths.eval_log.open("a") as f:
-            f.write(json.dumps(record) + "\n")
-    except OSError as exc:
-        log.error("could not append to %s: %s", paths.eval_log, describe_os_error(exc))
+    append_eval_record(paths.eval_log, record)
     write_eval_csv(paths.root, evals)
 
 
@@ -110,7 +93,7 @@ class SerialSelection:
         """The best validation mean of a resumed run's history (best.pt already holds it)."""
         points = eval_points(records)
         self.best_validation = max((p.validation_mean for p in points), default=-float("inf"))
-        self.last_env_steps = max((int(_number(r, "env_steps")) for r in records), default=0)
+        self.last_env_steps = max((int(record_number(r, "env_steps")) for r in records), default=0)
         walls = [float(w) for r in records if isinstance(w := r.get("wall_s"), (int, float))]
         self.wall_base_s = walls[-1] if walls else 0.0
         self.started_s = time.monotonic()
@@ -140,15 +123,14 @@ class SerialSelection:
     ) -> Record:
         """The eval.jsonl record of scores already computed (a multi-seed run scores
         every member in one batched pass); saves best.pt if validation is the best so far."""
-        record: Record = {
-            "env_steps": env_steps, "updates": updates, "suite": self.test.suite.name, "mean": report.mean_score,
-            "scores": report.scores(),
-            "validation": validation.mean_score, "validation_scores": validation.scores(),
-            "outcomes": report.outcomes(), "steps": report.steps(), "validation_outcomes": validation.outcomes(),
-            "validation_steps": validation.steps(), "path_m": report.path_lengths(),
-            "validation_path_m": validation.path_lengths(), "wall_time": time.time(),
-            "wall_s": round(self.wall_base_s + time.monotonic() - self.started_s, 3),
-        }  # fmt: skip
+        record = eval_record(
+            env_steps=env_steps, updates=updates, policy_version=policy_version, mean=report.mean_score,
+            scores=report.scores(), validation=validation.mean_score, validation_scores=validation.scores(),
+            suite=self.test.suite.name, outcomes=report.outcomes(), steps=report.steps(),
+            validation_outcomes=validation.outcomes(), validation_steps=validation.steps(),
+            path_m=report.path_lengths(), validation_path_m=validation.path_lengths(), wall_time=time.time(),
+            wall_s=round(self.wall_base_s + time.monotonic() - self.started_s, 3),
+        )  # fmt: skip
         if validation.mean_score > self.best_validation:
             self._save_best(weights(), policy_version, env_steps, updates, report, validation)
         interval = self.cfg.train.snapshot_interval

@@ -251,7 +251,7 @@ def test_the_learner_keeps_the_runs_tables_and_they_plot(budget_run: BudgetRun) 
     records = [json.loads(line) for line in (root / "eval.jsonl").read_text().splitlines()]
     with (root / "eval.csv").open(newline="") as f:
         evals = list(csv.DictReader(f))
-    assert records and [float(r["evaluator/score/mean"]) for r in evals] == [r["mean_score"] for r in records]
+    assert records and [float(r["evaluator/score/mean"]) for r in evals] == [r["mean"] for r in records]
     assert [int(r["policy_version"]) for r in evals] == [r["policy_version"] for r in records]
     out = subprocess.run([*CLI, "plot", str(root)], check=True, capture_output=True, text=True, timeout=120).stdout
     assert [Path(p).name for p in out.split()] == ["eval_score.png", "success_rate.png", "losses.png"]

@@ -48,5 +48,5 @@ def test_learner_actor_and_evaluator_in_one_process(tmp_path: Path) -> None:
     assert learner.evals.best_validation == pytest.approx(best["validation_mean"])
     records = [json.loads(line) for line in paths.eval_log.read_text().splitlines()]
     summary = json.loads((paths.root / "summary.json").read_text())
-    assert summary["evaluations"] == len(records) and summary["final_test_mean"] == records[-1]["mean_score"]
+    assert summary["evaluations"] == len(records) and summary["final_test_mean"] == records[-1]["mean"]
     assert records[-1]["validation"] == summary["final_validation_mean"]

@@ -9,9 +9,13 @@ import numpy as np
 import pytest
 
 from scenaug.common.config.sections import Config
+from scenaug.common.monitor.eval_csv import eval_row
 from scenaug.learner.selection import (
     EvalPoint,
+    append_eval_record,
     best_index,
+    eval_points,
+    eval_record,
     policy_checkpoint,
     read_eval_log,
     summarize,
@@ -82,3 +86,22 @@ def test_policy_checkpoint_records_what_chose_it() -> None:
     assert state["kind"] == "scenaug-policy" and state["selected_on"] == "validation"
     assert state["validation_mean"] == -0.25 and state["mean_score"] == 0.5
     assert state["learner_updates"] == 40 and state["config"]["validation"]["tasks"] == 16
+
+
+def test_one_eval_record_schema_and_old_learner_records_still_read(tmp_path: Path) -> None:
+    """Every trainer writes eval.jsonl through eval_record; a learner service's run written
+    before the one schema (``mean_score``, ``learner_updates``) still gives its points."""
+    log = tmp_path / "eval.jsonl"
+    new = eval_record(env_steps=200, updates=20, policy_version=3, mean=0.5, scores={"a": 0.5},
+                      validation=0.25, validation_scores={"v": 0.25})  # fmt: skip
+    old = {"policy_version": 1, "learner_updates": 10, "env_steps": 100, "mean_score": -0.5,
+           "scores": {"a": -0.5}, "validation": 0.75, "validation_scores": {"v": 0.75}}  # fmt: skip
+    untrained = {**old, "learner_updates": 0}
+    log.write_text(json.dumps(untrained) + "\n" + json.dumps(old) + "\n")
+    append_eval_record(log, new)
+    records = read_eval_log(log)
+    assert set(records[-1]) == {"env_steps", "updates", "policy_version", "mean", "scores", "validation",
+                                "validation_scores"}  # fmt: skip
+    assert eval_points(records) == [EvalPoint(100, -0.5, 0.75), EvalPoint(200, 0.5, 0.25)]
+    assert [eval_row(r)["learner_step"] for r in records] == [0, 10, 20]
+    assert [eval_row(r)["evaluator/score/mean"] for r in records] == [-0.5, -0.5, 0.5]
