@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
+import subprocess
 from pathlib import Path
 from types import ModuleType
 
 import pytest
+
+from scenaug.common.checkpoint import load_checkpoint
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -27,8 +31,19 @@ def _digest_script() -> ModuleType:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # two 3,000-step trainings, about 1 min each on an idle core
 def test_serial_and_two_seeds_train_the_stored_weights(tmp_path: Path) -> None:
     stored = json.loads((DATA / "policy_digests.json").read_text())
     script = _digest_script()
     assert stored["steps"] == script.STEPS
-    assert script.digests(tmp_path) == stored["digests"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    runs = {mode: subprocess.Popen([*script.CLI, *argv, "--run-dir", str(tmp_path), "--run-id", mode], env=env,
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for mode, argv in script.MODES.items()}  # both at once: the script's runs, in parallel  # fmt: skip
+    found: dict[str, str] = {}
+    for mode, proc in runs.items():
+        out, _ = proc.communicate(timeout=840)
+        assert proc.returncode == 0, f"{mode}: exit {proc.returncode}\n{out[-2000:]}"
+        for member, path in script.checkpoints(tmp_path / mode).items():
+            found[f"{mode}/{member}" if member else mode] = script.policy_digest(load_checkpoint(path)["policy"])
+    assert found == stored["digests"]
