@@ -1,7 +1,11 @@
 """Reverb-style rate limiter on updates per inserted transition.
 
-With target ratio r, tolerance e (in updates) and an offset I_0 (the inserts
-already in replay when training starts), the learner and the actors keep
+The updates owed for the inserts are the one schedule's
+(:meth:`UpdateSchedule.owed <scenaug.learner.schedule.UpdateSchedule.owed>`, ratio mode at
+``limiter.target_ratio``, exact fractions); the limiter adds the band around it in
+which the learner and the actors run without waiting for each other. With target
+ratio r, tolerance e (in updates) and an offset I_0 (the inserts already in replay
+when training starts), the learner and the actors keep
 
     U ≈ r · (I - I_0),   |r · (I - I_0) - U| ≤ e
 
@@ -33,8 +37,10 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 from scenaug.common.config.sections import LimiterConfig
+from scenaug.learner.schedule import UpdateSchedule
 
 
 @dataclass
@@ -48,6 +54,9 @@ class RateLimiter:
     learner_blocked_s: float = 0.0
     _blocked_since: float | None = field(default=None, repr=False)
 
+    def __post_init__(self) -> None:
+        self.schedule = UpdateSchedule.for_learner(self.target_ratio)
+
     @classmethod
     def from_config(cls, cfg: LimiterConfig) -> RateLimiter:
         return cls(target_ratio=cfg.target_ratio, tolerance=cfg.tolerance)
@@ -58,7 +67,7 @@ class RateLimiter:
         fresh run, so I_0 = I)."""
         if not self.started:
             self.started = True
-            self.offset_inserts = self.inserted - int(self.updates / self.target_ratio)
+            self.offset_inserts = self.inserted - int(self.updates / self.schedule.ratio)
 
     def pause(self) -> None:
         """Stop enforcing until the next :meth:`start`: inserts are unlimited and
@@ -74,7 +83,7 @@ class RateLimiter:
 
     def owed(self) -> float:
         """Updates owed for the inserts so far: r·(I - I_0) - U (negative: ahead)."""
-        return self.target_ratio * (self.inserted - self.offset_inserts) - self.updates
+        return float(self.schedule.owed(self.inserted - self.offset_inserts, self.updates))
 
     def caught_up(self) -> bool:
         """True once less than one update is owed for the inserts so far (r·(I - I_0) - U < 1)."""
@@ -101,9 +110,7 @@ class RateLimiter:
         """Total inserts the fleet may have made; None while unlimited (warm-up)."""
         if not self.started:
             return None
-        return self.offset_inserts + int(
-            math.floor((self.tolerance + self.updates) / self.target_ratio)
-        )
+        return self.offset_inserts + math.floor((Fraction(self.tolerance) + self.updates) / self.schedule.ratio)
 
     def actual_ratio(self) -> float:
         """Updates per insert since start (compare with target_ratio)."""

@@ -20,7 +20,9 @@ and steps taken then earn no credit (like SB3's learning_starts)::
 (``on_insert`` is ``on_step`` per transition, then ``on_episode_end`` per
 finished episode.) It is the one scheduler of updates per insert: the training
 loop (learner/loop.py) asks it after every insert, and the learner service's
-rate limiter (learner/rate_limiter.py) holds the same ratio arithmetic.
+rate limiter (learner/rate_limiter.py) asks :meth:`owed` of the schedule
+:meth:`for_learner` builds: ratio mode at ``limiter.target_ratio``, the limiter
+adding only its tolerance band and the actors' credit around it.
 """
 
 from __future__ import annotations
@@ -49,6 +51,17 @@ class UpdateSchedule:
         self.episodes = 0
         self.updates_due = 0
         """Total updates handed out so far."""
+
+    @classmethod
+    def for_learner(cls, target_ratio: float) -> UpdateSchedule:
+        """The learner service's schedule: ``limiter.target_ratio`` updates per insert (ratio mode;
+        the limiter starts crediting inserts once the warm-up is done and the replay is full enough)."""
+        return cls(ScheduleConfig(mode="ratio", updates_per_step=target_ratio), 0)
+
+    def owed(self, inserted: int, updates: int) -> Fraction:
+        """Updates owed for ``inserted`` credited inserts when ``updates`` have run: r·inserted − updates
+        (negative: ahead). ``on_step`` hands out exactly its increments, rounded down."""
+        return self.ratio * inserted - updates
 
     def on_step(self, replay_size: int) -> int:
         """Updates due after one environment step (ratio mode; 0 otherwise)."""
