@@ -8,10 +8,10 @@ what to print. The order, the update count (:class:`~scenaug.learner.schedule.Up
 the one scheduler of updates per insert) and when to evaluate, checkpoint and
 summarize live here, once::
 
-    loop = TrainingLoop(trainer, cfg.train, keeper)
+    loop = TrainingLoop(trainer, keeper, cfg.train.eval_interval, cfg.train.checkpoint_interval)
     status = loop.run(stop)
 
-which runs, until ``train.steps`` env steps or ``stop``::
+which runs, until the trainer's budget is spent (``trainer.done()``) or ``stop``::
 
     inserts = trainer.collect()                      # act, store: one Insert per member
     due = [i.due() for i in inserts]                 # the schedule: updates these inserts make due
@@ -22,7 +22,11 @@ which runs, until ``train.steps`` env steps or ``stop``::
     trainer.tick(now)                                # progress line, viewer rates
     at the end: trainer.evaluate() unless the last step was scored, keeper.save(), trainer.finish()
 
-A stop (SIGINT/SIGTERM) saves a checkpoint and returns INTERRUPTED; a run of
+The learner service (learner/service.py) is the third shell: its collect takes in
+the actors' batches (ingest), its updates are what the rate limiter allows around
+the same schedule (learner/rate_limiter.py), it publishes every
+``runtime.publish_every_updates`` updates, and the evaluator's results are taken
+every pass. A stop (SIGINT/SIGTERM) saves a checkpoint and returns INTERRUPTED; a run of
 ``runtime.max_checkpoint_failures`` failed writes writes its summary and returns FAILURE.
 The final evaluation goes before the final save, so the checkpoint's eval history
 matches eval.jsonl, and resuming a finished run evaluates nothing twice.
@@ -36,7 +40,6 @@ import time
 from collections.abc import Sequence
 from typing import NamedTuple, Protocol
 
-from scenaug.common.config.sections import TrainConfig
 from scenaug.common.lifecycle import Status
 from scenaug.learner.keeper import CheckpointKeeper
 from scenaug.learner.schedule import UpdateSchedule
@@ -69,77 +72,72 @@ class Insert(NamedTuple):
 
 
 class Trainer(Protocol):
-    """What a trainer gives the loop (the serial trainer, ``--seeds K``)."""
+    """What a trainer gives the loop (the serial trainer, ``--seeds K``, the learner service):
+    ``env_steps`` (of each member: they step together); ``done``: the budget is spent;
+    ``collect`` acts one env step, or takes in what actors sent, and stores it (one Insert per member);
+    ``update`` runs ``due[k]`` updates of member k; ``publish`` hands the acting side the learner's
+    weights (and switches stages when due); ``evaluate`` scores and records the trained policies
+    (eval.jsonl, best.pt; what it returns is the shell's); ``evaluated_now``: every member's last
+    evaluation is of this env step; ``tick`` prints progress (``final``: where training ended);
+    ``interrupted`` winds down a stopped run (before its checkpoint) and says how to resume;
+    ``finish`` writes the run's summary (whatever the Status: the shell decides what it says)."""
 
     @property
-    def env_steps(self) -> int:
-        """Env steps so far (of each member: members step together)."""
-        ...
-
-    def collect(self) -> list[Insert]:
-        """Act one env step and store its transitions; one Insert per member."""
-        ...
-
-    def update(self, due: list[int]) -> None:
-        """Run ``due[k]`` updates of member k."""
-        ...
-
-    def publish(self) -> None:
-        """Hand the acting side the learner's weights (and switch stages when due)."""
-        ...
-
-    def evaluate(self) -> object:
-        """Score the trained policies; record them (eval.jsonl, best.pt). What it returns is the shell's."""
-        ...
-
-    def evaluated_now(self) -> bool:
-        """Whether every member's last evaluation is of the current env step."""
-        ...
-
-    def tick(self, now: float, final: bool = False) -> None:
-        """Progress line and rates (``final``: the line where training ended)."""
-        ...
-
-    def interrupted(self) -> None:
-        """Say where a stopped run stands and how to resume it."""
-        ...
-
-    def finish(self, status: Status) -> None:
-        """The run's summary (summary.json, console lines) at the end of the run."""
-        ...
+    def env_steps(self) -> int: ...
+    def done(self) -> bool: ...
+    def collect(self) -> list[Insert]: ...
+    def update(self, due: list[int]) -> None: ...
+    def publish(self) -> None: ...
+    def evaluate(self) -> object: ...
+    def evaluated_now(self) -> bool: ...
+    def tick(self, now: float, final: bool = False) -> None: ...
+    def interrupted(self) -> None: ...
+    def finish(self, status: Status) -> None: ...
 
 
 class TrainingLoop:
-    """Runs a :class:`Trainer` to its budget (see the module docstring)."""
+    """Runs a :class:`Trainer` to its budget (see the module docstring).
 
-    def __init__(self, trainer: Trainer, cfg: TrainConfig, keeper: CheckpointKeeper) -> None:
-        self.trainer, self.cfg, self.keeper = trainer, cfg, keeper
+    ``eval_every`` and ``checkpoint_every`` are in env steps (``train.eval_interval``,
+    ``train.checkpoint_interval``); None (the learner service): evaluation results are
+    taken every pass, and checkpoints follow the keeper's clock (``runtime.checkpoint_period_s``).
+    """
+
+    def __init__(
+        self, trainer: Trainer, keeper: CheckpointKeeper, eval_every: int | None, checkpoint_every: int | None
+    ) -> None:
+        self.trainer, self.keeper, self.eval_every, self.checkpoint_every = trainer, keeper, eval_every, checkpoint_every
 
     def step(self) -> None:
-        """One env step: collect, the updates it makes due, publish."""
+        """One pass: collect, the updates it makes due, publish."""
         due = [insert.due() for insert in self.trainer.collect()]
         self.trainer.update(due)
         self.trainer.publish()
 
+    def _checkpoint_due(self, before: int) -> bool:
+        # After a failed write, retry when the keeper says (doubling delays), not every interval.
+        if self.checkpoint_every is None or self.keeper.failing:
+            return self.keeper.due()
+        return crossed(before, self.trainer.env_steps, self.checkpoint_every)
+
     def run(self, stop: threading.Event | None = None) -> Status:
         stop = stop or threading.Event()
-        trainer, cfg, keeper = self.trainer, self.cfg, self.keeper
-        while trainer.env_steps < cfg.steps and not stop.is_set():
+        trainer, keeper = self.trainer, self.keeper
+        while not trainer.done() and not stop.is_set():
             before = trainer.env_steps
             self.step()
-            if crossed(before, trainer.env_steps, cfg.eval_interval):
+            if self.eval_every is None or crossed(before, trainer.env_steps, self.eval_every):
                 trainer.evaluate()
-            # After a failed write, retry when the keeper says (doubling delays), not every interval.
-            due = keeper.due() if keeper.failing else crossed(before, trainer.env_steps, cfg.checkpoint_interval)
-            if due and not keeper.save() and keeper.exhausted:
+            if self._checkpoint_due(before) and not keeper.save() and keeper.exhausted:
                 log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
                           keeper.failures)  # fmt: skip
                 trainer.finish(Status.FAILURE)
                 return Status.FAILURE
             trainer.tick(time.monotonic())
         if stop.is_set():
-            keeper.save()
             trainer.interrupted()
+            keeper.save()
+            trainer.finish(Status.INTERRUPTED)
             return Status.INTERRUPTED
         trainer.tick(time.monotonic(), final=True)
         if not trainer.evaluated_now():

@@ -1,16 +1,18 @@
 """`scenaug learner`: the delayed-SAC learner as a zenoh service.
 
-One loop, one thread for learning (transport callbacks only hand over bytes).
-The fleet (liveliness, identities, credit) is :mod:`scenaug.learner.fleet.roster`,
-evaluations and ``best.pt`` are :mod:`scenaug.learner.evaluations`; this
-module is the worker loop that ties them to ingest, the limiter and SAC::
+One loop, one thread for learning (transport callbacks only hand over bytes):
+the one training core (:class:`~scenaug.learner.loop.TrainingLoop`), fed by ingest;
+this class is its shell. The fleet (liveliness, identities, credit) is
+:mod:`scenaug.learner.fleet.roster`, evaluations and ``best.pt`` are
+:mod:`scenaug.learner.evaluations`; the hooks tie them to ingest, the limiter and SAC::
 
     while not stopping:
-        drain transitions  -> Ingest (validate, exactly-once, replay)
-        updates the limiter allows -> train_on: sample, Algorithm.update, priorities back
-        every K updates    -> publish PolicyWeights (and keep them for policy/latest)
-        every tick         -> Control (warm-up flag, stage, credit, stop), Stats
-        every period       -> atomic checkpoint
+        collect: drain transitions -> Ingest (validate, exactly-once, replay)
+        update: what the limiter allows -> train_on: sample, Algorithm.update, priorities back
+                every K updates -> publish PolicyWeights (and keep them for policy/latest)
+        evaluate: the evaluator's results -> eval.jsonl, best.pt
+        every period -> atomic checkpoint
+        tick: Control (warm-up flag, stage, credit, stop), Stats
 
 The learner is the zenoh router (``--listen``), or a client of one (``--connect``).
 Nothing it receives can end it: a bad payload is a counted rejection.
@@ -53,6 +55,7 @@ from scenaug.learner.evaluations import Evaluations
 from scenaug.learner.fleet.roster import Fleet
 from scenaug.learner.fleet.ingest import Ingest
 from scenaug.learner.keeper import CheckpointKeeper
+from scenaug.learner.loop import Insert, TrainingLoop
 from scenaug.learner.replay.persistence import ReplayPersistence
 from scenaug.learner.fleet.publisher import WeightPublisher
 from scenaug.learner.rate_limiter import RateLimiter
@@ -257,7 +260,7 @@ class LearnerService:
             log_learner(self.monitor, stats, self.algo.updates, self.ingest.policy_lag)
         self.ingest.policy_lag.clear()
 
-    # ---- the loop ----------------------------------------------------
+    # ---- the loop (learner/loop.py), and its hooks ----------------------
     def run(self, stop: threading.Event) -> Status:
         t = self.topics
         with (
@@ -274,53 +277,78 @@ class LearnerService:
             ),
             self.transport.watch_liveliness(t.all_alive("actor"), self.fleet.on_token(True), self.fleet.on_token(False)),
         ):
-            self._sub = sub
+            self._sub, self._stop = sub, stop
+            self._accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
+            self._next_control = self._next_stats = 0.0
+            self._last = (time.monotonic(), self.algo.updates, self.ingest.inserted)
             self.publish_weights()
-            status = self._loop(stop)
-            self._control(stop=True, final=True)
-            self._drain_until_quiet()
-            self.evals.handle()
-            self.keeper.save()
-            self.persist.close()
-            self.write_summary()
-            log.info(
-                "learner done: %d updates, %d transitions, %d episodes, %d rejected",
-                self.algo.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
-            )  # fmt: skip
-            return status
+            return TrainingLoop(self, self.keeper, eval_every=None, checkpoint_every=None).run(stop)
 
-    def _loop(self, stop: threading.Event) -> Status:
-        """Drain, train, say what the learner knows, checkpoint; until stopped or done."""
-        next_control = next_stats = 0.0
-        accepted_mark = AcceptedMark(self.paths.accepted_mark, self.generation)
-        last = (time.monotonic(), self.algo.updates, self.ingest.inserted)
-        while not stop.is_set():
-            self._drain(self._sub, block=not self.limiter.can_update())
-            self.stages.advance(self.ingest.inserted, self.algo.updates)  # a switch empties replay if so configured
-            accepted_mark.update(self.ingest.inserted, len(self.replay))
-            self.persist.tick()  # fsync the replay log when due: what it holds is acknowledged
-            self._maybe_start_training()
-            self._train()
-            now = time.monotonic()
-            done = self._budget_spent() and (self.limiter.caught_up() or not self.limiter.started)
-            if now >= next_control or done:
-                self.guard.run("control", lambda: self._control(stop=done))
-                next_control = now + CONTROL_PERIOD_S
-            if now >= next_stats:
-                dt, prev = max(1e-6, now - last[0]), last
-                self.guard.run("learner stats", lambda: self._publish_stats(dt, prev[1], prev[2]))
-                last = (now, self.algo.updates, self.ingest.inserted)
-                next_stats = now + STATS_PERIOD_S
-            self.guard.run("evaluation results", self.evals.handle)
-            self.guard.run("fleet events", self._apply_fleet_events)
-            if self.keeper.due() and not self.keeper.save() and self.keeper.exhausted:
-                log.error("stopping: %d consecutive checkpoint failures (runtime.max_checkpoint_failures)",
-                          self.keeper.failures)  # fmt: skip
-                return Status.FAILURE
-            if done:
-                self._finish_budget(stop)
-                return Status.SUCCESS
-        return Status.INTERRUPTED
+    @property
+    def env_steps(self) -> int:
+        return self.ingest.inserted
+
+    def done(self) -> bool:
+        return self._budget_spent() and (self.limiter.caught_up() or not self.limiter.started)
+
+    def collect(self) -> list[Insert]:
+        """Take in what the actors sent (ingest: validated, exactly once, into replay)."""
+        self._drain(self._sub, block=not self.limiter.can_update())
+        self.stages.advance(self.ingest.inserted, self.algo.updates)  # a switch empties replay if so configured
+        self._accepted_mark.update(self.ingest.inserted, len(self.replay))
+        self.persist.tick()  # fsync the replay log when due: what it holds is acknowledged
+        self._maybe_start_training()
+        return []  # the limiter says how many updates: the band around the one schedule (learner/rate_limiter.py)
+
+    def update(self, due: list[int]) -> None:
+        self._train()
+
+    def publish(self) -> None:
+        """Nothing more: ``_train`` publishes every ``runtime.publish_every_updates`` updates."""
+
+    def evaluate(self) -> None:
+        """The evaluator's results that came in: eval.jsonl, best.pt, summary.json."""
+        self.guard.run("evaluation results", self.evals.handle)
+
+    def evaluated_now(self) -> bool:
+        return False  # the final results are taken at the end (tick(final=True) waits for them)
+
+    def tick(self, now: float, final: bool = False) -> None:
+        """Say what the learner knows: Control (warm-up, stage, credit, stop) and Stats, on their periods."""
+        if final:  # the budget is spent
+            self._finish_budget(self._stop)
+            self._wind_down()
+            return
+        done = self.done()
+        if now >= self._next_control or done:
+            self.guard.run("control", lambda: self._control(stop=done))
+            self._next_control = now + CONTROL_PERIOD_S
+        if now >= self._next_stats:
+            dt, prev = max(1e-6, now - self._last[0]), self._last
+            self.guard.run("learner stats", lambda: self._publish_stats(dt, prev[1], prev[2]))
+            self._last = (now, self.algo.updates, self.ingest.inserted)
+            self._next_stats = now + STATS_PERIOD_S
+        self.guard.run("fleet events", self._apply_fleet_events)
+
+    def _wind_down(self) -> None:
+        """Tell the fleet this is the end, take in what it had in flight and the last results."""
+        self._control(stop=True, final=True)
+        self._drain_until_quiet()
+        self.evals.handle()
+
+    def interrupted(self) -> None:
+        self._wind_down()
+
+    def finish(self, status: Status) -> None:
+        if status == Status.FAILURE:
+            self._wind_down()
+            self.keeper.save()
+        self.persist.close()
+        self.write_summary()
+        log.info(
+            "learner done: %d updates, %d transitions, %d episodes, %d rejected",
+            self.algo.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
+        )  # fmt: skip
 
     def _maybe_start_training(self) -> None:
         if self.limiter.started or self.warmup() or len(self.replay) < max(1, self.cfg.replay.min_size):

@@ -95,7 +95,7 @@ class MultiSeedTrainer:
         self._build_rollout()
         self.line = TrainerLine(cfg.train.steps, out, self.env_steps)
         """The progress line and its ETA, from the members' lockstep env steps (deploy/launch/progress.py)."""
-        self.loop = TrainingLoop(self, cfg.train, self.keeper)
+        self.loop = TrainingLoop(self, self.keeper, cfg.train.eval_interval, cfg.train.checkpoint_interval)
 
     @property
     def env_steps(self) -> int:
@@ -256,6 +256,9 @@ class MultiSeedTrainer:
             f"succ {np.mean(self.rollout.success_rates()):4.0%} | eval {ev} | {phase} | {self.current_map}"
         )
 
+    def done(self) -> bool:
+        return self.env_steps >= self.cfg.train.steps
+
     def evaluated_now(self) -> bool:
         return all(m.evals and m.evals[-1]["env_steps"] == self.env_steps for m in self.members)
 
@@ -274,7 +277,9 @@ class MultiSeedTrainer:
                 m.monitor.close()
 
     def finish(self, status: Status) -> None:
-        """Each member's summary.json, and one line per member plus their mean."""
+        """Each member's summary.json, and one line per member plus their mean (a stopped run: nothing)."""
+        if status == Status.INTERRUPTED:
+            return
         finals = []
         for m in self.members:
             m.selection.finish(m.evals)

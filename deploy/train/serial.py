@@ -119,7 +119,7 @@ class SerialTrainer:
         self.line = TrainerLine(cfg.train.steps, out, self.env_steps)
         """The progress line and its ETA, measured from training steps (deploy/launch/progress.py)."""
         self.rates = TrainerRates()
-        self.loop = TrainingLoop(self, cfg.train, self.keeper)
+        self.loop = TrainingLoop(self, self.keeper, cfg.train.eval_interval, cfg.train.checkpoint_interval)
 
     # ---- pieces ------------------------------------------------------
     def _build_rollout(self) -> None:
@@ -233,6 +233,9 @@ class SerialTrainer:
             log_validation(self.monitor, self.algo.updates, validation)
         return report
 
+    def done(self) -> bool:
+        return self.env_steps >= self.cfg.train.steps
+
     def evaluated_now(self) -> bool:
         return bool(self.evals) and self.evals[-1]["env_steps"] == self.env_steps
 
@@ -253,7 +256,9 @@ class SerialTrainer:
         print(f"\ninterrupted at {self.env_steps} steps; resume with --resume {self.paths.root}", file=self.out)
 
     def finish(self, status: Status) -> None:
-        """summary.json and its lines; after a finished run, the final table first."""
+        """summary.json and its lines; after a finished run, the final table first (a stopped run: nothing)."""
+        if status == Status.INTERRUPTED:
+            return
         if status == Status.FAILURE:  # runtime.max_checkpoint_failures: stopped, summary written
             print(self.selection.finish(self.evals), file=self.out)
             return
