@@ -32,13 +32,14 @@ from scenaug.common.config.sections import Config
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
-from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.runs import RunPaths
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
-from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.fleet.publisher import WeightPublisher
 from scenaug.learner.selection import (
-    SUMMARY_FILE, append_eval_record, eval_points, eval_record, policy_checkpoint, read_eval_log, summarize, write_summary,
+    SUMMARY_FILE, append_eval_record, eval_points, eval_record, policy_checkpoint, read_eval_log, save_policy_file,
+    summarize, write_summary,
 )  # fmt: skip
 
 log = logging.getLogger("scenaug.learner")
@@ -137,15 +138,13 @@ class Evaluations:
         if tensors is None:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
             return
-        try:
-            save_checkpoint(self.paths.best_checkpoint, policy_checkpoint(
-                self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
-                validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
-                test_scores=dict(zip(result.task_names, map(float, result.scores))),
-                learner_updates=result.learner_updates, learner_generation=result.learner_generation,
-            ))  # fmt: skip
-        except OSError as exc:  # a full disk costs best.pt, not the run
-            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
+        state = policy_checkpoint(
+            self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
+            validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
+            test_scores=dict(zip(result.task_names, map(float, result.scores))),
+            learner_updates=result.learner_updates, learner_generation=result.learner_generation,
+        )  # fmt: skip
+        if not save_policy_file(self.paths.best_checkpoint, state, "best checkpoint"):  # a full disk costs best.pt
             return
         self.best_validation = result.validation_mean
         log.info("new best validation score %.3f at policy v%d: %s", result.validation_mean, result.policy_version,

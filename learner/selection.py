@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from scenaug.common.checkpoint import save_checkpoint
 from scenaug.common.config.sections import Config, to_dict
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.runs import describe_os_error, write_text_safely
@@ -185,6 +186,17 @@ def record_number(record: Mapping[str, object], key: str, default: float | None 
         return default
     assert isinstance(value, (int, float)), f"eval record {key}: {value!r}"  # we wrote it
     return float(value)
+
+
+def save_policy_file(path: Path, state: dict[str, object], what: str) -> bool:
+    """Write one policy file (best.pt, a snapshot); a full disk costs that file (one error line), not the run."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(path, state)
+    except OSError as exc:
+        log.error("%s %s failed: %s", what, path, describe_os_error(exc))
+        return False
+    return True
 
 
 def policy_checkpoint(

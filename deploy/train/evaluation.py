@@ -33,10 +33,8 @@ at several points of training: record n is kept when
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -44,9 +42,8 @@ from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
 from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.config.sections import Config
 from scenaug.common.monitor.eval_csv import write_eval_csv
-from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.runs import RunPaths
 from scenaug.common.maps.eval_suites import chosen_test_suite
-from scenaug.common.checkpoint import save_checkpoint
 from scenaug.learner.selection import (
     SUMMARY_FILE,
     RunSummary,
@@ -55,12 +52,12 @@ from scenaug.learner.selection import (
     eval_record,
     policy_checkpoint,
     record_number,
+    save_policy_file,
     summarize,
     summary_lines,
     write_summary,
 )
 
-log = logging.getLogger("scenaug.train")
 
 Record = dict[str, object]
 
@@ -131,51 +128,22 @@ class SerialSelection:
             path_m=report.path_lengths(), validation_path_m=validation.path_lengths(), wall_time=time.time(),
             wall_s=round(self.wall_base_s + time.monotonic() - self.started_s, 3),
         )  # fmt: skip
-        if validation.mean_score > self.best_validation:
-            self._save_best(weights(), policy_version, env_steps, updates, report, validation)
+
+        def policy_state() -> dict[str, object]:
+            return policy_checkpoint(
+                self.cfg, weights(), policy_version=policy_version, env_steps=env_steps,
+                validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
+            )  # fmt: skip
+
+        best = self.paths.best_checkpoint
+        if validation.mean_score > self.best_validation and save_policy_file(best, policy_state(), "best checkpoint"):
+            self.best_validation = validation.mean_score
         interval = self.cfg.train.snapshot_interval
         if interval > 0 and env_steps // interval > self.last_env_steps // interval:
-            state = self._policy_state(weights(), policy_version, env_steps, updates, report, validation)
-            self._save(self.paths.snapshot(env_steps), {**state, "wall_time": record["wall_time"]}, "snapshot")
+            save_policy_file(self.paths.snapshot(env_steps), {**policy_state(), "wall_time": record["wall_time"]},
+                             "snapshot")  # fmt: skip
         self.last_env_steps = env_steps
         return record
-
-    def _policy_state(
-        self,
-        weights: Mapping[str, np.ndarray],
-        policy_version: int,
-        env_steps: int,
-        updates: int,
-        report: EvalReport,
-        validation: EvalReport,
-    ) -> dict[str, object]:
-        return policy_checkpoint(
-            self.cfg, weights, policy_version=policy_version, env_steps=env_steps,
-            validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
-        )  # fmt: skip
-
-    def _save_best(
-        self,
-        weights: Mapping[str, np.ndarray],
-        policy_version: int,
-        env_steps: int,
-        updates: int,
-        report: EvalReport,
-        validation: EvalReport,
-    ) -> None:
-        state = self._policy_state(weights, policy_version, env_steps, updates, report, validation)
-        if self._save(self.paths.best_checkpoint, state, "best checkpoint"):
-            self.best_validation = validation.mean_score
-
-    def _save(self, path: Path, state: dict[str, object], what: str) -> bool:
-        """Write one policy file; a full disk costs that file (one error line), not the run."""
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            save_checkpoint(path, state)
-        except OSError as exc:
-            log.error("%s %s failed: %s", what, path, describe_os_error(exc))
-            return False
-        return True
 
     def finish(self, records: Sequence[Mapping[str, object]]) -> str:
         """Write ``summary.json`` from the run's eval history; its console lines."""
