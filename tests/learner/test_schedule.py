@@ -6,6 +6,7 @@ import pytest
 
 from scenaug.common.config.sections import ScheduleConfig
 from scenaug.common.errors import CheckpointError
+from scenaug.learner.rate_limiter import RateLimiter
 from scenaug.learner.schedule import UpdateSchedule
 
 
@@ -49,3 +50,23 @@ def test_state_round_trip_and_mode_check() -> None:
     assert a.state_dict() == b.state_dict()
     with pytest.raises(CheckpointError, match="mode"):
         UpdateSchedule(ScheduleConfig(), 0).load_state_dict(a.state_dict())
+
+
+def test_on_insert_is_on_step_per_transition_then_on_episode_end_per_episode() -> None:
+    """The loop's one call (learner/loop.py) hands out what the per-step calls did."""
+    for mode in ("ratio", "episode_end"):
+        cfg = ScheduleConfig(mode=mode, updates_per_step=0.3)  # type: ignore[arg-type]
+        one, other = UpdateSchedule(cfg, min_replay=5), UpdateSchedule(cfg, min_replay=5)
+        for size, (count, episodes) in enumerate([(4, []), (4, [7]), (3, [2, 9]), (8, [])], start=3):
+            expected = sum(other.on_step(size) for _ in range(count)) + sum(other.on_episode_end(n, size) for n in episodes)
+            assert one.on_insert(count, episodes, size) == expected
+        assert one.state_dict() == other.state_dict()
+
+
+def test_the_rate_limiter_owes_what_the_one_schedule_owes() -> None:
+    """limiter.target_ratio is the ratio of UpdateSchedule.for_learner: exact fractions, so 3
+    inserts at 0.1 owe 3/10 of an update, not the float 0.30000000000000004."""
+    lim = RateLimiter(target_ratio=0.1, tolerance=10.0)
+    lim.start()
+    lim.record_inserts(3)
+    assert lim.owed() == float(UpdateSchedule.for_learner(0.1).owed(3, 0)) == 0.3
