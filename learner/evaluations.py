@@ -2,7 +2,7 @@
 
 The evaluator publishes an :class:`EvalResult` per scored policy version. The
 transport thread only decodes and queues it; the main loop appends it to
-``runs/<run>/eval.jsonl`` and, when its *validation* mean beats the best so
+``runs/<run>/eval.jsonl`` (the one record schema, :func:`~scenaug.learner.selection.eval_record`) and, when its *validation* mean beats the best so
 far in this generation, writes ``best.pt`` with the policy that *earned* the
 score (the publisher keeps recent versions' tensors), not the learner's state
 by the time the result arrived. The test tasks never choose
@@ -21,7 +21,6 @@ cannot take a file costs that file, not the run.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 from collections import deque
@@ -33,12 +32,15 @@ from scenaug.common.config.sections import Config
 from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.monitor.eval_csv import write_eval_csv
-from scenaug.common.runs import RunPaths, describe_os_error
+from scenaug.common.runs import RunPaths
 from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
-from scenaug.common.checkpoint import load_checkpoint, save_checkpoint
+from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.fleet.publisher import WeightPublisher
-from scenaug.learner.selection import SUMMARY_FILE, EvalPoint, policy_checkpoint, read_eval_log, summarize, write_summary
+from scenaug.learner.selection import (
+    SUMMARY_FILE, append_eval_record, eval_points, eval_record, policy_checkpoint, read_eval_log, save_policy_file,
+    summarize, write_summary,
+)  # fmt: skip
 
 log = logging.getLogger("scenaug.learner")
 
@@ -119,44 +121,30 @@ class Evaluations:
         except (OSError, ValueError) as exc:
             log.error("summary not written: %s", exc)
             return
-        points = [
-            EvalPoint(int(r["env_steps"]), float(r["mean_score"]), float(r["validation"]))
-            for r in records if "validation" in r and is_trained(int(r.get("learner_updates", 1)))
-        ]  # fmt: skip
-        if points:
+        if points := eval_points(records):
             write_summary(self.paths.root / SUMMARY_FILE, summarize(points))
         write_eval_csv(self.paths.root, records)
 
     def _append(self, result: EvalResult) -> None:
-        line = json.dumps({
-            "policy_version": result.policy_version,
-            "learner_updates": result.learner_updates,
-            "env_steps": result.env_steps,
-            "mean_score": result.mean_score,
-            "scores": dict(zip(result.task_names, map(float, result.scores))),
-            "validation": result.validation_mean,
-            "validation_scores": dict(zip(result.validation_names, map(float, result.validation_scores))),
-        })  # fmt: skip
-        try:
-            with self.paths.eval_log.open("a") as f:
-                f.write(line + "\n")
-        except OSError as exc:
-            log.error("could not append to %s: %s", self.paths.eval_log, describe_os_error(exc))
+        append_eval_record(self.paths.eval_log, eval_record(
+            env_steps=result.env_steps, updates=result.learner_updates, policy_version=result.policy_version,
+            mean=result.mean_score, scores=dict(zip(result.task_names, map(float, result.scores))),
+            validation=result.validation_mean,
+            validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
+        ))  # fmt: skip
 
     def _save_best(self, result: EvalResult) -> None:
         tensors = self.publisher.tensors_of(result.policy_version)
         if tensors is None:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
             return
-        try:
-            save_checkpoint(self.paths.best_checkpoint, policy_checkpoint(
-                self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
-                validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
-                test_scores=dict(zip(result.task_names, map(float, result.scores))),
-                learner_updates=result.learner_updates, learner_generation=result.learner_generation,
-            ))  # fmt: skip
-        except OSError as exc:  # a full disk costs best.pt, not the run
-            log.error("best checkpoint %s failed: %s", self.paths.best_checkpoint, describe_os_error(exc))
+        state = policy_checkpoint(
+            self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
+            validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
+            test_scores=dict(zip(result.task_names, map(float, result.scores))),
+            learner_updates=result.learner_updates, learner_generation=result.learner_generation,
+        )  # fmt: skip
+        if not save_policy_file(self.paths.best_checkpoint, state, "best checkpoint"):  # a full disk costs best.pt
             return
         self.best_validation = result.validation_mean
         log.info("new best validation score %.3f at policy v%d: %s", result.validation_mean, result.policy_version,

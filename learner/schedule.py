@@ -14,13 +14,20 @@ No update is due while the replay holds fewer than ``min_replay`` transitions,
 and steps taken then earn no credit (like SB3's learning_starts)::
 
     sched = UpdateSchedule(cfg.schedule, cfg.replay.min_size)
-    for each env step:   n = sched.on_step(len(replay))
-    at each episode end: n += sched.on_episode_end(steps, len(replay))
+    n = sched.on_insert(count, episode_lengths, len(replay))   # after storing count transitions
     run n updates
+
+(``on_insert`` is ``on_step`` per transition, then ``on_episode_end`` per
+finished episode.) It is the one scheduler of updates per insert: the training
+loop (learner/loop.py) asks it after every insert, and the learner service's
+rate limiter (learner/rate_limiter.py) asks :meth:`owed` of the schedule
+:meth:`for_learner` builds: ratio mode at ``limiter.target_ratio``, the limiter
+adding only its tolerance band and the actors' credit around it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from fractions import Fraction
 from typing import Any
 
@@ -45,6 +52,17 @@ class UpdateSchedule:
         self.updates_due = 0
         """Total updates handed out so far."""
 
+    @classmethod
+    def for_learner(cls, target_ratio: float) -> UpdateSchedule:
+        """The learner service's schedule: ``limiter.target_ratio`` updates per insert (ratio mode;
+        the limiter starts crediting inserts once the warm-up is done and the replay is full enough)."""
+        return cls(ScheduleConfig(mode="ratio", updates_per_step=target_ratio), 0)
+
+    def owed(self, inserted: int, updates: int) -> Fraction:
+        """Updates owed for ``inserted`` credited inserts when ``updates`` have run: r·inserted − updates
+        (negative: ahead). ``on_step`` hands out exactly its increments, rounded down."""
+        return self.ratio * inserted - updates
+
     def on_step(self, replay_size: int) -> int:
         """Updates due after one environment step (ratio mode; 0 otherwise)."""
         self.steps += 1
@@ -55,6 +73,12 @@ class UpdateSchedule:
         self._credit -= due
         self.updates_due += due
         return due
+
+    def on_insert(self, count: int, episode_lengths: Sequence[int], replay_size: int) -> int:
+        """Updates due after storing ``count`` transitions that finished episodes of
+        ``episode_lengths`` steps, the replay then holding ``replay_size``."""
+        due = sum(self.on_step(replay_size) for _ in range(count))
+        return due + sum(self.on_episode_end(steps, replay_size) for steps in episode_lengths)
 
     def on_episode_end(self, episode_steps: int, replay_size: int) -> int:
         """Updates due at an episode's end: T in episode_end mode, else 0."""
