@@ -51,7 +51,7 @@ import numpy as np
 import numpy.typing as npt
 
 from scenaug.common.errors import MapError
-from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, map_text, parse_map
+from scenaug.common.maps.spec import ROBOT_RADIUS_M, map_text, parse_map
 from scenaug.common.maps.occupancy import (
     UnknownAs, boundary_segments, clean, image_path, read_map_yaml, read_yaml, rectangles,
 )

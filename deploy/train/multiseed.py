@@ -44,7 +44,6 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
-from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.evaluation import log_record
 from scenaug.deploy.train.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
@@ -176,10 +175,6 @@ class MultiSeedTrainer:
                  self.env_steps, "/".join(str(self.replay.size(m.index)) for m in self.members))  # fmt: skip
 
     # ---- the loop's hooks (learner/loop.py) ----------------------------
-    def train_step(self) -> None:
-        """One env step of every member, then the updates it makes due (lockstep)."""
-        self.loop.step()
-
     def collect(self) -> list[Insert]:
         warm = [m.warmup() for m in self.members]
         versions = [self.learner.policy_version(m.index) for m in self.members]

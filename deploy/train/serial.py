@@ -53,7 +53,6 @@ from scenaug.common.seeding import derive_seed
 from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
-from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.launch.progress import TrainerLine
 from scenaug.deploy.train.evaluation import SerialSelection, log_record
@@ -178,10 +177,6 @@ class SerialTrainer:
     # ---- the loop's hooks (learner/loop.py) ----------------------------
     def warmup(self) -> bool:
         return self.episodes < self.cfg.warmup.pid_episodes
-
-    def train_step(self) -> None:
-        """One env step plus the updates it makes due."""
-        self.loop.step()
 
     def collect(self) -> list[Insert]:
         warm = self.warmup()

@@ -53,7 +53,7 @@ def test_a_resumed_run_has_its_replay_and_updates_as_an_uninterrupted_run(
 ) -> None:
     straight = serial(tmp_path / "straight", 2 * N)
     for _ in range(N):
-        straight.train_step()
+        straight.loop.step()
     at_n = straight.algo.updates
     assert straight.run() == Status.SUCCESS
     first = serial(tmp_path / "resumed", N)
@@ -107,11 +107,11 @@ def test_a_checkpoint_that_falls_back_to_its_previous_one_takes_that_ones_replay
 ) -> None:
     trainer = serial(tmp_path, 2 * N)
     for _ in range(N):
-        trainer.train_step()
+        trainer.loop.step()
     trainer.save()
     older = trainer.replay.state_dict()
     for _ in range(N):
-        trainer.train_step()
+        trainer.loop.step()
     trainer.save()
     ckpt = paths_of(trainer.cfg).checkpoint
     ckpt.write_bytes(ckpt.read_bytes()[:-100])  # the newest checkpoint torn: resume from checkpoint.prev.pt

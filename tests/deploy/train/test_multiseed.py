@@ -63,9 +63,9 @@ def test_member_k_reproduces_the_single_run_of_seed_s_plus_k_through_the_warmup(
     singles = {s: single_of(cfg, s, tmp_path / f"s{s}") for s in (3, 5)}
     steps = 0
     while all(m.warmup() for m in trainer.members) and steps < 400:
-        trainer.train_step()
+        trainer.loop.step()
         for s in singles.values():
-            s.train_step()
+            s.loop.step()
         steps += 1
     assert steps > 40, "the warm-up must last long enough to cover several episode ends"
     for k, seed in ((0, 3), (2, 5)):
@@ -82,9 +82,9 @@ def test_members_leave_the_warmup_on_their_own_episode_counts_and_then_train(tmp
     cfg = tiny(tmp_path, "warmup.pid_episodes=3", "train.steps=100000")
     trainer = stacked(cfg, [0, 1])
     while not any(not m.warmup() for m in trainer.members):
-        trainer.train_step()
+        trainer.loop.step()
     for _ in range(40):
-        trainer.train_step()
+        trainer.loop.step()
     updates = trainer.updates()
     assert all(u > 0 for u in updates)
     for m in trainer.members:  # one update per transition since its own warm-up ended, none before
@@ -116,7 +116,7 @@ def test_resume_restores_every_member_and_continues_deterministically(tmp_path: 
     first = stacked(cfg, [0, 1])
     stop = threading.Event()
     for _ in range(60):
-        first.train_step()
+        first.loop.step()
     first.save()
     shutil.copytree(tmp_path / "r", tmp_path / "copy" / "r")
     resumed = stacked(cfg, [0, 1], resume=True)
@@ -126,8 +126,8 @@ def test_resume_restores_every_member_and_continues_deterministically(tmp_path: 
         assert resumed.members[k].schedule.state_dict() == first.members[k].schedule.state_dict()
     again = stacked(tiny(tmp_path / "copy", "train.steps=60", "train.checkpoint_interval=1000"), [0, 1], resume=True)
     for _ in range(30):
-        resumed.train_step()
-        again.train_step()
+        resumed.loop.step()
+        again.loop.step()
     for k in range(2):
         assert state_equal(resumed.learner.member_state_dict(k), again.learner.member_state_dict(k))
     assert not stop.is_set()

@@ -173,7 +173,7 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path: Path) -> None:
 
 
 def _pret(tmp_path: Path, *extra: str) -> Config:
-    """SAC_PreT with a 30-step stage 1 of a 60-step run (one world: one env step per train_step)."""
+    """SAC_PreT with a 30-step stage 1 of a 60-step run (one world: one env step per loop.step())."""
     return tiny(tmp_path, "pretrain.steps=30", "train.steps=60", *extra, preset="sac_pret")
 
 
@@ -186,7 +186,7 @@ def test_sac_pret_switches_at_the_configured_step_as_one_event(tmp_path: Path, c
     with caplog.at_level("INFO", "scenaug.stages"):
         while trainer.env_steps < 60:
             maps.append(trainer.rollout.envs.map_spec.name)
-            trainer.train_step()
+            trainer.loop.step()
     monitor.close()
     assert maps == ["env4"] * 30 + ["env1"] * 30  # transitions 0..29 on Env4, 30.. on Env1
     assert trainer.current_map == "env1" and trainer.stages.switches == 1
@@ -214,7 +214,7 @@ def test_networks_optimisers_and_counters_carry_over_the_switch(
 
     monkeypatch.setattr(trainer.stages, "advance", spy)
     while trainer.env_steps < 45:
-        trainer.train_step()
+        trainer.loop.step()
     assert trainer.current_map == "env1" and trainer.algo is algo and trainer.replay is replay
     assert algo.updates > 0 and seen["state"]["optim"]["state"], "stage 1 trained (moments to carry)"  # type: ignore[index]
     assert state_equal(seen["state"], algo.state_dict())  # weights, targets, optimisers, alpha, RNGs
@@ -228,7 +228,7 @@ def test_networks_optimisers_and_counters_carry_over_the_switch(
     updates = algo.updates
     while trainer.env_steps < 70:
         assert not trainer.warmup()  # the PID warm-up is not repeated
-        trainer.train_step()
+        trainer.loop.step()
     assert algo.updates > updates
 
 
@@ -237,11 +237,11 @@ def test_replay_is_kept_or_emptied_at_the_switch(keep: bool, tmp_path: Path) -> 
     cfg = _pret(tmp_path, f"pretrain.keep_replay={str(keep).lower()}")
     trainer = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
     while trainer.env_steps < 30:
-        trainer.train_step()
+        trainer.loop.step()
     assert len(trainer.replay) == (30 if keep else 0)
     updates = trainer.algo.updates
     while trainer.env_steps < 45:
-        trainer.train_step()
+        trainer.loop.step()
     assert len(trainer.replay) == (45 if keep else 15)
     if not keep:  # below replay.min_size = 16: no update until Env1 refills it
         assert trainer.algo.updates == updates
@@ -252,7 +252,7 @@ def test_resume_in_stage_one_at_the_boundary_and_in_stage_two(at: int, stage: in
     cfg = _pret(tmp_path, "replay.save_with_checkpoint=true")
     first = SerialTrainer(cfg, paths_of(cfg), out=io.StringIO())
     while first.env_steps < at:
-        first.train_step()
+        first.loop.step()
     first.save()
     again = SerialTrainer(cfg, paths_of(cfg), resume=True, out=io.StringIO())
     assert again.env_steps == at and again.stages.current.index == stage
@@ -261,7 +261,7 @@ def test_resume_in_stage_one_at_the_boundary_and_in_stage_two(at: int, stage: in
     maps = []
     while again.env_steps < 60:
         maps.append(again.rollout.envs.map_spec.name)
-        again.train_step()
+        again.loop.step()
     assert maps == ["env4"] * max(0, 30 - at) + ["env1"] * (60 - max(at, 30))
     assert again.stages.switches == (1 if at < 30 else 0)  # a resume in stage 2 switches nothing
 

@@ -89,7 +89,7 @@ def test_serial_ddpg_sg_critic_learns_to_rank_reaching_above_crashing_in_an_empt
     trainer = SerialTrainer(cfg, RunPaths(tmp_path, "learn"))
     untrained = copy.deepcopy(trainer.algo.critic)
     while trainer.env_steps < cfg.train.steps:
-        trainer.train_step()
+        trainer.loop.step()
     rows = torch.from_numpy(trainer.replay._table[: len(trainer.replay)].copy())
     s, a, r, _, d = batch_of(rows, trainer.layout.dim, 2).transitions
     reach, crash = (d == 1) & (r > 0), (d == 1) & (r < 0)
