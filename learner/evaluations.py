@@ -37,21 +37,20 @@ from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import EvalResult
 from scenaug.common.checkpoint import load_checkpoint
 from scenaug.learner.fleet.publisher import WeightPublisher
-from scenaug.learner.selection import (
-    SUMMARY_FILE, append_eval_record, eval_points, eval_record, policy_checkpoint, read_eval_log, save_policy_file,
-    summarize, write_summary,
-)  # fmt: skip
+from scenaug.learner.selection import Selection, append_eval_record, eval_record, policy_checkpoint, read_eval_log
 
 log = logging.getLogger("scenaug.learner")
 
 
-class Evaluations:
+class Evaluations(Selection):
+    """The evaluator's results, recorded; best.pt by :class:`~scenaug.learner.selection.Selection`
+    (``best_validation``: this generation's selection score)."""
+
     def __init__(
         self, cfg: Config, paths: RunPaths, codec: Codec, publisher: WeightPublisher, rejections: RejectionCounter
     ) -> None:
-        self.cfg, self.paths, self.codec, self.publisher, self.rejections = cfg, paths, codec, publisher, rejections
-        self.best_validation = -float("inf")
-        """The validation mean of best.pt's policy (this generation's selection score)."""
+        super().__init__(paths)
+        self.cfg, self.codec, self.publisher, self.rejections = cfg, codec, publisher, rejections
         self.final_seen = threading.Event()
         """Set when the evaluator has scored the newest published version."""
         self._queue: deque[EvalResult] = deque()
@@ -76,8 +75,11 @@ class Evaluations:
                 log.info("ignored an evaluation of policy v%d: no update yet (PID warm-up)", result.policy_version)
                 continue
             self._append(result)
-            if result.learner_generation == self.publisher.generation and result.validation_mean > self.best_validation:
-                self._save_best(result)
+            if result.learner_generation == self.publisher.generation and self.keep_best(
+                result.validation_mean, lambda: self._best_state(result)
+            ):
+                log.info("new best validation score %.3f at policy v%d: %s", result.validation_mean,
+                         result.policy_version, self.paths.best_checkpoint)  # fmt: skip
             self._write_summary()
 
     def state_dict(self) -> dict[str, float]:
@@ -121,8 +123,7 @@ class Evaluations:
         except (OSError, ValueError) as exc:
             log.error("summary not written: %s", exc)
             return
-        if points := eval_points(records):
-            write_summary(self.paths.root / SUMMARY_FILE, summarize(points))
+        self.write_summary(records)
         write_eval_csv(self.paths.root, records)
 
     def _append(self, result: EvalResult) -> None:
@@ -133,19 +134,15 @@ class Evaluations:
             validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
         ))  # fmt: skip
 
-    def _save_best(self, result: EvalResult) -> None:
+    def _best_state(self, result: EvalResult) -> dict[str, object] | None:
+        """best.pt's state: the policy that earned the score (None if it is no longer held)."""
         tensors = self.publisher.tensors_of(result.policy_version)
         if tensors is None:
             log.warning("weights of policy v%d are no longer held; best.pt not updated", result.policy_version)
-            return
-        state = policy_checkpoint(
+            return None
+        return policy_checkpoint(
             self.cfg, tensors, policy_version=result.policy_version, env_steps=result.env_steps,
             validation_scores=dict(zip(result.validation_names, map(float, result.validation_scores))),
             test_scores=dict(zip(result.task_names, map(float, result.scores))),
             learner_updates=result.learner_updates, learner_generation=result.learner_generation,
         )  # fmt: skip
-        if not save_policy_file(self.paths.best_checkpoint, state, "best checkpoint"):  # a full disk costs best.pt
-            return
-        self.best_validation = result.validation_mean
-        log.info("new best validation score %.3f at policy v%d: %s", result.validation_mean, result.policy_version,
-                 self.paths.best_checkpoint)  # fmt: skip

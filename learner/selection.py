@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -32,7 +32,8 @@ import numpy as np
 from scenaug.common.checkpoint import save_checkpoint
 from scenaug.common.config.sections import Config, to_dict
 from scenaug.common.eval_gate import is_trained
-from scenaug.common.runs import describe_os_error, write_text_safely
+from scenaug.common.monitor.eval_csv import write_eval_csv
+from scenaug.common.runs import RunPaths, describe_os_error, write_text_safely
 
 log = logging.getLogger("scenaug.learner")
 
@@ -230,3 +231,43 @@ def policy_checkpoint(
         "config": to_dict(cfg),
         **extra,
     }
+
+
+class Selection:
+    """best.pt chosen on validation and the run's eval files, the same for every trainer
+    (deploy/train/evaluation.py and learner/evaluations.py build on it)::
+
+        sel.log(evals, record)                    # eval.jsonl, and eval.csv of the whole history
+        sel.keep_best(validation_mean, state)     # best.pt if it beats best_validation (so the first of equals)
+        sel.write_summary(evals)                  # summary.json; None before any trained evaluation
+    """
+
+    def __init__(self, paths: RunPaths) -> None:
+        self.paths = paths
+        self.best_validation = -float("inf")
+
+    def log(self, records: list[dict[str, object]], record: dict[str, object]) -> None:
+        """Add ``record`` to the run's history: ``records``, a line of eval.jsonl and the
+        rewritten eval.csv. A full disk costs the log line (said once), not the run."""
+        records.append(record)
+        append_eval_record(self.paths.eval_log, record)
+        write_eval_csv(self.paths.root, records)
+
+    def keep_best(self, validation_mean: float, state: Callable[[], dict[str, object] | None]) -> bool:
+        """Write ``state()`` (:func:`policy_checkpoint`) as best.pt if ``validation_mean`` beats
+        the best so far; whether it did. ``state`` is called only then; it returns None when the
+        policy is no longer at hand (it says why). A full disk costs best.pt, not the run."""
+        if validation_mean <= self.best_validation or (policy := state()) is None:
+            return False
+        if not save_policy_file(self.paths.best_checkpoint, policy, "best checkpoint"):
+            return False
+        self.best_validation = validation_mean
+        return True
+
+    def write_summary(self, records: Sequence[Mapping[str, object]]) -> RunSummary | None:
+        """``summary.json`` from the run's eval history (None, and no file, before any trained evaluation)."""
+        if not (points := eval_points(records)):
+            return None
+        summary = summarize(points)
+        write_summary(self.paths.root / SUMMARY_FILE, summary)
+        return summary

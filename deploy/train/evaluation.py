@@ -12,6 +12,7 @@ The test tasks never choose::
     sel.restore(evals)                          # a resumed run: its eval history
     report, validation, record = sel.evaluate(act, env_steps, updates, policy_version, algo.policy_weights)
     record = sel.record(report, validation, env_steps, ...)   # scores computed elsewhere (multi-seed)
+    sel.log(evals, record)                      # eval.jsonl, eval.csv
     print(sel.finish(evals))                    # end of run: summary.json and its lines
 
 An eval.jsonl record has the one schema (:func:`scenaug.learner.selection.eval_record`:
@@ -41,45 +42,27 @@ import numpy as np
 from scenaug.actors.evaluation.paper_tasks import ActFn, EvalReport, evaluate
 from scenaug.actors.evaluation.validation import validation_tasks
 from scenaug.common.config.sections import Config
-from scenaug.common.monitor.eval_csv import write_eval_csv
 from scenaug.common.runs import RunPaths
 from scenaug.common.maps.eval_suites import chosen_test_suite
 from scenaug.learner.selection import (
-    SUMMARY_FILE,
-    RunSummary,
-    append_eval_record,
-    eval_points,
-    eval_record,
-    policy_checkpoint,
-    record_number,
-    save_policy_file,
-    summarize,
-    summary_lines,
-    write_summary,
-)
+    Selection, eval_points, eval_record, policy_checkpoint, record_number, save_policy_file, summary_lines,
+)  # fmt: skip
 
 
 Record = dict[str, object]
 
 
-def log_record(paths: RunPaths, evals: list[Record], record: Record) -> None:
-    """Add ``record`` to the run's history: ``evals``, a line of eval.jsonl and the
-    rewritten eval.csv. A full disk costs the log line (said once), not the run."""
-    evals.append(record)
-    append_eval_record(paths.eval_log, record)
-    write_eval_csv(paths.root, evals)
-
-
-class SerialSelection:
-    """Scores both suites, keeps ``best.pt`` on validation, writes the run's summary."""
+class SerialSelection(Selection):
+    """Scores both suites, keeps ``best.pt`` on validation (:class:`~scenaug.learner.selection.Selection`),
+    writes the run's summary."""
 
     def __init__(self, cfg: Config, paths: RunPaths) -> None:
-        self.cfg, self.paths = cfg, paths
+        super().__init__(paths)
+        self.cfg = cfg
         self.tasks = validation_tasks(cfg.env, cfg.validation)
         self.test = chosen_test_suite(cfg.env.map, cfg.eval.suite, cfg.env.robot_radius_m)
         """The test tasks (``eval.suite``); ``test.note`` is the line the trainer says at its start."""
         self.test_tasks = self.test.suite.tasks()
-        self.best_validation = -float("inf")
         self.last_env_steps = 0
         """Env steps of the last record (0 before any): where the next snapshot is due."""
         self.started_s = time.monotonic()
@@ -135,9 +118,7 @@ class SerialSelection:
                 validation_scores=validation.scores(), test_scores=report.scores(), learner_updates=updates,
             )  # fmt: skip
 
-        best = self.paths.best_checkpoint
-        if validation.mean_score > self.best_validation and save_policy_file(best, policy_state(), "best checkpoint"):
-            self.best_validation = validation.mean_score
+        self.keep_best(validation.mean_score, policy_state)
         interval = self.cfg.train.snapshot_interval
         if interval > 0 and env_steps // interval > self.last_env_steps // interval:
             save_policy_file(self.paths.snapshot(env_steps), {**policy_state(), "wall_time": record["wall_time"]},
@@ -147,9 +128,5 @@ class SerialSelection:
 
     def finish(self, records: Sequence[Mapping[str, object]]) -> str:
         """Write ``summary.json`` from the run's eval history; its console lines."""
-        points = eval_points(records)
-        if not points:
-            return ""
-        summary: RunSummary = summarize(points)
-        write_summary(self.paths.root / SUMMARY_FILE, summary)
-        return summary_lines(summary)
+        summary = self.write_summary(records)
+        return "" if summary is None else summary_lines(summary)

@@ -44,7 +44,6 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
-from scenaug.deploy.train.evaluation import log_record
 from scenaug.deploy.train.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,
 )  # fmt: skip
@@ -237,7 +236,7 @@ class MultiSeedTrainer:
         record = m.selection.record(report, validation, m.env_steps, updates, self.learner.policy_version(k),
                                     lambda: self.learner.policy_weights(k))  # fmt: skip
         m.last_report = report
-        log_record(m.paths, m.evals, record)
+        m.selection.log(m.evals, record)
         if m.monitor.enabled:
             log_eval(m.monitor, updates, report)
             log_validation(m.monitor, updates, validation)

@@ -55,7 +55,7 @@ from scenaug.common.wire.vocabulary import Role
 from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
 from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
 from scenaug.deploy.launch.progress import TrainerLine
-from scenaug.deploy.train.evaluation import SerialSelection, log_record
+from scenaug.deploy.train.evaluation import SerialSelection
 from scenaug.deploy.train.state import read_trainer_state, trainer_state
 from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
 from scenaug.learner.keeper import CheckpointKeeper
@@ -220,7 +220,7 @@ class SerialTrainer:
             self.env_steps, self.algo.updates, self.algo.policy_version, self.algo.policy_weights,
         )  # fmt: skip
         self.last_report = report
-        log_record(self.paths, self.evals, record)
+        self.selection.log(self.evals, record)
         print(f"\neval at {self.env_steps} steps ({self.algo.updates} updates):\n{report.table()}\n"
               f"validation mean {validation.mean_score:.3f} ({len(validation.results)} tasks, best "
               f"{self.selection.best_validation:.3f})", file=self.out, flush=True)  # fmt: skip
