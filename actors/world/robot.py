@@ -47,16 +47,6 @@ def arc_pose(pose: Pose, v: float, w: float, t: float) -> Pose:
     return x + chord * math.cos(mid), y + chord * math.sin(mid), wrap_angle(yaw + dth)
 
 
-def arc_poses(poses: np.ndarray, v: np.ndarray, w: np.ndarray, t: float) -> np.ndarray:
-    """Vectorised ``arc_pose`` for poses (K, 3) and velocities (K,)."""
-    dth = w * t
-    chord = v * t * np.sinc(dth / (2.0 * math.pi))
-    mid = poses[:, 2] + 0.5 * dth
-    yaw = np.mod(poses[:, 2] + dth + math.pi, 2.0 * math.pi) - math.pi
-    yaw = np.where(yaw == -math.pi, math.pi, yaw)
-    return np.stack([poses[:, 0] + chord * np.cos(mid), poses[:, 1] + chord * np.sin(mid), yaw], axis=1)
-
-
 def first_contact(
     clearance: Clearance,
     pose: Pose,

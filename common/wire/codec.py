@@ -263,26 +263,6 @@ def _internal(where: str, exc: Exception) -> MessageError:
     return MessageError(Reason.INTERNAL, f"{where}: unexpected {type(exc).__name__} ({text})")
 
 
-_DEFAULT = Codec()
-
-
-def encode(msg: Message) -> bytes:
-    """Serialise with default limits (see :class:`Codec`)."""
-    return _DEFAULT.encode(msg)
-
-
-def decode(
-    data: bytes,
-    expected: type[Message] | None = None,
-    *,
-    obs_dim: int = 34,
-    act_dim: int = ACTION_DIM,
-    max_bytes: int = DEFAULT_MAX_BYTES,
-) -> Message:
-    """One-shot decode; prefer a long-lived :class:`Codec` on hot paths."""
-    return Codec(obs_dim, act_dim, max_bytes).decode(data, expected)
-
-
 class RejectionCounter:
     """Counts rejected payloads per (sender, reason) and logs each pair once.
 

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scenaug.common.wire.codec import Codec, encode
+from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.messages import (
     Control,
     EvalResult,
@@ -30,6 +30,9 @@ from scenaug.common.wire.messages import (
 OBS, ACT = 34, 2
 ZERO_ITEMSIZE = ["|V0", "<U0", "|S0"]
 HUGE_SHAPE = [0, 2**31 - 1, 2**31 - 1, 2**31 - 1]
+
+encode = Codec().encode  # the default limits
+
 
 
 def make_batch(n: int = 8) -> TransitionBatch:

@@ -12,13 +12,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from scenaug.common.errors import SchemaError
-from scenaug.common.wire.codec import Codec, RejectionCounter, decode, encode
+from scenaug.common.wire.codec import Codec, RejectionCounter
 from scenaug.common.wire.messages import (
     SCHEMA_VERSION,
     ConfigJoin,
     Control,
     EvalResult,
     JoinVerdict,
+    Message,
     MessageError,
     PolicyWeights,
     Reason,
@@ -28,6 +29,7 @@ from scenaug.common.wire.messages import (
 )
 
 OBS, ACT = 34, 2
+encode, decode = Codec().encode, Codec().decode  # the default limits
 
 
 def make_batch(n: int = 8, obs_dim: int = OBS, act_dim: int = ACT, seed: int = 0) -> TransitionBatch:
@@ -196,9 +198,9 @@ def test_control_acked_positions_are_checked(acked: object, match: str) -> None:
         decode(pack({**body, "acked": acked}), Control)
 
 
-def rejects(data: bytes, reason: Reason, match: str, **kwargs) -> None:
+def rejects(data: bytes, reason: Reason, match: str, expected: type[Message] | None = None, **limits: int) -> None:
     with pytest.raises(SchemaError, match=match) as info:
-        decode(data, **kwargs)
+        Codec(**limits).decode(data, expected)
     assert isinstance(info.value, MessageError) and info.value.reason is reason
 
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scenaug.actors.world.robot import arc_pose, arc_poses, first_contact
+from scenaug.actors.world.robot import arc_pose, first_contact
 from scenaug.common.frames import wrap_angle
 from scenaug.actors.world.scene import World
 from scenaug.common.config.sections import EnvConfig
@@ -48,8 +48,6 @@ def test_arc_is_the_exact_constant_velocity_solution(v: float, w: float, t: floa
     ax, ay, ath = arc_pose((0.3, -0.2, yaw), v, w, t)
     assert ax == pytest.approx(x, abs=1e-9) and ay == pytest.approx(y, abs=1e-9)
     assert abs(wrap_angle(ath - th)) < 1e-9
-    many = arc_poses(np.array([[0.3, -0.2, yaw]]), np.array([v]), np.array([w]), t)[0]
-    np.testing.assert_allclose(many[:2], [ax, ay], atol=1e-12)
 
 
 def test_wrap_angle_range() -> None:
