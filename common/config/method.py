@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any, Literal
 
-from scenaug.common.config.typed import check, check_choices
+from scenaug.common.config.typed import check, check_choices, check_non_negative, check_positive
 from scenaug.common.errors import ConfigError
 
 ScheduleMode = Literal["episode_end", "ratio"]
@@ -167,24 +167,22 @@ class DDPGConfig:
     """Drop a source's unfinished episodes after this many observed transitions without news from it."""
 
     def __post_init__(self) -> None:
-        for key in ("actor_lr", "critic_lr", "ou_sigma", "ou_theta", "ou_dt", "per_epsilon", "switch_lr", "oa_threshold_m"):
-            check(getattr(self, key) > 0, f"ddpg.{key}", "must be > 0", getattr(self, key))
+        check_positive(
+            self, "ddpg.", "actor_lr", "critic_lr", "ou_sigma", "ou_theta", "ou_dt", "per_epsilon", "switch_lr",
+            "oa_threshold_m",
+        )
         check(0.0 <= self.gamma < 1.0, "ddpg.gamma", "must be in [0, 1)", self.gamma)
         check(0.0 < self.tau <= 1.0, "ddpg.tau", "must be in (0, 1]", self.tau)
         check(self.batch_size > 0, "ddpg.batch_size", "must be > 0", self.batch_size)
         check(0.0 <= self.per_alpha <= 1.0, "ddpg.per_alpha", "must be in [0, 1]", self.per_alpha)
         check(0.0 <= self.per_beta <= 1.0, "ddpg.per_beta", "must be in [0, 1]", self.per_beta)
-        check(self.per_beta_increment >= 0, "ddpg.per_beta_increment", "must be >= 0", self.per_beta_increment)
-        check(self.noise_end_steps >= 0, "ddpg.noise_end_steps", "must be >= 0", self.noise_end_steps)
-        check(self.baseline_rate >= 0, "ddpg.baseline_rate", "must be >= 0", self.baseline_rate)
-        check(self.baseline_hidden > 0, "ddpg.baseline_hidden", "must be > 0", self.baseline_hidden)
-        check(self.switch_hold_steps > 0, "ddpg.switch_hold_steps", "must be > 0", self.switch_hold_steps)
+        check_non_negative(self, "ddpg.", "per_beta_increment", "noise_end_steps", "baseline_rate")
+        check_positive(self, "ddpg.", "baseline_hidden", "switch_hold_steps")
         check(self.switch_decay_start_steps >= 0, "ddpg.switch_decay_start_steps", "must be >= 0",
               self.switch_decay_start_steps)
         check(self.switch_decay_end_steps > self.switch_decay_start_steps, "ddpg.switch_decay_end_steps",
               "must be > switch_decay_start_steps", self.switch_decay_end_steps)
-        check(self.max_episode_steps > 0, "ddpg.max_episode_steps", "must be > 0", self.max_episode_steps)
-        check(self.idle_source_steps > 0, "ddpg.idle_source_steps", "must be > 0", self.idle_source_steps)
+        check_positive(self, "ddpg.", "max_episode_steps", "idle_source_steps")
 
 
 @dataclass(frozen=True)
@@ -239,8 +237,7 @@ class ReplayConfig:
     def __post_init__(self) -> None:
         check(self.capacity > 0, "replay.capacity", "must be > 0", self.capacity)
         check(0 <= self.min_size <= self.capacity, "replay.min_size", "must be in [0, capacity]", self.min_size)
-        check(self.fsync_period_s > 0, "replay.fsync_period_s", "must be > 0", self.fsync_period_s)
-        check(self.chunk_rows > 0, "replay.chunk_rows", "must be > 0", self.chunk_rows)
+        check_positive(self, "replay.", "fsync_period_s", "chunk_rows")
 
 
 @dataclass(frozen=True)

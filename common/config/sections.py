@@ -34,7 +34,7 @@ from scenaug.common.config.method import (
     ValidationConfig,
 )
 from scenaug.common.config.typed import build_dataclass, check_choices, merge_override, parse_override
-from scenaug.common.config.typed import check as _check
+from scenaug.common.config.typed import check as _check, check_positive
 from scenaug.common.wire.messages import id_problem
 
 RewardKind = Literal["sparse", "dense"]
@@ -96,9 +96,7 @@ class EnvConfig:
     def __post_init__(self) -> None:
         check_choices(self, "env.")
         p = "env."
-        _check(self.robot_radius_m > 0, p + "robot_radius_m", "must be > 0", self.robot_radius_m)
-        _check(self.control_period_s > 0, p + "control_period_s", "must be > 0", self.control_period_s)
-        _check(self.lidar_range_m > 0, p + "lidar_range_m", "must be > 0", self.lidar_range_m)
+        check_positive(self, p, "robot_radius_m", "control_period_s", "lidar_range_m")
         _check(
             0 <= self.lidar_no_return_m <= self.lidar_range_m,
             p + "lidar_no_return_m",
@@ -112,14 +110,9 @@ class EnvConfig:
             p + "pooled_beams",
             f"must divide lidar_beams ({self.lidar_beams})",
         )
-        _check(self.v_max > 0, p + "v_max", "must be > 0", self.v_max)
-        _check(self.w_max > 0, p + "w_max", "must be > 0", self.w_max)
-        _check(self.goal_dist_max_m > 0, p + "goal_dist_max_m", "must be > 0", self.goal_dist_max_m)
+        check_positive(self, p, "v_max", "w_max", "goal_dist_max_m")
         _check(self.goal_distance_cap_m >= 0, p + "goal_distance_cap_m", "must be >= 0 (0 = off)", self.goal_distance_cap_m)
-        _check(self.goal_tolerance_m > 0, p + "goal_tolerance_m", "must be > 0", self.goal_tolerance_m)
-        _check(self.goal_window_m > 0, p + "goal_window_m", "must be > 0", self.goal_window_m)
-        _check(self.max_steps > 0, p + "max_steps", "must be > 0", self.max_steps)
-        _check(self.eval_max_steps > 0, p + "eval_max_steps", "must be > 0", self.eval_max_steps)
+        check_positive(self, p, "goal_tolerance_m", "goal_window_m", "max_steps", "eval_max_steps")
         _check(self.time_penalty >= 0, p + "time_penalty", "must be >= 0 (it is subtracted)", self.time_penalty)
 
 
@@ -162,8 +155,7 @@ class NetworkConfig:
     log_std_max: float = 2.0
 
     def __post_init__(self) -> None:
-        _check(self.hidden_units > 0, "network.hidden_units", "must be > 0", self.hidden_units)
-        _check(self.hidden_layers > 0, "network.hidden_layers", "must be > 0", self.hidden_layers)
+        check_positive(self, "network.", "hidden_units", "hidden_layers")
         _check(0.0 <= self.policy_dropout < 1.0, "network.policy_dropout", "must be in [0, 1)", self.policy_dropout)
         _check(self.log_std_min < self.log_std_max, "network.log_std_min", "must be < log_std_max", self.log_std_min)
         _check(0.0 <= self.leaky_relu_slope < 1.0, "network.leaky_relu_slope", "must be in [0, 1)", self.leaky_relu_slope)
@@ -196,9 +188,7 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         check_choices(self, "sac.")
-        _check(self.alpha > 0, "sac.alpha", "must be > 0", self.alpha)
-        _check(self.lr > 0, "sac.lr", "must be > 0", self.lr)
-        _check(self.batch_size > 0, "sac.batch_size", "must be > 0", self.batch_size)
+        check_positive(self, "sac.", "alpha", "lr", "batch_size")
         _check(0.0 <= self.gamma < 1.0, "sac.gamma", "must be in [0, 1)", self.gamma)
         _check(0.0 < self.tau <= 1.0, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.policy_delay >= 1, "sac.policy_delay", "must be >= 1", self.policy_delay)
@@ -254,8 +244,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check(self.steps >= 0, "train.steps", "must be >= 0", self.steps)
-        _check(self.eval_interval > 0, "train.eval_interval", "must be > 0", self.eval_interval)
-        _check(self.checkpoint_interval > 0, "train.checkpoint_interval", "must be > 0", self.checkpoint_interval)
+        check_positive(self, "train.", "eval_interval", "checkpoint_interval")
         _check(self.snapshot_interval >= 0, "train.snapshot_interval", "must be >= 0", self.snapshot_interval)
         problem = id_problem(self.run_id) if self.run_id else None  # it names runs/<run_id>/ and every key
         _check(problem is None, "train.run_id (--run-id)", str(problem))
@@ -331,10 +320,7 @@ class LimiterConfig:
     def __post_init__(self) -> None:
         _check(self.target_ratio > 0, "limiter.target_ratio", "must be > 0", self.target_ratio)
         _check(self.tolerance >= 0, "limiter.tolerance", "must be >= 0", self.tolerance)
-        _check(self.credit_batch > 0, "limiter.credit_batch", "must be > 0", self.credit_batch)
-        _check(self.max_incarnations > 0, "limiter.max_incarnations", "must be > 0", self.max_incarnations)
-        _check(self.idle_credit_s > 0, "limiter.idle_credit_s", "must be > 0", self.idle_credit_s)
-        _check(self.forget_after_s > 0, "limiter.forget_after_s", "must be > 0", self.forget_after_s)
+        check_positive(self, "limiter.", "credit_batch", "max_incarnations", "idle_credit_s", "forget_after_s")
 
 
 @dataclass(frozen=True)
@@ -366,11 +352,10 @@ class RuntimeConfig:
         for key, flag, endpoint in (("listen", "--listen", self.listen), ("connect", "--connect", self.connect)):
             problem = endpoint_problem(endpoint)
             _check(problem is None, f"runtime.{key} ({flag}) {endpoint!r}", f"not a zenoh endpoint: {problem}")
-        _check(self.unacked_max_rows > 0, "runtime.unacked_max_rows", "must be > 0", self.unacked_max_rows)
-        _check(self.transition_batch > 0, "runtime.transition_batch", "must be > 0", self.transition_batch)
-        _check(self.publish_every_updates > 0, "runtime.publish_every_updates", "must be > 0", self.publish_every_updates)
-        _check(self.worlds_per_actor > 0, "runtime.worlds_per_actor", "must be > 0", self.worlds_per_actor)
-        _check(self.checkpoint_period_s > 0, "runtime.checkpoint_period_s", "must be > 0", self.checkpoint_period_s)
+        check_positive(
+            self, "runtime.", "unacked_max_rows", "transition_batch", "publish_every_updates", "worlds_per_actor",
+            "checkpoint_period_s",
+        )
         _check(
             self.max_checkpoint_failures >= 0, "runtime.max_checkpoint_failures", "must be >= 0",
             self.max_checkpoint_failures,

@@ -31,6 +31,17 @@ def check(cond: bool, key: str, msg: str, value: object = _UNSET) -> None:
         raise ConfigError(f"{key}: {msg}{got}")
 
 
+def check_positive(section: object, prefix: str, *names: str) -> None:
+    """:func:`check` that each named field is > 0, in the order named: ``<prefix><name>: must be > 0, got …``."""
+    for name in names:
+        check(getattr(section, name) > 0, prefix + name, "must be > 0", getattr(section, name))
+
+
+def check_non_negative(section: object, prefix: str, *names: str) -> None:
+    """:func:`check` that each named field is >= 0, in the order named."""
+    for name in names:
+        check(getattr(section, name) >= 0, prefix + name, "must be >= 0", getattr(section, name))
+
 
 _CHOICES: dict[type[Any], dict[str, tuple[Any, ...]]] = {}
 
