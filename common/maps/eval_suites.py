@@ -46,7 +46,9 @@ from typing import Any, NamedTuple
 
 from scenaug.common.errors import MapError
 from scenaug.common.maps.catalog import BUILTIN_MAPS, load_map
-from scenaug.common.maps.spec import ROBOT_RADIUS_M, MapSpec, Task, placement_problem, read_json_file, unknown_key
+from scenaug.common.maps.spec import (
+    ROBOT_RADIUS_M, MapSpec, Task, json_number, json_object, json_xy, placement_problem, read_json_file,
+)  # fmt: skip
 from scenaug.common.maps.planning import optimal_length
 
 _TOP_KEYS = ("name", "description", "seed", "episodes")
@@ -128,47 +130,27 @@ def _fail(src: str, where: str, msg: str) -> MapError:
     return MapError(f"suite file {src}: {where}: {msg}")
 
 
-def _object(src: str, where: str, item: Any, known: tuple[str, ...]) -> dict[str, Any]:
-    if not isinstance(item, dict):
-        raise _fail(src, where, "expected an object")
-    problem = unknown_key(item, known)
-    if problem:
-        raise _fail(src, where, problem)
-    return item
-
-
-def _number(src: str, where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(src, where, f"expected a finite number, got {value!r}")
-    return float(value)
-
-
 def _text(src: str, where: str, value: Any) -> str:
     if not isinstance(value, str) or not value:
         raise _fail(src, where, f"expected a non-empty string, got {value!r}")
     return value
 
 
-def _xy(src: str, where: str, value: Any) -> tuple[float, float]:
-    if not isinstance(value, list) or len(value) != 2:
-        raise _fail(src, where, f"expected [x, y], got {value!r}")
-    return _number(src, f"{where}[0]", value[0]), _number(src, f"{where}[1]", value[1])
-
-
 def _task(src: str, where: str, item: Any, spec: MapSpec, radius_m: float) -> Task:
-    raw = _object(src, where, item, _TASK_KEYS)
-    start, goal = _xy(src, f"{where}.start", raw.get("start")), _xy(src, f"{where}.goal", raw.get("goal"))
+    raw = json_object(src, where, item, _TASK_KEYS, _fail)
+    start = json_xy(src, f"{where}.start", raw.get("start"), _fail)
+    goal = json_xy(src, f"{where}.goal", raw.get("goal"), _fail)
     for label, xy in (("start", start), ("goal", goal)):
         problem = placement_problem(spec, xy, radius_m)
         if problem:
             raise _fail(src, f"{where}.{label}", f"on map {spec.name}: {problem}")
-    yaw = math.radians(_number(src, f"{where}.yaw_deg", raw.get("yaw_deg", 0.0)))
+    yaw = math.radians(json_number(src, f"{where}.yaw_deg", raw.get("yaw_deg", 0.0), _fail))
     return Task(_text(src, f"{where}.name", raw.get("name")), start, math.atan2(math.sin(yaw), math.cos(yaw)), goal)
 
 
 def parse_suite(data: Any, src: str, base_dir: Path | None = None, robot_radius_m: float = ROBOT_RADIUS_M) -> Suite:
     """Validate a decoded suite file; ``src`` names it in errors, ``base_dir`` resolves its map paths."""
-    top = _object(src, "top level", data, _TOP_KEYS)
+    top = json_object(src, "top level", data, _TOP_KEYS, _fail)
     name = _text(src, "name", top.get("name"))
     seed = top.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -183,7 +165,7 @@ def parse_suite(data: Any, src: str, base_dir: Path | None = None, robot_radius_
     episodes: list[SuiteEpisode] = []
     for i, item in enumerate(raw):
         where = f"episodes[{i}]"
-        ep = _object(src, where, item, _EPISODE_KEYS)
+        ep = json_object(src, where, item, _EPISODE_KEYS, _fail)
         ref = _text(src, f"{where}.map", ep.get("map"))
         try:
             map_name = resolve_map(ref, base_dir)
@@ -192,7 +174,7 @@ def parse_suite(data: Any, src: str, base_dir: Path | None = None, robot_radius_
             raise _fail(src, f"{where}.map", str(exc)) from None
         specs[map_name] = spec
         task = _task(src, f"{where}.task", ep.get("task"), spec, robot_radius_m)
-        length = _number(src, f"{where}.optimal_length_m", ep.get("optimal_length_m"))
+        length = json_number(src, f"{where}.optimal_length_m", ep.get("optimal_length_m"), _fail)
         if length < math.dist(task.start_xy, task.goal_xy) - LENGTH_SLACK_M:
             raise _fail(src, f"{where}.optimal_length_m", f"{length} m is shorter than the straight start-goal distance")
         family = _text(src, f"{where}.family", ep.get("family", spec.name))

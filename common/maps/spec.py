@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -198,35 +199,33 @@ def _fail(src: str, where: str, msg: str) -> MapError:
     return MapError(f"map file {src}: {where}: {msg}")
 
 
-def unknown_key(item: dict[str, Any], known: tuple[str, ...]) -> str:
-    """"unknown key 'x'; did you mean 'y'? (known keys: ...)" for the first key of ``item``
-    that ``known`` lacks, or "" when there is none (map and suite files share it)."""
+Fail = Callable[[str, str, str], MapError]
+"""``fail(src, where, problem)``: the error of one field of a map or suite file, naming the file."""
+
+
+def json_object(src: str, where: str, item: Any, known: tuple[str, ...], fail: Fail = _fail) -> dict[str, Any]:
+    """``item`` if it is an object of ``known`` keys; else raise on it or on its first unknown key:
+    "unknown key 'x'; did you mean 'y'? (known keys: ...)" (map and suite files share these readers)."""
+    if not isinstance(item, dict):
+        raise fail(src, where, "expected an object")
     for key in item:
-        if key in known:
-            continue
-        close = difflib.get_close_matches(str(key), known, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"unknown key {key!r}{hint} (known keys: {', '.join(known)})"
-    return ""
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise fail(src, where, f"unknown key {key!r}{hint} (known keys: {', '.join(known)})")
+    return item
 
 
-def _check_keys(src: str, where: str, item: dict[str, Any], known: tuple[str, ...]) -> None:
-    """Raise on the first key that ``known`` lacks, suggesting the closest known key."""
-    problem = unknown_key(item, known)
-    if problem:
-        raise _fail(src, where, problem)
-
-
-def _number(src: str, where: str, value: Any) -> float:
+def json_number(src: str, where: str, value: Any, fail: Fail = _fail) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(src, where, f"expected a finite number, got {value!r}")
+        raise fail(src, where, f"expected a finite number, got {value!r}")
     return float(value)
 
 
-def _xy(src: str, where: str, value: Any) -> Point:
+def json_xy(src: str, where: str, value: Any, fail: Fail = _fail) -> Point:
     if not isinstance(value, list) or len(value) != 2:
-        raise _fail(src, where, f"expected [x, y], got {value!r}")
-    return _number(src, f"{where}[0]", value[0]), _number(src, f"{where}[1]", value[1])
+        raise fail(src, where, f"expected [x, y], got {value!r}")
+    return json_number(src, f"{where}[0]", value[0], fail), json_number(src, f"{where}[1]", value[1], fail)
 
 
 def _ccw_convex(src: str, where: str, pts: list[Point]) -> Polygon:
@@ -251,19 +250,19 @@ def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
         raise _fail(src, where, "expected an object")
     kind = item.get("type")
     # With an unknown type, any key of any type is allowed: the type's own error names the problem.
-    _check_keys(src, where, item, _OBSTACLE_KEYS.get(str(kind), _ANY_OBSTACLE_KEYS))
+    json_object(src, where, item, _OBSTACLE_KEYS.get(str(kind), _ANY_OBSTACLE_KEYS))
     if kind == "rect":
-        cx, cy = _xy(src, f"{where}.center", item.get("center"))
-        w, h = _xy(src, f"{where}.size", item.get("size"))
+        cx, cy = json_xy(src, f"{where}.center", item.get("center"))
+        w, h = json_xy(src, f"{where}.size", item.get("size"))
         if w <= 0 or h <= 0:
             raise _fail(src, f"{where}.size", "width and height must be > 0")
-        ang = math.radians(_number(src, f"{where}.angle_deg", item.get("angle_deg", 0.0)))
+        ang = math.radians(json_number(src, f"{where}.angle_deg", item.get("angle_deg", 0.0)))
         c, s = math.cos(ang), math.sin(ang)
         corners = [(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)]
         pts = [(cx + c * x - s * y, cy + s * x + c * y) for x, y in corners]
     elif kind == "circle":
-        cx, cy = _xy(src, f"{where}.center", item.get("center"))
-        r = _number(src, f"{where}.radius", item.get("radius"))
+        cx, cy = json_xy(src, f"{where}.center", item.get("center"))
+        r = json_number(src, f"{where}.radius", item.get("radius"))
         sides = item.get("sides", 20)
         if r <= 0:
             raise _fail(src, f"{where}.radius", "must be > 0")
@@ -277,7 +276,7 @@ def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
         raw = item.get("points")
         if not isinstance(raw, list):
             raise _fail(src, f"{where}.points", "expected a list of [x, y]")
-        pts = [_xy(src, f"{where}.points[{k}]", p) for k, p in enumerate(raw)]
+        pts = [json_xy(src, f"{where}.points[{k}]", p) for k, p in enumerate(raw)]
     else:
         raise _fail(src, f"{where}.type", f"expected 'rect', 'circle' or 'polygon', got {kind!r}")
     return str(kind), _ccw_convex(src, where, pts)
@@ -285,18 +284,16 @@ def _obstacle(src: str, i: int, item: Any) -> tuple[str, Polygon]:
 
 def _task(src: str, map_name: str, i: int, item: Any) -> Task:
     where = f"tasks[{i}]"
-    if not isinstance(item, dict):
-        raise _fail(src, where, "expected an object")
-    _check_keys(src, where, item, _TASK_KEYS)
+    json_object(src, where, item, _TASK_KEYS)
     name = item.get("name", f"task{i + 1}")
     if not isinstance(name, str) or not name:
         raise _fail(src, f"{where}.name", "expected a non-empty string")
-    start = _xy(src, f"{where}.start", item.get("start"))
-    goal = _xy(src, f"{where}.goal", item.get("goal"))
-    yaw = math.radians(_number(src, f"{where}.yaw_deg", item.get("yaw_deg", 0.0)))
+    start = json_xy(src, f"{where}.start", item.get("start"))
+    goal = json_xy(src, f"{where}.goal", item.get("goal"))
+    yaw = math.radians(json_number(src, f"{where}.yaw_deg", item.get("yaw_deg", 0.0)))
     yaw = math.atan2(math.sin(yaw), math.cos(yaw))
     length = item.get("optimal_length_m")
-    length = None if length is None else _number(src, f"{where}.optimal_length_m", length)
+    length = None if length is None else json_number(src, f"{where}.optimal_length_m", length)
     return Task(f"{map_name}/{name}", start, yaw, goal, length)
 
 
@@ -304,14 +301,14 @@ def parse_map(data: Any, src: str, robot_radius_m: float = ROBOT_RADIUS_M) -> Ma
     """Validate a decoded map file; ``src`` names the file in error messages."""
     if not isinstance(data, dict):
         raise _fail(src, "top level", "expected a JSON object")
-    _check_keys(src, "top level", data, _TOP_KEYS)
+    json_object(src, "top level", data, _TOP_KEYS)
     name = data.get("name", Path(src).stem)
     if not isinstance(name, str) or not name:
         raise _fail(src, "name", "expected a non-empty string")
     raw_bounds = data.get("bounds")
     if not isinstance(raw_bounds, list) or len(raw_bounds) != 4:
         raise _fail(src, "bounds", f"expected [xmin, ymin, xmax, ymax], got {raw_bounds!r}")
-    bounds = tuple(_number(src, f"bounds[{k}]", v) for k, v in enumerate(raw_bounds))
+    bounds = tuple(json_number(src, f"bounds[{k}]", v) for k, v in enumerate(raw_bounds))
     if bounds[2] <= bounds[0] or bounds[3] <= bounds[1]:
         raise _fail(src, "bounds", "need xmin < xmax and ymin < ymax")
     raw_obs = data.get("obstacles", [])
