@@ -66,8 +66,6 @@ class SinkChoice:
     target: str
     """The ``.rrd`` path, the gRPC URL connected to, or the served gRPC URL."""
     fallback_reason: str | None = None
-    web_url: str | None = None
-    """Only for ``serve``: the page to open in a browser."""
 
 
 def probe_grpc_url(url: str, timeout_s: float = 1.0) -> str | None:
@@ -197,15 +195,14 @@ def _serve(rec: rr.RecordingStream, port: int, web_port: int) -> SinkChoice | st
     url = rec.serve_grpc(grpc_port=port)
     host = socket.gethostname()
     public = url.replace("127.0.0.1", host).replace("0.0.0.0", host)
-    web: str | None = f"http://{host}:{web_port}/?url={public}"
     try:
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
     except RuntimeError as exc:  # e.g. a wheel without web assets: gRPC still works
-        web = None
         print(f"scenaug monitor: no web viewer ({exc}); native viewer: rerun {public}", file=sys.stderr, flush=True)
     else:
-        print(f"scenaug monitor: watch this run at {web} (native viewer: rerun {public})", file=sys.stderr, flush=True)
-    return SinkChoice("serve", url, web_url=web)
+        print(f"scenaug monitor: watch this run at http://{host}:{web_port}/?url={public} (native viewer: rerun {public})",
+              file=sys.stderr, flush=True)  # fmt: skip
+    return SinkChoice("serve", url)
 
 
 def _spawn(rec: rr.RecordingStream) -> SinkChoice | str:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,6 @@ from scenaug.common.config.sections import Config, load_config
 from scenaug.common.errors import CheckpointError
 from scenaug.deploy.robot.policy import FORMAT
 
-log = logging.getLogger("scenaug.export")
 
 OPSET = 17
 SCORE_KEYS = ("policy_version", "env_steps", "selected_on", "validation_mean", "validation_scores", "mean_score", "scores")

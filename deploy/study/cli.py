@@ -29,7 +29,6 @@ Layout::
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import shutil
 import sys
@@ -47,7 +46,6 @@ from scenaug.deploy.study.plan import (
 )  # fmt: skip
 from scenaug.deploy.study.runner import StudyRunner, method_specs
 
-log = logging.getLogger("scenaug.study")
 
 DEFAULT_SUITES = "env1-50,env2-50,env3-50,env4-50,generated-100"
 STUDY_PRESETS = ("paper", "small", "ablations")

@@ -31,7 +31,6 @@ previous one's rewinds the history to before it. Hence no duplicates.
 from __future__ import annotations
 
 import json
-import logging
 import math
 import threading
 from collections.abc import Iterable, Mapping, Sequence
@@ -47,7 +46,6 @@ from scenaug.common.runs import SNAPSHOT_DIR, atomic_write_text
 from scenaug.common.wire.vocabulary import Outcome
 from scenaug.deploy.study.results import ResultRow, write_table
 
-log = logging.getLogger("scenaug.study")
 
 RESULTS_FILE = "results.csv"
 VALIDATION = "validation"
