@@ -10,7 +10,8 @@ worlds live in one :class:`BatchedNavEnv` on one map, so one LiDAR call scans
 every pose, and member k owns worlds ``k·W .. k·W + W - 1`` (a mixed fleet pins the
 first round(pinned_fraction · W) of each member's, as its serial run pins its own)::
 
-    rollout = MemberRollout.for_trainer(cfg, env_cfg, run_seeds=[S + k for k in range(K)], episodes=[0] * K)
+    agents = [make_agent(cfg, layout, trainer_agent_seed(S + k, 0)) for k in range(K)]
+    rollout = MemberRollout(env_cfg, cfg.augment, agents, [trainer_env_seed(S + k, 0) for k in range(K)], W)
     for k, agent in enumerate(rollout.agents):
         agent.load_weights(weights[k])                       # as the serial trainer's _sync_agent
     steps = rollout.step(warmup=[True, False, ...], policy_versions=[-1, 3, ...])
@@ -22,12 +23,10 @@ Nothing but the scan is shared: every world keeps its own episode stream
 (``world_seeds``), and member k's agent decides from member k's (W, dim)
 observations alone, so its actions, policy noise included, are the ones its
 serial run draws. A SAC_PreT stage switch, and a resume, build every member
-afresh at its current episode count, as the serial trainer's ``_build_rollout``
-does (new worlds, new agents, episode ids from 0)::
+afresh at its current episode count (the seeds above with e_k), as the serial
+trainer's ``_build_rollout`` does (new worlds, new agents, episode ids from 0)::
 
-    rollout.rebuild(cfg, next_env_cfg, run_seeds, episodes=[e_0, ..., e_K-1])   # then load weights again
-
-A resume is :meth:`MemberRollout.for_trainer` with the restored episode counts.
+    rollout.rebuild_with(next_env_cfg, agents, env_seeds)   # then load weights again
 """
 
 from __future__ import annotations
@@ -36,11 +35,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from scenaug.common.algorithms.interface import Agent, make_agent
+from scenaug.common.algorithms.interface import Agent
 from scenaug.actors.world.batched import BatchedNavEnv, world_seeds_of
 from scenaug.actors.rollout import EpisodeLedger, RolloutStep, WorldsStep, choose
-from scenaug.common.augment import ObsLayout, pinned_worlds
-from scenaug.common.config.sections import AugmentConfig, Config, EnvConfig
+from scenaug.common.augment import pinned_worlds
+from scenaug.common.config.sections import AugmentConfig, EnvConfig
 from scenaug.common.seeding import derive_seed
 from scenaug.common.wire.vocabulary import Role
 
@@ -53,18 +52,6 @@ def trainer_env_seed(run_seed: int, episodes: int) -> int:
 def trainer_agent_seed(run_seed: int, episodes: int) -> int:
     """The agent seed of a serial run's rollout built after ``episodes`` episodes (deploy/train/serial.py)."""
     return derive_seed(run_seed, "trainer-agent", episodes)
-
-
-def trainer_members(
-    cfg: Config, env_cfg: EnvConfig, run_seeds: Sequence[int], episodes: Sequence[int]
-) -> tuple[list[Agent], list[int]]:
-    """Member k's agent and env seed, as run ``run_seeds[k]``'s serial trainer makes them
-    after ``episodes[k]`` episodes (fresh weights: load the learner's before acting)."""
-    if len(run_seeds) != len(episodes):
-        raise ValueError(f"members: {len(run_seeds)} run seeds but {len(episodes)} episode counts")
-    layout = ObsLayout.from_env(env_cfg)
-    agents = [make_agent(cfg, layout, trainer_agent_seed(s, e)) for s, e in zip(run_seeds, episodes)]
-    return agents, [trainer_env_seed(s, e) for s, e in zip(run_seeds, episodes)]
 
 
 class MemberRollout:
@@ -86,21 +73,6 @@ class MemberRollout:
             raise ValueError(f"worlds must be > 0, got {worlds}")
         self.worlds, self.augment_cfg, self.success_window = worlds, augment_cfg, success_window
         self.rebuild_with(env_cfg, agents, env_seeds)
-
-    @classmethod
-    def for_trainer(
-        cls, cfg: Config, env_cfg: EnvConfig, run_seeds: Sequence[int], episodes: Sequence[int]
-    ) -> MemberRollout:
-        """Member k as run ``run_seeds[k]``'s serial trainer builds its rollout after
-        ``episodes[k]`` episodes, on ``env_cfg`` (the current stage's), with
-        ``cfg.runtime.worlds_per_actor`` worlds each (1, the serial trainer's, by default)."""
-        agents, env_seeds = trainer_members(cfg, env_cfg, run_seeds, episodes)
-        return cls(env_cfg, cfg.augment, agents, env_seeds, cfg.runtime.worlds_per_actor)
-
-    def rebuild(self, cfg: Config, env_cfg: EnvConfig, run_seeds: Sequence[int], episodes: Sequence[int]) -> None:
-        """Every member afresh on ``env_cfg``'s map, seeded from its episode count as
-        :meth:`for_trainer` seeds it (a stage switch); load the weights again after."""
-        self.rebuild_with(env_cfg, *trainer_members(cfg, env_cfg, run_seeds, episodes))
 
     def rebuild_with(self, env_cfg: EnvConfig, agents: Sequence[Agent], env_seeds: Sequence[int]) -> None:
         """New worlds on ``env_cfg``'s map, member k's seeded from ``env_seeds[k]``, acted

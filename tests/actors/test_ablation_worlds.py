@@ -13,7 +13,8 @@ import numpy as np
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.world.env import NavEnv
 from scenaug.actors.world.episode import new_episode
-from scenaug.actors.member_rollout import MemberRollout, trainer_env_seed
+from scenaug.actors.member_rollout import trainer_env_seed
+from tests.actors.test_members import for_trainer
 from scenaug.actors.world.scene import World
 from scenaug.common.augment import pinned_worlds
 from scenaug.common.config.sections import AugmentConfig, EnvConfig, load_config
@@ -86,7 +87,7 @@ def assert_same_rollouts(a: BatchedNavEnv, b: BatchedNavEnv, steps: int, worlds:
 
 def test_multi_seed_members_pin_their_first_worlds_as_their_serial_runs_do() -> None:
     cfg = load_config("sac_saug_mixed", ["env.max_steps=1"])  # W = 2: world 0 of each member pinned
-    rollout = MemberRollout.for_trainer(cfg, cfg.env, run_seeds=[4, 5], episodes=[0, 0])
+    rollout = for_trainer(cfg, cfg.env, [4, 5], [0, 0])
     assert [a.pinned for a in rollout.envs.world_augment] == [True, False, True, False]
     joined = episode_rhos(rollout.envs, 40)
     for k, seed in enumerate((4, 5)):

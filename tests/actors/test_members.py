@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from scenaug.common.algorithms.interface import make_agent
+from scenaug.common.algorithms.interface import Agent, make_agent
 from scenaug.actors.world.batched import BatchedNavEnv
-from scenaug.actors.member_rollout import MemberRollout
+from scenaug.actors.member_rollout import MemberRollout, trainer_agent_seed, trainer_env_seed
 from scenaug.common.algorithms.pid import pid_action
 from scenaug.actors.rollout import Rollout, RolloutStep
 from scenaug.common.augment import ObsLayout
@@ -35,6 +35,18 @@ def serial_rollout(cfg: Config, env_cfg: EnvConfig, seed: int, episodes: int, we
     agent = make_agent(cfg, ObsLayout.from_env(env_cfg), derive_seed(seed, "trainer-agent", episodes))
     agent.load_weights(weights)
     return Rollout(envs, agent)
+
+
+def trainer_members(cfg: Config, env_cfg: EnvConfig, seeds: list[int], episodes: list[int]) -> tuple[list[Agent], list[int]]:
+    """Member k's agent and env seed as run ``seeds[k]``'s serial trainer makes them after ``episodes[k]`` episodes."""
+    layout = ObsLayout.from_env(env_cfg)
+    pairs = list(zip(seeds, episodes, strict=True))
+    return [make_agent(cfg, layout, trainer_agent_seed(s, e)) for s, e in pairs], [trainer_env_seed(s, e) for s, e in pairs]
+
+
+def for_trainer(cfg: Config, env_cfg: EnvConfig, seeds: list[int], episodes: list[int]) -> MemberRollout:
+    """K members on ``env_cfg`` as their serial trainers build their rollouts (``runtime.worlds_per_actor`` each)."""
+    return MemberRollout(env_cfg, cfg.augment, *trainer_members(cfg, env_cfg, seeds, episodes), cfg.runtime.worlds_per_actor)
 
 
 def member_weights(cfg: Config, k: int) -> Weights:
@@ -60,7 +72,7 @@ def test_each_member_replays_its_serial_run_through_warmup_policy_and_episode_en
     cfg = load_config("sac_saug", ["runtime.worlds_per_actor=2", "env.max_steps=25", "warmup.pid_episodes=40"])
     episodes0 = [24, 30, 37]  # each member built at its own episode count (a resume)
     seeds = [S + k for k in range(3)]
-    members = MemberRollout.for_trainer(cfg, cfg.env, seeds, episodes0)
+    members = for_trainer(cfg, cfg.env, seeds, episodes0)
     singles = [serial_rollout(cfg, cfg.env, seeds[k], episodes0[k], member_weights(cfg, k)) for k in range(3)]
     for k, agent in enumerate(members.agents):
         agent.load_weights(member_weights(cfg, k))
@@ -89,7 +101,7 @@ def test_members_with_different_warmup_flags_act_differently_in_the_same_step() 
     cfg = load_config("sac_sr", ["runtime.worlds_per_actor=2"])
     weights = member_weights(cfg, 0)
     # Two members on the same run seed see the same worlds: only the flag differs.
-    members = MemberRollout.for_trainer(cfg, cfg.env, [S, S], [0, 0])
+    members = for_trainer(cfg, cfg.env, [S, S], [0, 0])
     for agent in members.agents:
         agent.load_weights(weights)
     reference = serial_rollout(cfg, cfg.env, S, 0, weights)
@@ -109,7 +121,7 @@ def test_a_map_switch_gives_the_episodes_of_serial_rollouts_rebuilt_there() -> N
     cfg = load_config("sac_pret", overrides)
     first, second = Stages.from_config(cfg)
     seeds, episodes = [S, S + 1, S + 2], [0, 3, 9]
-    members = MemberRollout.for_trainer(cfg, first.env_config(cfg.env), seeds, episodes)
+    members = for_trainer(cfg, first.env_config(cfg.env), seeds, episodes)
     for agent in members.agents:
         agent.load_weights(member_weights(cfg, 0))
     assert members.map_name == "env4"
@@ -119,7 +131,7 @@ def test_a_map_switch_gives_the_episodes_of_serial_rollouts_rebuilt_there() -> N
     assert episodes != [0, 3, 9]
     # The stage switch: what SerialTrainer._build_rollout builds at this step, per member.
     stage_two = second.env_config(cfg.env)
-    members.rebuild(cfg, stage_two, seeds, episodes)
+    members.rebuild_with(stage_two, *trainer_members(cfg, stage_two, seeds, episodes))
     singles = [serial_rollout(cfg, stage_two, seeds[k], episodes[k], member_weights(cfg, k)) for k in range(3)]
     for k, agent in enumerate(members.agents):
         agent.load_weights(member_weights(cfg, k))
@@ -140,11 +152,9 @@ def test_a_map_switch_gives_the_episodes_of_serial_rollouts_rebuilt_there() -> N
 
 def test_bad_member_arguments_are_one_line_errors() -> None:
     cfg = Config()
-    members = MemberRollout.for_trainer(cfg, cfg.env, [S, S + 1], [0, 0])
+    members = for_trainer(cfg, cfg.env, [S, S + 1], [0, 0])
     with pytest.raises(ValueError, match="1 warm-up flags and 2 policy versions for 2 members"):
         members.step([True], [0, 0])
-    with pytest.raises(ValueError, match="2 run seeds but 1 episode counts"):
-        members.rebuild(cfg, cfg.env, [S, S + 1], [0])
     with pytest.raises(ValueError, match="1 agents for 2 env seeds"):
         members.rebuild_with(cfg.env, members.agents[:1], [0, 1])
     with pytest.raises(IndexError, match="member 2: there are 2"):
