@@ -248,11 +248,8 @@ class LearnerService:
             if latency:
                 self.monitor.scalars(latency, learner_step=self.algo.updates)
 
-    def stats(self) -> dict[str, float | int | str]:
-        return learner_stats(self)
-
     def _publish_stats(self, dt: float, updates: int, inserted: int) -> None:
-        stats = self.stats()
+        stats = learner_stats(self)
         stats["learner/updates_per_s"] = (self.algo.updates - updates) / dt
         stats["learner/ingest_per_s"] = (self.ingest.inserted - inserted) / dt
         msg = Stats(role=Role.LEARNER, sender_id=Role.LEARNER, metrics=stats)
@@ -345,7 +342,7 @@ class LearnerService:
             self._wind_down()
             self.keeper.save()
         self.persist.close()
-        self.write_summary()
+        write_learner_summary(self)
         log.info(
             "learner done: %d updates, %d transitions, %d episodes, %d rejected",
             self.algo.updates, self.ingest.inserted, self.ingest.episodes_done, self.ingest.rejections.total,
@@ -393,9 +390,6 @@ class LearnerService:
             self._drain(self._sub, block=True)
             if self.ingest.inserted + self.ingest.rejections.total != before:
                 last = time.monotonic()
-
-    def write_summary(self) -> None:
-        write_learner_summary(self)
 
     def _drain(self, sub: Subscription, block: bool) -> None:
         for i in range(MAX_MESSAGES_PER_TICK):

@@ -17,6 +17,7 @@ import pytest
 
 from scenaug.common.config.sections import load_config
 from scenaug.common.runs import RunPaths
+from scenaug.learner.summary import learner_stats
 
 from .conftest import CLI, free_port, loopback, read_json
 from .in_process import InProcessFleet
@@ -68,7 +69,7 @@ def test_actors_move_to_the_stage_two_map_after_the_learners_switch(
     # its replay, rebuilt from the replay log, is the one the learner ended with (emptied or not).
     assert resumed.stages.current.index == 1 and resumed.stages.switches == 0
     assert len(resumed.replay) == len(learner.replay) and resumed.ingest.inserted == learner.ingest.inserted
-    assert resumed.stats()["learner/stage"] == 1
+    assert learner_stats(resumed)["learner/stage"] == 1
 
 
 def test_scenaug_launch_runs_the_pretraining_stage(tmp_path: Path) -> None:
