@@ -208,6 +208,14 @@ class RunPaths:
             raise RunDirError(f"run directory {self.root}: cannot create it: {describe_os_error(exc)}") from exc
         return dataclasses.replace(self, created=created or self.created).check_writable()
 
+    def for_writer(self, resume: bool) -> RunPaths:
+        """The run directory a trainer writes: a fresh run creates it (:meth:`ensure`); a resume
+        checks the existing one and never creates it (a mistyped run id is then the restore's
+        one-line error, not a stray empty folder)."""
+        if not resume:
+            return self.ensure()
+        return self.check_writable() if self.root.is_dir() else self
+
     def check_writable(self) -> RunPaths:
         """Write, fsync and delete a small probe file in runs/<run>/ (RunDirError if that fails)."""
         try:

@@ -27,8 +27,8 @@ from scenaug.common.wire.vocabulary import Role
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("scenaug.actors.demo", "run one short demo episode and print what happened"),
     "maps": ("scenaug.actors.map_tools.cli", "list the maps and eval suites, draw a map, build suites"),
-    "train": ("scenaug.deploy.train.serial", "serial trainer: env, replay and learner in one process"),
-    Role.LEARNER: ("scenaug.learner.service", "the learner service (zenoh router by default)"),
+    "train": ("scenaug.deploy.train.cli", "serial trainer: env, replay and learner in one process"),
+    Role.LEARNER: ("scenaug.learner.cli", "the learner service (zenoh router by default)"),
     Role.ACTOR: ("scenaug.actors.service", "one actor process streaming transitions"),
     Role.EVALUATOR: ("scenaug.actors.evaluation.evaluator", "evaluate the latest weights on the 8 tasks"),
     "launch": ("scenaug.deploy.launch.launcher", "start learner, N actors and the evaluator on this machine"),

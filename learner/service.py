@@ -20,7 +20,6 @@ Nothing it receives can end it: a bad payload is a counted rejection.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import secrets
 import threading
@@ -31,16 +30,13 @@ from typing import Any
 
 from scenaug.common.augment import ObsLayout
 from scenaug.common.config.sections import Config, to_dict
-from scenaug.common.errors import CheckpointError, ScenaugError, SchemaError
+from scenaug.common.errors import CheckpointError, SchemaError
 from scenaug.common.eval_gate import is_trained
 from scenaug.common.lifecycle import Status
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.config.resume import add_resume_arguments
-from scenaug.common.config.cli_options import add_run_arguments, add_transport_arguments
-from scenaug.common.runs import PublicIdentity, RunPaths, config_fingerprint, incarnation_tag, run_paths
+from scenaug.common.runs import PublicIdentity, RunPaths, config_fingerprint, incarnation_tag
 from scenaug.common.seeding import derive_seed
-from scenaug.common.shell import RoleContext, run_role
-from scenaug.common.transport import Mode, Subscription, Transport
+from scenaug.common.transport import Subscription, Transport
 from scenaug.common.wire.codec import Codec
 from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.wire.messages import Control, Stats
@@ -49,7 +45,7 @@ from scenaug.common.wire.vocabulary import Role
 from scenaug.learner.replay.accepted_mark import AcceptedMark, read_accepted_mark, resume_loss
 from scenaug.learner.fleet.admission import Admissions
 from scenaug.learner.algorithm import batch_size, make_algorithm, make_replay, train_on
-from scenaug.common.checkpoint import load_resumable, remove_stale_temps, save_checkpoint
+from scenaug.common.checkpoint import load_resumable, save_checkpoint
 from scenaug.learner.fleet.config_server import ConfigServer
 from scenaug.learner.fleet.credit import CreditLedger
 from scenaug.learner.evaluations import Evaluations
@@ -424,32 +420,3 @@ class LearnerService:
                 self.publish_weights()
         if n:
             self.metrics.update(metrics)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_run_arguments(parser)
-    add_transport_arguments(parser, listen=True)
-    parser.add_argument("--steps", type=int, default=None, help="transition budget (train.steps)")
-    add_resume_arguments(parser, "the learner")
-
-
-def _learner_paths(cfg: Config, resume: bool) -> RunPaths:
-    paths = run_paths(cfg.train, resume=resume).ensure()  # one error line if it cannot be written
-    remove_stale_temps(paths.root)
-    return paths
-
-
-def run(args: argparse.Namespace) -> int:
-    mode: Mode = "client" if args.connect else "router"
-
-    def body(ctx: RoleContext) -> Status:
-        where = ctx.cfg.runtime.connect if args.connect else ctx.cfg.runtime.listen
-        log.info("learner for run %s (%s, %s)", ctx.paths.run_id, mode, where)
-        service = LearnerService(ctx.cfg, ctx.paths, ctx.network, bool(args.resume), ctx.monitor)  # start-up: exit 2
-        try:
-            return service.run(ctx.stop)
-        except ScenaugError as err:  # not a config error once running: exit 1, which a supervisor restarts
-            log.error("learner failed after start-up: %s", err)
-            return Status.FAILURE
-
-    return run_role(args, Role.LEARNER, Role.LEARNER, body, paths=lambda cfg: _learner_paths(cfg, bool(args.resume)), transport=mode, lock=True)

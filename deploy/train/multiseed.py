@@ -44,7 +44,6 @@ from scenaug.common.lifecycle import Status
 from scenaug.common.wire.columns import ACTION_DIM
 from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
-from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
 from scenaug.deploy.train.evaluation import log_record
 from scenaug.deploy.train.members import (
     MULTISEED_KIND, Member, check_stackable, lockstep_config, open_member_monitor, write_members_file,

@@ -1,4 +1,4 @@
-"""`scenaug train`: the serial trainer (env, replay and learner in one process).
+"""The serial trainer of `scenaug train` (env, replay and learner in one process; the command is deploy/train/cli.py).
 
 It wires the same pieces the distributed runtime uses, unchanged: the batched
 env and :class:`Rollout` (actors/), the PID guide, :class:`ReplayBuffer`,
@@ -26,7 +26,6 @@ go on; the replay is kept or emptied per ``pretrain.keep_replay``
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 import threading
@@ -43,18 +42,11 @@ from scenaug.common.augment import ObsLayout, pinned_worlds, pinning_warning
 from scenaug.common.config.sections import Config
 from scenaug.common.eval_gate import WARMUP_NOTICE, is_trained
 from scenaug.common.lifecycle import Status
-from scenaug.common.monitor.blueprint import show_fleet
 from scenaug.common.monitor.recording import Monitor
-from scenaug.common.errors import ConfigError
-from scenaug.common.config.resume import add_resume_arguments, run_root
-from scenaug.common.config.cli_options import add_run_arguments
-from scenaug.common.runs import RunPaths, run_paths
+from scenaug.common.runs import RunPaths
 from scenaug.common.seeding import derive_seed
-from scenaug.common.shell import RoleContext, run_role
 from scenaug.common.wire.vocabulary import Role
-from scenaug.deploy.launch.monitoring import TrainerRates, finish_recordings, report_summary_table
-from scenaug.deploy.train.cadence import SAMPLE_PERIOD_S, crossed
-from scenaug.deploy.train.members import member_dir_name, member_seeds, read_members_file
+from scenaug.deploy.launch.monitoring import TrainerRates, report_summary_table
 from scenaug.deploy.launch.progress import TrainerLine
 from scenaug.deploy.train.evaluation import SerialSelection, log_record
 from scenaug.deploy.train.state import read_trainer_state, trainer_state
@@ -70,13 +62,6 @@ from scenaug.learner.telemetry import log_learner
 log = logging.getLogger("scenaug.train")
 
 
-def _writable(paths: RunPaths, resume: bool) -> RunPaths:
-    """A resume checks the existing runs/<run>/; a fresh run creates it, then checks it."""
-    if not resume:
-        return paths.ensure()
-    return paths.check_writable() if paths.root.is_dir() else paths  # a missing run: the restore's error says so
-
-
 class SerialTrainer:
     """Everything in one process; ``run`` returns a Status."""
 
@@ -88,10 +73,7 @@ class SerialTrainer:
         monitor: Monitor | None = None,
         out: TextIO = sys.stdout,
     ) -> None:
-        # A resume reads runs/<run>/ and must not create it (a mistyped run id
-        # is a one-line error, not a stray empty run folder).
-        # Either way the run directory must take writes (one error line now, not a crash at the first save).
-        self.cfg, self.paths, self.monitor, self.out = cfg, _writable(paths, resume), monitor, out
+        self.cfg, self.paths, self.monitor, self.out = cfg, paths.for_writer(resume), monitor, out
         remove_stale_temps(paths.root)
         self.layout = ObsLayout.from_env(cfg.env)
         seed = cfg.train.seed
@@ -272,70 +254,3 @@ class SerialTrainer:
 
     def run(self, stop: threading.Event | None = None) -> Status:
         return self.loop.run(stop)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_run_arguments(parser)
-    parser.add_argument("--steps", type=int, default=None, help="env steps (train.steps)")
-    parser.add_argument(
-        "--seeds", type=int, default=None, metavar="K",
-        help="train K independent runs, seeds S..S+K-1 (S = --seed), stacked in one process (delayed SAC); "
-        "each member writes runs/<run>/seed-<s>/",
-    )  # fmt: skip
-    add_resume_arguments(parser, "a serial run")
-
-
-def _print_recordings(cfg: Config, paths: RunPaths) -> None:
-    line = finish_recordings(cfg, paths)  # after close: the .rrd footer is written
-    if line:
-        print(line, flush=True)
-
-
-def _stacked_seeds(args: argparse.Namespace) -> list[int] | None:
-    """The saved seeds of a resumed multi-seed run, or None; ConfigError when --seeds contradicts them."""
-    if not args.resume:
-        return None
-    saved = read_members_file(run_root(args))
-    if saved is None and args.seeds not in (None, 1):
-        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} is a single run; resume it without --seeds")
-    if saved is not None and args.seeds is not None and args.seeds != len(saved):
-        raise ConfigError(f"--seeds {args.seeds}: {run_root(args)} holds {len(saved)} seeds {saved}")
-    return saved
-
-
-def run(args: argparse.Namespace) -> int:
-    resume = bool(args.resume)  # True, or the run directory it names
-    saved_seeds = _stacked_seeds(args)
-    if saved_seeds is not None or (args.seeds or 1) > 1:
-        return _run_stacked(args, resume, saved_seeds)
-
-    def body(ctx: RoleContext) -> Status:
-        show_fleet(ctx.monitor, [Role.TRAINER])  # the trainer logs its acting under actors/trainer
-        return SerialTrainer(ctx.cfg, ctx.paths, resume, ctx.monitor).run(ctx.stop)
-
-    return run_role(
-        args, Role.TRAINER, Role.TRAINER, body,
-        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),  # before the monitor writes
-        transport=None, after=_print_recordings, lock=True,
-    )  # fmt: skip
-
-
-def _run_stacked(args: argparse.Namespace, resume: bool, saved_seeds: list[int] | None) -> int:
-    """``--seeds K``: K runs in one process (deploy/train/multiseed.py), each member monitored on its own."""
-    from scenaug.deploy.train.multiseed import MultiSeedTrainer
-
-    seeds: list[int] = []
-
-    def body(ctx: RoleContext) -> Status:
-        seeds.extend(saved_seeds or member_seeds(ctx.cfg.train.seed, int(args.seeds)))
-        return MultiSeedTrainer(ctx.cfg, ctx.paths, seeds, resume, sys.stdout).run(ctx.stop)
-
-    def after(cfg: Config, paths: RunPaths) -> None:
-        for seed in seeds:
-            _print_recordings(cfg, RunPaths(paths.root, member_dir_name(seed)))
-
-    return run_role(
-        args, Role.TRAINER, Role.TRAINER, body,
-        paths=lambda cfg: _writable(run_paths(cfg.train, resume=resume), resume),
-        transport=None, after=after, lock=True, monitored=False,
-    )  # fmt: skip

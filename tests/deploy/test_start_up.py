@@ -30,6 +30,11 @@ CASES = {
     "evaluator-unknown-key": ["evaluator", "--set", "augment.bogus=1"],
     "actor-bad-endpoint": ["actor", "--actor-id", "a0", "--connect", "tcp/h:99999"],
     "study-unknown-preset": ["study", "--preset", "no-such-preset"],
+    "train-unknown-key": ["train", "--set", "augment.bogus=1"],
+    "train-seeds-unknown-key": ["train", "--seeds", "2", "--set", "augment.bogus=1"],
+    "train-resume-missing-run": ["train", "--resume", "runs/no-such-run"],
+    "learner-bad-endpoint": ["learner", "--listen", "foo:bar"],
+    "learner-resume-missing-run": ["learner", "--resume", "runs/no-such-run"],
 }
 
 
