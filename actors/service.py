@@ -8,6 +8,11 @@ The loop, per step of all K worlds::
                                          # wait for credit (pause, never drop), publish;
                                          # weights that arrive meanwhile load in the wait
 
+With ``runtime.lockstep`` the actor first waits for the learner's first Control and the
+version it names, and after each batch it sends waits until the learner says it took it
+in (``Control.taken``) and it has loaded the version that follows (:meth:`ActorService._lockstep`):
+what it acts with no longer depends on the processes' timing.
+
 The actor samples its own rho every episode from its (P, M) (``augment.*``, set
 per actor with ``--set``), or acts at rho = 1 always with ``augment.pinned`` (a mixed
 fleet: ``scenaug launch`` sets it on the first round(pinned_fraction · N) actors; an
@@ -38,7 +43,7 @@ from pathlib import Path
 from scenaug.actors.world.batched import BatchedNavEnv
 from scenaug.actors.config_client import ADMIT_WAIT_S, LearnerQueries, admit, join_run
 from scenaug.actors.rollout import Rollout
-from scenaug.actors.sink import TransitionSink
+from scenaug.actors.sink import NOTE_EVERY_S, TransitionSink
 from scenaug.actors.telemetry import ActorTelemetry, controller_shares
 from scenaug.actors.weights import ControlState, WeightClient
 from scenaug.common.config.sections import Config
@@ -161,9 +166,12 @@ class ActorService:
                 self.cfg.runtime.transition_batch, stop, on_wait=lambda: self._publish_stats(weights, 0.0),
                 unacked_max_rows=self.cfg.runtime.unacked_max_rows,
                 while_waiting=lambda: self._load_weights(weights),
+                after_send=(lambda: self._lockstep(weights, control, stop)) if self.cfg.runtime.lockstep else None,
             )
             log.info("actor %s (incarnation %s) started with %d world(s)%s", self.actor_id, self.incarnation, self.envs.k,
                      ", pinned at rho = 1 (augment.pinned)" if self.cfg.augment.pinned else "")
+            if self.cfg.runtime.lockstep:
+                self._lockstep(weights, control, stop)  # the first Control and the version it names
             next_stats = time.monotonic() + STATS_PERIOD_S
             last_t, last_steps = time.monotonic(), 0
             while not stop.is_set() and not control.stop:
@@ -196,6 +204,24 @@ class ActorService:
             self.actor_id, self.rollout.env_steps, self.rollout.episodes, self.sent, self.batches, self.incarnation,
         )
         return status
+
+    def _lockstep(self, weights: WeightClient, control: ControlState, stop: threading.Event) -> None:
+        """``runtime.lockstep``: wait until the learner has taken in everything sent and this
+        policy holds the version it says follows (or stop, or a config mismatch)."""
+        position, t0 = control.position, time.monotonic()
+        next_note = t0 + NOTE_EVERY_S
+        while not stop.is_set() and not control.stop and control.mismatch is None:
+            version = control.wait_for_taken(position, timeout_s=0.2)
+            self._load_weights(weights)
+            if version is not None:
+                if weights.version >= version:
+                    return
+                weights.query_latest(timeout_s=0.5)  # a missed broadcast (at most once a second)
+                control.wait_for_wake(timeout_s=0.2)  # the weights' arrival wakes it
+            if time.monotonic() >= next_note:
+                log.info("lockstep: waiting %.0fs for the learner to take transitions below %d (%s; policy v%d)",
+                         time.monotonic() - t0, position, control.describe(), weights.version)  # fmt: skip
+                next_note = time.monotonic() + NOTE_EVERY_S
 
     def _load_weights(self, weights: WeightClient) -> None:
         """Newer weights into the acting policy, between steps or while waiting for credit

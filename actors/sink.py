@@ -21,7 +21,9 @@ knows nothing else about sending. The sink:
 * sends everything held before the first transition of a new policy
   generation, so one generation per batch is exact;
 * on shutdown (:meth:`close`), hands over what it holds if the learner takes it
-  before a deadline.
+  before a deadline;
+* calls ``after_send`` after each new batch it published (``runtime.lockstep``: the
+  actor waits there for the policy version that follows it).
 
     sink = TransitionSink(transport, topics, codec, control, identity, key, fingerprint, 256, stop, unacked_max_rows=16384)
     sink.add(steps.columns, weights.generation)   # per step; may resend, may wait for credit or acks
@@ -115,6 +117,7 @@ class TransitionSink:
         on_wait: Callable[[], None] | None = None,
         unacked_max_rows: int = 16_384,
         while_waiting: Callable[[], None] | None = None,
+        after_send: Callable[[], None] | None = None,
     ) -> None:
         if batch_size <= 0:
             raise ValueError(f"batch_size must be > 0, got {batch_size}")
@@ -122,7 +125,7 @@ class TransitionSink:
         self.batch_key = batch_key
         self.key = topics.transitions(identity.actor_id)
         self.fingerprint, self.batch_size = config_fingerprint, batch_size
-        self.stop, self.on_wait, self.while_waiting = stop, on_wait, while_waiting
+        self.stop, self.on_wait, self.while_waiting, self.after_send = stop, on_wait, while_waiting, after_send
         self.unacked = UnackedBuffer(unacked_max_rows)
         self.resent = 0
         """Transitions published again (to a learner that may not hold them)."""
@@ -202,6 +205,8 @@ class TransitionSink:
         generation, columns = self._queue.take(n)
         self._publish(columns, generation, first_seq)
         self.unacked.push(first_seq, generation, columns)
+        if self.after_send is not None:
+            self.after_send()
 
     def _wait_for_credit(self, n: int, deadline: float | None, room: Callable[[int], bool] | None) -> bool:
         """Block until ``n`` more may be sent and ``room(acked)``; False when giving up (stop, or the deadline)."""

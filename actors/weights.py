@@ -258,6 +258,31 @@ class ControlState:
             self._woken = False
             return ready() and not self.stop
 
+    def taken_version(self, position: int) -> int | None:
+        """``runtime.lockstep``: the policy version that follows this incarnation's transitions
+        below ``position``, once this session's learner says it took them in (``Control.taken``);
+        None until then."""
+        with self.changed:
+            msg = self.control
+            if msg is None or msg.learner_session != self.session or msg.taken.get(self.tag, 0) < position:
+                return None
+            return msg.policy_version
+
+    def wait_for_taken(self, position: int, timeout_s: float) -> int | None:
+        """Block until :meth:`taken_version` of ``position`` is known, or timeout, stop or :meth:`wake`."""
+        with self.changed:
+            self.changed.wait_for(
+                lambda: self.taken_version(position) is not None or self.stop or self._woken, timeout=timeout_s
+            )
+            self._woken = False
+            return self.taken_version(position)
+
+    def wait_for_wake(self, timeout_s: float) -> None:
+        """Block until :meth:`wake` (or timeout, or stop); a wake that came first ends it at once."""
+        with self.changed:
+            self.changed.wait_for(lambda: self._woken or self.stop, timeout=timeout_s)
+            self._woken = False
+
     def wake(self) -> None:
         """End a :meth:`wait_for_credit` in progress now (any thread): the waiter has
         something else to do first, such as loading new weights."""

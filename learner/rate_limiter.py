@@ -100,6 +100,14 @@ class RateLimiter:
             self._blocked_since = now
         return ok
 
+    def updates_due(self) -> int:
+        """The whole updates owed for the inserts so far, floor(r·(I - I_0) - U), with no band:
+        after each insert exactly what the one schedule's ``on_step`` hands out for it from the
+        start (``runtime.lockstep``, where nothing may depend on who ran ahead)."""
+        if not self.started:
+            return 0
+        return max(0, math.floor(self.schedule.owed(self.inserted - self.offset_inserts, self.updates)))
+
     def updates_allowed(self) -> int:
         """How many updates may run back to back before data must arrive."""
         if not self.started:

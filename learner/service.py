@@ -14,6 +14,11 @@ this class is its shell. The fleet (liveliness, identities, credit) is
         every period -> atomic checkpoint
         tick: Control (warm-up flag, stage, credit, stop), Stats
 
+With ``runtime.lockstep`` a pass takes in at most one batch and runs exactly the updates
+it makes due (:meth:`RateLimiter.updates_due`, no band, no cap), then publishes and sends a
+Control at once whose ``taken`` and ``policy_version`` tell the actor which version follows
+that batch: a 1-actor run no longer depends on who ran ahead.
+
 The learner is the zenoh router (``--listen``), or a client of one (``--connect``).
 Nothing it receives can end it: a bad payload is a counted rejection.
 """
@@ -141,6 +146,11 @@ class LearnerService:
             self._restore(state)
         self.stages = StageTracker.for_config(cfg, self.ingest.inserted, self.replay, monitor, self._replay_cleared)
         self.guard = LoopGuard()
+        self.lockstep = cfg.runtime.lockstep
+        self._taken: dict[str, int] = {}
+        """runtime.lockstep: each incarnation tag's position taken in (Control.taken)."""
+        self._took = False
+        """runtime.lockstep: this pass took in a batch (its updates are due, its Control goes now)."""
 
     def _replay_cleared(self) -> None:
         self.limiter.pause()
@@ -229,6 +239,7 @@ class LearnerService:
             learner_generation=self.generation, learner_session=self.session, policy_version=self.policy_version,
             warmup=self.warmup(), stop=stop, final=final, config_fingerprint=self.fingerprint,
             stage=self.stages.current.index, credit=credit, acked=self.persist.acked(credit),
+            taken=dict(self._taken),
         )  # fmt: skip
         self.transport.publish(self.topics.control, self.codec.encode(msg))
 
@@ -293,8 +304,12 @@ class LearnerService:
         return self._budget_spent() and (self.limiter.caught_up() or not self.limiter.started)
 
     def collect(self) -> list[Insert]:
-        """Take in what the actors sent (ingest: validated, exactly once, into replay)."""
-        self._drain(self._sub, block=not self.limiter.can_update())
+        """Take in what the actors sent (ingest: validated, exactly once, into replay); in lockstep one batch."""
+        self._took = False
+        if self.lockstep:
+            self._drain(self._sub, block=True, limit=1)
+        else:
+            self._drain(self._sub, block=not self.limiter.can_update())
         self.stages.advance(self.ingest.inserted, self.algo.updates)  # a switch empties replay if so configured
         self._accepted_mark.update(self.ingest.inserted, len(self.replay))
         self.persist.tick()  # fsync the replay log when due: what it holds is acknowledged
@@ -302,7 +317,10 @@ class LearnerService:
         return []  # the limiter says how many updates: the band around the one schedule (learner/rate_limiter.py)
 
     def update(self, due: list[int]) -> None:
-        self._train()
+        if not self.lockstep:
+            self._train()
+        elif self._took and self._run_updates(self.limiter.updates_due(), publish_every=None):
+            self.publish_weights()  # the version that follows this batch (Control.taken says so)
 
     def publish(self) -> None:
         """Nothing more: ``_train`` publishes every ``runtime.publish_every_updates`` updates."""
@@ -321,7 +339,7 @@ class LearnerService:
             self._wind_down()
             return
         done = self.done()
-        if now >= self._next_control or done:
+        if now >= self._next_control or done or self._took:
             self.guard.run("control", lambda: self._control(stop=done))
             self._next_control = now + CONTROL_PERIOD_S
         if now >= self._next_stats:
@@ -397,8 +415,8 @@ class LearnerService:
     def write_summary(self) -> None:
         write_learner_summary(self)
 
-    def _drain(self, sub: Subscription, block: bool) -> None:
-        for i in range(MAX_MESSAGES_PER_TICK):
+    def _drain(self, sub: Subscription, block: bool, limit: int = MAX_MESSAGES_PER_TICK) -> None:
+        for i in range(limit):
             item = sub.recv(timeout_s=0.005 if (block and i == 0) else 0.0)
             if item is None:
                 return
@@ -411,19 +429,27 @@ class LearnerService:
     def _take(self, sender: str, payload: bytes) -> None:
         batch = self.ingest.accept(sender, payload, self.policy_version)
         if batch is not None:
+            self._took = True
+            if self.lockstep:
+                self._taken[incarnation_tag(batch.incarnation)] = batch.first_seq + batch.count
             self.limiter.record_inserts(batch.count)
             self.metrics.update(self.algo.observe(batch.columns(), f"{batch.actor_id}/{batch.incarnation}"))
 
     def _train(self, limit: int = MAX_UPDATES_PER_TICK) -> None:
         n = min(self.limiter.updates_allowed(), MAX_UPDATES_PER_TICK, limit)
+        self._run_updates(n, self.cfg.runtime.publish_every_updates)
+
+    def _run_updates(self, n: int, publish_every: int | None) -> int:
+        """``n`` updates, publishing every ``publish_every`` (None: the caller publishes); returns ``n``."""
         size = batch_size(self.cfg)
         for _ in range(n):
             metrics = train_on(self.algo, self.replay, size)
             self.limiter.record_update()
-            if self.algo.updates % self.cfg.runtime.publish_every_updates == 0:
+            if publish_every is not None and self.algo.updates % publish_every == 0:
                 self.publish_weights()
         if n:
             self.metrics.update(metrics)
+        return n
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -361,6 +361,13 @@ class RuntimeConfig:
     """Sent transitions an actor keeps until the learner acknowledges them as persisted, to
     resend them to a restarted learner; when full the actor waits, it never drops one
     (314 bytes a transition with the 34-value observation: 5 MB at the default)."""
+    lockstep: bool = False
+    """Deterministic mode for a 1-actor run (a reproducible launch, bit for bit): the learner
+    takes in one actor batch per pass, runs exactly the updates the schedule makes due for it
+    (no tolerance band, no per-pass cap), publishes, and says in its Control which policy
+    version follows that batch; the actor, after each batch, waits until it has loaded that
+    version before acting on. Slower (a round trip per batch), and only reproducible with one
+    actor: off, who runs ahead follows the processes' timing."""
 
     def __post_init__(self) -> None:
         for key, flag, endpoint in (("listen", "--listen", self.listen), ("connect", "--connect", self.connect)):

@@ -22,7 +22,9 @@ Every key falls in one :class:`KeyClass` (:func:`key_class`, the most specific e
   gains are in every warm-up transition), DDPG_SG's acting keys (noise, switch
   schedule, obstacle-avoidance threshold: its registry line's ``acting_keys``), ``validation.*``, ``eval.*`` and ``train.eval_interval``
   (what and when the evaluator scores; ``best.pt`` is chosen on it) and ``train.seed``
-  (the root of every actor's random streams: the run is reproducible from it).
+  (the root of every actor's random streams: the run is reproducible from it), and
+  ``runtime.lockstep`` (an actor that does not wait for each batch's policy version would
+  make a deterministic run timing-dependent again).
 * ``OVERRIDE``: meant to differ per process, kept and recorded: ``augment.*`` (a mixed
   fleet; every transition carries its rho), ``runtime.worlds_per_actor``,
   ``runtime.transition_batch`` and ``runtime.unacked_max_rows`` (this host's CPU,
@@ -68,7 +70,7 @@ _LEARNER_RUNTIME = ("publish_every_updates", "checkpoint_period_s", "max_checkpo
 
 KEY_CLASSES: dict[str, KeyClass] = {
     **dict.fromkeys(("env.", "network.", "pretrain.", "algorithm.", "warmup.", "validation.", "eval."), KeyClass.MATCH),
-    **dict.fromkeys(("train.seed", "train.eval_interval"), KeyClass.MATCH),
+    **dict.fromkeys(("train.seed", "train.eval_interval", "runtime.lockstep"), KeyClass.MATCH),
     **dict.fromkeys((key for spec in algorithms().values() for key in spec.acting_keys), KeyClass.MATCH),
     **dict.fromkeys(("augment.", "runtime.worlds_per_actor", "runtime.transition_batch", "runtime.unacked_max_rows"),
                     KeyClass.OVERRIDE),  # fmt: skip

@@ -492,12 +492,16 @@ class Control(Message):
     ``acked[tag] = position``: the learner has that incarnation's transitions
     below ``position`` on disk (``replay.persist``; without it, in replay), so
     the actor may forget them; it keeps the rest, to resend to a restarted learner.
+
+    ``taken[tag] = position`` (``runtime.lockstep`` only; empty otherwise): the learner has
+    taken in that incarnation's transitions below ``position`` and run the updates they made
+    due; ``policy_version`` of the same message is the version the actor acts on next.
     """
 
     WIRE_KINDS: ClassVar[dict[str, str]] = {
         "learner_generation": "scalar", "learner_session": "scalar", "policy_version": "scalar",
         "warmup": "scalar", "stop": "scalar", "final": "scalar", "config_fingerprint": "scalar",
-        "stage": "scalar", "credit": "credit", "acked": "credit",
+        "stage": "scalar", "credit": "credit", "acked": "credit", "taken": "credit",
     }  # fmt: skip
     learner_generation: str
     learner_session: str
@@ -518,6 +522,7 @@ class Control(Message):
     on both sides: ``pretrain`` is fingerprinted); actors act on that stage's map."""
     credit: dict[str, int] = field(default_factory=dict)
     acked: dict[str, int] = field(default_factory=dict)
+    taken: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._check_version()
@@ -529,7 +534,7 @@ class Control(Message):
         check_bool("final", self.final)
         check_str("config_fingerprint", self.config_fingerprint)
         check_int("stage", self.stage, 0, MAX_STAGE)
-        for name in ("credit", "acked"):
+        for name in ("credit", "acked", "taken"):
             positions = getattr(self, name)
             if not isinstance(positions, dict):
                 raise MessageError(Reason.FIELD, f"{name}: expected a dict")
