@@ -5,7 +5,9 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from scenaug.common.config.sections import ScheduleConfig
 from scenaug.learner.rate_limiter import RateLimiter
+from scenaug.learner.schedule import UpdateSchedule
 
 
 def test_unlimited_before_start_then_enforced() -> None:
@@ -53,3 +55,21 @@ def test_state_round_trip() -> None:
     other.load_state_dict(lim.state_dict())
     assert other.state_dict() == lim.state_dict()
     assert other.updates_allowed() == lim.updates_allowed()
+
+
+@settings(max_examples=40, deadline=None)
+@given(ratio=st.sampled_from([0.1, 0.25, 1 / 3, 1.0, 2.5]), batches=st.lists(st.integers(1, 64), min_size=1, max_size=80))
+def test_lockstep_runs_exactly_what_the_schedule_hands_out_per_insert(ratio: float, batches: list[int]) -> None:
+    """runtime.lockstep: after each batch the learner runs ``updates_due()``, no band, no cap;
+    that is, batch by batch, what the one schedule's ``on_insert`` makes due for it."""
+    lim = RateLimiter(target_ratio=ratio, tolerance=500.0)
+    assert lim.updates_due() == 0  # before start (warm-up): nothing owed
+    lim.record_inserts(100)
+    lim.start()
+    schedule = UpdateSchedule(ScheduleConfig(mode="ratio", updates_per_step=ratio), 0)
+    for n in batches:
+        lim.record_inserts(n)
+        due = lim.updates_due()
+        assert due == schedule.on_insert(n, [], 0)
+        lim.record_update(due)
+        assert lim.updates_due() == 0 and lim.caught_up()

@@ -35,7 +35,7 @@ def test_the_fingerprinted_sections_and_acting_keys_must_match() -> None:
         if key.split(".")[0] in FINGERPRINT_SECTIONS:
             assert key_class(key) is KeyClass.MATCH, key
     for key in ("algorithm.name", "warmup.pid_gain_x", "warmup.pid_episodes", "ddpg.ou_sigma", "train.seed",
-                "validation.tasks", "train.eval_interval"):  # fmt: skip
+                "validation.tasks", "train.eval_interval", "runtime.lockstep"):  # fmt: skip
         assert key_class(key) is KeyClass.MATCH, key
     for key in ("sac.lr", "ddpg.critic_lr", "replay.capacity", "limiter.credit_batch", "train.steps", "name"):
         assert key_class(key) is KeyClass.LEARNER, key

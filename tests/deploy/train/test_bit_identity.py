@@ -1,9 +1,13 @@
 """Same seeds, same weights, bit for bit: 3,000 steps of ``sac_saug`` serial and ``--seeds 2``
 leave the policies whose digests the commit before issue 24 stored
-(tests/deploy/data/policy_digests.json, written by make_policy_digests.py there).
+(tests/deploy/data/policy_digests.json, written by make_policy_digests.py there), and a
+1-actor ``launch --set runtime.lockstep=true`` leaves the same policy run after run, the one
+stored when lockstep came.
 
-The one training core (learner/loop.py) drives both trainers; any change in the order of
-inserts, updates, evaluations or random draws shows here as a changed digest.
+The one training core (learner/loop.py) drives both trainers and the learner service; any
+change in the order of inserts, updates, evaluations or random draws shows here as a changed
+digest. The launch runs learner and actor as processes over zenoh: only lockstep takes their
+timing out of the result (without it two runs give two digests).
 """
 
 from __future__ import annotations
@@ -37,13 +41,34 @@ def test_serial_and_two_seeds_train_the_stored_weights(tmp_path: Path) -> None:
     script = _digest_script()
     assert stored["steps"] == script.STEPS
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    runs = {mode: subprocess.Popen([*script.CLI, *argv, "--run-dir", str(tmp_path), "--run-id", mode], env=env,
-                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-            for mode, argv in script.MODES.items()}  # both at once: the script's runs, in parallel  # fmt: skip
+    runs = {mode: subprocess.Popen(script.command(mode, tmp_path), env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+            for mode in script.MODES if mode not in script.LAUNCHES}  # both at once: the script's runs, in parallel  # fmt: skip
     found: dict[str, str] = {}
     for mode, proc in runs.items():
         out, _ = proc.communicate(timeout=840)
         assert proc.returncode == 0, f"{mode}: exit {proc.returncode}\n{out[-2000:]}"
         for member, path in script.checkpoints(tmp_path / mode).items():
             found[f"{mode}/{member}" if member else mode] = script.policy_digest(load_checkpoint(path)["policy"])
-    assert found == stored["digests"]
+    assert found == {k: v for k, v in stored["digests"].items() if k.partition("/")[0] not in script.LAUNCHES}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)  # two 1-actor launches at once, about 25 s each on a loaded 2-core host
+def test_lockstep_launch_is_reproducible_and_trains_the_stored_weights(tmp_path: Path) -> None:
+    """Two runs of the same lockstep launch, side by side (so each is slowed by the other and
+    their timings differ), leave the same policy, the stored one."""
+    stored = json.loads((DATA / "policy_digests.json").read_text())
+    script = _digest_script()
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    mode = "launch-1-lockstep"
+    runs = {run: subprocess.Popen(script.command(mode, tmp_path, run), env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+            for run in ("first", "second")}  # fmt: skip
+    found: dict[str, str] = {}
+    for run, proc in runs.items():
+        out, _ = proc.communicate(timeout=540)
+        assert proc.returncode == 0, f"{run}: exit {proc.returncode}\n{out[-2000:]}"
+        found[run] = script.policy_digest(load_checkpoint(tmp_path / run / "checkpoint.pt")["policy"])
+    assert found["first"] == found["second"], "a lockstep launch is not reproducible"
+    assert found["first"] == stored["digests"][mode]
