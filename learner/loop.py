@@ -26,7 +26,8 @@ The learner service (learner/service.py) is the third shell: its collect takes i
 the actors' batches (ingest), its updates are what the rate limiter allows around
 the same schedule (learner/rate_limiter.py), it publishes every
 ``runtime.publish_every_updates`` updates, and the evaluator's results are taken
-every pass. A stop (SIGINT/SIGTERM) saves a checkpoint and returns INTERRUPTED; a run of
+every pass (with ``runtime.lockstep``: one batch per pass, exactly the updates it makes
+due, then a publish, so that a 1-actor run is reproducible). A stop (SIGINT/SIGTERM) saves a checkpoint and returns INTERRUPTED; a run of
 ``runtime.max_checkpoint_failures`` failed writes writes its summary and returns FAILURE.
 The final evaluation goes before the final save, so the checkpoint's eval history
 matches eval.jsonl, and resuming a finished run evaluates nothing twice.

@@ -90,9 +90,16 @@ class Learner:
         """Acknowledge the actor's transitions below ``position`` until its ControlState has it."""
         self._control(control, lambda: control.acked == position, acked={IDENTITY.public.tag: position})
 
-    def _control(self, control: ControlState, arrived: Callable[[], bool], **fields: dict[str, int]) -> None:
-        msg = Control(learner_generation="gen", learner_session=self.session, policy_version=-1, warmup=True,
-                      stop=False, final=False, config_fingerprint="fp", **fields)  # type: ignore[arg-type]  # fmt: skip
+    def take(self, control: ControlState, position: int, version: int) -> None:
+        """runtime.lockstep: say the actor's transitions below ``position`` are taken in, ``version`` follows."""
+        self._control(control, lambda: control.taken_version(position) == version, version,
+                      taken={IDENTITY.public.tag: position})  # fmt: skip
+
+    def _control(
+        self, control: ControlState, arrived: Callable[[], bool], policy_version: int = -1, **fields: dict[str, int]
+    ) -> None:
+        msg = Control(learner_generation="gen", learner_session=self.session, policy_version=policy_version,
+                      warmup=True, stop=False, final=False, config_fingerprint="fp", **fields)  # type: ignore[arg-type]  # fmt: skip
         deadline = time.monotonic() + WAIT_S
         while not arrived():
             assert time.monotonic() < deadline, "the control message never arrived"
@@ -301,3 +308,35 @@ def test_weights_that_arrive_while_it_waits_for_credit_load_in_the_wait(
         adder.join(WAIT_S)
         assert not adder.is_alive()
     assert [(b.first_seq, b.count) for b in learner.receive(1)] == [(4, 4)]
+
+
+def test_in_lockstep_each_batch_waits_for_the_learner_to_take_it(wire: tuple[Learner, ZenohTransport]) -> None:
+    """runtime.lockstep: ``after_send`` runs after each new batch, and the actor's wait there
+    ends only when this session's Control.taken reaches the batch's end; it names the version
+    that follows. Credit allows all 8 rows, yet the second batch goes only after the first is taken."""
+    learner, client = wire
+    stop = threading.Event()
+    versions: list[int | None] = []
+
+    def after_send() -> None:
+        version = None
+        while version is None and not stop.is_set():
+            version = control.wait_for_taken(control.position, timeout_s=0.2)
+        versions.append(version)
+
+    with _control(client, window=100) as control:
+        _wait_alive(control)
+        sink = _sink(client, control, stop, after_send=after_send)
+        adder = threading.Thread(target=sink.add, args=(rows(0, 8), ""))
+        adder.start()
+        try:
+            assert [b.first_seq for b in learner.receive(1)] == [0]
+            assert learner.nothing_more() and adder.is_alive() and control.taken_version(4) is None
+            learner.take(control, 4, version=3)
+            assert [b.first_seq for b in learner.receive(1)] == [4]
+            learner.take(control, 8, version=5)
+            adder.join(WAIT_S)
+            assert not adder.is_alive() and versions == [3, 5]
+        finally:
+            stop.set()
+            adder.join(WAIT_S)

@@ -117,7 +117,7 @@ def test_policy_weights_round_trip(shapes: dict[str, tuple[int, ...]]) -> None:
 
 def test_control_stats_eval_round_trip() -> None:
     ctl = Control(learner_generation="g", learner_session="s1", policy_version=4, warmup=True, stop=False, final=False,
-                  config_fingerprint="fp", credit={"9f2c": 640}, acked={"9f2c": 512})  # fmt: skip
+                  config_fingerprint="fp", credit={"9f2c": 640}, acked={"9f2c": 512}, taken={"9f2c": 576})  # fmt: skip
     assert decode(encode(ctl), Control) == ctl
     stats = Stats(role="learner", sender_id="learner", metrics={"learner/loss/q1": 0.5, "n": 3, "s": "x"})
     assert decode(encode(stats), Stats) == stats
