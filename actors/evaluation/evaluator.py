@@ -100,6 +100,7 @@ class EvaluatorService:
         """Score the current weights on the test tasks and the validation suite and
         publish the result; None when ``stop`` cut the evaluation short."""
         t0 = time.monotonic()
+        log.info("evaluating policy v%d: %d test and %d validation tasks", weights.version, len(self.tests), len(self.validation))
         act = lambda obs: self.agent.act(obs, deterministic=True)  # noqa: E731
         try:
             report = evaluate(act, self.cfg.env, self.tests, stop=stop)

@@ -89,9 +89,10 @@ def test_ctrl_c_mid_evaluation_is_clean_and_the_resume_hint_works(tmp_path: Path
     learner_log = tmp_path / run_id / "logs" / "learner.log"
     with Processes() as procs:
         launcher = procs.start("launch", argv, tmp_path)
-        with StatsProbe(ep, run_id) as probe:  # weights reached a client: the evaluator is evaluating them
-            probe.wait_for(lambda: probe.latest("actor", "actor-0").get("actor/policy_version", 0) >= 2, 90,
-                           "an actor acting with published weights")  # fmt: skip
+        log = tmp_path / run_id / "logs" / "evaluator.log"  # the evaluator says when it starts on a policy
+        wait_for(lambda: not launcher.running() or (log.exists() and "evaluating policy v" in log.read_text()), 120,
+                 "the evaluator starting on a policy")  # fmt: skip
+        assert launcher.running(), launcher.output()[-3000:]
         launcher.send(signal.SIGINT)
         assert launcher.wait(15) == 130, launcher.output()[-3000:]
         out = launcher.output()
