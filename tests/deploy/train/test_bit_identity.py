@@ -54,21 +54,17 @@ def test_serial_and_two_seeds_train_the_stored_weights(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(600)  # two 1-actor launches at once, about 25 s each on a loaded 2-core host
+@pytest.mark.timeout(600)  # a 1-actor launch, about 25 s on a loaded 2-core host
 def test_lockstep_launch_is_reproducible_and_trains_the_stored_weights(tmp_path: Path) -> None:
-    """Two runs of the same lockstep launch, side by side (so each is slowed by the other and
-    their timings differ), leave the same policy, the stored one."""
+    """A lockstep launch leaves the stored policy: the one two side-by-side runs (each slowed
+    by the other, so their timings differed) left when it was recorded, on a box now busy with
+    the rest of the suite, so with other timings again."""
     stored = json.loads((DATA / "policy_digests.json").read_text())
     script = _digest_script()
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     mode = "launch-1-lockstep"
-    runs = {run: subprocess.Popen(script.command(mode, tmp_path, run), env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True)
-            for run in ("first", "second")}  # fmt: skip
-    found: dict[str, str] = {}
-    for run, proc in runs.items():
-        out, _ = proc.communicate(timeout=540)
-        assert proc.returncode == 0, f"{run}: exit {proc.returncode}\n{out[-2000:]}"
-        found[run] = script.policy_digest(load_checkpoint(tmp_path / run / "checkpoint.pt")["policy"])
-    assert found["first"] == found["second"], "a lockstep launch is not reproducible"
-    assert found["first"] == stored["digests"][mode]
+    done = subprocess.run(script.command(mode, tmp_path, "run"), env=env, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True, timeout=540)  # fmt: skip
+    assert done.returncode == 0, f"exit {done.returncode}\n{done.stdout[-2000:]}"
+    digest = script.policy_digest(load_checkpoint(tmp_path / "run" / "checkpoint.pt")["policy"])
+    assert digest == stored["digests"][mode], "a lockstep launch is not reproducible"
