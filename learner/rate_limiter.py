@@ -83,7 +83,10 @@ class RateLimiter:
 
     def owed(self) -> float:
         """Updates owed for the inserts so far: r·(I - I_0) - U (negative: ahead)."""
-        return float(self.schedule.owed(self.inserted - self.offset_inserts, self.updates))
+        return float(self._owed_exactly())
+
+    def _owed_exactly(self) -> Fraction:
+        return self.schedule.owed(self.inserted - self.offset_inserts, self.updates)
 
     def caught_up(self) -> bool:
         """True once less than one update is owed for the inserts so far (r·(I - I_0) - U < 1)."""
@@ -106,7 +109,7 @@ class RateLimiter:
         start (``runtime.lockstep``, where nothing may depend on who ran ahead)."""
         if not self.started:
             return 0
-        return max(0, math.floor(self.schedule.owed(self.inserted - self.offset_inserts, self.updates)))
+        return max(0, math.floor(self._owed_exactly()))
 
     def updates_allowed(self) -> int:
         """How many updates may run back to back before data must arrive."""

@@ -332,7 +332,7 @@ class LearnerService:
             self._wind_down()
             return
         done = self.done()
-        if now >= self._next_control or done or self._took:
+        if now >= self._next_control or done or (self.lockstep and self._took):  # lockstep: say what it took now
             self.guard.run("control", lambda: self._control(stop=done))
             self._next_control = now + CONTROL_PERIOD_S
         if now >= self._next_stats:
